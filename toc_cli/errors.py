@@ -1,0 +1,37 @@
+"""Errors that the command line turns into one-line messages and exit codes."""
+
+from __future__ import annotations
+
+
+class TocError(Exception):
+    """Base class; ``exit_code`` is what the CLI returns."""
+
+    exit_code = 1
+
+
+class InputError(TocError):
+    """Bad problem file or option (exit 2).  The message names the YAML key."""
+
+    exit_code = 2
+
+    def __init__(self, key: str, message: str, line: int | None = None):
+        self.key = key
+        self.message = message
+        self.line = line
+        super().__init__(str(self))
+
+    def with_line(self, line: int | None) -> "InputError":
+        if self.line is None and line is not None:
+            self.line = line
+            self.args = (str(self),)
+        return self
+
+    def __str__(self) -> str:
+        where = f" (line {self.line})" if self.line else ""
+        return f"{self.key}{where}: {self.message}" if self.key else self.message
+
+
+class SolveError(TocError):
+    """The solver found no solution (exit 1); the message says what to try."""
+
+    exit_code = 1

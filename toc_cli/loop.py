@@ -1,0 +1,283 @@
+"""The minimum-time loop of the paper's Fig. 1 on scipy's ``solve_bvp``.
+
+Each step solves the fixed-tf minimum-energy TPBVP (eqs 8–9, 18–20) with the
+boundary conditions (4)–(5) (a free final state has p_i(tf) = 0):
+
+* the n-loop lowers tf by δ while the TPBVP still has a solution of the
+  requested accuracy, each solve started from the previous solution S;
+* the i-loop divides δ by β when a solve fails and restarts the n-loop from
+  the last feasible tf;
+* from i = 1 on (and only with more than one control) R is updated from the
+  control rates of the previous solution, eqs 21–23;
+* the loop stops when δ <= α.
+
+Near the bang-bang limit the control has steep transitions, so the
+collocation mesh is capped (``max_nodes``), reused from the previous solve,
+and pruned of nodes that the solution no longer needs before each solve.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_bvp
+
+from .pmp import PMPSystem
+from .problem import Problem
+from .warmstart import WarmStart
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """One BVP solve of the loop (one row of ``/iterations``)."""
+
+    n: int
+    i: int
+    tf: float
+    delta: float
+    success: bool
+    nodes: int
+    max_residual: float
+    seconds: float
+    R: tuple[float, ...]
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class BVPSolution:
+    """A converged TPBVP solution in normalized time η ∈ [0, 1] (eq. 20).
+
+    Attributes
+    ----------
+    tf : float
+    R : ndarray, shape (m,)
+    eta : ndarray, shape (N,)
+    y : ndarray, shape (2n, N)
+        [x; p] at the mesh nodes.
+    sol : callable
+        Cubic interpolant η -> y, shape (2n, k).
+    """
+
+    tf: float
+    R: np.ndarray
+    eta: np.ndarray
+    y: np.ndarray
+    sol: object
+    residual: float
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.eta * self.tf
+
+
+@dataclass
+class LoopResult:
+    """Outcome of the loop; ``status`` is converged, failed or interrupted."""
+
+    status: str
+    message: str
+    best: BVPSolution | None
+    attempts: list[Attempt] = field(default_factory=list)
+    R_history: list[np.ndarray] = field(default_factory=list)
+    snapshots: list[tuple[float, np.ndarray, np.ndarray]] = field(default_factory=list)
+    kappa_steps: list[float] = field(default_factory=list)
+
+    @property
+    def tf(self) -> float | None:
+        return None if self.best is None else self.best.tf
+
+    @property
+    def bvp_solves(self) -> int:
+        return len(self.attempts)
+
+
+class TPBVP:
+    """Boundary conditions (4)–(5) and one ``solve_bvp`` call."""
+
+    def __init__(self, problem: Problem, system: PMPSystem):
+        n = problem.n
+        self.n = n
+        self.system = system
+        self.x0 = np.asarray(problem.initial, float)
+        self.fixed = np.array([v is not None for v in problem.final])
+        self.xf = np.array([v if v is not None else 0.0 for v in problem.final], float)
+        Ja = np.zeros((2 * n, 2 * n))
+        Jb = np.zeros((2 * n, 2 * n))
+        Ja[:n, :n] = np.eye(n)
+        for i in range(n):
+            Jb[n + i, i if self.fixed[i] else n + i] = 1.0
+        self._bc_jac = (Ja, Jb)
+
+    def bc(self, ya, yb):
+        n = self.n
+        end = np.where(self.fixed, yb[:n] - self.xf, yb[n:])
+        return np.concatenate([ya[:n] - self.x0, end])
+
+    def bc_jac(self, ya, yb):
+        return self._bc_jac
+
+    def solve(self, tf: float, R, eta, y, tol: float, max_nodes: int):
+        """Solve at fixed tf; return (BVPSolution or None, nodes, residual, message)."""
+        fun, jac = self.system.bvp_functions(tf, R)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                res = solve_bvp(fun, self.bc, eta, y, fun_jac=jac, bc_jac=self.bc_jac, tol=tol,
+                                max_nodes=max_nodes)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+                return None, int(len(eta)), float("nan"), f"solver error: {exc}"
+        resid = float(np.max(res.rms_residuals)) if res.rms_residuals.size else float("nan")
+        ok = res.status == 0 and np.all(np.isfinite(res.y)) and np.isfinite(resid)
+        if ok:
+            bc_err = np.max(np.abs(self.bc(res.y[:, 0], res.y[:, -1])))
+            ok = bc_err < 1e-6 * (1 + np.max(np.abs(self.x0)))
+        if not ok:
+            return None, int(res.x.size), resid, res.message
+        sol = BVPSolution(tf=float(tf), R=np.array(R, float), eta=res.x, y=res.y, sol=res.sol,
+                          residual=resid)
+        return sol, int(res.x.size), resid, res.message
+
+
+def prune_mesh(eta: np.ndarray, y: np.ndarray, rel: float = 1e-4, keep_min: int = 50):
+    """Drop nodes that linear interpolation between kept neighbours reproduces.
+
+    A node is dropped when every component of y differs from the chord of its
+    kept neighbours by less than ``rel`` times the component's range.  This
+    undoes the refinement of a transition that has since moved.
+    """
+    N = eta.size
+    if N <= keep_min:
+        return eta, y
+    scale = np.ptp(y, axis=1)[:, None]
+    scale = np.where(scale > 0, scale, 1.0)
+    ys = y / scale
+    keep = [0]
+    for k in range(1, N - 1):
+        a, b = keep[-1], k + 1
+        w = (eta[k] - eta[a]) / (eta[b] - eta[a])
+        chord = ys[:, a] * (1 - w) + ys[:, b] * w
+        if np.max(np.abs(ys[:, k] - chord)) > rel:
+            keep.append(k)
+    keep.append(N - 1)
+    if len(keep) < keep_min:
+        return eta, y
+    idx = np.array(keep)
+    return eta[idx], y[:, idx]
+
+
+def control_rates(system: PMPSystem, s: BVPSolution) -> np.ndarray:
+    """Λ of eq. 22: max_t |u̇_i(t)|, with u̇ by finite differences (eq. 21)."""
+    u, _ = system.control(s.y, s.R)
+    dt = np.diff(s.t)
+    rate = np.abs(np.diff(u, axis=1)) / dt[None, :]
+    return np.max(rate, axis=1)
+
+
+def update_R(R: np.ndarray, Lam: np.ndarray, floor: float = 1e-6) -> np.ndarray:
+    """Eq. 23: R⁽ⁿ⁾ = R⁽ⁿ⁻¹⁾·diag(Λ)/max(Λ) (ratios floored to keep R > 0)."""
+    top = np.max(Lam)
+    if not np.isfinite(top) or top <= 0:
+        return R.copy()
+    return R * np.maximum(Lam / top, floor)
+
+
+def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt=None,
+             initial: BVPSolution | None = None) -> LoopResult:
+    """Fig. 1: lower tf by δ while feasible, divide δ by β on failure, stop at δ <= α."""
+    cfg = problem.solver
+    bvp = TPBVP(problem, system)
+    result = LoopResult(status="failed", message="", best=None)
+    R = np.array(cfg.R, float)
+
+    def attempt(n, i, tf, delta, R, eta, y):
+        t0 = time.perf_counter()
+        sol, nodes, resid, msg = bvp.solve(tf, R, eta, y, cfg.tol, cfg.max_nodes)
+        a = Attempt(n=n, i=i, tf=float(tf), delta=float(delta), success=sol is not None,
+                    nodes=nodes, max_residual=resid, seconds=time.perf_counter() - t0,
+                    R=tuple(float(r) for r in R), message=msg)
+        result.attempts.append(a)
+        if on_attempt is not None:
+            on_attempt(a)
+        return sol
+
+    def accept(sol):
+        result.best = sol
+        result.R_history.append(sol.R.copy())
+        u, _ = system.control(sol.y, sol.R)
+        result.snapshots.append((sol.tf, sol.eta.copy(), u))
+
+    try:
+        # S⁽⁰⁾: the warm start at tf0, in normalized time.
+        if initial is None:
+            eta0 = warm.t / warm.tf
+            y0 = np.vstack([warm.x, warm.p])
+            sol = _first_solve(system, attempt, cfg.tf0, R, eta0, y0, result)
+        else:
+            sol = initial
+        if sol is None:
+            result.message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} from the warm start; "
+                              f"try a larger solver.tf0 or a different solver.R")
+            return result
+        accept(sol)
+        delta, i, n = cfg.delta, 0, 0
+        while delta > cfg.alpha * (1 + 1e-9):
+            while True:
+                best = result.best
+                tf = best.tf - delta
+                if tf <= 0:
+                    break
+                R_try = best.R
+                if i > 0 and problem.m > 1:
+                    R_try = update_R(best.R, control_rates(system, best))
+                eta, y = prune_mesh(best.eta, best.y)
+                n += 1
+                sol = attempt(n, i, tf, delta, R_try, eta, y)
+                if sol is None:
+                    break
+                accept(sol)
+            delta /= cfg.beta
+            i += 1
+        result.status = "converged"
+        result.message = f"δ = {delta:.3g} <= α = {cfg.alpha:g}"
+    except KeyboardInterrupt:
+        result.status = "interrupted"
+        result.message = "interrupted; the result is the last feasible tf"
+    return result
+
+
+#: Most continuation steps in the smoothing steepness κ at tf0.
+MAX_KAPPA_STEPS = 30
+
+
+def _first_solve(system, attempt, tf0, R, eta, y, result):
+    """Solve at tf0; with sign() smoothing, continue in κ = k·v⁺ if needed."""
+    sol = attempt(0, 0, tf0, 0.0, R, eta, y)
+    if sol is not None or system.kappa.size == 0:
+        return sol
+    target = system.kappa.copy()
+    done, step = np.log10(0.01), 0.5        # log10 of the κ scale reached, next step
+    try:
+        system.kappa = target * 10**done
+        result.kappa_steps.append(10**done)
+        sol = attempt(0, 0, tf0, 0.0, R, eta, y)
+        for _ in range(MAX_KAPPA_STEPS):
+            if sol is None:
+                return None
+            if done >= 0:
+                return sol
+            nxt = min(done + step, 0.0)
+            system.kappa = target * 10**nxt
+            trial = attempt(0, 0, tf0, 0.0, R, sol.eta, sol.y)
+            if trial is None:
+                step /= 2
+                if step < 1e-3:
+                    return None
+                continue
+            result.kappa_steps.append(10**nxt)
+            sol, done, step = trial, nxt, min(step * 1.5, 0.5)
+        return sol if done >= 0 else None
+    finally:
+        system.kappa = target

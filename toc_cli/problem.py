@@ -1,0 +1,503 @@
+"""Problem file (version 1): safe YAML loading, ``--set`` overrides, validation.
+
+The result is a frozen :class:`Problem`.  Every error is an
+:class:`~toc_cli.errors.InputError` naming the dotted YAML key and, where the
+YAML loader knows it, the line.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import sympy as sp
+import yaml
+
+from .errors import InputError
+from .expr import RESERVED, _scope_text, _sym, parse_constant, parse_expression
+
+#: Largest problem file accepted, in bytes.
+MAX_FILE_BYTES = 1_000_000
+#: Most YAML nodes accepted in one file.
+MAX_NODES = 100_000
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+_IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+TOP_KEYS = {
+    "name", "title", "states", "controls", "constants", "definitions", "dynamics",
+    "bounds", "initial", "final", "linear_model", "smoothing", "solver", "literature",
+}
+REQUIRED_KEYS = ("name", "states", "controls", "dynamics", "bounds", "initial", "final")
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """The Fig. 1 loop parameters (paper §4 defaults) and collocation settings.
+
+    Attributes
+    ----------
+    tf0 : float
+        Initial final time t_f^(0).
+    alpha : float
+        Accuracy α: the loop stops when δ <= α.
+    delta : float
+        Initial decrement δ^(0) = 6^6·1e-5.
+    beta : float
+        Reduction rate β of δ.
+    R : tuple of float, length m
+        Initial diagonal of R (eq. 11).
+    tol : float
+        Relative collocation residual tolerance passed to ``solve_bvp``.
+    max_nodes : int
+        Mesh cap for one BVP solve.
+    """
+
+    tf0: float
+    alpha: float = 1.0e-5
+    delta: float = 0.46656
+    beta: float = 6.0
+    R: tuple[float, ...] = ()
+    tol: float = 1.0e-4
+    max_nodes: int = 4000
+
+
+SOLVER_DEFAULTS = {"alpha": 1.0e-5, "delta": 0.46656, "beta": 6.0, "tol": 1.0e-4, "max_nodes": 4000}
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A validated time-optimal control problem.
+
+    ``dynamics`` are sympy expressions in the state and control symbols with
+    constants and definitions substituted.  ``final`` holds a value per
+    state, ``None`` where the state is free at tf.
+    """
+
+    name: str
+    title: str
+    states: tuple[str, ...]
+    controls: tuple[str, ...]
+    constants: dict[str, float]
+    dynamics: tuple[sp.Expr, ...]
+    bounds: tuple[tuple[float, float], ...]
+    initial: tuple[float, ...]
+    final: tuple[float | None, ...]
+    linear_model: tuple[np.ndarray, np.ndarray] | None
+    sign_k: float
+    solver: SolverSettings
+    literature: tuple[dict, ...]
+    source_text: str = ""
+    path: str = ""
+    data: dict = field(default_factory=dict)
+    definitions: tuple[tuple[str, sp.Expr], ...] = ()
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def m(self) -> int:
+        return len(self.controls)
+
+    @property
+    def x_syms(self) -> tuple[sp.Symbol, ...]:
+        return tuple(sp.Symbol(s, real=True) for s in self.states)
+
+    @property
+    def u_syms(self) -> tuple[sp.Symbol, ...]:
+        return tuple(sp.Symbol(c, real=True) for c in self.controls)
+
+    @property
+    def fixed(self) -> tuple[int, ...]:
+        """Indices of the states fixed at tf."""
+        return tuple(i for i, v in enumerate(self.final) if v is not None)
+
+    @property
+    def uses_sign(self) -> bool:
+        return any(e.has(sp.sign) for e in self.dynamics)
+
+
+# --------------------------------------------------------------------------- YAML
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """SafeLoader that refuses aliases (no "billion laughs") and caps size."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            ev = self.peek_event()
+            raise InputError("", f"YAML aliases are not allowed (line {ev.start_mark.line + 1})")
+        self._toc_count = getattr(self, "_toc_count", 0) + 1
+        if self._toc_count > MAX_NODES:
+            raise InputError("", f"file has more than {MAX_NODES} YAML nodes")
+        return super().compose_node(parent, index)
+
+
+def _to_python(loader, node, path: str, lines: dict[str, int]):
+    lines.setdefault(path, node.start_mark.line + 1)
+    if isinstance(node, yaml.MappingNode):
+        out: dict[str, Any] = {}
+        for knode, vnode in node.value:
+            if not isinstance(knode, yaml.ScalarNode):
+                raise InputError(path, "mapping keys must be plain names", knode.start_mark.line + 1)
+            key = str(loader.construct_object(knode))
+            sub = f"{path}.{key}" if path else key
+            if key in out:
+                raise InputError(sub, "duplicate key", knode.start_mark.line + 1)
+            lines[sub] = knode.start_mark.line + 1
+            out[key] = _to_python(loader, vnode, sub, lines)
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        return [_to_python(loader, v, f"{path}.{i}", lines) for i, v in enumerate(node.value)]
+    return loader.construct_object(node)
+
+
+def load_yaml_text(text: str) -> tuple[Any, dict[str, int]]:
+    """Parse YAML text without aliases; return (data, {dotted key: line})."""
+    lines: dict[str, int] = {}
+    loader = _NoAliasLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            raise InputError("", "file is empty")
+        data = _to_python(loader, node, "", lines)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise InputError("", f"not valid YAML: {where}{problem}") from None
+    except RecursionError:
+        raise InputError("", "YAML is nested too deeply") from None
+    finally:
+        loader.dispose()
+    return data, lines
+
+
+def read_problem_text(path: str | Path) -> str:
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise InputError("", f"cannot read {path}: {exc.strerror}") from None
+    if p.is_dir():
+        raise InputError("", f"{path} is a directory, not a problem file")
+    if size > MAX_FILE_BYTES:
+        raise InputError("", f"{path} is {size} bytes (limit {MAX_FILE_BYTES})")
+    raw = p.read_bytes()
+    if b"\x00" in raw:
+        raise InputError("", f"{path} is binary, not a YAML problem file")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError("", f"{path} is not UTF-8 text") from None
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` from ``--set``; VALUE is read as a YAML scalar or flow list."""
+    if "=" not in item:
+        raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
+    key, value = item.split("=", 1)
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise InputError("--set", f"bad key {key!r}")
+    data, _ = load_yaml_text(value) if value.strip() else (None, {})
+    return key, data
+
+
+def apply_overrides(data: dict, overrides: list[tuple[str, Any]]) -> dict:
+    """Set dotted keys in a nested mapping (list entries by index)."""
+    for key, value in overrides:
+        parts = key.split(".")
+        node = data
+        for depth, part in enumerate(parts):
+            last = depth == len(parts) - 1
+            where = ".".join(parts[: depth + 1])
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise InputError(key, f"--set: {where} is not an index of the list")
+                idx = int(part)
+                if last:
+                    node[idx] = value
+                else:
+                    node = node[idx]
+            elif isinstance(node, dict):
+                if last:
+                    node[part] = value
+                else:
+                    if part not in node or node[part] is None:
+                        node[part] = {}
+                    node = node[part]
+            else:
+                raise InputError(key, f"--set: {'.'.join(parts[:depth])} is not a mapping")
+    return data
+
+
+# --------------------------------------------------------------------------- validation
+
+
+class _Ctx:
+    def __init__(self, lines: dict[str, int]):
+        self.lines = lines
+
+    def err(self, key: str, msg: str) -> InputError:
+        return InputError(key, msg, self._line(key))
+
+    def _line(self, key: str) -> int | None:
+        while key:
+            if key in self.lines:
+                return self.lines[key]
+            key = key.rpartition(".")[0]
+        return None
+
+    def wrap(self, exc: InputError) -> InputError:
+        return exc.with_line(self._line(exc.key))
+
+
+def _number(ctx: _Ctx, value, key: str, constants=None) -> float:
+    try:
+        return parse_constant(value, key, constants)
+    except InputError as exc:
+        raise ctx.wrap(exc) from None
+
+
+def _name_list(ctx: _Ctx, data: dict, key: str) -> tuple[str, ...]:
+    v = data.get(key)
+    if not isinstance(v, list) or not v:
+        raise ctx.err(key, "must be a non-empty list of names")
+    for i, s in enumerate(v):
+        _check_ident(ctx, s, f"{key}.{i}")
+    return tuple(v)
+
+
+def _check_ident(ctx: _Ctx, s, key: str):
+    if not isinstance(s, str) or not _IDENT_RE.match(s):
+        raise ctx.err(key, f"{s!r} is not a valid name (letters, digits, _; not starting with a digit)")
+    if s.startswith("__"):
+        raise ctx.err(key, f"name {s!r} is not allowed (dunder)")
+    if s in RESERVED:
+        raise ctx.err(key, f"name {s!r} is reserved (a function or constant)")
+
+
+def _mapping(ctx: _Ctx, data: dict, key: str, required: bool) -> dict:
+    v = data.get(key)
+    if v is None:
+        if required:
+            raise ctx.err(key, "required key is missing")
+        return {}
+    if not isinstance(v, dict):
+        raise ctx.err(key, "must be a mapping")
+    return v
+
+
+def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: str = "",
+                  path: str = "") -> Problem:
+    """Validate parsed YAML data and build a :class:`Problem`."""
+    ctx = _Ctx(lines or {})
+    if not isinstance(data, dict):
+        raise InputError("", "top level of a problem file must be a mapping")
+    for k in data:
+        if k not in TOP_KEYS:
+            raise ctx.err(k, f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
+    for k in REQUIRED_KEYS:
+        if k not in data or data[k] is None:
+            raise ctx.err(k, "required key is missing")
+
+    name = data["name"]
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise ctx.err("name", "must match [A-Za-z0-9_-]+")
+    title = data.get("title") or name
+    if not isinstance(title, str):
+        raise ctx.err("title", "must be a string")
+
+    states = _name_list(ctx, data, "states")
+    controls = _name_list(ctx, data, "controls")
+    constants_raw = _mapping(ctx, data, "constants", False)
+    definitions_raw = _mapping(ctx, data, "definitions", False)
+
+    seen: dict[str, str] = {}
+    for group, names in (("states", states), ("controls", controls),
+                         ("constants", list(constants_raw)), ("definitions", list(definitions_raw))):
+        for i, s in enumerate(names):
+            key = f"{group}.{i}" if group in ("states", "controls") else f"{group}.{s}"
+            _check_ident(ctx, s, key)
+            if s in seen:
+                raise ctx.err(key, f"name {s!r} is already used in {seen[s]}")
+            seen[s] = group
+
+    constants: dict[str, float] = {}
+    for k, v in constants_raw.items():
+        constants[k] = _number(ctx, v, f"constants.{k}", constants)
+
+    x_syms = {s: sp.Symbol(s, real=True) for s in states}
+    u_syms = {c: sp.Symbol(c, real=True) for c in controls}
+    base = {**x_syms, **u_syms, **{k: _sym(v) for k, v in constants.items()}}
+    def_syms = {d: sp.Symbol(d, real=True) for d in definitions_raw}
+    scope = _scope_text(states, controls, list(constants), list(definitions_raw))
+
+    def parse(value, key):
+        try:
+            return parse_expression(value, key, {**base, **def_syms}, scope)
+        except InputError as exc:
+            raise ctx.wrap(exc) from None
+
+    # Definitions: parse with all definition names visible, then resolve in
+    # dependency order so that a cycle can be reported as such.
+    def_raw_expr = {d: parse(v, f"definitions.{d}") for d, v in definitions_raw.items()}
+    resolved: dict[str, sp.Expr] = {}
+
+    def resolve(d: str, stack: tuple[str, ...]):
+        if d in resolved:
+            return resolved[d]
+        if d in stack:
+            cycle = " -> ".join(stack[stack.index(d):] + (d,))
+            raise ctx.err(f"definitions.{stack[0]}", f"definition cycle: {cycle}")
+        e = def_raw_expr[d]
+        subs = {def_syms[o]: resolve(o, stack + (d,)) for o in def_raw_expr if def_syms[o] in e.free_symbols}
+        resolved[d] = e.xreplace(subs) if subs else e
+        return resolved[d]
+
+    for d in def_raw_expr:
+        resolve(d, ())
+    def_subs = {def_syms[d]: e for d, e in resolved.items()}
+
+    dyn_raw = _mapping(ctx, data, "dynamics", True)
+    for k in dyn_raw:
+        if k not in x_syms:
+            raise ctx.err(f"dynamics.{k}", f"{k!r} is not a state (states: {', '.join(states)})")
+    dynamics = []
+    for s in states:
+        if s not in dyn_raw:
+            raise ctx.err("dynamics", f"state {s!r} has no dynamics")
+        e = parse(dyn_raw[s], f"dynamics.{s}").xreplace(def_subs)
+        dynamics.append(e)
+    if not any(e.free_symbols & set(u_syms.values()) for e in dynamics):
+        raise ctx.err("dynamics", "no control appears in the dynamics (the system is uncontrollable)")
+
+    bounds_raw = _mapping(ctx, data, "bounds", True)
+    for k in bounds_raw:
+        if k not in u_syms:
+            raise ctx.err(f"bounds.{k}", f"{k!r} is not a control (controls: {', '.join(controls)})")
+    bounds = []
+    for c in controls:
+        if c not in bounds_raw:
+            raise ctx.err("bounds", f"control {c!r} has no bounds")
+        b = bounds_raw[c]
+        if not isinstance(b, list) or len(b) != 2:
+            raise ctx.err(f"bounds.{c}", "must be [lower, upper]")
+        lo = _number(ctx, b[0], f"bounds.{c}.0", constants)
+        hi = _number(ctx, b[1], f"bounds.{c}.1", constants)
+        if not lo < hi:
+            raise ctx.err(f"bounds.{c}", f"lower bound {lo:g} must be below upper bound {hi:g}")
+        bounds.append((lo, hi))
+
+    initial_raw = _mapping(ctx, data, "initial", True)
+    final_raw = _mapping(ctx, data, "final", True)
+    for group, raw in (("initial", initial_raw), ("final", final_raw)):
+        for k in raw:
+            if k not in x_syms:
+                raise ctx.err(f"{group}.{k}", f"{k!r} is not a state (states: {', '.join(states)})")
+    initial = []
+    for s in states:
+        if s not in initial_raw:
+            raise ctx.err("initial", f"state {s!r} has no initial value")
+        initial.append(_number(ctx, initial_raw[s], f"initial.{s}", constants))
+    final = tuple(_number(ctx, final_raw[s], f"final.{s}", constants) if s in final_raw else None
+                  for s in states)
+    if all(v is None for v in final):
+        raise ctx.err("final", "at least one state must have a target value")
+
+    n, m = len(states), len(controls)
+    lm = data.get("linear_model", "auto")
+    linear_model = None
+    if lm is None or lm == "auto":
+        linear_model = None
+    elif isinstance(lm, dict):
+        for k in lm:
+            if k not in ("A", "B"):
+                raise ctx.err(f"linear_model.{k}", "unknown key (allowed: A, B)")
+        mats = []
+        for k, shape in (("A", (n, n)), ("B", (n, m))):
+            rows = lm.get(k)
+            if not isinstance(rows, list) or len(rows) != shape[0] or not all(
+                    isinstance(r, list) and len(r) == shape[1] for r in rows):
+                raise ctx.err(f"linear_model.{k}", f"must be a {shape[0]}x{shape[1]} list of rows")
+            mats.append(np.array([[_number(ctx, v, f"linear_model.{k}.{i}.{j}", constants)
+                                   for j, v in enumerate(r)] for i, r in enumerate(rows)]))
+        linear_model = (mats[0], mats[1])
+    else:
+        raise ctx.err("linear_model", "must be 'auto' or a mapping with A and B")
+
+    sm = _mapping(ctx, data, "smoothing", False)
+    for k in sm:
+        if k != "sign":
+            raise ctx.err(f"smoothing.{k}", "unknown key (allowed: sign)")
+    sign_k = _number(ctx, sm.get("sign", 100), "smoothing.sign", constants)
+    if sign_k <= 0:
+        raise ctx.err("smoothing.sign", "must be positive")
+
+    sv = _mapping(ctx, data, "solver", False)
+    allowed = {"tf0", "R", *SOLVER_DEFAULTS}
+    for k in sv:
+        if k not in allowed:
+            raise ctx.err(f"solver.{k}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    if "tf0" not in sv:
+        raise ctx.err("solver.tf0", "required: an initial final time long enough for the bounds")
+    vals = {}
+    for k in ("tf0", "alpha", "delta", "beta", "tol"):
+        v = _number(ctx, sv.get(k, SOLVER_DEFAULTS.get(k)), f"solver.{k}", constants)
+        if v <= 0:
+            raise ctx.err(f"solver.{k}", f"must be positive, got {v:g}")
+        vals[k] = v
+    if vals["beta"] <= 1:
+        raise ctx.err("solver.beta", f"must be greater than 1, got {vals['beta']:g}")
+    mn = sv.get("max_nodes", SOLVER_DEFAULTS["max_nodes"])
+    if isinstance(mn, bool) or not isinstance(mn, int) or mn < 10:
+        raise ctx.err("solver.max_nodes", "must be an integer >= 10")
+    R_raw = sv.get("R", [1] * m)
+    if not isinstance(R_raw, list) or len(R_raw) != m:
+        raise ctx.err("solver.R", f"must be a list of {m} positive numbers (one per control)")
+    R = tuple(_number(ctx, r, f"solver.R.{i}", constants) for i, r in enumerate(R_raw))
+    if any(r <= 0 for r in R):
+        raise ctx.err("solver.R", "entries must be positive")
+    solver = SolverSettings(tf0=vals["tf0"], alpha=vals["alpha"], delta=vals["delta"],
+                            beta=vals["beta"], R=R, tol=vals["tol"], max_nodes=mn)
+
+    lit_raw = data.get("literature") or []
+    if not isinstance(lit_raw, list):
+        raise ctx.err("literature", "must be a list of {method, tf, source}")
+    literature = []
+    for i, e in enumerate(lit_raw):
+        if not isinstance(e, dict) or "method" not in e or "tf" not in e:
+            raise ctx.err(f"literature.{i}", "each entry needs method and tf")
+        for k in e:
+            if k not in ("method", "tf", "source", "note"):
+                raise ctx.err(f"literature.{i}.{k}", "unknown key (allowed: method, tf, source, note)")
+        literature.append({"method": str(e["method"]),
+                           "tf": _number(ctx, e["tf"], f"literature.{i}.tf"),
+                           "source": str(e.get("source", "")), "note": str(e.get("note", ""))})
+
+    return Problem(name=name, title=title, states=states, controls=controls, constants=constants,
+                   dynamics=tuple(dynamics), bounds=tuple(bounds), initial=tuple(initial),
+                   final=final, linear_model=linear_model, sign_k=sign_k, solver=solver,
+                   literature=tuple(literature), source_text=source_text, path=path, data=data,
+                   definitions=tuple(resolved.items()))
+
+
+def load_problem(path: str | Path, overrides: list[str] | None = None) -> Problem:
+    """Read, parse, override and validate a problem file."""
+    text = read_problem_text(path)
+    data, lines = load_yaml_text(text)
+    if overrides:
+        if not isinstance(data, dict):
+            raise InputError("", "top level of a problem file must be a mapping")
+        data = apply_overrides(data, [parse_override(o) for o in overrides])
+    return build_problem(data, lines, source_text=text, path=str(path))
+
+
+def finite(x: float) -> bool:
+    return math.isfinite(x)

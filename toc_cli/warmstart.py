@@ -1,0 +1,115 @@
+"""Initial guess: the three-step Riccati method on the linear model (eqs 12–16).
+
+For Ẋ = ĀX + B̄u (eq. 12) and the energy cost, the costate is sought as
+P = Y X − Z (eq. 13) with
+
+    Ẏ = −YĀ − ĀᵀY + Y S Y,   Ż = (Y S − Āᵀ) Z,   S = B̄R⁻¹B̄ᵀ     (eq. 14)
+    Y(tf) = I,  Z(tf) = X_f                                        (eq. 15)
+
+integrated backward, then  Ẋ = (Ā − S Y) X + S Z  forward from X₀ (eq. 16)
+and P = Y X − Z.  The controls are unbounded: u = −R⁻¹B̄ᵀP.
+
+Eq. 14 is the Riccati equation of H = ½uᵀRu + pᵀf, so P(tf) = X(tf) − X_f,
+i.e. a unit terminal weight.  The BVP uses H = uᵀRu + pᵀf (eq. 11), whose
+costate is twice eq. 13's P; :func:`three_step` returns the BVP costate
+``p = 2P``.  States that are free at tf get Y_ii(tf) = 0 and Z_i(tf) = 0,
+so that P_i(tf) = 0 there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """The linear minimum-energy solution on a time grid.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+    x : ndarray, shape (n, N)
+    p : ndarray, shape (n, N)
+        Costate in the BVP's scaling (eq. 11): p = 2P with P of eq. 13.
+    u : ndarray, shape (m, N)
+        Unbounded controls.
+    tf : float
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    p: np.ndarray
+    u: np.ndarray
+    tf: float
+
+    def bound_ratio(self, lo, hi) -> np.ndarray:
+        """Per control, max over t of u/hi or u/lo (>1 means the bound is exceeded)."""
+        lo = np.asarray(lo)[:, None]
+        hi = np.asarray(hi)[:, None]
+        ratio = np.where(self.u >= 0, self.u / np.where(hi > 0, hi, np.inf),
+                         self.u / np.where(lo < 0, lo, -np.inf))
+        return np.max(np.abs(ratio), axis=1)
+
+
+def three_step(A, B, R, x0, xf, tf, fixed=None, num=401, rtol=1e-10, atol=1e-12) -> WarmStart:
+    """Minimum-energy solution of the linear model by eqs 13–16.
+
+    Parameters
+    ----------
+    A : array, shape (n, n)
+    B : array, shape (n, m)
+    R : array, shape (m,)
+        Diagonal of R.
+    x0 : array, shape (n,)
+    xf : array, shape (n,)
+        Target; entries of free states are ignored.
+    tf : float
+    fixed : sequence of bool, optional
+        Which states are fixed at tf (default: all).
+    num : int
+        Number of output points.
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    n = A.shape[0]
+    Rinv = np.diag(1.0 / np.asarray(R, float))
+    S = B @ Rinv @ B.T
+    fixed = np.ones(n, bool) if fixed is None else np.asarray(fixed, bool)
+    Yf = np.diag(fixed.astype(float))
+    Zf = np.where(fixed, np.nan_to_num(np.asarray(xf, float)), 0.0)
+
+    def riccati(t, w):  # eq. 14
+        Y = w[: n * n].reshape(n, n)
+        Z = w[n * n:]
+        dY = -Y @ A - A.T @ Y + Y @ S @ Y
+        dZ = (Y @ S - A.T) @ Z
+        return np.concatenate([dY.ravel(), dZ])
+
+    back = solve_ivp(riccati, (tf, 0.0), np.concatenate([Yf.ravel(), Zf]), method="DOP853",
+                     rtol=rtol, atol=atol, dense_output=True)
+    if not back.success:
+        raise RuntimeError(f"Riccati integration failed: {back.message}")
+
+    def YZ(t):
+        w = back.sol(t)
+        return w[: n * n].reshape(n, n), w[n * n:]
+
+    def closed_loop(t, X):  # eq. 16
+        Y, Z = YZ(t)
+        return (A - S @ Y) @ X + S @ Z
+
+    t = np.linspace(0.0, tf, num)
+    fwd = solve_ivp(closed_loop, (0.0, tf), np.asarray(x0, float), method="DOP853", t_eval=t,
+                    rtol=rtol, atol=atol)
+    if not fwd.success:
+        raise RuntimeError(f"state integration failed: {fwd.message}")
+    X = fwd.y
+    P = np.empty_like(X)
+    for k, tk in enumerate(t):
+        Y, Z = YZ(tk)
+        P[:, k] = Y @ X[:, k] - Z
+    u = -Rinv @ B.T @ P
+    return WarmStart(t=t, x=X, p=2.0 * P, u=u, tf=float(tf))
