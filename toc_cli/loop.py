@@ -44,6 +44,7 @@ class Attempt:
     seconds: float
     R: tuple[float, ...]
     message: str = ""
+    kappa_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -168,12 +169,21 @@ def prune_mesh(eta: np.ndarray, y: np.ndarray, rel: float = 1e-4, keep_min: int 
     return eta[idx], y[:, idx]
 
 
+#: Intervals of the uniform grid on which eq. 21 is evaluated.
+RATE_GRID = 1000
+
+
 def control_rates(system: PMPSystem, s: BVPSolution) -> np.ndarray:
-    """Λ of eq. 22: max_t |u̇_i(t)|, with u̇ by finite differences (eq. 21)."""
-    u, _ = system.control(s.y, s.R)
-    dt = np.diff(s.t)
-    rate = np.abs(np.diff(u, axis=1)) / dt[None, :]
-    return np.max(rate, axis=1)
+    """Λ of eq. 22: max_t |u̇_i(t)|, u̇ by forward differences (eq. 21).
+
+    The differences are taken on a uniform grid of ``RATE_GRID`` intervals
+    of the interpolated solution, not on the adaptive mesh, so that Λ does
+    not depend on how finely the mesh resolves a near-bang-bang transition.
+    """
+    eta = np.linspace(0.0, 1.0, RATE_GRID + 1)
+    u, _ = system.control(s.sol(eta), s.R)
+    dt = s.tf / RATE_GRID
+    return np.max(np.abs(np.diff(u, axis=1)), axis=1) / dt
 
 
 def update_R(R: np.ndarray, Lam: np.ndarray, floor: float = 1e-6) -> np.ndarray:
@@ -192,12 +202,15 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
     result = LoopResult(status="failed", message="", best=None)
     R = np.array(cfg.R, float)
 
+    target_kappa = system.kappa.copy()
+
     def attempt(n, i, tf, delta, R, eta, y):
         t0 = time.perf_counter()
         sol, nodes, resid, msg = bvp.solve(tf, R, eta, y, cfg.tol, cfg.max_nodes)
+        scale = float(system.kappa[0] / target_kappa[0]) if target_kappa.size else 1.0
         a = Attempt(n=n, i=i, tf=float(tf), delta=float(delta), success=sol is not None,
                     nodes=nodes, max_residual=resid, seconds=time.perf_counter() - t0,
-                    R=tuple(float(r) for r in R), message=msg)
+                    R=tuple(float(r) for r in R), message=msg, kappa_scale=scale)
         result.attempts.append(a)
         if on_attempt is not None:
             on_attempt(a)
@@ -214,7 +227,10 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
         if initial is None:
             eta0 = warm.t / warm.tf
             y0 = np.vstack([warm.x, warm.p])
-            sol = _first_solve(system, attempt, cfg.tf0, R, eta0, y0, result)
+            sol = attempt(0, 0, cfg.tf0, 0.0, R, eta0, y0)
+            if sol is None and system.kappa.size:
+                sol = kappa_homotopy(system, lambda R_, e, y_: attempt(0, 0, cfg.tf0, 0.0, R_, e, y_),
+                                     R, eta0, y0, start=0.01)
         else:
             sol = initial
         if sol is None:
@@ -235,6 +251,14 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
                 eta, y = prune_mesh(best.eta, best.y)
                 n += 1
                 sol = attempt(n, i, tf, delta, R_try, eta, y)
+                if sol is None and R_try is not best.R:
+                    # A new R (eq. 23) that defeats Newton's method says nothing
+                    # about feasibility: retry this tf with the last feasible R.
+                    R_try = best.R
+                    sol = attempt(n, i, tf, delta, R_try, eta, y)
+                if sol is None and system.kappa.size:
+                    sol = kappa_homotopy(
+                        system, lambda R_, e, y_: attempt(n, i, tf, delta, R_, e, y_), R_try, eta, y)
                 if sol is None:
                     break
                 accept(sol)
@@ -248,36 +272,36 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
     return result
 
 
-#: Most continuation steps in the smoothing steepness κ at tf0.
-MAX_KAPPA_STEPS = 30
+#: Most continuation steps in the smoothing steepness κ of one homotopy.
+MAX_KAPPA_STEPS = 12
 
 
-def _first_solve(system, attempt, tf0, R, eta, y, result):
-    """Solve at tf0; with sign() smoothing, continue in κ = k·v⁺ if needed."""
-    sol = attempt(0, 0, tf0, 0.0, R, eta, y)
-    if sol is not None or system.kappa.size == 0:
-        return sol
+def kappa_homotopy(system: PMPSystem, solve, R, eta, y, start: float = 0.1):
+    """Reach a solution at the full κ = k·v⁺ (eq. 32) by continuation in κ.
+
+    With steep smoothing, a sticking arc (a velocity held at zero by
+    friction) appearing or vanishing defeats Newton's method; at a smaller κ
+    the same tf is easy.  ``solve(R, eta, y)`` is tried at κ·start, then at
+    increasing κ with adaptive steps in log10 κ.  Returns None when a step
+    below 1e-2 decades fails or the step budget is spent.
+    """
     target = system.kappa.copy()
-    done, step = np.log10(0.01), 0.5        # log10 of the κ scale reached, next step
+    done, step = np.log10(start), 0.5
     try:
         system.kappa = target * 10**done
-        result.kappa_steps.append(10**done)
-        sol = attempt(0, 0, tf0, 0.0, R, eta, y)
-        for _ in range(MAX_KAPPA_STEPS):
-            if sol is None:
-                return None
-            if done >= 0:
-                return sol
+        sol = solve(R, eta, y)
+        steps = 0
+        while sol is not None and done < 0 and steps < MAX_KAPPA_STEPS:
             nxt = min(done + step, 0.0)
             system.kappa = target * 10**nxt
-            trial = attempt(0, 0, tf0, 0.0, R, sol.eta, sol.y)
+            trial = solve(R, sol.eta, sol.y)
+            steps += 1
             if trial is None:
-                step /= 2
-                if step < 1e-3:
+                step /= 3
+                if step < 1e-2:
                     return None
                 continue
-            result.kappa_steps.append(10**nxt)
-            sol, done, step = trial, nxt, min(step * 1.5, 0.5)
-        return sol if done >= 0 else None
+            sol, done, step = trial, nxt, min(step * 2, 1.0)
+        return sol if sol is not None and done >= 0 else None
     finally:
         system.kappa = target
