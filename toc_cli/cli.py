@@ -1,0 +1,190 @@
+"""Command line: ``toc solve``, ``toc check``, ``toc table``.
+
+The CLI parses arguments, calls the pipeline and renders; exit codes come
+from the result status: 0 converged, 1 no solution, 2 bad input,
+130 interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from . import __version__
+from .errors import InputError, TocError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Time-optimal control with bounded controls (PMP + minimum-energy continuation).")
+err = Console(stderr=True, highlight=False)
+
+EXIT = {"converged": 0, "failed": 1, "interrupted": 130}
+
+
+def _fail(exc: TocError) -> None:
+    prefix = "error" if isinstance(exc, InputError) else "no solution"
+    err.print(f"[red]{prefix}:[/] {exc}", soft_wrap=True, markup=True, highlight=False)
+    raise typer.Exit(exc.exit_code)
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+class Progress:
+    """Live view of the Fig. 1 loop on stderr."""
+
+    def __init__(self, problem, quiet: bool):
+        self.problem = problem
+        self.quiet = quiet
+        self.t0 = time.perf_counter()
+        self.rows: list = []
+        self.live = None if quiet else Live(self._render(), console=err, refresh_per_second=8,
+                                            transient=False)
+
+    def __enter__(self):
+        if self.live:
+            self.live.__enter__()
+        return self
+
+    def __exit__(self, *a):
+        if self.live:
+            self.live.__exit__(*a)
+
+    def _render(self):
+        t = Table(title=f"toc solve {self.problem.name}", title_justify="left", expand=False)
+        for c in ("n", "i", "tf", "δ", "nodes", "residual", "R", ""):
+            t.add_column(c, justify="right")
+        for a in self.rows[-12:]:
+            mark = "[green]✓[/]" if a.success else "[red]✗[/]"
+            R = ", ".join(f"{r:.3g}" for r in a.R)
+            t.add_row(str(a.n), str(a.i), f"{a.tf:.6f}", f"{a.delta:.2e}", str(a.nodes),
+                      f"{a.max_residual:.1e}", R, mark)
+        ok = [a for a in self.rows if a.success]
+        tf_best = f"{ok[-1].tf:.6f}" if ok else "—"
+        t.caption = (f"{len(self.rows)} BVP solves, best feasible tf = {tf_best}, "
+                     f"{time.perf_counter() - self.t0:.1f} s")
+        return t
+
+    def __call__(self, attempt):
+        self.rows.append(attempt)
+        if self.live:
+            self.live.update(self._render())
+
+
+def default_output(problem_path: str, name: str) -> Path:
+    return Path("results") / f"{name}.h5"
+
+
+@app.command()
+def solve(
+    problem: Annotated[Path, typer.Argument(help="Problem YAML file.")],
+    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Result HDF5 file (default results/NAME.h5).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary object on stdout.")] = False,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value: KEY=VALUE (dotted key, repeatable).")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No live progress display.")] = False,
+):
+    """Solve a time-optimal control problem and write the HDF5 result."""
+    from .output import check_writable, write_result
+    from .pipeline import solve_problem
+    from .problem import load_problem
+
+    overrides = list(set_ or [])
+    try:
+        prob = load_problem(problem, overrides)
+        out = output or default_output(str(problem), prob.name)
+        check_writable(out)
+    except TocError as exc:
+        _fail(exc)
+    old = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        with Progress(prob, quiet or as_json) as prog:
+            try:
+                outcome = solve_problem(prob, on_attempt=prog)
+            except KeyboardInterrupt:
+                err.print("[yellow]interrupted before the first feasible solution; nothing written[/]")
+                raise typer.Exit(130)
+            except TocError as exc:
+                _fail(exc)
+        for w in outcome.warnings:
+            err.print(f"[yellow]warning:[/] {w}")
+        loop = outcome.loop
+        summary = {
+            "problem": prob.name,
+            "status": outcome.status,
+            "tf": loop.tf,
+            "tf_loop": loop.tf,
+            "bvp_solves": loop.bvp_solves,
+            "seconds": round(outcome.seconds, 3),
+            "output": str(out),
+            "message": loop.message,
+        }
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # the write itself is not interrupted
+        try:
+            write_result(out, outcome, summary, overrides)
+        except KeyboardInterrupt:
+            raise typer.Exit(130)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    if outcome.status == "failed":
+        err.print(f"[red]no solution:[/] {loop.message}")
+    elif not (quiet or as_json):
+        err.print(f"[green]{outcome.status}[/]: tf = {loop.tf:.8g} after {loop.bvp_solves} BVP solves "
+                  f"in {outcome.seconds:.1f} s → {out}")
+    if as_json:
+        sys.stdout.write(json.dumps(summary) + "\n")
+    raise typer.Exit(EXIT.get(outcome.status, 1))
+
+
+@app.command()
+def check(
+    problem: Annotated[Path, typer.Argument(help="Problem YAML file.")],
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value: KEY=VALUE.")] = None,
+):
+    """Validate a problem; print the Hamiltonian, costate equations and control law."""
+    from .check import describe
+    from .problem import load_problem
+
+    try:
+        prob = load_problem(problem, list(set_ or []))
+        describe(prob, Console(highlight=False))
+    except TocError as exc:
+        _fail(exc)
+
+
+@app.command()
+def table(
+    results: Annotated[list[Path], typer.Argument(help="Result HDF5 files.")],
+):
+    """Print tf_loop, literature values and solve statistics of result files."""
+    from .report import result_table
+
+    try:
+        Console(highlight=False, width=None if sys.stdout.isatty() else 160).print(result_table(results))
+    except TocError as exc:
+        _fail(exc)
+
+
+@app.command()
+def version():
+    """Print the version."""
+    typer.echo(__version__)
+
+
+def main():
+    try:
+        app()
+    except KeyboardInterrupt:
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

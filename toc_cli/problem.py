@@ -62,11 +62,11 @@ class SolverSettings:
     delta: float = 0.46656
     beta: float = 6.0
     R: tuple[float, ...] = ()
-    tol: float = 1.0e-4
+    tol: float = 1.0e-3
     max_nodes: int = 4000
 
 
-SOLVER_DEFAULTS = {"alpha": 1.0e-5, "delta": 0.46656, "beta": 6.0, "tol": 1.0e-4, "max_nodes": 4000}
+SOLVER_DEFAULTS = {"alpha": 1.0e-5, "delta": 0.46656, "beta": 6.0, "tol": 1.0e-3, "max_nodes": 4000}
 
 
 @dataclass(frozen=True)

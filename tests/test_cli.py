@@ -1,0 +1,128 @@
+"""The command line: exit codes, JSON summary, HDF5 layout, bad input."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from analytic import harmonic_oscillator_optimum
+from toc_cli.output import read_result
+
+DATA = __import__("pathlib").Path(__file__).parent / "data"
+
+
+def run(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "toc_cli.cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def ho_result(tmp_path_factory, problems_dir=None):
+    from conftest import PROBLEMS
+    out = tmp_path_factory.mktemp("ho") / "ho.h5"
+    r = run("solve", PROBLEMS / "harmonic_oscillator.yaml", "-o", out, "--json")
+    return r, out
+
+
+def test_solve_json_and_exit_code(ho_result):
+    r, out = ho_result
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1
+    s = json.loads(lines[0])
+    for k in ("problem", "status", "tf", "tf_loop", "bvp_solves", "seconds", "output"):
+        assert k in s
+    assert s["status"] == "converged"
+    tf_exact = harmonic_oscillator_optimum()[0]
+    assert abs(s["tf_loop"] - tf_exact) / tf_exact < 1e-4
+    assert s["tf_loop"] >= tf_exact * (1 - 1e-7)      # never below the true optimum
+    assert s["output"] == str(out)
+
+
+def test_hdf5_layout(ho_result):
+    _, out = ho_result
+    d = read_result(out)
+    a = d["attrs"]
+    for k in ("problem", "status", "tf", "toc_version", "created", "command", "problem_yaml", "settings"):
+        assert k in a, k
+    assert a["problem"] == "harmonic_oscillator"
+    assert "dynamics" in a["problem_yaml"]
+    settings = json.loads(a["settings"])
+    assert settings["beta"] == 6
+    tr = d["trajectory"]
+    N = tr["t"].shape[0]
+    assert tr["states"].shape == (N, 2) and tr["controls"].shape == (N, 1) and tr["costates"].shape == (N, 2)
+    assert d["trajectory_names"]["states"] == ["x1", "x2"]
+    assert d["trajectory_names"]["controls"] == ["u"]
+    np.testing.assert_allclose(tr["states"][0], [-5, 5], atol=1e-9)
+    np.testing.assert_allclose(tr["states"][-1], [0, 0], atol=1e-6)
+    assert np.all(np.abs(tr["controls"]) <= 1 + 1e-12)
+    assert abs(tr["t"][-1] - a["tf"]) < 1e-12
+    ws = d["warm_start"]
+    assert ws["states"].shape[1] == 2
+    it = d["iterations"]
+    assert set(it.dtype.names) >= {"n", "i", "tf", "delta", "success", "nodes", "max_residual", "seconds", "R"}
+    assert len(it) >= 10 and it["success"].sum() == d["R_history"].shape[0]
+    assert d["R_history"].shape[1] == 1
+    # the accepted tf decreases monotonically and the last accepted equals the result
+    acc = it["tf"][it["success"]]
+    assert np.all(np.diff(acc) < 0) and abs(acc[-1] - a["tf"]) < 1e-12
+    # δ is divided by β after each failure, and the loop stops at δ <= α
+    deltas = sorted(set(np.round(it["delta"][1:], 12)), reverse=True)
+    np.testing.assert_allclose(np.array(deltas[1:]) * 6, deltas[:-1], rtol=1e-9)
+    with h5py.File(out) as h5:
+        assert not any(k.endswith(".tmp") for k in h5.filename.split("/"))
+
+
+def test_no_tmp_left(ho_result):
+    _, out = ho_result
+    assert [p.name for p in out.parent.iterdir()] == [out.name]
+
+
+def test_check_prints_pmp(problems_dir):
+    r = run("check", problems_dir / "robot_arm.yaml")
+    assert r.returncode == 0, r.stderr
+    assert "Hamiltonian" in r.stdout and "costate" in r.stdout and "clip(" in r.stdout
+
+
+def test_set_override(tmp_path):
+    out = tmp_path / "di.h5"
+    r = run("solve", DATA / "double_integrator.yaml", "-o", out, "--json", "--set", "initial.x=2")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    # rest to rest from x = 2: tf = 2*sqrt(2)
+    assert abs(s["tf_loop"] - 2 * np.sqrt(2)) < 1e-4 * 2 * np.sqrt(2)
+
+
+@pytest.mark.parametrize("args, key", [
+    (["--set", "dynamics.v=u + w"], "dynamics.v"),
+    (["--set", "bounds.u=[1, -1]"], "bounds.u"),
+    (["--set", "solver.tf0=-1"], "solver.tf0"),
+    (["--set", "solver.tf0=.nan"], "solver.tf0"),
+    (["--set", "nokey"], "--set"),
+])
+def test_bad_input_exit_2(tmp_path, args, key):
+    r = run("solve", DATA / "double_integrator.yaml", "-o", tmp_path / "x.h5", *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert key in lines[0]
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_malformed_yaml_exit_2(tmp_path):
+    f = tmp_path / "bad.yaml"
+    f.write_text("name: [unclosed\n")
+    r = run("solve", f, "-o", tmp_path / "x.h5")
+    assert r.returncode == 2 and "not valid YAML" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_unsolvable_exit_1(tmp_path):
+    # tf0 far too short for the bounds: the BVP has no solution at tf0
+    r = run("solve", DATA / "double_integrator.yaml", "-o", tmp_path / "x.h5", "--set", "solver.tf0=0.5", "--quiet")
+    assert r.returncode == 1, r.stderr
+    assert "solver.tf0" in r.stderr

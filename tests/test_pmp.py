@@ -1,0 +1,111 @@
+"""PMP derivation: hand-derived equations and finite-difference Jacobians."""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from toc_cli.pipeline import sign_vplus, warm_start
+from toc_cli.pmp import derive, linearize
+from toc_cli.problem import load_problem
+
+SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard"]
+
+
+def test_harmonic_oscillator_by_hand(problems_dir):
+    """H = r u² + p1 x2 + p2 (−x1 + u); ṗ1 = p2, ṗ2 = −p1; u∞ = −p2/(2r)."""
+    p = load_problem(problems_dir / "harmonic_oscillator.yaml")
+    s = derive(p)
+    x1, x2 = p.x_syms
+    (u,) = p.u_syms
+    p1, p2 = s.p
+    (r,) = s.r
+    assert sp.simplify(s.H_sym - (r * u**2 + p1 * x2 + p2 * (-x1 + u))) == 0
+    assert sp.simplify(s.pdot_sym[0] - p2) == 0
+    assert sp.simplify(s.pdot_sym[1] + p1) == 0
+    assert sp.simplify(s.uinf_sym[0] + p2 / (2 * r)) == 0
+    assert s.affine
+    # numeric: saturation (eq. 19)
+    y = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [-1.0, 10.0]])
+    u_num, free = s.control(y, [1.0])
+    np.testing.assert_allclose(u_num[0], [0.5, -1.0])
+    assert list(free[0]) == [True, False]
+
+
+def test_robot_costate_matches_eq17(problems_dir):
+    """Form (1): ṗ_ρ = −p·(∂B/∂ρ)u; the unbounded law uses B(x)."""
+    p = load_problem(problems_dir / "robot_arm.yaml")
+    s = derive(p)
+    rho, th, ph, rd, thd, phd = p.x_syms
+    u1, u2, u3 = p.u_syms
+    P = s.p
+    Iphi = ((5 - rho) ** 3 + rho**3) / 3
+    Ith = Iphi * sp.sin(ph) ** 2
+    f = [rd, thd, phd, u1 / 5, u2 / Ith, u3 / Iphi]
+    H = sum(pi * fi for pi, fi in zip(P, f))
+    for k, xk in enumerate(p.x_syms):
+        assert sp.simplify(s.pdot_sym[k] + sp.diff(H, xk)) == 0
+    assert sp.simplify(s.uinf_sym[1] + P[4] / Ith / (2 * s.r[1])) == 0
+
+
+def test_f8_uses_linear_model_B(problems_dir):
+    """F-8 is not affine in u: eq. 18 uses B of eq. 37 (§4.4)."""
+    p = load_problem(problems_dir / "f8_aircraft.yaml")
+    s = derive(p, linear_model=linearize(p))
+    assert not s.affine
+    P = s.p
+    expected = -(-0.424 * P[0] - 20.895 * P[2]) / (2 * s.r[0])
+    assert sp.simplify(s.uinf_sym[0] - expected) == 0
+
+
+def test_auto_linear_model_spring_mass(problems_dir):
+    """auto: Jacobian at the boundary midpoint with sign() of zero slope."""
+    p = load_problem(problems_dir / "double_spring_mass.yaml")
+    A, B = linearize(p)
+    m1, m2, k1, k2 = 1.1, 1.2, 0.95, 0.85
+    A_ref = np.array([[0, 0, 1, 0], [0, 0, 0, 1],
+                      [-(k1 + k2) / m1, k2 / m1, 0, 0], [k2 / m2, -k2 / m2, 0, 0]])
+    np.testing.assert_allclose(A, A_ref, atol=1e-14)
+    np.testing.assert_allclose(B, [[0, 0], [0, 0], [1 / m1, 0], [0, 1 / m2]], atol=1e-14)
+
+
+@pytest.mark.parametrize("name", SEEDS)
+def test_jacobian_matches_finite_differences(problems_dir, name):
+    p = load_problem(problems_dir / f"{name}.yaml")
+    ws, lm, _ = warm_start(p)
+    s = derive(p, vplus=sign_vplus(p, ws), linear_model=lm)
+    rng = np.random.default_rng(0)
+    y = np.vstack([ws.x, ws.p])[:, ::20]
+    y = y * (1 + 0.3 * rng.standard_normal(y.shape)) + 0.05 * rng.standard_normal(y.shape)
+    R = np.array(p.solver.R) * rng.uniform(0.2, 2.0, p.m)
+    for scale in (1.0, 30.0):          # unsaturated and saturated regimes
+        ys = y.copy()
+        ys[p.n:] *= scale
+        fun, jac = s.bvp_functions(3.0, R)
+        J = jac(None, ys)
+        eps = 1e-6
+        _, free0 = s.control(ys, R)
+        for j in range(2 * p.n):
+            d = np.zeros_like(ys)
+            d[j] = eps * (1 + np.abs(ys[j]))
+            _, fp = s.control(ys + d, R)
+            _, fm = s.control(ys - d, R)
+            ok = np.all(fp == free0, axis=0) & np.all(fm == free0, axis=0)   # no kink crossed
+            fd = (fun(None, ys + d) - fun(None, ys - d)) / (2 * d[j])
+            err = np.abs(J[:, j, ok] - fd[:, ok])
+            tol = 1e-5 * (1 + np.abs(fd[:, ok]))
+            assert np.all(err <= tol), (name, j, float(np.max(err - tol)))
+        # both regimes were exercised
+    _, free = s.control(y * np.r_[np.ones(p.n), 30 * np.ones(p.n)][:, None], R)
+    assert not free.all()
+
+
+def test_sign_smoothing_eq32(problems_dir):
+    p = load_problem(problems_dir / "double_spring_mass.yaml")
+    v1 = p.x_syms[2]
+    s = derive(p, vplus={v1: 2.0, p.x_syms[3]: 1.0})
+    np.testing.assert_allclose(s.kappa, [200.0, 100.0])
+    y = np.zeros((8, 1))
+    y[2] = 0.01
+    f = s.rhs(y, [1.0, 1.0])
+    expected = (-(2 / np.pi) * np.arctan(200 * 0.01)) / 1.1
+    np.testing.assert_allclose(f[2, 0], expected, rtol=1e-12)

@@ -1,0 +1,48 @@
+"""Three-step warm start (eqs 13–16) against closed forms."""
+
+import numpy as np
+import pytest
+
+from analytic import double_integrator_soft_lq
+from toc_cli.pipeline import sign_vplus, warm_start
+from toc_cli.problem import load_problem
+from toc_cli.warmstart import three_step
+
+A = np.array([[0.0, 1.0], [0.0, 0.0]])
+B = np.array([[0.0], [1.0]])
+
+
+@pytest.mark.parametrize("x0, xf, tf, r", [
+    ((1.0, 0.0), (0.0, 0.0), 2.0, 1.0),
+    ((-3.0, 2.0), (1.0, -1.0), 5.0, 0.3),
+    ((0.5, -0.5), (2.0, 0.0), 1.0, 4.0),
+])
+def test_double_integrator_closed_form(x0, xf, tf, r):
+    ws = three_step(A, B, [r], x0, xf, tf)
+    x, P, u = double_integrator_soft_lq(x0, xf, tf, r, ws.t)
+    np.testing.assert_allclose(ws.x, x, atol=1e-8)
+    np.testing.assert_allclose(ws.p, 2 * P, atol=1e-8)      # BVP scaling of eq. 11
+    np.testing.assert_allclose(ws.u[0], u, atol=1e-8)
+    # it satisfies its own optimality conditions: P(tf) = X(tf) - Xf (eq. 15)
+    np.testing.assert_allclose(ws.p[:, -1] / 2, ws.x[:, -1] - np.asarray(xf), atol=1e-8)
+
+
+def test_free_final_state_has_zero_costate():
+    ws = three_step(A, B, [1.0], (1.0, 0.0), (0.0, 0.0), 3.0, fixed=[True, False])
+    assert abs(ws.p[1, -1]) < 1e-10
+
+
+def test_spring_mass_vplus(problems_dir):
+    """v⁺ of eq. 32 is max|v| over the warm start."""
+    p = load_problem(problems_dir / "double_spring_mass.yaml")
+    ws, _, notes = warm_start(p)
+    vp = sign_vplus(p, ws)
+    vals = list(vp.values())
+    np.testing.assert_allclose(vals, np.max(np.abs(ws.x[2:]), axis=1))
+    assert notes == []
+
+
+def test_bound_warning(problems_dir):
+    p = load_problem(problems_dir / "harmonic_oscillator.yaml", ["solver.tf0=2"])
+    _, _, notes = warm_start(p)
+    assert notes and "raise solver.tf0" in notes[0]
