@@ -11,8 +11,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
+SEEDS := harmonic_oscillator robot_arm double_spring_mass f8_aircraft f8_aircraft_garrard
+
 run: $(STAMP)
-	$(BIN)/toc run-seeds
+	@for p in $(SEEDS); do echo "toc solve problems/$$p.yaml"; $(BIN)/toc solve problems/$$p.yaml --quiet || exit $$?; done
+	$(BIN)/toc table $(foreach p,$(SEEDS),results/$(p).h5)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
