@@ -1,0 +1,406 @@
+"""Exact bang-bang finish: switch times and tf solved on the original dynamics.
+
+The loop of Fig. 1 stops at a tf that is only as good as its collocation
+tolerance, with a smoothed control.  Here the switching structure is read
+from the loop's solution (the sign of each control's arc and approximate
+switch times), and the bang-bang problem itself is solved:
+
+    minimize tf  over  z = (switch times, tf)   s.t.  x(tf; z) = x_f,
+
+by SLSQP with exact sensitivities (``flow.integrate_arcs``), then a Newton
+polish of the terminal condition.  Arcs whose length goes to zero are
+removed and the problem refitted.
+
+Its KKT conditions are Pontryagin's: with multiplier ν, p(t) = Φ(tf, t)ᵀν
+solves ṗ = −f_xᵀp with p(tf) = ν, ν·∂x(tf)/∂τ_k = 0 says the switching
+function p·(f(u⁻) − f(u⁺)) vanishes at each switch, and ν·∂x(tf)/∂tf = −1 is
+H(tf) = 1 + pᵀf = 0.  :func:`check_necessary` recomputes p and reports how
+well H is constant, σ changes sign at the switches, and u minimizes H.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from .flow import Flow, Sticking, integrate_arcs
+from .problem import Problem
+
+#: Fraction of the range from a bound within which a control counts as at the bound.
+AT_BOUND = 0.05
+#: Largest fraction of tf a control may spend away from its bounds to count as bang-bang.
+MAX_INTERIOR = 0.1
+
+
+@dataclass
+class BangBang:
+    """Bang-bang control: per control, arc values (k_i + 1) and switch times (k_i)."""
+
+    values: list[np.ndarray]
+    switches: list[np.ndarray]
+    tf: float
+
+    def z(self) -> np.ndarray:
+        return np.concatenate([*self.switches, [self.tf]])
+
+    def with_z(self, z) -> "BangBang":
+        out, k = [], 0
+        for sw in self.switches:
+            out.append(np.asarray(z[k:k + len(sw)], float))
+            k += len(sw)
+        return BangBang(values=[v.copy() for v in self.values], switches=out, tf=float(z[-1]))
+
+    @property
+    def n_switches(self) -> int:
+        return sum(len(s) for s in self.switches)
+
+    def signs(self, problem: Problem) -> list[str]:
+        out = []
+        for (lo, hi), v in zip(problem.bounds, self.values):
+            out.append("".join("+" if abs(val - hi) < abs(val - lo) else "-" for val in v))
+        return out
+
+
+@dataclass
+class FinishResult:
+    ok: bool
+    reason: str
+    bb: BangBang | None = None
+    terminal_miss: float = float("nan")
+    iterations: int = 0
+    removed_arcs: int = 0
+    necessary: dict = field(default_factory=dict)
+
+
+def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float):
+    """Arc signs and switch times of a near-bang-bang control sampled on t.
+
+    Returns (BangBang, None) or (None, reason).
+    """
+    values, switches = [], []
+    for i, (lo, hi) in enumerate(problem.bounds):
+        ui = u[i]
+        mid, span = (lo + hi) / 2, hi - lo
+        inside = (ui > lo + AT_BOUND * span) & (ui < hi - AT_BOUND * span)
+        frac = float(np.trapezoid(inside.astype(float), t) / tf)
+        if frac > MAX_INTERIOR:
+            return None, (f"control {problem.controls[i]} is away from its bounds for {100 * frac:.0f}% "
+                          f"of tf (not bang-bang; singular arc?)")
+        upper = ui > mid
+        cross = np.flatnonzero(upper[1:] != upper[:-1])
+        sw = []
+        for k in cross:
+            # linear interpolation of the crossing of the midpoint
+            a, b = ui[k] - mid, ui[k + 1] - mid
+            w = a / (a - b) if a != b else 0.5
+            sw.append(t[k] + w * (t[k + 1] - t[k]))
+        vals = [hi if upper[0] else lo]
+        for _ in sw:
+            vals.append(lo if vals[-1] == hi else hi)
+        values.append(np.array(vals, float))
+        switches.append(np.array(sw, float))
+    return BangBang(values=values, switches=switches, tf=float(tf)), None
+
+
+def _remove_short_arcs(bb: BangBang, min_len: float) -> tuple[BangBang, int]:
+    """Merge arcs shorter than min_len (interior ones vanish with both switches)."""
+    removed = 0
+    values, switches = [], []
+    for v, sw in zip(bb.values, bb.switches):
+        v, sw = list(v), list(sw)
+        changed = True
+        while changed and sw:
+            changed = False
+            edges = [0.0, *sw, bb.tf]
+            lens = np.diff(edges)
+            k = int(np.argmin(lens))
+            if lens[k] < min_len:
+                changed = True
+                removed += 1
+                if k == 0:
+                    v.pop(0)
+                    sw.pop(0)
+                elif k == len(lens) - 1:
+                    v.pop()
+                    sw.pop()
+                else:
+                    # interior arc: drop it and its two switches; neighbours merge
+                    v.pop(k)
+                    v.pop(k)
+                    sw.pop(k - 1)
+                    sw.pop(k - 1)
+        values.append(np.array(v, float))
+        switches.append(np.array(sw, float))
+    return BangBang(values=values, switches=switches, tf=bb.tf), removed
+
+
+def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *, tol: float = 1e-10,
+                    max_refits: int = 6) -> FinishResult:
+    """Minimize tf over the switch times of a fixed structure (see module doc)."""
+    flow = flow or Flow(problem)
+    fixed = list(problem.fixed)
+    xf = np.array([problem.final[i] for i in fixed])
+    x0 = np.asarray(problem.initial, float)
+    removed = 0
+    total_it = 0
+    for _ in range(max_refits):
+        res = _kkt_newton(flow, x0, xf, fixed, bb, tol)
+        if res[0] is None:
+            res = _optimize(flow, x0, xf, fixed, bb)
+        total_it += res[2]
+        if res[0] is None:
+            return FinishResult(ok=False, reason=res[1], iterations=total_it, removed_arcs=removed)
+        bb = res[0]
+        bb2, r = _remove_short_arcs(bb, 1e-7 * bb.tf)
+        if r == 0:
+            break
+        removed += r
+        bb = bb2
+    bb, miss = _polish(flow, x0, xf, fixed, bb, tol)
+    if not np.isfinite(miss) or miss > tol * 100:
+        return FinishResult(ok=False, reason=f"terminal condition not met (miss {miss:.1e})",
+                            bb=bb, terminal_miss=miss, iterations=total_it, removed_arcs=removed)
+    if any(np.any(np.diff(np.r_[0.0, sw, bb.tf]) < -1e-12) for sw in bb.switches):
+        return FinishResult(ok=False, reason="switch times out of order", bb=bb, terminal_miss=miss,
+                            iterations=total_it, removed_arcs=removed)
+    return FinishResult(ok=True, reason="", bb=bb, terminal_miss=miss, iterations=total_it,
+                        removed_arcs=removed)
+
+
+def _terminal(flow, x0, bb, fixed, sens=True, rtol=1e-12, atol=1e-13):
+    x, S, _ = integrate_arcs(flow, x0, bb.values, bb.switches, bb.tf, sens=sens, rtol=rtol, atol=atol)
+    return x[fixed], (S[fixed] if sens else None)
+
+
+def _optimize(flow, x0, xf, fixed, bb):
+    """SLSQP on (switch times, tf) with exact constraint Jacobians."""
+    nz = bb.n_switches + 1
+    cache: dict = {}
+
+    def evaluate(z):
+        key = z.tobytes()
+        if key not in cache:
+            b = bb.with_z(z)
+            try:
+                xe, S = _terminal(flow, x0, b, fixed)
+            except Sticking as exc:
+                raise _Abort(str(exc)) from None
+            cache.clear()
+            cache[key] = (xe - xf, S)
+        return cache[key]
+
+    # ordering: 0 <= tau_1 <= ... <= tau_k <= tf, per control
+    rows = []
+    k = 0
+    for sw in bb.switches:
+        prev = None
+        for j in range(len(sw)):
+            r = np.zeros(nz)
+            r[k + j] = 1.0
+            if prev is not None:
+                r[prev] = -1.0
+            rows.append(r)
+            prev = k + j
+        r = np.zeros(nz)
+        r[-1] = 1.0
+        if prev is not None:
+            r[prev] = -1.0
+        rows.append(r)
+        k += len(sw)
+    G = np.array(rows)
+    cons = [{"type": "eq", "fun": lambda z: evaluate(z)[0], "jac": lambda z: evaluate(z)[1]},
+            {"type": "ineq", "fun": lambda z: G @ z, "jac": lambda z: G}]
+    obj_grad = np.zeros(nz)
+    obj_grad[-1] = 1.0
+    z0 = bb.z()
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            res = minimize(lambda z: z[-1], z0, jac=lambda z: obj_grad, method="SLSQP",
+                           constraints=cons, options={"maxiter": 200, "ftol": 1e-15})
+    except _Abort as exc:
+        return None, str(exc), 0
+    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+        return None, f"finish failed: {exc}", 0
+    if not np.all(np.isfinite(res.x)) or res.x[-1] <= 0:
+        return None, f"finish diverged ({res.message})", int(res.nit)
+    return bb.with_z(res.x), "", int(res.nit)
+
+
+class _Abort(Exception):
+    pass
+
+
+def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
+    """Newton's method on the KKT system of min tf s.t. x(tf; z) = x_f.
+
+    Unknowns (z, ν); equations e_tf + S(z)ᵀν = 0 and x(tf; z) − x_f = 0.
+    S is exact (sensitivities); the Hessian of νᵀx(tf; z) is taken by
+    forward differences of S.  Quadratic convergence from the loop's
+    near-optimal switch times; returns (None, reason, it) if it stalls.
+    """
+    nz = bb.n_switches + 1
+    nc = len(fixed)
+    z = bb.z()
+    e = np.zeros(nz)
+    e[-1] = 1.0
+    try:
+        c, S = _terminal(flow, x0, bb.with_z(z), fixed)
+        c = c - xf
+        nu = np.linalg.lstsq(S.T, -e, rcond=None)[0]
+        for it in range(1, max_iter + 1):
+            g = e + S.T @ nu
+            h = 1e-7 * max(1.0, bb.tf)
+            Hl = np.zeros((nz, nz))
+            for k in range(nz):
+                zk = z.copy()
+                zk[k] += h
+                _, Sk = _terminal(flow, x0, bb.with_z(zk), fixed)
+                Hl[:, k] = (Sk - S).T @ nu / h
+            Hl = (Hl + Hl.T) / 2
+            K = np.block([[Hl, S.T], [S, np.zeros((nc, nc))]])
+            step = np.linalg.lstsq(K, -np.concatenate([g, c]), rcond=None)[0]
+            dz, dnu = step[:nz], step[nz:]
+            # damp steps that would reorder switches or flip tf
+            lam = 1.0
+            while lam > 1e-3:
+                zt = z + lam * dz
+                if _ordered(bb, zt):
+                    break
+                lam /= 2
+            z, nu = z + lam * dz, nu + lam * dnu
+            c, S = _terminal(flow, x0, bb.with_z(z), fixed)
+            c = c - xf
+            g = e + S.T @ nu
+            if np.linalg.norm(c) < tol * 1e-2 and np.linalg.norm(g) < 1e-9 and np.max(np.abs(dz)) < 1e-11 * max(1.0, z[-1]):
+                return bb.with_z(z), "", it
+        if np.linalg.norm(c) < tol and np.linalg.norm(g) < 1e-7:
+            return bb.with_z(z), "", max_iter
+        return None, f"KKT Newton did not converge (|c| = {np.linalg.norm(c):.1e}, |g| = {np.linalg.norm(g):.1e})", max_iter
+    except (Sticking, RuntimeError, np.linalg.LinAlgError) as exc:
+        return None, f"KKT Newton failed: {exc}", 0
+
+
+def _ordered(bb, z):
+    k = 0
+    for sw in bb.switches:
+        seg = np.r_[0.0, z[k:k + len(sw)], z[-1]]
+        if np.any(np.diff(seg) < 0):
+            return False
+        k += len(sw)
+    return z[-1] > 0
+
+
+def _polish(flow, x0, xf, fixed, bb, tol, iters=8):
+    """Minimum-norm Newton steps on x(tf; z) = x_f."""
+    z = bb.z()
+    miss = np.inf
+    for _ in range(iters):
+        try:
+            c, S = _terminal(flow, x0, bb.with_z(z), fixed)
+        except (Sticking, RuntimeError):
+            return bb.with_z(z), np.inf
+        c = c - xf
+        miss = float(np.linalg.norm(c))
+        if miss < tol * 1e-2:
+            break
+        dz = np.linalg.lstsq(S, -c, rcond=None)[0]
+        z = z + dz
+    return bb.with_z(z), miss
+
+
+def multipliers(problem: Problem, flow: Flow, bb: BangBang) -> np.ndarray:
+    """ν from the KKT condition Sᵀν = −e_tf (least squares)."""
+    fixed = list(problem.fixed)
+    _, S = _terminal(flow, np.asarray(problem.initial, float), bb, fixed)
+    e = np.zeros(S.shape[1])
+    e[-1] = -1.0
+    return np.linalg.lstsq(S.T, e, rcond=None)[0]
+
+
+def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarray, num: int = 2001):
+    """States and costates on a grid: p(tf) = ν (fixed states), 0 (free); ṗ = −f_xᵀp backward."""
+    from scipy.integrate import solve_ivp
+
+    n = problem.n
+    x0 = np.asarray(problem.initial, float)
+    xT, _, _ = integrate_arcs(flow, x0, bb.values, bb.switches, bb.tf)
+    pT = np.zeros(n)
+    pT[list(problem.fixed)] = nu
+    from .flow import control_at
+
+    def rhs(t, y):
+        x, p = y[:n], y[n:]
+        u = control_at(bb.values, bb.switches, t)
+        s = np.sign(flow.g(x)) if flow.ns else np.zeros(0)
+        return np.concatenate([flow.f(x, u, s), -flow.fx(x, u, s).T @ p])
+
+    edges = sorted({0.0, bb.tf, *[float(t) for sw in bb.switches for t in sw if 0 < t < bb.tf]})
+    t_all = np.linspace(0.0, bb.tf, num)
+    Y = np.zeros((2 * n, num))
+    y = np.concatenate([xT, pT])
+    for a, b in zip(edges[::-1][:-1], edges[::-1][1:]):     # backward, arc by arc
+        mask = (t_all <= a) & (t_all >= b)
+        te = t_all[mask][::-1]
+        sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-13,
+                        t_eval=te if te.size else None, dense_output=False)
+        if te.size:
+            Y[:, np.flatnonzero(mask)[::-1]] = sol.y
+        y = sol.y[:, -1] if not te.size or sol.t[-1] == b else solve_ivp(
+            rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-13).y[:, -1]
+    return t_all, Y[:n], Y[n:]
+
+
+def check_necessary(problem: Problem, flow: Flow, bb: BangBang) -> dict:
+    """PMP checks of a finished bang-bang solution (time-optimal H = 1 + pᵀf).
+
+    Returns hamiltonian_spread (max − min of H over t), the switching
+    function at each switch relative to its range (should be ~0), the
+    fraction of time where some control does not minimize H over its box,
+    and whether the structure is consistent.
+    """
+    from .flow import control_at
+
+    if flow.ns:
+        return {"checked": False, "reason": "dynamics with sign(): costates jump at friction events"}
+    nu = multipliers(problem, flow, bb)
+    t, x, p = costate_trajectory(problem, flow, bb, nu)
+    n_t = t.size
+    H = np.empty(n_t)
+    wrong = np.zeros(n_t, bool)
+    sig = np.zeros((problem.m, n_t))
+    grid = [np.linspace(lo, hi, 21) for lo, hi in problem.bounds]
+    for k in range(n_t):
+        u = control_at(bb.values, bb.switches, t[k])
+        f0 = flow.f(x[:, k], u, ())
+        H[k] = 1.0 + p[:, k] @ f0
+        for i, (lo, hi) in enumerate(problem.bounds):
+            ua, ub = u.copy(), u.copy()
+            ua[i], ub[i] = hi, lo
+            sig[i, k] = p[:, k] @ (flow.f(x[:, k], ua, ()) - flow.f(x[:, k], ub, ()))
+            Hs = []
+            for v in grid[i]:
+                uv = u.copy()
+                uv[i] = v
+                Hs.append(1.0 + p[:, k] @ flow.f(x[:, k], uv, ()))
+            if min(Hs) < H[k] - 1e-6 * (1 + abs(H[k])):
+                wrong[k] = True
+    # away from the switches, a wrong minimizer means an inconsistent structure
+    near = np.zeros(n_t, bool)
+    for sw in bb.switches:
+        for ts in sw:
+            near |= np.abs(t - ts) < 2e-3 * bb.tf
+    sigma_at_switch = []
+    for i, sw in enumerate(bb.switches):
+        scale = max(float(np.max(np.abs(sig[i]))), 1e-300)
+        sigma_at_switch.append([float(np.interp(ts, t, sig[i]) / scale) for ts in sw])
+    frac_wrong = float(np.mean(wrong & ~near))
+    spread = float(np.max(H) - np.min(H))
+    consistent = frac_wrong == 0.0 and all(abs(s) < 1e-3 for ss in sigma_at_switch for s in ss) \
+        and spread < 1e-5
+    return {"checked": True, "hamiltonian_spread": spread, "H_mean": float(np.mean(H)),
+            "sigma_at_switch": sigma_at_switch, "wrong_minimizer_fraction": frac_wrong,
+            "consistent": bool(consistent), "t": t, "sigma": sig, "H": H}

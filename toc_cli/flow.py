@@ -1,0 +1,214 @@
+"""Piecewise-constant-control flow of the ORIGINAL dynamics, with sensitivities.
+
+Used by the exact bang-bang finish and the replay.  sign(v) terms are kept
+as they are: each sign argument g_j(x) is an event function, the integration
+stops where g_j crosses zero, and the sign is flipped there.  The sensitivity
+matrix S = ∂x/∂z of the terminal state with respect to the switch times and
+tf is carried along (Ṡ = f_x S), with the jump f(u⁻) − f(u⁺) at a switch and
+the saltation update S⁺ = S⁻ + (f⁺ − f⁻)(∇gᵀS⁻)/(∇gᵀf⁻) at a friction event.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+from scipy.integrate import solve_ivp
+
+from .pmp import sign_arguments
+from .problem import Problem
+
+
+class Sticking(RuntimeError):
+    """A velocity reached zero and friction would hold it there (not handled)."""
+
+
+@dataclass
+class Segment:
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    s: np.ndarray
+
+
+class Flow:
+    """Compiled f(x, u, s), f_x(x, u, s) with s_j standing for sign(g_j(x))."""
+
+    def __init__(self, problem: Problem):
+        self.problem = problem
+        self.n, self.m = problem.n, problem.m
+        x, u = problem.x_syms, problem.u_syms
+        self.gargs = sign_arguments(problem)
+        s = sp.symbols(f"s_0:{len(self.gargs)}", real=True) if self.gargs else ()
+        rep = {a: si for a, si in zip(self.gargs, s)}
+        f = sp.Matrix([e.replace(sp.sign, lambda a: rep[a]) if e.has(sp.sign) else e
+                       for e in problem.dynamics])
+        args = [*x, *u, *s]
+        self._f = sp.lambdify(args, list(f), modules="numpy", cse=True)
+        self._fx = sp.lambdify(args, f.jacobian(x).tolist(), modules="numpy", cse=True)
+        self._g = [sp.lambdify(x, g, modules="numpy") for g in self.gargs]
+        self._dg = [sp.lambdify(x, [sp.diff(g, xi) for xi in x], modules="numpy") for g in self.gargs]
+        self.ns = len(self.gargs)
+
+    def f(self, x, u, s):
+        return np.array(self._f(*x, *u, *s), dtype=float)
+
+    def fx(self, x, u, s):
+        return np.array(self._fx(*x, *u, *s), dtype=float)
+
+    def g(self, x):
+        return np.array([gj(*x) for gj in self._g], dtype=float)
+
+    def dg(self, j, x):
+        return np.array(self._dg[j](*x), dtype=float)
+
+    def initial_signs(self, x, u):
+        """sign(g_j) at x; where g_j = 0, the sign the flow moves g_j to."""
+        s = np.sign(self.g(x)) if self.ns else np.zeros(0)
+        for j in np.flatnonzero(s == 0):
+            for cand in (1.0, -1.0):
+                s2 = s.copy()
+                s2[j] = cand
+                rate = self.dg(j, x) @ self.f(x, u, s2)
+                if np.sign(rate) == cand:
+                    s = s2
+                    break
+            else:
+                raise Sticking(f"{self.gargs[j]} = 0 at the start of an arc and friction holds it")
+        return s
+
+
+def control_at(values, switches, t):
+    """Piecewise-constant control: arc k of control i holds values[i][k]."""
+    return np.array([v[int(np.searchsorted(sw, t, side="right"))] for v, sw in zip(values, switches)])
+
+
+def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-12, atol=1e-13,
+                   dense=False, max_events=200):
+    """Integrate the original dynamics under a bang-bang control.
+
+    Parameters
+    ----------
+    values : list over controls of arrays, shape (k_i + 1,)
+        Control value on each arc.
+    switches : list over controls of arrays, shape (k_i,)
+        Switch times (sorted).
+    tf : float
+    sens : bool
+        Also return S = ∂x(tf)/∂z, z = (switch times control by control, tf).
+
+    Returns
+    -------
+    x_tf : ndarray (n,)
+    S : ndarray (n, nz) or None
+    segments : list of Segment (if dense)
+    """
+    n = flow.n
+    offsets = np.cumsum([0] + [len(sw) for sw in switches])
+    nz = int(offsets[-1]) + 1
+    events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
+    times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
+    x = np.asarray(x0, float).copy()
+    S = np.zeros((n, nz)) if sens else None
+    arcs = [0] * flow.m
+    u = np.array([values[i][0] for i in range(flow.m)], float)
+    s = flow.initial_signs(x, u)
+    segs: list[Segment] = []
+    n_ev = 0
+    for idx in range(len(times) - 1):
+        a, b = times[idx], times[idx + 1]
+        if idx > 0:
+            _, i, k = events[idx - 1]
+            u_old = u.copy()
+            arcs[i] = k + 1
+            u = np.array([values[c][arcs[c]] for c in range(flow.m)], float)
+            if sens:
+                S[:, offsets[i] + k] += flow.f(x, u_old, s) - flow.f(x, u, s)
+            if flow.ns:
+                s = _resign(flow, x, u, s)
+        t = a
+        while b - t > 1e-15 * max(1.0, tf):
+            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, sens, rtol, atol, dense)
+            if seg is not None:
+                segs.append(seg)
+            if hit is None:
+                break
+            n_ev += 1
+            if n_ev > max_events:
+                raise Sticking("too many friction events (chattering at a zero velocity)")
+            s_old = s.copy()
+            s = s.copy()
+            s[hit] = -s[hit]
+            rate = flow.dg(hit, x) @ flow.f(x, u, s)
+            if np.sign(rate) != s[hit] and b - t > 1e-9 * max(1.0, tf):
+                raise Sticking(f"{flow.gargs[hit]} reaches 0 at t = {t:.6g} and friction holds it")
+            if sens:
+                fm, fp = flow.f(x, u, s_old), flow.f(x, u, s)
+                dg = flow.dg(hit, x)
+                S = S + np.outer(fp - fm, dg @ S) / (dg @ fm)
+    if sens:
+        S[:, -1] += flow.f(x, u, s)
+    return x, S, segs
+
+
+def _resign(flow, x, u, s):
+    """After a control switch, signs stay unless a sign argument sits at zero."""
+    g = flow.g(x)
+    if np.all(np.abs(g) > 1e-13):
+        return s
+    return flow.initial_signs(x, u)
+
+
+def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense):
+    n = flow.n
+
+    if sens:
+        nz = S.shape[1]
+
+        def rhs(t, y):
+            xx = y[:n]
+            Sm = y[n:].reshape(n, nz)
+            return np.concatenate([flow.f(xx, u, s), (flow.fx(xx, u, s) @ Sm).ravel()])
+
+        y0 = np.concatenate([x, S.ravel()])
+    else:
+        def rhs(t, y):
+            return flow.f(y, u, s)
+
+        y0 = x
+    evs = []
+    for j in range(flow.ns):
+        def ev(t, y, j=j):
+            return flow._g[j](*y[:n])
+        ev.terminal = True
+        ev.direction = -s[j] if s[j] != 0 else 0
+        evs.append(ev)
+    sol = solve_ivp(rhs, (a, b), y0, method="DOP853", rtol=rtol, atol=atol, events=evs or None,
+                    dense_output=False)
+    if sol.status == -1:
+        raise RuntimeError(f"integration failed: {sol.message}")
+    y = sol.y[:, -1]
+    hit = None
+    t_end = sol.t[-1]
+    if sol.status == 1:
+        for j, te in enumerate(sol.t_events):
+            if len(te):
+                # ignore an event at the very start of the piece (we just flipped it)
+                if te[0] - a > 1e-12 * max(1.0, b):
+                    hit = j
+                    t_end = te[0]
+                    y = sol.y_events[j][0]
+                    break
+        if hit is None:
+            # event at the start only: continue past it without stopping
+            sol = solve_ivp(rhs, (a, b), y0, method="DOP853", rtol=rtol, atol=atol)
+            y, t_end = sol.y[:, -1], b
+    seg = None
+    if dense:
+        keep = sol.t <= t_end
+        seg = Segment(t=np.append(sol.t[keep], t_end), x=np.hstack([sol.y[:n, keep], y[:n, None]]),
+                      u=u.copy(), s=s.copy())
+    xn = y[:n]
+    Sn = y[n:].reshape(n, -1) if sens else None
+    return xn, Sn, t_end, hit, seg
