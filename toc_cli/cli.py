@@ -80,6 +80,35 @@ class Progress:
             self.live.update(self._render())
 
 
+def make_summary(outcome, out) -> dict:
+    """The ``--json`` object (keys of issue 2 first, then the finish's)."""
+    loop = outcome.loop
+    fin = outcome.final
+    s = {
+        "problem": outcome.problem.name,
+        "status": outcome.status,
+        "tf": fin.tf if fin else loop.tf,
+        "tf_loop": loop.tf,
+        "bvp_solves": loop.bvp_solves,
+        "seconds": round(outcome.seconds, 3),
+        "output": str(out),
+        "message": loop.message,
+    }
+    if fin is not None:
+        nec = fin.necessary
+        s.update({
+            "tf_verified": fin.tf if fin.verified else None,
+            "terminal_miss": fin.replay.terminal_miss,
+            "switch_times": fin.switch_times,
+            "finish": fin.finish,
+            "hamiltonian_spread": nec.get("hamiltonian_spread"),
+            "necessary_conditions": ("consistent" if nec.get("consistent") else
+                                     ("inconsistent" if nec.get("checked") else
+                                      f"not checked: {nec.get('reason', 'finish off')}")),
+        })
+    return s
+
+
 def default_output(problem_path: str, name: str) -> Path:
     return Path("results") / f"{name}.h5"
 
@@ -91,6 +120,7 @@ def solve(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary object on stdout.")] = False,
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value: KEY=VALUE (dotted key, repeatable).")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No live progress display.")] = False,
+    no_finish: Annotated[bool, typer.Option("--no-finish", help="Stop after the Fig. 1 loop (no exact bang-bang finish).")] = False,
 ):
     """Solve a time-optimal control problem and write the HDF5 result."""
     from .output import check_writable, write_result
@@ -108,7 +138,7 @@ def solve(
     try:
         with Progress(prob, quiet or as_json) as prog:
             try:
-                outcome = solve_problem(prob, on_attempt=prog)
+                outcome = solve_problem(prob, on_attempt=prog, finish=not no_finish)
             except KeyboardInterrupt:
                 err.print("[yellow]interrupted before the first feasible solution; nothing written[/]")
                 raise typer.Exit(130)
@@ -117,16 +147,7 @@ def solve(
         for w in outcome.warnings:
             err.print(f"[yellow]warning:[/] {w}")
         loop = outcome.loop
-        summary = {
-            "problem": prob.name,
-            "status": outcome.status,
-            "tf": loop.tf,
-            "tf_loop": loop.tf,
-            "bvp_solves": loop.bvp_solves,
-            "seconds": round(outcome.seconds, 3),
-            "output": str(out),
-            "message": loop.message,
-        }
+        summary = make_summary(outcome, out)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)   # the write itself is not interrupted
         try:
             write_result(out, outcome, summary, overrides)
@@ -137,8 +158,10 @@ def solve(
     if outcome.status == "failed":
         err.print(f"[red]no solution:[/] {loop.message}")
     elif not (quiet or as_json):
-        err.print(f"[green]{outcome.status}[/]: tf = {loop.tf:.8g} after {loop.bvp_solves} BVP solves "
-                  f"in {outcome.seconds:.1f} s → {out}")
+        fin = outcome.final
+        err.print(f"[green]{outcome.status}[/]: tf = {summary['tf']:.10g} (loop {loop.tf:.8g}, "
+                  f"{loop.bvp_solves} BVP solves; finish {fin.finish}; terminal miss "
+                  f"{fin.replay.terminal_miss:.1e}) in {outcome.seconds:.1f} s → {out}")
     if as_json:
         sys.stdout.write(json.dumps(summary) + "\n")
     raise typer.Exit(EXIT.get(outcome.status, 1))
@@ -171,6 +194,23 @@ def table(
         Console(highlight=False, width=None if sys.stdout.isatty() else 160).print(result_table(results))
     except TocError as exc:
         _fail(exc)
+
+
+@app.command()
+def verify(
+    result: Annotated[Path, typer.Argument(help="Result HDF5 file written by toc solve.")],
+):
+    """Replay a result's control through the original dynamics; exit 1 if it misses."""
+    from .verify import verify_file
+
+    try:
+        rep = verify_file(result)
+    except TocError as exc:
+        _fail(exc)
+    Console(highlight=False).print(
+        f"{rep['problem']}: tf = {rep['tf']:.12g}, control = {rep['control']}, "
+        f"terminal miss = {rep['terminal_miss']:.3e} ({'verified' if rep['verified'] else 'NOT verified'})")
+    raise typer.Exit(0 if rep["verified"] else 1)
 
 
 @app.command()

@@ -403,4 +403,4 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang) -> dict:
         and spread < 1e-5
     return {"checked": True, "hamiltonian_spread": spread, "H_mean": float(np.mean(H)),
             "sigma_at_switch": sigma_at_switch, "wrong_minimizer_fraction": frac_wrong,
-            "consistent": bool(consistent), "t": t, "sigma": sig, "H": H}
+            "consistent": bool(consistent), "t": t, "sigma": sig, "H": H, "p": p}

@@ -77,7 +77,7 @@ def _group(h5, name, t, states, controls, costates, problem):
     return g
 
 
-def trajectory_arrays(outcome):
+def loop_trajectory_arrays(outcome):
     """The loop's best solution on its mesh plus a uniform grid (physical time)."""
     b = outcome.loop.best
     eta = np.union1d(b.eta, np.linspace(0.0, 1.0, 1001))
@@ -85,6 +85,35 @@ def trajectory_arrays(outcome):
     u, _ = outcome.system.control(y, b.R)
     n = outcome.problem.n
     return eta * b.tf, y[:n], u, y[n:]
+
+
+def final_trajectory_arrays(outcome):
+    """The final answer on the replay grid: replayed states, controls, costates.
+
+    Costates are the time-optimal ones of the finish (p(tf) = ν) where the
+    PMP check computed them, else the loop's (minimum-energy) costates.
+    """
+    from .flow import control_at
+
+    fin = outcome.final
+    p = outcome.problem
+    t = fin.grid
+    x = fin.replay.grid_x
+    if fin.bb is not None:
+        # right-continuous control; at a switch time the new arc's value
+        u = np.array([control_at(fin.bb.values, fin.bb.switches, tk) for tk in t]).T
+    else:
+        b = outcome.loop.best
+        u, _ = outcome.system.control(b.sol(t / b.tf), b.R)
+    nec = fin.necessary
+    if nec.get("checked") and "p" in nec:
+        lam = np.array([np.interp(t, nec["t"], pk) for pk in nec["p"]])
+        src = "finish: time-optimal costate, p(tf) = multiplier of x(tf) = xf, H = 1 + p.f"
+    else:
+        b = outcome.loop.best
+        lam = b.sol(np.clip(t / b.tf, 0, 1))[p.n:]
+        src = "loop: minimum-energy costate (eq. 11)"
+    return t, x, u, lam, src
 
 
 def iteration_table(attempts, m):
@@ -133,10 +162,19 @@ def write_result(path, outcome, summary: dict, overrides=(), extra=None) -> None
         a["controls"] = list(problem.controls)
         a["bounds"] = np.array(problem.bounds, float)
         if loop.best is not None:
-            t, x, u, p = trajectory_arrays(outcome)
-            g = _group(h5, "trajectory", t, x, u, p, problem)
+            t, x, u, p = loop_trajectory_arrays(outcome)
+            lg = h5.create_group("loop")
+            g = _group(lg, "trajectory", t, x, u, p, problem)
             g.attrs["tf"] = loop.best.tf
             g.attrs["R"] = np.asarray(loop.best.R)
+        if outcome.final is not None:
+            fin = outcome.final
+            t, x, u, p, src = final_trajectory_arrays(outcome)
+            g = _group(h5, "trajectory", t, x, u, p, problem)
+            g.attrs["tf"] = fin.tf
+            g.attrs["source"] = fin.source
+            g["costates"].attrs["source"] = src
+            write_verification(h5, outcome)
         w = outcome.warm
         _group(h5, "warm_start", w.t, w.x, w.u, w.p, problem).attrs["tf"] = w.tf
         h5.create_dataset("iterations", data=iteration_table(loop.attempts, problem.m))
@@ -152,6 +190,42 @@ def write_result(path, outcome, summary: dict, overrides=(), extra=None) -> None
             extra(h5)
 
     atomic_h5(path, write)
+
+
+def write_verification(h5, outcome) -> None:
+    """``/verification`` and, after a successful finish, ``/bang_bang``."""
+    fin = outcome.final
+    p = outcome.problem
+    v = h5.create_group("verification")
+    v.attrs["terminal_miss"] = fin.replay.terminal_miss
+    v.attrs["verified"] = fin.verified
+    v.attrs["tolerance"] = 1e-8
+    v.attrs["finish"] = fin.finish
+    v.attrs["source"] = fin.source
+    v.attrs["tf"] = fin.tf
+    nec = fin.necessary
+    v.attrs["hamiltonian_spread"] = float(nec.get("hamiltonian_spread", np.nan))
+    v.attrs["consistent"] = bool(nec.get("consistent", False))
+    v.attrs["necessary_checked"] = bool(nec.get("checked", False))
+    v.attrs["necessary_note"] = str(nec.get("reason", ""))
+    v.create_dataset("miss_vector", data=np.asarray(fin.replay.miss_vector, float))
+    sw = v.create_group("switch_times")
+    for c in p.controls:
+        sw.create_dataset(c, data=np.asarray(fin.switch_times.get(c, []), float))
+    if nec.get("checked"):
+        sa = v.create_group("sigma_at_switch")
+        for c, vals in zip(p.controls, nec["sigma_at_switch"]):
+            sa.create_dataset(c, data=np.asarray(vals, float))
+        v.create_dataset("t_sigma", data=nec["t"])
+        v.create_dataset("sigma", data=nec["sigma"].T)
+        v.create_dataset("hamiltonian", data=nec["H"])
+    if fin.bb is not None:
+        g = h5.create_group("bang_bang")
+        g.attrs["tf"] = fin.bb.tf
+        for c, vals, sws in zip(p.controls, fin.bb.values, fin.bb.switches):
+            gc = g.create_group(c)
+            gc.create_dataset("values", data=np.asarray(vals, float))
+            gc.create_dataset("switches", data=np.asarray(sws, float))
 
 
 def read_result(path) -> dict:

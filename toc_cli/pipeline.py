@@ -18,6 +18,45 @@ from .warmstart import WarmStart, three_step
 BOUND_WARN_RATIO = 2.0
 
 
+#: Terminal miss below which a replayed control counts as verified.
+VERIFY_TOL = 1e-8
+
+
+@dataclass
+class Final:
+    """The answer after the loop: finished bang-bang solution or the loop's own.
+
+    Attributes
+    ----------
+    tf : float
+        The final answer.
+    source : str
+        ``finish`` or ``loop``.
+    finish : str
+        ``ok``, ``off`` or ``fallback: <reason>``.
+    bb : BangBang or None
+        Arc values and switch times when the finish succeeded.
+    replay : Replay
+        The final control replayed through the original dynamics.
+    necessary : dict
+        PMP checks (``finish.check_necessary``).
+    """
+
+    tf: float
+    source: str
+    finish: str
+    bb: object
+    replay: object
+    necessary: dict
+    switch_times: dict
+    seconds: float = 0.0
+    grid: np.ndarray | None = None
+
+    @property
+    def verified(self) -> bool:
+        return self.replay is not None and self.replay.terminal_miss <= VERIFY_TOL
+
+
 @dataclass
 class SolveOutcome:
     """Everything one ``toc solve`` produced."""
@@ -29,10 +68,15 @@ class SolveOutcome:
     loop: LoopResult
     seconds: float
     warnings: list[str] = field(default_factory=list)
+    final: Final | None = None
 
     @property
     def status(self) -> str:
         return self.loop.status
+
+    @property
+    def tf(self) -> float | None:
+        return self.final.tf if self.final is not None else self.loop.tf
 
 
 def warm_start(problem: Problem, linear_model=None) -> tuple[WarmStart, tuple, list[str]]:
@@ -69,12 +113,90 @@ def sign_vplus(problem: Problem, ws: WarmStart) -> dict:
     return out
 
 
-def solve_problem(problem: Problem, on_attempt=None) -> SolveOutcome:
-    """Run the whole pipeline of the core solver (issue 2)."""
+def solve_problem(problem: Problem, on_attempt=None, finish: bool = True) -> SolveOutcome:
+    """Warm start, PMP system, Fig. 1 loop, then the finish and the replay."""
     t0 = time.perf_counter()
     ws, lm, notes = warm_start(problem)
     vplus = sign_vplus(problem, ws)
     system = derive(problem, vplus=vplus, linear_model=lm)
     loop = run_loop(problem, system, ws, on_attempt=on_attempt)
-    return SolveOutcome(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop,
-                        seconds=time.perf_counter() - t0, warnings=notes)
+    out = SolveOutcome(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop,
+                       seconds=0.0, warnings=notes)
+    if loop.best is not None:
+        out.final = finish_and_verify(out, finish=finish and loop.status == "converged")
+    out.seconds = time.perf_counter() - t0
+    return out
+
+
+def loop_control(outcome: SolveOutcome):
+    """The loop's saturated control as a function of physical time."""
+    b = outcome.loop.best
+
+    def u(t):
+        return outcome.system.control(b.sol(np.array([t / b.tf])), b.R)[0][:, 0]
+
+    return u
+
+
+def finish_and_verify(outcome: SolveOutcome, finish: bool = True) -> Final:
+    """Exact bang-bang finish (with fallback to the loop), then the replay."""
+    from .finish import check_necessary, read_structure, solve_bang_bang
+    from .flow import Flow, control_at
+    from .verify import replay
+
+    t0 = time.perf_counter()
+    p = outcome.problem
+    b = outcome.loop.best
+    status = "off"
+    bb = None
+    necessary: dict = {}
+    if finish:
+        eta = np.linspace(0.0, 1.0, 20001)
+        u, _ = outcome.system.control(b.sol(eta), b.R)
+        guess, why = read_structure(p, eta * b.tf, u, b.tf)
+        if guess is None:
+            status = f"fallback: {why}"
+        else:
+            flow = Flow(p)
+            res = solve_bang_bang(p, guess, flow)
+            if not res.ok:
+                status = f"fallback: {res.reason}"
+            elif res.bb.tf > b.tf * (1 + 1e-3):
+                status = (f"fallback: the bang-bang solution ({res.bb.tf:.8g}) is worse than the "
+                          f"loop's tf ({b.tf:.8g})")
+            else:
+                bb = res.bb
+                status = "ok"
+                try:
+                    necessary = check_necessary(p, flow, bb)
+                except Exception as exc:  # the checks are a report, never fatal
+                    necessary = {"checked": False, "reason": f"check failed: {exc}"}
+    if bb is not None:
+        ctrl = lambda t: control_at(bb.values, bb.switches, t)  # noqa: E731
+        breaks = [t for sw in bb.switches for t in sw]
+        grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
+        rep = replay(p, ctrl, bb.tf, breaks=breaks, grid=grid)
+        tf, source = bb.tf, "finish"
+        switch_times = {c: [float(t) for t in sw] for c, sw in zip(p.controls, bb.switches)}
+    else:
+        grid = np.union1d(np.linspace(0.0, b.tf, 2001), b.t)
+        rep = replay(p, loop_control(outcome), b.tf, max_step=b.tf / 4000, grid=grid)
+        tf, source = b.tf, "loop"
+        switch_times = loop_switch_times(outcome)
+    return Final(tf=float(tf), source=source, finish=status, bb=bb, replay=rep, necessary=necessary,
+                 switch_times=switch_times, seconds=time.perf_counter() - t0, grid=grid)
+
+
+def loop_switch_times(outcome: SolveOutcome) -> dict:
+    """Approximate switch times of the loop's control (midpoint crossings)."""
+    b = outcome.loop.best
+    eta = np.linspace(0.0, 1.0, 20001)
+    u, _ = outcome.system.control(b.sol(eta), b.R)
+    out = {}
+    for i, c in enumerate(outcome.problem.controls):
+        lo, hi = outcome.problem.bounds[i]
+        mid = (lo + hi) / 2
+        up = u[i] > mid
+        k = np.flatnonzero(up[1:] != up[:-1])
+        out[c] = [float(eta[j] * b.tf) for j in k]
+    return out

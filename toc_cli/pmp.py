@@ -77,6 +77,24 @@ def is_affine_in_u(problem: Problem) -> bool:
     return True
 
 
+def secant_B(problem: Problem, f: sp.Matrix) -> sp.Matrix:
+    """Column i: (f(x, u_i = U⁺) − f(x, u_i = U⁻)) / (U⁺ − U⁻), others at mid-range.
+
+    For f affine in u this is ∂f/∂u.  Otherwise Bᵀp is the exact switching
+    function of a bang-bang control, so the saturated law of eq. 18 switches
+    where the true Hamiltonian does (``solver.control_law: secant``).
+    """
+    u = problem.u_syms
+    mids = {c: (lo + hi) / 2 for c, (lo, hi) in zip(u, problem.bounds)}
+    cols = []
+    for i, c in enumerate(u):
+        lo, hi = problem.bounds[i]
+        hi_pt = {**mids, c: hi}
+        lo_pt = {**mids, c: lo}
+        cols.append((f.subs(hi_pt) - f.subs(lo_pt)) / (hi - lo))
+    return sp.Matrix.hstack(*cols)
+
+
 def linearize(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     """``linear_model: auto``: Jacobian of f at x̄ = (x0+xf)/2, u = 0 (§3).
 
@@ -223,6 +241,8 @@ def derive(problem: Problem, vplus: dict | None = None,
     affine = is_affine_in_u(problem)
     if affine:
         Bctl = f.jacobian(u)
+    elif problem.solver.control_law == "secant":
+        Bctl = secant_B(problem, f)
     else:
         if linear_model is None:
             linear_model = linearize(problem)

@@ -64,6 +64,7 @@ class SolverSettings:
     R: tuple[float, ...] = ()
     tol: float = 1.0e-3
     max_nodes: int = 4000
+    control_law: str = "linear_model"
 
 
 SOLVER_DEFAULTS = {"alpha": 1.0e-5, "delta": 0.46656, "beta": 6.0, "tol": 1.0e-3, "max_nodes": 4000}
@@ -441,7 +442,7 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
         raise ctx.err("smoothing.sign", "must be positive")
 
     sv = _mapping(ctx, data, "solver", False)
-    allowed = {"tf0", "R", *SOLVER_DEFAULTS}
+    allowed = {"tf0", "R", "control_law", *SOLVER_DEFAULTS}
     for k in sv:
         if k not in allowed:
             raise ctx.err(f"solver.{k}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
@@ -464,8 +465,11 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     R = tuple(_number(ctx, r, f"solver.R.{i}", constants) for i, r in enumerate(R_raw))
     if any(r <= 0 for r in R):
         raise ctx.err("solver.R", "entries must be positive")
+    law = sv.get("control_law", "linear_model")
+    if law not in ("linear_model", "secant"):
+        raise ctx.err("solver.control_law", "must be linear_model (paper §2.3) or secant")
     solver = SolverSettings(tf0=vals["tf0"], alpha=vals["alpha"], delta=vals["delta"],
-                            beta=vals["beta"], R=R, tol=vals["tol"], max_nodes=mn)
+                            beta=vals["beta"], R=R, tol=vals["tol"], max_nodes=mn, control_law=law)
 
     lit_raw = data.get("literature") or []
     if not isinstance(lit_raw, list):

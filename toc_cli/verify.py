@@ -12,7 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .pmp import true_dynamics
+import sympy as sp
+
+from .pmp import sign_arguments, true_dynamics
 from .problem import Problem
 
 
@@ -24,10 +26,11 @@ class Replay:
     x: np.ndarray
     terminal_miss: float
     miss_vector: np.ndarray
+    grid_x: np.ndarray | None = None
 
 
 def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
-           atol: float = 1e-12, max_step: float | None = None) -> Replay:
+           atol: float = 1e-12, max_step: float | None = None, grid=None) -> Replay:
     """Integrate ẋ = f(x, control(t)) from x0 over [0, tf].
 
     Parameters
@@ -39,29 +42,98 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
     """
     f = true_dynamics(problem)
     x = np.asarray(problem.initial, float)
+    # sign() arguments: integration restarts where one crosses zero, so that
+    # the discontinuity of the friction force lies on a segment boundary.
+    gfun = [sp.lambdify(problem.x_syms, a, modules="numpy") for a in sign_arguments(problem)]
+    events = []
+    for g in gfun:
+        def ev(t, xs, g=g):
+            return g(*xs)
+        ev.terminal = True
+        events.append(ev)
 
     def rhs(t, xs):
         u = np.asarray(control(t), float).reshape(-1)
         return f(*xs[:, None], *u[:, None])[:, 0, 0]
 
     edges = [0.0, *sorted(b for b in breaks if 0.0 < b < tf), tf]
+    if grid is not None:
+        grid = np.asarray(grid, float)
+        gx = np.full((problem.n, grid.size), np.nan)
     ts, xs = [np.array([0.0])], [x[:, None]]
     with np.errstate(all="ignore"):
         for a, b in zip(edges[:-1], edges[1:]):
             if b - a <= 0:
                 continue
             kw = {"max_step": max_step} if max_step else {}
-            # Evaluate the control strictly inside the segment.
-            seg = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=atol, **kw)
-            if seg.status != 0 or not np.all(np.isfinite(seg.y)):
-                miss = np.full(problem.n, np.inf)
-                return Replay(t=np.concatenate(ts), x=np.hstack(xs), terminal_miss=float("inf"),
-                              miss_vector=miss)
-            x = seg.y[:, -1]
-            ts.append(seg.t[1:])
-            xs.append(seg.y[:, 1:])
+            t = a
+            restarts = 0
+            while b - t > 1e-14 * max(1.0, tf):
+                seg = solve_ivp(rhs, (t, b), x, method="DOP853", rtol=rtol, atol=atol,
+                                events=events or None, dense_output=grid is not None, **kw)
+                if seg.status == -1 or not np.all(np.isfinite(seg.y)):
+                    miss = np.full(problem.n, np.inf)
+                    return Replay(t=np.concatenate(ts), x=np.hstack(xs), terminal_miss=float("inf"),
+                                  miss_vector=miss)
+                t_new = seg.t[-1]
+                if seg.status == 1 and t_new - t < 1e-12 * max(1.0, tf):
+                    # the event fired at the start (we sit on the surface): step past it
+                    seg = solve_ivp(rhs, (t, min(b, t + 1e-9 * max(1.0, tf))), x, method="DOP853",
+                                    rtol=rtol, atol=atol)
+                    t_new = seg.t[-1]
+                restarts += 1
+                if restarts > 1000:
+                    break
+                if grid is not None and seg.sol is not None:
+                    inside = (grid >= t) & (grid <= t_new)
+                    if inside.any():
+                        gx[:, inside] = seg.sol(grid[inside])
+                x = seg.y[:, -1]
+                ts.append(seg.t[1:])
+                xs.append(seg.y[:, 1:])
+                t = t_new
     fixed = list(problem.fixed)
     xf = np.array([problem.final[i] for i in fixed])
     miss = x[fixed] - xf
     return Replay(t=np.concatenate(ts), x=np.hstack(xs), terminal_miss=float(np.linalg.norm(miss)),
-                  miss_vector=miss)
+                  miss_vector=miss, grid_x=gx if grid is not None else None)
+
+
+def verify_file(path) -> dict:
+    """Replay the control stored in a result file on the problem it stores."""
+    import h5py
+
+    from .errors import InputError
+    from .flow import control_at
+    from .problem import build_problem, load_yaml_text
+
+    try:
+        with h5py.File(path, "r") as h5:
+            text = h5.attrs["problem_yaml"]
+            if "bang_bang" in h5:
+                g = h5["bang_bang"]
+                tf = float(g.attrs["tf"])
+                names = list(h5.attrs["controls"])
+                values = [g[c]["values"][()] for c in names]
+                switches = [g[c]["switches"][()] for c in names]
+                kind = "bang-bang"
+                t = u = None
+            elif "trajectory" in h5:
+                t = h5["trajectory"]["t"][()]
+                u = h5["trajectory"]["controls"][()]
+                tf = float(t[-1])
+                kind = "tabulated"
+            else:
+                raise InputError("", f"{path}: the result has no control to replay")
+    except (OSError, KeyError) as exc:
+        raise InputError("", f"{path}: not a toc result file ({exc})") from None
+    data, lines = load_yaml_text(text)
+    problem = build_problem(data, lines, source_text=text)
+    if kind == "bang-bang":
+        breaks = [s for sw in switches for s in sw]
+        rep = replay(problem, lambda tt: control_at(values, switches, tt), tf, breaks=breaks)
+    else:
+        rep = replay(problem, lambda tt: np.array([np.interp(tt, t, u[:, i]) for i in range(problem.m)]),
+                     tf, max_step=tf / 4000)
+    return {"problem": problem.name, "tf": tf, "control": kind, "terminal_miss": rep.terminal_miss,
+            "verified": rep.terminal_miss <= 1e-8}
