@@ -24,7 +24,7 @@ from .errors import InputError, TocError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Time-optimal control with bounded controls (PMP + minimum-energy continuation).")
-err = Console(stderr=True, highlight=False)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 EXIT = {"converged": 0, "failed": 1, "interrupted": 130}
 
@@ -106,7 +106,22 @@ def make_summary(outcome, out) -> dict:
                                      ("inconsistent" if nec.get("checked") else
                                       f"not checked: {nec.get('reason', 'finish off')}")),
         })
+        if fin.smoothed is not None:
+            s["smoothed_model"] = fin.smoothed
+        s["source"] = fin.source
+        if fin.starts:
+            s["multistart"] = {"starts": len(fin.starts) + 1,
+                               "verified": sum(1 for st in fin.starts if st.ok) + int(fin.verified),
+                               "best_tf_per_structure": _best_per_structure(fin.starts)}
     return s
+
+
+def _best_per_structure(starts) -> dict:
+    out: dict = {}
+    for st in starts:
+        if st.ok and (st.structure not in out or st.tf < out[st.structure]):
+            out[st.structure] = st.tf
+    return dict(sorted(out.items(), key=lambda kv: kv[1]))
 
 
 def default_output(problem_path: str, name: str) -> Path:
@@ -121,6 +136,9 @@ def solve(
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value: KEY=VALUE (dotted key, repeatable).")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No live progress display.")] = False,
     no_finish: Annotated[bool, typer.Option("--no-finish", help="Stop after the Fig. 1 loop (no exact bang-bang finish).")] = False,
+    multistart: Annotated[int, typer.Option("--multistart", min=1, help="Number of starts of the global search (1 = the loop's only).")] = 1,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed of the multistart.")] = 0,
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Processes for the multistart (default: cores).")] = None,
 ):
     """Solve a time-optimal control problem and write the HDF5 result."""
     from .output import check_writable, write_result
@@ -138,7 +156,9 @@ def solve(
     try:
         with Progress(prob, quiet or as_json) as prog:
             try:
-                outcome = solve_problem(prob, on_attempt=prog, finish=not no_finish)
+                outcome = solve_problem(prob, on_attempt=prog, finish=not no_finish,
+                                        multistart=multistart, seed=seed, workers=workers,
+                                        overrides=overrides)
             except KeyboardInterrupt:
                 err.print("[yellow]interrupted before the first feasible solution; nothing written[/]")
                 raise typer.Exit(130)

@@ -24,6 +24,10 @@ class Sticking(RuntimeError):
     """A velocity reached zero and friction would hold it there (not handled)."""
 
 
+class Diverged(RuntimeError):
+    """The state left the box |x| <= x_max (finite-time blow-up under this control)."""
+
+
 @dataclass
 class Segment:
     t: np.ndarray
@@ -85,7 +89,7 @@ def control_at(values, switches, t):
 
 
 def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-12, atol=1e-13,
-                   dense=False, max_events=200):
+                   dense=False, max_events=200, x_max=None):
     """Integrate the original dynamics under a bang-bang control.
 
     Parameters
@@ -129,7 +133,7 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-
                 s = _resign(flow, x, u, s)
         t = a
         while b - t > 1e-15 * max(1.0, tf):
-            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, sens, rtol, atol, dense)
+            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, sens, rtol, atol, dense, x_max)
             if seg is not None:
                 segs.append(seg)
             if hit is None:
@@ -160,7 +164,7 @@ def _resign(flow, x, u, s):
     return flow.initial_signs(x, u)
 
 
-def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense):
+def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None):
     n = flow.n
 
     if sens:
@@ -184,15 +188,22 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense):
         ev.terminal = True
         ev.direction = -s[j] if s[j] != 0 else 0
         evs.append(ev)
+    if x_max is not None:
+        def blow(t, y):
+            return x_max - np.max(np.abs(y[:n]))
+        blow.terminal = True
+        evs.append(blow)
     sol = solve_ivp(rhs, (a, b), y0, method="DOP853", rtol=rtol, atol=atol, events=evs or None,
                     dense_output=False)
     if sol.status == -1:
-        raise RuntimeError(f"integration failed: {sol.message}")
+        raise Diverged(f"integration failed: {sol.message}")
+    if x_max is not None and sol.status == 1 and len(sol.t_events[-1]):
+        raise Diverged(f"|x| exceeded {x_max:g} at t = {sol.t_events[-1][0]:.4g}")
     y = sol.y[:, -1]
     hit = None
     t_end = sol.t[-1]
     if sol.status == 1:
-        for j, te in enumerate(sol.t_events):
+        for j, te in enumerate(sol.t_events[: flow.ns]):
             if len(te):
                 # ignore an event at the very start of the piece (we just flipped it)
                 if te[0] - a > 1e-12 * max(1.0, b):

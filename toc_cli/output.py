@@ -219,6 +219,22 @@ def write_verification(h5, outcome) -> None:
         v.create_dataset("t_sigma", data=nec["t"])
         v.create_dataset("sigma", data=nec["sigma"].T)
         v.create_dataset("hamiltonian", data=nec["H"])
+    if fin.smoothed is not None:
+        sm = v.create_group("smoothed_model")
+        sm.attrs["finish"] = fin.smoothed["finish"]
+        sm.attrs["tf"] = fin.smoothed["tf"] if fin.smoothed["tf"] is not None else np.nan
+        sm.attrs["terminal_miss"] = fin.smoothed.get("terminal_miss", np.nan)
+        for c, vals in fin.smoothed.get("switch_times", {}).items():
+            sm.create_dataset(f"switch_times_{c}", data=np.asarray(vals, float))
+    if fin.starts:
+        dt = np.dtype([("index", "i4"), ("origin", h5py.string_dtype()), ("ok", "?"), ("tf", "f8"),
+                       ("terminal_miss", "f8"), ("consistent", "?"), ("n_switches", "i4"),
+                       ("structure", h5py.string_dtype()), ("reason", h5py.string_dtype()),
+                       ("seconds", "f8")])
+        rows = np.array([(st.index, st.origin, st.ok, st.tf, st.terminal_miss, st.consistent,
+                          st.n_switches, st.structure, st.reason, st.seconds) for st in fin.starts], dtype=dt)
+        ms = h5.create_dataset("multistart", data=rows)
+        ms.attrs["note"] = "start 0 is the loop + finish result (see /verification)"
     if fin.bb is not None:
         g = h5.create_group("bang_bang")
         g.attrs["tf"] = fin.bb.tf

@@ -51,6 +51,8 @@ class Final:
     switch_times: dict
     seconds: float = 0.0
     grid: np.ndarray | None = None
+    smoothed: dict | None = None
+    starts: list = field(default_factory=list)
 
     @property
     def verified(self) -> bool:
@@ -113,8 +115,9 @@ def sign_vplus(problem: Problem, ws: WarmStart) -> dict:
     return out
 
 
-def solve_problem(problem: Problem, on_attempt=None, finish: bool = True) -> SolveOutcome:
-    """Warm start, PMP system, Fig. 1 loop, then the finish and the replay."""
+def solve_problem(problem: Problem, on_attempt=None, finish: bool = True, multistart: int = 1,
+                  seed: int = 0, workers: int | None = None, overrides=None) -> SolveOutcome:
+    """Warm start, PMP system, Fig. 1 loop, then the finish, multistart and replay."""
     t0 = time.perf_counter()
     ws, lm, notes = warm_start(problem)
     vplus = sign_vplus(problem, ws)
@@ -124,8 +127,52 @@ def solve_problem(problem: Problem, on_attempt=None, finish: bool = True) -> Sol
                        seconds=0.0, warnings=notes)
     if loop.best is not None:
         out.final = finish_and_verify(out, finish=finish and loop.status == "converged")
+        if multistart > 1 and loop.status == "converged":
+            global_search(out, multistart, seed, workers, overrides)
     out.seconds = time.perf_counter() - t0
     return out
+
+
+def global_search(outcome: SolveOutcome, K: int, seed: int, workers=None, overrides=None) -> None:
+    """``--multistart K``: seeded structures into the finish; keep the best verified."""
+    from .finish import BangBang, check_necessary
+    from .flow import Flow, control_at
+    from .multistart import best_start, multistart
+    from .verify import replay
+
+    fin = outcome.final
+    p = outcome.problem
+    if fin.bb is not None:
+        base = fin.bb
+    else:
+        from .finish import read_structure
+        b = outcome.loop.best
+        eta = np.linspace(0.0, 1.0, 20001)
+        u, _ = outcome.system.control(b.sol(eta), b.R)
+        base, _ = read_structure(p, eta * b.tf, u, b.tf)
+        if base is None:
+            fin.starts = []
+            return
+    starts = multistart(p, base, K, seed, workers=workers, overrides=overrides)
+    fin.starts = starts
+    best = best_start(starts)
+    if best is None or (fin.verified and best.tf >= fin.tf - 1e-9 * fin.tf):
+        return
+    bb = BangBang(values=[np.asarray(v) for v in best.values],
+                  switches=[np.asarray(s) for s in best.switches], tf=best.tf)
+    breaks = [t for sw in bb.switches for t in sw]
+    grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
+    fin.replay = replay(p, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
+                        grid=grid)
+    fin.grid = grid
+    fin.bb = bb
+    fin.tf = bb.tf
+    fin.source = f"multistart start {best.index} ({best.origin})"
+    fin.switch_times = {c: [float(t) for t in sw] for c, sw in zip(p.controls, bb.switches)}
+    try:
+        fin.necessary = check_necessary(p, Flow(p), bb)
+    except Exception as exc:  # a report, never fatal
+        fin.necessary = {"checked": False, "reason": f"check failed: {exc}"}
 
 
 def loop_control(outcome: SolveOutcome):
@@ -148,7 +195,7 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True) -> Final:
     p = outcome.problem
     b = outcome.loop.best
     status = "off"
-    bb = None
+    bb = guess = None
     necessary: dict = {}
     if finish:
         eta = np.linspace(0.0, 1.0, 20001)
@@ -171,6 +218,9 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True) -> Final:
                     necessary = check_necessary(p, flow, bb)
                 except Exception as exc:  # the checks are a report, never fatal
                     necessary = {"checked": False, "reason": f"check failed: {exc}"}
+    smoothed = None
+    if finish and guess is not None and p.uses_sign:
+        smoothed = finish_smoothed(outcome, guess)
     if bb is not None:
         ctrl = lambda t: control_at(bb.values, bb.switches, t)  # noqa: E731
         breaks = [t for sw in bb.switches for t in sw]
@@ -184,7 +234,36 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True) -> Final:
         tf, source = b.tf, "loop"
         switch_times = loop_switch_times(outcome)
     return Final(tf=float(tf), source=source, finish=status, bb=bb, replay=rep, necessary=necessary,
-                 switch_times=switch_times, seconds=time.perf_counter() - t0, grid=grid)
+                 switch_times=switch_times, seconds=time.perf_counter() - t0, grid=grid,
+                 smoothed=smoothed)
+
+
+def smoothed_problem(outcome: SolveOutcome) -> Problem:
+    """The problem with sign(v) replaced by eq. 32's (2/π)·atan(κ·v), κ = k·v⁺."""
+    import dataclasses
+
+    sys_ = outcome.system
+    kap = {sp.Symbol(f"kappa_{j}", positive=True): float(k) for j, k in enumerate(sys_.kappa)}
+    dyn = tuple(sp.sympify(e).xreplace(kap) for e in sys_.f_sym)
+    return dataclasses.replace(outcome.problem, dynamics=dyn)
+
+
+def finish_smoothed(outcome: SolveOutcome, guess) -> dict:
+    """Bang-bang finish on the smoothed model (eq. 32), for comparison with the loop."""
+    from .finish import solve_bang_bang
+    from .flow import control_at
+    from .verify import replay
+
+    ps = smoothed_problem(outcome)
+    res = solve_bang_bang(ps, guess)
+    if not res.ok:
+        return {"tf": None, "finish": f"fallback: {res.reason}"}
+    bb = res.bb
+    breaks = [t for sw in bb.switches for t in sw]
+    rep = replay(ps, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks)
+    return {"tf": bb.tf, "finish": "ok", "terminal_miss": rep.terminal_miss,
+            "switch_times": {c: [float(t) for t in sw] for c, sw in zip(ps.controls, bb.switches)},
+            "kappa": [float(k) for k in outcome.system.kappa]}
 
 
 def loop_switch_times(outcome: SolveOutcome) -> dict:

@@ -1,0 +1,107 @@
+"""Exact bang-bang finish and replay verification against closed forms."""
+
+import numpy as np
+import pytest
+
+from analytic import harmonic_oscillator_optimum
+from toc_cli.finish import BangBang, read_structure, solve_bang_bang
+from toc_cli.flow import Flow, control_at
+from toc_cli.pipeline import solve_problem
+from toc_cli.problem import load_problem
+from toc_cli.verify import replay
+
+DATA = __import__("pathlib").Path(__file__).parent / "data"
+
+
+def double_integrator_time(x, v):
+    """Closed form for x'' = u, |u| <= 1, to the origin: (tf, switch time, first u)."""
+    s = x + v * abs(v) / 2
+    if s > 0:
+        q = np.sqrt(x + v * v / 2)
+        return v + 2 * q, v + q, -1.0
+    if s < 0:
+        q = np.sqrt(-x + v * v / 2)
+        return -v + 2 * q, -v + q, 1.0
+    return abs(v), None, -np.sign(v)
+
+
+def test_harmonic_oscillator_exact(problems_dir):
+    p = load_problem(problems_dir / "harmonic_oscillator.yaml")
+    out = solve_problem(p)
+    tf, switches, s1 = harmonic_oscillator_optimum()
+    fin = out.final
+    assert fin.finish == "ok"
+    assert abs(fin.tf - tf) / tf < 1e-9
+    np.testing.assert_allclose(fin.switch_times["u"], switches, atol=1e-8)
+    assert fin.bb.values[0][0] == s1
+    assert fin.replay.terminal_miss < 1e-8
+    nec = fin.necessary
+    assert nec["consistent"] and nec["hamiltonian_spread"] < 1e-7
+    assert out.loop.tf >= tf                       # the loop stays feasible, above the optimum
+
+
+@pytest.mark.parametrize("x0, v0", [(1.0, 0.0), (2.0, 1.0), (-1.5, 0.5), (0.5, -2.0)])
+def test_double_integrator_closed_form(x0, v0):
+    p = load_problem(DATA / "double_integrator.yaml", [f"initial.x={x0}", f"initial.v={v0}"])
+    out = solve_problem(p)
+    tf, ts, u1 = double_integrator_time(x0, v0)
+    fin = out.final
+    assert fin.finish == "ok", fin.finish
+    assert abs(fin.tf - tf) / tf < 1e-9, (fin.tf, tf)
+    assert fin.bb.values[0][0] == u1
+    np.testing.assert_allclose(fin.switch_times["u"], [ts], atol=1e-8)
+    assert fin.verified
+
+
+def test_finish_from_rough_guess_removes_spurious_arc():
+    """A guess with an extra short arc pair converges to the one-switch optimum."""
+    p = load_problem(DATA / "double_integrator.yaml")
+    bb = BangBang(values=[np.array([-1.0, 1.0, -1.0, 1.0])], switches=[np.array([0.9, 1.2, 1.21])], tf=2.05)
+    res = solve_bang_bang(p, bb)
+    assert res.ok, res.reason
+    assert abs(res.bb.tf - 2.0) < 1e-9
+    assert len(res.bb.switches[0]) == 1 and abs(res.bb.switches[0][0] - 1.0) < 1e-8
+
+
+def test_read_structure():
+    p = load_problem(DATA / "double_integrator.yaml")
+    t = np.linspace(0, 2, 2001)
+    u = np.clip(-50 * (1 - t), -1, 1)[None, :]
+    bb, why = read_structure(p, t, u, 2.0)
+    assert why is None and list(bb.values[0]) == [-1.0, 1.0]
+    np.testing.assert_allclose(bb.switches[0], [1.0], atol=1e-3)
+    bb, why = read_structure(p, t, 0.3 * np.ones((1, t.size)), 2.0)
+    assert bb is None and "not bang-bang" in why
+
+
+def test_replay_catches_wrong_control(problems_dir):
+    p = load_problem(problems_dir / "harmonic_oscillator.yaml")
+    tf, switches, s1 = harmonic_oscillator_optimum()
+    vals = [np.array([s1 * (-1) ** k for k in range(len(switches) + 1)])]
+    good = replay(p, lambda t: control_at(vals, [np.array(switches)], t), tf, breaks=switches)
+    assert good.terminal_miss < 1e-9
+    bad_sw = np.array(switches) + np.array([0.0, 1e-3, 0.0])
+    bad = replay(p, lambda t: control_at(vals, [bad_sw], t), tf, breaks=bad_sw)
+    assert bad.terminal_miss > 1e-4
+    flipped = [-vals[0]]
+    assert replay(p, lambda t: control_at(flipped, [np.array(switches)], t), tf, breaks=switches).terminal_miss > 1
+
+
+def test_flow_sensitivities_match_finite_differences(problems_dir):
+    """∂x(tf)/∂z of the flow (with friction saltation) against central differences."""
+    p = load_problem(problems_dir / "double_spring_mass.yaml")
+    fl = Flow(p)
+    vals = [np.array([4.0, -4.0, 4.0, -4.0]), np.array([4.0, -4.0])]
+    sw = [np.array([1.04, 1.54, 1.96]), np.array([1.49])]
+    from toc_cli.flow import integrate_arcs
+    x, S, _ = integrate_arcs(fl, p.initial, vals, sw, 2.11, sens=True)
+    z = np.concatenate([*sw, [2.11]])
+    h = 1e-6
+    for k in range(z.size):
+        zp, zm = z.copy(), z.copy()
+        zp[k] += h
+        zm[k] -= h
+        def term(zz):
+            return integrate_arcs(fl, p.initial, vals, [zz[:3], zz[3:4]], zz[4])[0]
+        fd = (term(zp) - term(zm)) / (2 * h)
+        np.testing.assert_allclose(S[:, k], fd, rtol=1e-5, atol=1e-6)
