@@ -23,7 +23,7 @@ def run(*args, timeout=300):
 def ho_result(tmp_path_factory, problems_dir=None):
     from conftest import PROBLEMS
     out = tmp_path_factory.mktemp("ho") / "ho.h5"
-    r = run("solve", PROBLEMS / "harmonic_oscillator.yaml", "-o", out, "--json")
+    r = run("solve", PROBLEMS / "harmonic_oscillator.yaml", "-o", out, "--json", "--strategy", "paper")
     return r, out
 
 
@@ -39,6 +39,10 @@ def test_solve_json_and_exit_code(ho_result):
     tf_exact = harmonic_oscillator_optimum()[0]
     assert abs(s["tf_loop"] - tf_exact) / tf_exact < 1e-4
     assert s["tf_loop"] >= tf_exact * (1 - 1e-7)      # never below the true optimum
+    assert abs(s["tf"] - tf_exact) / tf_exact < 1e-9   # the finish
+    assert s["tf_verified"] == s["tf"] and s["terminal_miss"] < 1e-8
+    assert s["finish"] == "ok" and s["strategy"] == "paper"
+    assert len(s["switch_times"]["u"]) == 3
     assert s["output"] == str(out)
 
 
@@ -60,7 +64,7 @@ def test_hdf5_layout(ho_result):
     np.testing.assert_allclose(tr["states"][0], [-5, 5], atol=1e-9)
     np.testing.assert_allclose(tr["states"][-1], [0, 0], atol=1e-6)
     assert np.all(np.abs(tr["controls"]) <= 1 + 1e-12)
-    assert abs(tr["t"][-1] - a["tf"]) < 1e-12
+    assert abs(tr["t"][-1] - a["tf"]) < 1e-12 and a["tf"] <= a["tf_loop"]
     ws = d["warm_start"]
     assert ws["states"].shape[1] == 2
     it = d["iterations"]
@@ -69,12 +73,49 @@ def test_hdf5_layout(ho_result):
     assert d["R_history"].shape[1] == 1
     # the accepted tf decreases monotonically and the last accepted equals the result
     acc = it["tf"][it["success"]]
-    assert np.all(np.diff(acc) < 0) and abs(acc[-1] - a["tf"]) < 1e-12
+    assert np.all(np.diff(acc) < 0) and abs(acc[-1] - a["tf_loop"]) < 1e-12
     # δ is divided by β after each failure, and the loop stops at δ <= α
     deltas = sorted(set(np.round(it["delta"][1:], 12)), reverse=True)
     np.testing.assert_allclose(np.array(deltas[1:]) * 6, deltas[:-1], rtol=1e-9)
     with h5py.File(out) as h5:
         assert not any(k.endswith(".tmp") for k in h5.filename.split("/"))
+
+
+def test_verification_group(ho_result):
+    _, out = ho_result
+    with h5py.File(out) as h5:
+        v = h5["verification"]
+        assert v.attrs["terminal_miss"] < 1e-8 and bool(v.attrs["consistent"])
+        assert v["switch_times"]["u"].shape == (3,)
+        assert "bang_bang" in h5 and h5["bang_bang"]["u"]["values"].shape == (4,)
+        assert "loop" in h5 and h5["loop"]["trajectory"]["t"].shape[0] > 100
+
+
+def test_verify_command(ho_result):
+    _, out = ho_result
+    r = run("verify", out)
+    assert r.returncode == 0 and "verified" in r.stdout
+
+
+def test_verify_detects_tampering(ho_result, tmp_path):
+    _, out = ho_result
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(out.read_bytes())
+    with h5py.File(bad, "r+") as h5:
+        sw = h5["bang_bang"]["u"]["switches"]
+        sw[1] = sw[1] + 1e-3
+    r = run("verify", bad)
+    assert r.returncode == 1 and "NOT verified" in r.stdout
+
+
+def test_fast_strategy_solve_count(tmp_path):
+    from conftest import PROBLEMS
+    r = run("solve", PROBLEMS / "harmonic_oscillator.yaml", "-o", tmp_path / "h.h5", "--json")
+    s = json.loads(r.stdout)
+    assert r.returncode == 0 and s["strategy"] == "fast"
+    assert s["bvp_solves"] <= 15
+    tf_exact = harmonic_oscillator_optimum()[0]
+    assert abs(s["tf"] - tf_exact) / tf_exact < 1e-9
 
 
 def test_no_tmp_left(ho_result):
@@ -90,11 +131,13 @@ def test_check_prints_pmp(problems_dir):
 
 def test_set_override(tmp_path):
     out = tmp_path / "di.h5"
-    r = run("solve", DATA / "double_integrator.yaml", "-o", out, "--json", "--set", "initial.x=2")
+    r = run("solve", DATA / "double_integrator.yaml", "-o", out, "--json", "--set", "initial.x=2",
+            "--strategy", "paper")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     # rest to rest from x = 2: tf = 2*sqrt(2)
     assert abs(s["tf_loop"] - 2 * np.sqrt(2)) < 1e-4 * 2 * np.sqrt(2)
+    assert abs(s["tf"] - 2 * np.sqrt(2)) < 1e-9
 
 
 @pytest.mark.parametrize("args, key", [
@@ -103,6 +146,7 @@ def test_set_override(tmp_path):
     (["--set", "solver.tf0=-1"], "solver.tf0"),
     (["--set", "solver.tf0=.nan"], "solver.tf0"),
     (["--set", "nokey"], "--set"),
+    (["--strategy", "bogus"], "--strategy"),
 ])
 def test_bad_input_exit_2(tmp_path, args, key):
     r = run("solve", DATA / "double_integrator.yaml", "-o", tmp_path / "x.h5", *args)

@@ -41,7 +41,7 @@ def _check_final(out, ref):
 def test_seed_form1(problems_dir, name):
     """Systems of form (1): the loop gets within 1e-4 of the true optimum."""
     p = load_problem(problems_dir / f"{name}.yaml")
-    out = solve_problem(p)
+    out = solve_problem(p, strategy="paper")
     assert out.status == "converged", out.loop.message
     ref = _ref(name)
     assert abs(out.loop.tf - ref) / ref < 1e-4, (out.loop.tf, ref)
@@ -58,7 +58,7 @@ def test_seed_form1(problems_dir, name):
 def test_seed_spring_mass(problems_dir):
     """Smoothed model (eq. 32) for the loop; true sign() for the finish; both reported."""
     p = load_problem(problems_dir / "double_spring_mass.yaml")
-    out = solve_problem(p)
+    out = solve_problem(p, strategy="paper")
     assert out.status == "converged", out.loop.message
     ref_s = REFS["double_spring_mass"]["smoothed_tf"]
     assert abs(out.loop.tf - ref_s) / ref_s < 1e-4
@@ -73,7 +73,7 @@ def test_seed_f8(problems_dir):
     """F-8 as printed: the paper's control law (B of eq. 37) beats the paper's tf; the
     finish reaches the five-switch local optimum of the true model."""
     p = load_problem(problems_dir / "f8_aircraft.yaml")
-    out = solve_problem(p)
+    out = solve_problem(p, strategy="paper")
     assert out.status == "converged", out.loop.message
     ref = _ref("f8_aircraft")
     assert ref <= out.loop.tf <= _paper(p)
@@ -85,7 +85,16 @@ def test_seed_f8(problems_dir):
 def test_f8_secant_law_loop(problems_dir):
     """With the secant control law the loop itself lands within 1e-4 of the optimum."""
     p = load_problem(problems_dir / "f8_aircraft.yaml", ["solver.control_law=secant"])
-    out = solve_problem(p, finish=False)
+    out = solve_problem(p, finish=False, strategy="paper")
     ref = _ref("f8_aircraft")
     assert abs(out.loop.tf - ref) / ref < 1e-4
     assert out.final.finish == "off" and out.final.replay.terminal_miss < 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["robot_arm", "double_spring_mass", "f8_aircraft"])
+def test_seed_fast_strategy(problems_dir, name):
+    """The default strategy hands over to the finish early and gets the same answer."""
+    p = load_problem(problems_dir / f"{name}.yaml")
+    out = solve_problem(p)
+    _check_final(out, _ref(name))

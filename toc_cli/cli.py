@@ -139,6 +139,7 @@ def solve(
     multistart: Annotated[int, typer.Option("--multistart", min=1, help="Number of starts of the global search (1 = the loop's only).")] = 1,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of the multistart.")] = 0,
     workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Processes for the multistart (default: cores).")] = None,
+    strategy: Annotated[str, typer.Option("--strategy", help="fast (step growth + early hand-off to the finish) or paper (the verbatim Fig. 1 loop).")] = "fast",
 ):
     """Solve a time-optimal control problem and write the HDF5 result."""
     from .output import check_writable, write_result
@@ -147,6 +148,8 @@ def solve(
 
     overrides = list(set_ or [])
     try:
+        if strategy not in ("fast", "paper"):
+            raise InputError("--strategy", f"must be fast or paper, got {strategy!r}")
         prob = load_problem(problem, overrides)
         out = output or default_output(str(problem), prob.name)
         check_writable(out)
@@ -158,7 +161,7 @@ def solve(
             try:
                 outcome = solve_problem(prob, on_attempt=prog, finish=not no_finish,
                                         multistart=multistart, seed=seed, workers=workers,
-                                        overrides=overrides)
+                                        overrides=overrides, strategy=strategy)
             except KeyboardInterrupt:
                 err.print("[yellow]interrupted before the first feasible solution; nothing written[/]")
                 raise typer.Exit(130)
@@ -168,6 +171,7 @@ def solve(
             err.print(f"[yellow]warning:[/] {w}")
         loop = outcome.loop
         summary = make_summary(outcome, out)
+        summary["strategy"] = strategy
         signal.signal(signal.SIGTERM, signal.SIG_IGN)   # the write itself is not interrupted
         try:
             write_result(out, outcome, summary, overrides)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from .flow import Flow, Sticking, integrate_arcs
+from .flow import Diverged, Flow, Sticking, integrate_arcs
 from .problem import Problem
 
 #: Fraction of the range from a bound within which a control counts as at the bound.
@@ -75,10 +75,12 @@ class FinishResult:
     necessary: dict = field(default_factory=dict)
 
 
-def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float):
+def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
+                   max_interior: float = MAX_INTERIOR):
     """Arc signs and switch times of a near-bang-bang control sampled on t.
 
-    Returns (BangBang, None) or (None, reason).
+    A control counts as bang-bang when it is away from its bounds for at most
+    ``max_interior`` of tf.  Returns (BangBang, None) or (None, reason).
     """
     values, switches = [], []
     for i, (lo, hi) in enumerate(problem.bounds):
@@ -86,7 +88,7 @@ def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float):
         mid, span = (lo + hi) / 2, hi - lo
         inside = (ui > lo + AT_BOUND * span) & (ui < hi - AT_BOUND * span)
         frac = float(np.trapezoid(inside.astype(float), t) / tf)
-        if frac > MAX_INTERIOR:
+        if frac > max_interior:
             return None, (f"control {problem.controls[i]} is away from its bounds for {100 * frac:.0f}% "
                           f"of tf (not bang-bang; singular arc?)")
         upper = ui > mid
@@ -138,8 +140,12 @@ def _remove_short_arcs(bb: BangBang, min_len: float) -> tuple[BangBang, int]:
 
 
 def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *, tol: float = 1e-10,
-                    max_refits: int = 6) -> FinishResult:
-    """Minimize tf over the switch times of a fixed structure (see module doc)."""
+                    max_refits: int = 6, slsqp: bool = True, max_newton: int = 20) -> FinishResult:
+    """Minimize tf over the switch times of a fixed structure (see module doc).
+
+    KKT Newton first; SLSQP (slower, more robust) when Newton stalls and
+    ``slsqp`` is set.
+    """
     flow = flow or Flow(problem)
     fixed = list(problem.fixed)
     xf = np.array([problem.final[i] for i in fixed])
@@ -147,8 +153,8 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
     removed = 0
     total_it = 0
     for _ in range(max_refits):
-        res = _kkt_newton(flow, x0, xf, fixed, bb, tol)
-        if res[0] is None:
+        res = _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=max_newton)
+        if res[0] is None and slsqp:
             res = _optimize(flow, x0, xf, fixed, bb)
         total_it += res[2]
         if res[0] is None:
@@ -322,21 +328,30 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
             K = np.block([[Hl, S.T], [S, np.zeros((nc, nc))]])
             step = np.linalg.lstsq(K, -np.concatenate([g, c]), rcond=None)[0]
             dz, dnu = step[:nz], step[nz:]
-            # damp steps that would reorder switches or flip tf
+            # damp steps that reorder switches, flip tf or make the state blow up
+            merit = np.linalg.norm(c) + np.linalg.norm(g)
             lam = 1.0
-            while lam > 1e-3:
+            while True:
                 zt = z + lam * dz
                 if _ordered(bb, zt):
-                    break
+                    try:
+                        ct, St = _terminal(flow, x0, bb.with_z(zt), fixed)
+                        nut = nu + lam * dnu
+                        mt = np.linalg.norm(ct - xf) + np.linalg.norm(e + St.T @ nut)
+                        if mt < merit or lam < 0.05:
+                            break
+                    except (Diverged, Sticking):
+                        pass
                 lam /= 2
-            z, nu = z + lam * dz, nu + lam * dnu
-            c, S = _terminal(flow, x0, bb.with_z(z), fixed)
-            c = c - xf
+                if lam < 1e-3:
+                    raise RuntimeError("no admissible Newton step")
+            z, nu = zt, nut
+            c, S = ct - xf, St
             g = e + S.T @ nu
             if np.linalg.norm(c) < tol * 1e-2 and np.linalg.norm(g) < 1e-9 and np.max(np.abs(dz)) < 1e-11 * max(1.0, z[-1]):
                 return bb.with_z(z), "", it
-        if np.linalg.norm(c) < tol and np.linalg.norm(g) < 1e-7:
-            return bb.with_z(z), "", max_iter
+        if np.linalg.norm(c) < 1e-8 and np.linalg.norm(g) < 1e-6:
+            return bb.with_z(z), "", max_iter      # the polish tightens the terminal condition
         return None, f"KKT Newton did not converge (|c| = {np.linalg.norm(c):.1e}, |g| = {np.linalg.norm(g):.1e})", max_iter
     except (Sticking, RuntimeError, np.linalg.LinAlgError) as exc:
         return None, f"KKT Newton failed: {exc}", 0

@@ -85,6 +85,7 @@ class LoopResult:
     R_history: list[np.ndarray] = field(default_factory=list)
     snapshots: list[tuple[float, np.ndarray, np.ndarray]] = field(default_factory=list)
     kappa_steps: list[float] = field(default_factory=list)
+    handed_off: bool = False
 
     @property
     def tf(self) -> float | None:
@@ -195,8 +196,17 @@ def update_R(R: np.ndarray, Lam: np.ndarray, floor: float = 1e-6) -> np.ndarray:
 
 
 def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt=None,
-             initial: BVPSolution | None = None) -> LoopResult:
-    """Fig. 1: lower tf by δ while feasible, divide δ by β on failure, stop at δ <= α."""
+             initial: BVPSolution | None = None, strategy: str = "paper",
+             handoff=None) -> LoopResult:
+    """Fig. 1: lower tf by δ while feasible, divide δ by β on failure, stop at δ <= α.
+
+    ``strategy="paper"`` is the verbatim loop.  ``strategy="fast"`` differs in
+    two ways: within a level the step doubles after every success (and a
+    failure divides the failed step by β), and from the first failure on,
+    every accepted solution is offered to ``handoff(best) -> bool``; when it
+    returns True (the exact finish succeeded from this solution) the loop
+    stops early.
+    """
     cfg = problem.solver
     bvp = TPBVP(problem, system)
     result = LoopResult(status="failed", message="", best=None)
@@ -238,11 +248,14 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
                               f"try a larger solver.tf0 or a different solver.R")
             return result
         accept(sol)
+        fast = strategy == "fast"
         delta, i, n = cfg.delta, 0, 0
+        step = delta
         while delta > cfg.alpha * (1 + 1e-9):
+            step = delta
             while True:
                 best = result.best
-                tf = best.tf - delta
+                tf = best.tf - step
                 if tf <= 0:
                     break
                 R_try = best.R
@@ -250,19 +263,27 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
                     R_try = update_R(best.R, control_rates(system, best))
                 eta, y = prune_mesh(best.eta, best.y)
                 n += 1
-                sol = attempt(n, i, tf, delta, R_try, eta, y)
+                sol = attempt(n, i, tf, step, R_try, eta, y)
                 if sol is None and R_try is not best.R:
                     # A new R (eq. 23) that defeats Newton's method says nothing
                     # about feasibility: retry this tf with the last feasible R.
                     R_try = best.R
-                    sol = attempt(n, i, tf, delta, R_try, eta, y)
+                    sol = attempt(n, i, tf, step, R_try, eta, y)
                 if sol is None and system.kappa.size:
                     sol = kappa_homotopy(
-                        system, lambda R_, e, y_: attempt(n, i, tf, delta, R_, e, y_), R_try, eta, y)
+                        system, lambda R_, e, y_: attempt(n, i, tf, step, R_, e, y_), R_try, eta, y)
                 if sol is None:
                     break
                 accept(sol)
-            delta /= cfg.beta
+                if fast and i > 0 and handoff is not None and handoff(sol):
+                    result.status = "converged"
+                    result.handed_off = True
+                    result.message = (f"handed to the exact finish at tf = {sol.tf:.6g} "
+                                      f"(level i = {i}, δ = {delta:.3g})")
+                    return result
+                if fast:
+                    step *= 2
+            delta = (step if fast else delta) / cfg.beta
             i += 1
         result.status = "converged"
         result.message = f"δ = {delta:.3g} <= α = {cfg.alpha:g}"

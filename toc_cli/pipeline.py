@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -20,6 +22,8 @@ BOUND_WARN_RATIO = 2.0
 
 #: Terminal miss below which a replayed control counts as verified.
 VERIFY_TOL = 1e-8
+#: Largest fraction of tf away from the bounds at which the fast strategy tries the finish.
+HANDOFF_INTERIOR = 0.4
 
 
 @dataclass
@@ -116,17 +120,28 @@ def sign_vplus(problem: Problem, ws: WarmStart) -> dict:
 
 
 def solve_problem(problem: Problem, on_attempt=None, finish: bool = True, multistart: int = 1,
-                  seed: int = 0, workers: int | None = None, overrides=None) -> SolveOutcome:
-    """Warm start, PMP system, Fig. 1 loop, then the finish, multistart and replay."""
+                  seed: int = 0, workers: int | None = None, overrides=None,
+                  strategy: str = "fast") -> SolveOutcome:
+    """Warm start, PMP system, Fig. 1 loop, then the finish, multistart and replay.
+
+    ``strategy``: ``paper`` runs the verbatim Fig. 1 loop to δ <= α, then the
+    finish; ``fast`` grows the step after successes and hands over to the
+    finish as soon as the loop's control is bang-bang enough for the finish
+    to succeed and pass the replay (see :func:`toc_cli.loop.run_loop`).
+    Without the finish, ``fast`` only grows the step.
+    """
     t0 = time.perf_counter()
     ws, lm, notes = warm_start(problem)
     vplus = sign_vplus(problem, ws)
     system = derive(problem, vplus=vplus, linear_model=lm)
-    loop = run_loop(problem, system, ws, on_attempt=on_attempt)
+    holder: dict = {}
+    handoff = _make_handoff(problem, system, holder) if (finish and strategy == "fast") else None
+    loop = run_loop(problem, system, ws, on_attempt=on_attempt, strategy=strategy, handoff=handoff)
     out = SolveOutcome(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop,
                        seconds=0.0, warnings=notes)
     if loop.best is not None:
-        out.final = finish_and_verify(out, finish=finish and loop.status == "converged")
+        out.final = finish_and_verify(out, finish=finish and loop.status == "converged",
+                                      pre=holder.get("result") if loop.handed_off else None)
         if multistart > 1 and loop.status == "converged":
             global_search(out, multistart, seed, workers, overrides)
     out.seconds = time.perf_counter() - t0
@@ -185,7 +200,58 @@ def loop_control(outcome: SolveOutcome):
     return u
 
 
-def finish_and_verify(outcome: SolveOutcome, finish: bool = True) -> Final:
+def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
+    """The fast strategy's test: does the finish succeed from this loop solution?"""
+    from .finish import check_necessary, read_structure, solve_bang_bang
+    from .flow import Flow, control_at
+    from .verify import replay
+
+    tried: set = set()
+    flow_box: list = []
+    last_key: list = [None]
+
+    def handoff(best) -> bool:
+        eta = np.linspace(0.0, 1.0, 20001)
+        u, _ = system.control(best.sol(eta), best.R)
+        guess, why = read_structure(problem, eta * best.tf, u, best.tf, max_interior=HANDOFF_INTERIOR)
+        if guess is None:
+            last_key[0] = None
+            return False
+        key = tuple(tuple(v) for v in guess.values)
+        # only a structure that two successive solutions agree on, once each
+        stable = key == last_key[0]
+        last_key[0] = key
+        if not stable or key in tried:
+            return False
+        tried.add(key)
+        if not flow_box:
+            flow_box.append(Flow(problem))
+        flow = flow_box[0]
+        t_h = time.perf_counter()
+        res = solve_bang_bang(problem, guess, flow, slsqp=False, max_newton=10)
+        if os.environ.get("TOC_DEBUG"):
+            print(f"handoff at {best.tf:.6f}: {guess.signs(problem)} ok={res.ok} "
+                  f"tf={res.bb.tf if res.bb is not None else None} {res.reason} "
+                  f"{time.perf_counter() - t_h:.2f}s", file=sys.stderr)
+        # the loop's model may differ (eq. 32 smoothing, the linear model's B in
+        # eq. 18), so the finish may end slightly above the loop's tf
+        if not res.ok or res.bb.tf > best.tf * (1 + 1e-3):
+            return False
+        bb = res.bb
+        breaks = [t for sw in bb.switches for t in sw]
+        rep = replay(problem, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks)
+        if not rep.terminal_miss <= VERIFY_TOL:
+            return False
+        nec = check_necessary(problem, flow, bb)
+        if nec.get("checked") and not nec.get("consistent"):
+            return False
+        holder["result"] = (guess, res, nec, flow)
+        return True
+
+    return handoff
+
+
+def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> Final:
     """Exact bang-bang finish (with fallback to the loop), then the replay."""
     from .finish import check_necessary, read_structure, solve_bang_bang
     from .flow import Flow, control_at
@@ -201,7 +267,10 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True) -> Final:
         eta = np.linspace(0.0, 1.0, 20001)
         u, _ = outcome.system.control(b.sol(eta), b.R)
         guess, why = read_structure(p, eta * b.tf, u, b.tf)
-        if guess is None:
+        if pre is not None:
+            guess, res, necessary, flow = pre
+            bb, status = res.bb, "ok"
+        elif guess is None:
             status = f"fallback: {why}"
         else:
             flow = Flow(p)
