@@ -1,0 +1,102 @@
+"""``make bench``: whole-process wall time, BVP solves and accuracy of toc on the
+seed problems, next to the CasADi/IPOPT direct-collocation peer when casadi is
+installed (``pip install .[bench]``), measured in the same run.
+
+Writes results/bench.json and results/bench.md and prints the ratio table.
+
+Usage: python bench/run.py [--no-peer] [--strategy fast|paper] [PROBLEM ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft"]
+
+
+def references() -> dict:
+    from analytic import harmonic_oscillator_optimum
+
+    refs = json.loads((ROOT / "tests" / "data" / "references.json").read_text())
+    out = {k: {"tf": v["tf"], "smoothed_tf": v.get("smoothed_tf")} for k, v in refs.items() if not k.startswith("_")}
+    out["harmonic_oscillator"] = {"tf": float(harmonic_oscillator_optimum()[0]), "smoothed_tf": None}
+    return out
+
+
+def timed(cmd: list[str], timeout: float = 900) -> tuple[dict | None, float, str]:
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    except subprocess.TimeoutExpired:
+        return None, time.perf_counter() - t0, "timeout"
+    wall = time.perf_counter() - t0
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
+    if not line:
+        return None, wall, (r.stderr.strip().splitlines() or ["no output"])[-1]
+    return json.loads(line[-1]), wall, ""
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("problems", nargs="*", default=SEEDS)
+    ap.add_argument("--no-peer", action="store_true")
+    ap.add_argument("--strategy", default="fast")
+    ap.add_argument("--N", type=int, default=400)
+    args = ap.parse_args()
+    peer = not args.no_peer and importlib.util.find_spec("casadi") is not None
+    refs = references()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.problems:
+            path = ROOT / "problems" / f"{name}.yaml"
+            ref = refs.get(name, {})
+            s, wall, err = timed([sys.executable, "-m", "toc_cli.cli", "solve", str(path), "--json", "--quiet",
+                                  "--strategy", args.strategy, "-o", f"{tmp}/{name}.h5"])
+            row = {"problem": name, "reference_tf": ref.get("tf"), "toc_wall_s": round(wall, 3),
+                   "toc_error": err}
+            if s:
+                row.update({"toc_tf": s["tf"], "toc_tf_loop": s["tf_loop"], "bvp_solves": s["bvp_solves"],
+                            "terminal_miss": s.get("terminal_miss"), "finish": s.get("finish")})
+                if ref.get("tf"):
+                    row["toc_rel_error"] = abs(s["tf"] - ref["tf"]) / ref["tf"]
+            if peer:
+                ps, pwall, perr = timed([sys.executable, str(ROOT / "bench" / "peer_casadi.py"), str(path),
+                                         str(args.N)])
+                row.update({"peer_wall_s": round(pwall, 3), "peer_error": perr})
+                if ps:
+                    row.update({"peer_tf": ps["tf"], "peer_status": ps["status"], "peer_model": ps["model"]})
+                    pref = ref.get("smoothed_tf") if ps["model"] != "original" else ref.get("tf")
+                    if pref:
+                        row["peer_rel_error"] = abs(ps["tf"] - pref) / pref
+                row["ratio_toc_over_peer"] = round(wall / pwall, 3) if pwall > 0 else None
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    out = ROOT / "results"
+    out.mkdir(exist_ok=True)
+    (out / "bench.json").write_text(json.dumps({"strategy": args.strategy, "N": args.N, "rows": rows}, indent=1))
+    md = ["| problem | toc tf | rel. error | BVP solves | toc wall s | peer tf | peer rel. error | peer wall s | toc/peer |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        def f(k, fmt):
+            v = r.get(k)
+            return format(v, fmt) if isinstance(v, (int, float)) and v is not None else (r.get(k) or "—")
+        md.append(f"| {r['problem']} | {f('toc_tf', '.10g')} | {f('toc_rel_error', '.1e')} | {f('bvp_solves', 'd')} | "
+                  f"{f('toc_wall_s', '.2f')} | {f('peer_tf', '.8g')} | {f('peer_rel_error', '.1e')} | "
+                  f"{f('peer_wall_s', '.2f')} | {f('ratio_toc_over_peer', '.2f')} |")
+    text = "\n".join(md)
+    (out / "bench.md").write_text(f"# toc benchmark (strategy {args.strategy}, peer N = {args.N})\n\n{text}\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
