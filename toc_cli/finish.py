@@ -311,18 +311,32 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
     z = bb.z()
     e = np.zeros(nz)
     e[-1] = 1.0
+    def rt_for(merit):
+        # loose integration while far from the solution, tight at the end
+        return 1e-8 if merit > 1e-3 else (1e-10 if merit > 1e-6 else 1e-12)
+
+    def term(zz, rt):
+        return _terminal(flow, x0, bb.with_z(zz), fixed, rtol=rt, atol=rt * 0.1)
+
     try:
-        c, S = _terminal(flow, x0, bb.with_z(z), fixed)
+        rt = 1e-8
+        c, S = term(z, rt)
         c = c - xf
         nu = np.linalg.lstsq(S.T, -e, rcond=None)[0]
         for it in range(1, max_iter + 1):
             g = e + S.T @ nu
-            h = 1e-7 * max(1.0, bb.tf)
+            want = rt_for(np.linalg.norm(c) + np.linalg.norm(g))
+            if want < rt:
+                rt = want
+                c, S = term(z, rt)
+                c = c - xf
+                g = e + S.T @ nu
+            h = max(1e-7, np.sqrt(rt) * 1e-1) * max(1.0, bb.tf)
             Hl = np.zeros((nz, nz))
             for k in range(nz):
                 zk = z.copy()
                 zk[k] += h
-                _, Sk = _terminal(flow, x0, bb.with_z(zk), fixed)
+                _, Sk = term(zk, rt)
                 Hl[:, k] = (Sk - S).T @ nu / h
             Hl = (Hl + Hl.T) / 2
             K = np.block([[Hl, S.T], [S, np.zeros((nc, nc))]])
@@ -335,7 +349,7 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
                 zt = z + lam * dz
                 if _ordered(bb, zt):
                     try:
-                        ct, St = _terminal(flow, x0, bb.with_z(zt), fixed)
+                        ct, St = term(zt, rt)
                         nut = nu + lam * dnu
                         mt = np.linalg.norm(ct - xf) + np.linalg.norm(e + St.T @ nut)
                         if mt < merit or lam < 0.05:
@@ -348,7 +362,8 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
             z, nu = zt, nut
             c, S = ct - xf, St
             g = e + S.T @ nu
-            if np.linalg.norm(c) < tol * 1e-2 and np.linalg.norm(g) < 1e-9 and np.max(np.abs(dz)) < 1e-11 * max(1.0, z[-1]):
+            if (rt <= 1e-12 and np.linalg.norm(c) < tol * 1e-2 and np.linalg.norm(g) < 1e-9
+                    and np.max(np.abs(dz)) < 1e-11 * max(1.0, z[-1])):
                 return bb.with_z(z), "", it
         if np.linalg.norm(c) < 1e-8 and np.linalg.norm(g) < 1e-6:
             return bb.with_z(z), "", max_iter      # the polish tightens the terminal condition
@@ -442,25 +457,19 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang) -> dict:
     nu = multipliers(problem, flow, bb)
     t, x, p = costate_trajectory(problem, flow, bb, nu)
     n_t = t.size
-    H = np.empty(n_t)
-    wrong = np.zeros(n_t, bool)
+    U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
+    H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U))
     sig = np.zeros((problem.m, n_t))
-    grid = [np.linspace(lo, hi, 21) for lo, hi in problem.bounds]
-    for k in range(n_t):
-        u = control_at(bb.values, bb.switches, t[k])
-        f0 = flow.f(x[:, k], u, ())
-        H[k] = 1.0 + p[:, k] @ f0
-        for i, (lo, hi) in enumerate(problem.bounds):
-            ua, ub = u.copy(), u.copy()
-            ua[i], ub[i] = hi, lo
-            sig[i, k] = p[:, k] @ (flow.f(x[:, k], ua, ()) - flow.f(x[:, k], ub, ()))
-            Hs = []
-            for v in grid[i]:
-                uv = u.copy()
-                uv[i] = v
-                Hs.append(1.0 + p[:, k] @ flow.f(x[:, k], uv, ()))
-            if min(Hs) < H[k] - 1e-6 * (1 + abs(H[k])):
-                wrong[k] = True
+    wrong = np.zeros(n_t, bool)
+    for i, (lo, hi) in enumerate(problem.bounds):
+        Ua, Ub = U.copy(), U.copy()
+        Ua[i], Ub[i] = hi, lo
+        sig[i] = np.einsum("iN,iN->N", p, flow.f_vec(x, Ua) - flow.f_vec(x, Ub))
+        for v in np.linspace(lo, hi, 21):
+            Uv = U.copy()
+            Uv[i] = v
+            Hv = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, Uv))
+            wrong |= Hv < H - 1e-6 * (1 + np.abs(H))
     # away from the switches, a wrong minimizer means an inconsistent structure
     near = np.zeros(n_t, bool)
     for sw in bb.switches:

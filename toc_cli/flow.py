@@ -58,6 +58,12 @@ class Flow:
     def f(self, x, u, s):
         return np.array(self._f(*x, *u, *s), dtype=float)
 
+    def f_vec(self, X, U, S=()):
+        """f on many points: X (n, N), U (m, N), S (ns, N) -> (n, N)."""
+        N = X.shape[1]
+        vals = self._f(*X, *U, *S)
+        return np.array([np.broadcast_to(np.asarray(v, float), (N,)) for v in vals])
+
     def fx(self, x, u, s):
         return np.array(self._fx(*x, *u, *s), dtype=float)
 

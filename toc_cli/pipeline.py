@@ -239,13 +239,15 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
             return False
         bb = res.bb
         breaks = [t for sw in bb.switches for t in sw]
-        rep = replay(problem, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks)
+        grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
+        rep = replay(problem, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
+                     grid=grid)
         if not rep.terminal_miss <= VERIFY_TOL:
             return False
         nec = check_necessary(problem, flow, bb)
         if nec.get("checked") and not nec.get("consistent"):
             return False
-        holder["result"] = (guess, res, nec, flow)
+        holder["result"] = (guess, res, nec, flow, rep, grid)
         return True
 
     return handoff
@@ -268,7 +270,7 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
         u, _ = outcome.system.control(b.sol(eta), b.R)
         guess, why = read_structure(p, eta * b.tf, u, b.tf)
         if pre is not None:
-            guess, res, necessary, flow = pre
+            guess, res, necessary, flow, pre_rep, pre_grid = pre
             bb, status = res.bb, "ok"
         elif guess is None:
             status = f"fallback: {why}"
@@ -293,8 +295,11 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
     if bb is not None:
         ctrl = lambda t: control_at(bb.values, bb.switches, t)  # noqa: E731
         breaks = [t for sw in bb.switches for t in sw]
-        grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
-        rep = replay(p, ctrl, bb.tf, breaks=breaks, grid=grid)
+        if pre is not None:             # the hand-off already replayed this control
+            rep, grid = pre_rep, pre_grid
+        else:
+            grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
+            rep = replay(p, ctrl, bb.tf, breaks=breaks, grid=grid)
         tf, source = bb.tf, "finish"
         switch_times = {c: [float(t) for t in sw] for c, sw in zip(p.controls, bb.switches)}
     else:
