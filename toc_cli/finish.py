@@ -154,7 +154,11 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
     total_it = 0
     for _ in range(max_refits):
         res = _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=max_newton)
-        if res[0] is None and slsqp:
+        if res[0] is None and len(res) > 3 and res[3] is not None:
+            # Newton got close but stalled (e.g. friction events limit its
+            # accuracy): SLSQP from there converges in a few iterations
+            res = _optimize(flow, x0, xf, fixed, res[3])
+        elif res[0] is None and slsqp:
             res = _optimize(flow, x0, xf, fixed, bb)
         total_it += res[2]
         if res[0] is None:
@@ -367,7 +371,9 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
                 return bb.with_z(z), "", it
         if np.linalg.norm(c) < 1e-8 and np.linalg.norm(g) < 1e-6:
             return bb.with_z(z), "", max_iter      # the polish tightens the terminal condition
-        return None, f"KKT Newton did not converge (|c| = {np.linalg.norm(c):.1e}, |g| = {np.linalg.norm(g):.1e})", max_iter
+        near = np.linalg.norm(c) < 1e-6 and np.linalg.norm(g) < 1e-2
+        return (None, f"KKT Newton did not converge (|c| = {np.linalg.norm(c):.1e}, "
+                      f"|g| = {np.linalg.norm(g):.1e})", max_iter, bb.with_z(z) if near else None)
     except (Sticking, RuntimeError, np.linalg.LinAlgError) as exc:
         return None, f"KKT Newton failed: {exc}", 0
 

@@ -187,6 +187,15 @@ def control_rates(system: PMPSystem, s: BVPSolution) -> np.ndarray:
     return np.max(np.abs(np.diff(u, axis=1)), axis=1) / dt
 
 
+def interior_fraction(system: PMPSystem, s: BVPSolution, at_bound: float = 0.05) -> float:
+    """Largest fraction of tf any control spends away from its bounds."""
+    eta = np.linspace(0.0, 1.0, RATE_GRID + 1)
+    u, _ = system.control(s.sol(eta), s.R)
+    span = (system.hi - system.lo)[:, None]
+    inside = (u > system.lo[:, None] + at_bound * span) & (u < system.hi[:, None] - at_bound * span)
+    return float(np.max(np.mean(inside, axis=1)))
+
+
 def update_R(R: np.ndarray, Lam: np.ndarray, floor: float = 1e-6) -> np.ndarray:
     """Eq. 23: R⁽ⁿ⁾ = R⁽ⁿ⁻¹⁾·diag(Λ)/max(Λ) (ratios floored to keep R > 0)."""
     top = np.max(Lam)
@@ -269,7 +278,10 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
                     # about feasibility: retry this tf with the last feasible R.
                     R_try = best.R
                     sol = attempt(n, i, tf, step, R_try, eta, y)
-                if sol is None and system.kappa.size:
+                if sol is None and system.kappa.size and interior_fraction(system, best) > 0.2:
+                    # sticking arcs (controls held inside their bounds) change
+                    # topology; once the control is mostly saturated a failure
+                    # is taken at its word
                     sol = kappa_homotopy(
                         system, lambda R_, e, y_: attempt(n, i, tf, step, R_, e, y_), R_try, eta, y)
                 if sol is None:

@@ -208,20 +208,15 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
 
     tried: set = set()
     flow_box: list = []
-    last_key: list = [None]
 
     def handoff(best) -> bool:
         eta = np.linspace(0.0, 1.0, 20001)
         u, _ = system.control(best.sol(eta), best.R)
         guess, why = read_structure(problem, eta * best.tf, u, best.tf, max_interior=HANDOFF_INTERIOR)
         if guess is None:
-            last_key[0] = None
             return False
         key = tuple(tuple(v) for v in guess.values)
-        # only a structure that two successive solutions agree on, once each
-        stable = key == last_key[0]
-        last_key[0] = key
-        if not stable or key in tried:
+        if key in tried:                 # each structure is tried once
             return False
         tried.add(key)
         if not flow_box:
