@@ -215,7 +215,7 @@ def table(
     from .report import result_table
 
     try:
-        Console(highlight=False, width=None if sys.stdout.isatty() else 160).print(result_table(results))
+        Console(highlight=False, width=None if sys.stdout.isatty() else 220).print(result_table(results))
     except TocError as exc:
         _fail(exc)
 

@@ -29,17 +29,20 @@ def load_summary(path) -> dict:
 
 def result_table(paths) -> Table:
     t = Table(title="toc results", title_justify="left")
-    for c in ("problem", "status", "tf_loop", "reference", "ref. tf", "rel. diff", "BVP solves",
-              "max nodes", "seconds"):
+    for c in ("problem", "status", "tf", "tf_loop", "finish", "terminal miss", "reference", "ref. tf",
+              "tf vs ref.", "BVP solves", "max nodes", "seconds"):
         t.add_column(c, justify="left" if c in ("problem", "status", "reference") else "right",
                      no_wrap=True)
     for p in paths:
         s = load_summary(p)
-        tf = s.get("tf_loop")
+        tf = s.get("tf")
+        tfl = s.get("tf_loop")
         lits = s["literature"]
         ref = lits[-1] if lits else None
         rel = f"{(tf - float(ref['tf'])) / float(ref['tf']):+.2e}" if (ref and tf) else "—"
-        t.add_row(s["problem"], s["status"], f"{tf:.7f}" if tf else "—",
+        miss = s.get("terminal_miss")
+        t.add_row(s["problem"], s["status"], f"{tf:.10f}" if tf else "—", f"{tfl:.6f}" if tfl else "—",
+                  str(s.get("finish", "—"))[:30], f"{miss:.1e}" if miss is not None else "—",
                   ref["method"] if ref else "—", f"{float(ref['tf']):.6g}" if ref else "—", rel,
                   str(s["bvp_solves"]), str(s["nodes_max"]), f"{s['seconds']:.1f}")
     return t
