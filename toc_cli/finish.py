@@ -335,6 +335,7 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
                 c, S = term(z, rt)
                 c = c - xf
                 g = e + S.T @ nu
+            # Hessian of νᵀx(tf; z) by forward differences of S
             h = max(1e-7, np.sqrt(rt) * 1e-1) * max(1.0, bb.tf)
             Hl = np.zeros((nz, nz))
             for k in range(nz):

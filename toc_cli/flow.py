@@ -51,6 +51,8 @@ class Flow:
         args = [*x, *u, *s]
         self._f = sp.lambdify(args, list(f), modules="numpy", cse=True)
         self._fx = sp.lambdify(args, f.jacobian(x).tolist(), modules="numpy", cse=True)
+        # f and f_x in one call (the sensitivity right-hand side needs both)
+        self._ffx = sp.lambdify(args, [*f, *f.jacobian(x)], modules="numpy", cse=True)
         self._g = [sp.lambdify(x, g, modules="numpy") for g in self.gargs]
         self._dg = [sp.lambdify(x, [sp.diff(g, xi) for xi in x], modules="numpy") for g in self.gargs]
         self.ns = len(self.gargs)
@@ -66,6 +68,10 @@ class Flow:
 
     def fx(self, x, u, s):
         return np.array(self._fx(*x, *u, *s), dtype=float)
+
+    def f_fx(self, x, u, s):
+        v = np.array(self._ffx(*x, *u, *s), dtype=float)
+        return v[: self.n], v[self.n:].reshape(self.n, self.n)
 
     def g(self, x):
         return np.array([gj(*x) for gj in self._g], dtype=float)
@@ -177,9 +183,8 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None):
         nz = S.shape[1]
 
         def rhs(t, y):
-            xx = y[:n]
-            Sm = y[n:].reshape(n, nz)
-            return np.concatenate([flow.f(xx, u, s), (flow.fx(xx, u, s) @ Sm).ravel()])
+            fv, J = flow.f_fx(y[:n], u, s)
+            return np.concatenate([fv, (J @ y[n:].reshape(n, nz)).ravel()])
 
         y0 = np.concatenate([x, S.ravel()])
     else:
