@@ -188,7 +188,7 @@ def _x_max(flow) -> float:
 
 def _terminal(flow, x0, bb, fixed, sens=True, rtol=1e-12, atol=1e-13):
     x, S, _ = integrate_arcs(flow, x0, bb.values, bb.switches, bb.tf, sens=sens, rtol=rtol, atol=atol,
-                             x_max=_x_max(flow))
+                             x_max=_x_max(flow), end_guard=1e-6)
     return x[fixed], (S[fixed] if sens else None)
 
 
@@ -494,90 +494,3 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang) -> dict:
             "sigma_at_switch": sigma_at_switch, "wrong_minimizer_fraction": frac_wrong,
             "consistent": bool(consistent), "t": t, "sigma": sig, "H": H, "p": p}
 
-
-def feasible_multiple_shooting(problem: Problem, flow: Flow, bb: BangBang, nodes: int = 8,
-                               rtol: float = 1e-9, x_guess=None):
-    """Multiple-shooting version of :func:`feasible_at` for unstable dynamics.
-
-    [0, T] is cut into ``nodes`` equal segments; the unknowns are the switch
-    times and the states at the interior nodes (initialized on the straight
-    line from x0 to x_f unless ``x_guess`` gives them, shape (n, nodes+1)).
-    The defects and the terminal condition are solved by bounded least
-    squares with a sparse finite-difference Jacobian, so no single
-    integration runs long enough to blow up.  Returns (BangBang, miss), where
-    miss is the single-shooting terminal miss of the result.
-    """
-    from scipy.optimize import least_squares
-    from scipy.sparse import lil_matrix
-
-    n = problem.n
-    fixed = list(problem.fixed)
-    x0 = np.asarray(problem.initial, float)
-    xf_full = np.array([v if v is not None else x0[i] for i, v in enumerate(problem.final)])
-    T = bb.tf
-    M = nodes
-    grid = np.linspace(0.0, T, M + 1)
-    k = bb.n_switches
-    big = _x_max(flow)
-    if x_guess is None:
-        x_guess = x0[:, None] + (xf_full - x0)[:, None] * (grid / T)[None, :]
-
-    def split(tau):
-        out, j = [], 0
-        for sw in bb.switches:
-            out.append(np.sort(tau[j:j + len(sw)]))
-            j += len(sw)
-        return out
-
-    def seg_end(xs, a, b, sws):
-        # switch times shifted into the segment's local time
-        local = [sw[(sw > a) & (sw < b)] - a for sw in sws]
-        vals = []
-        for v, sw, loc in zip(bb.values, sws, local):
-            first = int(np.searchsorted(sw, a, side="right"))
-            vals.append(np.asarray(v[first:first + len(loc) + 1]))
-        try:
-            xe, _, _ = integrate_arcs(flow, xs, vals, local, b - a, rtol=rtol, atol=rtol * 1e-2,
-                                      x_max=big)
-        except (RuntimeError, Sticking):
-            return np.full(n, big)
-        return xe
-
-    def resid(w):
-        tau = w[:k]
-        X = np.concatenate([x0, w[k:], np.zeros(0)]).reshape(-1, n) if M > 1 else x0[None, :]
-        sws = split(tau)
-        r = []
-        for j in range(M):
-            xe = seg_end(X[j], grid[j], grid[j + 1], sws)
-            if j < M - 1:
-                r.append(xe - X[j + 1])
-            else:
-                r.append((xe - xf_full)[fixed])
-        return np.concatenate(r)
-
-    nres = n * (M - 1) + len(fixed)
-    sparsity = lil_matrix((nres, k + n * (M - 1)), dtype=int)
-    sparsity[:, :k] = 1
-    for j in range(M):
-        rows = range(n * j, n * j + (n if j < M - 1 else len(fixed)))
-        for r in rows:
-            if j > 0:
-                sparsity[r, k + n * (j - 1): k + n * j] = 1
-            if j < M - 1:
-                sparsity[r, k + n * j: k + n * (j + 1)] = 1
-    w0 = np.concatenate([np.clip(np.concatenate(bb.switches), 1e-9, T - 1e-9),
-                         x_guess[:, 1:M].T.ravel()])
-    lb = np.concatenate([np.zeros(k), np.full(n * (M - 1), -np.inf)])
-    ub = np.concatenate([np.full(k, T), np.full(n * (M - 1), np.inf)])
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.simplefilter("ignore")
-        res = least_squares(resid, w0, bounds=(lb, ub), jac_sparsity=sparsity, method="trf",
-                            xtol=1e-13, ftol=1e-13, gtol=1e-13, max_nfev=100, x_scale="jac")
-    out = BangBang(values=bb.values, switches=split(res.x[:k]), tf=T)
-    try:
-        xe, _ = _terminal(flow, x0, out, fixed, sens=False)
-        miss = float(np.linalg.norm(xe - xf_full[fixed]))
-    except (RuntimeError, Sticking):
-        miss = float("inf")
-    return out, miss

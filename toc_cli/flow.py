@@ -101,7 +101,7 @@ def control_at(values, switches, t):
 
 
 def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-12, atol=1e-13,
-                   dense=False, max_events=200, x_max=None):
+                   dense=False, max_events=200, x_max=None, end_guard=0.0):
     """Integrate the original dynamics under a bang-bang control.
 
     Parameters
@@ -113,6 +113,11 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-
     tf : float
     sens : bool
         Also return S = ∂x(tf)/∂z, z = (switch times control by control, tf).
+    end_guard : float
+        Friction events in the last ``end_guard·tf`` are not applied.  A
+        target velocity of zero is reached exactly at tf, so without this the
+        map z -> x(tf) is not smooth at the solution (the crossing falls just
+        before or just after tf); the finish uses 1e-6, the replay does not.
 
     Returns
     -------
@@ -145,7 +150,8 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-
                 s = _resign(flow, x, u, s)
         t = a
         while b - t > 1e-15 * max(1.0, tf):
-            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, sens, rtol, atol, dense, x_max)
+            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, sens, rtol, atol, dense, x_max,
+                                       ignore_after=tf * (1 - end_guard) if end_guard else None)
             if seg is not None:
                 segs.append(seg)
             if hit is None:
@@ -176,7 +182,7 @@ def _resign(flow, x, u, s):
     return flow.initial_signs(x, u)
 
 
-def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None):
+def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, ignore_after=None):
     n = flow.n
 
     if sens:
@@ -217,13 +223,13 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None):
         for j, te in enumerate(sol.t_events[: flow.ns]):
             if len(te):
                 # ignore an event at the very start of the piece (we just flipped it)
-                if te[0] - a > 1e-12 * max(1.0, b):
+                if te[0] - a > 1e-12 * max(1.0, b) and (ignore_after is None or te[0] < ignore_after):
                     hit = j
                     t_end = te[0]
                     y = sol.y_events[j][0]
                     break
         if hit is None:
-            # event at the start only: continue past it without stopping
+            # event at the start only (or in the end guard): continue past it
             sol = solve_ivp(rhs, (a, b), y0, method="DOP853", rtol=rtol, atol=atol)
             y, t_end = sol.y[:, -1], b
     seg = None
