@@ -188,7 +188,7 @@ def _x_max(flow) -> float:
 
 def _terminal(flow, x0, bb, fixed, sens=True, rtol=1e-12, atol=1e-13):
     x, S, _ = integrate_arcs(flow, x0, bb.values, bb.switches, bb.tf, sens=sens, rtol=rtol, atol=atol,
-                             x_max=_x_max(flow), end_guard=1e-6)
+                             x_max=_x_max(flow))
     return x[fixed], (S[fixed] if sens else None)
 
 
@@ -372,7 +372,7 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
                 return bb.with_z(z), "", it
         if np.linalg.norm(c) < 1e-8 and np.linalg.norm(g) < 1e-6:
             return bb.with_z(z), "", max_iter      # the polish tightens the terminal condition
-        near = np.linalg.norm(c) < 1e-6 and np.linalg.norm(g) < 1e-2
+        near = np.linalg.norm(c) < 1e-4 and np.linalg.norm(g) < 1e-2
         return (None, f"KKT Newton did not converge (|c| = {np.linalg.norm(c):.1e}, "
                       f"|g| = {np.linalg.norm(g):.1e})", max_iter, bb.with_z(z) if near else None)
     except (Sticking, RuntimeError, np.linalg.LinAlgError) as exc:

@@ -117,7 +117,8 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-
         Friction events in the last ``end_guard·tf`` are not applied.  A
         target velocity of zero is reached exactly at tf, so without this the
         map z -> x(tf) is not smooth at the solution (the crossing falls just
-        before or just after tf); the finish uses 1e-6, the replay does not.
+        before or just after tf).  Off by default: tried in the finish, it
+        slowed SLSQP down on the spring-mass.
 
     Returns
     -------
