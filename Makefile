@@ -24,7 +24,7 @@ SEEDS := harmonic_oscillator robot_arm double_spring_mass f8_aircraft f8_aircraf
 
 run: $(STAMP)
 	@for p in $(SEEDS); do echo "toc solve problems/$$p.yaml"; $(BIN)/toc solve problems/$$p.yaml --quiet || exit $$?; done
-	$(BIN)/toc table $(foreach p,$(SEEDS),results/$(p).h5)
+	$(BIN)/toc compare $(foreach p,$(SEEDS),problems/$(p).yaml)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

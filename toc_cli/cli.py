@@ -21,6 +21,7 @@ from rich.table import Table
 
 from . import __version__
 from .errors import InputError, TocError
+from .summary import make_summary
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Time-optimal control with bounded controls (PMP + minimum-energy continuation).")
@@ -78,50 +79,6 @@ class Progress:
         self.rows.append(attempt)
         if self.live:
             self.live.update(self._render())
-
-
-def make_summary(outcome, out) -> dict:
-    """The ``--json`` object (keys of issue 2 first, then the finish's)."""
-    loop = outcome.loop
-    fin = outcome.final
-    s = {
-        "problem": outcome.problem.name,
-        "status": outcome.status,
-        "tf": fin.tf if fin else loop.tf,
-        "tf_loop": loop.tf,
-        "bvp_solves": loop.bvp_solves,
-        "seconds": round(outcome.seconds, 3),
-        "output": str(out),
-        "message": loop.message,
-    }
-    if fin is not None:
-        nec = fin.necessary
-        s.update({
-            "tf_verified": fin.tf if fin.verified else None,
-            "terminal_miss": fin.replay.terminal_miss,
-            "switch_times": fin.switch_times,
-            "finish": fin.finish,
-            "hamiltonian_spread": nec.get("hamiltonian_spread"),
-            "necessary_conditions": ("consistent" if nec.get("consistent") else
-                                     ("inconsistent" if nec.get("checked") else
-                                      f"not checked: {nec.get('reason', 'finish off')}")),
-        })
-        if fin.smoothed is not None:
-            s["smoothed_model"] = fin.smoothed
-        s["source"] = fin.source
-        if fin.starts:
-            s["multistart"] = {"starts": len(fin.starts) + 1,
-                               "verified": sum(1 for st in fin.starts if st.ok) + int(fin.verified),
-                               "best_tf_per_structure": _best_per_structure(fin.starts)}
-    return s
-
-
-def _best_per_structure(starts) -> dict:
-    out: dict = {}
-    for st in starts:
-        if st.ok and (st.structure not in out or st.tf < out[st.structure]):
-            out[st.structure] = st.tf
-    return dict(sorted(out.items(), key=lambda kv: kv[1]))
 
 
 def default_output(problem_path: str, name: str) -> Path:
@@ -218,6 +175,29 @@ def table(
         Console(highlight=False, width=None if sys.stdout.isatty() else 220).print(result_table(results))
     except TocError as exc:
         _fail(exc)
+
+
+@app.command()
+def compare(
+    problems: Annotated[Optional[list[Path]], typer.Argument(help="Problem files (default problems/*.yaml).")] = None,
+    results: Annotated[Path, typer.Option("--results", help="Directory of result files (reused when current).")] = Path("results"),
+):
+    """Literature values next to toc's results; writes results/compare.md and compare.json."""
+    from .output import atomic_text
+    from .report import compare_markdown, compare_rows, compare_table, solve_or_reuse
+
+    paths = list(problems) if problems else sorted(Path("problems").glob("*.yaml"))
+    if not paths:
+        _fail(InputError("", "no problem files given and none in problems/"))
+    console = Console(highlight=False, width=None if sys.stdout.isatty() else 200)
+    try:
+        summaries = [solve_or_reuse(p, results, err) for p in paths]
+    except TocError as exc:
+        _fail(exc)
+    rows = compare_rows(summaries)
+    console.print(compare_table(rows))
+    atomic_text(results / "compare.md", compare_markdown(rows))
+    atomic_text(results / "compare.json", json.dumps({"rows": rows}, indent=1) + "\n")
 
 
 @app.command()

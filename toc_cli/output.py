@@ -67,6 +67,25 @@ def atomic_h5(path: str | Path, write) -> None:
         raise
 
 
+def atomic_text(path, text: str) -> None:
+    """Write a text file atomically (temporary file in the same directory, rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
 def _group(h5, name, t, states, controls, costates, problem):
     g = h5.create_group(name)
     g.create_dataset("t", data=np.asarray(t, float))

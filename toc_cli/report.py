@@ -23,6 +23,7 @@ def load_summary(path) -> dict:
     except (OSError, KeyError) as exc:
         raise InputError("", f"{path}: not a toc result file ({exc})") from None
     summary["literature"] = lit
+    summary.setdefault("output", str(path))
     summary["nodes_max"] = int(it["nodes"][it["success"]].max()) if it["success"].any() else 0
     return summary
 
@@ -46,3 +47,97 @@ def result_table(paths) -> Table:
                   ref["method"] if ref else "—", f"{float(ref['tf']):.6g}" if ref else "—", rel,
                   str(s["bvp_solves"]), str(s["nodes_max"]), f"{s['seconds']:.1f}")
     return t
+
+
+# --------------------------------------------------------------------------- toc compare
+
+
+def solve_or_reuse(problem_path, results_dir, console=None) -> dict:
+    """Summary of a problem's result file; solve it first when missing or stale.
+
+    A result is reused when its stored ``problem_yaml`` equals the file's text
+    and it was written by this toc version.
+    """
+    from pathlib import Path
+
+    from . import __version__
+    from .output import write_result
+    from .pipeline import solve_problem
+    from .problem import load_problem
+    from .summary import make_summary
+
+    p = load_problem(problem_path)
+    out = Path(results_dir) / f"{p.name}.h5"
+    if out.exists():
+        try:
+            with h5py.File(out, "r") as h5:
+                same = (h5.attrs.get("problem_yaml") == p.source_text
+                        and h5.attrs.get("toc_version") == __version__ and "summary" in h5.attrs)
+        except OSError:
+            same = False
+        if same:
+            s = load_summary(out)
+            s["reused"] = True
+            return s
+    if console is not None:
+        console.print(f"solving {problem_path} ...")
+    outcome = solve_problem(p)
+    summary = make_summary(outcome, out)
+    summary["strategy"] = "fast"
+    write_result(out, outcome, summary)
+    s = load_summary(out)
+    s["reused"] = False
+    return s
+
+
+def compare_rows(summaries: list[dict]) -> list[dict]:
+    """One row per method: the literature entries, then toc's loop and final tf."""
+    rows = []
+    for s in summaries:
+        ref = s.get("tf_verified") or s.get("tf")
+        for e in s["literature"]:
+            tf = float(e["tf"])
+            rows.append({"problem": s["problem"], "method": e["method"], "source": e.get("source", ""),
+                         "tf": tf, "rel_diff": (tf - ref) / ref if ref else None,
+                         "terminal_miss": None, "bvp_solves": None, "seconds": None})
+        rows.append({"problem": s["problem"], "method": "toc: Fig. 1 loop (tf_loop)", "source": s["output"],
+                     "tf": s.get("tf_loop"), "rel_diff": ((s["tf_loop"] - ref) / ref) if (ref and s.get("tf_loop")) else None,
+                     "terminal_miss": None, "bvp_solves": s.get("bvp_solves"), "seconds": s.get("seconds")})
+        if s.get("finish") == "ok" or s.get("source", "loop") != "loop":
+            rows.append({"problem": s["problem"], "method": f"toc: {s.get('source', 'finish')}", "source": s["output"],
+                         "tf": s.get("tf"), "rel_diff": 0.0 if s.get("tf_verified") else None,
+                         "terminal_miss": s.get("terminal_miss"), "bvp_solves": s.get("bvp_solves"),
+                         "seconds": s.get("seconds")})
+        sm = s.get("smoothed_model")
+        if sm and sm.get("tf"):
+            rows.append({"problem": s["problem"], "method": "toc: finish on the eq. 32 smoothed model",
+                         "source": s["output"], "tf": sm["tf"], "rel_diff": (sm["tf"] - ref) / ref if ref else None,
+                         "terminal_miss": sm.get("terminal_miss"), "bvp_solves": None, "seconds": None})
+    return rows
+
+
+def compare_table(rows: list[dict]) -> Table:
+    t = Table(title="toc compare: literature and toc (rel. diff against toc's verified tf)", title_justify="left")
+    for c in ("problem", "method", "tf", "rel. diff", "terminal miss", "BVP solves", "seconds"):
+        t.add_column(c, justify="left" if c in ("problem", "method") else "right", no_wrap=True)
+    last = None
+    for r in rows:
+        def f(v, fmt):
+            return format(v, fmt) if isinstance(v, (int, float)) else "—"
+        t.add_row(r["problem"] if r["problem"] != last else "", r["method"], f(r["tf"], ".10g"),
+                  f(r["rel_diff"], "+.2e"), f(r["terminal_miss"], ".1e"), f(r["bvp_solves"], "d"),
+                  f(r["seconds"], ".1f"))
+        last = r["problem"]
+    return t
+
+
+def compare_markdown(rows: list[dict]) -> str:
+    lines = ["# toc compare", "", "rel. diff is against toc's replay-verified tf of the same problem.", "",
+             "| problem | method | tf | rel. diff | terminal miss | BVP solves | seconds |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        def f(v, fmt):
+            return format(v, fmt) if isinstance(v, (int, float)) else "—"
+        lines.append(f"| {r['problem']} | {r['method']} | {f(r['tf'], '.10g')} | {f(r['rel_diff'], '+.2e')} | "
+                     f"{f(r['terminal_miss'], '.1e')} | {f(r['bvp_solves'], 'd')} | {f(r['seconds'], '.1f')} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,47 @@
+"""The JSON summary of one solve (``toc solve --json``, HDF5 attribute ``summary``)."""
+
+from __future__ import annotations
+
+
+def make_summary(outcome, out) -> dict:
+    """The ``--json`` object (keys of issue 2 first, then the finish's)."""
+    loop = outcome.loop
+    fin = outcome.final
+    s = {
+        "problem": outcome.problem.name,
+        "status": outcome.status,
+        "tf": fin.tf if fin else loop.tf,
+        "tf_loop": loop.tf,
+        "bvp_solves": loop.bvp_solves,
+        "seconds": round(outcome.seconds, 3),
+        "output": str(out),
+        "message": loop.message,
+    }
+    if fin is not None:
+        nec = fin.necessary
+        s.update({
+            "tf_verified": fin.tf if fin.verified else None,
+            "terminal_miss": fin.replay.terminal_miss,
+            "switch_times": fin.switch_times,
+            "finish": fin.finish,
+            "hamiltonian_spread": nec.get("hamiltonian_spread"),
+            "necessary_conditions": ("consistent" if nec.get("consistent") else
+                                     ("inconsistent" if nec.get("checked") else
+                                      f"not checked: {nec.get('reason', 'finish off')}")),
+        })
+        if fin.smoothed is not None:
+            s["smoothed_model"] = fin.smoothed
+        s["source"] = fin.source
+        if fin.starts:
+            s["multistart"] = {"starts": len(fin.starts) + 1,
+                               "verified": sum(1 for st in fin.starts if st.ok) + int(fin.verified),
+                               "best_tf_per_structure": _best_per_structure(fin.starts)}
+    return s
+
+
+def _best_per_structure(starts) -> dict:
+    out: dict = {}
+    for st in starts:
+        if st.ok and (st.structure not in out or st.tf < out[st.structure]):
+            out[st.structure] = st.tf
+    return dict(sorted(out.items(), key=lambda kv: kv[1]))
