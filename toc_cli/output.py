@@ -186,6 +186,12 @@ def write_result(path, outcome, summary: dict, overrides=(), extra=None) -> None
             g = _group(lg, "trajectory", t, x, u, p, problem)
             g.attrs["tf"] = loop.best.tf
             g.attrs["R"] = np.asarray(loop.best.R)
+        if outcome.final is None and loop.best is not None:
+            # interrupted before the finish: the loop's solution is the answer
+            t, x, u, p = loop_trajectory_arrays(outcome)
+            g = _group(h5, "trajectory", t, x, u, p, problem)
+            g.attrs["tf"] = loop.best.tf
+            g.attrs["source"] = "loop"
         if outcome.final is not None:
             fin = outcome.final
             t, x, u, p, src = final_trajectory_arrays(outcome)

@@ -139,11 +139,16 @@ def solve_problem(problem: Problem, on_attempt=None, finish: bool = True, multis
     loop = run_loop(problem, system, ws, on_attempt=on_attempt, strategy=strategy, handoff=handoff)
     out = SolveOutcome(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop,
                        seconds=0.0, warnings=notes)
-    if loop.best is not None:
-        out.final = finish_and_verify(out, finish=finish and loop.status == "converged",
-                                      pre=holder.get("result") if loop.handed_off else None)
-        if multistart > 1 and loop.status == "converged":
-            global_search(out, multistart, seed, workers, overrides)
+    if loop.best is not None and loop.status != "interrupted":
+        try:
+            out.final = finish_and_verify(out, finish=finish and loop.status == "converged",
+                                          pre=holder.get("result") if loop.handed_off else None)
+            if multistart > 1 and loop.status == "converged":
+                global_search(out, multistart, seed, workers, overrides)
+        except KeyboardInterrupt:
+            # keep what the loop found (and a finished answer, if there is one)
+            loop.status = "interrupted"
+            loop.message = "interrupted after the loop; the result is the best verified so far"
     out.seconds = time.perf_counter() - t0
     return out
 

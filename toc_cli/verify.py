@@ -18,6 +18,10 @@ from .pmp import sign_arguments, true_dynamics
 from .problem import Problem
 
 
+#: Most restarts at sign() zero crossings in one control segment.
+MAX_RESTARTS = 200
+
+
 @dataclass(frozen=True)
 class Replay:
     """Replayed trajectory and terminal miss ‖x(tf) − xf‖ over the fixed states."""
@@ -69,8 +73,11 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
             t = a
             restarts = 0
             while b - t > 1e-14 * max(1.0, tf):
+                # after MAX_RESTARTS (chattering at a zero velocity) the rest of
+                # the segment is integrated without stopping at crossings
+                evs = (events or None) if restarts <= MAX_RESTARTS else None
                 seg = solve_ivp(rhs, (t, b), x, method="DOP853", rtol=rtol, atol=atol,
-                                events=events or None, dense_output=grid is not None, **kw)
+                                events=evs, dense_output=grid is not None, **kw)
                 if seg.status == -1 or not np.all(np.isfinite(seg.y)):
                     miss = np.full(problem.n, np.inf)
                     return Replay(t=np.concatenate(ts), x=np.hstack(xs), terminal_miss=float("inf"),
@@ -82,8 +89,6 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
                                     rtol=rtol, atol=atol)
                     t_new = seg.t[-1]
                 restarts += 1
-                if restarts > 1000:
-                    break
                 if grid is not None and seg.sol is not None:
                     inside = (grid >= t) & (grid <= t_new)
                     if inside.any():
