@@ -201,6 +201,22 @@ def compare(
 
 
 @app.command()
+def plot(
+    result: Annotated[Path, typer.Argument(help="Result HDF5 file.")],
+    out: Annotated[Optional[Path], typer.Option("-o", "--output", help="Directory for the PNG files (default: next to the result).")] = None,
+):
+    """Write PNG figures of a result (states, controls, phase plane, iterations, R, σ)."""
+    from .plot import plot_result
+
+    try:
+        files = plot_result(result, out)
+    except TocError as exc:
+        _fail(exc)
+    for f in files:
+        typer.echo(str(f))
+
+
+@app.command()
 def verify(
     result: Annotated[Path, typer.Argument(help="Result HDF5 file written by toc solve.")],
 ):
