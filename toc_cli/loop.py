@@ -84,7 +84,6 @@ class LoopResult:
     attempts: list[Attempt] = field(default_factory=list)
     R_history: list[np.ndarray] = field(default_factory=list)
     snapshots: list[tuple[float, np.ndarray, np.ndarray]] = field(default_factory=list)
-    kappa_steps: list[float] = field(default_factory=list)
     handed_off: bool = False
 
     @property
@@ -205,8 +204,7 @@ def update_R(R: np.ndarray, Lam: np.ndarray, floor: float = 1e-6) -> np.ndarray:
 
 
 def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt=None,
-             initial: BVPSolution | None = None, strategy: str = "paper",
-             handoff=None) -> LoopResult:
+             strategy: str = "paper", handoff=None) -> LoopResult:
     """Fig. 1: lower tf by δ while feasible, divide δ by β on failure, stop at δ <= α.
 
     ``strategy="paper"`` is the verbatim loop.  ``strategy="fast"`` differs in
@@ -243,15 +241,12 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
 
     try:
         # S⁽⁰⁾: the warm start at tf0, in normalized time.
-        if initial is None:
-            eta0 = warm.t / warm.tf
-            y0 = np.vstack([warm.x, warm.p])
-            sol = attempt(0, 0, cfg.tf0, 0.0, R, eta0, y0)
-            if sol is None and system.kappa.size:
-                sol = kappa_homotopy(system, lambda R_, e, y_: attempt(0, 0, cfg.tf0, 0.0, R_, e, y_),
-                                     R, eta0, y0, start=0.01)
-        else:
-            sol = initial
+        eta0 = warm.t / warm.tf
+        y0 = np.vstack([warm.x, warm.p])
+        sol = attempt(0, 0, cfg.tf0, 0.0, R, eta0, y0)
+        if sol is None and system.kappa.size:
+            sol = kappa_homotopy(system, lambda R_, e, y_: attempt(0, 0, cfg.tf0, 0.0, R_, e, y_),
+                                 R, eta0, y0, start=0.01)
         if sol is None:
             result.message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} from the warm start; "
                               f"try a larger solver.tf0 or a different solver.R")

@@ -46,16 +46,14 @@ def check_writable(path: str | Path) -> None:
         raise InputError("--output", f"{out} is a directory")
 
 
-def atomic_h5(path: str | Path, write) -> None:
-    """Call ``write(h5file)`` on a temporary file next to ``path``, then rename."""
+def _atomic(path: str | Path, fill) -> None:
+    """``fill(tmp_path)`` writes a temporary file next to ``path``; fsync, then rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        with h5py.File(tmp, "w") as h5:
-            write(h5)
-            h5.flush()
+        fill(tmp)
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -67,23 +65,21 @@ def atomic_h5(path: str | Path, write) -> None:
         raise
 
 
+def atomic_h5(path: str | Path, write) -> None:
+    """Call ``write(h5file)`` on a temporary file next to ``path``, then rename."""
+    def fill(tmp):
+        with h5py.File(tmp, "w") as h5:
+            write(h5)
+            h5.flush()
+    _atomic(path, fill)
+
+
 def atomic_text(path, text: str) -> None:
     """Write a text file atomically (temporary file in the same directory, rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
+    def fill(tmp):
+        with open(tmp, "w") as fh:
             fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    _atomic(path, fill)
 
 
 def _group(h5, name, t, states, controls, costates, problem):

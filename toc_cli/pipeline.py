@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -227,12 +225,7 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         if not flow_box:
             flow_box.append(Flow(problem))
         flow = flow_box[0]
-        t_h = time.perf_counter()
         res = solve_bang_bang(problem, guess, flow, slsqp=False, max_newton=10)
-        if os.environ.get("TOC_DEBUG"):
-            print(f"handoff at {best.tf:.6f}: {guess.signs(problem)} ok={res.ok} "
-                  f"tf={res.bb.tf if res.bb is not None else None} {res.reason} "
-                  f"{time.perf_counter() - t_h:.2f}s", file=sys.stderr)
         # the loop's model may differ (eq. 32 smoothing, the linear model's B in
         # eq. 18), so the finish may end slightly above the loop's tf
         if not res.ok or res.bb.tf > best.tf * (1 + 1e-3):
@@ -265,14 +258,14 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
     status = "off"
     bb = guess = None
     necessary: dict = {}
-    if finish:
+    if finish and pre is not None:      # the fast strategy's hand-off already finished
+        guess, res, necessary, flow, pre_rep, pre_grid = pre
+        bb, status = res.bb, "ok"
+    elif finish:
         eta = np.linspace(0.0, 1.0, 20001)
         u, _ = outcome.system.control(b.sol(eta), b.R)
         guess, why = read_structure(p, eta * b.tf, u, b.tf)
-        if pre is not None:
-            guess, res, necessary, flow, pre_rep, pre_grid = pre
-            bb, status = res.bb, "ok"
-        elif guess is None:
+        if guess is None:
             status = f"fallback: {why}"
         else:
             flow = Flow(p)

@@ -7,7 +7,6 @@ YAML loader knows it, the line.
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -502,6 +501,3 @@ def load_problem(path: str | Path, overrides: list[str] | None = None) -> Proble
         data = apply_overrides(data, [parse_override(o) for o in overrides])
     return build_problem(data, lines, source_text=text, path=str(path))
 
-
-def finite(x: float) -> bool:
-    return math.isfinite(x)
