@@ -3,6 +3,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# The suite is reproducible: Hypothesis draws the same examples on every run.
+# `make fuzz` (HYPOTHESIS_PROFILE=fuzz) explores fresh random examples, many more of them.
+settings.register_profile("default", max_examples=300, derandomize=True)
+settings.register_profile("fuzz", max_examples=20000)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"

@@ -65,6 +65,9 @@ def test_parse_ok(text, expected):
     (float("nan"), "not finite"),
     (float("inf"), "not finite"),
     ("1e400", "not finite"),
+    ("max(x, atan2(0, x - x))", "undefined"),           # found by the property test
+    ("x / (y - y)", "division by zero"),
+    ("0**(-x**2 - 1) + x", "undefined|infinite"),
 ])
 def test_parse_rejects(text, match):
     with pytest.raises(InputError, match=match) as ei:

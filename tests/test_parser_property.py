@@ -7,6 +7,7 @@ InputError.  Never anything else.
 
 import math
 
+import mpmath as mp
 import pytest
 import sympy as sp
 from hypothesis import HealthCheck, given, settings
@@ -18,9 +19,9 @@ from toc_cli.expr import parse_expression
 x, y = sp.symbols("x y", real=True)
 NAMES = {"x": x, "y": y}
 POINT = {"x": 0.7, "y": -1.3}
-FUNCS1 = {"sin": math.sin, "cos": math.cos, "atan": math.atan, "exp": math.exp, "tanh": math.tanh,
-          "abs": abs, "sqrt": math.sqrt, "log": math.log}
-FUNCS2 = {"atan2": math.atan2, "min": min, "max": max}
+FUNCS1 = ["abs", "atan", "cos", "exp", "log", "sin", "sqrt", "tanh"]
+FUNCS2 = ["atan2", "max", "min"]
+mp.mp.dps = 60
 
 leaf = st.one_of(st.sampled_from(["x", "y", "pi"]),
                  st.integers(min_value=0, max_value=50).map(str),
@@ -50,22 +51,46 @@ def render(t):
     return f"({render(t[1])} {op} {render(t[2])})"
 
 
-def reference(t):
-    if isinstance(t, str):
-        return math.pi if t == "pi" else POINT.get(t, None) if t in POINT else float(t)
-    op = t[0]
+def _apply(op, args, lib):
+    """One node of the tree with the functions of ``lib`` (math or mpmath), real domain only."""
+    a = args[0]
+    b = args[1] if len(args) > 1 else None
     if op == "neg":
-        return -reference(t[1])
-    if op in FUNCS1:
-        return float(FUNCS1[op](reference(t[1])))
-    if op in FUNCS2:
-        return float(FUNCS2[op](reference(t[1]), reference(t[2])))
-    a, b = reference(t[1]), reference(t[2])
-    return {"+": lambda: a + b, "-": lambda: a - b, "*": lambda: a * b, "/": lambda: a / b,
-            "**": lambda: a ** b}[op]()
+        return -a
+    if op in ("sqrt", "log") and (a < 0 or (op == "log" and a == 0)):
+        raise ValueError(op)
+    if op == "atan2":
+        if a == 0 and b == 0:                           # undefined; math returns 0 by convention
+            raise ValueError(op)
+        return lib.atan2(a, b)
+    if op == "**" and a == 0 and b < 0:
+        raise ZeroDivisionError("0 ** negative")
+    if op == "**" and a < 0 and b != int(b):
+        raise ValueError("negative base")
+    table = {"+": lambda: a + b, "-": lambda: a - b, "*": lambda: a * b, "/": lambda: a / b,
+             "**": lambda: a ** b, "abs": lambda: abs(a), "min": lambda: min(a, b),
+             "max": lambda: max(a, b)}
+    return table[op]() if op in table else getattr(lib, op)(a)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def reference(t):
+    """(value, depends_on_variables) of tree ``t``, evaluated independently of sympy.
+
+    The parser documents that constant sub-expressions are folded in float64, so
+    those are evaluated with ``math``; anything that depends on x or y is
+    evaluated with mpmath at 60 digits, like sympy's arbitrary-precision evalf.
+    """
+    if isinstance(t, str):
+        if t in POINT:
+            return mp.mpf(POINT[t]), True
+        return (math.pi if t == "pi" else float(t)), False
+    args = [reference(c) for c in t[1:]]
+    if not any(dep for _, dep in args):
+        return float(_apply(t[0], [v for v, _ in args], math)), False
+    return _apply(t[0], [mp.mpf(v) for v, _ in args], mp), True
+
+
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.text(max_size=60))
 def test_random_text_parses_or_input_error(text):
     try:
@@ -74,7 +99,7 @@ def test_random_text_parses_or_input_error(text):
         assert str(exc).startswith("dynamics.x")
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(trees)
 def test_random_trees_match_reference(t):
     text = render(t)
@@ -83,12 +108,12 @@ def test_random_trees_match_reference(t):
     except InputError:
         return                                          # the tool's own error: allowed
     try:
-        ref = reference(t)
+        ref = float(reference(t)[0])
     except (ValueError, OverflowError, ZeroDivisionError, TypeError):
         return                                          # undefined at the test point
     if not isinstance(ref, float) or not math.isfinite(ref) or abs(ref) > 1e12:
         return
-    got = complex(expr.subs({x: POINT["x"], y: POINT["y"]}).evalf(30))
+    got = complex(expr.evalf(30, subs={x: POINT["x"], y: POINT["y"]}))
     if abs(got.imag) > 1e-9 * max(1.0, abs(ref)):
         pytest.fail(f"{text}: complex value {got} for real reference {ref}")
     assert math.isclose(got.real, ref, rel_tol=1e-7, abs_tol=1e-9), (text, got, ref)

@@ -165,7 +165,7 @@ class _Builder:
                 if not math.isfinite(r):
                     self.fail(f"{a:g}**{b:g} is not a finite real number")
                 return r
-            return sp.Pow(_sym(a), _sym(b))
+            return self._checked(sp.Pow, _sym(a), _sym(b))
         if numeric:
             try:
                 r = {"+": a + b, "-": a - b, "*": a * b}[op] if op != "/" else a / b
@@ -175,15 +175,20 @@ class _Builder:
                 self.fail("constant sub-expression is not finite")
             return r
         a, b = _sym(a), _sym(b)
-        if op == "+":
-            return a + b
-        if op == "-":
-            return a - b
-        if op == "*":
-            return a * b
-        if b == 0:
+        if op == "/" and b == 0:
             self.fail("division by zero")
-        return a / b
+        fn = {"+": lambda: a + b, "-": lambda: a - b, "*": lambda: a * b, "/": lambda: a / b}[op]
+        return self._checked(fn)
+
+    def _checked(self, fn, *args):
+        """Build one symbolic node; a value sympy finds undefined (nan, zoo) is an input error."""
+        try:
+            r = fn(*args)
+        except (ValueError, TypeError, ZeroDivisionError, ArithmeticError):
+            self.fail("expression is undefined (it contains an undefined value such as atan2(0, 0))")
+        if r.has(sp.nan, sp.zoo, sp.oo, -sp.oo):
+            self.fail("expression is undefined or infinite (such as 1/0 or atan2(0, 0)) for all values")
+        return r
 
     def _call(self, node: ast.Call, depth: int):
         if not isinstance(node.func, ast.Name):
@@ -210,7 +215,7 @@ class _Builder:
             if not math.isfinite(r):
                 self.fail(f"{fname}() of {', '.join(f'{a:g}' for a in args)} is not finite")
             return r
-        return builder(*[_sym(a) for a in args])
+        return self._checked(builder, *[_sym(a) for a in args])
 
 
 def _sym(v):
