@@ -234,6 +234,56 @@ def verify(
 
 
 @app.command()
+def batch(
+    paths: Annotated[list[Path], typer.Argument(help="Problem files or directories of them.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the result files and summary.json.")] = Path("results"),
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Problems solved at once (default: cores).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786.")] = None,
+    timeout: Annotated[Optional[float], typer.Option("--timeout", min=0.1, help="Seconds allowed per problem.")] = None,
+    retries: Annotated[int, typer.Option("--retries", min=0, help="Reruns of a problem whose worker died.")] = 1,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value in every problem: KEY=VALUE.")] = None,
+    multistart: Annotated[int, typer.Option("--multistart", min=1, help="Starts of the global search per problem.")] = 1,
+    no_finish: Annotated[bool, typer.Option("--no-finish", help="Stop after the Fig. 1 loop.")] = False,
+    strategy: Annotated[str, typer.Option("--strategy", help="fast or paper.")] = "fast",
+):
+    """Solve many problems; reuse current results; write DIR/summary.json. Exit 1 if any failed."""
+    from .batch import batch_failed, run_batch
+
+    if strategy not in ("fast", "paper"):
+        _fail(InputError("--strategy", f"must be fast or paper, got {strategy!r}"))
+    options = {"finish": not no_finish, "multistart": multistart, "strategy": strategy,
+               "set": list(set_ or [])}
+    t0 = time.perf_counter()
+
+    def report(job, status):
+        colour = {"converged": "green", "skipped": "cyan", "retry": "yellow"}.get(status, "red")
+        msg = job.record.get("message", "") if status not in ("retry",) else "worker died; retrying"
+        err.print(f"[{colour}]{status:>11}[/] {job.name} ({job.path}) {msg}  [{time.perf_counter() - t0:.1f} s]",
+                  markup=True, highlight=False)
+
+    old = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        records = run_batch(paths, output, workers=workers, scheduler=scheduler, timeout=timeout,
+                            retries=retries, options=options, report=report)
+    except KeyboardInterrupt:
+        err.print(f"[yellow]interrupted[/]: finished results are kept; {output / 'summary.json'} lists them")
+        raise typer.Exit(130)
+    except TocError as exc:
+        _fail(exc)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    t = Table(title=f"toc batch → {output}", title_justify="left")
+    for c in ("problem", "status", "tf", "terminal miss", "BVP solves", "seconds", "message"):
+        t.add_column(c, justify="left" if c in ("problem", "status", "message") else "right")
+    for r in records:
+        tf, miss = r.get("tf"), r.get("terminal_miss")
+        t.add_row(r["name"], r["status"], f"{tf:.10g}" if tf else "—", f"{miss:.1e}" if miss is not None else "—",
+                  str(r.get("bvp_solves") or "—"), f"{r.get('seconds', 0):.1f}", (r.get("message") or "")[:70])
+    Console(highlight=False, width=None if sys.stdout.isatty() else 200).print(t)
+    raise typer.Exit(1 if batch_failed(records) else 0)
+
+
+@app.command()
 def version():
     """Print the version."""
     typer.echo(__version__)

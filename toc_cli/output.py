@@ -46,6 +46,15 @@ def check_writable(path: str | Path) -> None:
         raise InputError("--output", f"{out} is a directory")
 
 
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+_UMASK = _umask()                                       # read once: os.umask is process-wide
+
+
 def _atomic(path: str | Path, fill) -> None:
     """``fill(tmp_path)`` writes a temporary file next to ``path``; fsync, then rename."""
     path = Path(path)
@@ -53,6 +62,7 @@ def _atomic(path: str | Path, fill) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)                # mkstemp makes 0600; keep the usual mode
         fill(tmp)
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())

@@ -1,0 +1,348 @@
+"""``toc batch``: many problem files on a local pool of processes or a Dask cluster.
+
+Every problem runs as its own ``toc solve`` process (:func:`run_task`), so a
+crash, a kill or a timeout of one problem never touches the others, and a
+worker needs nothing but toc installed: the task carries the problem text and
+returns the result file's bytes, which the client writes atomically.  The same
+task function runs on both backends; with ``--scheduler`` it is submitted to a
+Dask distributed cluster (``pip install .[dask]``).
+
+A result is reused when its ``content_hash`` attribute (problem text, solve
+options and toc version) matches, so a rerun only does the unfinished work.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+
+from . import __version__
+from .errors import InputError, TocError
+from .output import _atomic, atomic_text
+
+#: ``toc solve`` processes this process started and has not yet reaped (killed on interrupt).
+_LIVE: set = set()
+#: Exit codes of ``toc solve`` and what a batch record calls them.
+SOLVE_STATUS = {0: "converged", 1: "failed", 2: "input error", 130: "interrupted"}
+
+
+def content_hash(source_text: str, options: dict) -> str:
+    """SHA-256 of the problem text, the solve options and the toc version."""
+    blob = json.dumps({"problem": source_text, "options": options, "toc": __version__},
+                      sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def problem_files(paths) -> list[Path]:
+    """Expand directories to their ``*.yaml``/``*.yml`` files (sorted); keep files as given."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += sorted([*p.glob("*.yaml"), *p.glob("*.yml")])
+        elif p.exists():
+            out.append(p)
+        else:
+            raise InputError("PATHS", f"{p}: no such file or directory")
+    if not out:
+        raise InputError("PATHS", "no problem files found")
+    return out
+
+
+def solve_args(options: dict) -> list[str]:
+    """``toc solve`` arguments for the batch options."""
+    args = ["--multistart", str(options.get("multistart", 1)), "--strategy",
+            options.get("strategy", "fast"), "--workers", "1"]
+    if not options.get("finish", True):
+        args.append("--no-finish")
+    for s in options.get("set", []):
+        args += ["--set", s]
+    return args
+
+
+def run_task(spec: dict) -> dict:
+    """Solve one problem in a fresh ``toc solve`` process (runs on a worker).
+
+    ``spec`` holds ``name``, ``source`` (problem text), ``options`` and
+    ``timeout`` (seconds or None).  Returns a record with the status, the
+    ``--json`` summary, the last error line and the result file's bytes.
+    """
+    t0 = time.perf_counter()
+    rec = {"name": spec["name"], "path": spec["path"], "status": "error", "message": "",
+           "summary": None, "h5": None, "returncode": None}
+    with tempfile.TemporaryDirectory(prefix="toc-batch-") as d:
+        yml = Path(d) / "problem.yaml"
+        yml.write_text(spec["source"])
+        out = Path(d) / "result.h5"
+        cmd = [sys.executable, "-m", "toc_cli.cli", "solve", str(yml), "-o", str(out), "--json",
+               "--quiet", *solve_args(spec["options"])]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True, env={**os.environ, "MPLBACKEND": "Agg"})
+        _LIVE.add(proc)
+        try:
+            stdout, stderr = proc.communicate(timeout=spec.get("timeout"))
+        except subprocess.TimeoutExpired:
+            _kill_group(proc)
+            proc.communicate()
+            rec.update(status="timeout", message=f"timed out after {spec['timeout']:g} s")
+            rec["seconds"] = time.perf_counter() - t0
+            return rec
+        finally:
+            _LIVE.discard(proc)
+        rc = proc.returncode
+        rec["returncode"] = rc
+        lines = [ln for ln in stdout.splitlines() if ln.strip()]
+        try:
+            rec["summary"] = json.loads(lines[-1]) if lines else None
+        except json.JSONDecodeError:
+            rec["summary"] = None
+        errs = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
+        if rc < 0:
+            rec.update(status="killed", message=f"solver process killed by signal {-rc}")
+        else:
+            rec["status"] = SOLVE_STATUS.get(rc, "error")
+            if rc != 0:
+                rec["message"] = errs[-1] if errs else f"toc solve exited with {rc}"
+        if out.exists() and rc >= 0:
+            rec["h5"] = out.read_bytes()
+    rec["seconds"] = time.perf_counter() - t0
+    return rec
+
+
+def _kill_group(proc) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        proc.kill()
+
+
+@dataclass
+class Job:
+    path: Path
+    name: str = ""
+    source: str = ""
+    output: Path | None = None
+    hash: str = ""
+    attempts: int = 0
+    record: dict = field(default_factory=dict)
+
+
+def _prepare(paths, out_dir: Path, options: dict) -> tuple[list[Job], list[Job]]:
+    """Jobs to run, and jobs already settled (skipped, or bad input found by the client)."""
+    from .problem import load_problem
+
+    todo, settled, names = [], [], {}
+    for path in problem_files(paths):
+        job = Job(path=path)
+        try:
+            prob = load_problem(path, list(options.get("set", [])))
+        except TocError as exc:
+            job.name = path.stem
+            job.record = {"name": path.stem, "path": str(path), "status": "input error",
+                          "message": str(exc), "seconds": 0.0}
+            settled.append(job)
+            continue
+        job.name, job.source = prob.name, prob.source_text
+        if prob.name in names:
+            job.record = {"name": prob.name, "path": str(path), "status": "input error",
+                          "message": f"name: {prob.name!r} is also the name of {names[prob.name]}; "
+                                     "result files would collide", "seconds": 0.0}
+            settled.append(job)
+            continue
+        names[prob.name] = str(path)
+        job.output = out_dir / f"{prob.name}.h5"
+        job.hash = content_hash(prob.source_text, options)
+        stored = stored_summary(job.output, job.hash)
+        if stored is not None:
+            job.record = {"name": prob.name, "path": str(path), "status": "skipped",
+                          "message": f"result is current ({stored.get('status')})",
+                          "summary": stored, "seconds": 0.0, "output": str(job.output)}
+            settled.append(job)
+        else:
+            todo.append(job)
+    return todo, settled
+
+
+def stored_summary(path: Path, digest: str) -> dict | None:
+    """The stored summary when ``path`` is a finished result with this content hash."""
+    if not path.exists():
+        return None
+    try:
+        with h5py.File(path, "r") as h5:
+            if h5.attrs.get("content_hash") != digest or h5.attrs.get("status") == "interrupted":
+                return None
+            return json.loads(h5.attrs["summary"])
+    except (OSError, KeyError, ValueError):
+        return None                                   # unreadable: solve again
+
+
+def _store(job: Job, rec: dict) -> None:
+    """Write a worker's result bytes atomically, stamped with the content hash."""
+    data = rec.pop("h5", None)
+    if data is None:
+        return
+
+    def fill(tmp):
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+        with h5py.File(tmp, "a") as h5:
+            h5.attrs["content_hash"] = job.hash
+            h5.attrs["source_path"] = str(job.path)
+            if "summary" in h5.attrs:
+                s = json.loads(h5.attrs["summary"])
+                s["output"] = str(job.output)
+                h5.attrs["summary"] = json.dumps(s)
+    _atomic(job.output, fill)
+    rec["output"] = str(job.output)
+    if rec.get("summary"):
+        rec["summary"]["output"] = str(job.output)
+
+
+def _spec(job: Job, options: dict, timeout) -> dict:
+    return {"name": job.name, "path": str(job.path), "source": job.source, "options": options,
+            "timeout": timeout}
+
+
+def _finish(job: Job, rec: dict, retries: int) -> bool:
+    """Record a returned task; True when it should be run again (its worker died)."""
+    if rec["status"] == "killed" and job.attempts <= retries:
+        return True
+    _store(job, rec)
+    if rec["status"] == "killed":
+        rec["message"] += f" ({job.attempts} attempts)"
+    job.record = rec
+    return False
+
+
+def run_local(todo: list[Job], options: dict, workers: int, timeout, retries: int, report) -> None:
+    """Run the jobs ``workers`` at a time, each in its own process."""
+    pool = ThreadPoolExecutor(max_workers=workers)
+    running = {}
+
+    def submit(job):
+        job.attempts += 1
+        running[pool.submit(run_task, _spec(job, options, timeout))] = job
+
+    try:
+        for job in todo:
+            submit(job)
+        while running:
+            done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for fut in done:
+                job = running.pop(fut)
+                try:
+                    rec = fut.result()
+                except Exception as exc:             # the task itself broke: record it
+                    rec = {"name": job.name, "path": str(job.path), "status": "error",
+                           "message": f"{type(exc).__name__}: {exc}", "seconds": 0.0}
+                if _finish(job, rec, retries):
+                    report(job, "retry")
+                    submit(job)
+                else:
+                    report(job, job.record["status"])
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(_LIVE):                    # children run in their own sessions
+            _kill_group(proc)
+        raise
+    pool.shutdown()
+
+
+def run_dask(todo: list[Job], options: dict, scheduler: str, timeout, retries: int, report) -> None:
+    """Submit the same tasks to a Dask distributed scheduler."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise InputError("--scheduler", "Dask is not installed; pip install 'toc[dask]'") from None
+    try:
+        client = Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        raise InputError("--scheduler", f"cannot connect to {scheduler}: {exc}") from None
+    try:
+        futures = {}
+        for job in todo:
+            job.attempts += 1
+            fut = client.submit(run_task, _spec(job, options, timeout), key=f"toc-{job.hash[:16]}-{job.attempts}",
+                                pure=False, retries=retries)
+            futures[fut] = job
+        pending = as_completed(list(futures))
+        for fut in pending:
+            job = futures[fut]
+            try:
+                rec = fut.result()
+            except Exception as exc:                 # e.g. KilledWorker after Dask's own retries
+                rec = {"name": job.name, "path": str(job.path), "status": "error",
+                       "message": f"{type(exc).__name__}: {exc}"[:300], "seconds": 0.0}
+            if _finish(job, rec, retries):
+                report(job, "retry")
+                job.attempts += 1
+                nf = client.submit(run_task, _spec(job, options, timeout),
+                                   key=f"toc-{job.hash[:16]}-{job.attempts}", pure=False, retries=retries)
+                futures[nf] = job
+                pending.add(nf)
+            else:
+                report(job, job.record["status"])
+    finally:
+        client.close()
+
+
+def run_batch(paths, out_dir, *, workers: int | None = None, scheduler: str | None = None,
+              timeout: float | None = None, retries: int = 1, options: dict | None = None,
+              report=None) -> list[dict]:
+    """Solve every problem file; write ``out_dir/summary.json``; return the records."""
+    from .output import check_writable
+
+    options = {"finish": True, "multistart": 1, "strategy": "fast", "set": [], **(options or {})}
+    out_dir = Path(out_dir)
+    check_writable(out_dir / "summary.json")
+    todo, settled = _prepare(paths, out_dir, options)
+    report = report or (lambda job, status: None)
+    for job in settled:
+        report(job, job.record["status"])
+    t0 = time.perf_counter()
+    try:
+        if todo and scheduler:
+            run_dask(todo, options, scheduler, timeout, retries, report)
+        elif todo:
+            run_local(todo, options, workers or os.cpu_count() or 1, timeout, retries, report)
+    finally:
+        jobs = sorted(settled + todo, key=lambda j: str(j.path))
+        records = [_public(j) for j in jobs]
+        atomic_text(out_dir / "summary.json", json.dumps(
+            {"toc_version": __version__, "options": options, "seconds": time.perf_counter() - t0,
+             "backend": scheduler or f"local:{workers or os.cpu_count()}", "problems": records},
+            indent=1) + "\n")
+    return records
+
+
+def _public(job: Job) -> dict:
+    rec = dict(job.record) if job.record else {"name": job.name, "path": str(job.path),
+                                               "status": "not run", "message": "interrupted"}
+    rec.pop("h5", None)
+    s = rec.get("summary") or {}
+    rec["tf"] = s.get("tf")
+    rec["terminal_miss"] = s.get("terminal_miss")
+    rec["bvp_solves"] = s.get("bvp_solves")
+    rec["hash"] = job.hash
+    return rec
+
+
+def batch_failed(records: list[dict]) -> bool:
+    """True when some problem did not end converged (a skipped result counts by its stored status)."""
+    for r in records:
+        if r["status"] == "skipped":
+            if (r.get("summary") or {}).get("status") != "converged":
+                return True
+        elif r["status"] != "converged":
+            return True
+    return False
