@@ -17,7 +17,7 @@ bench: $(BENCH_STAMP)
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q -e '.[test,dask]'
 	touch $(STAMP)
 
 SEEDS := harmonic_oscillator robot_arm double_spring_mass f8_aircraft f8_aircraft_garrard
