@@ -284,6 +284,62 @@ def batch(
 
 
 @app.command()
+def sweep(
+    problem: Annotated[Path, typer.Argument(help="Problem YAML file.")],
+    grid: Annotated[list[str], typer.Option("--grid", help="KEY=START:STOP:COUNT, e.g. initial.x1=-5:5:21 (repeatable).")],
+    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Sweep HDF5 file (default results/NAME_sweep.h5).")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Processes (default: cores).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Dask scheduler address.")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value at every point: KEY=VALUE.")] = None,
+    no_finish: Annotated[bool, typer.Option("--no-finish", help="Stop after the Fig. 1 loop (no neighbour warm starts).")] = False,
+    strategy: Annotated[str, typer.Option("--strategy", help="fast or paper.")] = "fast",
+):
+    """Solve a problem over a grid of YAML values; write the map of tf to one HDF5 file."""
+    import numpy as np
+
+    from .problem import load_problem
+    from .sweep import run_sweep
+
+    t0 = time.perf_counter()
+    try:
+        if strategy not in ("fast", "paper"):
+            raise InputError("--strategy", f"must be fast or paper, got {strategy!r}")
+        name = load_problem(problem, list(set_ or [])).name
+    except TocError as exc:
+        _fail(exc)
+    out = output or Path("results") / f"{name}_sweep.h5"
+    done = [0]
+
+    def report(res, recs):
+        done[0] += len(recs)
+        total = int(np.prod(res.shape))
+        ok = sum(r["status"] == "converged" for r in recs)
+        nb = sum(r["source"].startswith("neighbour") for r in recs)
+        err.print(f"{done[0]}/{total} points ({ok}/{len(recs)} converged, {nb} from a neighbour) "
+                  f"[{time.perf_counter() - t0:.1f} s]", highlight=False)
+
+    old = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        res = run_sweep(problem, grid, out, workers=workers, scheduler=scheduler, base=list(set_ or []),
+                        options={"finish": not no_finish, "strategy": strategy}, report=report)
+    except KeyboardInterrupt:
+        err.print(f"[yellow]interrupted[/]: the finished points are in {out}")
+        raise typer.Exit(130)
+    except TocError as exc:
+        _fail(exc)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    c = res.counts()
+    fin = res.tf[np.isfinite(res.tf)]
+    rng = f"tf in [{fin.min():.6g}, {fin.max():.6g}]" if fin.size else "no tf"
+    Console(highlight=False).print(
+        f"{res.problem.name}: {int(np.prod(res.shape))} points, "
+        + ", ".join(f"{v} {k}" for k, v in sorted(c.items()))
+        + f"; {rng}; {res.wall:.1f} s on {res.backend} → {out}")
+    raise typer.Exit(0 if c.get("converged", 0) == int(np.prod(res.shape)) else 1)
+
+
+@app.command()
 def version():
     """Print the version."""
     typer.echo(__version__)

@@ -124,16 +124,23 @@ def _finish_start(args):
                                                         tf=tf))
 
 
-def finish_one(p: Problem, flow: Flow, index: int, origin: str, bb: BangBang) -> Start:
-    """Make one seed feasible, finish it, replay it, check the necessary conditions."""
+def finish_one(p: Problem, flow: Flow, index: int, origin: str, bb: BangBang, *,
+               feasible_first: bool = True, slsqp: bool = True) -> Start:
+    """Make one seed feasible, finish it, replay it, check the necessary conditions.
+
+    ``feasible_first=False`` skips the feasibility stage, for seeds that are
+    already close to a solution (a neighbouring grid point's optimum).
+    """
     t0 = time.perf_counter()
-    bb, miss = feasible_at(p, flow, bb)
+    miss = 0.0
+    if feasible_first:
+        bb, miss = feasible_at(p, flow, bb)
     if not miss < 1e-6:
         return Start(index=index, origin=origin, ok=False, tf=float("nan"), terminal_miss=float("inf"),
                      consistent=False, n_switches=bb.n_switches, structure="|".join(bb.signs(p)),
                      reason=f"no feasible point at T = {bb.tf:.4g} (miss {miss:.1e})",
                      seconds=time.perf_counter() - t0)
-    res = solve_bang_bang(p, bb, flow)
+    res = solve_bang_bang(p, bb, flow, slsqp=slsqp)
     if not res.ok:
         return Start(index=index, origin=origin, ok=False, tf=float("nan"), terminal_miss=float("inf"),
                      consistent=False, n_switches=bb.n_switches, structure="|".join(bb.signs(p)),

@@ -1,0 +1,370 @@
+"""``toc sweep``: one problem over a Cartesian grid of overridden YAML values.
+
+The grid is walked in snake order (the last key fastest, every other line
+reversed), so consecutive points are neighbours, and cut into contiguous
+chunks; a chunk is one task on the local process pool or a Dask worker.
+Inside a chunk each point is first tried from its neighbour's bang-bang
+solution: the switch times are made feasible for the new point, the finish
+lowers tf, and the answer is kept only when the replay verifies it and the
+necessary conditions of the minimum principle hold.  Otherwise the point
+gets the full pipeline (warm start, Fig. 1 loop, finish).
+
+The result is one HDF5 file (``kind = "sweep"``) holding the grid axes and,
+per point, tf, status, terminal miss, BVP solves, switch count and source.
+It is rewritten atomically after every chunk, so an interrupted sweep keeps
+every finished point.
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime as _dt
+import json
+import math
+import os
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from itertools import product
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import InputError, TocError
+
+#: Largest number of grid points of one sweep.
+MAX_POINTS = 100_000
+#: Length of the extra arc of a neighbour seed, as a fraction of tf.
+EXTRA_ARC = 0.02
+STATUSES = ("converged", "failed", "input error", "error", "not run")
+
+
+def parse_grid(items: list[str]) -> list[tuple[str, np.ndarray]]:
+    """``KEY=START:STOP:COUNT`` items → [(key, values)]."""
+    if not items:
+        raise InputError("--grid", "give at least one --grid KEY=START:STOP:COUNT")
+    axes, seen = [], set()
+    for item in items:
+        if "=" not in item:
+            raise InputError("--grid", f"expected KEY=START:STOP:COUNT, got {item!r}")
+        key, spec = (s.strip() for s in item.split("=", 1))
+        parts = spec.split(":")
+        if not key or len(parts) != 3:
+            raise InputError("--grid", f"expected KEY=START:STOP:COUNT, got {item!r}")
+        try:
+            start, stop = float(parts[0]), float(parts[1])
+            count = int(parts[2])
+        except ValueError:
+            raise InputError("--grid", f"{key}: START and STOP must be numbers and COUNT an integer, "
+                                       f"got {spec!r}") from None
+        if not (math.isfinite(start) and math.isfinite(stop)):
+            raise InputError("--grid", f"{key}: START and STOP must be finite")
+        if count < 1:
+            raise InputError("--grid", f"{key}: COUNT must be at least 1, got {count}")
+        if key in seen:
+            raise InputError("--grid", f"{key} is given twice")
+        seen.add(key)
+        axes.append((key, np.linspace(start, stop, count)))
+    n = math.prod(len(v) for _, v in axes)
+    if n > MAX_POINTS:
+        raise InputError("--grid", f"{n} grid points (limit {MAX_POINTS})")
+    return axes
+
+
+def snake(shape: tuple[int, ...]) -> list[tuple[int, ...]]:
+    """Grid indices in boustrophedon order: consecutive indices differ in one coordinate by one."""
+    if len(shape) == 1:
+        return [(i,) for i in range(shape[0])]
+    out = []
+    for k, head in enumerate(snake(shape[:-1])):
+        tail = range(shape[-1]) if k % 2 == 0 else range(shape[-1] - 1, -1, -1)
+        out += [(*head, j) for j in tail]
+    return out
+
+
+def chunks(order: list, workers: int, line: int) -> list[list]:
+    """Contiguous pieces of the snake: whole lines when there are enough of them."""
+    n = len(order)
+    size = line if n // max(line, 1) >= 2 * workers else max(1, math.ceil(n / (2 * workers)))
+    return [order[i:i + size] for i in range(0, n, size)]
+
+
+def _override(key: str, value: float) -> str:
+    return f"{key}={float(value)!r}"
+
+
+# ---- worker side ---------------------------------------------------------------------------
+
+
+def _problem(source: str, overrides: list[str]):
+    from .problem import apply_overrides, build_problem, load_yaml_text, parse_override
+
+    data, lines = load_yaml_text(source)
+    if not isinstance(data, dict):
+        raise InputError("", "top level of a problem file must be a mapping")
+    data = apply_overrides(data, [parse_override(o) for o in overrides])
+    return build_problem(data, lines, source_text=source)
+
+
+def neighbour_seeds(bb_prev: dict):
+    """The neighbour's structure, then the same with one short extra arc at either end.
+
+    Across a switching surface of the map the optimal structure gains an arc
+    at the start or the end; the extra seeds let the finish find it.
+    """
+    from .finish import BangBang
+
+    tf = float(bb_prev["tf"])
+    vals = [np.asarray(v, float) for v in bb_prev["values"]]
+    sws = [np.asarray(s, float) for s in bb_prev["switches"]]
+    yield "neighbour", BangBang(values=vals, switches=sws, tf=tf)
+    eps = EXTRA_ARC * tf
+    for j in range(len(vals)):
+        if len(vals[j]) == 0 or (len(sws[j]) and (sws[j][0] <= eps or sws[j][-1] >= tf - eps)):
+            continue
+        v = [x.copy() for x in vals]
+        s = [x.copy() for x in sws]
+        v[j] = np.r_[-vals[j][0], vals[j]]
+        s[j] = np.r_[eps, sws[j]]
+        yield "neighbour + first arc", BangBang(values=v, switches=s, tf=tf)
+        v = [x.copy() for x in vals]
+        s = [x.copy() for x in sws]
+        v[j] = np.r_[vals[j], -vals[j][-1]]
+        s[j] = np.r_[sws[j], tf - eps]
+        yield "neighbour + last arc", BangBang(values=v, switches=s, tf=tf)
+
+
+def _from_neighbour(p, flow, bb_prev) -> dict | None:
+    """Finish a point from its neighbour's bang-bang solution; None when that is not accepted."""
+    from .multistart import finish_one
+
+    for origin, bb in neighbour_seeds(bb_prev):
+        st = finish_one(p, flow, 0, origin, bb, feasible_first=False, slsqp=False)
+        if st.ok and st.consistent:
+            return {"tf": st.tf, "terminal_miss": st.terminal_miss, "n_switches": st.n_switches,
+                    "bvp_solves": 0, "source": origin, "status": "converged", "message": "",
+                    "bb": {"values": st.values, "switches": st.switches, "tf": st.tf}}
+    return None
+
+
+def _full(p, options) -> dict:
+    from .pipeline import solve_problem
+
+    out = solve_problem(p, finish=options.get("finish", True), multistart=options.get("multistart", 1),
+                        workers=1, strategy=options.get("strategy", "fast"))
+    fin = out.final
+    rec = {"tf": out.tf, "bvp_solves": out.loop.bvp_solves, "source": "full", "status": out.status,
+           "message": "" if out.status == "converged" else out.loop.message,
+           "terminal_miss": fin.replay.terminal_miss if fin is not None else float("nan"),
+           "n_switches": fin.bb.n_switches if (fin is not None and fin.bb is not None) else -1, "bb": None}
+    if out.status == "converged" and fin is not None and fin.bb is not None and fin.verified:
+        rec["bb"] = {"values": [np.asarray(v).tolist() for v in fin.bb.values],
+                     "switches": [np.asarray(s).tolist() for s in fin.bb.switches], "tf": fin.bb.tf}
+    return rec
+
+
+def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str]]],
+                options: dict) -> list[dict]:
+    """Solve the points of one chunk in order, each warm started from the previous one."""
+    from .flow import Flow
+
+    flows: dict = {}
+    prev = None
+    out = []
+    for index, extra in points:
+        t0 = time.perf_counter()
+        rec = {"index": list(index), "tf": float("nan"), "terminal_miss": float("nan"), "bvp_solves": -1,
+               "n_switches": -1, "source": "", "status": "error", "message": ""}
+        try:
+            p = _problem(source, [*base, *extra])
+            if all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x))
+                   for x, f in zip(p.initial, p.final)):
+                rec.update(tf=0.0, terminal_miss=0.0, n_switches=0, bvp_solves=0, source="trivial",
+                           status="converged", message="initial state meets the target")
+                prev = None
+            else:
+                key = (tuple(map(str, p.dynamics)), tuple(map(tuple, p.bounds)))
+                if key not in flows:
+                    flows[key] = Flow(p)
+                flow = copy.copy(flows[key])
+                flow.problem = p
+                got = _from_neighbour(p, flow, prev) if (prev is not None and options.get("finish", True)) else None
+                got = got or _full(p, options)
+                prev = got.pop("bb")
+                rec.update(got)
+        except TocError as exc:
+            rec.update(status="input error" if exc.exit_code == 2 else "failed", message=str(exc))
+            prev = None
+        except Exception as exc:                      # one bad point never stops the sweep
+            rec.update(status="error", message=f"{type(exc).__name__}: {exc}"[:300])
+            prev = None
+        rec["seconds"] = time.perf_counter() - t0
+        out.append(rec)
+    return out
+
+
+# ---- client side ---------------------------------------------------------------------------
+
+
+class SweepResult:
+    """The grid and the per-point arrays, filled as chunks come back."""
+
+    def __init__(self, problem, axes, base):
+        self.problem = problem
+        self.axes = axes
+        self.base = base
+        shape = tuple(len(v) for _, v in axes)
+        self.shape = shape
+        self.tf = np.full(shape, np.nan)
+        self.terminal_miss = np.full(shape, np.nan)
+        self.bvp_solves = np.full(shape, -1, dtype=np.int64)
+        self.n_switches = np.full(shape, -1, dtype=np.int64)
+        self.seconds = np.full(shape, np.nan)
+        self.status = np.full(shape, "not run", dtype=object)
+        self.source = np.full(shape, "", dtype=object)
+        self.message = np.full(shape, "", dtype=object)
+        self.wall = 0.0
+        self.backend = ""
+
+    def add(self, records):
+        for r in records:
+            i = tuple(r["index"])
+            for name in ("tf", "terminal_miss", "bvp_solves", "n_switches", "seconds", "status",
+                         "source", "message"):
+                getattr(self, name)[i] = r[name]
+
+    def counts(self) -> dict:
+        vals, n = np.unique(self.status.astype(str), return_counts=True)
+        return {str(v): int(k) for v, k in zip(vals, n)}
+
+    def write(self, path) -> None:
+        import h5py
+
+        from .output import atomic_h5
+
+        def fill(h5):
+            a = h5.attrs
+            a["kind"] = "sweep"
+            a["problem"] = self.problem.name
+            a["problem_yaml"] = self.problem.source_text
+            a["toc_version"] = __version__
+            a["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            a["keys"] = [k for k, _ in self.axes]
+            a["overrides"] = json.dumps(self.base)
+            a["wall_seconds"] = self.wall
+            a["backend"] = self.backend
+            a["counts"] = json.dumps(self.counts())
+            g = h5.create_group("grid")
+            for i, (k, v) in enumerate(self.axes):
+                g.create_dataset(f"axis{i}", data=v).attrs["key"] = k
+            for name in ("tf", "terminal_miss", "bvp_solves", "n_switches", "seconds"):
+                h5.create_dataset(name, data=getattr(self, name))
+            s = h5py.string_dtype()
+            for name in ("status", "source", "message"):
+                h5.create_dataset(name, data=getattr(self, name).astype(str).astype(object), dtype=s)
+        atomic_h5(path, fill)
+
+
+def run_sweep(problem_path, grid: list[str], out, *, workers: int | None = None,
+              scheduler: str | None = None, base: list[str] | None = None, options: dict | None = None,
+              report=None) -> SweepResult:
+    """Solve the grid; write ``out`` after every chunk; return the result."""
+    from .output import check_writable
+    from .problem import load_problem, read_problem_text
+
+    base = list(base or [])
+    options = {"finish": True, "multistart": 1, "strategy": "fast", **(options or {})}
+    axes = parse_grid(grid)
+    prob = load_problem(problem_path, base)
+    # every grid value must make a valid problem: check the corners before any solving
+    for corner in product(*[(v[0], v[-1]) for _, v in axes]):
+        load_problem(problem_path, [*base, *[_override(k, c) for (k, _), c in zip(axes, corner)]])
+    check_writable(out)
+    source = read_problem_text(problem_path)
+    res = SweepResult(prob, axes, base)
+    workers = workers or os.cpu_count() or 1
+    order = snake(res.shape)
+    pieces = chunks(order, workers, res.shape[-1])
+    tasks = [[(idx, [_override(k, v[i]) for (k, v), i in zip(axes, idx)]) for idx in piece]
+             for piece in pieces]
+    report = report or (lambda res, recs: None)
+    t0 = time.perf_counter()
+    res.backend = scheduler or f"local:{workers}"
+
+    def take(recs):
+        res.add(recs)
+        res.wall = time.perf_counter() - t0
+        res.write(out)
+        report(res, recs)
+
+    try:
+        if scheduler:
+            _run_dask(scheduler, source, base, tasks, options, take)
+        else:
+            _run_local(workers, source, base, tasks, options, take)
+    finally:
+        res.wall = time.perf_counter() - t0
+        res.write(out)
+    return res
+
+
+def _run_local(workers, source, base, tasks, options, take):
+    if workers == 1:
+        for t in tasks:
+            take(sweep_chunk(source, base, t, options))
+        return
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
+        running = {pool.submit(sweep_chunk, source, base, t, options) for t in tasks}
+        while running:
+            done, running = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                take(fut.result())
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.kill()
+        raise
+    pool.shutdown()
+
+
+def _run_dask(scheduler, source, base, tasks, options, take):
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise InputError("--scheduler", "Dask is not installed; pip install 'toc[dask]'") from None
+    try:
+        client = Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        raise InputError("--scheduler", f"cannot connect to {scheduler}: {exc}") from None
+    try:
+        futs = [client.submit(sweep_chunk, source, base, t, options, pure=False, retries=1) for t in tasks]
+        for fut in as_completed(futs):
+            try:
+                take(fut.result())
+            except Exception as exc:                 # a chunk whose worker kept dying
+                i = futs.index(fut)
+                take([{"index": list(idx), "tf": float("nan"), "terminal_miss": float("nan"),
+                       "bvp_solves": -1, "n_switches": -1, "source": "", "status": "error",
+                       "message": f"{type(exc).__name__}: {exc}"[:300], "seconds": float("nan")}
+                      for idx, _ in tasks[i]])
+    finally:
+        client.close()
+
+
+def read_sweep(path) -> dict:
+    """The arrays of a sweep file (for plots and tests)."""
+    import h5py
+
+    with h5py.File(path, "r") as h5:
+        if h5.attrs.get("kind") != "sweep":
+            raise InputError("", f"{path}: not a toc sweep file")
+        axes = [(h5["grid"][k].attrs["key"], h5["grid"][k][()])
+                for k in sorted(h5["grid"], key=lambda s: int(s[4:]))]
+        out = {"problem": str(h5.attrs["problem"]), "axes": axes,
+               "wall_seconds": float(h5.attrs["wall_seconds"]), "backend": str(h5.attrs["backend"])}
+        for name in ("tf", "terminal_miss", "bvp_solves", "n_switches", "seconds"):
+            out[name] = h5[name][()]
+        for name in ("status", "source", "message"):
+            out[name] = h5[name].asstr()[()]
+    return out
