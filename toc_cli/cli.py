@@ -31,7 +31,7 @@ EXIT = {"converged": 0, "failed": 1, "interrupted": 130}
 
 
 def _fail(exc: TocError) -> None:
-    prefix = "error" if isinstance(exc, InputError) else "no solution"
+    prefix = "error" if exc.exit_code == 2 else "no solution"
     err.print(f"[red]{prefix}:[/] {exc}", soft_wrap=True, markup=True, highlight=False)
     raise typer.Exit(exc.exit_code)
 

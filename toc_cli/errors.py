@@ -35,3 +35,13 @@ class SolveError(TocError):
     """The solver found no solution (exit 1); the message says what to try."""
 
     exit_code = 1
+
+
+class UnsolvableError(InputError):
+    """A well-formed problem that has no solution, found from the file alone (exit 1).
+
+    Named by its YAML key like an input error, e.g. dynamics in which no
+    control appears.
+    """
+
+    exit_code = 1

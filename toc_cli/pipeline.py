@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import sympy as sp
@@ -18,6 +18,8 @@ from .warmstart import WarmStart, three_step
 BOUND_WARN_RATIO = 2.0
 
 
+#: Times ``solver.tf0`` is doubled when the TPBVP has no solution at tf0 itself.
+MAX_TF0_DOUBLINGS = 4
 #: Terminal miss below which a replayed control counts as verified.
 VERIFY_TOL = 1e-8
 #: Largest fraction of tf away from the bounds at which the fast strategy tries the finish.
@@ -106,6 +108,33 @@ def warm_start(problem: Problem, linear_model=None) -> tuple[WarmStart, tuple, l
     return ws, (A, B), notes
 
 
+def check_finite(problem: Problem, t, X, U, where: str) -> None:
+    """Raise a SolveError naming the first dynamics expression that is not finite.
+
+    ``X`` (n, k) and ``U`` (m, k) are states and controls at the times ``t``
+    (k,); ``where`` says what they are ("at the initial state", ...).
+    """
+    t = np.atleast_1d(np.asarray(t, float))
+    X = np.asarray(X, float).reshape(problem.n, -1)
+    U = np.asarray(U, float).reshape(problem.m, -1)
+    args = [*problem.x_syms, *problem.u_syms]
+    for name, e in zip(problem.states, problem.dynamics):
+        f = sp.lambdify(args, e, modules="numpy")
+        with np.errstate(all="ignore"):
+            try:
+                v = np.broadcast_to(np.asarray(f(*X, *U), dtype=complex), t.shape)
+            except (ZeroDivisionError, OverflowError, ValueError):
+                v = np.full(t.shape, np.nan, dtype=complex)
+        bad = ~np.isfinite(v) | (np.abs(v.imag) > 1e-12 * np.maximum(1.0, np.abs(v.real)))
+        if bad.any():
+            k = int(np.argmax(bad))
+            xs = ", ".join(f"{a} = {b:.6g}" for a, b in zip(problem.states, X[:, k]))
+            us = ", ".join(f"{a} = {b:.6g}" for a, b in zip(problem.controls, U[:, k]))
+            raise SolveError(f"dynamics.{name} = {sp.sstr(e)} is not a finite real number {where}, "
+                             f"t = {t[k]:.6g} ({xs}; {us}): the dynamics are singular there; "
+                             f"move the initial state or regularize the expression")
+
+
 def sign_vplus(problem: Problem, ws: WarmStart) -> dict:
     """v⁺ = max_t |v(t)| over the warm start for every sign(v) (eq. 32)."""
     out = {}
@@ -129,12 +158,38 @@ def solve_problem(problem: Problem, on_attempt=None, finish: bool = True, multis
     Without the finish, ``fast`` only grows the step.
     """
     t0 = time.perf_counter()
-    ws, lm, notes = warm_start(problem)
-    vplus = sign_vplus(problem, ws)
-    system = derive(problem, vplus=vplus, linear_model=lm)
-    holder: dict = {}
-    handoff = _make_handoff(problem, system, holder) if (finish and strategy == "fast") else None
-    loop = run_loop(problem, system, ws, on_attempt=on_attempt, strategy=strategy, handoff=handoff)
+    earlier: list = []                                  # BVP attempts at tf0 values that failed
+    growth: list[str] = []
+    tf0_given = problem.solver.tf0
+    lo = np.array([b[0] for b in problem.bounds])
+    hi = np.array([b[1] for b in problem.bounds])
+    x0 = np.asarray(problem.initial, float)
+    check_finite(problem, np.zeros(3), np.tile(x0[:, None], 3), np.stack([lo, hi, (lo + hi) / 2], axis=1),
+                 "at the initial state")
+    for k in range(MAX_TF0_DOUBLINGS + 1):
+        ws, lm, notes = warm_start(problem)
+        check_finite(problem, ws.t, ws.x, np.clip(ws.u, lo[:, None], hi[:, None]),
+                     f"on the warm start at tf0 = {problem.solver.tf0:g}")
+        vplus = sign_vplus(problem, ws)
+        system = derive(problem, vplus=vplus, linear_model=lm)
+        holder: dict = {}
+        handoff = _make_handoff(problem, system, holder) if (finish and strategy == "fast") else None
+        loop = run_loop(problem, system, ws, on_attempt=on_attempt, strategy=strategy, handoff=handoff)
+        if loop.best is not None or loop.status == "interrupted" or k == MAX_TF0_DOUBLINGS:
+            break
+        # no solution at tf0 itself: the target may not be reachable that fast
+        tf0 = problem.solver.tf0
+        growth.append(f"no solution at solver.tf0 = {tf0:g}; doubled it to {2 * tf0:g}")
+        earlier += loop.attempts
+        problem = replace(problem, solver=replace(problem.solver, tf0=2 * tf0))
+    if earlier:
+        loop.attempts = earlier + loop.attempts
+        if loop.best is None and loop.status != "interrupted":
+            loop.message = (f"solver.tf0: no solution at {tf0_given:g} nor after {MAX_TF0_DOUBLINGS} "
+                            f"doublings up to {problem.solver.tf0:g}: the target may be unreachable "
+                            f"with these bounds, or the warm start too far off; check final and bounds, "
+                            f"or try another solver.R or linear_model")
+    notes = growth + notes
     out = SolveOutcome(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop,
                        seconds=0.0, warnings=notes)
     if loop.best is not None and loop.status != "interrupted":

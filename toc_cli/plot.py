@@ -4,7 +4,9 @@ states and controls against normalized time (Figs 5, 6, 9, 11, 12) with the
 bounds drawn; the phase plane of two-state systems (Fig. 3); the controls at
 the first, a middle and the last accepted iteration (Figs 3–4); the R history
 (Fig. 7); tf and cumulative time against iteration (Fig. 2); the switching
-functions with the switch times.
+functions with the switch times; for problems with sign() the friction terms
+with their eq. 32 smoothing (Fig. 10).  ``toc plot`` on a sweep file draws the
+map of tf over the grid (a contour map for two keys).
 """
 
 from __future__ import annotations
@@ -40,6 +42,9 @@ def plot_result(path, out_dir=None) -> list[Path]:
         h5 = h5py.File(path, "r")
     except OSError as exc:
         raise InputError("", f"{path}: not a toc result file ({exc})") from None
+    if h5.attrs.get("kind") == "sweep":
+        h5.close()
+        return plot_sweep(path, out_dir)
     plt = _plt()
     files: list[Path] = []
     with h5:
@@ -165,4 +170,117 @@ def plot_result(path, out_dir=None) -> list[Path]:
             ax.grid(alpha=0.3)
             ax.set_title(f"{name}: switching functions and switch times, tf = {tf:.8g}")
             save(fig, "switching_functions")
+
+        fig = _friction_figure(plt, h5, name, tf)
+        if fig is not None:
+            save(fig, "friction_force")
     return files
+
+
+def _stored_problem(h5):
+    """The problem of a result file, rebuilt from its stored YAML text and overrides."""
+    import json
+
+    from .problem import apply_overrides, build_problem, load_yaml_text, parse_override
+
+    data, lines = load_yaml_text(str(h5.attrs["problem_yaml"]))
+    settings = json.loads(h5.attrs.get("settings", "{}"))
+    over = settings.get("overrides") or []
+    if over:
+        data = apply_overrides(data, [parse_override(o) for o in over])
+    return build_problem(data, lines, source_text=str(h5.attrs["problem_yaml"])), settings
+
+
+def _friction_figure(plt, h5, name, tf):
+    """Every term c(x)·sign(v) of the dynamics along the final trajectory (true sign)
+    and the loop's (eq. 32 smoothing (2/π)·atan(k·v⁺·v)), against normalized time."""
+    import sympy as sp
+
+    from .pmp import sign_arguments
+
+    if "problem_yaml" not in h5.attrs or "trajectory" not in h5:
+        return None
+    try:
+        p, settings = _stored_problem(h5)
+    except Exception:                                   # a figure, never fatal
+        return None
+    gargs = sign_arguments(p)
+    if not gargs:
+        return None
+    k = float(settings.get("sign_k", p.sign_k or 100.0))
+    vplus = settings.get("vplus", {})
+    terms = []
+    for i, e in enumerate(p.dynamics):
+        for g in gargs:
+            s_ = sp.Dummy("s")
+            c = sp.simplify(sp.diff(e.subs(sp.sign(g), s_), s_))
+            if c != 0:
+                terms.append((p.states[i], g, sp.lambdify(p.x_syms, c, "numpy"), sp.lambdify(p.x_syms, g, "numpy"),
+                              f"{sp.sstr(sp.N(c, 4) * sp.sign(g))}"))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for n, (state, g, cf, gf, label) in enumerate(terms):
+        col = colours[n % len(colours)]
+        for grp, style, smooth in ((h5["trajectory"], "-", False),
+                                   (h5["loop"]["trajectory"] if "loop" in h5 else None, "--", True)):
+            if grp is None:
+                continue
+            t, X = grp["t"][()], grp["states"][()]
+            cols = list(X.T)
+            v = np.broadcast_to(np.asarray(gf(*cols), float), t.shape)
+            c = np.broadcast_to(np.asarray(cf(*cols), float), t.shape)
+            if smooth:
+                kap = k * float(vplus.get(str(g), 1.0))
+                y = c * (2 / np.pi) * np.arctan(kap * v)
+                lab = f"{label} in d{state}/dt, eq. 32 smoothing (loop)"
+            else:
+                y = c * np.sign(v)
+                lab = f"{label} in d{state}/dt, true sign (final)"
+            ax.plot(t / t[-1], y, style, color=col, lw=1.2 if not smooth else 1.0, label=lab)
+    ax.set_xlabel("normalized time t/tf")
+    ax.set_ylabel("friction term of the state derivative")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{name}: friction terms, tf = {tf:.8g}")
+    return fig
+
+
+def plot_sweep(path, out_dir=None) -> list[Path]:
+    """The map of tf over a sweep's grid: a contour map for two keys, a line for one."""
+    from .sweep import read_sweep
+
+    r = read_sweep(path)
+    out_dir = Path(out_dir) if out_dir else Path(path).with_suffix("")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plt = _plt()
+    axes, tf = r["axes"], np.asarray(r["tf"], float)
+    ok = r["status"] == "converged"
+    tfm = np.where(ok, tf, np.nan)
+    fig, ax = plt.subplots(figsize=(6.5, 5.2))
+    if len(axes) == 1:
+        (k, v), = axes
+        ax.plot(v, tfm, "o-", ms=3)
+        ax.set_xlabel(k)
+        ax.set_ylabel("minimum time tf")
+    elif len(axes) == 2:
+        (k0, v0), (k1, v1) = axes
+        X, Y = np.meshgrid(v0, v1, indexing="ij")
+        cs = ax.contourf(X, Y, tfm, levels=20, cmap="viridis")
+        ax.contour(X, Y, tfm, levels=cs.levels, colors="k", linewidths=0.3)
+        fig.colorbar(cs, ax=ax, label="minimum time tf")
+        if (~ok).any():
+            ax.plot(X[~ok], Y[~ok], "rx", ms=5, label="not converged")
+            ax.legend(fontsize=8)
+        ax.set_xlabel(k0)
+        ax.set_ylabel(k1)
+    else:
+        plt.close(fig)
+        raise InputError("", f"{path}: a map needs one or two grid keys, the sweep has {len(axes)}")
+    n = tf.size
+    ax.set_title(f"{r['problem']}: minimum time over {n} points "
+                 f"(tf {np.nanmin(tfm):.4g} to {np.nanmax(tfm):.4g})", fontsize=10)
+    f = out_dir / "tf_map.png"
+    fig.tight_layout()
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    return [f]

@@ -16,7 +16,7 @@ import numpy as np
 import sympy as sp
 import yaml
 
-from .errors import InputError
+from .errors import InputError, UnsolvableError
 from .expr import RESERVED, _scope_text, _sym, parse_constant, parse_expression
 
 #: Largest problem file accepted, in bytes.
@@ -138,8 +138,15 @@ class _NoAliasLoader(yaml.SafeLoader):
         return super().compose_node(parent, index)
 
 
+#: The only YAML tags a problem file may use (the implicit ones of plain YAML).
+_TAGS = {f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "map", "seq")}
+
+
 def _to_python(loader, node, path: str, lines: dict[str, int]):
     lines.setdefault(path, node.start_mark.line + 1)
+    if node.tag not in _TAGS:
+        tag = node.tag.replace("tag:yaml.org,2002:", "!!")
+        raise InputError(path, f"YAML tag {tag[:60]} is not allowed", node.start_mark.line + 1)
     if isinstance(node, yaml.MappingNode):
         out: dict[str, Any] = {}
         for knode, vnode in node.value:
@@ -376,7 +383,10 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
         e = parse(dyn_raw[s], f"dynamics.{s}").xreplace(def_subs)
         dynamics.append(e)
     if not any(e.free_symbols & set(u_syms.values()) for e in dynamics):
-        raise ctx.err("dynamics", "no control appears in the dynamics (the system is uncontrollable)")
+        raise UnsolvableError("dynamics", "no control appears in the dynamics, so the system is "
+                              "uncontrollable; the target can be reached only if it is on the free "
+                              "motion. Check that the controls enter the dynamics",
+                              ctx._line("dynamics"))
 
     bounds_raw = _mapping(ctx, data, "bounds", True)
     for k in bounds_raw:

@@ -1,0 +1,13 @@
+# expect: dynamics.x3 | not a state | 2
+name: bad
+states: [x1, x2]
+controls: [u]
+dynamics:
+  x1: x2
+  x2: -x1 + u
+  x3: x1
+bounds:
+  u: [-1, 1]
+initial: {x1: -1, x2: 1}
+final: {x1: 0, x2: 0}
+solver: {tf0: 6}

@@ -1,0 +1,12 @@
+# expect: bounds.u.1 | finite | 2
+name: bad
+states: [x1, x2]
+controls: [u]
+dynamics:
+  x1: x2
+  x2: -x1 + u
+bounds:
+  u: [-1, .inf]
+initial: {x1: -1, x2: 1}
+final: {x1: 0, x2: 0}
+solver: {tf0: 6}

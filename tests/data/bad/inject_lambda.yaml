@@ -1,0 +1,12 @@
+# expect: dynamics.x2 | only plain function calls|lambda | 2
+name: bad
+states: [x1, x2]
+controls: [u]
+dynamics:
+  x1: x2
+  x2: "(lambda: u)()"
+bounds:
+  u: [-1, 1]
+initial: {x1: -1, x2: 1}
+final: {x1: 0, x2: 0}
+solver: {tf0: 6}

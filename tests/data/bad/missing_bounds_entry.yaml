@@ -1,0 +1,11 @@
+# expect: bounds | u | 2
+name: bad
+states: [x1, x2]
+controls: [u]
+dynamics:
+  x1: x2
+  x2: -x1 + u
+bounds: {}
+initial: {x1: -1, x2: 1}
+final: {x1: 0, x2: 0}
+solver: {tf0: 6}

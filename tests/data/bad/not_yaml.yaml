@@ -1,0 +1,3 @@
+# expect:  | YAML|yaml | 2
+name: [unclosed
+  states: {x: 

@@ -1,0 +1,3 @@
+# expect:  | mapping | 2
+- name: bad
+- states: [x]

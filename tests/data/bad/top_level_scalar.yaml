@@ -1,0 +1,2 @@
+# expect:  | mapping | 2
+just some text
