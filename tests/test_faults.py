@@ -25,3 +25,82 @@ def test_sigterm_mid_solve_keeps_result(problems_dir, tmp_path):
         assert h5.attrs["status"] == "interrupted"
         assert len(h5["iterations"]) > 0
     assert [p.name for p in tmp_path.iterdir()] == ["dsm.h5"]       # no temporary file left
+
+
+def _tmp_files(d):
+    return [p for p in d.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_kill_during_write_never_leaves_a_truncated_file(problems_dir, tmp_path):
+    """SIGKILL the solver the moment its temporary result file appears."""
+    out = tmp_path / "ho.h5"
+    with h5py.File(out, "w") as h5:                    # an earlier result under the final name
+        h5.attrs["marker"] = "previous"
+    caught = False
+    for _ in range(5):                                 # the write window is short; retry a few times
+        proc = subprocess.Popen([sys.executable, "-m", "toc_cli.cli", "solve",
+                                 str(problems_dir / "harmonic_oscillator.yaml"), "--quiet", "-o", str(out)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        while proc.poll() is None:
+            if _tmp_files(tmp_path):
+                proc.kill()
+                caught = True
+                break
+        proc.wait(timeout=60)
+        if caught:
+            break
+        with h5py.File(out, "w") as h5:                # it finished first: put the old file back
+            h5.attrs["marker"] = "previous"
+    assert caught, "never saw the temporary file"
+    assert proc.returncode == -signal.SIGKILL
+    with h5py.File(out) as h5:                         # the old file is whole and untouched
+        assert h5.attrs["marker"] == "previous"
+    # only a hidden temporary file can be left; the next write replaces the result atomically
+    assert all(p.name.startswith(".ho.h5.") for p in _tmp_files(tmp_path))
+    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve",
+                        str(problems_dir / "harmonic_oscillator.yaml"), "--quiet", "-o", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(out) as h5:
+        assert "marker" not in h5.attrs and h5.attrs["status"] == "converged"
+
+
+def _solve_quick(problems_dir, out):
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve",
+                        str(problems_dir / "robot_arm.yaml"), "--quiet", "-o", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    return r, time.perf_counter() - t0
+
+
+def test_read_only_output_directory(problems_dir, tmp_path):
+    import os
+
+    if os.geteuid() == 0:                              # root ignores mode bits; /sys takes no new files
+        target = "/sys/kernel/toc_out/r.h5"
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        target = str(ro / "r.h5")
+    r, dt = _solve_quick(problems_dir, target)
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: --output: cannot write to") and len(r.stderr.splitlines()) == 1
+    assert dt < 10                                     # refused before solving (robot arm takes longer)
+
+
+def test_full_output_directory(problems_dir, tmp_path):
+    """A real full file system: a 2 MiB tmpfs (needs mount rights; skipped without them)."""
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        r, dt = _solve_quick(problems_dir, mnt / "r.h5")
+        assert r.returncode == 2
+        assert r.stderr.startswith("error: --output:") and "full" in r.stderr
+        assert dt < 10
+        assert list(mnt.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)

@@ -134,6 +134,12 @@ def solve(
             write_result(out, outcome, summary, overrides)
         except KeyboardInterrupt:
             raise typer.Exit(130)
+        except OSError as exc:
+            # the disk filled up or went away during the solve: keep the answer on stdout
+            err.print(f"[red]error:[/] --output: cannot write {out}: {exc.strerror or exc}; "
+                      f"the summary follows on stdout")
+            sys.stdout.write(json.dumps(summary) + "\n")
+            raise typer.Exit(1)
     finally:
         signal.signal(signal.SIGTERM, old)
     if outcome.status == "failed":

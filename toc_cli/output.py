@@ -31,17 +31,34 @@ from .errors import InputError
 SNAPSHOT_GRID = 201
 
 
+#: Free space an output directory must have before a solve starts.
+MIN_FREE_BYTES = 8 * 2**20
+
+
 def check_writable(path: str | Path) -> None:
-    """Fail early (exit 2) when the output directory cannot take the file."""
+    """Fail early (exit 2) when the output directory cannot take the file.
+
+    Creates the directory, writes and removes a small probe file, and checks
+    that at least :data:`MIN_FREE_BYTES` are free, all before any solving.
+    """
     out = Path(path)
     d = out.parent if str(out.parent) else Path(".")
     try:
         d.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=d, prefix=".toc-probe-")
-        os.close(fd)
-        os.unlink(tmp)
+        try:
+            os.write(fd, b"\0" * 4096)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+            os.unlink(tmp)
+        st = os.statvfs(d)
     except OSError as exc:
         raise InputError("--output", f"cannot write to {d}: {exc.strerror or exc}") from None
+    free = st.f_bavail * st.f_frsize
+    if free < MIN_FREE_BYTES:
+        raise InputError("--output", f"{d} is full: {free / 2**20:.2f} MiB free, a result needs up to "
+                                     f"{MIN_FREE_BYTES / 2**20:.0f} MiB")
     if out.exists() and out.is_dir():
         raise InputError("--output", f"{out} is a directory")
 
