@@ -107,36 +107,60 @@ def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
     return BangBang(values=values, switches=switches, tf=float(tf)), None
 
 
+def _drop_arc(values: list, sw: list, k: int) -> None:
+    """Remove arc k in place: an end arc with its switch, an interior one with both (its
+    neighbours, which have the same value, merge)."""
+    if k == 0:
+        values.pop(0)
+        sw.pop(0)
+    elif k == len(sw):
+        values.pop()
+        sw.pop()
+    else:
+        values.pop(k)
+        values.pop(k)
+        sw.pop(k - 1)
+        sw.pop(k - 1)
+
+
 def _remove_short_arcs(bb: BangBang, min_len: float) -> tuple[BangBang, int]:
     """Merge arcs shorter than min_len (interior ones vanish with both switches)."""
     removed = 0
     values, switches = [], []
     for v, sw in zip(bb.values, bb.switches):
         v, sw = list(v), list(sw)
-        changed = True
-        while changed and sw:
-            changed = False
-            edges = [0.0, *sw, bb.tf]
-            lens = np.diff(edges)
+        while sw:
+            lens = np.diff([0.0, *sw, bb.tf])
             k = int(np.argmin(lens))
-            if lens[k] < min_len:
-                changed = True
-                removed += 1
-                if k == 0:
-                    v.pop(0)
-                    sw.pop(0)
-                elif k == len(lens) - 1:
-                    v.pop()
-                    sw.pop()
-                else:
-                    # interior arc: drop it and its two switches; neighbours merge
-                    v.pop(k)
-                    v.pop(k)
-                    sw.pop(k - 1)
-                    sw.pop(k - 1)
+            if lens[k] >= min_len:
+                break
+            removed += 1
+            _drop_arc(v, sw, k)
         values.append(np.array(v, float))
         switches.append(np.array(sw, float))
     return BangBang(values=values, switches=switches, tf=bb.tf), removed
+
+
+def _without_arc(bb: BangBang, j: int, k: int) -> BangBang:
+    values = [list(v) for v in bb.values]
+    switches = [list(s) for s in bb.switches]
+    _drop_arc(values[j], switches[j], k)
+    return BangBang(values=[np.array(v, float) for v in values],
+                    switches=[np.array(s, float) for s in switches], tf=bb.tf)
+
+
+def _short_arcs(bb: BangBang, rel: float) -> list[tuple[float, int, int]]:
+    """(length, control, arc) of every arc shorter than rel·tf, shortest first."""
+    out = []
+    for j, sw in enumerate(bb.switches):
+        if len(sw):
+            lens = np.diff([0.0, *sw, bb.tf])
+            out += [(float(L), j, k) for k, L in enumerate(lens) if L < rel * bb.tf]
+    return sorted(out)
+
+
+#: Arcs shorter than this fraction of tf are tried removed after convergence.
+DEGENERATE_ARC = 1e-3
 
 
 def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *, tol: float = 1e-10,
@@ -173,6 +197,23 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
     if not np.isfinite(miss) or miss > tol * 100:
         return FinishResult(ok=False, reason=f"terminal condition not met (miss {miss:.1e})",
                             bb=bb, terminal_miss=miss, iterations=total_it, removed_arcs=removed)
+    # Degenerate optimum: an arc whose length tends to zero stalls Newton at a
+    # small but finite length (tf is then off by about that length).  Try
+    # each short arc removed; keep the fewer-arc solution when it is feasible
+    # and not slower.
+    improved = True
+    while improved:
+        improved = False
+        for _, j, k in _short_arcs(bb, DEGENERATE_ARC):
+            cand = _without_arc(bb, j, k)
+            res = _kkt_newton(flow, x0, xf, fixed, cand, tol, max_iter=max_newton)
+            total_it += res[2]
+            if res[0] is None:
+                continue
+            cb, cmiss = _polish(flow, x0, xf, fixed, res[0], tol)
+            if np.isfinite(cmiss) and cmiss <= tol * 100 and cb.tf <= bb.tf * (1 + 1e-12):
+                bb, miss, removed, improved = cb, cmiss, removed + 1, True
+                break
     if any(np.any(np.diff(np.r_[0.0, sw, bb.tf]) < -1e-12) for sw in bb.switches):
         return FinishResult(ok=False, reason="switch times out of order", bb=bb, terminal_miss=miss,
                             iterations=total_it, removed_arcs=removed)

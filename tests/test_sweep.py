@@ -1,0 +1,77 @@
+"""``toc sweep``: the minimum-time map of the double integrator against its closed form,
+neighbour warm starts, the grid parser, and the contour map."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toc_cli.errors import InputError
+from toc_cli.sweep import chunks, parse_grid, read_sweep, snake
+
+DATA = Path(__file__).parent / "data"
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def double_integrator_time(x, v):
+    """Minimum time from (x, v) to the origin for x'' = u, |u| <= 1 (one switch)."""
+    s = x + v * abs(v) / 2                             # which side of the switching curve
+    if s > 0:
+        return v + 2 * math.sqrt(x + v * v / 2)
+    if s < 0:
+        return -v + 2 * math.sqrt(-x + v * v / 2)
+    return abs(v)
+
+
+def test_grid_parser_and_order():
+    axes = parse_grid(["initial.x=-1:1:3", "initial.v=0:2:5"])
+    assert [k for k, _ in axes] == ["initial.x", "initial.v"]
+    assert np.allclose(axes[1][1], [0, 0.5, 1, 1.5, 2])
+    order = snake((3, 4))
+    assert len(set(order)) == 12
+    for a, b in zip(order, order[1:]):                 # consecutive points are neighbours
+        assert sum(abs(i - j) for i, j in zip(a, b)) == 1
+    pieces = chunks(order, workers=2, line=4)
+    assert sum(len(p) for p in pieces) == 12 and len(pieces) >= 2
+    for bad, match in [(["x"], "KEY=START"), (["initial.x=1:2"], "KEY=START"), (["initial.x=a:1:3"], "numbers"),
+                       (["initial.x=0:1:0"], "at least 1"), (["initial.x=0:1:2", "initial.x=0:1:2"], "twice"),
+                       (["initial.x=0:1:1000", "initial.v=0:1:1000"], "limit"), ([], "at least one")]:
+        with pytest.raises(InputError, match=match):
+            parse_grid(bad)
+
+
+def test_double_integrator_map_matches_closed_form(tmp_path):
+    out = tmp_path / "di_sweep.h5"
+    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "sweep", str(DATA / "double_integrator.yaml"),
+                        "--grid", "initial.x=-1.5:1.5:4", "--grid", "initial.v=-1:1:3", "-o", str(out),
+                        "--workers", "2"], capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stderr
+    s = read_sweep(out)
+    (kx, xs), (kv, vs) = s["axes"]
+    assert (kx, kv) == ("initial.x", "initial.v")
+    assert s["tf"].shape == (4, 3)
+    for i, x in enumerate(xs):
+        for j, v in enumerate(vs):
+            assert s["status"][i, j] == "converged"
+            exact = double_integrator_time(x, v)
+            assert abs(s["tf"][i, j] - exact) <= 1e-8 * max(1.0, exact), (x, v, s["tf"][i, j], exact)
+            assert s["terminal_miss"][i, j] < 1e-8
+    assert any(src.startswith("neighbour") for src in s["source"].ravel())   # warm starts were used
+    figs = tmp_path / "figs"
+    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "plot", str(out), "-o", str(figs)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    data = (figs / "tf_map.png").read_bytes()
+    assert data[:8] == PNG and len(data) > 5000
+
+
+def test_bad_grid_key_is_input_error(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "sweep", str(DATA / "double_integrator.yaml"),
+                        "--grid", "initial.q=0:1:3", "-o", str(tmp_path / "s.h5")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "initial" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "s.h5").exists()
