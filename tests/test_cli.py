@@ -165,8 +165,13 @@ def test_malformed_yaml_exit_2(tmp_path):
     assert r.returncode == 2 and "not valid YAML" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_unsolvable_exit_1(tmp_path):
-    # tf0 far too short for the bounds: the BVP has no solution at tf0
-    r = run("solve", DATA / "double_integrator.yaml", "-o", tmp_path / "x.h5", "--set", "solver.tf0=0.5", "--quiet")
-    assert r.returncode == 1, r.stderr
-    assert "solver.tf0" in r.stderr
+def test_short_tf0_is_doubled(tmp_path):
+    # tf0 far too short for the bounds: no solution at tf0, so tf0 is doubled (0.5 -> 1 -> 2 -> 4)
+    r = run("solve", DATA / "double_integrator.yaml", "-o", tmp_path / "x.h5", "--set", "solver.tf0=0.5",
+            "--json")
+    assert r.returncode == 0, r.stderr
+    assert "no solution at solver.tf0 = 0.5; doubled it to 1" in r.stderr
+    assert abs(json.loads(r.stdout.strip().splitlines()[-1])["tf"] - 2.0) < 1e-9
+    with h5py.File(tmp_path / "x.h5") as h5:
+        assert json.loads(h5.attrs["settings"])["tf0"] > 2.0
+        assert not h5["iterations"]["success"][0]       # the failed tf0 attempts are in the log

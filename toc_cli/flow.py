@@ -10,11 +10,12 @@ the saltation update S⁺ = S⁻ + (f⁺ − f⁻)(∇gᵀS⁻)/(∇gᵀf⁻) at
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import sympy as sp
-from scipy.integrate import solve_ivp
+from scipy.integrate import ode, solve_ivp
 
 from .pmp import sign_arguments
 from .problem import Problem
@@ -183,6 +184,21 @@ def _resign(flow, x, u, s):
     return flow.initial_signs(x, u)
 
 
+def _piece_fortran(rhs, y0, a, b, rtol, atol, x_max, n):
+    """DOP853 from scipy's Fortran ``ode`` interface: the same method as solve_ivp's
+    DOP853 with the stepping loop in compiled code (several times faster)."""
+    r = ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol, nsteps=200_000)
+    r.set_initial_value(y0, a)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
+        y = r.integrate(b)
+    if not r.successful() or not np.all(np.isfinite(y)):
+        raise Diverged(f"integration failed (dop853 code {r.get_return_code()})")
+    if x_max is not None and np.max(np.abs(y[:n])) > x_max:
+        raise Diverged(f"|x| exceeded {x_max:g} by t = {b:.4g}")
+    return y
+
+
 def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, ignore_after=None):
     n = flow.n
 
@@ -199,6 +215,9 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, ignore_a
             return flow.f(y, u, s)
 
         y0 = x
+    if flow.ns == 0 and not dense:
+        y = _piece_fortran(rhs, y0, a, b, rtol, atol, x_max, n)
+        return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
     evs = []
     for j in range(flow.ns):
         def ev(t, y, j=j):
