@@ -103,6 +103,7 @@ class TPBVP:
         self.n = n
         self.system = system
         self.x0 = np.asarray(problem.initial, float)
+        self.states = problem.states
         self.fixed = np.array([v is not None for v in problem.final])
         self.xf = np.array([v if v is not None else 0.0 for v in problem.final], float)
         Ja = np.zeros((2 * n, 2 * n))
@@ -120,6 +121,29 @@ class TPBVP:
     def bc_jac(self, ya, yb):
         return self._bc_jac
 
+    def _nonfinite(self, res, tf, R) -> str:
+        """Name the equation and time where a failed solve's iterate went non-finite ('' if none)."""
+        y = res.y
+        with np.errstate(all="ignore"):
+            bad_y = ~np.isfinite(y)
+            if bad_y.any():
+                k = int(np.argmax(bad_y.any(axis=0)))
+                i = int(np.argmax(bad_y[:, k]))
+                what = "value"
+            else:
+                f = self.system.rhs(y, R)
+                bad = ~np.isfinite(f)
+                if not bad.any():
+                    return ""
+                k = int(np.argmax(bad.any(axis=0)))
+                i = int(np.argmax(bad[:, k]))
+                what = "right-hand side"
+        n = self.n
+        name = (f"dynamics.{self.states[i]}" if i < n
+                else f"the costate equation of {self.states[i - n]} (-dH/d{self.states[i - n]})")
+        xs = ", ".join(f"{a} = {b:.4g}" for a, b in zip(self.states, y[:n, k]))
+        return f"non-finite {what} of {name} at t = {res.x[k] * tf:.6g} ({xs})"
+
     def solve(self, tf: float, R, eta, y, tol: float, max_nodes: int):
         """Solve at fixed tf; return (BVPSolution or None, nodes, residual, message)."""
         fun, jac = self.system.bvp_functions(tf, R)
@@ -136,7 +160,7 @@ class TPBVP:
             bc_err = np.max(np.abs(self.bc(res.y[:, 0], res.y[:, -1])))
             ok = bc_err < 1e-6 * (1 + np.max(np.abs(self.x0)))
         if not ok:
-            return None, int(res.x.size), resid, res.message
+            return None, int(res.x.size), resid, self._nonfinite(res, tf, R) or res.message
         sol = BVPSolution(tf=float(tf), R=np.array(R, float), eta=res.x, y=res.y, sol=res.sol,
                           residual=resid)
         return sol, int(res.x.size), resid, res.message
@@ -248,7 +272,9 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
             sol = kappa_homotopy(system, lambda R_, e, y_: attempt(0, 0, cfg.tf0, 0.0, R_, e, y_),
                                  R, eta0, y0, start=0.01)
         if sol is None:
-            result.message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} from the warm start; "
+            last = result.attempts[-1].message if result.attempts else ""
+            why = f" ({last})" if last.startswith("non-finite") else ""
+            result.message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} from the warm start{why}; "
                               f"try a larger solver.tf0 or a different solver.R")
             return result
         accept(sol)

@@ -185,10 +185,12 @@ def solve_problem(problem: Problem, on_attempt=None, finish: bool = True, multis
     if earlier:
         loop.attempts = earlier + loop.attempts
         if loop.best is None and loop.status != "interrupted":
+            nan = [a.message for a in loop.attempts if a.message.startswith("non-finite")]
             loop.message = (f"solver.tf0: no solution at {tf0_given:g} nor after {MAX_TF0_DOUBLINGS} "
                             f"doublings up to {problem.solver.tf0:g}: the target may be unreachable "
                             f"with these bounds, or the warm start too far off; check final and bounds, "
-                            f"or try another solver.R or linear_model")
+                            f"or try another solver.R or linear_model"
+                            + (f"; the last solve produced a {nan[-1]}" if nan else ""))
     notes = growth + notes
     out = SolveOutcome(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop,
                        seconds=0.0, warnings=notes)
