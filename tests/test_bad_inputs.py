@@ -66,3 +66,17 @@ def test_bad_file(path, tmp_path):
         assert not (tmp_path / "out.h5").exists()       # nothing is written for bad input
     for p in PWNED:
         assert not p.exists(), f"{path.name} ran code from the file"
+
+
+def test_huge_file_is_refused_unread(tmp_path):
+    from toc_cli.problem import MAX_FILE_BYTES
+
+    big = tmp_path / "big.yaml"
+    with open(big, "w") as fh:                         # valid YAML, just far too long
+        fh.write("name: big\n")
+        fh.write("# padding\n" * (MAX_FILE_BYTES // 10 + 10))
+    t0 = time.perf_counter()
+    res = CliRunner().invoke(app, ["check", str(big)])
+    assert res.exit_code == 2
+    assert re.search(r"big\.yaml is \d+ bytes \(limit \d+\)", res.stderr)
+    assert time.perf_counter() - t0 < 15
