@@ -216,8 +216,11 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, ignore_a
 
         y0 = x
     if flow.ns == 0 and not dense:
-        y = _piece_fortran(rhs, y0, a, b, rtol, atol, x_max, n)
-        return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
+        try:
+            y = _piece_fortran(rhs, y0, a, b, rtol, atol, x_max, n)
+            return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
+        except Diverged:
+            pass        # e.g. "step size too small" on a sliver of an arc: solve_ivp below decides
     evs = []
     for j in range(flow.ns):
         def ev(t, y, j=j):
