@@ -79,16 +79,16 @@ def test_timeout_is_recorded_and_others_finish(tmp_path):
     d = tmp_path / "p"
     d.mkdir()
     shutil.copy(DATA / "double_integrator.yaml", d)
-    shutil.copy(PROBLEMS / "robot_arm.yaml", d)
+    shutil.copy(PROBLEMS / "double_spring_mass.yaml", d)    # takes well over 20 s
     out = tmp_path / "out"
     t0 = time.perf_counter()
-    r = _batch([d, "-o", out, "--workers", "2", "--timeout", "2.5"])
+    r = _batch([d, "-o", out, "--workers", "2", "--timeout", "8"])
     assert r.returncode == 1
     s = _summary(out)
-    assert s["robot_arm"]["status"] == "timeout"
-    assert "timed out after 2.5 s" in s["robot_arm"]["message"]
+    assert s["double_spring_mass"]["status"] == "timeout"
+    assert "timed out after 8 s" in s["double_spring_mass"]["message"]
     assert s["double_integrator"]["status"] == "converged"
-    assert not (out / "robot_arm.h5").exists()
+    assert not (out / "double_spring_mass.h5").exists()
     assert time.perf_counter() - t0 < 60
 
 

@@ -468,11 +468,14 @@ def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarra
     pT[list(problem.fixed)] = nu
     from .flow import control_at
 
+    arc_u = [None]                                      # the control of the arc being swept
+
     def rhs(t, y):
         x, p = y[:n], y[n:]
-        u = control_at(bb.values, bb.switches, t)
+        u = arc_u[0]
         s = np.sign(flow.g(x)) if flow.ns else np.zeros(0)
-        return np.concatenate([flow.f(x, u, s), -flow.fx(x, u, s).T @ p])
+        fv, J = flow.f_fx(x, u, s)
+        return np.concatenate([fv, -J.T @ p])
 
     edges = sorted({0.0, bb.tf, *[float(t) for sw in bb.switches for t in sw if 0 < t < bb.tf]})
     t_all = np.linspace(0.0, bb.tf, num)
@@ -481,10 +484,12 @@ def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarra
     for a, b in zip(edges[::-1][:-1], edges[::-1][1:]):     # backward, arc by arc
         mask = (t_all <= a) & (t_all >= b)
         te = t_all[mask][::-1]
+        idx = np.flatnonzero(mask)[::-1]
+        arc_u[0] = control_at(bb.values, bb.switches, (a + b) / 2)   # constant on the arc
         sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-13,
                         t_eval=te if te.size else None, dense_output=False)
         if te.size:
-            Y[:, np.flatnonzero(mask)[::-1]] = sol.y
+            Y[:, idx] = sol.y
         y = sol.y[:, -1] if not te.size or sol.t[-1] == b else solve_ivp(
             rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-13).y[:, -1]
     return t_all, Y[:n], Y[n:]

@@ -54,6 +54,8 @@ class Flow:
         self._fx = sp.lambdify(args, f.jacobian(x).tolist(), modules="numpy", cse=True)
         # f and f_x in one call (the sensitivity right-hand side needs both)
         self._ffx = sp.lambdify(args, [*f, *f.jacobian(x)], modules="numpy", cse=True)
+        self._f_sym, self._fx_sym, self._args = f, f.jacobian(x), args
+        self._sens: dict = {}
         self._g = [sp.lambdify(x, g, modules="numpy") for g in self.gargs]
         self._dg = [sp.lambdify(x, [sp.diff(g, xi) for xi in x], modules="numpy") for g in self.gargs]
         self.ns = len(self.gargs)
@@ -73,6 +75,20 @@ class Flow:
     def f_fx(self, x, u, s):
         v = np.array(self._ffx(*x, *u, *s), dtype=float)
         return v[: self.n], v[self.n:].reshape(self.n, self.n)
+
+    def sens_rhs(self, nz: int):
+        """One compiled function (x, S (n×nz, row-major), u, s) -> [f; (f_x S) row-major].
+
+        The right-hand side of the state and its sensitivities in one call
+        (about twice faster than f_fx plus a matrix product); one per nz.
+        """
+        if nz not in self._sens:
+            S = sp.Matrix(self.n, nz, sp.symbols(f"S_0:{self.n * nz}", real=True))
+            out = [*self._f_sym, *(self._fx_sym * S)]
+            fn = sp.lambdify([*self._args[: self.n], *S, *self._args[self.n:]], out,
+                             modules="numpy", cse=True)
+            self._sens[nz] = fn
+        return self._sens[nz]
 
     def g(self, x):
         return np.array([gj(*x) for gj in self._g], dtype=float)
@@ -203,11 +219,11 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, ignore_a
     n = flow.n
 
     if sens:
-        nz = S.shape[1]
+        fn = flow.sens_rhs(S.shape[1])
+        us = (*u, *s)
 
         def rhs(t, y):
-            fv, J = flow.f_fx(y[:n], u, s)
-            return np.concatenate([fv, (J @ y[n:].reshape(n, nz)).ravel()])
+            return np.array(fn(*y, *us), dtype=float)
 
         y0 = np.concatenate([x, S.ravel()])
     else:

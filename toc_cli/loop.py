@@ -95,6 +95,25 @@ class LoopResult:
         return len(self.attempts)
 
 
+#: A BVP iterate whose states exceed this multiple of max(|x0|, |xf|, 1) has diverged.
+X_MAX_FACTOR = 1e3
+
+
+class _Diverged(Exception):
+    pass
+
+
+class _NonFinite(Exception):
+    def __init__(self, eta, y):
+        self.eta, self.y = np.atleast_1d(eta), y.reshape(y.shape[0], -1)
+
+
+@dataclass
+class _Iterate:
+    x: np.ndarray
+    y: np.ndarray
+
+
 class TPBVP:
     """Boundary conditions (4)–(5) and one ``solve_bvp`` call."""
 
@@ -104,6 +123,8 @@ class TPBVP:
         self.system = system
         self.x0 = np.asarray(problem.initial, float)
         self.states = problem.states
+        self.x_max = X_MAX_FACTOR * max([abs(v) for v in problem.initial]
+                                        + [abs(v) for v in problem.final if v is not None] + [1.0])
         self.fixed = np.array([v is not None for v in problem.final])
         self.xf = np.array([v if v is not None else 0.0 for v in problem.final], float)
         Ja = np.zeros((2 * n, 2 * n))
@@ -145,13 +166,33 @@ class TPBVP:
         return f"non-finite {what} of {name} at t = {res.x[k] * tf:.6g} ({xs})"
 
     def solve(self, tf: float, R, eta, y, tol: float, max_nodes: int):
-        """Solve at fixed tf; return (BVPSolution or None, nodes, residual, message)."""
-        fun, jac = self.system.bvp_functions(tf, R)
+        """Solve at fixed tf; return (BVPSolution or None, nodes, residual, message).
+
+        A Newton iterate whose right-hand side is not finite ends the attempt
+        at once (solve_bvp would otherwise refine the mesh up to the node cap
+        around the blow-up before giving up); the message names the equation.
+        """
+        fun0, jac = self.system.bvp_functions(tf, R)
+
+        def fun(eta_, y_):
+            if np.max(np.abs(y_[: self.n])) > self.x_max:
+                raise _Diverged()
+            f = fun0(eta_, y_)
+            if not np.all(np.isfinite(f)):
+                raise _NonFinite(eta_, y_)
+            return f
+
         with np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
                 res = solve_bvp(fun, self.bc, eta, y, fun_jac=jac, bc_jac=self.bc_jac, tol=tol,
                                 max_nodes=max_nodes)
+            except _Diverged:
+                return None, int(len(eta)), float("nan"), (
+                    f"Newton iterate diverged (|x| > {self.x_max:g}, {X_MAX_FACTOR:g} x the boundary values)")
+            except _NonFinite as nf:
+                bad = _Iterate(x=nf.eta, y=nf.y)
+                return None, int(len(nf.eta)), float("nan"), self._nonfinite(bad, tf, R)
             except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
                 return None, int(len(eta)), float("nan"), f"solver error: {exc}"
         resid = float(np.max(res.rms_residuals)) if res.rms_residuals.size else float("nan")
