@@ -286,9 +286,18 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
 
     target_kappa = system.kappa.copy()
 
+    fast = strategy == "fast"
+
+    def node_cap():
+        # fast: an attempt may grow the mesh to NODE_GROWTH x the last accepted
+        # one; an infeasible tf otherwise refines up to max_nodes before failing
+        if not fast or result.best is None:
+            return cfg.max_nodes
+        return int(min(cfg.max_nodes, max(MIN_NODE_CAP, NODE_GROWTH * result.best.eta.size)))
+
     def attempt(n, i, tf, delta, R, eta, y):
         t0 = time.perf_counter()
-        sol, nodes, resid, msg = bvp.solve(tf, R, eta, y, cfg.tol, cfg.max_nodes)
+        sol, nodes, resid, msg = bvp.solve(tf, R, eta, y, cfg.tol, node_cap())
         scale = float(system.kappa[0] / target_kappa[0]) if target_kappa.size else 1.0
         a = Attempt(n=n, i=i, tf=float(tf), delta=float(delta), success=sol is not None,
                     nodes=nodes, max_residual=resid, seconds=time.perf_counter() - t0,
@@ -319,7 +328,6 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
                               f"try a larger solver.tf0 or a different solver.R")
             return result
         accept(sol)
-        fast = strategy == "fast"
         delta, i, n = cfg.delta, 0, 0
         step = delta
         while delta > cfg.alpha * (1 + 1e-9):
@@ -366,6 +374,11 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
         result.message = "interrupted; the result is the last feasible tf"
     return result
 
+
+#: Fast strategy: an attempt's mesh may grow to this multiple of the last accepted mesh ...
+NODE_GROWTH = 3
+#: ... but never below this many nodes.
+MIN_NODE_CAP = 1000
 
 #: Most continuation steps in the smoothing steepness κ of one homotopy.
 MAX_KAPPA_STEPS = 12

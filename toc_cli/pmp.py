@@ -265,9 +265,3 @@ def derive(problem: Problem, vplus: dict | None = None,
     sys_._duinf = VecFunc(dU, args, (m, 2 * n))
     sys_._H = VecFunc(sp.Matrix([H]), args, (1, 1))
     return sys_
-
-
-def true_dynamics(problem: Problem):
-    """Vectorized original dynamics f(x, u) (no smoothing), shape (n, N)."""
-    args = [*problem.x_syms, *problem.u_syms]
-    return VecFunc(sp.Matrix(problem.dynamics), args, (problem.n, 1))

@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 
 import sympy as sp
 
-from .pmp import sign_arguments, true_dynamics
+from .pmp import sign_arguments
 from .problem import Problem
 
 
@@ -44,7 +44,9 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
     breaks : sequence of float
         Times where the control is discontinuous; integration restarts there.
     """
-    f = true_dynamics(problem)
+    # scalar (not vectorized) original dynamics: one call per right-hand side evaluation
+    f = sp.lambdify([*problem.x_syms, *problem.u_syms], list(problem.dynamics), modules="numpy",
+                    cse=True)
     x = np.asarray(problem.initial, float)
     # sign() arguments: integration restarts where one crosses zero, so that
     # the discontinuity of the friction force lies on a segment boundary.
@@ -58,7 +60,7 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
 
     def rhs(t, xs):
         u = np.asarray(control(t), float).reshape(-1)
-        return f(*xs[:, None], *u[:, None])[:, 0, 0]
+        return np.array(f(*xs, *u), dtype=float)
 
     edges = [0.0, *sorted(b for b in breaks if 0.0 < b < tf), tf]
     if grid is not None:
