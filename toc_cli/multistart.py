@@ -147,7 +147,8 @@ def finish_one(p: Problem, flow: Flow, index: int, origin: str, bb: BangBang, *,
                      reason=res.reason, seconds=time.perf_counter() - t0)
     b = res.bb
     breaks = [t for sw in b.switches for t in sw]
-    rep = replay(p, lambda t: control_at(b.values, b.switches, t), b.tf, breaks=breaks)
+    rep = replay(p, lambda t: control_at(b.values, b.switches, t), b.tf, breaks=breaks,
+                 constant_between_breaks=True)
     try:
         nec = check_necessary(p, flow, b)
     except Exception as exc:  # a report, never fatal

@@ -238,6 +238,7 @@ def global_search(outcome: SolveOutcome, K: int, seed: int, workers=None, overri
     breaks = [t for sw in bb.switches for t in sw]
     grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
     fin.replay = replay(p, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
+                        constant_between_breaks=True,
                         grid=grid)
     fin.grid = grid
     fin.bb = bb
@@ -291,6 +292,7 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         breaks = [t for sw in bb.switches for t in sw]
         grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
         rep = replay(problem, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
+                     constant_between_breaks=True,
                      grid=grid)
         if not rep.terminal_miss <= VERIFY_TOL:
             return False
@@ -349,7 +351,7 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
             rep, grid = pre_rep, pre_grid
         else:
             grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
-            rep = replay(p, ctrl, bb.tf, breaks=breaks, grid=grid)
+            rep = replay(p, ctrl, bb.tf, breaks=breaks, grid=grid, constant_between_breaks=True)
         tf, source = bb.tf, "finish"
         switch_times = {c: [float(t) for t in sw] for c, sw in zip(p.controls, bb.switches)}
     else:
@@ -384,7 +386,8 @@ def finish_smoothed(outcome: SolveOutcome, guess) -> dict:
         return {"tf": None, "finish": f"fallback: {res.reason}"}
     bb = res.bb
     breaks = [t for sw in bb.switches for t in sw]
-    rep = replay(ps, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks)
+    rep = replay(ps, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
+                 constant_between_breaks=True)
     return {"tf": bb.tf, "finish": "ok", "terminal_miss": rep.terminal_miss,
             "switch_times": {c: [float(t) for t in sw] for c, sw in zip(ps.controls, bb.switches)},
             "kappa": [float(k) for k in outcome.system.kappa]}

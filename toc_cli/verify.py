@@ -34,7 +34,8 @@ class Replay:
 
 
 def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
-           atol: float = 1e-12, max_step: float | None = None, grid=None) -> Replay:
+           atol: float = 1e-12, max_step: float | None = None, grid=None,
+           constant_between_breaks: bool = False) -> Replay:
     """Integrate ẋ = f(x, control(t)) from x0 over [0, tf].
 
     Parameters
@@ -43,6 +44,9 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
         t (float) -> u, shape (m,).
     breaks : sequence of float
         Times where the control is discontinuous; integration restarts there.
+    constant_between_breaks : bool
+        The control is constant between breaks (bang-bang): it is evaluated
+        once per segment, at its midpoint.
     """
     # scalar (not vectorized) original dynamics: one call per right-hand side evaluation
     f = sp.lambdify([*problem.x_syms, *problem.u_syms], list(problem.dynamics), modules="numpy",
@@ -58,8 +62,10 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
         ev.terminal = True
         events.append(ev)
 
+    seg_u: list = [None]
+
     def rhs(t, xs):
-        u = np.asarray(control(t), float).reshape(-1)
+        u = seg_u[0] if seg_u[0] is not None else np.asarray(control(t), float).reshape(-1)
         return np.array(f(*xs, *u), dtype=float)
 
     edges = [0.0, *sorted(b for b in breaks if 0.0 < b < tf), tf]
@@ -71,6 +77,8 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
         for a, b in zip(edges[:-1], edges[1:]):
             if b - a <= 0:
                 continue
+            if constant_between_breaks:
+                seg_u[0] = np.asarray(control((a + b) / 2), float).reshape(-1)
             kw = {"max_step": max_step} if max_step else {}
             t = a
             restarts = 0
@@ -138,7 +146,8 @@ def verify_file(path) -> dict:
     problem = build_problem(data, lines, source_text=text)
     if kind == "bang-bang":
         breaks = [s for sw in switches for s in sw]
-        rep = replay(problem, lambda tt: control_at(values, switches, tt), tf, breaks=breaks)
+        rep = replay(problem, lambda tt: control_at(values, switches, tt), tf, breaks=breaks,
+                     constant_between_breaks=True)
     else:
         rep = replay(problem, lambda tt: np.array([np.interp(tt, t, u[:, i]) for i in range(problem.m)]),
                      tf, max_step=tf / 4000)
