@@ -113,7 +113,13 @@ def test_random_trees_match_reference(t):
         return                                          # undefined at the test point
     if not isinstance(ref, float) or not math.isfinite(ref) or abs(ref) > 1e12:
         return
-    got = complex(expr.evalf(30, subs={x: POINT["x"], y: POINT["y"]}))
+    # the parsed expression, compiled for mpmath at the same 60 digits (sympy's own evalf
+    # trips over zeros without precision, e.g. in Max(x, Max(x, 1.0) - 1.0))
+    f = sp.lambdify((x, y), expr, modules="mpmath")
+    try:
+        got = complex(f(mp.mpf(POINT["x"]), mp.mpf(POINT["y"])))
+    except (ZeroDivisionError, ValueError):
+        pytest.fail(f"{text}: the parsed expression fails where the reference is {ref}")
     if abs(got.imag) > 1e-9 * max(1.0, abs(ref)):
         pytest.fail(f"{text}: complex value {got} for real reference {ref}")
     assert math.isclose(got.real, ref, rel_tol=1e-7, abs_tol=1e-9), (text, got, ref)
