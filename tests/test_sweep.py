@@ -75,3 +75,22 @@ def test_bad_grid_key_is_input_error(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "initial" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "s.h5").exists()
+
+
+def test_sweep_on_dask_local_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "dsw.h5"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "sweep", str(DATA / "double_integrator.yaml"),
+                            "--grid", "initial.x=0.5:1.5:3", "--grid", "initial.v=-1:0:2", "-o", str(out),
+                            "--scheduler", cluster.scheduler_address],
+                           capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr
+    s = read_sweep(out)
+    assert s["backend"] == cluster.scheduler_address
+    (_, xs), (_, vs) = s["axes"]
+    for i, x in enumerate(xs):
+        for j, v in enumerate(vs):
+            exact = double_integrator_time(x, v)
+            assert abs(s["tf"][i, j] - exact) <= 1e-8 * max(1.0, exact)
