@@ -105,3 +105,28 @@ def test_flow_sensitivities_match_finite_differences(problems_dir):
             return integrate_arcs(fl, p.initial, vals, [zz[:3], zz[3:4]], zz[4])[0]
         fd = (term(zp) - term(zm)) / (2 * h)
         np.testing.assert_allclose(S[:, k], fd, rtol=1e-5, atol=1e-6)
+
+
+def test_costate_jumps_at_friction_events():
+    """Coulomb friction: H = 1 + pᵀf is constant (= 0) only with the costate jumps."""
+    from toc_cli.finish import costate_trajectory, multipliers
+    from toc_cli.flow import Flow, control_at
+    from toc_cli.pipeline import solve_problem
+    from toc_cli.problem import build_problem
+
+    p = build_problem({"name": "friction", "states": ["x", "v"], "controls": ["u"],
+                       "dynamics": {"x": "v", "v": "u - 0.3*sign(v)"}, "bounds": {"u": [-1, 1]},
+                       "initial": {"x": 1, "v": 0.5}, "final": {"x": 0, "v": 0}, "solver": {"tf0": 6}})
+    out = solve_problem(p)
+    fin = out.final
+    assert fin.finish == "ok" and fin.verified
+    nec = fin.necessary
+    assert nec["checked"] and nec["consistent"], nec.get("reason")
+    assert nec["hamiltonian_spread"] < 1e-6 and abs(nec["H_mean"]) < 1e-6
+    flow = Flow(p)
+    t, x, pp = costate_trajectory(p, flow, fin.bb, multipliers(p, flow, fin.bb), jumps=False)
+    assert np.any(np.diff(np.sign(x[1])) != 0)               # the velocity does cross zero
+    U = np.array([control_at(fin.bb.values, fin.bb.switches, tk) for tk in t]).T
+    S = np.sign(flow._g[0](*x))[None, :]
+    H = 1.0 + np.einsum("iN,iN->N", pp, flow.f_vec(x, U, S))
+    assert np.max(H) - np.min(H) > 1e-3                      # without the jumps the check fails

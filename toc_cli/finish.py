@@ -448,51 +448,87 @@ def _polish(flow, x0, xf, fixed, bb, tol, iters=8):
     return bb.with_z(z), miss
 
 
-def multipliers(problem: Problem, flow: Flow, bb: BangBang) -> np.ndarray:
-    """ν from the KKT condition Sᵀν = −e_tf (least squares)."""
+def multipliers(problem: Problem, flow: Flow, bb: BangBang, S=None) -> np.ndarray:
+    """ν from the KKT condition Sᵀν = −e_tf (least squares); ``S`` = ∂x(tf)/∂z of the
+    fixed states when the caller already has it."""
     fixed = list(problem.fixed)
-    _, S = _terminal(flow, np.asarray(problem.initial, float), bb, fixed)
+    if S is None:
+        _, S = _terminal(flow, np.asarray(problem.initial, float), bb, fixed)
     e = np.zeros(S.shape[1])
     e[-1] = -1.0
     return np.linalg.lstsq(S.T, e, rcond=None)[0]
 
 
-def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarray, num: int = 2001):
-    """States and costates on a grid: p(tf) = ν (fixed states), 0 (free); ṗ = −f_xᵀp backward."""
+def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarray, num: int = 2001,
+                       jumps: bool = True, signs_out: list | None = None, segs=None):
+    """States and costates on a grid: p(tf) = ν (fixed states), 0 (free); ṗ = −f_xᵀp backward.
+
+    The sweep goes backward over the pieces of the forward solution on which
+    both the control and the signs s_j = sign(g_j(x)) are constant.  Where a
+    sign flips (a friction event, g_j(x) = 0) the costate jumps,
+
+        p⁻ = p⁺ + ∇g_j · p⁺ᵀ(f⁺ − f⁻) / (∇g_jᵀ f⁻),
+
+    the adjoint of the saltation matrix of the sensitivities, which keeps H
+    continuous; at a control switch p is continuous.  ``jumps=False`` omits
+    the jumps (a diagnostic: H is then not constant across events).
+    ``signs_out``, a list, receives the signs s_j on the grid (those of the
+    piece each point lies on; sign(g_j(x)) is ambiguous where g_j = 0).
+    ``segs``: the pieces of the forward run that gave ν (see check_necessary).
+    """
     from scipy.integrate import solve_ivp
 
     n = problem.n
     x0 = np.asarray(problem.initial, float)
-    xT, _, _ = integrate_arcs(flow, x0, bb.values, bb.switches, bb.tf)
+    if segs is None:
+        _, _, segs = integrate_arcs(flow, x0, bb.values, bb.switches, bb.tf, dense=True)
     pT = np.zeros(n)
     pT[list(problem.fixed)] = nu
-    from .flow import control_at
-
-    arc_u = [None]                                      # the control of the arc being swept
+    piece = {"u": None, "s": None}                        # constant on the piece being swept
 
     def rhs(t, y):
-        x, p = y[:n], y[n:]
-        u = arc_u[0]
-        s = np.sign(flow.g(x)) if flow.ns else np.zeros(0)
-        fv, J = flow.f_fx(x, u, s)
-        return np.concatenate([fv, -J.T @ p])
+        fv, J = flow.f_fx(y[:n], piece["u"], piece["s"])
+        return np.concatenate([fv, -J.T @ y[n:]])
 
-    edges = sorted({0.0, bb.tf, *[float(t) for sw in bb.switches for t in sw if 0 < t < bb.tf]})
     t_all = np.linspace(0.0, bb.tf, num)
-    Y = np.zeros((2 * n, num))
-    y = np.concatenate([xT, pT])
-    for a, b in zip(edges[::-1][:-1], edges[::-1][1:]):     # backward, arc by arc
-        mask = (t_all <= a) & (t_all >= b)
+    Y = np.full((2 * n, num), np.nan)
+    signs = np.zeros((flow.ns, num))
+    p = pT.copy()
+    pieces = segs                 # zero-length pieces carry sign changes (an event at tf)
+    for k in range(len(pieces) - 1, -1, -1):
+        sg = pieces[k]
+        a, b = float(sg.t[-1]), float(sg.t[0])
+        if a <= b:
+            if k > 0 and flow.ns and jumps:
+                p = _jump(flow, pieces[k - 1], sg, p)
+            continue
+        piece["u"], piece["s"] = sg.u, sg.s
+        y = np.concatenate([sg.x[:, -1], p])          # the forward x at the piece's end
+        mask = (t_all <= a) & (t_all >= b) & np.isnan(Y[0])
         te = t_all[mask][::-1]
         idx = np.flatnonzero(mask)[::-1]
-        arc_u[0] = control_at(bb.values, bb.switches, (a + b) / 2)   # constant on the arc
         sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-13,
-                        t_eval=te if te.size else None, dense_output=False)
+                        t_eval=np.r_[te, b] if (te.size == 0 or te[-1] != b) else te)
         if te.size:
-            Y[:, idx] = sol.y
-        y = sol.y[:, -1] if not te.size or sol.t[-1] == b else solve_ivp(
-            rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-13).y[:, -1]
+            Y[:, idx] = sol.y[:, : te.size]
+            signs[:, idx] = sg.s[:, None]
+        p = sol.y[n:, -1]
+        if k > 0 and flow.ns and jumps:
+            p = _jump(flow, pieces[k - 1], sg, p)
+    if signs_out is not None:
+        signs_out.append(signs)
     return t_all, Y[:n], Y[n:]
+
+
+def _jump(flow, prev, nxt, p):
+    """Costate just before the boundary of two pieces from the one just after it."""
+    for j in np.flatnonzero(prev.s != nxt.s):           # a friction event between the pieces
+        x = nxt.x[:, 0]
+        fm = flow.f(x, prev.u, prev.s)
+        fp = flow.f(x, nxt.u, nxt.s)
+        dg = flow.dg(j, x)
+        p = p + dg * (p @ (fp - fm)) / (dg @ fm)
+    return p
 
 
 def check_necessary(problem: Problem, flow: Flow, bb: BangBang) -> dict:
@@ -505,23 +541,27 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang) -> dict:
     """
     from .flow import control_at
 
-    if flow.ns:
-        return {"checked": False, "reason": "dynamics with sign(): costates jump at friction events"}
-    nu = multipliers(problem, flow, bb)
-    t, x, p = costate_trajectory(problem, flow, bb, nu)
+    # ν and the pieces from ONE forward run: where a velocity reaches zero exactly
+    # at tf, two runs may disagree on whether that last event happens
+    _, S, segs = integrate_arcs(flow, np.asarray(problem.initial, float), bb.values, bb.switches,
+                                bb.tf, sens=True, dense=True, x_max=_x_max(flow))
+    nu = multipliers(problem, flow, bb, S=S[list(problem.fixed)])
+    box: list = []
+    t, x, p = costate_trajectory(problem, flow, bb, nu, signs_out=box, segs=segs)
     n_t = t.size
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
-    H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U))
+    Sg = box[0]
+    H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U, Sg))
     sig = np.zeros((problem.m, n_t))
     wrong = np.zeros(n_t, bool)
     for i, (lo, hi) in enumerate(problem.bounds):
         Ua, Ub = U.copy(), U.copy()
         Ua[i], Ub[i] = hi, lo
-        sig[i] = np.einsum("iN,iN->N", p, flow.f_vec(x, Ua) - flow.f_vec(x, Ub))
+        sig[i] = np.einsum("iN,iN->N", p, flow.f_vec(x, Ua, Sg) - flow.f_vec(x, Ub, Sg))
         for v in np.linspace(lo, hi, 21):
             Uv = U.copy()
             Uv[i] = v
-            Hv = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, Uv))
+            Hv = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, Uv, Sg))
             wrong |= Hv < H - 1e-6 * (1 + np.abs(H))
     # away from the switches, a wrong minimizer means an inconsistent structure
     near = np.zeros(n_t, bool)

@@ -187,6 +187,9 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-
                 fm, fp = flow.f(x, u, s_old), flow.f(x, u, s)
                 dg = flow.dg(hit, x)
                 S = S + np.outer(fp - fm, dg @ S) / (dg @ fm)
+    if dense and segs and np.any(segs[-1].s != s):
+        # an event exactly at tf: record the final signs as a zero-length piece
+        segs.append(Segment(t=np.array([tf, tf]), x=np.stack([x, x], axis=1), u=u.copy(), s=s.copy()))
     if sens:
         S[:, -1] += flow.f(x, u, s)
     return x, S, segs

@@ -285,8 +285,9 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         flow = flow_box[0]
         res = solve_bang_bang(problem, guess, flow, slsqp=False, max_newton=10)
         # the loop's model may differ (eq. 32 smoothing, the linear model's B in
-        # eq. 18), so the finish may end slightly above the loop's tf
-        if not res.ok or res.bb.tf > best.tf * (1 + 1e-3):
+        # eq. 18), so the finish may end slightly above the loop's tf; with
+        # sign() it may end further above, and the PMP check below decides
+        if not res.ok or (res.bb.tf > best.tf * (1 + 1e-3) and not problem.uses_sign):
             return False
         bb = res.bb
         breaks = [t for sw in bb.switches for t in sw]
@@ -298,6 +299,8 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
             return False
         nec = check_necessary(problem, flow, bb)
         if nec.get("checked") and not nec.get("consistent"):
+            return False
+        if bb.tf > best.tf * (1 + 1e-3) and not nec.get("consistent"):
             return False
         holder["result"] = (guess, res, nec, flow, rep, grid)
         return True
@@ -331,16 +334,20 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
             res = solve_bang_bang(p, guess, flow)
             if not res.ok:
                 status = f"fallback: {res.reason}"
-            elif res.bb.tf > b.tf * (1 + 1e-3):
-                status = (f"fallback: the bang-bang solution ({res.bb.tf:.8g}) is worse than the "
-                          f"loop's tf ({b.tf:.8g})")
             else:
-                bb = res.bb
-                status = "ok"
                 try:
-                    necessary = check_necessary(p, flow, bb)
+                    necessary = check_necessary(p, flow, res.bb)
                 except Exception as exc:  # the checks are a report, never fatal
                     necessary = {"checked": False, "reason": f"check failed: {exc}"}
+                if res.bb.tf > b.tf * (1 + 1e-3) and not (p.uses_sign and necessary.get("consistent")):
+                    # a worse time than the loop's is a wrong local solution, except that
+                    # with sign() the loop solved the eq. 32 model, which may be faster
+                    status = (f"fallback: the bang-bang solution ({res.bb.tf:.8g}) is worse than "
+                              f"the loop's tf ({b.tf:.8g})")
+                    necessary = {}
+                else:
+                    bb = res.bb
+                    status = "ok"
     smoothed = None
     if finish and guess is not None and p.uses_sign:
         smoothed = finish_smoothed(outcome, guess)
