@@ -258,24 +258,32 @@ def run_local(todo: list[Job], options: dict, workers: int, timeout, retries: in
     pool.shutdown()
 
 
-def run_dask(todo: list[Job], options: dict, scheduler: str, timeout, retries: int, report) -> None:
-    """Submit the same tasks to a Dask distributed scheduler."""
+def dask_client(scheduler: str):
+    """(Client, as_completed) connected to a Dask scheduler; bad address or no Dask: exit 2."""
     try:
         from distributed import Client, as_completed
     except ImportError:
         raise InputError("--scheduler", "Dask is not installed; pip install 'toc[dask]'") from None
     try:
-        client = Client(scheduler, timeout="20s")
+        return Client(scheduler, timeout="20s"), as_completed
     except (OSError, TimeoutError) as exc:
         raise InputError("--scheduler", f"cannot connect to {scheduler}: {exc}") from None
+
+
+def run_dask(todo: list[Job], options: dict, scheduler: str, timeout, retries: int, report) -> None:
+    """Submit the same tasks to a Dask distributed scheduler."""
+    client, as_completed = dask_client(scheduler)
+    futures = {}
+
+    def submit(job):
+        job.attempts += 1
+        fut = client.submit(run_task, _spec(job, options, timeout), key=f"toc-{job.hash[:16]}-{job.attempts}",
+                            pure=False, retries=retries)
+        futures[fut] = job
+        return fut
+
     try:
-        futures = {}
-        for job in todo:
-            job.attempts += 1
-            fut = client.submit(run_task, _spec(job, options, timeout), key=f"toc-{job.hash[:16]}-{job.attempts}",
-                                pure=False, retries=retries)
-            futures[fut] = job
-        pending = as_completed(list(futures))
+        pending = as_completed([submit(job) for job in todo])
         for fut in pending:
             job = futures[fut]
             try:
@@ -285,11 +293,7 @@ def run_dask(todo: list[Job], options: dict, scheduler: str, timeout, retries: i
                        "message": f"{type(exc).__name__}: {exc}"[:300], "seconds": 0.0}
             if _finish(job, rec, retries):
                 report(job, "retry")
-                job.attempts += 1
-                nf = client.submit(run_task, _spec(job, options, timeout),
-                                   key=f"toc-{job.hash[:16]}-{job.attempts}", pure=False, retries=retries)
-                futures[nf] = job
-                pending.add(nf)
+                pending.add(submit(job))
             else:
                 report(job, job.record["status"])
     finally:

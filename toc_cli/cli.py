@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import signal
+from contextlib import contextmanager
 import sys
 import time
 from pathlib import Path
@@ -38,6 +39,16 @@ def _fail(exc: TocError) -> None:
 
 def _sigterm(signum, frame):
     raise KeyboardInterrupt
+
+
+@contextmanager
+def _sigterm_interrupts():
+    """SIGTERM raises KeyboardInterrupt inside the block (so it ends like Ctrl-C)."""
+    old = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 class Progress:
@@ -267,17 +278,15 @@ def batch(
         err.print(f"[{colour}]{status:>11}[/] {job.name} ({job.path}) {msg}  [{time.perf_counter() - t0:.1f} s]",
                   markup=True, highlight=False)
 
-    old = signal.signal(signal.SIGTERM, _sigterm)
     try:
-        records = run_batch(paths, output, workers=workers, scheduler=scheduler, timeout=timeout,
-                            retries=retries, options=options, report=report)
+        with _sigterm_interrupts():
+            records = run_batch(paths, output, workers=workers, scheduler=scheduler, timeout=timeout,
+                                retries=retries, options=options, report=report)
     except KeyboardInterrupt:
         err.print(f"[yellow]interrupted[/]: finished results are kept; {output / 'summary.json'} lists them")
         raise typer.Exit(130)
     except TocError as exc:
         _fail(exc)
-    finally:
-        signal.signal(signal.SIGTERM, old)
     t = Table(title=f"toc batch → {output}", title_justify="left")
     for c in ("problem", "status", "tf", "terminal miss", "BVP solves", "seconds", "message"):
         t.add_column(c, justify="left" if c in ("problem", "status", "message") else "right")
@@ -324,17 +333,16 @@ def sweep(
         err.print(f"{done[0]}/{total} points ({ok}/{len(recs)} converged, {nb} from a neighbour) "
                   f"[{time.perf_counter() - t0:.1f} s]", highlight=False)
 
-    old = signal.signal(signal.SIGTERM, _sigterm)
     try:
-        res = run_sweep(problem, grid, out, workers=workers, scheduler=scheduler, base=list(set_ or []),
-                        options={"finish": not no_finish, "strategy": strategy}, report=report)
+        with _sigterm_interrupts():
+            res = run_sweep(problem, grid, out, workers=workers, scheduler=scheduler,
+                            base=list(set_ or []), options={"finish": not no_finish, "strategy": strategy},
+                            report=report)
     except KeyboardInterrupt:
         err.print(f"[yellow]interrupted[/]: the finished points are in {out}")
         raise typer.Exit(130)
     except TocError as exc:
         _fail(exc)
-    finally:
-        signal.signal(signal.SIGTERM, old)
     c = res.counts()
     fin = res.tf[np.isfinite(res.tf)]
     rng = f"tf in [{fin.min():.6g}, {fin.max():.6g}]" if fin.size else "no tf"

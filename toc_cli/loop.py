@@ -108,12 +108,6 @@ class _NonFinite(Exception):
         self.eta, self.y = np.atleast_1d(eta), y.reshape(y.shape[0], -1)
 
 
-@dataclass
-class _Iterate:
-    x: np.ndarray
-    y: np.ndarray
-
-
 class TPBVP:
     """Boundary conditions (4)–(5) and one ``solve_bvp`` call."""
 
@@ -142,9 +136,8 @@ class TPBVP:
     def bc_jac(self, ya, yb):
         return self._bc_jac
 
-    def _nonfinite(self, res, tf, R) -> str:
-        """Name the equation and time where a failed solve's iterate went non-finite ('' if none)."""
-        y = res.y
+    def _nonfinite(self, eta, y, tf, R) -> str:
+        """Name the equation and time where an iterate (eta, y) went non-finite ('' if none)."""
         with np.errstate(all="ignore"):
             bad_y = ~np.isfinite(y)
             if bad_y.any():
@@ -163,7 +156,7 @@ class TPBVP:
         name = (f"dynamics.{self.states[i]}" if i < n
                 else f"the costate equation of {self.states[i - n]} (-dH/d{self.states[i - n]})")
         xs = ", ".join(f"{a} = {b:.4g}" for a, b in zip(self.states, y[:n, k]))
-        return f"non-finite {what} of {name} at t = {res.x[k] * tf:.6g} ({xs})"
+        return f"non-finite {what} of {name} at t = {eta[k] * tf:.6g} ({xs})"
 
     def solve(self, tf: float, R, eta, y, tol: float, max_nodes: int):
         """Solve at fixed tf; return (BVPSolution or None, nodes, residual, message).
@@ -191,8 +184,7 @@ class TPBVP:
                 return None, int(len(eta)), float("nan"), (
                     f"Newton iterate diverged (|x| > {self.x_max:g}, {X_MAX_FACTOR:g} x the boundary values)")
             except _NonFinite as nf:
-                bad = _Iterate(x=nf.eta, y=nf.y)
-                return None, int(len(nf.eta)), float("nan"), self._nonfinite(bad, tf, R)
+                return None, int(len(nf.eta)), float("nan"), self._nonfinite(nf.eta, nf.y, tf, R)
             except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
                 return None, int(len(eta)), float("nan"), f"solver error: {exc}"
         resid = float(np.max(res.rms_residuals)) if res.rms_residuals.size else float("nan")
@@ -201,7 +193,7 @@ class TPBVP:
             bc_err = np.max(np.abs(self.bc(res.y[:, 0], res.y[:, -1])))
             ok = bc_err < 1e-6 * (1 + np.max(np.abs(self.x0)))
         if not ok:
-            return None, int(res.x.size), resid, self._nonfinite(res, tf, R) or res.message
+            return None, int(res.x.size), resid, self._nonfinite(res.x, res.y, tf, R) or res.message
         sol = BVPSolution(tf=float(tf), R=np.array(R, float), eta=res.x, y=res.y, sol=res.sol,
                           residual=resid)
         return sol, int(res.x.size), resid, res.message

@@ -31,7 +31,7 @@ import numpy as np
 
 from .finish import BangBang, check_necessary, feasible_at, solve_bang_bang
 from .flow import Flow, control_at
-from .problem import Problem, apply_overrides, build_problem, load_yaml_text, parse_override
+from .problem import Problem, problem_from_text
 from .verify import replay
 
 #: Terminal miss below which a start counts as verified.
@@ -108,10 +108,7 @@ _WORKER: dict = {}
 
 
 def _init_worker(source_text: str, overrides: list[str]):
-    data, lines = load_yaml_text(source_text)
-    if overrides:
-        data = apply_overrides(data, [parse_override(o) for o in overrides])
-    p = build_problem(data, lines, source_text=source_text)
+    p = problem_from_text(source_text, overrides)
     _WORKER["problem"] = p
     _WORKER["flow"] = Flow(p)
 

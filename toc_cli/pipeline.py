@@ -108,18 +108,23 @@ def warm_start(problem: Problem, linear_model=None) -> tuple[WarmStart, tuple, l
     return ws, (A, B), notes
 
 
-def check_finite(problem: Problem, t, X, U, where: str) -> None:
+def dynamics_funcs(problem: Problem) -> list:
+    """One compiled function f_i(x, u) per dynamics expression (for :func:`check_finite`)."""
+    args = [*problem.x_syms, *problem.u_syms]
+    return [sp.lambdify(args, e, modules="numpy") for e in problem.dynamics]
+
+
+def check_finite(problem: Problem, t, X, U, where: str, funcs=None) -> None:
     """Raise a SolveError naming the first dynamics expression that is not finite.
 
     ``X`` (n, k) and ``U`` (m, k) are states and controls at the times ``t``
-    (k,); ``where`` says what they are ("at the initial state", ...).
+    (k,); ``where`` says what they are ("at the initial state", ...);
+    ``funcs`` from :func:`dynamics_funcs` (compiled here when not given).
     """
     t = np.atleast_1d(np.asarray(t, float))
     X = np.asarray(X, float).reshape(problem.n, -1)
     U = np.asarray(U, float).reshape(problem.m, -1)
-    args = [*problem.x_syms, *problem.u_syms]
-    for name, e in zip(problem.states, problem.dynamics):
-        f = sp.lambdify(args, e, modules="numpy")
+    for name, e, f in zip(problem.states, problem.dynamics, funcs or dynamics_funcs(problem)):
         with np.errstate(all="ignore"):
             try:
                 v = np.broadcast_to(np.asarray(f(*X, *U), dtype=complex), t.shape)
@@ -164,12 +169,14 @@ def solve_problem(problem: Problem, on_attempt=None, finish: bool = True, multis
     lo = np.array([b[0] for b in problem.bounds])
     hi = np.array([b[1] for b in problem.bounds])
     x0 = np.asarray(problem.initial, float)
+    funcs = dynamics_funcs(problem)
     check_finite(problem, np.zeros(3), np.tile(x0[:, None], 3), np.stack([lo, hi, (lo + hi) / 2], axis=1),
-                 "at the initial state")
+                 "at the initial state", funcs)
+    lm = None
     for k in range(MAX_TF0_DOUBLINGS + 1):
-        ws, lm, notes = warm_start(problem)
+        ws, lm, notes = warm_start(problem, lm)          # the linear model is derived once
         check_finite(problem, ws.t, ws.x, np.clip(ws.u, lo[:, None], hi[:, None]),
-                     f"on the warm start at tf0 = {problem.solver.tf0:g}")
+                     f"on the warm start at tf0 = {problem.solver.tf0:g}", funcs)
         vplus = sign_vplus(problem, ws)
         system = derive(problem, vplus=vplus, linear_model=lm)
         holder: dict = {}

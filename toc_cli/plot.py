@@ -181,14 +181,10 @@ def _stored_problem(h5):
     """The problem of a result file, rebuilt from its stored YAML text and overrides."""
     import json
 
-    from .problem import apply_overrides, build_problem, load_yaml_text, parse_override
+    from .problem import problem_from_text
 
-    data, lines = load_yaml_text(str(h5.attrs["problem_yaml"]))
     settings = json.loads(h5.attrs.get("settings", "{}"))
-    over = settings.get("overrides") or []
-    if over:
-        data = apply_overrides(data, [parse_override(o) for o in over])
-    return build_problem(data, lines, source_text=str(h5.attrs["problem_yaml"])), settings
+    return problem_from_text(str(h5.attrs["problem_yaml"]), settings.get("overrides") or []), settings
 
 
 def _friction_figure(plt, h5, name, tf):

@@ -501,13 +501,17 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
                    definitions=tuple(resolved.items()))
 
 
-def load_problem(path: str | Path, overrides: list[str] | None = None) -> Problem:
-    """Read, parse, override and validate a problem file."""
-    text = read_problem_text(path)
+def problem_from_text(text: str, overrides: list[str] | None = None, path: str = "") -> Problem:
+    """Parse, override and validate the text of a problem file."""
     data, lines = load_yaml_text(text)
     if overrides:
         if not isinstance(data, dict):
             raise InputError("", "top level of a problem file must be a mapping")
         data = apply_overrides(data, [parse_override(o) for o in overrides])
-    return build_problem(data, lines, source_text=text, path=str(path))
+    return build_problem(data, lines, source_text=text, path=path)
+
+
+def load_problem(path: str | Path, overrides: list[str] | None = None) -> Problem:
+    """Read, parse, override and validate a problem file."""
+    return problem_from_text(read_problem_text(path), overrides, path=str(path))
 

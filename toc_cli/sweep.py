@@ -25,7 +25,6 @@ import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from itertools import product
-from pathlib import Path
 
 import numpy as np
 
@@ -96,16 +95,6 @@ def _override(key: str, value: float) -> str:
 # ---- worker side ---------------------------------------------------------------------------
 
 
-def _problem(source: str, overrides: list[str]):
-    from .problem import apply_overrides, build_problem, load_yaml_text, parse_override
-
-    data, lines = load_yaml_text(source)
-    if not isinstance(data, dict):
-        raise InputError("", "top level of a problem file must be a mapping")
-    data = apply_overrides(data, [parse_override(o) for o in overrides])
-    return build_problem(data, lines, source_text=source)
-
-
 def neighbour_seeds(bb_prev: dict):
     """The neighbour's structure, then the same with one short extra arc at either end.
 
@@ -167,6 +156,7 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
                 options: dict) -> list[dict]:
     """Solve the points of one chunk in order, each warm started from the previous one."""
     from .flow import Flow
+    from .problem import problem_from_text
 
     flows: dict = {}
     prev = None
@@ -176,7 +166,7 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
         rec = {"index": list(index), "tf": float("nan"), "terminal_miss": float("nan"), "bvp_solves": -1,
                "n_switches": -1, "source": "", "status": "error", "message": ""}
         try:
-            p = _problem(source, [*base, *extra])
+            p = problem_from_text(source, [*base, *extra])
             if all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x))
                    for x, f in zip(p.initial, p.final)):
                 rec.update(tf=0.0, terminal_miss=0.0, n_switches=0, bvp_solves=0, source="trivial",
@@ -329,14 +319,9 @@ def _run_local(workers, source, base, tasks, options, take):
 
 
 def _run_dask(scheduler, source, base, tasks, options, take):
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        raise InputError("--scheduler", "Dask is not installed; pip install 'toc[dask]'") from None
-    try:
-        client = Client(scheduler, timeout="20s")
-    except (OSError, TimeoutError) as exc:
-        raise InputError("--scheduler", f"cannot connect to {scheduler}: {exc}") from None
+    from .batch import dask_client
+
+    client, as_completed = dask_client(scheduler)
     try:
         futs = [client.submit(sweep_chunk, source, base, t, options, pure=False, retries=1) for t in tasks]
         for fut in as_completed(futs):
