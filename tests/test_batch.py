@@ -79,10 +79,11 @@ def test_timeout_is_recorded_and_others_finish(tmp_path):
     d = tmp_path / "p"
     d.mkdir()
     shutil.copy(DATA / "double_integrator.yaml", d)
-    shutil.copy(PROBLEMS / "double_spring_mass.yaml", d)    # takes well over 20 s
+    # the verbatim Fig. 1 loop (93 BVP solves) takes well over 8 s on the spring-mass
+    shutil.copy(PROBLEMS / "double_spring_mass.yaml", d)
     out = tmp_path / "out"
     t0 = time.perf_counter()
-    r = _batch([d, "-o", out, "--workers", "2", "--timeout", "8"])
+    r = _batch([d, "-o", out, "--workers", "2", "--timeout", "8", "--strategy", "paper"])
     assert r.returncode == 1
     s = _summary(out)
     assert s["double_spring_mass"]["status"] == "timeout"

@@ -13,9 +13,10 @@ import pytest
 def test_sigterm_mid_solve_keeps_result(problems_dir, tmp_path):
     out = tmp_path / "dsm.h5"
     proc = subprocess.Popen([sys.executable, "-m", "toc_cli.cli", "solve",
-                             str(problems_dir / "double_spring_mass.yaml"), "--quiet", "-o", str(out)],
+                             str(problems_dir / "double_spring_mass.yaml"), "--quiet", "-o", str(out),
+                             "--strategy", "paper"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(8)                      # well inside the loop (the whole solve takes > 25 s)
+    time.sleep(7)                      # well inside the verbatim Fig. 1 loop (93 BVP solves, > 15 s)
     assert proc.poll() is None, "the solve finished before the signal"
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)

@@ -159,16 +159,24 @@ def _short_arcs(bb: BangBang, rel: float) -> list[tuple[float, int, int]]:
     return sorted(out)
 
 
+#: Events of sign arguments that vanish at the target are not applied in this last
+#: fraction of tf during the finish's iterations (see :func:`toc_cli.flow.integrate_arcs`).
+END_GUARD = 0.03
+
 #: Arcs shorter than this fraction of tf are tried removed after convergence.
 DEGENERATE_ARC = 1e-3
 
 
 def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *, tol: float = 1e-10,
-                    max_refits: int = 6, slsqp: bool = True, max_newton: int = 20) -> FinishResult:
+                    max_refits: int = 6, slsqp: bool = True, max_newton: int = 20,
+                    end_guard: float = END_GUARD, tf_cap: float = np.inf) -> FinishResult:
     """Minimize tf over the switch times of a fixed structure (see module doc).
 
     KKT Newton first; SLSQP (slower, more robust) when Newton stalls and
-    ``slsqp`` is set.
+    ``slsqp`` is set.  ``end_guard``: see :func:`toc_cli.flow.integrate_arcs`
+    (only sign arguments that vanish at the target are guarded).  ``tf_cap``:
+    give up at once when the restoration onto x(tf) = x_f needs a tf above it
+    (the structure is then most likely wrong).
     """
     flow = flow or Flow(problem)
     fixed = list(problem.fixed)
@@ -176,14 +184,22 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
     x0 = np.asarray(problem.initial, float)
     removed = 0
     total_it = 0
+    # restoration: a few minimum-norm steps onto x(tf; z) = x_f (loose integration)
+    # before the KKT Newton, whose full steps are often damped from an infeasible start
+    rb, rmiss = _polish(flow, x0, xf, fixed, bb, 1e-6, iters=4, guard=end_guard, rtol=1e-8)
+    if np.isfinite(rmiss) and _ordered(rb, rb.z()):
+        if rb.tf > tf_cap:
+            return FinishResult(ok=False, reason=f"this structure needs tf = {rb.tf:.6g} to reach the "
+                                f"target, above {tf_cap:.6g}", bb=rb, terminal_miss=rmiss)
+        bb = rb
     for _ in range(max_refits):
-        res = _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=max_newton)
+        res = _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=max_newton, guard=end_guard)
         if res[0] is None and len(res) > 3 and res[3] is not None:
             # Newton got close but stalled (e.g. friction events limit its
             # accuracy): SLSQP from there converges in a few iterations
-            res = _optimize(flow, x0, xf, fixed, res[3])
+            res = _optimize(flow, x0, xf, fixed, res[3], guard=end_guard)
         elif res[0] is None and slsqp:
-            res = _optimize(flow, x0, xf, fixed, bb)
+            res = _optimize(flow, x0, xf, fixed, bb, guard=end_guard)
         total_it += res[2]
         if res[0] is None:
             return FinishResult(ok=False, reason=res[1], iterations=total_it, removed_arcs=removed)
@@ -193,7 +209,7 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
             break
         removed += r
         bb = bb2
-    bb, miss = _polish(flow, x0, xf, fixed, bb, tol)
+    bb, miss = _polish(flow, x0, xf, fixed, bb, tol, guard=end_guard)
     if not np.isfinite(miss) or miss > tol * 100:
         return FinishResult(ok=False, reason=f"terminal condition not met (miss {miss:.1e})",
                             bb=bb, terminal_miss=miss, iterations=total_it, removed_arcs=removed)
@@ -206,11 +222,11 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
         improved = False
         for _, j, k in _short_arcs(bb, DEGENERATE_ARC):
             cand = _without_arc(bb, j, k)
-            res = _kkt_newton(flow, x0, xf, fixed, cand, tol, max_iter=max_newton)
+            res = _kkt_newton(flow, x0, xf, fixed, cand, tol, max_iter=max_newton, guard=end_guard)
             total_it += res[2]
             if res[0] is None:
                 continue
-            cb, cmiss = _polish(flow, x0, xf, fixed, res[0], tol)
+            cb, cmiss = _polish(flow, x0, xf, fixed, res[0], tol, guard=end_guard)
             if np.isfinite(cmiss) and cmiss <= tol * 100 and cb.tf <= bb.tf * (1 + 1e-12):
                 bb, miss, removed, improved = cb, cmiss, removed + 1, True
                 break
@@ -227,9 +243,9 @@ def _x_max(flow) -> float:
     return 1e3 * ref
 
 
-def _terminal(flow, x0, bb, fixed, sens=True, rtol=1e-12, atol=1e-13):
+def _terminal(flow, x0, bb, fixed, sens=True, rtol=1e-12, atol=1e-13, guard=0.0):
     x, S, _ = integrate_arcs(flow, x0, bb.values, bb.switches, bb.tf, sens=sens, rtol=rtol, atol=atol,
-                             x_max=_x_max(flow))
+                             x_max=_x_max(flow), end_guard=guard)
     return x[fixed], (S[fixed] if sens else None)
 
 
@@ -259,7 +275,7 @@ def feasible_at(problem: Problem, flow: Flow, bb: BangBang, rtol: float = 1e-9):
     def resid(tau):
         b = BangBang(values=bb.values, switches=split(tau), tf=T)
         try:
-            xe, S = _terminal(flow, x0, b, fixed, rtol=rtol, atol=rtol * 1e-2)
+            xe, S = _terminal(flow, x0, b, fixed, rtol=rtol, atol=rtol * 1e-2, guard=END_GUARD)
         except (RuntimeError, Sticking):
             last["S"] = None
             return np.full(len(fixed), big)
@@ -284,7 +300,7 @@ def feasible_at(problem: Problem, flow: Flow, bb: BangBang, rtol: float = 1e-9):
     return out, float(np.linalg.norm(res.fun))
 
 
-def _optimize(flow, x0, xf, fixed, bb):
+def _optimize(flow, x0, xf, fixed, bb, guard=0.0):
     """SLSQP on (switch times, tf) with exact constraint Jacobians."""
     nz = bb.n_switches + 1
     cache: dict = {}
@@ -294,7 +310,7 @@ def _optimize(flow, x0, xf, fixed, bb):
         if key not in cache:
             b = bb.with_z(z)
             try:
-                xe, S = _terminal(flow, x0, b, fixed)
+                xe, S = _terminal(flow, x0, b, fixed, guard=guard)
             except Sticking as exc:
                 raise _Abort(str(exc)) from None
             cache.clear()
@@ -343,7 +359,7 @@ class _Abort(Exception):
     pass
 
 
-def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
+def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0):
     """Newton's method on the KKT system of min tf s.t. x(tf; z) = x_f.
 
     Unknowns (z, ν); equations e_tf + S(z)ᵀν = 0 and x(tf; z) − x_f = 0.
@@ -361,13 +377,14 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
         return 1e-8 if merit > 1e-3 else (1e-10 if merit > 1e-6 else 1e-12)
 
     def term(zz, rt):
-        return _terminal(flow, x0, bb.with_z(zz), fixed, rtol=rt, atol=rt * 0.1)
+        return _terminal(flow, x0, bb.with_z(zz), fixed, rtol=rt, atol=rt * 0.1, guard=guard)
 
     try:
         rt = 1e-8
         c, S = term(z, rt)
         c = c - xf
         nu = np.linalg.lstsq(S.T, -e, rcond=None)[0]
+        Hl = None
         for it in range(1, max_iter + 1):
             g = e + S.T @ nu
             want = rt_for(np.linalg.norm(c) + np.linalg.norm(g))
@@ -376,15 +393,16 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
                 c, S = term(z, rt)
                 c = c - xf
                 g = e + S.T @ nu
-            # Hessian of νᵀx(tf; z) by forward differences of S
-            h = max(1e-7, np.sqrt(rt) * 1e-1) * max(1.0, bb.tf)
-            Hl = np.zeros((nz, nz))
-            for k in range(nz):
-                zk = z.copy()
-                zk[k] += h
-                _, Sk = term(zk, rt)
-                Hl[:, k] = (Sk - S).T @ nu / h
-            Hl = (Hl + Hl.T) / 2
+            if Hl is None:
+                # Hessian of νᵀx(tf; z) by forward differences of S
+                h = max(1e-7, np.sqrt(rt) * 1e-1) * max(1.0, bb.tf)
+                Hl = np.zeros((nz, nz))
+                for k in range(nz):
+                    zk = z.copy()
+                    zk[k] += h
+                    _, Sk = term(zk, rt)
+                    Hl[:, k] = (Sk - S).T @ nu / h
+                Hl = (Hl + Hl.T) / 2
             K = np.block([[Hl, S.T], [S, np.zeros((nc, nc))]])
             step = np.linalg.lstsq(K, -np.concatenate([g, c]), rcond=None)[0]
             dz, dnu = step[:nz], step[nz:]
@@ -405,6 +423,14 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20):
                 lam /= 2
                 if lam < 1e-3:
                     raise RuntimeError("no admissible Newton step")
+            if lam < 1.0:
+                Hl = None                   # a damped step: take a fresh Hessian next time
+            else:
+                # symmetric rank-one update from the change of the Lagrangian's gradient
+                s_ = zt - z
+                r_ = (St - S).T @ nut - Hl @ s_
+                if abs(r_ @ s_) > 1e-8 * np.linalg.norm(r_) * np.linalg.norm(s_):
+                    Hl = Hl + np.outer(r_, r_) / (r_ @ s_)
             z, nu = zt, nut
             c, S = ct - xf, St
             g = e + S.T @ nu
@@ -430,13 +456,13 @@ def _ordered(bb, z):
     return z[-1] > 0
 
 
-def _polish(flow, x0, xf, fixed, bb, tol, iters=8):
+def _polish(flow, x0, xf, fixed, bb, tol, iters=8, guard=0.0, rtol=1e-12):
     """Minimum-norm Newton steps on x(tf; z) = x_f."""
     z = bb.z()
     miss = np.inf
     for _ in range(iters):
         try:
-            c, S = _terminal(flow, x0, bb.with_z(z), fixed)
+            c, S = _terminal(flow, x0, bb.with_z(z), fixed, guard=guard, rtol=rtol, atol=rtol * 0.1)
         except (Sticking, RuntimeError):
             return bb.with_z(z), np.inf
         c = c - xf

@@ -59,6 +59,11 @@ class Flow:
         self._g = [sp.lambdify(x, g, modules="numpy") for g in self.gargs]
         self._dg = [sp.lambdify(x, [sp.diff(g, xi) for xi in x], modules="numpy") for g in self.gargs]
         self.ns = len(self.gargs)
+        # sign arguments that the target puts exactly on their zero (e.g. a final
+        # velocity of 0): the state reaches g_j = 0 at tf itself
+        fixed = {x[i]: problem.final[i] for i in problem.fixed}
+        self.target_zero = np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < 1e-12
+                                     for g in self.gargs], bool)
 
     def f(self, x, u, s):
         return np.array(self._f(*x, *u, *s), dtype=float)
@@ -131,11 +136,14 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-
     sens : bool
         Also return S = ∂x(tf)/∂z, z = (switch times control by control, tf).
     end_guard : float
-        Friction events in the last ``end_guard·tf`` are not applied.  A
-        target velocity of zero is reached exactly at tf, so without this the
-        map z -> x(tf) is not smooth at the solution (the crossing falls just
-        before or just after tf).  Off by default: tried in the finish, it
-        slowed SLSQP down on the spring-mass.
+        Events of the sign arguments that vanish at the target
+        (``flow.target_zero``, e.g. a final velocity of zero) are not applied
+        in the last ``end_guard·tf``: the sign of the final approach is kept.
+        Such a velocity reaches zero exactly at tf, so without the guard the
+        map z -> x(tf) has a kink at the solution (the crossing falls just
+        before or just after tf) and Newton's method converges only linearly,
+        or stalls.  At a solution the guarded crossing is at tf itself, so the
+        guard does not change it; the replay, which has no guard, checks that.
 
     Returns
     -------
@@ -148,6 +156,8 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-
     nz = int(offsets[-1]) + 1
     events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
     times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
+    t_guard = tf * (1 - end_guard) if (end_guard and flow.ns and flow.target_zero.any()) else None
+    skip = flow.target_zero if t_guard is not None else None
     x = np.asarray(x0, float).copy()
     S = np.zeros((n, nz)) if sens else None
     arcs = [0] * flow.m
@@ -168,11 +178,17 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=1e-
                 s = _resign(flow, x, u, s)
         t = a
         while b - t > 1e-15 * max(1.0, tf):
-            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, sens, rtol, atol, dense, x_max,
-                                       ignore_after=tf * (1 - end_guard) if end_guard else None)
+            if t_guard is not None and t < t_guard < b:
+                # stop at the guard, then go on without the guarded events
+                x, S, t, hit, seg = _piece(flow, x, S, u, s, t, t_guard, sens, rtol, atol, dense, x_max)
+            else:
+                x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, sens, rtol, atol, dense, x_max,
+                                           skip=skip if (t_guard is not None and t >= t_guard) else None)
             if seg is not None:
                 segs.append(seg)
             if hit is None:
+                if t < b:
+                    continue            # stopped at the guard
                 break
             n_ev += 1
             if n_ev > max_events:
@@ -218,8 +234,10 @@ def _piece_fortran(rhs, y0, a, b, rtol, atol, x_max, n):
     return y
 
 
-def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, ignore_after=None):
+def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, skip=None):
+    """Integrate from a towards b; stop at the first event of a sign argument not in ``skip``."""
     n = flow.n
+    watched = [j for j in range(flow.ns) if skip is None or not skip[j]]
 
     if sens:
         fn = flow.sens_rhs(S.shape[1])
@@ -234,14 +252,14 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, ignore_a
             return flow.f(y, u, s)
 
         y0 = x
-    if flow.ns == 0 and not dense:
+    if not watched and not dense:
         try:
             y = _piece_fortran(rhs, y0, a, b, rtol, atol, x_max, n)
             return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
         except Diverged:
             pass        # e.g. "step size too small" on a sliver of an arc: solve_ivp below decides
     evs = []
-    for j in range(flow.ns):
+    for j in watched:
         def ev(t, y, j=j):
             return flow._g[j](*y[:n])
         ev.terminal = True
@@ -262,16 +280,16 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, ignore_a
     hit = None
     t_end = sol.t[-1]
     if sol.status == 1:
-        for j, te in enumerate(sol.t_events[: flow.ns]):
+        for k, te in enumerate(sol.t_events[: len(watched)]):
             if len(te):
                 # ignore an event at the very start of the piece (we just flipped it)
-                if te[0] - a > 1e-12 * max(1.0, b) and (ignore_after is None or te[0] < ignore_after):
-                    hit = j
+                if te[0] - a > 1e-12 * max(1.0, b):
+                    hit = watched[k]
                     t_end = te[0]
-                    y = sol.y_events[j][0]
+                    y = sol.y_events[k][0]
                     break
         if hit is None:
-            # event at the start only (or in the end guard): continue past it
+            # event at the start only: continue past it
             sol = solve_ivp(rhs, (a, b), y0, method="DOP853", rtol=rtol, atol=atol)
             y, t_end = sol.y[:, -1], b
     seg = None

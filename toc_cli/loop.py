@@ -261,7 +261,7 @@ def update_R(R: np.ndarray, Lam: np.ndarray, floor: float = 1e-6) -> np.ndarray:
 
 
 def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt=None,
-             strategy: str = "paper", handoff=None) -> LoopResult:
+             strategy: str = "paper", handoff=None, kappa_scale: float = 1.0) -> LoopResult:
     """Fig. 1: lower tf by δ while feasible, divide δ by β on failure, stop at δ <= α.
 
     ``strategy="paper"`` is the verbatim loop.  ``strategy="fast"`` differs in
@@ -270,14 +270,26 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
     every accepted solution is offered to ``handoff(best) -> bool``; when it
     returns True (the exact finish succeeded from this solution) the loop
     stops early.
+
+    ``kappa_scale`` < 1 runs the loop on a softer eq. 32 smoothing, κ·kappa_scale
+    (the fast strategy's first pass on sign() problems, where the loop only has
+    to reveal the switching structure; the finish uses the true sign()).
     """
     cfg = problem.solver
     bvp = TPBVP(problem, system)
     result = LoopResult(status="failed", message="", best=None)
     R = np.array(cfg.R, float)
 
-    target_kappa = system.kappa.copy()
+    target_kappa = system.kappa.copy()          # eq. 32's κ; Attempt.kappa_scale is relative to it
+    system.kappa = target_kappa * kappa_scale
+    try:
+        return _run_loop(problem, system, warm, cfg, bvp, result, R, target_kappa, on_attempt,
+                         strategy, handoff)
+    finally:
+        system.kappa = target_kappa
 
+
+def _run_loop(problem, system, warm, cfg, bvp, result, R, target_kappa, on_attempt, strategy, handoff):
     fast = strategy == "fast"
 
     def node_cap():

@@ -24,6 +24,12 @@ MAX_TF0_DOUBLINGS = 4
 VERIFY_TOL = 1e-8
 #: Largest fraction of tf away from the bounds at which the fast strategy tries the finish.
 HANDOFF_INTERIOR = 0.4
+#: The fast strategy gives up on a hand-off whose structure needs a tf this much above the loop's.
+HANDOFF_TF_CAP = 0.02
+#: The fast strategy's loop on sign() problems first runs on eq. 32's κ times this: a
+#: softer smoothing has easier TPBVPs (fewer κ homotopies) and the same switching
+#: structure, which is all the finish (on the true sign()) needs from the loop.
+FAST_KAPPA_SCALE = 0.1
 
 
 @dataclass
@@ -181,7 +187,19 @@ def solve_problem(problem: Problem, on_attempt=None, finish: bool = True, multis
         system = derive(problem, vplus=vplus, linear_model=lm)
         holder: dict = {}
         handoff = _make_handoff(problem, system, holder) if (finish and strategy == "fast") else None
-        loop = run_loop(problem, system, ws, on_attempt=on_attempt, strategy=strategy, handoff=handoff)
+        soft = handoff is not None and system.kappa.size > 0
+        loop = run_loop(problem, system, ws, on_attempt=on_attempt, strategy=strategy, handoff=handoff,
+                        kappa_scale=FAST_KAPPA_SCALE if soft else 1.0)
+        if soft and not loop.handed_off and loop.status != "interrupted":
+            # the softer smoothing did not lead to a finish: the loop again on eq. 32's κ
+            first = loop
+            loop = run_loop(problem, system, ws, on_attempt=on_attempt, strategy=strategy,
+                            handoff=_make_handoff(problem, system, holder))
+            loop.attempts = first.attempts + loop.attempts
+            notes.append(f"fast strategy: the loop on κ·{FAST_KAPPA_SCALE:g} ended without a finish "
+                         f"({first.message}); ran it again on eq. 32's κ")
+        elif soft and loop.handed_off:
+            loop.message += f"; loop on κ·{FAST_KAPPA_SCALE:g}, the finish on the true sign()"
         if loop.best is not None or loop.status == "interrupted" or k == MAX_TF0_DOUBLINGS:
             break
         # no solution at tf0 itself: the target may not be reachable that fast
@@ -290,7 +308,8 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         if not flow_box:
             flow_box.append(Flow(problem))
         flow = flow_box[0]
-        res = solve_bang_bang(problem, guess, flow, slsqp=False, max_newton=10)
+        res = solve_bang_bang(problem, guess, flow, slsqp=False, max_newton=10,
+                              tf_cap=best.tf * (1 + HANDOFF_TF_CAP))
         # the loop's model may differ (eq. 32 smoothing, the linear model's B in
         # eq. 18), so the finish may end slightly above the loop's tf; with
         # sign() it may end further above, and the PMP check below decides
@@ -339,6 +358,8 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
         else:
             flow = Flow(p)
             res = solve_bang_bang(p, guess, flow)
+            if not res.ok and flow.target_zero.any():
+                res = solve_bang_bang(p, guess, flow, end_guard=0.0)    # without the end guard
             if not res.ok:
                 status = f"fallback: {res.reason}"
             else:
@@ -357,7 +378,8 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
                     status = "ok"
     smoothed = None
     if finish and guess is not None and p.uses_sign:
-        smoothed = finish_smoothed(outcome, guess)
+        # from the true-sign answer when there is one: the eq. 32 optimum is near it
+        smoothed = finish_smoothed(outcome, bb if bb is not None else guess)
     if bb is not None:
         ctrl = lambda t: control_at(bb.values, bb.switches, t)  # noqa: E731
         breaks = [t for sw in bb.switches for t in sw]
@@ -368,7 +390,12 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
             rep = replay(p, ctrl, bb.tf, breaks=breaks, grid=grid, constant_between_breaks=True)
         tf, source = bb.tf, "finish"
         switch_times = {c: [float(t) for t in sw] for c, sw in zip(p.controls, bb.switches)}
-    else:
+        if not rep.terminal_miss <= VERIFY_TOL:
+            # the finish converged on its own model, but the replay does not reach the target
+            status = (f"fallback: the finished control misses the target by {rep.terminal_miss:.1e} "
+                      f"in the replay")
+            bb, necessary = None, {}
+    if bb is None:
         grid = np.union1d(np.linspace(0.0, b.tf, 2001), b.t)
         rep = replay(p, loop_control(outcome), b.tf, max_step=b.tf / 4000, grid=grid)
         tf, source = b.tf, "loop"
