@@ -163,20 +163,26 @@ def _short_arcs(bb: BangBang, rel: float) -> list[tuple[float, int, int]]:
 #: fraction of tf during the finish's iterations (see :func:`toc_cli.flow.integrate_arcs`).
 END_GUARD = 0.03
 
+#: The KKT Newton accepts a full step that raises its merit by up to this factor
+#: (never two such steps in a row).
+NONMONOTONE = 3.0
+
 #: Arcs shorter than this fraction of tf are tried removed after convergence.
 DEGENERATE_ARC = 1e-3
 
 
 def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *, tol: float = 1e-10,
                     max_refits: int = 6, slsqp: bool = True, max_newton: int = 20,
-                    end_guard: float = END_GUARD, tf_cap: float = np.inf) -> FinishResult:
+                    end_guard: float = END_GUARD, tf_cap: float = np.inf,
+                    rtol: float = 1e-12) -> FinishResult:
     """Minimize tf over the switch times of a fixed structure (see module doc).
 
     KKT Newton first; SLSQP (slower, more robust) when Newton stalls and
     ``slsqp`` is set.  ``end_guard``: see :func:`toc_cli.flow.integrate_arcs`
     (only sign arguments that vanish at the target are guarded).  ``tf_cap``:
     give up at once when the restoration onto x(tf) = x_f needs a tf above it
-    (the structure is then most likely wrong).
+    (the structure is then most likely wrong).  ``rtol``: the integration
+    tolerance of the last iterations (looser ones are used while far off).
     """
     flow = flow or Flow(problem)
     fixed = list(problem.fixed)
@@ -193,7 +199,7 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
                                 f"target, above {tf_cap:.6g}", bb=rb, terminal_miss=rmiss)
         bb = rb
     for _ in range(max_refits):
-        res = _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=max_newton, guard=end_guard)
+        res = _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=max_newton, guard=end_guard, rtol=rtol)
         if res[0] is None and len(res) > 3 and res[3] is not None:
             # Newton got close but stalled (e.g. friction events limit its
             # accuracy): SLSQP from there converges in a few iterations
@@ -209,7 +215,7 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
             break
         removed += r
         bb = bb2
-    bb, miss = _polish(flow, x0, xf, fixed, bb, tol, guard=end_guard)
+    bb, miss = _polish(flow, x0, xf, fixed, bb, tol, guard=end_guard, rtol=rtol)
     if not np.isfinite(miss) or miss > tol * 100:
         return FinishResult(ok=False, reason=f"terminal condition not met (miss {miss:.1e})",
                             bb=bb, terminal_miss=miss, iterations=total_it, removed_arcs=removed)
@@ -222,11 +228,11 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
         improved = False
         for _, j, k in _short_arcs(bb, DEGENERATE_ARC):
             cand = _without_arc(bb, j, k)
-            res = _kkt_newton(flow, x0, xf, fixed, cand, tol, max_iter=max_newton, guard=end_guard)
+            res = _kkt_newton(flow, x0, xf, fixed, cand, tol, max_iter=max_newton, guard=end_guard, rtol=rtol)
             total_it += res[2]
             if res[0] is None:
                 continue
-            cb, cmiss = _polish(flow, x0, xf, fixed, res[0], tol, guard=end_guard)
+            cb, cmiss = _polish(flow, x0, xf, fixed, res[0], tol, guard=end_guard, rtol=rtol)
             if np.isfinite(cmiss) and cmiss <= tol * 100 and cb.tf <= bb.tf * (1 + 1e-12):
                 bb, miss, removed, improved = cb, cmiss, removed + 1, True
                 break
@@ -359,7 +365,7 @@ class _Abort(Exception):
     pass
 
 
-def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0):
+def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0, rtol=1e-12):
     """Newton's method on the KKT system of min tf s.t. x(tf; z) = x_f.
 
     Unknowns (z, ν); equations e_tf + S(z)ᵀν = 0 and x(tf; z) − x_f = 0.
@@ -374,7 +380,7 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0):
     e[-1] = 1.0
     def rt_for(merit):
         # loose integration while far from the solution, tight at the end
-        return 1e-8 if merit > 1e-3 else (1e-10 if merit > 1e-6 else 1e-12)
+        return max(rtol, 1e-8 if merit > 1e-3 else (1e-10 if merit > 1e-6 else 1e-12))
 
     def term(zz, rt):
         return _terminal(flow, x0, bb.with_z(zz), fixed, rtol=rt, atol=rt * 0.1, guard=guard)
@@ -385,6 +391,7 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0):
         c = c - xf
         nu = np.linalg.lstsq(S.T, -e, rcond=None)[0]
         Hl = None
+        uphill_ok = True
         for it in range(1, max_iter + 1):
             g = e + S.T @ nu
             want = rt_for(np.linalg.norm(c) + np.linalg.norm(g))
@@ -408,6 +415,9 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0):
             dz, dnu = step[:nz], step[nz:]
             # damp steps that reorder switches, flip tf or make the state blow up
             merit = np.linalg.norm(c) + np.linalg.norm(g)
+            # a full step may raise the merit a little, but not twice in a row (a
+            # strictly monotone merit often damps Newton's steps far too much)
+            slack = NONMONOTONE if uphill_ok else 1.0
             lam = 1.0
             while True:
                 zt = z + lam * dz
@@ -416,7 +426,7 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0):
                         ct, St = term(zt, rt)
                         nut = nu + lam * dnu
                         mt = np.linalg.norm(ct - xf) + np.linalg.norm(e + St.T @ nut)
-                        if mt < merit or lam < 0.05:
+                        if mt < merit * (slack if lam == 1.0 else 1.0) or lam < 0.05:
                             break
                     except (Diverged, Sticking):
                         pass
@@ -431,11 +441,12 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0):
                 r_ = (St - S).T @ nut - Hl @ s_
                 if abs(r_ @ s_) > 1e-8 * np.linalg.norm(r_) * np.linalg.norm(s_):
                     Hl = Hl + np.outer(r_, r_) / (r_ @ s_)
+            uphill_ok = mt < merit
             z, nu = zt, nut
             c, S = ct - xf, St
             g = e + S.T @ nu
-            if (rt <= 1e-12 and np.linalg.norm(c) < tol * 1e-2 and np.linalg.norm(g) < 1e-9
-                    and np.max(np.abs(dz)) < 1e-11 * max(1.0, z[-1])):
+            if (rt <= rtol and np.linalg.norm(c) < tol * 1e-2 and np.linalg.norm(g) < tol * 10
+                    and np.max(np.abs(dz)) < tol * 0.1 * max(1.0, z[-1])):
                 return bb.with_z(z), "", it
         if np.linalg.norm(c) < 1e-8 and np.linalg.norm(g) < 1e-6:
             return bb.with_z(z), "", max_iter      # the polish tightens the terminal condition

@@ -273,7 +273,8 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
 
     ``kappa_scale`` < 1 runs the loop on a softer eq. 32 smoothing, κ·kappa_scale
     (the fast strategy's first pass on sign() problems, where the loop only has
-    to reveal the switching structure; the finish uses the true sign()).
+    to reveal the switching structure; the finish uses the true sign()).  That
+    pass takes a failed solve at its word: no κ homotopy after tf0.
     """
     cfg = problem.solver
     bvp = TPBVP(problem, system)
@@ -284,12 +285,13 @@ def run_loop(problem: Problem, system: PMPSystem, warm: WarmStart, *, on_attempt
     system.kappa = target_kappa * kappa_scale
     try:
         return _run_loop(problem, system, warm, cfg, bvp, result, R, target_kappa, on_attempt,
-                         strategy, handoff)
+                         strategy, handoff, homotopy=kappa_scale >= 1.0)
     finally:
         system.kappa = target_kappa
 
 
-def _run_loop(problem, system, warm, cfg, bvp, result, R, target_kappa, on_attempt, strategy, handoff):
+def _run_loop(problem, system, warm, cfg, bvp, result, R, target_kappa, on_attempt, strategy, handoff,
+              homotopy=True):
     fast = strategy == "fast"
 
     def node_cap():
@@ -352,7 +354,8 @@ def _run_loop(problem, system, warm, cfg, bvp, result, R, target_kappa, on_attem
                     # about feasibility: retry this tf with the last feasible R.
                     R_try = best.R
                     sol = attempt(n, i, tf, step, R_try, eta, y)
-                if sol is None and system.kappa.size and interior_fraction(system, best) > 0.2:
+                if (sol is None and homotopy and system.kappa.size
+                        and interior_fraction(system, best) > 0.2):
                     # sticking arcs (controls held inside their bounds) change
                     # topology; once the control is mostly saturated a failure
                     # is taken at its word
@@ -380,9 +383,9 @@ def _run_loop(problem, system, warm, cfg, bvp, result, R, target_kappa, on_attem
 
 
 #: Fast strategy: an attempt's mesh may grow to this multiple of the last accepted mesh ...
-NODE_GROWTH = 3
+NODE_GROWTH = 2
 #: ... but never below this many nodes.
-MIN_NODE_CAP = 1000
+MIN_NODE_CAP = 500
 
 #: Most continuation steps in the smoothing steepness κ of one homotopy.
 MAX_KAPPA_STEPS = 12

@@ -26,6 +26,9 @@ VERIFY_TOL = 1e-8
 HANDOFF_INTERIOR = 0.4
 #: The fast strategy gives up on a hand-off whose structure needs a tf this much above the loop's.
 HANDOFF_TF_CAP = 0.02
+#: Terminal tolerance and integration tolerance of the eq. 32 comparison finish.
+SMOOTHED_TOL = 1e-9
+SMOOTHED_RTOL = 1e-10
 #: The fast strategy's loop on sign() problems first runs on eq. 32's κ times this: a
 #: softer smoothing has easier TPBVPs (fewer κ homotopies) and the same switching
 #: structure, which is all the finish (on the true sign()) needs from the loop.
@@ -422,7 +425,8 @@ def finish_smoothed(outcome: SolveOutcome, guess) -> dict:
     from .verify import replay
 
     ps = smoothed_problem(outcome)
-    res = solve_bang_bang(ps, guess)
+    # a comparison to ~1e-9: the steep atan makes tight integration of this model costly
+    res = solve_bang_bang(ps, guess, tol=SMOOTHED_TOL, rtol=SMOOTHED_RTOL)
     if not res.ok:
         return {"tf": None, "finish": f"fallback: {res.reason}"}
     bb = res.bb

@@ -54,7 +54,7 @@ class WarmStart:
         return np.max(np.abs(ratio), axis=1)
 
 
-def three_step(A, B, R, x0, xf, tf, fixed=None, num=401, rtol=1e-10, atol=1e-12) -> WarmStart:
+def three_step(A, B, R, x0, xf, tf, fixed=None, num=401, rtol=1e-8, atol=1e-10) -> WarmStart:
     """Minimum-energy solution of the linear model by eqs 13–16.
 
     Parameters
@@ -107,9 +107,8 @@ def three_step(A, B, R, x0, xf, tf, fixed=None, num=401, rtol=1e-10, atol=1e-12)
     if not fwd.success:
         raise RuntimeError(f"state integration failed: {fwd.message}")
     X = fwd.y
-    P = np.empty_like(X)
-    for k, tk in enumerate(t):
-        Y, Z = YZ(tk)
-        P[:, k] = Y @ X[:, k] - Z
+    W = back.sol(t)                                       # Y and Z on the grid at once
+    Yg = W[: n * n].reshape(n, n, -1)
+    P = np.einsum("ijk,jk->ik", Yg, X) - W[n * n:]
     u = -Rinv @ B.T @ P
     return WarmStart(t=t, x=X, p=2.0 * P, u=u, tf=float(tf))
