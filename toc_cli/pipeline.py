@@ -297,6 +297,7 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
 
     tried: set = set()
     flow_box: list = []
+    kappa = system.kappa.copy()          # eq. 32's κ (the loop may run on a softer one)
 
     def handoff(best) -> bool:
         eta = np.linspace(0.0, 1.0, 20001)
@@ -308,6 +309,17 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         if key in tried:                 # each structure is tried once
             return False
         tried.add(key)
+        jobs: list = []
+        ok = False
+        try:
+            ok = finish_from(best, guess, jobs)
+        finally:
+            if not ok:
+                for job in jobs:
+                    job.cancel()
+        return ok
+
+    def finish_from(best, guess, jobs) -> bool:
         if not flow_box:
             flow_box.append(Flow(problem))
         flow = flow_box[0]
@@ -319,6 +331,11 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         if not res.ok or (res.bb.tf > best.tf * (1 + 1e-3) and not problem.uses_sign):
             return False
         bb = res.bb
+        if problem.uses_sign:
+            # the eq. 32 comparison finish, from this answer (it is near), on another
+            # core while this one replays and checks
+            jobs.append(Background(finish_smoothed, problem, system, kappa, bb,
+                                   failed={"tf": None, "finish": "fallback: the comparison finish died"}))
         breaks = [t for sw in bb.switches for t in sw]
         grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
         rep = replay(problem, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
@@ -331,7 +348,7 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
             return False
         if bb.tf > best.tf * (1 + 1e-3) and not nec.get("consistent"):
             return False
-        holder["result"] = (guess, res, nec, flow, rep, grid)
+        holder["result"] = (guess, res, nec, flow, rep, grid, jobs[0] if jobs else None)
         return True
 
     return handoff
@@ -350,7 +367,7 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
     bb = guess = None
     necessary: dict = {}
     if finish and pre is not None:      # the fast strategy's hand-off already finished
-        guess, res, necessary, flow, pre_rep, pre_grid = pre
+        guess, res, necessary, flow, pre_rep, pre_grid, _ = pre
         bb, status = res.bb, "ok"
     elif finish:
         eta = np.linspace(0.0, 1.0, 20001)
@@ -382,7 +399,11 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
     smoothed = None
     if finish and guess is not None and p.uses_sign:
         # from the true-sign answer when there is one: the eq. 32 optimum is near it
-        smoothed = finish_smoothed(outcome, bb if bb is not None else guess)
+        if pre is not None and pre[6] is not None:
+            smoothed = pre[6].result()  # started by the hand-off, on another core
+        else:
+            smoothed = finish_smoothed(p, outcome.system, outcome.system.kappa,
+                                       bb if bb is not None else guess)
     if bb is not None:
         ctrl = lambda t: control_at(bb.values, bb.switches, t)  # noqa: E731
         breaks = [t for sw in bb.switches for t in sw]
@@ -408,23 +429,23 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
                  smoothed=smoothed)
 
 
-def smoothed_problem(outcome: SolveOutcome) -> Problem:
+def smoothed_problem(problem: Problem, system: PMPSystem, kappa) -> Problem:
     """The problem with sign(v) replaced by eq. 32's (2/π)·atan(κ·v), κ = k·v⁺."""
     import dataclasses
 
-    sys_ = outcome.system
-    kap = {sp.Symbol(f"kappa_{j}", positive=True): float(k) for j, k in enumerate(sys_.kappa)}
-    dyn = tuple(sp.sympify(e).xreplace(kap) for e in sys_.f_sym)
-    return dataclasses.replace(outcome.problem, dynamics=dyn)
+    kap = {sp.Symbol(f"kappa_{j}", positive=True): float(k) for j, k in enumerate(kappa)}
+    dyn = tuple(sp.sympify(e).xreplace(kap) for e in system.f_sym)
+    return dataclasses.replace(problem, dynamics=dyn)
 
 
-def finish_smoothed(outcome: SolveOutcome, guess) -> dict:
-    """Bang-bang finish on the smoothed model (eq. 32), for comparison with the loop."""
+def finish_smoothed(problem: Problem, system: PMPSystem, kappa, guess) -> dict:
+    """Bang-bang finish on the smoothed model (eq. 32, steepness ``kappa``), for
+    comparison with the loop."""
     from .finish import solve_bang_bang
     from .flow import control_at
     from .verify import replay
 
-    ps = smoothed_problem(outcome)
+    ps = smoothed_problem(problem, system, kappa)
     # a comparison to ~1e-9: the steep atan makes tight integration of this model costly
     res = solve_bang_bang(ps, guess, tol=SMOOTHED_TOL, rtol=SMOOTHED_RTOL)
     if not res.ok:
@@ -435,7 +456,65 @@ def finish_smoothed(outcome: SolveOutcome, guess) -> dict:
                  constant_between_breaks=True)
     return {"tf": bb.tf, "finish": "ok", "terminal_miss": rep.terminal_miss,
             "switch_times": {c: [float(t) for t in sw] for c, sw in zip(ps.controls, bb.switches)},
-            "kappa": [float(k) for k in outcome.system.kappa]}
+            "kappa": [float(k) for k in kappa]}
+
+
+class Background:
+    """``fn(*args)`` in a forked child process, so that it runs on another core.
+
+    Runs synchronously where a child cannot be forked (no fork start method,
+    or inside a daemonic worker process).  ``result()`` waits for the value;
+    ``cancel()`` kills the child.  A child that dies yields ``failed``.
+    """
+
+    def __init__(self, fn, *args, failed=None):
+        import multiprocessing as mp
+
+        self._proc = None
+        self._value = None
+        self._failed = failed
+        if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
+            self._value = fn(*args)
+            return
+        ctx = mp.get_context("fork")
+        self._recv, send = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_child, args=(send, fn, args, failed), daemon=True)
+        self._proc.start()
+        send.close()
+
+    def result(self):
+        if self._proc is None:
+            return self._value
+        try:
+            value = self._recv.recv()
+        except EOFError:                # the child died
+            value = self._failed
+        except BaseException:
+            self.cancel()
+            raise
+        self._proc.join()
+        self._proc = None
+        self._value = value
+        return value
+
+    def cancel(self) -> None:
+        if self._proc is not None:
+            self._proc.kill()
+            self._proc.join()
+            self._proc = None
+
+
+def _child(send, fn, args, failed) -> None:
+    import os
+
+    try:
+        value = fn(*args)
+    except Exception as exc:             # reported by the parent, never fatal
+        value = dict(failed or {}, reason=f"{type(exc).__name__}: {exc}")
+    try:
+        send.send(value)
+    finally:
+        os._exit(0)                      # no atexit handlers, no flush of inherited buffers
 
 
 def loop_switch_times(outcome: SolveOutcome) -> dict:
