@@ -107,6 +107,52 @@ def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
     return BangBang(values=values, switches=switches, tf=float(tf)), None
 
 
+#: An excursion of a control from its bound that reaches this fraction of the way to
+#: the midpoint without crossing it is read as a short opposite arc being born.
+BUMP = 0.5
+
+
+def with_bumps(problem: Problem, t: np.ndarray, u: np.ndarray, bb: BangBang):
+    """``bb`` with a short opposite arc inserted at every bump of the control.
+
+    As tf falls, a short arc of the opposite bound appears as an excursion of
+    the saturated control away from its bound that has not yet crossed the
+    midpoint (the F-8's + - + - + - structure looks like + - + - at first).
+    The arc spans the part of the excursion beyond half its height.  Returns
+    None when there is no such bump.
+    """
+    values = [list(v) for v in bb.values]
+    switches = [list(s) for s in bb.switches]
+    found = False
+    for i, (lo, hi) in enumerate(problem.bounds):
+        mid, span = (lo + hi) / 2, hi - lo
+        ui = u[i]
+        upper = ui > mid
+        bound = np.where(upper, hi, lo)
+        depth = np.abs(ui - bound) / (span / 2)          # 0 at the bound, 1 at the midpoint
+        away = depth > AT_BOUND * 2
+        edges = np.flatnonzero(np.diff(np.r_[0, away.astype(int), 0]))
+        for a, b in zip(edges[::2], edges[1::2]):          # excursions [a, b)
+            if a == 0 or b == len(t) or np.any(upper[a:b] != upper[a]):
+                continue                                    # at an end, or crosses the midpoint
+            k = a + int(np.argmax(depth[a:b]))
+            if depth[k] < BUMP:
+                continue
+            half = np.flatnonzero(depth[a:b] > depth[k] / 2) + a
+            t1, t2 = float(t[half[0]]), float(t[half[-1]])
+            if not t2 > t1:
+                continue
+            arc = int(np.searchsorted(switches[i], t1))
+            v = values[i][arc]
+            values[i][arc:arc + 1] = [v, lo if v == hi else hi, v]
+            switches[i][arc:arc] = [t1, t2]
+            found = True
+    if not found:
+        return None
+    return BangBang(values=[np.array(v, float) for v in values],
+                    switches=[np.array(s, float) for s in switches], tf=bb.tf)
+
+
 def _drop_arc(values: list, sw: list, k: int) -> None:
     """Remove arc k in place: an end arc with its switch, an interior one with both (its
     neighbours, which have the same value, merge)."""
@@ -166,6 +212,11 @@ END_GUARD = 0.03
 #: The KKT Newton accepts a full step that raises its merit by up to this factor
 #: (never two such steps in a row).
 NONMONOTONE = 3.0
+
+#: The KKT Newton gives up after this many steps in a row damped to λ <= STALL_LAMBDA
+#: (far from a solution of this structure: SLSQP, or the caller, takes over).
+STALL_STEPS = 3
+STALL_LAMBDA = 0.125
 
 #: Arcs shorter than this fraction of tf are tried removed after convergence.
 DEGENERATE_ARC = 1e-3
@@ -392,6 +443,7 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0, rtol=1e-12
         nu = np.linalg.lstsq(S.T, -e, rcond=None)[0]
         Hl = None
         uphill_ok = True
+        stalled = 0
         for it in range(1, max_iter + 1):
             g = e + S.T @ nu
             want = rt_for(np.linalg.norm(c) + np.linalg.norm(g))
@@ -442,6 +494,9 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0, rtol=1e-12
                 if abs(r_ @ s_) > 1e-8 * np.linalg.norm(r_) * np.linalg.norm(s_):
                     Hl = Hl + np.outer(r_, r_) / (r_ @ s_)
             uphill_ok = mt < merit
+            stalled = stalled + 1 if lam <= STALL_LAMBDA else 0
+            if stalled >= STALL_STEPS:
+                raise RuntimeError(f"{stalled} heavily damped steps in a row (stalled)")
             z, nu = zt, nut
             c, S = ct - xf, St
             g = e + S.T @ nu

@@ -291,11 +291,12 @@ def loop_control(outcome: SolveOutcome):
 
 def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
     """The fast strategy's test: does the finish succeed from this loop solution?"""
-    from .finish import check_necessary, read_structure, solve_bang_bang
+    from .finish import check_necessary, read_structure, solve_bang_bang, with_bumps
     from .flow import Flow, control_at
     from .verify import replay
 
     tried: set = set()
+    bumped: set = set()
     flow_box: list = []
     kappa = system.kappa.copy()          # eq. 32's κ (the loop may run on a softer one)
 
@@ -305,19 +306,27 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         guess, why = read_structure(problem, eta * best.tf, u, best.tf, max_interior=HANDOFF_INTERIOR)
         if guess is None:
             return False
-        key = tuple(tuple(v) for v in guess.values)
-        if key in tried:                 # each structure is tried once
-            return False
-        tried.add(key)
-        jobs: list = []
-        ok = False
-        try:
-            ok = finish_from(best, guess, jobs)
-        finally:
-            if not ok:
-                for job in jobs:
-                    job.cancel()
-        return ok
+        # the structure read, then the one with the arcs that the control's bumps
+        # announce; each is tried once (a bumped try does not block the same
+        # structure read later, with better switch times)
+        for cand, seen in ((guess, tried), (with_bumps(problem, eta * best.tf, u, guess), bumped)):
+            if cand is None:
+                continue
+            key = tuple(tuple(v) for v in cand.values)
+            if key in tried or key in seen:
+                continue
+            seen.add(key)
+            jobs: list = []
+            ok = False
+            try:
+                ok = finish_from(best, cand, jobs)
+            finally:
+                if not ok:
+                    for job in jobs:
+                        job.cancel()
+            if ok:
+                return True
+        return False
 
     def finish_from(best, guess, jobs) -> bool:
         if not flow_box:
