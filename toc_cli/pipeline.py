@@ -28,7 +28,7 @@ HANDOFF_INTERIOR = 0.4
 HANDOFF_TF_CAP = 0.02
 #: Terminal tolerance and integration tolerance of the eq. 32 comparison finish.
 SMOOTHED_TOL = 1e-9
-SMOOTHED_RTOL = 1e-10
+SMOOTHED_RTOL = 1e-9
 #: The fast strategy's loop on sign() problems first runs on eq. 32's κ times this: a
 #: softer smoothing has easier TPBVPs (fewer κ homotopies) and the same switching
 #: structure, which is all the finish (on the true sign()) needs from the loop.
