@@ -8,6 +8,7 @@ from the result status: 0 converged, 1 no solution, 2 bad input,
 from __future__ import annotations
 
 import json
+import os
 import signal
 from contextlib import contextmanager
 import sys
@@ -70,6 +71,8 @@ class Progress:
     def __exit__(self, *a):
         if self.live:
             self.live.__exit__(*a)
+            if not err.is_terminal:
+                err.line()              # the final frame ends without a newline there
 
     def _render(self):
         t = Table(title=f"toc solve {self.problem.name}", title_justify="left", expand=False)
@@ -162,6 +165,7 @@ def solve(
                   f"{fin.replay.terminal_miss:.1e}) in {outcome.seconds:.1f} s → {out}")
     if as_json:
         sys.stdout.write(json.dumps(summary) + "\n")
+    _DONE["quick_exit"] = True           # the result file is written and closed
     raise typer.Exit(EXIT.get(outcome.status, 1))
 
 
@@ -359,11 +363,23 @@ def version():
     typer.echo(__version__)
 
 
+#: Set by a command whose results are all written and closed: the process may end
+#: without the interpreter's teardown of sympy and scipy (about 0.2 s).
+_DONE = {"quick_exit": False}
+
+
 def main():
     try:
         app()
     except KeyboardInterrupt:
         sys.exit(130)
+    except SystemExit as exc:
+        if not _DONE["quick_exit"]:
+            raise
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
 
 
 if __name__ == "__main__":
