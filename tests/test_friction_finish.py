@@ -1,0 +1,143 @@
+"""True-sign finish on Coulomb friction against a closed form, the end guard that
+keeps its terminal map smooth, the bump reading of the hand-off, and the
+background process of the eq. 32 comparison finish."""
+
+import math
+import multiprocessing as mp
+import os
+
+import numpy as np
+import pytest
+
+from toc_cli.finish import BangBang, with_bumps
+from toc_cli.flow import Flow, integrate_arcs
+from toc_cli.pipeline import Background, solve_problem
+from toc_cli.problem import build_problem
+
+MU = 0.3
+
+
+def friction_problem(**solver):
+    return build_problem({"name": "friction", "states": ["x", "v"], "controls": ["u"],
+                          "dynamics": {"x": "v", "v": f"u - {MU}*sign(v)"}, "bounds": {"u": [-1, 1]},
+                          "initial": {"x": 1, "v": 0.5}, "final": {"x": 0, "v": 0},
+                          "solver": {"tf0": 6, **solver}})
+
+
+def friction_optimum():
+    """x'' = u − μ·sign(v), |u| <= 1, from (1, 0.5) to rest at 0: brake with u = −1
+    (deceleration 1 + μ) through v = 0, go on with u = −1 (1 − μ), then u = +1
+    (1 + μ) to stop at the origin.  Returns (tf, switch time)."""
+    a_brake, a_push = 1 + MU, 1 - MU
+    t1 = 0.5 / a_brake
+    x1 = 1 + 0.5**2 / (2 * a_brake)
+    t2 = math.sqrt(x1 / (a_push / 2 + a_push**2 / (2 * a_brake)))
+    t3 = a_push * t2 / a_brake
+    return t1 + t2 + t3, t1 + t2
+
+
+def test_true_sign_finish_matches_closed_form():
+    out = solve_problem(friction_problem())
+    tf, ts = friction_optimum()
+    fin = out.final
+    assert fin.finish == "ok" and fin.verified
+    assert abs(fin.tf - tf) / tf < 1e-9, (fin.tf, tf)
+    np.testing.assert_allclose(fin.switch_times["u"], [ts], atol=1e-8)
+    assert list(fin.bb.values[0]) == [-1.0, 1.0]
+    # the eq. 32 comparison is reported too, for its own (different) model
+    sm = fin.smoothed
+    assert sm["finish"] == "ok" and sm["terminal_miss"] < 1e-8
+    assert abs(sm["tf"] - tf) > 1e-6
+
+
+def test_end_guard_makes_the_terminal_map_smooth():
+    """v reaches 0 exactly at tf: without the guard x(tf; tf) has a kink there."""
+    p = friction_problem()
+    flow = Flow(p)
+    assert flow.target_zero.tolist() == [True]
+    tf, ts = friction_optimum()
+    vals, sw = [np.array([-1.0, 1.0])], [np.array([ts])]
+
+    def v_end(T, guard):
+        x, _, _ = integrate_arcs(flow, p.initial, vals, sw, T, end_guard=guard)
+        return x[1]
+
+    # at the optimum the guard changes nothing
+    assert abs(v_end(tf, 0.03) - v_end(tf, 0.0)) < 1e-10
+    h = 1e-4
+
+    def slopes(guard):
+        left = (v_end(tf, guard) - v_end(tf - h, guard)) / h
+        right = (v_end(tf + h, guard) - v_end(tf, guard)) / h
+        return left, right
+
+    left, right = slopes(0.0)
+    assert abs(left - right) > 0.1           # past tf the friction flips: a kink of 2μ
+    left, right = slopes(0.03)
+    assert abs(left - right) < 1e-6          # the guard keeps the final approach's sign
+
+
+def test_with_bumps_inserts_the_announced_arc():
+    p = build_problem({"name": "b", "states": ["x"], "controls": ["u"], "dynamics": {"x": "u"},
+                       "bounds": {"u": [-1, 1]}, "initial": {"x": 0}, "final": {"x": 1},
+                       "solver": {"tf0": 10}})
+    t = np.linspace(0.0, 10.0, 10001)
+    u = np.where(t < 3, 1.0, -1.0)
+    u = u + 0.8 * np.exp(-((t - 6) / 0.3) ** 2)            # rises to −0.2, short of the midpoint
+    bb = BangBang(values=[np.array([1.0, -1.0])], switches=[np.array([3.0])], tf=10.0)
+    out = with_bumps(p, t, u[None, :], bb)
+    assert list(out.values[0]) == [1.0, -1.0, 1.0, -1.0]
+    a, b = out.switches[0][1:]
+    assert a < 6 < b and b - a < 1.0
+    assert with_bumps(p, t, np.where(t < 3, 1.0, -1.0)[None, :], bb) is None   # nothing to announce
+    small = np.where(t < 3, 1.0, -1.0) + 0.2 * np.exp(-((t - 6) / 0.3) ** 2)
+    assert with_bumps(p, t, small[None, :], bb) is None                  # too small a bump
+
+
+def _square(x):
+    return {"pid": os.getpid(), "value": x * x}
+
+
+def _sleep_forever():
+    import time
+    time.sleep(600)
+
+
+def test_background_runs_in_another_process_and_can_be_cancelled():
+    job = Background(_square, 7)
+    got = job.result()
+    assert got["value"] == 49 and got["pid"] != os.getpid()
+    slow = Background(_sleep_forever)
+    proc = slow._proc
+    slow.cancel()
+    assert not proc.is_alive()
+
+
+def _in_daemon(q):
+    q.put(Background(_square, 3).result())
+
+
+def test_background_runs_inline_inside_a_daemon_process():
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    d = ctx.Process(target=_in_daemon, args=(q,), daemon=True)
+    d.start()
+    got = q.get(timeout=60)
+    d.join()
+    assert got["value"] == 9 and got["pid"] != os.getpid()      # ran in the daemon itself
+
+
+def test_background_child_that_dies_reports_the_fallback():
+    job = Background(os._exit, 3, failed={"tf": None, "finish": "fallback: died"})
+    assert job.result() == {"tf": None, "finish": "fallback: died"}
+
+
+def test_fast_loop_runs_on_the_softer_smoothing():
+    from toc_cli.pipeline import FAST_KAPPA_SCALE
+
+    out = solve_problem(friction_problem())
+    assert out.loop.handed_off and "κ·0.1" in out.loop.message
+    assert max(a.kappa_scale for a in out.loop.attempts) == pytest.approx(FAST_KAPPA_SCALE)
+    assert out.loop.attempts[-1].kappa_scale == pytest.approx(FAST_KAPPA_SCALE)
+    vplus = next(iter(out.system.vplus.values()))
+    assert out.system.kappa[0] == pytest.approx(out.problem.sign_k * vplus)   # eq. 32's κ restored
