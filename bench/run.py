@@ -20,7 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
-SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft"]
+SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard"]
 
 
 def references() -> dict:

@@ -215,7 +215,7 @@ NONMONOTONE = 3.0
 
 #: The KKT Newton gives up after this many steps in a row damped to λ <= STALL_LAMBDA
 #: (far from a solution of this structure: SLSQP, or the caller, takes over).
-STALL_STEPS = 3
+STALL_STEPS = 2
 STALL_LAMBDA = 0.125
 
 #: Arcs shorter than this fraction of tf are tried removed after convergence.
