@@ -252,9 +252,14 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
     for _ in range(max_refits):
         res = _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=max_newton, guard=end_guard, rtol=rtol)
         if res[0] is None and len(res) > 3 and res[3] is not None:
-            # Newton got close but stalled (e.g. friction events limit its
-            # accuracy): SLSQP from there converges in a few iterations
-            res = _optimize(flow, x0, xf, fixed, res[3], guard=end_guard)
+            # Newton got close but ran out of iterations: a fresh start from there
+            # (new Hessian) usually ends it in a few steps; if it stalls (e.g.
+            # friction events limit its accuracy), SLSQP from there
+            near = res[3]
+            res = _kkt_newton(flow, x0, xf, fixed, near, tol, max_iter=max_newton, guard=end_guard,
+                              rtol=rtol)
+            if res[0] is None:
+                res = _optimize(flow, x0, xf, fixed, near, guard=end_guard)
         elif res[0] is None and slsqp:
             res = _optimize(flow, x0, xf, fixed, bb, guard=end_guard)
         total_it += res[2]

@@ -29,6 +29,8 @@ HANDOFF_TF_CAP = 0.02
 #: Terminal tolerance and integration tolerance of the eq. 32 comparison finish.
 SMOOTHED_TOL = 1e-9
 SMOOTHED_RTOL = 1e-9
+#: A bumped structure that failed is tried again once the loop's tf is this much lower.
+BUMP_RETRY = 0.01
 #: The fast strategy's loop on sign() problems first runs on eq. 32's κ times this: a
 #: softer smoothing has easier TPBVPs (fewer κ homotopies) and the same switching
 #: structure, which is all the finish (on the true sign()) needs from the loop.
@@ -296,7 +298,7 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
     from .verify import replay
 
     tried: set = set()
-    bumped: set = set()
+    bumped: dict = {}                    # bumped structure -> the loop's tf when last tried
     flow_box: list = []
     kappa = system.kappa.copy()          # eq. 32's κ (the loop may run on a softer one)
 
@@ -306,16 +308,19 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         guess, why = read_structure(problem, eta * best.tf, u, best.tf, max_interior=HANDOFF_INTERIOR)
         if guess is None:
             return False
-        # the structure read, then the one with the arcs that the control's bumps
-        # announce; each is tried once (a bumped try does not block the same
-        # structure read later, with better switch times)
-        for cand, seen in ((guess, tried), (with_bumps(problem, eta * best.tf, u, guess), bumped)):
+        # the structure read (each tried once), then the one with the arcs that the
+        # control's bumps announce (tried again once tf has dropped by BUMP_RETRY;
+        # a bumped try does not block the same structure read later)
+        for cand, bump in ((guess, False), (with_bumps(problem, eta * best.tf, u, guess), True)):
             if cand is None:
                 continue
             key = tuple(tuple(v) for v in cand.values)
-            if key in tried or key in seen:
+            if key in tried or (bump and best.tf > bumped.get(key, np.inf) * (1 - BUMP_RETRY)):
                 continue
-            seen.add(key)
+            if bump:
+                bumped[key] = best.tf
+            else:
+                tried.add(key)
             jobs: list = []
             ok = False
             try:
