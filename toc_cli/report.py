@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import h5py
 import yaml
@@ -100,7 +101,9 @@ def compare_rows(summaries: list[dict]) -> list[dict]:
             rows.append({"problem": s["problem"], "method": e["method"], "source": e.get("source", ""),
                          "tf": tf, "rel_diff": (tf - ref) / ref if ref else None,
                          "terminal_miss": None, "bvp_solves": None, "seconds": None})
-        rows.append({"problem": s["problem"], "method": "toc: Fig. 1 loop (tf_loop)", "source": s["output"],
+        soft = re.search(r"loop on κ·([0-9.]+)", s.get("message", ""))
+        loop_label = "toc: Fig. 1 loop (tf_loop" + (f", on eq. 32's κ·{soft.group(1)})" if soft else ")")
+        rows.append({"problem": s["problem"], "method": loop_label, "source": s["output"],
                      "tf": s.get("tf_loop"), "rel_diff": ((s["tf_loop"] - ref) / ref) if (ref and s.get("tf_loop")) else None,
                      "terminal_miss": None, "bvp_solves": s.get("bvp_solves"), "seconds": s.get("seconds")})
         if s.get("finish") == "ok" or s.get("source", "loop") != "loop":
