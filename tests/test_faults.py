@@ -1,5 +1,6 @@
 """Faults: SIGTERM during a solve writes the best result so far and exits 130."""
 
+import os
 import signal
 import subprocess
 import sys
@@ -64,6 +65,22 @@ def test_kill_during_write_never_leaves_a_truncated_file(problems_dir, tmp_path)
     assert r.returncode == 0, r.stderr
     with h5py.File(out) as h5:
         assert "marker" not in h5.attrs and h5.attrs["status"] == "converged"
+    assert _tmp_files(tmp_path) == []                  # the killed writer's leftover is gone
+
+
+def test_stale_temporary_files_of_live_writers_are_kept(tmp_path):
+    from toc_cli.output import _remove_stale, _tmp_prefix
+
+    out = tmp_path / "r.h5"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f"{_tmp_prefix(out.name, dead.pid)}abc.tmp"
+    live = tmp_path / f"{_tmp_prefix(out.name, os.getppid())}def.tmp"
+    other = tmp_path / ".other.h5.x.tmp"
+    for p in (stale, live, other):
+        p.write_bytes(b"partial")
+    _remove_stale(out)
+    assert not stale.exists() and live.exists() and other.exists()
 
 
 def _solve_quick(problems_dir, out):

@@ -127,6 +127,29 @@ def test_background_runs_inline_inside_a_daemon_process():
     assert got["value"] == 9 and got["pid"] != os.getpid()      # ran in the daemon itself
 
 
+def test_background_child_that_hangs_is_killed_after_the_timeout():
+    job = Background(_sleep_forever, failed={"tf": None, "finish": "fallback: hung"}, timeout=1.0)
+    proc = job._proc
+    got = job.result()
+    assert got["finish"] == "fallback: hung" and "no answer within 1 s" in got["reason"]
+    assert not proc.is_alive()
+
+
+def _noisy():
+    import sys
+    import warnings
+    print("x" * 100000)
+    sys.stderr.write("y" * 100000)
+    warnings.warn("child warning", RuntimeWarning)
+    return 1
+
+
+def test_background_child_writes_nothing(capfd):
+    assert Background(_noisy).result() == 1
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
 def test_background_child_that_dies_reports_the_fallback():
     job = Background(os._exit, 3, failed={"tf": None, "finish": "fallback: died"})
     assert job.result() == {"tf": None, "finish": "fallback: died"}

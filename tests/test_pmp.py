@@ -109,3 +109,24 @@ def test_sign_smoothing_eq32(problems_dir):
     f = s.rhs(y, [1.0, 1.0])
     expected = (-(2 / np.pi) * np.arctan(200 * 0.01)) / 1.1
     np.testing.assert_allclose(f[2, 0], expected, rtol=1e-12)
+
+
+def test_bvp_attempt_names_the_non_finite_equation():
+    """A Newton iterate where log(x1 + 2) is undefined ends the attempt at once, and
+    the message names the expression's state and the time (the BVP path of the
+    report; the warm-start path is in tests/data/bad/nan_on_warm_start.yaml)."""
+    from toc_cli.loop import TPBVP
+    from toc_cli.problem import build_problem
+
+    p = build_problem({"name": "nan", "states": ["x1", "x2"], "controls": ["u"],
+                       "dynamics": {"x1": "x2", "x2": "u + 0.1*log(x1 + 2)"}, "bounds": {"u": [-1, 1]},
+                       "initial": {"x1": 0, "x2": 0}, "final": {"x1": 1, "x2": 0}, "solver": {"tf0": 5}})
+    s = derive(p)
+    eta = np.linspace(0.0, 1.0, 51)
+    y = np.zeros((4, eta.size))
+    y[0] = np.where(eta > 0.5, -2.5, 0.0)          # x1 < -2 on the second half: log of a negative
+    sol, nodes, resid, msg = TPBVP(p, s).solve(5.0, [1.0], eta, y, 1e-3, 1000)
+    assert sol is None
+    assert msg.startswith("non-finite right-hand side of dynamics.x2 at t = ")
+    t_bad = float(msg.split("at t = ")[1].split()[0])
+    assert 2.5 <= t_bad <= 5.0 and "x1 = -2.5" in msg

@@ -18,6 +18,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
+import socket
 import sys
 import tempfile
 from pathlib import Path
@@ -72,11 +73,45 @@ def _umask() -> int:
 _UMASK = _umask()                                       # read once: os.umask is process-wide
 
 
+def _tmp_prefix(name: str, pid: int | None = None) -> str:
+    return f".{name}.{socket.gethostname()}-{os.getpid() if pid is None else pid}."
+
+
+def _remove_stale(path: Path) -> None:
+    """Delete temporary files of ``path`` left by writers on this host that died
+    (killed mid-write); those of live processes are left alone."""
+    head = f".{path.name}.{socket.gethostname()}-"
+    try:
+        entries = list(os.scandir(path.parent))
+    except OSError:
+        return
+    for e in entries:
+        if not (e.name.startswith(head) and e.name.endswith(".tmp")):
+            continue
+        pid = e.name[len(head):].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            try:
+                os.unlink(e.path)
+            except OSError:
+                pass
+        except OSError:
+            pass                          # alive (another user's process): keep it
+
+
 def _atomic(path: str | Path, fill) -> None:
-    """``fill(tmp_path)`` writes a temporary file next to ``path``; fsync, then rename."""
+    """``fill(tmp_path)`` writes a temporary file next to ``path``; fsync, then rename.
+
+    The temporary name carries host and PID, so that the next write can remove
+    what a killed writer left behind.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    _remove_stale(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_tmp_prefix(path.name), suffix=".tmp")
     os.close(fd)
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)                # mkstemp makes 0600; keep the usual mode

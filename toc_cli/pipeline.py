@@ -478,28 +478,39 @@ class Background:
 
     Runs synchronously where a child cannot be forked (no fork start method,
     or inside a daemonic worker process).  ``result()`` waits for the value;
-    ``cancel()`` kills the child.  A child that dies yields ``failed``.
+    ``cancel()`` kills the child.  A child that dies, or does not answer within
+    ``timeout`` seconds, yields ``failed``.  The child writes nothing: its
+    stdout and stderr go to /dev/null (a lock that another thread of the
+    parent held at the fork, e.g. the live display's, is never taken).
     """
 
-    def __init__(self, fn, *args, failed=None):
+    def __init__(self, fn, *args, failed=None, timeout: float = 600.0):
         import multiprocessing as mp
+        import warnings
 
         self._proc = None
         self._value = None
         self._failed = failed
+        self._timeout = timeout
         if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
             self._value = fn(*args)
             return
         ctx = mp.get_context("fork")
         self._recv, send = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_child, args=(send, fn, args, failed), daemon=True)
-        self._proc.start()
+        with warnings.catch_warnings():
+            # Python >= 3.12 warns about fork() in a process with threads; see above
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self._proc.start()
         send.close()
 
     def result(self):
         if self._proc is None:
             return self._value
         try:
+            if not self._recv.poll(self._timeout):       # no answer in time
+                self.cancel()
+                return dict(self._failed or {}, reason=f"no answer within {self._timeout:g} s")
             value = self._recv.recv()
         except EOFError:                # the child died
             value = self._failed
@@ -520,7 +531,14 @@ class Background:
 
 def _child(send, fn, args, failed) -> None:
     import os
+    import sys
+    import warnings
 
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
+    sys.stdout = sys.stderr = open(os.devnull, "w")
+    warnings.simplefilter("ignore")
     try:
         value = fn(*args)
     except Exception as exc:             # reported by the parent, never fatal
