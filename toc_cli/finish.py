@@ -224,7 +224,7 @@ DEGENERATE_ARC = 1e-3
 
 def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *, tol: float = 1e-10,
                     max_refits: int = 6, slsqp: bool = True, max_newton: int = 20,
-                    end_guard: float = END_GUARD, tf_cap: float = np.inf,
+                    end_guard: float = END_GUARD, tf_cap: float = np.inf, restore_miss: float = np.inf,
                     rtol: float = 1e-12) -> FinishResult:
     """Minimize tf over the switch times of a fixed structure (see module doc).
 
@@ -232,7 +232,8 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
     ``slsqp`` is set.  ``end_guard``: see :func:`toc_cli.flow.integrate_arcs`
     (only sign arguments that vanish at the target are guarded).  ``tf_cap``:
     give up at once when the restoration onto x(tf) = x_f needs a tf above it
-    (the structure is then most likely wrong).  ``rtol``: the integration
+    (the structure is then most likely wrong), or when the restoration
+    leaves a terminal miss above ``restore_miss``·(1 + max|x0|, |xf|).  ``rtol``: the integration
     tolerance of the last iterations (looser ones are used while far off).
     """
     flow = flow or Flow(problem)
@@ -243,11 +244,15 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
     total_it = 0
     # restoration: a few minimum-norm steps onto x(tf; z) = x_f (loose integration)
     # before the KKT Newton, whose full steps are often damped from an infeasible start
-    rb, rmiss = _polish(flow, x0, xf, fixed, bb, 1e-6, iters=4, guard=end_guard, rtol=1e-8)
-    if np.isfinite(rmiss) and _ordered(rb, rb.z()):
+    rb, rmiss = _restore(flow, x0, xf, fixed, bb, guard=end_guard)
+    if rb is not None:
         if rb.tf > tf_cap:
             return FinishResult(ok=False, reason=f"this structure needs tf = {rb.tf:.6g} to reach the "
                                 f"target, above {tf_cap:.6g}", bb=rb, terminal_miss=rmiss)
+        if rmiss > restore_miss * _x_scale(flow):
+            return FinishResult(ok=False, reason=f"this structure does not reach the target near "
+                                f"tf = {rb.tf:.6g} (miss {rmiss:.1e} after the restoration)",
+                                bb=rb, terminal_miss=rmiss)
         bb = rb
     for _ in range(max_refits):
         res = _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=max_newton, guard=end_guard, rtol=rtol)
@@ -297,6 +302,11 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
                             iterations=total_it, removed_arcs=removed)
     return FinishResult(ok=True, reason="", bb=bb, terminal_miss=miss, iterations=total_it,
                         removed_arcs=removed)
+
+
+def _x_scale(flow) -> float:
+    p = flow.problem
+    return 1.0 + max([abs(v) for v in p.initial] + [abs(v) for v in p.final if v is not None])
 
 
 def _x_max(flow) -> float:
@@ -525,6 +535,59 @@ def _ordered(bb, z):
             return False
         k += len(sw)
     return z[-1] > 0
+
+
+def _restore(flow, x0, xf, fixed, bb, iters=4, guard=0.0, rtol=1e-8, max_step=0.1):
+    """Safeguarded minimum-norm Newton steps towards x(tf; z) = x_f (loose integration).
+
+    A step changes no time by more than ``max_step``·tf and goes at most 90% of
+    the way to reordering the switches (it is scaled down otherwise); a step
+    whose end cannot be integrated ends the restoration.  The miss may rise on the way (the steps
+    are not damped: where they lead says whether the structure can reach the
+    target near this tf).  Returns (BangBang, miss), or (None, inf) when not
+    even the start can be evaluated.
+    """
+    z = bb.z()
+
+    def miss_at(zz):
+        c, S = _terminal(flow, x0, bb.with_z(zz), fixed, guard=guard, rtol=rtol, atol=rtol * 0.1)
+        return c - xf, S
+
+    try:
+        c, S = miss_at(z)
+    except (Sticking, RuntimeError):
+        return None, np.inf
+    miss = float(np.linalg.norm(c))
+    for _ in range(iters):
+        if miss < 1e-8:
+            break
+        dz = np.linalg.lstsq(S, -c, rcond=None)[0]
+        big = np.max(np.abs(dz)) / (max_step * z[-1])
+        dz = dz / big if big > 1 else dz
+        zt = z + _to_boundary(bb, z, dz) * dz
+        if not _ordered(bb, zt):
+            break
+        try:
+            ct, St = miss_at(zt)
+        except (Sticking, RuntimeError):
+            break
+        z, c, S, miss = zt, ct, St, float(np.linalg.norm(ct))
+    return bb.with_z(z), miss
+
+
+def _to_boundary(bb, z, dz, frac=0.9) -> float:
+    """Largest step length <= 1 along dz that keeps ``frac`` of every arc length."""
+    a, k = 1.0, 0
+    for sw in bb.switches:
+        idx = list(range(k, k + len(sw)))
+        zs = np.r_[0.0, z[idx], z[-1]]
+        ds = np.r_[0.0, dz[idx], dz[-1]]
+        gap, dgap = np.diff(zs), np.diff(ds)
+        shrink = dgap < 0
+        if np.any(shrink):
+            a = min(a, float(np.min(frac * gap[shrink] / -dgap[shrink])))
+        k += len(sw)
+    return max(a, 0.0)
 
 
 def _polish(flow, x0, xf, fixed, bb, tol, iters=8, guard=0.0, rtol=1e-12):

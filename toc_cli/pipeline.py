@@ -29,6 +29,9 @@ HANDOFF_TF_CAP = 0.02
 #: Terminal tolerance and integration tolerance of the eq. 32 comparison finish.
 SMOOTHED_TOL = 1e-9
 SMOOTHED_RTOL = 1e-9
+#: ... and on one that still misses the target by this much (relative to 1 + max|x0|, |xf|)
+#: after the finish's restoration steps (right structures reach ~1e-5 or less).
+HANDOFF_RESTORE_MISS = 1e-3
 #: A bumped structure that failed is tried again once the loop's tf is this much lower.
 BUMP_RETRY = 0.01
 #: The fast strategy's loop on sign() problems first runs on eq. 32's κ times this: a
@@ -338,7 +341,7 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
             flow_box.append(Flow(problem))
         flow = flow_box[0]
         res = solve_bang_bang(problem, guess, flow, slsqp=False, max_newton=10,
-                              tf_cap=best.tf * (1 + HANDOFF_TF_CAP))
+                              tf_cap=best.tf * (1 + HANDOFF_TF_CAP), restore_miss=HANDOFF_RESTORE_MISS)
         # the loop's model may differ (eq. 32 smoothing, the linear model's B in
         # eq. 18), so the finish may end slightly above the loop's tf; with
         # sign() it may end further above, and the PMP check below decides
