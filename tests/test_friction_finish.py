@@ -164,3 +164,25 @@ def test_fast_loop_runs_on_the_softer_smoothing():
     assert out.loop.attempts[-1].kappa_scale == pytest.approx(FAST_KAPPA_SCALE)
     vplus = next(iter(out.system.vplus.values()))
     assert out.system.kappa[0] == pytest.approx(out.problem.sign_k * vplus)   # eq. 32's κ restored
+
+
+def test_restoration_steps_keep_the_switches_ordered():
+    from toc_cli.finish import _restore, _to_boundary
+    from toc_cli.problem import load_problem
+
+    bb = BangBang(values=[np.array([1.0, -1.0, 1.0])], switches=[np.array([1.0, 2.0])], tf=4.0)
+    z = bb.z()
+    # the second arc would shrink by 2 along dz: 90% of its length 1 is allowed
+    assert _to_boundary(bb, z, np.array([1.0, -1.0, 0.0])) == pytest.approx(0.45)
+    assert _to_boundary(bb, z, np.array([0.1, 0.1, 0.1])) == 1.0
+    # double integrator from (1, 0): one switch; start far off, tf too short
+    from pathlib import Path
+    p = load_problem(Path(__file__).parent / "data" / "double_integrator.yaml")
+    flow = Flow(p)
+    start = BangBang(values=[np.array([-1.0, 1.0])], switches=[np.array([0.2])], tf=0.5)
+    fixed = list(p.fixed)
+    out, miss = _restore(flow, np.asarray(p.initial, float), np.array([p.final[i] for i in fixed]),
+                         fixed, start, iters=30)
+    assert 0 < out.switches[0][0] < out.tf <= 0.5 * 1.1**30
+    assert miss < 1e-6                                  # it gets there, in bounded steps
+    np.testing.assert_allclose([out.switches[0][0], out.tf], [1.0, 2.0], atol=1e-5)
