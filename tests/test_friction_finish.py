@@ -186,3 +186,23 @@ def test_restoration_steps_keep_the_switches_ordered():
     assert 0 < out.switches[0][0] < out.tf <= 0.5 * 1.1**30
     assert miss < 1e-6                                  # it gets there, in bounded steps
     np.testing.assert_allclose([out.switches[0][0], out.tf], [1.0, 2.0], atol=1e-5)
+
+
+def test_finish_horizon_refuses_runaway_tf():
+    from pathlib import Path
+
+    from toc_cli.finish import TF_HORIZON, _terminal, solve_bang_bang
+    from toc_cli.flow import Diverged
+    from toc_cli.problem import load_problem
+
+    p = load_problem(Path(__file__).parent / "data" / "double_integrator.yaml")
+    flow = Flow(p)
+    bb = BangBang(values=[np.array([-1.0, 1.0])], switches=[np.array([1.0])], tf=2.0)
+    flow.tf_limit = 1.5
+    with pytest.raises(Diverged):
+        _terminal(flow, np.asarray(p.initial, float), bb, list(p.fixed))
+    flow.tf_limit = np.inf
+    res = solve_bang_bang(p, BangBang(values=bb.values, switches=[np.array([0.9])], tf=1.9), flow)
+    assert res.ok and abs(res.bb.tf - 2.0) < 1e-9
+    assert flow.tf_limit == np.inf                       # restored after the finish
+    assert TF_HORIZON >= 2

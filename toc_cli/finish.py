@@ -205,6 +205,9 @@ def _short_arcs(bb: BangBang, rel: float) -> list[tuple[float, int, int]]:
     return sorted(out)
 
 
+#: The finish treats an iterate whose tf exceeds this multiple of its start's tf as diverged.
+TF_HORIZON = 10.0
+
 #: Events of sign arguments that vanish at the target are not applied in this last
 #: fraction of tf during the finish's iterations (see :func:`toc_cli.flow.integrate_arcs`).
 END_GUARD = 0.03
@@ -235,8 +238,21 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
     (the structure is then most likely wrong), or when the restoration
     leaves a terminal miss above ``restore_miss``·(1 + max|x0|, |xf|).  ``rtol``: the integration
     tolerance of the last iterations (looser ones are used while far off).
+    An iterate with tf above TF_HORIZON times the start's tf counts as
+    diverged (it would only integrate for long).
     """
     flow = flow or Flow(problem)
+    old = flow.tf_limit
+    flow.tf_limit = min(old, TF_HORIZON * bb.tf)
+    try:
+        return _solve_bang_bang(problem, bb, flow, tol, max_refits, slsqp, max_newton, end_guard,
+                                tf_cap, restore_miss, rtol)
+    finally:
+        flow.tf_limit = old
+
+
+def _solve_bang_bang(problem, bb, flow, tol, max_refits, slsqp, max_newton, end_guard, tf_cap,
+                     restore_miss, rtol) -> FinishResult:
     fixed = list(problem.fixed)
     xf = np.array([problem.final[i] for i in fixed])
     x0 = np.asarray(problem.initial, float)
@@ -316,6 +332,8 @@ def _x_max(flow) -> float:
 
 
 def _terminal(flow, x0, bb, fixed, sens=True, rtol=1e-12, atol=1e-13, guard=0.0):
+    if not bb.tf <= flow.tf_limit:
+        raise Diverged(f"tf = {bb.tf:.6g} is beyond {flow.tf_limit:.6g}")
     x, S, _ = integrate_arcs(flow, x0, bb.values, bb.switches, bb.tf, sens=sens, rtol=rtol, atol=atol,
                              x_max=_x_max(flow), end_guard=guard)
     return x[fixed], (S[fixed] if sens else None)

@@ -59,6 +59,7 @@ class Flow:
         self._g = [sp.lambdify(x, g, modules="numpy") for g in self.gargs]
         self._dg = [sp.lambdify(x, [sp.diff(g, xi) for xi in x], modules="numpy") for g in self.gargs]
         self.ns = len(self.gargs)
+        self.tf_limit = np.inf           # the finish's horizon (see finish.solve_bang_bang)
         # sign arguments that the target puts exactly on their zero (e.g. a final
         # velocity of 0): the state reaches g_j = 0 at tf itself
         fixed = {x[i]: problem.final[i] for i in problem.fixed}
