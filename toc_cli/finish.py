@@ -231,13 +231,16 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
                     rtol: float = 1e-12) -> FinishResult:
     """Minimize tf over the switch times of a fixed structure (see module doc).
 
-    KKT Newton first; SLSQP (slower, more robust) when Newton stalls and
-    ``slsqp`` is set.  ``end_guard``: see :func:`toc_cli.flow.integrate_arcs`
-    (only sign arguments that vanish at the target are guarded).  ``tf_cap``:
-    give up at once when the restoration onto x(tf) = x_f needs a tf above it
-    (the structure is then most likely wrong), or when the restoration
-    leaves a terminal miss above ``restore_miss``·(1 + max|x0|, |xf|).  ``rtol``: the integration
-    tolerance of the last iterations (looser ones are used while far off).
+    Restoration steps onto x(tf) = x_f, then the KKT Newton; SLSQP (slower,
+    more robust) when Newton stalls and ``slsqp`` is set.
+
+    ``end_guard``: see :func:`toc_cli.flow.integrate_arcs` (only sign
+    arguments that vanish at the target are guarded).  ``tf_cap``: give up at
+    once when the restoration needs a tf above it (the structure is then most
+    likely wrong); ``restore_miss``: likewise when the restoration leaves a
+    terminal miss above ``restore_miss``·(1 + max|x0|, |xf|).  ``rtol``: the
+    integration tolerance of the last iterations (looser ones are used while
+    far off).
     An iterate with tf above TF_HORIZON times the start's tf counts as
     diverged (it would only integrate for long).
     """
@@ -454,8 +457,12 @@ def _kkt_newton(flow, x0, xf, fixed, bb, tol, max_iter=20, guard=0.0, rtol=1e-12
 
     Unknowns (z, ν); equations e_tf + S(z)ᵀν = 0 and x(tf; z) − x_f = 0.
     S is exact (sensitivities); the Hessian of νᵀx(tf; z) is taken by
-    forward differences of S.  Quadratic convergence from the loop's
-    near-optimal switch times; returns (None, reason, it) if it stalls.
+    forward differences of S, then updated by SR1 after every full step
+    (a damped step calls for a fresh one).  The merit is |c| + |g|; a full
+    step may raise it by up to NONMONOTONE, never twice in a row.  Returns
+    (None, reason, it[, near]) if it stalls (STALL_STEPS heavily damped steps)
+    or runs out of iterations; ``near`` is the last iterate when it is close.
+    The integration tolerance tightens from 1e-8 to ``rtol`` as it converges.
     """
     nz = bb.n_switches + 1
     nc = len(fixed)
@@ -560,10 +567,10 @@ def _restore(flow, x0, xf, fixed, bb, iters=4, guard=0.0, rtol=1e-8, max_step=0.
 
     A step changes no time by more than ``max_step``·tf and goes at most 90% of
     the way to reordering the switches (it is scaled down otherwise); a step
-    whose end cannot be integrated ends the restoration.  The miss may rise on the way (the steps
-    are not damped: where they lead says whether the structure can reach the
-    target near this tf).  Returns (BangBang, miss), or (None, inf) when not
-    even the start can be evaluated.
+    whose end cannot be integrated ends the restoration.  The miss may rise on
+    the way (the steps are not damped: where they lead says whether the
+    structure can reach the target near this tf).  Returns (BangBang, miss),
+    or (None, inf) when not even the start can be evaluated.
     """
     z = bb.z()
 
