@@ -206,3 +206,22 @@ def test_finish_horizon_refuses_runaway_tf():
     assert res.ok and abs(res.bb.tf - 2.0) < 1e-9
     assert flow.tf_limit == np.inf                       # restored after the finish
     assert TF_HORIZON >= 2
+
+
+def test_end_guard_never_hides_a_real_crossing():
+    """A guarded finish whose control only works because the guard skipped a
+    crossing before tf is rejected (the unguarded map misses the target)."""
+    from toc_cli.finish import solve_bang_bang
+
+    p = friction_problem()
+    flow = Flow(p)
+    tf, ts = friction_optimum()
+    # at the optimum, the unguarded check passes
+    res = solve_bang_bang(p, BangBang(values=[np.array([-1.0, 1.0])], switches=[np.array([ts])], tf=tf),
+                          flow)
+    assert res.ok and abs(res.bb.tf - tf) < 1e-9 * tf
+    # a guard over the last 90% of tf covers the real crossing at t = 0.5/1.3: the
+    # guarded model keeps v's first sign, its optimum is another, and it is rejected
+    wide = solve_bang_bang(p, BangBang(values=[np.array([-1.0, 1.0])], switches=[np.array([ts])],
+                                       tf=tf), flow, end_guard=0.9)
+    assert not wide.ok and "end guard skipped a crossing" in wide.reason, wide.reason

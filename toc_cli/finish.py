@@ -319,6 +319,17 @@ def _solve_bang_bang(problem, bb, flow, tol, max_refits, slsqp, max_newton, end_
     if any(np.any(np.diff(np.r_[0.0, sw, bb.tf]) < -1e-12) for sw in bb.switches):
         return FinishResult(ok=False, reason="switch times out of order", bb=bb, terminal_miss=miss,
                             iterations=total_it, removed_arcs=removed)
+    if end_guard and flow.ns and flow.target_zero.any():
+        # the guard must not have skipped a genuine crossing before tf
+        try:
+            xe, _ = _terminal(flow, x0, bb, fixed, sens=False)
+            true_miss = float(np.linalg.norm(xe - xf))
+        except (Sticking, RuntimeError):
+            true_miss = np.inf
+        if not true_miss <= tol * 100:
+            return FinishResult(ok=False, reason=f"with every friction event applied the control misses "
+                                f"the target by {true_miss:.1e} (the end guard skipped a crossing)",
+                                bb=bb, terminal_miss=true_miss, iterations=total_it, removed_arcs=removed)
     return FinishResult(ok=True, reason="", bb=bb, terminal_miss=miss, iterations=total_it,
                         removed_arcs=removed)
 
