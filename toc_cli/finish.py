@@ -147,10 +147,12 @@ def with_bumps(problem: Problem, t: np.ndarray, u: np.ndarray, bb: BangBang):
             values[i][arc:arc + 1] = [v, lo if v == hi else hi, v]
             switches[i][arc:arc] = [t1, t2]
             found = True
-    if not found:
-        return None
+    return _from_lists(values, switches, bb.tf) if found else None
+
+
+def _from_lists(values, switches, tf) -> BangBang:
     return BangBang(values=[np.array(v, float) for v in values],
-                    switches=[np.array(s, float) for s in switches], tf=bb.tf)
+                    switches=[np.array(s, float) for s in switches], tf=float(tf))
 
 
 def _drop_arc(values: list, sw: list, k: int) -> None:
@@ -182,17 +184,16 @@ def _remove_short_arcs(bb: BangBang, min_len: float) -> tuple[BangBang, int]:
                 break
             removed += 1
             _drop_arc(v, sw, k)
-        values.append(np.array(v, float))
-        switches.append(np.array(sw, float))
-    return BangBang(values=values, switches=switches, tf=bb.tf), removed
+        values.append(v)
+        switches.append(sw)
+    return _from_lists(values, switches, bb.tf), removed
 
 
 def _without_arc(bb: BangBang, j: int, k: int) -> BangBang:
     values = [list(v) for v in bb.values]
     switches = [list(s) for s in bb.switches]
     _drop_arc(values[j], switches[j], k)
-    return BangBang(values=[np.array(v, float) for v in values],
-                    switches=[np.array(s, float) for s in switches], tf=bb.tf)
+    return _from_lists(values, switches, bb.tf)
 
 
 def _short_arcs(bb: BangBang, rel: float) -> list[tuple[float, int, int]]:
@@ -335,14 +336,11 @@ def _solve_bang_bang(problem, bb, flow, tol, max_refits, slsqp, max_newton, end_
 
 
 def _x_scale(flow) -> float:
-    p = flow.problem
-    return 1.0 + max([abs(v) for v in p.initial] + [abs(v) for v in p.final if v is not None])
+    return 1.0 + flow.problem.boundary_max
 
 
 def _x_max(flow) -> float:
-    p = flow.problem
-    ref = max([abs(v) for v in p.initial] + [abs(v) for v in p.final if v is not None] + [1.0])
-    return 1e3 * ref
+    return 1e3 * max(flow.problem.boundary_max, 1.0)
 
 
 def _terminal(flow, x0, bb, fixed, sens=True, rtol=1e-12, atol=1e-13, guard=0.0):

@@ -10,6 +10,7 @@ the saltation update S⁺ = S⁻ + (f⁺ − f⁻)(∇gᵀS⁻)/(∇gᵀf⁻) at
 
 from __future__ import annotations
 
+import copy
 import warnings
 from dataclasses import dataclass
 
@@ -50,21 +51,25 @@ class Flow:
         f = sp.Matrix([e.replace(sp.sign, lambda a: rep[a]) if e.has(sp.sign) else e
                        for e in problem.dynamics])
         args = [*x, *u, *s]
+        fx = f.jacobian(x)
         self._f = sp.lambdify(args, list(f), modules="numpy", cse=True)
-        self._fx = sp.lambdify(args, f.jacobian(x).tolist(), modules="numpy", cse=True)
-        # f and f_x in one call (the sensitivity right-hand side needs both)
-        self._ffx = sp.lambdify(args, [*f, *f.jacobian(x)], modules="numpy", cse=True)
-        self._f_sym, self._fx_sym, self._args = f, f.jacobian(x), args
+        # f and f_x in one call (the costate sweep needs both)
+        self._ffx = sp.lambdify(args, [*f, *fx], modules="numpy", cse=True)
+        self._f_sym, self._fx_sym, self._args = f, fx, args
         self._sens: dict = {}
         self._g = [sp.lambdify(x, g, modules="numpy") for g in self.gargs]
         self._dg = [sp.lambdify(x, [sp.diff(g, xi) for xi in x], modules="numpy") for g in self.gargs]
         self.ns = len(self.gargs)
         self.tf_limit = np.inf           # the finish's horizon (see finish.solve_bang_bang)
-        # sign arguments that the target puts exactly on their zero (e.g. a final
-        # velocity of 0): the state reaches g_j = 0 at tf itself
-        fixed = {x[i]: problem.final[i] for i in problem.fixed}
-        self.target_zero = np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < 1e-12
-                                     for g in self.gargs], bool)
+        self.target_zero = _target_zero(problem, self.gargs)
+
+    def with_problem(self, problem: Problem) -> "Flow":
+        """This flow (same dynamics and bounds, compiled once) for another x0 or x_f."""
+        out = copy.copy(self)
+        out.problem = problem
+        out.tf_limit = np.inf
+        out.target_zero = _target_zero(problem, self.gargs)
+        return out
 
     def f(self, x, u, s):
         return np.array(self._f(*x, *u, *s), dtype=float)
@@ -74,9 +79,6 @@ class Flow:
         N = X.shape[1]
         vals = self._f(*X, *U, *S)
         return np.array([np.broadcast_to(np.asarray(v, float), (N,)) for v in vals])
-
-    def fx(self, x, u, s):
-        return np.array(self._fx(*x, *u, *s), dtype=float)
 
     def f_fx(self, x, u, s):
         v = np.array(self._ffx(*x, *u, *s), dtype=float)
@@ -116,6 +118,15 @@ class Flow:
             else:
                 raise Sticking(f"{self.gargs[j]} = 0 at the start of an arc and friction holds it")
         return s
+
+
+def _target_zero(problem: Problem, gargs) -> np.ndarray:
+    """Which sign arguments the target puts exactly on their zero (e.g. a final
+    velocity of 0): the state reaches g_j = 0 at tf itself."""
+    x = problem.x_syms
+    fixed = {x[i]: problem.final[i] for i in problem.fixed}
+    return np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < 1e-12 for g in gargs],
+                    bool)
 
 
 def control_at(values, switches, t):

@@ -117,8 +117,7 @@ class TPBVP:
         self.system = system
         self.x0 = np.asarray(problem.initial, float)
         self.states = problem.states
-        self.x_max = X_MAX_FACTOR * max([abs(v) for v in problem.initial]
-                                        + [abs(v) for v in problem.final if v is not None] + [1.0])
+        self.x_max = X_MAX_FACTOR * max(problem.boundary_max, 1.0)
         self.fixed = np.array([v is not None for v in problem.final])
         self.xf = np.array([v if v is not None else 0.0 for v in problem.final], float)
         Ja = np.zeros((2 * n, 2 * n))

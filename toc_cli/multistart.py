@@ -30,9 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .finish import BangBang, check_necessary, feasible_at, solve_bang_bang
-from .flow import Flow, control_at
+from .flow import Flow
 from .problem import Problem, problem_from_text
-from .verify import replay
+from .verify import replay_bang_bang
 
 #: Terminal miss below which a start counts as verified.
 VERIFY_TOL = 1e-8
@@ -143,9 +143,7 @@ def finish_one(p: Problem, flow: Flow, index: int, origin: str, bb: BangBang, *,
                      consistent=False, n_switches=bb.n_switches, structure="|".join(bb.signs(p)),
                      reason=res.reason, seconds=time.perf_counter() - t0)
     b = res.bb
-    breaks = [t for sw in b.switches for t in sw]
-    rep = replay(p, lambda t: control_at(b.values, b.switches, t), b.tf, breaks=breaks,
-                 constant_between_breaks=True)
+    rep = replay_bang_bang(p, b.values, b.switches, b.tf, on_grid=False)
     try:
         nec = check_necessary(p, flow, b)
     except Exception as exc:  # a report, never fatal

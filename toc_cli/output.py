@@ -174,7 +174,7 @@ def final_trajectory_arrays(outcome):
 
     fin = outcome.final
     p = outcome.problem
-    t = fin.grid
+    t = fin.replay.grid
     x = fin.replay.grid_x
     if fin.bb is not None:
         # right-continuous control; at a switch time the new arc's value

@@ -24,14 +24,19 @@ MAX_TF0_DOUBLINGS = 4
 VERIFY_TOL = 1e-8
 #: Largest fraction of tf away from the bounds at which the fast strategy tries the finish.
 HANDOFF_INTERIOR = 0.4
-#: The fast strategy gives up on a hand-off whose structure needs a tf this much above the loop's.
+#: The fast strategy gives up on a hand-off whose structure needs a tf this much above the loop's ...
 HANDOFF_TF_CAP = 0.02
-#: Terminal tolerance and integration tolerance of the eq. 32 comparison finish.
-SMOOTHED_TOL = 1e-9
-SMOOTHED_RTOL = 1e-9
 #: ... and on one that still misses the target by this much (relative to 1 + max|x0|, |xf|)
 #: after the finish's restoration steps (right structures reach ~1e-5 or less).
 HANDOFF_RESTORE_MISS = 1e-3
+#: A finished tf more than this fraction above the loop's is a wrong local solution (but see
+#: :func:`_worse_than_loop` for sign() problems).
+LOOP_TF_SLACK = 1e-3
+#: Terminal tolerance and integration tolerance of the eq. 32 comparison finish.
+SMOOTHED_TOL = 1e-9
+SMOOTHED_RTOL = 1e-9
+#: Points on which the loop's control is sampled to read its switching structure.
+SAMPLES = 20001
 #: A bumped structure that failed is tried again once the loop's tf is this much lower.
 BUMP_RETRY = 0.01
 #: The fast strategy's loop on sign() problems first runs on eq. 32's κ times this: a
@@ -68,7 +73,6 @@ class Final:
     necessary: dict
     switch_times: dict
     seconds: float = 0.0
-    grid: np.ndarray | None = None
     smoothed: dict | None = None
     starts: list = field(default_factory=list)
 
@@ -243,21 +247,18 @@ def solve_problem(problem: Problem, on_attempt=None, finish: bool = True, multis
 
 def global_search(outcome: SolveOutcome, K: int, seed: int, workers=None, overrides=None) -> None:
     """``--multistart K``: seeded structures into the finish; keep the best verified."""
-    from .finish import BangBang, check_necessary
-    from .flow import Flow, control_at
+    from .finish import BangBang, check_necessary, read_structure
+    from .flow import Flow
     from .multistart import best_start, multistart
-    from .verify import replay
+    from .verify import replay_bang_bang
 
     fin = outcome.final
     p = outcome.problem
     if fin.bb is not None:
         base = fin.bb
     else:
-        from .finish import read_structure
         b = outcome.loop.best
-        eta = np.linspace(0.0, 1.0, 20001)
-        u, _ = outcome.system.control(b.sol(eta), b.R)
-        base, _ = read_structure(p, eta * b.tf, u, b.tf)
+        base, _ = read_structure(p, *sampled_control(outcome.system, b), b.tf)
         if base is None:
             fin.starts = []
             return
@@ -268,12 +269,7 @@ def global_search(outcome: SolveOutcome, K: int, seed: int, workers=None, overri
         return
     bb = BangBang(values=[np.asarray(v) for v in best.values],
                   switches=[np.asarray(s) for s in best.switches], tf=best.tf)
-    breaks = [t for sw in bb.switches for t in sw]
-    grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
-    fin.replay = replay(p, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
-                        constant_between_breaks=True,
-                        grid=grid)
-    fin.grid = grid
+    fin.replay = replay_bang_bang(p, bb.values, bb.switches, bb.tf)
     fin.bb = bb
     fin.tf = bb.tf
     fin.source = f"multistart start {best.index} ({best.origin})"
@@ -282,6 +278,38 @@ def global_search(outcome: SolveOutcome, K: int, seed: int, workers=None, overri
         fin.necessary = check_necessary(p, Flow(p), bb)
     except Exception as exc:  # a report, never fatal
         fin.necessary = {"checked": False, "reason": f"check failed: {exc}"}
+
+
+def sampled_control(system: PMPSystem, sol, num: int = SAMPLES):
+    """(t, u): the saturated control of a loop solution on ``num`` uniform times."""
+    eta = np.linspace(0.0, 1.0, num)
+    u, _ = system.control(sol.sol(eta), sol.R)
+    return eta * sol.tf, u
+
+
+def _worse_than_loop(problem: Problem, tf: float, loop_tf: float, necessary: dict | None = None) -> bool:
+    """A finished tf above the loop's (by LOOP_TF_SLACK) is a wrong local solution.
+
+    Not with sign() when the necessary conditions hold: the loop solved the
+    eq. 32 model, whose optimum may be faster.  ``necessary=None``: not checked
+    yet (then only a problem without sign() is decided).
+    """
+    if tf <= loop_tf * (1 + LOOP_TF_SLACK):
+        return False
+    if not problem.uses_sign:
+        return True
+    return necessary is not None and not necessary.get("consistent")
+
+
+@dataclass
+class HandOff:
+    """What the fast strategy's hand-off already did, for :func:`finish_and_verify`."""
+
+    guess: object                  # the structure read from the loop (BangBang)
+    result: object                 # finish.FinishResult
+    necessary: dict
+    replay: object                 # verify.Replay of the finished control
+    smoothed: Background | None    # the eq. 32 comparison finish, running on another core
 
 
 def loop_control(outcome: SolveOutcome):
@@ -297,8 +325,8 @@ def loop_control(outcome: SolveOutcome):
 def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
     """The fast strategy's test: does the finish succeed from this loop solution?"""
     from .finish import check_necessary, read_structure, solve_bang_bang, with_bumps
-    from .flow import Flow, control_at
-    from .verify import replay
+    from .flow import Flow
+    from .verify import replay_bang_bang
 
     tried: set = set()
     bumped: dict = {}                    # bumped structure -> the loop's tf when last tried
@@ -306,15 +334,14 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
     kappa = system.kappa.copy()          # eq. 32's κ (the loop may run on a softer one)
 
     def handoff(best) -> bool:
-        eta = np.linspace(0.0, 1.0, 20001)
-        u, _ = system.control(best.sol(eta), best.R)
-        guess, why = read_structure(problem, eta * best.tf, u, best.tf, max_interior=HANDOFF_INTERIOR)
+        t, u = sampled_control(system, best)
+        guess, why = read_structure(problem, t, u, best.tf, max_interior=HANDOFF_INTERIOR)
         if guess is None:
             return False
         # the structure read (each tried once), then the one with the arcs that the
         # control's bumps announce (tried again once tf has dropped by BUMP_RETRY;
         # a bumped try does not block the same structure read later)
-        for cand, bump in ((guess, False), (with_bumps(problem, eta * best.tf, u, guess), True)):
+        for cand, bump in ((guess, False), (with_bumps(problem, t, u, guess), True)):
             if cand is None:
                 continue
             key = tuple(tuple(v) for v in cand.values)
@@ -343,9 +370,8 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
         res = solve_bang_bang(problem, guess, flow, slsqp=False, max_newton=10,
                               tf_cap=best.tf * (1 + HANDOFF_TF_CAP), restore_miss=HANDOFF_RESTORE_MISS)
         # the loop's model may differ (eq. 32 smoothing, the linear model's B in
-        # eq. 18), so the finish may end slightly above the loop's tf; with
-        # sign() it may end further above, and the PMP check below decides
-        if not res.ok or (res.bb.tf > best.tf * (1 + 1e-3) and not problem.uses_sign):
+        # eq. 18), so the finish may end slightly above the loop's tf
+        if not res.ok or _worse_than_loop(problem, res.bb.tf, best.tf):
             return False
         bb = res.bb
         if problem.uses_sign:
@@ -353,43 +379,35 @@ def _make_handoff(problem: Problem, system: PMPSystem, holder: dict):
             # core while this one replays and checks
             jobs.append(Background(finish_smoothed, problem, system, kappa, bb,
                                    failed={"tf": None, "finish": "fallback: the comparison finish died"}))
-        breaks = [t for sw in bb.switches for t in sw]
-        grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
-        rep = replay(problem, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
-                     constant_between_breaks=True,
-                     grid=grid)
+        rep = replay_bang_bang(problem, bb.values, bb.switches, bb.tf)
         if not rep.terminal_miss <= VERIFY_TOL:
             return False
         nec = check_necessary(problem, flow, bb)
-        if nec.get("checked") and not nec.get("consistent"):
+        if (nec.get("checked") and not nec.get("consistent")) or _worse_than_loop(problem, bb.tf, best.tf, nec):
             return False
-        if bb.tf > best.tf * (1 + 1e-3) and not nec.get("consistent"):
-            return False
-        holder["result"] = (guess, res, nec, flow, rep, grid, jobs[0] if jobs else None)
+        holder["result"] = HandOff(guess=guess, result=res, necessary=nec, replay=rep,
+                                   smoothed=jobs[0] if jobs else None)
         return True
 
     return handoff
 
 
-def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> Final:
+def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre: HandOff | None = None) -> Final:
     """Exact bang-bang finish (with fallback to the loop), then the replay."""
     from .finish import check_necessary, read_structure, solve_bang_bang
-    from .flow import Flow, control_at
-    from .verify import replay
+    from .flow import Flow
+    from .verify import replay, replay_bang_bang
 
     t0 = time.perf_counter()
     p = outcome.problem
     b = outcome.loop.best
     status = "off"
-    bb = guess = None
+    bb = guess = rep = None
     necessary: dict = {}
     if finish and pre is not None:      # the fast strategy's hand-off already finished
-        guess, res, necessary, flow, pre_rep, pre_grid, _ = pre
-        bb, status = res.bb, "ok"
+        guess, bb, necessary, rep, status = pre.guess, pre.result.bb, pre.necessary, pre.replay, "ok"
     elif finish:
-        eta = np.linspace(0.0, 1.0, 20001)
-        u, _ = outcome.system.control(b.sol(eta), b.R)
-        guess, why = read_structure(p, eta * b.tf, u, b.tf)
+        guess, why = read_structure(p, *sampled_control(outcome.system, b), b.tf)
         if guess is None:
             status = f"fallback: {why}"
         else:
@@ -404,9 +422,7 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
                     necessary = check_necessary(p, flow, res.bb)
                 except Exception as exc:  # the checks are a report, never fatal
                     necessary = {"checked": False, "reason": f"check failed: {exc}"}
-                if res.bb.tf > b.tf * (1 + 1e-3) and not (p.uses_sign and necessary.get("consistent")):
-                    # a worse time than the loop's is a wrong local solution, except that
-                    # with sign() the loop solved the eq. 32 model, which may be faster
+                if _worse_than_loop(p, res.bb.tf, b.tf, necessary):
                     status = (f"fallback: the bang-bang solution ({res.bb.tf:.8g}) is worse than "
                               f"the loop's tf ({b.tf:.8g})")
                     necessary = {}
@@ -415,20 +431,15 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
                     status = "ok"
     smoothed = None
     if finish and guess is not None and p.uses_sign:
-        # from the true-sign answer when there is one: the eq. 32 optimum is near it
-        if pre is not None and pre[6] is not None:
-            smoothed = pre[6].result()  # started by the hand-off, on another core
+        if pre is not None and pre.smoothed is not None:
+            smoothed = pre.smoothed.result()    # started by the hand-off, on another core
         else:
+            # from the true-sign answer when there is one: the eq. 32 optimum is near it
             smoothed = finish_smoothed(p, outcome.system, outcome.system.kappa,
                                        bb if bb is not None else guess)
     if bb is not None:
-        ctrl = lambda t: control_at(bb.values, bb.switches, t)  # noqa: E731
-        breaks = [t for sw in bb.switches for t in sw]
-        if pre is not None:             # the hand-off already replayed this control
-            rep, grid = pre_rep, pre_grid
-        else:
-            grid = np.union1d(np.linspace(0.0, bb.tf, 2001), breaks)
-            rep = replay(p, ctrl, bb.tf, breaks=breaks, grid=grid, constant_between_breaks=True)
+        if rep is None:                 # (the hand-off already replayed this control)
+            rep = replay_bang_bang(p, bb.values, bb.switches, bb.tf)
         tf, source = bb.tf, "finish"
         switch_times = {c: [float(t) for t in sw] for c, sw in zip(p.controls, bb.switches)}
         if not rep.terminal_miss <= VERIFY_TOL:
@@ -442,8 +453,7 @@ def finish_and_verify(outcome: SolveOutcome, finish: bool = True, pre=None) -> F
         tf, source = b.tf, "loop"
         switch_times = loop_switch_times(outcome)
     return Final(tf=float(tf), source=source, finish=status, bb=bb, replay=rep, necessary=necessary,
-                 switch_times=switch_times, seconds=time.perf_counter() - t0, grid=grid,
-                 smoothed=smoothed)
+                 switch_times=switch_times, seconds=time.perf_counter() - t0, smoothed=smoothed)
 
 
 def smoothed_problem(problem: Problem, system: PMPSystem, kappa) -> Problem:
@@ -459,8 +469,7 @@ def finish_smoothed(problem: Problem, system: PMPSystem, kappa, guess) -> dict:
     """Bang-bang finish on the smoothed model (eq. 32, steepness ``kappa``), for
     comparison with the loop."""
     from .finish import solve_bang_bang
-    from .flow import control_at
-    from .verify import replay
+    from .verify import replay_bang_bang
 
     ps = smoothed_problem(problem, system, kappa)
     # a comparison to ~1e-9: the steep atan makes tight integration of this model costly
@@ -468,9 +477,7 @@ def finish_smoothed(problem: Problem, system: PMPSystem, kappa, guess) -> dict:
     if not res.ok:
         return {"tf": None, "finish": f"fallback: {res.reason}"}
     bb = res.bb
-    breaks = [t for sw in bb.switches for t in sw]
-    rep = replay(ps, lambda t: control_at(bb.values, bb.switches, t), bb.tf, breaks=breaks,
-                 constant_between_breaks=True)
+    rep = replay_bang_bang(ps, bb.values, bb.switches, bb.tf, on_grid=False)
     return {"tf": bb.tf, "finish": "ok", "terminal_miss": rep.terminal_miss,
             "switch_times": {c: [float(t) for t in sw] for c, sw in zip(ps.controls, bb.switches)},
             "kappa": [float(k) for k in kappa]}
@@ -554,14 +561,12 @@ def _child(send, fn, args, failed) -> None:
 
 def loop_switch_times(outcome: SolveOutcome) -> dict:
     """Approximate switch times of the loop's control (midpoint crossings)."""
-    b = outcome.loop.best
-    eta = np.linspace(0.0, 1.0, 20001)
-    u, _ = outcome.system.control(b.sol(eta), b.R)
+    t, u = sampled_control(outcome.system, outcome.loop.best)
     out = {}
     for i, c in enumerate(outcome.problem.controls):
         lo, hi = outcome.problem.bounds[i]
         mid = (lo + hi) / 2
         up = u[i] > mid
         k = np.flatnonzero(up[1:] != up[:-1])
-        out[c] = [float(eta[j] * b.tf) for j in k]
+        out[c] = [float(t[j]) for j in k]
     return out

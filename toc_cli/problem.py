@@ -121,6 +121,11 @@ class Problem:
     def uses_sign(self) -> bool:
         return any(e.has(sp.sign) for e in self.dynamics)
 
+    @property
+    def boundary_max(self) -> float:
+        """max(|x0|, |x_f|) over all initial and fixed final values: the state scale."""
+        return max([abs(v) for v in self.initial] + [abs(v) for v in self.final if v is not None])
+
 
 # --------------------------------------------------------------------------- YAML
 

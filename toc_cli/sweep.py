@@ -17,7 +17,6 @@ every finished point.
 
 from __future__ import annotations
 
-import copy
 import datetime as _dt
 import json
 import math
@@ -176,8 +175,7 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
                 key = (tuple(map(str, p.dynamics)), tuple(map(tuple, p.bounds)))
                 if key not in flows:
                     flows[key] = Flow(p)
-                flow = copy.copy(flows[key])
-                flow.problem = p
+                flow = flows[key].with_problem(p)
                 got = _from_neighbour(p, flow, prev) if (prev is not None and options.get("finish", True)) else None
                 got = got or _full(p, options)
                 prev = got.pop("bb")

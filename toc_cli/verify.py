@@ -31,6 +31,26 @@ class Replay:
     terminal_miss: float
     miss_vector: np.ndarray
     grid_x: np.ndarray | None = None
+    grid: np.ndarray | None = None                 # the times of grid_x
+
+
+#: Uniform points (plus the switch times) on which a bang-bang replay is stored.
+GRID_POINTS = 2001
+
+
+def replay_bang_bang(problem: Problem, values, switches, tf: float, on_grid: bool = True) -> Replay:
+    """Replay a bang-bang control (arc values and switch times per control).
+
+    Integration restarts at every switch and the control is constant in
+    between.  ``on_grid``: also store the states on GRID_POINTS uniform times
+    plus the switch times (``Replay.grid``, ``Replay.grid_x``).
+    """
+    from .flow import control_at
+
+    breaks = [float(t) for sw in switches for t in sw]
+    grid = np.union1d(np.linspace(0.0, tf, GRID_POINTS), breaks) if on_grid else None
+    return replay(problem, lambda t: control_at(values, switches, t), tf, breaks=breaks, grid=grid,
+                  constant_between_breaks=True)
 
 
 def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
@@ -111,7 +131,7 @@ def replay(problem: Problem, control, tf: float, breaks=(), rtol: float = 1e-11,
     xf = np.array([problem.final[i] for i in fixed])
     miss = x[fixed] - xf
     return Replay(t=np.concatenate(ts), x=np.hstack(xs), terminal_miss=float(np.linalg.norm(miss)),
-                  miss_vector=miss, grid_x=gx if grid is not None else None)
+                  miss_vector=miss, grid_x=gx if grid is not None else None, grid=grid)
 
 
 def verify_file(path) -> dict:
@@ -119,7 +139,6 @@ def verify_file(path) -> dict:
     import h5py
 
     from .errors import InputError
-    from .flow import control_at
     from .problem import build_problem, load_yaml_text
 
     try:
@@ -145,9 +164,7 @@ def verify_file(path) -> dict:
     data, lines = load_yaml_text(text)
     problem = build_problem(data, lines, source_text=text)
     if kind == "bang-bang":
-        breaks = [s for sw in switches for s in sw]
-        rep = replay(problem, lambda tt: control_at(values, switches, tt), tf, breaks=breaks,
-                     constant_between_breaks=True)
+        rep = replay_bang_bang(problem, values, switches, tf, on_grid=False)
     else:
         rep = replay(problem, lambda tt: np.array([np.interp(tt, t, u[:, i]) for i in range(problem.m)]),
                      tf, max_step=tf / 4000)
