@@ -108,6 +108,16 @@ def test_verify_detects_tampering(ho_result, tmp_path):
     assert r.returncode == 1 and "NOT verified" in r.stdout
 
 
+def test_verify_uses_the_stored_overrides(tmp_path):
+    """A result solved with --set is replayed on the problem it was solved for."""
+    from conftest import PROBLEMS
+    out = tmp_path / "ov.h5"
+    r = run("solve", PROBLEMS / "harmonic_oscillator.yaml", "--set", "initial.x1=-4", "-o", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    r = run("verify", out)
+    assert r.returncode == 0 and "NOT" not in r.stdout, r.stdout
+
+
 def test_fast_strategy_solve_count(tmp_path):
     from conftest import PROBLEMS
     r = run("solve", PROBLEMS / "harmonic_oscillator.yaml", "-o", tmp_path / "h.h5", "--json")

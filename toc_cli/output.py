@@ -204,6 +204,15 @@ def iteration_table(attempts, m):
     return rows
 
 
+def stored_problem(h5):
+    """(Problem, settings) of an open result file: its stored YAML text with the
+    stored ``--set`` overrides applied, as it was solved."""
+    from .problem import problem_from_text
+
+    settings = json.loads(h5.attrs.get("settings", "{}"))
+    return problem_from_text(str(h5.attrs["problem_yaml"]), settings.get("overrides") or []), settings
+
+
 def settings_dict(outcome, overrides=()) -> dict:
     p = outcome.problem
     s = p.solver

@@ -17,6 +17,7 @@ import h5py
 import numpy as np
 
 from .errors import InputError
+from .output import stored_problem
 
 
 def _plt():
@@ -177,16 +178,6 @@ def plot_result(path, out_dir=None) -> list[Path]:
     return files
 
 
-def _stored_problem(h5):
-    """The problem of a result file, rebuilt from its stored YAML text and overrides."""
-    import json
-
-    from .problem import problem_from_text
-
-    settings = json.loads(h5.attrs.get("settings", "{}"))
-    return problem_from_text(str(h5.attrs["problem_yaml"]), settings.get("overrides") or []), settings
-
-
 def _friction_figure(plt, h5, name, tf):
     """Every term c(x)·sign(v) of the dynamics along the final trajectory (true sign)
     and the loop's (eq. 32 smoothing (2/π)·atan(k·v⁺·v)), against normalized time."""
@@ -197,7 +188,7 @@ def _friction_figure(plt, h5, name, tf):
     if "problem_yaml" not in h5.attrs or "trajectory" not in h5:
         return None
     try:
-        p, settings = _stored_problem(h5)
+        p, settings = stored_problem(h5)
     except Exception:                                   # a figure, never fatal
         return None
     gargs = sign_arguments(p)

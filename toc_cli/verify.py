@@ -139,11 +139,11 @@ def verify_file(path) -> dict:
     import h5py
 
     from .errors import InputError
-    from .problem import build_problem, load_yaml_text
+    from .output import stored_problem
 
     try:
         with h5py.File(path, "r") as h5:
-            text = h5.attrs["problem_yaml"]
+            problem, _ = stored_problem(h5)     # with the --set overrides it was solved with
             if "bang_bang" in h5:
                 g = h5["bang_bang"]
                 tf = float(g.attrs["tf"])
@@ -161,8 +161,6 @@ def verify_file(path) -> dict:
                 raise InputError("", f"{path}: the result has no control to replay")
     except (OSError, KeyError) as exc:
         raise InputError("", f"{path}: not a toc result file ({exc})") from None
-    data, lines = load_yaml_text(text)
-    problem = build_problem(data, lines, source_text=text)
     if kind == "bang-bang":
         rep = replay_bang_bang(problem, values, switches, tf, on_grid=False)
     else:
