@@ -32,3 +32,30 @@ def test_compare_table_and_reuse(tmp_path):
     assert "| Closed form |" in (res / "compare.md").read_text()
     r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r2.returncode == 0 and "solving" not in r2.stderr      # reused, not solved again
+
+
+def test_compare_junit_and_expected_values(tmp_path):
+    """compare fails (exit 1) on a verified tf off its expect: true value and writes a JUnit
+    report with one testcase per file; the right value passes."""
+    import xml.etree.ElementTree as ET
+
+    base = (DATA / "double_integrator.yaml").read_text()
+    tf = float(double_integrator_optimum(*load_problem(DATA / "double_integrator.yaml").initial)[0])
+    right, wrong = tmp_path / "di.yaml", tmp_path / "di_wrong.yaml"
+    right.write_text(base + f"literature:\n  - {{method: \"Closed form\", tf: {tf!r}, expect: true}}\n")
+    name = load_problem(right).name
+    wrong.write_text(base.replace(f"name: {name}", "name: di_wrong")
+                     + f"literature:\n  - {{method: \"Closed form\", tf: {tf * 1.001!r}, expect: true}}\n")
+    report = tmp_path / "r.xml"
+    cmd = [sys.executable, "-m", "toc_cli.cli", "compare", str(right), str(wrong), "--results",
+           str(tmp_path / "res"), "--junit", str(report)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "wrong answer" in r.stderr and "Traceback" not in r.stderr
+    suite = ET.parse(report).getroot()
+    assert suite.get("tests") == "2" and suite.get("failures") == "1"
+    cases = {c.get("name"): c for c in suite.iter("testcase")}
+    assert cases[name].find("failure") is None
+    assert cases["di_wrong"].find("failure").get("type") == "wrong answer"
+    r2 = subprocess.run([c for c in cmd if c != str(wrong)], capture_output=True, text=True, timeout=300)
+    assert r2.returncode == 0, r2.stderr                  # reused result, right value: passes

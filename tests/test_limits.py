@@ -44,6 +44,9 @@ def test_stiff_system_stops_at_the_time_limit(tmp_path):
     assert last.startswith("no solution: --time-limit: the time limit of 3 s"), last
     assert "Traceback" not in r.stderr
     assert wall < 3 + 10                               # the limit, plus start-up and teardown
+    r, _ = _solve([DATA / "stiff.yaml", "-o", tmp_path / "s.h5", "--time-limit", "3", "--json"])
+    s = json.loads(r.stdout)                           # --json readers get one object
+    assert r.returncode == 1 and s["status"] == "timeout" and s["tf"] is None
 
 
 @pytest.mark.slow

@@ -378,16 +378,17 @@ def batch_failed(records: list[dict]) -> bool:
     return any(r["status"] != "converged" for r in records)
 
 
-def junit_xml(records: list[dict], seconds: float) -> str:
+def junit_xml(records: list[dict], seconds: float, suite: str = "toc batch") -> str:
     """A JUnit XML report: one testcase per problem file, a failure for every problem that
     did not converge or missed its expected value (read by CI dashboards)."""
     import xml.etree.ElementTree as ET
 
     failed = [r for r in records if r["status"] != "converged"]
-    suite = ET.Element("testsuite", name="toc batch", tests=str(len(records)), failures=str(len(failed)),
+    classname = suite.replace(" ", ".")
+    suite = ET.Element("testsuite", name=suite, tests=str(len(records)), failures=str(len(failed)),
                        errors="0", time=f"{seconds:.3f}")
     for r in records:
-        case = ET.SubElement(suite, "testcase", classname="toc.batch", name=r["name"], file=r["path"],
+        case = ET.SubElement(suite, "testcase", classname=classname, name=r["name"], file=r["path"],
                              time=f"{float(r.get('seconds') or 0.0):.3f}")
         props = ET.SubElement(case, "properties")
         s = r.get("summary") or {}

@@ -166,6 +166,9 @@ def solve(
                 failure = exc
         # (after the live display has drawn its last frame: the message is the last line)
         if failure is not None:
+            if as_json:                   # a JSON reader still gets one object on stdout
+                sys.stdout.write(json.dumps({"problem": prob.name, "status": getattr(failure, "status", "failed"),
+                                             "message": str(failure), "tf": None, "output": None}) + "\n")
             _fail(failure)
         if outcome is None:
             err.print("[yellow]interrupted before the first feasible solution; nothing written[/]")
@@ -254,16 +257,23 @@ def table(
 def compare(
     problems: Annotated[Optional[list[Path]], typer.Argument(help="Problem files (default problems/*.yaml).")] = None,
     results: Annotated[Path, typer.Option("--results", help="Directory of result files (reused when current).")] = Path("results"),
+    junit: Annotated[Optional[Path], typer.Option("--junit", help="Also write a JUnit XML report (one testcase per problem file) for CI.")] = None,
 ):
-    """Literature values next to toc's results; writes results/compare.md and compare.json."""
-    from .output import atomic_text
-    from .report import compare_json_rows, compare_markdown, compare_rows, compare_table, solve_or_reuse
+    """Literature values next to toc's results; writes results/compare.md and compare.json.
+    Exit 1 if a problem did not converge or missed its expected value (expect: true)."""
+    from .batch import batch_failed, junit_xml
+    from .output import atomic_text, check_writable
+    from .report import (compare_json_rows, compare_markdown, compare_records, compare_rows, compare_table,
+                         solve_or_reuse)
 
     paths = list(problems) if problems else sorted(Path("problems").glob("*.yaml"))
     if not paths:
         _fail(InputError("", "no problem files given and none in problems/"))
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 200)
+    t0 = time.perf_counter()
     try:
+        if junit is not None:
+            check_writable(junit)
         summaries = [solve_or_reuse(p, results, err) for p in paths]
     except TocError as exc:
         _fail(exc)
@@ -271,6 +281,13 @@ def compare(
     console.print(compare_table(rows))
     atomic_text(results / "compare.md", compare_markdown(rows))
     atomic_text(results / "compare.json", json.dumps({"rows": compare_json_rows(rows)}, indent=1) + "\n")
+    records = compare_records(paths, summaries)
+    if junit is not None:
+        atomic_text(junit, junit_xml(records, time.perf_counter() - t0, suite="toc compare"))
+    for r in records:
+        if r["status"] != "converged":
+            err.print(f"[red]{r['status']}[/]: {r['name']} ({r['path']}) {r['message']}", markup=True, highlight=False)
+    raise typer.Exit(1 if batch_failed(records) else 0)
 
 
 @app.command()
@@ -323,11 +340,12 @@ def batch(
 ):
     """Solve many problems; reuse current results; write DIR/summary.json. Exit 1 if any failed
     or missed its expected value (literature entry with expect: true)."""
-    from .batch import batch_failed, run_batch
+    from .batch import batch_failed, problem_files, run_batch
 
     try:
         options = _options(strategy, finish=not no_finish, multistart=multistart, overrides=tuple(set_ or []),
                            time_limit=time_limit)
+        total = len(problem_files(paths))
     except TocError as exc:
         _fail(exc)
     done = [0]
@@ -341,7 +359,7 @@ def batch(
             done[0] += 1
             msg = rec.get("message", "")
         seconds = f"  [{rec.get('seconds', 0.0):.1f} s]" if status != "retry" and not rec.get("reused") else ""
-        err.print(f"[{colour}]{status:>11}[/] {done[0]} done: {job.name} ({job.path}) {msg}{seconds}",
+        err.print(f"[{colour}]{status:>11}[/] {done[0]}/{total}: {job.name} ({job.path}) {msg}{seconds}",
                   markup=True, highlight=False)
 
     try:

@@ -32,9 +32,17 @@ class InputError(TocError):
 
 
 class SolveError(TocError):
-    """The solver found no solution (exit 1); the message says what to try."""
+    """The solver found no solution (exit 1); the message says what to try.
+
+    ``status`` is the result status it stands for: ``failed``, or ``timeout``
+    when the time limit expired before anything feasible was found.
+    """
 
     exit_code = 1
+
+    def __init__(self, message: str, status: str = "failed"):
+        super().__init__(message)
+        self.status = status
 
 
 class UnsolvableError(InputError):

@@ -63,7 +63,7 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
             out, handed, direct_job = _prepare_and_loop(problem, opts, on_attempt)
         except TimeLimit:
             raise SolveError(f"{key}: the time limit of {limit:g} s was reached before the first feasible "
-                             f"solution; raise it, or simplify the problem") from None
+                             f"solution; raise it, or simplify the problem", status="timeout") from None
         loop = out.loop
         try:
             if loop.status != Status.INTERRUPTED:

@@ -111,6 +111,7 @@ def solve_or_reuse(problem_path, results_dir, console=None) -> dict:
         if same:
             s = load_summary(out)
             s["reused"] = True
+            s["expected_entry"] = p.expected
             return s
     if console is not None:
         console.print(f"solving {problem_path} ...")
@@ -120,7 +121,23 @@ def solve_or_reuse(problem_path, results_dir, console=None) -> dict:
     write_result(out, outcome, summary, opts)
     s = load_summary(out)
     s["reused"] = False
+    s["expected_entry"] = p.expected
     return s
+
+
+def compare_records(paths, summaries: list[dict]) -> list[dict]:
+    """Batch-style records of the compared problems (status, message, expected-value check),
+    for :func:`toc_cli.batch.junit_xml` and the exit code of ``toc compare``."""
+    from .batch import check_expected
+
+    records = []
+    for path, s in zip(paths, summaries):
+        rec = {"name": s["problem"], "path": str(path), "status": s.get("status", "error"),
+               "message": s.get("message", ""), "summary": s, "reused": s.get("reused", False),
+               "seconds": 0.0 if s.get("reused") else float(s.get("seconds") or 0.0)}
+        check_expected(rec, s.get("expected_entry"))
+        records.append(rec)
+    return records
 
 
 def compare_rows(summaries: list[dict]) -> list[dict]:
