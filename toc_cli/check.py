@@ -9,9 +9,70 @@ from rich.console import Console
 from .pmp import derive, is_affine_in_u, linearize, sign_arguments
 from .problem import Problem
 
+#: Line width of ``toc check`` when stdout is not a terminal (a pipe, a file).
+PIPE_WIDTH = 100
+#: Indentation of continuation lines beyond the ``name = `` of the first.
+HANGING = 4
+
+
+#: Deepest parenthesis level at which an expression too long for one line may wrap.
+MAX_BREAK_DEPTH = 3
+
+
+def _pieces(text: str, room: int) -> list[str]:
+    """``text`` cut before `` + `` / `` - `` operators so that the pieces fit in
+    ``room`` columns: at the outermost parenthesis level first, deeper (up to
+    :data:`MAX_BREAK_DEPTH`) only inside a piece that is still too long.  Never at
+    a comma, so a call such as clip(..., -1, 1) stays whole."""
+    depth, ops = 0, []
+    for i, ch in enumerate(text):
+        if text[i:i + 3] in (" + ", " - ") and i > 0:
+            ops.append((i, depth))
+        depth += (ch in "([{") - (ch in ")]}")
+
+    def split(a, b, d):
+        if b - a <= room or d > MAX_BREAK_DEPTH:
+            return [(a, b)]
+        edges = [a] + [i for i, di in ops if a < i < b and di <= d] + [b]
+        return [piece for x, y in zip(edges, edges[1:]) for piece in split(x, y, d + 1)]
+
+    return [text[x:y] for x, y in split(0, len(text), 0)]
+
+
+def wrap_expression(head: str, text: str, width: int) -> list[str]:
+    """``head + text`` wrapped at ``width`` with a hanging indent under the expression;
+    continuation lines start with the operator (see :func:`_pieces`)."""
+    indent = " " * (len(head) + HANGING)
+    lines, line = [], head
+    for piece in _pieces(text, max(width - len(indent), 20)):
+        if len(line) + len(piece) > width and line != head:
+            lines.append(line.rstrip())
+            line = indent + piece.lstrip()
+        else:
+            line += piece
+    lines.append(line.rstrip())
+    return lines
+
+
+def _matrix(name: str, M) -> list[str]:
+    """``name =`` and the matrix rows, every row indented alike."""
+    rows = np.array2string(np.asarray(M, float), precision=4, suppress_small=True, max_line_width=10_000)
+    return [f"  {name} ="] + ["    " + r for r in rows.splitlines()]
+
 
 def describe(problem: Problem, console: Console) -> None:
-    """Print the Hamiltonian, costate equations and control law (eqs 7, 9, 18–19)."""
+    """Print the Hamiltonian, costate equations and control law (eqs 7, 9, 18–19).
+
+    Expressions wrap at the console's width (:data:`PIPE_WIDTH` in a pipe) with a
+    hanging indent; the Hamiltonian is written from the same dynamics text as
+    the dynamics lines, so a term reads the same in both.
+    """
+    width = console.width if console.is_terminal else PIPE_WIDTH
+
+    def expr(head, e):
+        for ln in wrap_expression(head, e if isinstance(e, str) else sp.sstr(e), width):
+            console.print(ln, markup=False, highlight=False, soft_wrap=True)
+
     A, B = linearize(problem)
     vplus = {a: sp.Symbol(f"v+[{a}]") for a in sign_arguments(problem)}
     sys_ = derive(problem, vplus={a: 1.0 for a in vplus}, linear_model=(A, B))
@@ -24,20 +85,22 @@ def describe(problem: Problem, console: Console) -> None:
                   f"β = {problem.solver.beta:g}, R0 = {list(problem.solver.R)}")
     console.print("\n[bold]dynamics[/] (BVP model)")
     for s, e in zip(problem.states, sys_.f_sym):
-        console.print(f"  d{s}/dt = {e}")
+        expr(f"  d{s}/dt = ", e)
     if vplus:
         console.print("  smoothing (eq. 32): " + "; ".join(
             f"sign({a}) ≈ (2/π)·atan(kappa_{j}·{a}), kappa_{j} = {problem.sign_k:g}·max|{a}| of the warm start"
             for j, a in enumerate(vplus)))
-    console.print(f"\n[bold]Hamiltonian[/] (eqs 7, 11)\n  H = {sp.simplify(sys_.H_sym)}")
+    console.print("\n[bold]Hamiltonian[/] (eqs 7, 11)")
+    energy = " + ".join(f"{sp.sstr(r)}*{sp.sstr(u)}**2" for r, u in zip(sys_.r, sys_.u))
+    adjoint = " + ".join(f"{sp.sstr(pi)}*({sp.sstr(e)})" for pi, e in zip(sys_.p, sys_.f_sym) if e != 0)
+    expr("  H = ", f"{energy} + {adjoint}")
     console.print("\n[bold]costate equations[/] (eq. 9)")
     for pi, e in zip(sys_.p, sys_.pdot_sym):
-        console.print(f"  d{pi}/dt = {e}")
+        expr(f"  d{pi}/dt = ", e)
     src = "∂f/∂u" if is_affine_in_u(problem) else "the linear model's B (f is not affine in u, §2.3)"
     console.print(f"\n[bold]control law[/] (eq. 18, B from {src}; saturated by eq. 19)")
     for c, e, (lo, hi) in zip(problem.controls, sys_.uinf_sym, problem.bounds):
-        console.print(f"  {c} = clip({e}, {lo:g}, {hi:g})")
-    np.set_printoptions(precision=4, suppress=True)
+        expr(f"  {c} = ", f"clip({sp.sstr(e)}, {lo:g}, {hi:g})")
     console.print(f"\n[bold]linear model[/] ({'given' if problem.linear_model is not None else 'auto: Jacobian at (x0+xf)/2, u = 0'})")
-    console.print(f"  A =\n{np.array2string(np.asarray(A), prefix='  ')}")
-    console.print(f"  B =\n{np.array2string(np.asarray(B), prefix='  ')}")
+    for ln in _matrix("A", A) + _matrix("B", B):
+        console.print(ln, markup=False, highlight=False, soft_wrap=True)

@@ -235,7 +235,7 @@ def check(
 
     try:
         prob = load_problem(problem, list(set_ or []))
-        describe(prob, Console(highlight=False))
+        describe(prob, Console(highlight=False, soft_wrap=not sys.stdout.isatty()))
     except TocError as exc:
         _fail(exc)
 

@@ -1,0 +1,39 @@
+"""toc check output: wrapping with a hanging indent, whole calls, one way of writing a term."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+from toc_cli.check import PIPE_WIDTH, wrap_expression
+
+PROBLEMS = Path(__file__).parent.parent / "problems"
+
+
+def test_wrap_keeps_calls_whole_and_indents():
+    text = "clip(" + " + ".join(f"a{i}*x{i}" for i in range(30)) + ", -1, 1) - b*(c + d)"
+    lines = wrap_expression("  u = ", text, 60)
+    assert len(lines) > 1
+    assert all(len(ln) <= 60 for ln in lines)
+    assert all(ln.startswith(" " * 10) for ln in lines[1:])          # hanging indent
+    assert "".join(ln.strip() + " " for ln in lines).replace("  ", " ").strip().endswith("-1, 1) - b*(c + d)")
+    joined = " ".join(ln.strip() for ln in lines)[len("u = "):]
+    assert joined == text                                             # nothing lost or reordered
+
+
+def test_check_in_a_pipe_reads_well():
+    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "check", str(PROBLEMS / "two_link_arm.yaml")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    body = lines[lines.index(next(ln for ln in lines if ln.startswith("dynamics"))):]
+    for ln in body:
+        assert len(ln) <= PIPE_WIDTH, ln
+        assert not ln or ln[0] != " " or ln.startswith("  "), ln
+    assert not any(ln and ln[0] not in " " and "*" in ln for ln in body), "wrapped to column 0"
+    laws = [ln for ln in body if ln.lstrip().startswith("tau")]
+    assert all(", -1, 1)" in " ".join(body[body.index(ln):body.index(ln) + 3]) for ln in laws)
+    dyn = {ln.split(" = ", 1)[0].strip(): ln.split(" = ", 1)[1] for ln in body if ln.startswith("  dw1/dt")}
+    ham = " ".join(ln.strip() for ln in body[body.index(next(ln for ln in body if ln.startswith("  H = "))):][:6])
+    assert dyn["dw1/dt"].split(" + ")[0] in ham                       # the same text in f and H
+    matrix = [ln for ln in body if ln.startswith("    [") or ln.startswith("     [")]
+    assert matrix and len({len(ln) - len(ln.lstrip()) for ln in matrix}) <= 2   # '[[' row, then ' [' rows
