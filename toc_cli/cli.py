@@ -276,13 +276,17 @@ def compare(
 @app.command()
 def plot(
     result: Annotated[Path, typer.Argument(help="Result HDF5 file.")],
-    out: Annotated[Optional[Path], typer.Option("-o", "--output", help="Directory for the PNG files (default: next to the result).")] = None,
+    out: Annotated[Optional[Path], typer.Option("-o", "--output", help="Directory for the figures (default: the result's path without .h5).")] = None,
+    fmt: Annotated[str, typer.Option("--format", metavar="png|pdf|svg", help="File format of the figures.")] = "png",
+    dpi: Annotated[Optional[str], typer.Option("--dpi", metavar="N", help="Resolution of PNG figures in dots per inch (default 150).")] = None,
+    normalized: Annotated[bool, typer.Option("--normalized", help="Time axis t/tf instead of t in seconds.")] = False,
 ):
-    """Write PNG figures of a result (states, controls, phase plane, iterations, R, σ)."""
+    """Write the figures of a result, named after the problem (NAME_states.png, NAME_controls.png, ...),
+    or the tf map of a sweep file (NAME_tf_map.png)."""
     from .plot import plot_result
 
     try:
-        files = plot_result(result, out)
+        files = plot_result(result, out, fmt=fmt, dpi=dpi, normalized=normalized)
     except TocError as exc:
         _fail(exc)
     for f in files:
