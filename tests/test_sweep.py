@@ -59,7 +59,7 @@ def test_double_integrator_map_matches_closed_form(tmp_path):
     r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "plot", str(out), "-o", str(figs)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    data = (figs / "tf_map.png").read_bytes()
+    data = (figs / "double_integrator_tf_map.png").read_bytes()
     assert data[:8] == PNG and len(data) > 5000
 
 

@@ -369,10 +369,10 @@ def _controls_figure(view: ResultView):
     fig, axes = _panels(len(cn))
     T = view.time(t)
     for i, ax in enumerate(axes):
-        ax.step(T, U[:, i], where="post", color="C0", label="control")
+        ax.step(T, U[:, i], where="post", color="C0", zorder=3, label="control")
         if i < len(bounds):
             for b in bounds[i]:
-                ax.axhline(b, color="k", ls="--", lw=0.8, label="bounds")
+                ax.axhline(b, color="0.45", ls="--", lw=0.8, zorder=1, label="bounds")
         _symbol_ylabel(ax, cn[i], cu[i])
     h, lab = axes[0].get_legend_handles_labels()
     _legend_below(fig, h[:2], lab[:2])
@@ -690,6 +690,8 @@ def _map_2d(fig, r, axes, labels) -> None:
 
 def _map_1d(fig, r, axes, labels) -> None:
     """tf against the one grid key, the switch count as a step on the right axis."""
+    from matplotlib.ticker import MaxNLocator
+
     ok, tf, nsw = _sweep_arrays(r)
     (_, v), = axes
     ax = fig.subplots()
@@ -699,6 +701,7 @@ def _map_1d(fig, r, axes, labels) -> None:
     ax2 = ax.twinx()
     hs += ax2.step(v, nsw, where="mid", color="gray", lw=1, label="number of switches (right axis)")
     ax2.set_ylabel("number of switches")
+    ax2.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel(labels[0])
     ax.set_ylabel("minimum time tf (s)")
     ax.grid(alpha=GRID_ALPHA)
