@@ -29,6 +29,7 @@ import h5py
 
 from . import __version__
 from .errors import InputError, TocError
+from .h5meta import attr_text, set_attrs
 from .output import _atomic, atomic_text
 from .settings import SolveOptions
 
@@ -188,9 +189,9 @@ def stored_summary(path: Path, digest: str) -> dict | None:
         return None
     try:
         with h5py.File(path, "r") as h5:
-            if h5.attrs.get("content_hash") != digest or h5.attrs.get("status") == "interrupted":
+            if attr_text(h5, "content_hash", None) != digest or attr_text(h5, "status", None) == "interrupted":
                 return None
-            return json.loads(h5.attrs["summary"])
+            return json.loads(attr_text(h5, "summary"))
     except (OSError, KeyError, ValueError):
         return None                                   # unreadable: solve again
 
@@ -205,12 +206,11 @@ def _store(job: Job, rec: dict) -> None:
         with open(tmp, "wb") as fh:
             fh.write(data)
         with h5py.File(tmp, "a") as h5:
-            h5.attrs["content_hash"] = job.hash
-            h5.attrs["source_path"] = str(job.path)
+            set_attrs(h5, content_hash=job.hash, source_path=str(job.path))
             if "summary" in h5.attrs:
-                s = json.loads(h5.attrs["summary"])
+                s = json.loads(attr_text(h5, "summary"))
                 s["output"] = str(job.output)
-                h5.attrs["summary"] = json.dumps(s)
+                set_attrs(h5, summary=json.dumps(s))
     _atomic(job.output, fill)
     rec["output"] = str(job.output)
     if rec.get("summary"):

@@ -4,7 +4,7 @@ Layout (see README):
 
 * root attributes ``problem, status, tf, tf_loop, toc_version, created,
   command, problem_yaml, settings`` (JSON: the paper's parameters, the
-  options and the tuning), ``message``;
+  options and the tuning), ``message``, ``units`` (JSON);
 * ``/trajectory/{t, states, controls, costates}`` — t shape (N,), others
   (N, n) / (N, m), each with a ``names`` attribute;
 * ``/warm_start/{t, states, controls, costates}`` — same layout;
@@ -12,6 +12,9 @@ Layout (see README):
 * ``/R_history`` — shape (k, m), R of every accepted solve;
 * ``/snapshots/{tf, t_norm, controls}`` — controls of every accepted solve on
   a common normalized grid (for the iteration figures).
+
+Every dataset carries a ``description``, dimension labels and, where the
+problem file gives them, ``units``; every string is UTF-8 (``toc_cli.h5meta``).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError
+from .h5meta import STR, as_text, attr_text, dataset, decode_table, set_attrs, unit_list
 from .settings import DEFAULT
 
 SNAPSHOT_GRID = 201
@@ -146,20 +150,46 @@ def atomic_text(path, text: str) -> None:
     _atomic(path, fill)
 
 
-def _group(h5, name, t, states, controls, costates, problem):
+#: Uniform points added to the loop's mesh in ``/loop/trajectory`` (and an interrupted answer).
+LOOP_UNIFORM_POINTS = 1001
+
+
+def _group(h5, name: str, arrays, problem, what: str, grid: str):
+    """A trajectory group: ``t`` (N,), ``states`` (N, n), ``controls`` (N, m), ``costates`` (N, n).
+
+    Parameters
+    ----------
+    h5 : h5py.Group
+        Parent.
+    name : str
+        Group name.
+    arrays : tuple
+        (t, states, controls, costates), the last three one row per quantity.
+    problem : Problem
+        Names and units.
+    what : str
+        What the trajectory is ("the final answer"), for the descriptions.
+    grid : str
+        What the time points are, for the description of ``t``.
+    """
+    t, states, controls, costates = arrays
     g = h5.create_group(name)
-    g.create_dataset("t", data=np.asarray(t, float))
-    for key, arr, names in (("states", states, problem.states), ("controls", controls, problem.controls),
-                            ("costates", costates, [f"p_{s}" for s in problem.states])):
-        ds = g.create_dataset(key, data=np.asarray(arr, float).T)
-        ds.attrs["names"] = list(names)
+    u = problem.units
+    dataset(g, "t", np.asarray(t, float), f"Physical time of {what}: {grid}.", ("sample",),
+            units=problem.time_unit)
+    dataset(g, "states", np.asarray(states, float).T, f"States of {what}, one column per state.",
+            ("sample", "state"), units=unit_list(u, problem.states), names=problem.states)
+    dataset(g, "controls", np.asarray(controls, float).T, f"Controls of {what}, one column per control.",
+            ("sample", "control"), units=unit_list(u, problem.controls), names=problem.controls)
+    dataset(g, "costates", np.asarray(costates, float).T, f"Costates p of {what}, one column per state.",
+            ("sample", "costate"), names=[f"p_{s}" for s in problem.states])
     return g
 
 
 def loop_trajectory_arrays(outcome):
     """The loop's best solution on its mesh plus a uniform grid (physical time)."""
     b = outcome.loop.best
-    eta = np.union1d(b.eta, np.linspace(0.0, 1.0, 1001))
+    eta = np.union1d(b.eta, np.linspace(0.0, 1.0, LOOP_UNIFORM_POINTS))
     y = b.sol(eta)
     u, _ = outcome.system.control(y, b.R)
     n = outcome.problem.n
@@ -199,9 +229,10 @@ def final_trajectory_arrays(outcome):
 
 
 def iteration_table(attempts, m):
+    """``/iterations``: one row per BVP attempt of the loop (string field :data:`STR`)."""
     dt = np.dtype([("n", "i4"), ("i", "i4"), ("tf", "f8"), ("delta", "f8"), ("success", "?"),
                    ("nodes", "i4"), ("max_residual", "f8"), ("seconds", "f8"), ("R", "f8", (m,)),
-                   ("kappa_scale", "f8"), ("message", h5py.string_dtype())])
+                   ("kappa_scale", "f8"), ("message", STR)])
     rows = np.zeros(len(attempts), dtype=dt)
     for k, a in enumerate(attempts):
         rows[k] = (a.n, a.i, a.tf, a.delta, a.success, a.nodes, a.max_residual, a.seconds,
@@ -211,11 +242,11 @@ def iteration_table(attempts, m):
 
 def stored_problem(h5):
     """(Problem, settings) of an open result file: its stored YAML text with the
-    stored ``--set`` overrides applied, as it was solved."""
+    stored ``--set`` overrides applied, as it was solved (old files and new)."""
     from .problem import problem_from_text
 
-    settings = json.loads(h5.attrs.get("settings", "{}"))
-    return problem_from_text(str(h5.attrs["problem_yaml"]), settings.get("overrides") or []), settings
+    settings = json.loads(attr_text(h5, "settings", "{}"))
+    return problem_from_text(attr_text(h5, "problem_yaml"), settings.get("overrides") or []), settings
 
 
 def settings_dict(outcome, options) -> dict:
@@ -229,7 +260,7 @@ def settings_dict(outcome, options) -> dict:
             "vplus": {str(k): v for k, v in outcome.system.vplus.items()},
             "linear_model": {"A": np.asarray(outcome.linear_model[0]).tolist(),
                              "B": np.asarray(outcome.linear_model[1]).tolist()},
-            "control_law_B": "dynamics" if outcome.system.affine else "linear_model",
+            "control_law_B": "dynamics" if outcome.system.affine else s.control_law,
             "overrides": list(options.overrides), "options": options.as_dict(),
             "tuning": as_dict(options.tuning)}
 
@@ -239,138 +270,197 @@ def write_result(path, outcome, summary: dict, options=None, extra=None) -> None
     from .settings import SolveOptions
 
     options = options or SolveOptions()
-    problem = outcome.problem
-    loop = outcome.loop
 
     def write(h5):
-        a = h5.attrs
-        a["problem"] = problem.name
-        a["title"] = problem.title
-        a["status"] = str(outcome.status)
-        a["message"] = outcome.message
-        a["tf"] = float(summary["tf"]) if summary.get("tf") is not None else np.nan
-        a["tf_loop"] = float(loop.tf) if loop.tf is not None else np.nan
-        a["toc_version"] = __version__
-        a["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-        a["command"] = " ".join(sys.argv)
-        a["problem_yaml"] = problem.source_text
-        a["settings"] = json.dumps(settings_dict(outcome, options))
-        a["summary"] = json.dumps(summary)
-        a["states"] = list(problem.states)
-        a["controls"] = list(problem.controls)
-        a["bounds"] = np.array(problem.bounds, float)
-        if loop.best is not None:
-            t, x, u, p = loop_trajectory_arrays(outcome)
-            lg = h5.create_group("loop")
-            g = _group(lg, "trajectory", t, x, u, p, problem)
-            g.attrs["tf"] = loop.best.tf
-            g.attrs["R"] = np.asarray(loop.best.R)
-        if outcome.final is None and loop.best is not None:
-            # interrupted before the finish: the loop's solution is the answer
-            t, x, u, p = loop_trajectory_arrays(outcome)
-            g = _group(h5, "trajectory", t, x, u, p, problem)
-            g.attrs["tf"] = loop.best.tf
-            g.attrs["source"] = "loop"
-        if outcome.final is not None:
-            fin = outcome.final
-            t, x, u, p, src = final_trajectory_arrays(outcome)
-            g = _group(h5, "trajectory", t, x, u, p, problem)
-            g.attrs["tf"] = fin.tf
-            g.attrs["source"] = fin.source
-            g["costates"].attrs["source"] = src
-            write_verification(h5, outcome)
-        w = outcome.warm
-        _group(h5, "warm_start", w.t, w.x, w.u, w.p, problem).attrs["tf"] = w.tf
-        h5.create_dataset("iterations", data=iteration_table(loop.attempts, problem.m))
-        h5.create_dataset("R_history", data=np.array(loop.R_history, float).reshape(-1, problem.m))
-        if loop.snapshots:
-            grid = np.linspace(0.0, 1.0, SNAPSHOT_GRID)
-            g = h5.create_group("snapshots")
-            g.create_dataset("tf", data=np.array([s[0] for s in loop.snapshots]))
-            g.create_dataset("t_norm", data=grid)
-            g.create_dataset("controls", data=np.array(
-                [[np.interp(grid, s[1], s[2][j]) for j in range(problem.m)] for s in loop.snapshots]))
+        _root_attrs(h5, outcome, summary, options)
+        _trajectories(h5, outcome, options.tuning)
+        _loop_history(h5, outcome)
         if extra is not None:
             extra(h5)
 
     atomic_h5(path, write)
 
 
+def _root_attrs(h5, outcome, summary: dict, options) -> None:
+    """The root attributes: what was solved, how, and the answer in brief."""
+    problem = outcome.problem
+    loop = outcome.loop
+    set_attrs(h5, problem=problem.name, title=problem.title, status=str(outcome.status),
+              message=str(outcome.message),
+              tf=float(summary["tf"]) if summary.get("tf") is not None else np.nan,
+              tf_loop=float(loop.tf) if loop.tf is not None else np.nan, toc_version=__version__,
+              created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+              command=" ".join(sys.argv), problem_yaml=problem.source_text,
+              settings=json.dumps(settings_dict(outcome, options)), summary=json.dumps(summary),
+              states=list(problem.states), controls=list(problem.controls),
+              bounds=np.array(problem.bounds, float), units=json.dumps(problem.units, ensure_ascii=False))
+
+
+def _trajectories(h5, outcome, tuning) -> None:
+    """``/loop/trajectory``, ``/trajectory`` (with ``/verification``) and ``/warm_start``."""
+    problem, loop = outcome.problem, outcome.loop
+    loop_grid = f"the loop's mesh nodes plus {LOOP_UNIFORM_POINTS} uniform points on [0, tf]"
+    if loop.best is not None:
+        arrays = loop_trajectory_arrays(outcome)
+        g = _group(h5.create_group("loop"), "trajectory", arrays, problem,
+                   "the loop's last feasible (minimum-energy) solution", loop_grid)
+        set_attrs(g, tf=loop.best.tf, R=np.asarray(loop.best.R))
+        if outcome.final is None:               # interrupted before the finish: the loop's solution is the answer
+            g = _group(h5, "trajectory", arrays, problem, "the answer (the loop's solution: no finish ran)",
+                       loop_grid)
+            set_attrs(g, tf=loop.best.tf, source="loop")
+    if outcome.final is not None:
+        fin = outcome.final
+        t, x, u, p, src = final_trajectory_arrays(outcome)
+        n = tuning.verify.grid_points
+        grid = (f"{n} uniform points on [0, tf] plus the switch times" if fin.bb is not None
+                else f"{n} uniform points on [0, tf] plus the loop's mesh nodes")
+        g = _group(h5, "trajectory", (t, x, u, p), problem,
+                   "the final answer (states replayed on the original dynamics)", grid)
+        set_attrs(g, tf=fin.tf, source=str(fin.source))
+        set_attrs(g["costates"], source=src)
+        write_verification(h5, outcome)
+    w = outcome.warm
+    grid = (f"{w.t.size} uniform points on [0, tf0]" if outcome.warm_start_source == "linear model"
+            else "the direct candidate's grid stretched to tf0")
+    g = _group(h5, "warm_start", (w.t, w.x, w.u, w.p), problem,
+               f"the warm start at tf0 ({outcome.warm_start_source})", grid)
+    set_attrs(g, tf=w.tf)
+
+
+def _loop_history(h5, outcome) -> None:
+    """``/iterations``, ``/R_history`` and ``/snapshots``: how the loop got there."""
+    problem, loop = outcome.problem, outcome.loop
+    t_unit = problem.time_unit
+    dataset(h5, "iterations", iteration_table(loop.attempts, problem.m),
+            "One row per BVP attempt of the Fig. 1 loop, accepted or not.", ("attempt",))
+    dataset(h5, "R_history", np.array(loop.R_history, float).reshape(-1, problem.m),
+            "Diagonal of R (eq. 11) of every accepted solve, one row per accepted solve.",
+            ("iteration", "control"), names=problem.controls)
+    if not loop.snapshots:
+        return
+    grid = np.linspace(0.0, 1.0, SNAPSHOT_GRID)
+    g = h5.create_group("snapshots")
+    dataset(g, "tf", np.array([s[0] for s in loop.snapshots]), "Final time tf of every accepted solve.",
+            ("iteration",), units=t_unit)
+    dataset(g, "t_norm", grid, f"Normalized time t/tf of the common grid ({SNAPSHOT_GRID} uniform points).",
+            ("sample",))
+    dataset(g, "controls", np.array([[np.interp(grid, s[1], s[2][j]) for j in range(problem.m)]
+                                     for s in loop.snapshots]),
+            "Controls of every accepted solve on the grid t_norm.", ("iteration", "control", "sample"),
+            units=unit_list(problem.units, problem.controls), names=problem.controls)
+
+
 def write_verification(h5, outcome) -> None:
-    """``/verification`` and, after a successful finish, ``/bang_bang``."""
+    """``/verification``, ``/multistart``, ``/candidates`` and, after a successful finish, ``/bang_bang``."""
     fin = outcome.final
     p = outcome.problem
+    t_unit = p.time_unit
     v = h5.create_group("verification")
-    v.attrs["terminal_miss"] = fin.replay.terminal_miss
-    v.attrs["verified"] = fin.verified
-    v.attrs["tolerance"] = DEFAULT.verify.terminal_tol
-    v.attrs["finish"] = str(fin.finish)
-    v.attrs["finish_reason"] = fin.finish_reason
-    v.attrs["source"] = fin.source
-    v.attrs["tf"] = fin.tf
     nec = fin.necessary
-    v.attrs["hamiltonian_spread"] = float(nec.hamiltonian_spread)
-    v.attrs["consistent"] = bool(nec.consistent)
-    v.attrs["necessary_checked"] = bool(nec.checked)
-    v.attrs["necessary_note"] = str(nec.reason)
-    v.create_dataset("miss_vector", data=np.asarray(fin.replay.miss_vector, float))
+    set_attrs(v, terminal_miss=fin.replay.terminal_miss, verified=fin.verified,
+              tolerance=DEFAULT.verify.terminal_tol, finish=str(fin.finish), finish_reason=str(fin.finish_reason),
+              source=str(fin.source), tf=fin.tf, hamiltonian_spread=float(nec.hamiltonian_spread),
+              consistent=bool(nec.consistent), necessary_checked=bool(nec.checked), necessary_note=str(nec.reason))
+    fixed = [p.states[i] for i in p.fixed]
+    dataset(v, "miss_vector", np.asarray(fin.replay.miss_vector, float),
+            "x(tf) - x_f of the replay, one entry per state fixed at tf (names).", ("state",),
+            units=unit_list(p.units, fixed), names=fixed)
     sw = v.create_group("switch_times")
     for c in p.controls:
-        sw.create_dataset(c, data=np.asarray(fin.switch_times.get(c, []), float))
+        dataset(sw, c, np.asarray(fin.switch_times.get(c, []), float), f"Switch times of control {c}.",
+                ("switch",), units=t_unit)
     if nec.checked:
-        sa = v.create_group("sigma_at_switch")
-        for c, vals in zip(p.controls, nec.sigma_at_switch):
-            sa.create_dataset(c, data=np.asarray(vals, float))
-        v.create_dataset("t_sigma", data=nec.t)
-        v.create_dataset("sigma", data=nec.sigma.T)
-        v.create_dataset("hamiltonian", data=nec.H)
+        _necessary_datasets(v, p, nec)
     if fin.smoothed is not None:
-        sm_ = fin.smoothed
-        sm = v.create_group("smoothed_model")
-        sm.attrs["finish"] = sm_.finish
-        sm.attrs["finish_reason"] = sm_.reason
-        sm.attrs["tf"] = sm_.tf if sm_.tf is not None else np.nan
-        sm.attrs["terminal_miss"] = sm_.terminal_miss
-        for c, vals in sm_.switch_times.items():
-            sm.create_dataset(f"switch_times_{c}", data=np.asarray(vals, float))
+        _smoothed_group(v, p, fin.smoothed)
     if fin.starts:
-        dt = np.dtype([("index", "i4"), ("origin", h5py.string_dtype()), ("ok", "?"), ("tf", "f8"),
-                       ("terminal_miss", "f8"), ("consistent", "?"), ("n_switches", "i4"),
-                       ("structure", h5py.string_dtype()), ("reason", h5py.string_dtype()),
-                       ("seconds", "f8")])
-        rows = np.array([(st.index, st.origin, st.ok, st.tf, st.terminal_miss, st.consistent,
-                          st.n_switches, st.structure, st.reason, st.seconds) for st in fin.starts], dtype=dt)
-        ms = h5.create_dataset("multistart", data=rows)
-        ms.attrs["note"] = "start 0 is the loop + finish result (see /verification)"
+        _multistart_table(h5, fin.starts)
     if fin.candidates:
         _candidates_table(h5, fin.candidates)
     if fin.bb is not None:
-        g = h5.create_group("bang_bang")
-        g.attrs["tf"] = fin.bb.tf
-        for c, vals, sws in zip(p.controls, fin.bb.values, fin.bb.switches):
-            gc = g.create_group(c)
-            gc.create_dataset("values", data=np.asarray(vals, float))
-            gc.create_dataset("switches", data=np.asarray(sws, float))
+        _bang_bang_group(h5, p, fin.bb)
+
+
+def _necessary_datasets(v, p, nec) -> None:
+    """The costate sweep of the necessary-conditions check in ``/verification``."""
+    t_unit = p.time_unit
+    sa = v.create_group("sigma_at_switch")
+    for c, vals in zip(p.controls, nec.sigma_at_switch):
+        dataset(sa, c, np.asarray(vals, float),
+                f"Switching function of control {c} at each of its switch times, relative to its max |sigma|.",
+                ("switch",))
+    dataset(v, "t_sigma", nec.t, f"Physical time of the costate sweep ({nec.t.size} uniform points on [0, tf]).",
+            ("sample",), units=t_unit)
+    dataset(v, "sigma", nec.sigma.T,
+            "Switching functions sigma_i = p.(f(u_i = U+) - f(u_i = U-)) on t_sigma, one column per control.",
+            ("sample", "control"), names=p.controls)
+    dataset(v, "hamiltonian", nec.H, "Hamiltonian H = 1 + p.f on t_sigma (constant on an extremal).",
+            ("sample",))
+
+
+def _smoothed_group(v, p, sm_) -> None:
+    """``/verification/smoothed_model``: the finish on the eq. 32 smoothed model (sign() problems)."""
+    sm = v.create_group("smoothed_model")
+    set_attrs(sm, finish=str(sm_.finish), finish_reason=str(sm_.reason),
+              tf=sm_.tf if sm_.tf is not None else np.nan, terminal_miss=sm_.terminal_miss)
+    for c, vals in sm_.switch_times.items():
+        dataset(sm, f"switch_times_{c}", np.asarray(vals, float),
+                f"Switch times of control {c} of the finish on the eq. 32 smoothed model.", ("switch",),
+                units=p.time_unit)
+
+
+def _multistart_table(h5, starts) -> None:
+    """``/multistart``: one row per start of the global search."""
+    dt = np.dtype([("index", "i4"), ("origin", STR), ("ok", "?"), ("tf", "f8"), ("terminal_miss", "f8"),
+                   ("consistent", "?"), ("n_switches", "i4"), ("structure", STR), ("reason", STR),
+                   ("seconds", "f8")])
+    rows = np.array([(st.index, st.origin, st.ok, st.tf, st.terminal_miss, st.consistent,
+                      st.n_switches, st.structure, st.reason, st.seconds) for st in starts], dtype=dt)
+    ms = dataset(h5, "multistart", rows, "One row per start of the multistart search.", ("start",))
+    set_attrs(ms, note="start 0 is the loop + finish result (see /verification)")
 
 
 def _candidates_table(h5, rows) -> None:
     """``/candidates``: one row per evaluated candidate answer."""
-    s = h5py.string_dtype()
-    dt = np.dtype([("source", s), ("tf", "f8"), ("verified", "?"), ("terminal_miss", "f8"),
-                   ("necessary", s), ("accepted", "?"), ("reason", s), ("seconds", "f8")])
-    h5.create_dataset("candidates", data=np.array([(r.source, r.tf, r.verified, r.terminal_miss, r.necessary,
-                                                    r.accepted, r.reason, r.seconds) for r in rows], dtype=dt))
+    dt = np.dtype([("source", STR), ("tf", "f8"), ("verified", "?"), ("terminal_miss", "f8"),
+                   ("necessary", STR), ("accepted", "?"), ("reason", STR), ("seconds", "f8")])
+    data = np.array([(r.source, r.tf, r.verified, r.terminal_miss, r.necessary, r.accepted, r.reason, r.seconds)
+                     for r in rows], dtype=dt)
+    dataset(h5, "candidates", data, "One row per evaluated candidate answer (the lowest accepted tf wins).",
+            ("candidate",))
+
+
+def _bang_bang_group(h5, p, bb) -> None:
+    """``/bang_bang/<control>/{values, switches}``: the finished bang-bang control."""
+    g = h5.create_group("bang_bang")
+    set_attrs(g, tf=bb.tf)
+    for c, vals, sws in zip(p.controls, bb.values, bb.switches):
+        gc = g.create_group(c)
+        dataset(gc, "values", np.asarray(vals, float), f"Value of control {c} on each of its arcs.", ("arc",),
+                units=p.units.get(c))
+        dataset(gc, "switches", np.asarray(sws, float), f"Times at which control {c} switches between arcs.",
+                ("switch",), units=p.time_unit)
 
 
 def read_result(path) -> dict:
-    """Read the main content of a result file back (for tests and reports)."""
+    """Read the main content of a result file back, strings as ``str`` (old files and new).
+
+    Returns
+    -------
+    dict
+        ``attrs`` (root attributes), ``trajectory`` and ``warm_start`` ({name: array}),
+        their ``*_names`` and ``*_units`` ({dataset: list}), ``iterations`` (compound
+        rows, ``message`` as str) and ``R_history``.
+    """
     out: dict = {}
     with h5py.File(path, "r") as h5:
-        out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h5.attrs.items()}
+        out["attrs"] = {k: as_text(v) for k, v in h5.attrs.items()}
         for g in ("trajectory", "warm_start"):
             if g in h5:
                 out[g] = {k: h5[g][k][()] for k in h5[g]}
-                out[g + "_names"] = {k: list(h5[g][k].attrs.get("names", [])) for k in h5[g]}
-        out["iterations"] = h5["iterations"][()]
+                out[g + "_names"] = {k: attr_text(h5[g][k], "names", []) for k in h5[g]}
+                out[g + "_units"] = {k: attr_text(h5[g][k], "units", None) for k in h5[g]}
+        out["iterations"] = decode_table(h5["iterations"][()])
         out["R_history"] = h5["R_history"][()]
     return out

@@ -29,7 +29,7 @@ _IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 TOP_KEYS = {
     "name", "title", "states", "controls", "constants", "definitions", "dynamics",
-    "bounds", "initial", "final", "linear_model", "smoothing", "solver", "literature",
+    "bounds", "initial", "final", "linear_model", "smoothing", "solver", "literature", "units",
 }
 REQUIRED_KEYS = ("name", "states", "controls", "dynamics", "bounds", "initial", "final")
 
@@ -54,6 +54,11 @@ class SolverSettings:
         Relative collocation residual tolerance passed to ``solve_bvp``.
     max_nodes : int
         Mesh cap for one BVP solve.
+    control_law : str
+        B of the control law (eq. 18) when f is not affine in u: ``linear_model``
+        (the linear model's B, paper §2.3) or ``secant`` (per control
+        (f(x, U⁺) − f(x, U⁻))/(U⁺ − U⁻), the others at mid-range).  No effect
+        when f is affine in u (B = ∂f/∂u).
     time_limit : float
         Wall-clock seconds the whole solve may take (``--time-limit`` wins).
     """
@@ -83,6 +88,10 @@ MIN_MAX_NODES = 10
 DEFAULT_R = 1
 #: k of the eq. 32 smoothing (2/π)·atan(k·v⁺·v) of sign() when ``smoothing.sign`` is absent.
 DEFAULT_SIGN_K = 100
+#: The key of ``units`` that names the unit of time (not a state or control).
+TIME_KEY = "t"
+#: Longest unit string accepted in ``units`` (a unit, not a description).
+MAX_UNIT_CHARS = 40
 
 
 @dataclass(frozen=True)
@@ -91,7 +100,9 @@ class Problem:
 
     ``dynamics`` are sympy expressions in the state and control symbols with
     constants and definitions substituted.  ``final`` holds a value per
-    state, ``None`` where the state is free at tf.
+    state, ``None`` where the state is free at tf.  ``units`` maps state
+    names, control names and ``t`` (time) to unit strings; names without a
+    unit are absent.
     """
 
     name: str
@@ -111,6 +122,7 @@ class Problem:
     path: str = ""
     data: dict = field(default_factory=dict)
     definitions: tuple[tuple[str, sp.Expr], ...] = ()
+    units: dict[str, str] = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -137,6 +149,11 @@ class Problem:
     def expected(self) -> dict | None:
         """The literature entry marked ``expect: true`` (tf, rtol, method), or None."""
         return next((e for e in self.literature if e.get("expect")), None)
+
+    @property
+    def time_unit(self) -> str | None:
+        """The unit of time from ``units.t``, or None."""
+        return self.units.get(TIME_KEY)
 
     @property
     def uses_sign(self) -> bool:
@@ -361,7 +378,7 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     The sections are checked in this order, so that of several errors the
     first one in this order is reported: top-level keys, name and title,
     names, constants, definitions, dynamics, bounds, initial and final,
-    linear model, smoothing, solver, literature.
+    linear model, smoothing, solver, literature, units.
     """
     ctx = _Ctx(lines or {})
     _check_top_keys(ctx, data)
@@ -377,11 +394,12 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     sign_k = _sign_k(ctx, data, constants)
     solver = _solver_settings(ctx, data, len(controls), constants)
     literature = _literature(ctx, data)
+    units = _units(ctx, data, states, controls)
     return Problem(name=name, title=title, states=states, controls=controls, constants=constants,
                    dynamics=dynamics, bounds=bounds, initial=initial,
                    final=final, linear_model=linear_model, sign_k=sign_k, solver=solver,
                    literature=literature, source_text=source_text, path=path, data=data,
-                   definitions=tuple(definitions.items()))
+                   definitions=tuple(definitions.items()), units=units)
 
 
 def _check_top_keys(ctx: _Ctx, data: Any) -> None:
@@ -651,6 +669,29 @@ def _literature(ctx: _Ctx, data: dict) -> tuple[dict, ...]:
     if sum(e["expect"] for e in literature) > 1:
         raise ctx.err("literature", "at most one entry may have expect: true")
     return tuple(literature)
+
+
+def _units(ctx: _Ctx, data: dict, states, controls) -> dict[str, str]:
+    """``units``: an optional map from state names, control names and ``t`` (time)
+    to short unit strings, e.g. ``{theta: rad, theta_dot: rad/s, t: s}``."""
+    raw = _mapping(ctx, data, "units", False)
+    names = (*states, *controls)
+    if TIME_KEY in raw and TIME_KEY in names:
+        raise ctx.err(f"units.{TIME_KEY}", f"ambiguous: {TIME_KEY!r} is the time in units and also a "
+                                           f"state or control name; rename that {TIME_KEY}")
+    units = {}
+    for k, v in raw.items():
+        key = f"units.{k}"
+        if k != TIME_KEY and k not in names:
+            raise ctx.err(key, f"{k!r} is not a state, a control or {TIME_KEY} (states: {', '.join(states)}; "
+                               f"controls: {', '.join(controls)})")
+        if not isinstance(v, str):
+            raise ctx.err(key, f"must be a unit string such as 'rad/s', got {v!r}"[:200])
+        if not v.strip() or len(v) > MAX_UNIT_CHARS or not v.isprintable():
+            raise ctx.err(key, f"must be a non-empty one-line unit string of at most {MAX_UNIT_CHARS} "
+                               f"characters, got {v[:MAX_UNIT_CHARS + 1]!r}")
+        units[k] = v.strip()
+    return units
 
 
 def problem_from_text(text: str, overrides: list[str] | None = None, path: str = "") -> Problem:

@@ -11,15 +11,15 @@ import yaml
 from rich.table import Table
 
 from .errors import InputError
+from .h5meta import attr_text
 
 
 def load_summary(path) -> dict:
     """Summary, literature and stats of one result file."""
     try:
         with h5py.File(path, "r") as h5:
-            a = h5.attrs
-            summary = json.loads(a["summary"])
-            src = a["problem_yaml"]
+            summary = json.loads(attr_text(h5, "summary"))
+            src = attr_text(h5, "problem_yaml")
             lit = (yaml.safe_load(src) or {}).get("literature") or []
             it = h5["iterations"][()]
     except (OSError, KeyError) as exc:
@@ -34,7 +34,7 @@ def _kind(path) -> str:
     """``solve``, ``sweep``, or '' for a file that is not a toc result (never an h5py message)."""
     try:
         with h5py.File(path, "r") as h5:
-            if h5.attrs.get("kind") == "sweep":
+            if attr_text(h5, "kind", None) == "sweep":
                 return "sweep"
             return "solve" if "summary" in h5.attrs else ""
     except OSError:
@@ -104,8 +104,8 @@ def solve_or_reuse(problem_path, results_dir, console=None) -> dict:
     if out.exists():
         try:
             with h5py.File(out, "r") as h5:
-                same = (h5.attrs.get("problem_yaml") == p.source_text
-                        and h5.attrs.get("toc_version") == __version__ and "summary" in h5.attrs)
+                same = (attr_text(h5, "problem_yaml", None) == p.source_text
+                        and attr_text(h5, "toc_version", None) == __version__ and "summary" in h5.attrs)
         except OSError:
             same = False
         if same:

@@ -217,31 +217,57 @@ class SweepResult:
         return {str(v): int(k) for v, k in zip(vals, n)}
 
     def write(self, path) -> None:
-        import h5py
-
+        """Write the sweep file atomically: root attributes, ``/grid`` and the per-point arrays."""
+        from .h5meta import STR, dataset, set_attrs
         from .output import atomic_h5
 
+        keys = [k for k, _ in self.axes]
+
         def fill(h5):
-            a = h5.attrs
-            a["kind"] = "sweep"
-            a["problem"] = self.problem.name
-            a["problem_yaml"] = self.problem.source_text
-            a["toc_version"] = __version__
-            a["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            a["keys"] = [k for k, _ in self.axes]
-            a["overrides"] = json.dumps(self.base)
-            a["wall_seconds"] = self.wall
-            a["backend"] = self.backend
-            a["counts"] = json.dumps(self.counts())
+            set_attrs(h5, kind="sweep", problem=self.problem.name, problem_yaml=self.problem.source_text,
+                      toc_version=__version__,
+                      created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                      keys=keys, overrides=json.dumps(self.base), wall_seconds=self.wall, backend=self.backend,
+                      counts=json.dumps(self.counts()),
+                      units=json.dumps(self.problem.units, ensure_ascii=False))
             g = h5.create_group("grid")
             for i, (k, v) in enumerate(self.axes):
-                g.create_dataset(f"axis{i}", data=v).attrs["key"] = k
-            for name in ("tf", "terminal_miss", "bvp_solves", "n_switches", "seconds"):
-                h5.create_dataset(name, data=getattr(self, name))
-            s = h5py.string_dtype()
-            for name in ("status", "source", "message"):
-                h5.create_dataset(name, data=getattr(self, name).astype(str).astype(object), dtype=s)
+                ds = dataset(g, f"axis{i}", v, f"Values of {k} along axis {i} of the grid.", (k,),
+                             units=key_unit(self.problem, k))
+                set_attrs(ds, key=k)
+            for name, (text, units) in self._columns().items():
+                dataset(h5, name, getattr(self, name), text, keys, units=units)
+            for name, text in POINT_TEXT.items():
+                dataset(h5, name, getattr(self, name).astype(str).astype(object), text, keys, dtype=STR)
         atomic_h5(path, fill)
+
+    def _columns(self) -> dict:
+        """Numeric per-point arrays: name → (description, units)."""
+        t = self.problem.time_unit
+        return {"tf": ("Minimum time at each grid point (NaN where none was found).", t),
+                "terminal_miss": ("Terminal miss of the replayed answer at each grid point.", None),
+                "bvp_solves": ("BVP solves spent at each grid point (0: from the neighbour; -1: not run).", None),
+                "n_switches": ("Number of switches of the answer at each grid point (-1: none).", None),
+                "seconds": ("Wall seconds spent at each grid point.", "s")}
+
+
+#: The string arrays of a sweep file and their descriptions.
+POINT_TEXT = {"status": "Status of each grid point (converged, unverified, failed, ..., not run).",
+              "source": "Where each point's answer comes from (full, neighbour, ..., trivial).",
+              "message": "Message of each grid point ('' when converged)."}
+
+
+def key_unit(problem, key: str) -> str | None:
+    """The unit of the value a ``--grid`` key sets: a state's for ``initial.<s>``/``final.<s>``,
+    a control's for ``bounds.<c>...``, the time's for ``solver.tf0``; else None."""
+    parts = key.split(".")
+    if len(parts) == 2 and parts[0] in ("initial", "final") and parts[1] in problem.states:
+        return problem.units.get(parts[1])
+    if len(parts) >= 2 and parts[0] == "bounds" and parts[1] in problem.controls:
+        return problem.units.get(parts[1])
+    if key == "solver.tf0":
+        return problem.time_unit
+    return None
 
 
 def run_sweep(problem_path, grid: list[str], out, *, workers: int | None = None,
@@ -327,18 +353,20 @@ def _run_dask(scheduler, source, base, tasks, options, take):
 
 
 def read_sweep(path) -> dict:
-    """The arrays of a sweep file (for plots and tests)."""
+    """The arrays of a sweep file (for plots and tests), strings as ``str`` (old files and new)."""
     import h5py
 
+    from .h5meta import attr_text, read_strings
+
     with h5py.File(path, "r") as h5:
-        if h5.attrs.get("kind") != "sweep":
+        if attr_text(h5, "kind", None) != "sweep":
             raise InputError("", f"{path}: not a toc sweep file")
-        axes = [(h5["grid"][k].attrs["key"], h5["grid"][k][()])
+        axes = [(attr_text(h5["grid"][k], "key"), h5["grid"][k][()])
                 for k in sorted(h5["grid"], key=lambda s: int(s[4:]))]
-        out = {"problem": str(h5.attrs["problem"]), "axes": axes,
-               "wall_seconds": float(h5.attrs["wall_seconds"]), "backend": str(h5.attrs["backend"])}
+        out = {"problem": attr_text(h5, "problem"), "axes": axes,
+               "wall_seconds": float(h5.attrs["wall_seconds"]), "backend": attr_text(h5, "backend")}
         for name in ("tf", "terminal_miss", "bvp_solves", "n_switches", "seconds"):
             out[name] = h5[name][()]
-        for name in ("status", "source", "message"):
-            out[name] = h5[name].asstr()[()]
+        for name in POINT_TEXT:
+            out[name] = read_strings(h5[name])
     return out

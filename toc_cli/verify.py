@@ -154,6 +154,7 @@ def verify_file(path) -> dict:
     import h5py
 
     from .errors import InputError
+    from .h5meta import attr_text
     from .output import stored_problem
 
     try:
@@ -162,7 +163,7 @@ def verify_file(path) -> dict:
             if "bang_bang" in h5:
                 g = h5["bang_bang"]
                 tf = float(g.attrs["tf"])
-                names = list(h5.attrs["controls"])
+                names = attr_text(h5, "controls")
                 values = [g[c]["values"][()] for c in names]
                 switches = [g[c]["switches"][()] for c in names]
                 kind = "bang-bang"
