@@ -2,6 +2,8 @@ name: f8_aircraft
 title: "F-8 aircraft as printed in the paper (§4.4, eqs 33-37; x1*x3 coefficient 0.0088). The published times in Table 2 were computed with the standard 0.088 model: compare them with f8_aircraft_garrard"
 states: [x1, x2, x3]
 controls: [u]
+# angle of attack, pitch angle, pitch rate, tail deflection (|u| <= 0.05236 rad = 3 deg)
+units: {x1: rad, x2: rad, x3: rad/s, u: rad, t: s}
 constants:
   c13: 0.0088
 dynamics:

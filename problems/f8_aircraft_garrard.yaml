@@ -2,6 +2,8 @@ name: f8_aircraft_garrard
 title: "F-8 aircraft, standard Garrard & Jordan (1977) model (x1*x3 coefficient 0.088), the model behind every published time of the paper's Table 2"
 states: [x1, x2, x3]
 controls: [u]
+# angle of attack, pitch angle, pitch rate, tail deflection (|u| <= 0.05236 rad = 3 deg)
+units: {x1: rad, x2: rad, x3: rad/s, u: rad, t: s}
 constants:
   c13: 0.088
 dynamics:

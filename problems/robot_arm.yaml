@@ -2,6 +2,8 @@ name: robot_arm
 title: Robot arm (paper §4.2, eqs 26-30)
 states: [rho, theta, phi, rho_dot, theta_dot, phi_dot]
 controls: [u1, u2, u3]
+# the angles; the paper gives no unit for rho, L or the controls
+units: {theta: rad, phi: rad, theta_dot: rad/s, phi_dot: rad/s}
 constants:
   L: 5
 definitions:

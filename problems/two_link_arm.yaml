@@ -2,6 +2,8 @@ name: two_link_arm
 title: "Planar two-link arm, unit point masses at the tips, unit lengths, no gravity, |tau_i| <= 1: rest at (0, 0) to rest at (pi/2, pi/2)"
 states: [q1, q2, w1, w2]
 controls: [tau1, tau2]
+# joint angles; masses, lengths and time are normalized (no units)
+units: {q1: rad, q2: rad}
 # M(q2) wdot = tau - h(q2, w),
 #   M = [[3 + 2 cos q2, 1 + cos q2], [1 + cos q2, 1]],  det M = 2 - cos(q2)**2
 #   h = (-sin q2 (2 w1 w2 + w2**2), sin q2 w1**2)

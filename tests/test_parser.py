@@ -146,6 +146,19 @@ _DEL = object()
     ({"literature": [{"method": "a", "tf": 1, "expect": True}, {"method": "b", "tf": 2, "expect": True}]},
      "literature", "at most one entry"),
     ({"solver.time_limit": 0}, "solver.time_limit", "positive"),
+    ({"solver.control_law": "exact"}, "solver.control_law", "linear_model .* or secant"),
+    ({"units": {"q": "m"}}, "units.q", r"'q' is not a state, a control or t \(states: x1, x2; controls: u\)"),
+    ({"units": {"x1": 5}}, "units.x1", "unit string"),
+    ({"units": {"x1": True}}, "units.x1", "unit string"),
+    ({"units": {"x1": None}}, "units.x1", "unit string"),
+    ({"units": {"u": ["N", "m"]}}, "units.u", "unit string"),
+    ({"units": {"x1": " "}}, "units.x1", "non-empty"),
+    ({"units": {"x1": "m\nrad"}}, "units.x1", "one-line"),
+    ({"units": {"t": "s" * 41}}, "units.t", "at most 40"),
+    ({"units": ["m"]}, "units", "mapping"),
+    ({"units": "SI"}, "units", "mapping"),
+    ({"states": ["t", "x2"], "dynamics": {"t": "x2", "x2": "-t + u"}, "initial": {"t": 1, "x2": 0},
+      "final": {"t": 0, "x2": 0}, "units": {"t": "s"}}, "units.t", "ambiguous"),
 ])
 def test_validation_table(changes, key, match):
     with pytest.raises(InputError, match=match) as ei:
@@ -160,6 +173,24 @@ def test_valid_base_and_definitions():
     x1, u = sp.Symbol("x1", real=True), sp.Symbol("u", real=True)
     assert sp.simplify(p.dynamics[1] - (-(1 + x1) + u)) == 0
     assert p.final == (0.0, 0.0)
+
+
+def test_units():
+    p = build_problem(_with(units={"x1": "rad", "x2": "rad/s", "u": "N m", "t": "s"}))
+    assert p.units == {"x1": "rad", "x2": "rad/s", "u": "N m", "t": "s"} and p.time_unit == "s"
+    assert build_problem(_with(units={"x2": "m/s²"})).units == {"x2": "m/s²"}
+    assert build_problem(_with()).units == {} and build_problem(_with()).time_unit is None
+    p = build_problem(_with(states=["t", "x2"], dynamics={"t": "x2", "x2": "-t + u"}, initial={"t": 1, "x2": 0},
+                            final={"t": 0, "x2": 0}, units={"x2": "m"}))
+    assert p.units == {"x2": "m"}                      # a state called t is fine without units.t
+
+
+def test_units_override(problems_dir):
+    p = load_problem(problems_dir / "harmonic_oscillator.yaml", ["units.x1=m", "units.t=s"])
+    assert p.units == {"x1": "m", "t": "s"}
+    with pytest.raises(InputError, match="units.w") as ei:
+        load_problem(problems_dir / "harmonic_oscillator.yaml", ["units.w=m"])
+    assert ei.value.key == "units.w"
 
 
 @pytest.mark.parametrize("text, match", [

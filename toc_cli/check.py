@@ -33,7 +33,12 @@ def describe(problem: Problem, console: Console) -> None:
     console.print("\n[bold]costate equations[/] (eq. 9)")
     for pi, e in zip(sys_.p, sys_.pdot_sym):
         console.print(f"  d{pi}/dt = {e}")
-    src = "∂f/∂u" if is_affine_in_u(problem) else "the linear model's B (f is not affine in u, §2.3)"
+    if is_affine_in_u(problem):
+        src = "∂f/∂u"
+    elif problem.solver.control_law == "secant":
+        src = "the secant (f(U⁺) − f(U⁻))/(U⁺ − U⁻) (f is not affine in u; solver.control_law: secant)"
+    else:
+        src = "the linear model's B (f is not affine in u, §2.3)"
     console.print(f"\n[bold]control law[/] (eq. 18, B from {src}; saturated by eq. 19)")
     for c, e, (lo, hi) in zip(problem.controls, sys_.uinf_sym, problem.bounds):
         console.print(f"  {c} = clip({e}, {lo:g}, {hi:g})")
