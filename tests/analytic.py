@@ -141,3 +141,65 @@ def quadratic_gain_optimum():
 
     half, _ = quad(lambda x: 1.0 / np.sqrt(2.0 * (x**3 + 1.0) / 3.0), -1.0, 0.0, epsabs=1e-14, epsrel=1e-13)
     return 2.0 * half
+
+
+def _mod2pi(a):
+    return a - 2.0 * np.pi * np.floor(a / (2.0 * np.pi))
+
+
+def _dubins_words(d, a, b):
+    """(word, (t, p, q)) of each feasible Dubins word for the normalized problem: from (0, 0, a) to
+    (d, 0, b) with unit turning radius (Shkel & Lumelsky 2001, LaValle 2006 §15.3.1).  t and q are
+    the first and last turn angles; p is the straight length, or the middle turn angle of RLR / LRL."""
+    sa, ca, sb, cb, cab = np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.cos(a - b)
+    words = []
+    p2 = 2 + d * d - 2 * cab + 2 * d * (sa - sb)                                    # LSL
+    if p2 >= 0:
+        th = np.arctan2(cb - ca, d + sa - sb)
+        words.append(("LSL", (_mod2pi(th - a), np.sqrt(p2), _mod2pi(b - th))))
+    p2 = 2 + d * d - 2 * cab + 2 * d * (sb - sa)                                    # RSR
+    if p2 >= 0:
+        th = np.arctan2(ca - cb, d - sa + sb)
+        words.append(("RSR", (_mod2pi(a - th), np.sqrt(p2), _mod2pi(th - b))))
+    p2 = -2 + d * d + 2 * cab + 2 * d * (sa + sb)                                   # LSR
+    if p2 >= 0:
+        p = np.sqrt(p2)
+        th = np.arctan2(-ca - cb, d + sa + sb) - np.arctan2(-2.0, p)
+        words.append(("LSR", (_mod2pi(th - a), p, _mod2pi(th - b))))
+    p2 = -2 + d * d + 2 * cab - 2 * d * (sa + sb)                                   # RSL
+    if p2 >= 0:
+        p = np.sqrt(p2)
+        th = np.arctan2(ca + cb, d - sa - sb) - np.arctan2(2.0, p)
+        words.append(("RSL", (_mod2pi(a - th), p, _mod2pi(b - th))))
+    c = (6 - d * d + 2 * cab + 2 * d * (sa - sb)) / 8                               # RLR
+    if abs(c) <= 1:
+        p = _mod2pi(2 * np.pi - np.arccos(c))
+        t = _mod2pi(a - np.arctan2(ca - cb, d - sa + sb) + p / 2)
+        words.append(("RLR", (t, p, _mod2pi(a - b - t + p))))
+    c = (6 - d * d + 2 * cab + 2 * d * (sb - sa)) / 8                               # LRL
+    if abs(c) <= 1:
+        p = _mod2pi(2 * np.pi - np.arccos(c))
+        t = _mod2pi(-a - np.arctan2(ca - cb, d + sa - sb) + p / 2)
+        words.append(("LRL", (t, p, _mod2pi(b - a - t + p))))
+    return words
+
+
+def dubins_length(q0, q1, radius=1.0):
+    """Shortest path of the Dubins car (Dubins 1957) from q0 = (x, y, θ) to q1, turning radius ``radius``.
+
+    x' = cos θ, y' = sin θ, θ' = u/radius, |u| <= 1: at unit speed the length is the minimum time.
+    Dubins proved the shortest path is one of the six words LSL, RSR, LSR, RSL, RLR, LRL (L: u = +1,
+    R: u = −1, S: u = 0); each is computed in closed form in the frame where q1 lies on the x axis
+    at normalized distance d = |q1 − q0| / radius.  Returns (length, word, segments): ``segments``
+    are the three arc lengths (in the units of q, so their sum is the length).
+    """
+    dx, dy = q1[0] - q0[0], q1[1] - q0[1]
+    phi = np.arctan2(dy, dx)
+    d = np.hypot(dx, dy) / radius
+    a, b = _mod2pi(q0[2] - phi), _mod2pi(q1[2] - phi)
+    best = None
+    for word, seg in _dubins_words(d, a, b):
+        length = radius * sum(seg)
+        if best is None or length < best[0]:
+            best = (length, word, tuple(radius * s for s in seg))
+    return best

@@ -8,6 +8,10 @@ from rich.console import Console
 
 from .pmp import derive, is_affine_in_u, linearize, sign_arguments
 from .problem import Problem
+from .singular import NotControlAffine, SingularArc, singular_laws
+
+#: Largest expression (sympy operations) that ``toc check`` prints in the singular-arc section.
+SHOWN_MAX_OPS = 200
 
 
 def describe(problem: Problem, console: Console) -> None:
@@ -41,3 +45,37 @@ def describe(problem: Problem, console: Console) -> None:
     console.print(f"\n[bold]linear model[/] ({'given' if problem.linear_model is not None else 'auto: Jacobian at (x0+xf)/2, u = 0'})")
     console.print(f"  A =\n{np.array2string(np.asarray(A), prefix='  ')}")
     console.print(f"  B =\n{np.array2string(np.asarray(B), prefix='  ')}")
+    describe_singular(problem, console)
+
+
+def describe_singular(problem: Problem, console: Console) -> None:
+    """Print each control's switching function σ_i = pᵀg_i and its singular law, order and the
+    generalized Legendre–Clebsch quantity (toc_cli.singular), or why there is none."""
+    console.print("\n[bold]singular arcs[/] (time-optimal H = 1 + pᵀf, σ_i = ∂H/∂u_i; other controls "
+                  "held constant; Kelley's generalized Legendre–Clebsch condition)")
+    try:
+        arcs = singular_laws(problem)
+    except NotControlAffine:
+        console.print("  not analysed: f is not affine in u, so σ_i = ∂H/∂u_i depends on u")
+        return
+    for arc in arcs:
+        for line in _singular_lines(arc):
+            console.print(line)
+
+
+def _shown(e: sp.Expr) -> str:
+    n = sp.count_ops(e)
+    return str(e) if n <= SHOWN_MAX_OPS else f"(an expression of {n} operations, not shown)"
+
+
+def _singular_lines(arc: SingularArc) -> list[str]:
+    c = arc.control
+    lines = [f"  {c}: σ = {_shown(arc.switching)}"]
+    if arc.law is None or not arc.exists:
+        return lines + [f"    {arc.reason}"]
+    q = arc.order
+    kind = " (constant: a singular arc is a fixed-value arc, like a bang arc)" if arc.constant else ""
+    lines.append(f"    singular law, order {q}: {c} = {_shown(arc.law)}{kind}")
+    lines.append("    on the arc: " + ", ".join(f"{_shown(e)} = 0" for e in arc.derivatives))
+    lines.append(f"    GLC (−1)^{q} ∂/∂{c} d^{2 * q}σ/dt^{2 * q} = {_shown(arc.glc)}  (≥ 0 on a minimizing arc)")
+    return lines

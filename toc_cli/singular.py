@@ -1,0 +1,449 @@
+"""Singular arcs of the time-optimal problem: switching functions, singular control laws, GLC.
+
+For a control-affine system ẋ = f(x, u) = f0(x) + Σ_j g_j(x)·u_j the
+time-optimal Hamiltonian is H = 1 + pᵀf (Pontryagin; toc_cli.necessary) and
+the switching function of control i is σ_i = ∂H/∂u_i = pᵀg_i(x).  Where σ_i
+vanishes on an interval (a singular arc) the minimum principle says nothing
+about u_i; the control is found by differentiating σ_i along the canonical
+flow ẋ = ∂H/∂p, ṗ = −∂H/∂x until u_i appears (Bryson & Ho 1975, §8.3; Kelley,
+Kopp & Moyer 1967).  With the other controls held constant the problem is a
+scalar-control one, for which the odd derivatives never contain u_i (Robbins
+1967) and u_i first appears in d^{2q}σ_i/dt^{2q} = a(x, p) + b(x, p)·u_i:
+q is the order of the arc and u_i^s = −a/b its law.  On the arc
+σ_i = σ̇_i = … = σ_i^{(2q−1)} = 0, and the generalized Legendre–Clebsch
+(Kelley) condition (−1)^q ∂/∂u_i [d^{2q}σ_i/dt^{2q}] = (−1)^q·b ≥ 0 is
+necessary for a minimum (Kelley 1964; Robbins 1967; Goh 1966).
+
+Every σ_i^{(k)} is linear and homogeneous in p, σ_i^{(k)} = pᵀv_k(x).  With
+H = 0 along a free-tf extremal, pᵀf = −1 where f is evaluated with u_i = 0
+(σ_i·u_i = 0 on the arc).  When f lies in the span of the v_k, the conditions
+σ_i^{(k)} = 0 force pᵀf = 0, so H = 1 ≠ 0: no singular arc is possible (the
+double integrator, every controllable linear system).  That test is made
+numerically, at sample states near the segment from x0 to x_f.
+
+sign(v) in the dynamics is held constant (its value where v ≠ 0); the laws are
+valid away from v = 0.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import sympy as sp
+
+from .deadline import TimeLimit, time_limit
+from .pmp import VecFunc, is_affine_in_u
+from .problem import Problem
+
+#: Highest order q of a singular arc searched for (u_i looked for up to d^{2q}σ/dt^{2q}).
+MAX_ORDER = 3
+#: Wall-clock seconds the derivation of one control's law may take.
+TIME_LIMIT = 20.0
+#: sp.simplify is applied only to expressions of at most this many operations.
+SIMPLIFY_MAX_OPS = 40
+#: sp.cancel is applied only to expressions of at most this many operations (else left as is).
+CANCEL_MAX_OPS = 400
+#: Largest d^kσ/dt^k (operations of its p-gradient, after bounded simplification) differentiated further.
+MAX_OPS = 5_000
+#: Sample points of the numerical tests (zero coefficients, the H = 0 rank test).
+SAMPLES = 6
+#: Digits of the high-precision evaluation that decides whether a coefficient is identically zero.
+ZERO_DIGITS = 30
+#: |value| below which a coefficient counts as zero at a sample point (at ZERO_DIGITS digits).
+ZERO_TOL = 1e-20
+#: Relative singular-value threshold of the numerical rank test.
+RANK_RTOL = 1e-9
+#: Seed and relative spread of the sample points around the x0–x_f segment.
+SAMPLE_SEED = 20240601
+SAMPLE_SPREAD = 0.3
+#: Largest derivative (operations) quoted in a reason; larger ones are named only.
+SHOWN_MAX_OPS = 30
+#: Most combinations of the other controls' bang values tried in the rank test.
+MAX_BANG_COMBOS = 16
+
+
+class NotControlAffine(ValueError):
+    """The dynamics are not affine in the controls: no switching-function analysis."""
+
+
+@dataclass(frozen=True)
+class SingularArc:
+    """The singular law of one control (see the module docstring for the theory).
+
+    Attributes
+    ----------
+    control, index : str, int
+        The control u_i.
+    exists : bool
+        A singular arc of u_i is possible: a law was found and the H = 0 test
+        did not rule it out.  ``reason`` says why not otherwise.
+    reason : str
+        Empty when ``exists``; else ``no singular law (…)`` or ``no singular
+        arc possible: …``.
+    switching : sympy Expr
+        σ_i = pᵀg_i(x).
+    derivatives : tuple of sympy Expr
+        σ_i, σ̇_i, …, σ_i^{(2q−1)}: what vanishes on the arc (all derivatives
+        computed when no law was found).
+    order : int or None
+        q: u_i first appears in d^{2q}σ_i/dt^{2q}.
+    law : sympy Expr or None
+        u_i^s(x, p, other controls).
+    constant : bool
+        The law is a number (``constant_value``): a singular arc is then an
+        arc of a fixed control value, like a bang arc (Dubins: u = 0).
+    glc : sympy Expr or None
+        (−1)^q ∂/∂u_i [d^{2q}σ_i/dt^{2q}]; ≥ 0 on a minimizing arc.
+    x, p, others : tuples of sympy Symbol
+        The states, costates (``p_<state>``) and the other controls (held
+        constant; they keep their names) the expressions use.
+    law_fn, derivatives_fn, glc_fn : callable or None
+        ``fn(x, p, w)``: x, p of shape (n, N) and w (the other controls in
+        ``others`` order) of shape (m−1, N) or (m−1,); 1-D x and p are one
+        point.  Return shapes (N,), (2q, N), (N,); the trailing N is dropped
+        for one point.
+    """
+
+    control: str
+    index: int
+    exists: bool
+    reason: str
+    switching: sp.Expr
+    derivatives: tuple
+    order: int | None = None
+    law: sp.Expr | None = None
+    constant: bool = False
+    constant_value: float | None = None
+    glc: sp.Expr | None = None
+    x: tuple = ()
+    p: tuple = ()
+    others: tuple = ()
+    law_fn: Callable | None = field(default=None, repr=False, compare=False)
+    derivatives_fn: Callable | None = field(default=None, repr=False, compare=False)
+    glc_fn: Callable | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def has_law(self) -> bool:
+        return self.law is not None
+
+
+# --------------------------------------------------------------------------- the canonical flow
+
+
+class _Canonical:
+    """Symbols, f with sign() frozen, H = 1 + pᵀf and the total time derivative d/dt."""
+
+    def __init__(self, problem: Problem, fixed: dict | None):
+        if not is_affine_in_u(problem):
+            raise NotControlAffine("the dynamics are not affine in the controls, so H has no switching "
+                                   "functions ∂H/∂u_i independent of u (singular-arc analysis needs "
+                                   "f = f0(x) + Σ g_j(x)·u_j)")
+        self.problem = problem
+        self.x, self.u = problem.x_syms, problem.u_syms
+        self.p = tuple(sp.Symbol(f"p_{s}", real=True) for s in problem.states)
+        signs = sorted({s for e in problem.dynamics for s in e.atoms(sp.sign)}, key=sp.default_sort_key)
+        self.frozen = {s: sp.Dummy(f"sign{j}", real=True) for j, s in enumerate(signs)}
+        self.thaw = {d: s for s, d in self.frozen.items()}
+        subs = {sp.Symbol(c, real=True): sp.Float(v) if not isinstance(v, sp.Basic) else v
+                for c, v in (fixed or {}).items()}
+        self.fixed = subs
+        self.f = sp.Matrix([e.xreplace(self.frozen).xreplace(subs) for e in problem.dynamics])
+        self.fx = self.f.jacobian(self.x)
+
+    def bracket(self, v: sp.Matrix) -> sp.Matrix:
+        """w with d/dt (pᵀv) = pᵀw along ẋ = ∂H/∂p = f, ṗ = −∂H/∂x = −f_xᵀp: w = v_x·f − f_x·v
+        (the Lie bracket [f, v]; the controls constant in time), each entry simplified."""
+        w = v.jacobian(self.x) * self.f - self.fx * v
+        return w.applyfunc(lambda e: e.replace(sp.DiracDelta, lambda *a: sp.S.Zero))
+
+    def g(self, i: int) -> sp.Matrix:
+        """g_i = ∂f/∂u_i, so that σ_i = ∂H/∂u_i = pᵀg_i(x)."""
+        return self.f.diff(self.u[i]).applyfunc(_simplify)
+
+    def dot_p(self, v: sp.Matrix) -> sp.Expr:
+        """pᵀv, simplified."""
+        return _simplify(sp.Add(*[pk * vk for pk, vk in zip(self.p, v)]))
+
+    def sigma(self, i: int) -> sp.Expr:
+        """σ_i = ∂H/∂u_i = pᵀg_i(x)."""
+        return self.dot_p(self.g(i))
+
+
+def _simplify(e: sp.Expr) -> sp.Expr:
+    """Bounded-effort simplification: sp.simplify on small expressions, cancel on mid-sized
+    ones, nothing on large ones (whether a coefficient vanishes is decided numerically anyway)."""
+    ops = sp.count_ops(e)
+    if ops <= SIMPLIFY_MAX_OPS:
+        return sp.simplify(e)
+    if ops <= CANCEL_MAX_OPS:
+        return sp.cancel(e)
+    return e
+
+
+def switching_functions(problem: Problem) -> tuple[sp.Expr, ...]:
+    """σ_i = pᵀg_i(x), one per control, costates named ``p_<state>``.
+
+    Raises
+    ------
+    NotControlAffine
+        When f is not affine in u.
+    """
+    can = _Canonical(problem, None)
+    return tuple(can.sigma(i).xreplace(can.thaw) for i in range(problem.m))
+
+
+# --------------------------------------------------------------------------- numerical samples
+
+
+class _Samples:
+    """Sample points (x near the x0–x_f segment, random p, other controls in their bounds, ±1 signs)."""
+
+    def __init__(self, can: _Canonical, i: int):
+        rng = np.random.default_rng(SAMPLE_SEED)
+        pr = can.problem
+        x0 = np.array(pr.initial, dtype=float)
+        xf = np.array([a if b is None else b for a, b in zip(pr.initial, pr.final)], dtype=float)
+        self.points = []
+        for s in np.linspace(0.1, 0.9, SAMPLES):
+            xs = x0 + s * (xf - x0)
+            xs = xs + SAMPLE_SPREAD * (1 + np.abs(xs)) * rng.uniform(-1, 1, xs.shape)
+            pt = dict(zip(can.x, xs))
+            pt.update(zip(can.p, rng.standard_normal(len(can.p))))
+            for j, (c, (lo, hi)) in enumerate(zip(can.u, pr.bounds)):
+                pt[c] = rng.uniform(lo, hi)
+            pt.update({d: float(rng.choice([-1.0, 1.0])) for d in can.thaw})
+            self.points.append(pt)
+
+    def prune(self, v: sp.Matrix) -> sp.Matrix:
+        """v with the entries that are numerically identically zero set to an exact 0 (their
+        unsimplified forms would only swell the later brackets)."""
+        return v.applyfunc(lambda e: sp.S.Zero if self.is_zero(e) else e)
+
+    def is_zero(self, e: sp.Expr) -> bool:
+        """e ≡ 0: symbolically, or numerically at every sample point where it is finite (≥ 2)."""
+        if isinstance(e, sp.MatrixBase):
+            return all(self.is_zero(c) for c in e)
+        if e == 0:
+            return True
+        finite = 0
+        for pt in self.points:
+            v = complex(e.evalf(ZERO_DIGITS, subs={k: sp.Float(val, ZERO_DIGITS) for k, val in pt.items()}))
+            if not np.isfinite(v):
+                continue
+            if abs(v) > ZERO_TOL:
+                return False
+            finite += 1
+        return finite >= 2
+
+
+# --------------------------------------------------------------------------- the derivation
+
+
+def _derivatives(can: _Canonical, i: int, samples: _Samples, stop: float):
+    """v_0 = g_i, v_1, … with σ_i^{(k)} = pᵀv_k, until u_i appears: (vs, k, a, b, note) with
+    d^kσ/dt^k = pᵀa + (pᵀb)·u_i.
+
+    k is None when u_i never appears up to order MAX_ORDER or a derivative is
+    identically zero (``note`` says which); b is not identically zero otherwise.
+    """
+    ui = can.u[i]
+    vs = [can.g(i)]
+    for k in range(1, 2 * MAX_ORDER + 1):
+        if time.monotonic() > stop:
+            raise TimeLimit("derivation time bound")
+        size = sum(sp.count_ops(e) for e in vs[-1])
+        if size > MAX_OPS:
+            return vs, None, None, None, (f"d^{k - 1}σ/dt^{k - 1} grew to {size} operations (limit {MAX_OPS}) "
+                                          f"before {ui} appeared")
+        w = can.bracket(vs[-1])
+        b = samples.prune(w.diff(ui).applyfunc(_simplify))
+        a = samples.prune(w.subs(ui, 0).applyfunc(_simplify))
+        if not samples.is_zero(b):
+            return vs, k, a, b, ""
+        if samples.is_zero(a):
+            return vs, None, None, None, f"d^{k}σ/dt^{k} ≡ 0, so {ui} never appears"
+        vs.append(a)
+    return vs, None, None, None, f"{ui} does not appear up to d^{2 * MAX_ORDER}σ/dt^{2 * MAX_ORDER}"
+
+
+def _ruled_out(can: _Canonical, i: int, vs, samples: _Samples) -> tuple[int, bool]:
+    """H = 0 test (module docstring): the fewest leading derivatives r whose vanishing, with H = 0, is
+    impossible (f(u_i = 0) in the span of v_0 … v_{r−1} at every sample and every bang combination
+    of the other controls), and whether those vectors alone span R^n (then p = 0).  r = 0: possible
+    or not decided."""
+    V = sp.Matrix.hstack(*vs).T
+    args = [*can.x, *can.u, *can.thaw]
+    Vf = sp.lambdify(args, V, "numpy")
+    Ff = sp.lambdify(args, can.f.subs(can.u[i], 0).T, "numpy")
+    mats = []
+    for pt in samples.points:
+        for combo in _bang_combos(can, i):
+            vals = [{**pt, **combo}[a] for a in args]
+            with np.errstate(all="ignore"):
+                Vn, Fn = np.array(Vf(*vals), dtype=float), np.array(Ff(*vals), dtype=float)
+            if np.all(np.isfinite(Vn)) and np.all(np.isfinite(Fn)):
+                mats.append((Vn.reshape(len(vs), -1), Fn.reshape(1, -1)))
+    for r in range(1, len(vs) + 1):
+        if mats and all(_rank(np.vstack([Vn[:r], Fn])) == _rank(Vn[:r]) for Vn, Fn in mats):
+            return r, all(_rank(Vn[:r]) == can.problem.n for Vn, _ in mats)
+    return 0, False
+
+
+def _rank(M: np.ndarray) -> int:
+    s = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(s > RANK_RTOL * max(s[0], 1.0))) if s.size else 0
+
+
+def _bang_combos(can: _Canonical, i: int) -> list[dict]:
+    """The other controls at every combination of their bounds (at most MAX_BANG_COMBOS)."""
+    others = [(c, b) for j, (c, b) in enumerate(zip(can.u, can.problem.bounds)) if j != i and c not in can.fixed]
+    combos = [{}]
+    for c, (lo, hi) in others:
+        combos = [{**d, c: v} for d in combos for v in (lo, hi)][:MAX_BANG_COMBOS]
+    return combos
+
+
+def _impossible_reason(derivs, r: int, spans: bool, note: str) -> str:
+    """``no singular arc possible: …`` from the r leading derivatives that rule the arc out."""
+    shown = ", ".join(f"{_derivative_name(k)} = {e}" if sp.count_ops(e) <= SHOWN_MAX_OPS else _derivative_name(k)
+                      for k, e in enumerate(derivs[:r]))
+    if spans:
+        why = f"{shown} vanish together only at p = 0 (their p-gradients span R^n), where H = 1 ≠ 0"
+    else:
+        why = (f"{shown} = 0 force pᵀf = 0 (f lies in the span of their p-gradients), so H = 1 ≠ 0 "
+               f"instead of H = 0")
+    return f"no singular arc possible: {why}{' (' + note + ')' if note else ''}"
+
+
+def _derivative_name(k: int) -> str:
+    return {0: "σ", 1: "σ̇", 2: "σ̈"}.get(k, f"σ^({k})")
+
+
+# --------------------------------------------------------------------------- numeric functions
+
+
+class _PointFunc:
+    """``fn(x, p, w)`` of expressions in (x, p, other controls); see :class:`SingularArc`."""
+
+    def __init__(self, exprs, x, p, others, scalar: bool):
+        self.n, self.k, self.scalar = len(x), len(others), scalar
+        exprs = list(exprs)
+        self._f = VecFunc(sp.Matrix(exprs), [*x, *p, *others], (len(exprs), 1))
+
+    def __call__(self, x, p, w=()):
+        x, p = np.asarray(x, dtype=float), np.asarray(p, dtype=float)
+        one = x.ndim == 1
+        x, p = np.atleast_2d(x.T).T if one else x, np.atleast_2d(p.T).T if one else p
+        N = x.shape[1]
+        w = np.asarray(w, dtype=float).reshape(self.k, -1)
+        w = np.broadcast_to(w, (self.k, N))
+        out = self._f(*x, *p, *w)[:, 0, :]
+        if self.scalar:
+            out = out[0]
+        return out[..., 0] if one else out
+
+
+def _thaw_all(can: _Canonical, exprs):
+    return tuple(e.xreplace(can.thaw) for e in exprs)
+
+
+def _no_law(control, i, sigma, derivs, reason, can) -> SingularArc:
+    return SingularArc(control=control, index=i, exists=False, reason=reason, switching=sigma,
+                       derivatives=tuple(derivs), x=can.x, p=can.p, others=_others(can, i))
+
+
+def _others(can: _Canonical, i: int) -> tuple:
+    return tuple(c for j, c in enumerate(can.u) if j != i and c not in can.fixed)
+
+
+
+def _time_bound(seconds: float):
+    """SIGALRM bound on the sympy work when this is the main thread and no other timer runs
+    (a solve's own limit is never replaced); otherwise only the checks between derivatives."""
+    free = (hasattr(signal, "getitimer") and threading.current_thread() is threading.main_thread()
+            and signal.getitimer(signal.ITIMER_REAL)[0] == 0)
+    return time_limit(seconds if free else None)
+
+
+def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
+                 seconds: float = TIME_LIMIT) -> SingularArc:
+    """The singular control of control ``i`` with the other controls held constant.
+
+    Parameters
+    ----------
+    problem : Problem
+        A control-affine problem.
+    i : int or str
+        Index or name of the control.
+    fixed : dict, optional
+        Control name -> number for other controls to substitute; the others
+        stay symbols (constant in time), so one law serves every combination
+        of their bang values.
+    seconds : float
+        Time bound of the sympy work; beyond it the result says so.
+
+    Returns
+    -------
+    SingularArc
+        Never raises for a control-affine problem: when u_i does not appear
+        up to order MAX_ORDER, or the time bound is exceeded, ``exists`` is
+        False and ``reason`` says ``no singular law (…)``.
+
+    Raises
+    ------
+    NotControlAffine
+        When f is not affine in u.
+
+    Notes
+    -----
+    Kelley's generalized Legendre–Clebsch condition (Bryson & Ho 1975, §8.3;
+    Kelley, Kopp & Moyer 1967): (−1)^q ∂/∂u_i d^{2q}σ_i/dt^{2q} ≥ 0.
+    """
+    can = _Canonical(problem, fixed)
+    i = problem.controls.index(i) if isinstance(i, str) else int(i)
+    control = problem.controls[i]
+    sigma = can.sigma(i).xreplace(can.thaw)
+    samples = _Samples(can, i)
+    try:
+        with _time_bound(seconds):
+            derivs, k, a, b, note = _derivatives(can, i, samples, time.monotonic() + seconds)
+            return _result(can, i, control, sigma, derivs, k, a, b, note, samples)
+    except TimeLimit:
+        return _no_law(control, i, sigma, (sigma,), f"no singular law (sympy exceeded the time bound of "
+                                                    f"{seconds:g} s)", can)
+
+
+def _result(can, i, control, sigma, vs, k, a, b, note, samples) -> SingularArc:
+    """The SingularArc of a finished derivation (see :func:`singular_law`)."""
+    r, spans = _ruled_out(can, i, vs, samples)
+    derivs = _thaw_all(can, [can.dot_p(v) for v in vs])
+    if k is None:
+        reason = _impossible_reason(derivs, r, spans, note) if r else f"no singular law ({note})"
+        return _no_law(control, i, sigma, derivs, reason, can)
+    if k % 2:
+        return _no_law(control, i, sigma, derivs,
+                       f"no singular law ({can.u[i]} appears in the odd derivative d^{k}σ/dt^{k}, "
+                       f"against the theory of control-affine systems: check the dynamics)", can)
+    q = k // 2
+    pa, pb = can.dot_p(a), can.dot_p(b)
+    law, glc = _thaw_all(can, (_simplify(-pa / pb), _simplify((-1) ** q * pb)))
+    constant = not law.free_symbols
+    others = _others(can, i)
+    reason = _impossible_reason(derivs, r, spans, f"the formal law {control} = {law} never applies") if r else ""
+    return SingularArc(
+        control=control, index=i, exists=not r, reason=reason, switching=sigma,
+        derivatives=derivs, order=q, law=law, constant=constant,
+        constant_value=float(law) if constant else None, glc=glc, x=can.x, p=can.p, others=others,
+        law_fn=_PointFunc([law], can.x, can.p, others, scalar=True),
+        derivatives_fn=_PointFunc(derivs, can.x, can.p, others, scalar=False),
+        glc_fn=_PointFunc([glc], can.x, can.p, others, scalar=True))
+
+
+def singular_laws(problem: Problem, seconds: float = TIME_LIMIT) -> tuple[SingularArc, ...]:
+    """:func:`singular_law` of every control, the others kept as symbols."""
+    return tuple(singular_law(problem, i, seconds=seconds) for i in range(problem.m))
