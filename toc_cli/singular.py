@@ -14,12 +14,20 @@ q is the order of the arc and u_i^s = −a/b its law.  On the arc
 (Kelley) condition (−1)^q ∂/∂u_i [d^{2q}σ_i/dt^{2q}] = (−1)^q·b ≥ 0 is
 necessary for a minimum (Kelley 1964; Robbins 1967; Goh 1966).
 
-Every σ_i^{(k)} is linear and homogeneous in p, σ_i^{(k)} = pᵀv_k(x).  With
-H = 0 along a free-tf extremal, pᵀf = −1 where f is evaluated with u_i = 0
-(σ_i·u_i = 0 on the arc).  When f lies in the span of the v_k, the conditions
-σ_i^{(k)} = 0 force pᵀf = 0, so H = 1 ≠ 0: no singular arc is possible (the
-double integrator, every controllable linear system).  That test is made
-numerically, at sample states near the segment from x0 to x_f.
+Every σ_i^{(k)} is linear and homogeneous in p, σ_i^{(k)} = pᵀv_k(x), and
+v_{k+1} = [f, v_k] = v_k,x·f − f_x·v_k (a Lie bracket; Krener 1977), which is
+how the derivatives are computed: vectors in x alone are smaller to simplify
+than expressions in (x, p).  Along a free-tf extremal H = 0.  When some n of
+the v_k span R^n at every state, σ_i^{(k)} = 0 forces p = 0 and H = 1 ≠ 0: no
+singular arc is possible (the double integrator, every controllable linear
+system).  That is certified only by an n×n minor that is a nonzero number;
+a span at generic states is not enough, since singular arcs lie where the
+rank drops.  Otherwise the arc is "not ruled out" (``exists``), nothing more.
+
+Whether a coefficient is identically zero is decided numerically (at
+ZERO_DIGITS digits, at sample points near the x0–x_f segment) after a bounded
+symbolic simplification, so a large expression that sympy cannot reduce does
+not hide a zero.
 
 sign(v) in the dynamics is held constant (its value where v ≠ 0); the laws are
 valid away from v = 0.
@@ -27,6 +35,7 @@ valid away from v = 0.
 
 from __future__ import annotations
 
+import itertools
 import signal
 import threading
 import time
@@ -56,13 +65,13 @@ SAMPLES = 6
 ZERO_DIGITS = 30
 #: |value| below which a coefficient counts as zero at a sample point (at ZERO_DIGITS digits).
 ZERO_TOL = 1e-20
-#: Relative singular-value threshold of the numerical rank test.
-RANK_RTOL = 1e-9
 #: Seed and relative spread of the sample points around the x0–x_f segment.
 SAMPLE_SEED = 20240601
 SAMPLE_SPREAD = 0.3
 #: Largest derivative (operations) quoted in a reason; larger ones are named only.
 SHOWN_MAX_OPS = 30
+#: Largest n×n minor (operations) whose determinant the H = 0 test computes.
+DET_MAX_OPS = 2_000
 #: Most combinations of the other controls' bang values tried in the rank test.
 MAX_BANG_COMBOS = 16
 
@@ -80,8 +89,8 @@ class SingularArc:
     control, index : str, int
         The control u_i.
     exists : bool
-        A singular arc of u_i is possible: a law was found and the H = 0 test
-        did not rule it out.  ``reason`` says why not otherwise.
+        A singular arc of u_i is not ruled out: a law was found and the H = 0
+        test did not exclude it.  ``reason`` says why not otherwise.
     reason : str
         Empty when ``exists``; else ``no singular law (…)`` or ``no singular
         arc possible: …``.
@@ -271,32 +280,42 @@ def _derivatives(can: _Canonical, i: int, samples: _Samples, stop: float):
     return vs, None, None, None, f"{ui} does not appear up to d^{2 * MAX_ORDER}σ/dt^{2 * MAX_ORDER}"
 
 
-def _ruled_out(can: _Canonical, i: int, vs, samples: _Samples) -> tuple[int, bool]:
-    """H = 0 test (module docstring): the fewest leading derivatives r whose vanishing, with H = 0, is
-    impossible (f(u_i = 0) in the span of v_0 … v_{r−1} at every sample and every bang combination
-    of the other controls), and whether those vectors alone span R^n (then p = 0).  r = 0: possible
-    or not decided."""
-    V = sp.Matrix.hstack(*vs).T
-    args = [*can.x, *can.u, *can.thaw]
-    Vf = sp.lambdify(args, V, "numpy")
-    Ff = sp.lambdify(args, can.f.subs(can.u[i], 0).T, "numpy")
-    mats = []
-    for pt in samples.points:
-        for combo in _bang_combos(can, i):
-            vals = [{**pt, **combo}[a] for a in args]
-            with np.errstate(all="ignore"):
-                Vn, Fn = np.array(Vf(*vals), dtype=float), np.array(Ff(*vals), dtype=float)
-            if np.all(np.isfinite(Vn)) and np.all(np.isfinite(Fn)):
-                mats.append((Vn.reshape(len(vs), -1), Fn.reshape(1, -1)))
-    for r in range(1, len(vs) + 1):
-        if mats and all(_rank(np.vstack([Vn[:r], Fn])) == _rank(Vn[:r]) for Vn, Fn in mats):
-            return r, all(_rank(Vn[:r]) == can.problem.n for Vn, _ in mats)
-    return 0, False
+def _ruled_out(can: _Canonical, i: int, vs) -> int:
+    """H = 0 test (module docstring): the fewest leading derivatives r whose p-gradients v_0 … v_{r−1}
+    span R^n at every state, so that σ = … = σ^{(r−1)} = 0 force p = 0 and H = 1 ≠ 0; 0 when no
+    prefix is shown to.  Certified symbolically: some n×n minor is a nonzero number, whatever x (and
+    at every bang combination of the other controls and every sign() value).  A span at generic x
+    only is not enough: singular arcs lie on the states where the rank drops (x1' = u,
+    x2' = 1 + x1²: σ = p1, σ̇ = −2·p2·x1, singular on x1 = 0 with p2 = −1)."""
+    n = can.problem.n
+    for r in range(n, len(vs) + 1):
+        M = sp.Matrix.hstack(*vs[:r]).T
+        for rows in itertools.combinations(range(r), n):
+            if rows[-1] != r - 1 and r > n:
+                continue                                # already tried with fewer derivatives
+            sub = M.extract(list(rows), list(range(n)))
+            if sum(sp.count_ops(e) for e in sub) > DET_MAX_OPS or sub.has(*can.x):
+                continue
+            det = sub.det(method="berkowitz")
+            if all(_nonzero(det.subs({**combo, **signs})) for combo in _bang_combos(can, i)
+                   for signs in _sign_values(can)):
+                return r
+    return 0
 
 
-def _rank(M: np.ndarray) -> int:
-    s = np.linalg.svd(M, compute_uv=False)
-    return int(np.sum(s > RANK_RTOL * max(s[0], 1.0))) if s.size else 0
+def _nonzero(e: sp.Expr) -> bool:
+    try:
+        return abs(complex(e)) > ZERO_TOL
+    except TypeError:                                   # still symbolic: not certified
+        return False
+
+
+def _sign_values(can: _Canonical) -> list[dict]:
+    """Every ±1 assignment of the frozen sign() values (at most MAX_BANG_COMBOS)."""
+    out = [{}]
+    for d in can.thaw:
+        out = [{**o, d: v} for o in out for v in (-1, 1)][:MAX_BANG_COMBOS]
+    return out
 
 
 def _bang_combos(can: _Canonical, i: int) -> list[dict]:
@@ -308,15 +327,11 @@ def _bang_combos(can: _Canonical, i: int) -> list[dict]:
     return combos
 
 
-def _impossible_reason(derivs, r: int, spans: bool, note: str) -> str:
+def _impossible_reason(derivs, r: int, note: str) -> str:
     """``no singular arc possible: …`` from the r leading derivatives that rule the arc out."""
     shown = ", ".join(f"{_derivative_name(k)} = {e}" if sp.count_ops(e) <= SHOWN_MAX_OPS else _derivative_name(k)
                       for k, e in enumerate(derivs[:r]))
-    if spans:
-        why = f"{shown} vanish together only at p = 0 (their p-gradients span R^n), where H = 1 ≠ 0"
-    else:
-        why = (f"{shown} = 0 force pᵀf = 0 (f lies in the span of their p-gradients), so H = 1 ≠ 0 "
-               f"instead of H = 0")
+    why = f"{shown} vanish together only at p = 0 (their p-gradients span R^n at every x), where H = 1 ≠ 0"
     return f"no singular arc possible: {why}{' (' + note + ')' if note else ''}"
 
 
@@ -340,8 +355,8 @@ class _PointFunc:
         one = x.ndim == 1
         x, p = np.atleast_2d(x.T).T if one else x, np.atleast_2d(p.T).T if one else p
         N = x.shape[1]
-        w = np.asarray(w, dtype=float).reshape(self.k, -1)
-        w = np.broadcast_to(w, (self.k, N))
+        w = np.asarray(w, dtype=float)
+        w = np.broadcast_to(w.reshape(self.k, -1) if self.k else np.zeros((0, 1)), (self.k, N))
         out = self._f(*x, *p, *w)[:, 0, :]
         if self.scalar:
             out = out[0]
@@ -420,10 +435,10 @@ def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
 
 def _result(can, i, control, sigma, vs, k, a, b, note, samples) -> SingularArc:
     """The SingularArc of a finished derivation (see :func:`singular_law`)."""
-    r, spans = _ruled_out(can, i, vs, samples)
+    r = _ruled_out(can, i, vs)
     derivs = _thaw_all(can, [can.dot_p(v) for v in vs])
     if k is None:
-        reason = _impossible_reason(derivs, r, spans, note) if r else f"no singular law ({note})"
+        reason = _impossible_reason(derivs, r, note) if r else f"no singular law ({note})"
         return _no_law(control, i, sigma, derivs, reason, can)
     if k % 2:
         return _no_law(control, i, sigma, derivs,
@@ -434,7 +449,7 @@ def _result(can, i, control, sigma, vs, k, a, b, note, samples) -> SingularArc:
     law, glc = _thaw_all(can, (_simplify(-pa / pb), _simplify((-1) ** q * pb)))
     constant = not law.free_symbols
     others = _others(can, i)
-    reason = _impossible_reason(derivs, r, spans, f"the formal law {control} = {law} never applies") if r else ""
+    reason = _impossible_reason(derivs, r, f"the formal law {control} = {law} never applies") if r else ""
     return SingularArc(
         control=control, index=i, exists=not r, reason=reason, switching=sigma,
         derivatives=derivs, order=q, law=law, constant=constant,
