@@ -212,7 +212,7 @@ def switching_functions(problem: Problem) -> tuple[sp.Expr, ...]:
 class _Samples:
     """Sample points (x near the x0–x_f segment, random p, other controls in their bounds, ±1 signs)."""
 
-    def __init__(self, can: _Canonical, i: int):
+    def __init__(self, can: _Canonical):
         rng = np.random.default_rng(SAMPLE_SEED)
         pr = can.problem
         x0 = np.array(pr.initial, dtype=float)
@@ -223,7 +223,7 @@ class _Samples:
             xs = xs + SAMPLE_SPREAD * (1 + np.abs(xs)) * rng.uniform(-1, 1, xs.shape)
             pt = dict(zip(can.x, xs))
             pt.update(zip(can.p, rng.standard_normal(len(can.p))))
-            for j, (c, (lo, hi)) in enumerate(zip(can.u, pr.bounds)):
+            for c, (lo, hi) in zip(can.u, pr.bounds):
                 pt[c] = rng.uniform(lo, hi)
             pt.update({d: float(rng.choice([-1.0, 1.0])) for d in can.thaw})
             self.points.append(pt)
@@ -419,21 +419,24 @@ def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
     Kelley's generalized Legendre–Clebsch condition (Bryson & Ho 1975, §8.3;
     Kelley, Kopp & Moyer 1967): (−1)^q ∂/∂u_i d^{2q}σ_i/dt^{2q} ≥ 0.
     """
-    can = _Canonical(problem, fixed)
     i = problem.controls.index(i) if isinstance(i, str) else int(i)
     control = problem.controls[i]
+    bad = set(fixed or {}) - (set(problem.controls) - {control})
+    if bad:
+        raise ValueError(f"fixed: {', '.join(sorted(bad))} is not another control of the problem")
+    can = _Canonical(problem, fixed)
     sigma = can.sigma(i).xreplace(can.thaw)
-    samples = _Samples(can, i)
+    samples = _Samples(can)
     try:
         with _time_bound(seconds):
             derivs, k, a, b, note = _derivatives(can, i, samples, time.monotonic() + seconds)
-            return _result(can, i, control, sigma, derivs, k, a, b, note, samples)
+            return _result(can, i, control, sigma, derivs, k, a, b, note)
     except TimeLimit:
         return _no_law(control, i, sigma, (sigma,), f"no singular law (sympy exceeded the time bound of "
                                                     f"{seconds:g} s)", can)
 
 
-def _result(can, i, control, sigma, vs, k, a, b, note, samples) -> SingularArc:
+def _result(can, i, control, sigma, vs, k, a, b, note) -> SingularArc:
     """The SingularArc of a finished derivation (see :func:`singular_law`)."""
     r = _ruled_out(can, i, vs)
     derivs = _thaw_all(can, [can.dot_p(v) for v in vs])
