@@ -72,6 +72,16 @@ def double_integrator_soft_lq(x0, xf, tf, r, t):
     return np.vstack([x1, x2]), P, -P[1] / r
 
 
+def two_axis_optimum(targets=((1.0, 1.0), (2.0, 0.5))):
+    """Minimum time of decoupled axes q_k'' = a_k·u_k, |u_k| <= 1, rest to rest from 0 to d_k
+    (``targets``: pairs (d_k, a_k)): the slowest axis sets tf; on it z = q/a obeys z'' = u
+    from −d/a to 0, so each axis' time is :func:`double_integrator_optimum` (−d/a, 0).
+    Returns (tf, index of the axis that sets it)."""
+    times = [double_integrator_optimum(-d / a, 0.0)[0] for d, a in targets]
+    k = int(np.argmax(times))
+    return float(times[k]), k
+
+
 def double_integrator_optimum(x0, v0, lo=-1.0, hi=1.0):
     """Exact minimum time of x'' = u, lo <= u <= hi (lo < 0 < hi), from (x0, v0) to rest at 0.
 

@@ -23,7 +23,8 @@ import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from analytic import double_integrator_optimum, friction_optimum, harmonic_oscillator_optimum
+from analytic import (double_integrator_optimum, dubins_length, friction_optimum, harmonic_oscillator_optimum,
+                      two_axis_optimum)
 from toc_cli.pipeline import solve_problem
 from toc_cli.problem import build_problem, load_problem
 
@@ -65,7 +66,7 @@ class Case:
     (all but a few smoke solves; always those above about 2 s).  ``xfail``: per
     strategy, why toc gets this case wrong (with the measured numbers).
     ``alternatives``: other structures with the same tf (mirror images of a symmetric
-    problem), any of which is a right answer.  ``strategies``: those whose answer this is (the paper's loop alone ends on a
+    problem), any of which is a right answer.  ``free_controls``: non-unique controls.  ``strategies``: those whose answer this is (the paper's loop alone ends on a
     local extremal where the fast strategy's direct candidate finds the global one).
     """
 
@@ -85,6 +86,9 @@ class Case:
     xfail: tuple[tuple[str, str], ...] = ()
     strategies: tuple[str, ...] = STRATEGIES
     alternatives: tuple[tuple[Arcs, ...], ...] = ()
+    #: Controls that do not set tf (non-unique): any feasible structure of theirs is right,
+    #: and the summary must name them in ``non_unique_controls``.
+    free_controls: tuple[str, ...] = ()
 
     def __post_init__(self):
         if (self.problem is None) == (self.path is None):
@@ -232,6 +236,27 @@ def _slew_case():
     return replace(case, alternatives=alternatives, switch_times=())
 
 
+DUBINS_WHY = ("closed-form Dubins length; the finish solves the junction times of the constant singular "
+              "arc u = 0 like switch times, to ~1e-13")
+
+
+def _dubins_case(name, first):
+    """A Dubins car file of problems/: its closed-form length (word and first turn from it)."""
+    p = load_problem(PROBLEMS / f"{name}.yaml")
+    length, word, _ = dubins_length(p.initial, p.final)
+    return Case(name=name, path=f"{name}.yaml", tf=length, structure=(Arcs("u", first, len(word) - 1),),
+                source=f"tests/analytic.py dubins_length: {word}", rtol=CLOSED_FORM_RTOL, rtol_reason=DUBINS_WHY,
+                strategies=("fast",))
+
+
+def _two_axis_case():
+    tf, axis = two_axis_optimum()
+    assert axis == 1                                         # the y axis (u2) sets tf; u1 is non-unique
+    return Case(name="two_axis", path="two_axis.yaml", tf=tf, structure=(Arcs("u2", 1.0, 1),),
+                source="tests/analytic.py two_axis_optimum (closed form per axis)", rtol=CLOSED_FORM_RTOL,
+                rtol_reason=CLOSED_FORM_WHY, free_controls=("u1",))
+
+
 def _robot_arm():
     tf = REFERENCES["robot_arm"]["tf"]
     # references.json: the independent shooting found u1's switches at tf/4 and 3tf/4
@@ -268,6 +293,12 @@ CASES: tuple[Case, ...] = (
     # finds no solution on the slew; the direct candidate's structure finishes at the optimum
     _direct_case("two_link_arm"),
     _slew_case(),
+    # singular arcs and non-unique controls (issue 12): the Dubins car's straight segment is
+    # a singular arc u = 0 (the paper's loop alone finds no solution: its linear model is
+    # not controllable); two decoupled axes of which the slower sets tf
+    _dubins_case("dubins_car", 1.0),
+    _dubins_case("dubins_car_ccc", -1.0),
+    _two_axis_case(),
 )
 
 BY_NAME = {c.name: c for c in CASES}

@@ -31,7 +31,9 @@ def test_case(case, strategy):
     assert s["tf_verified"] is not None, (s.get("finish"), s.get("terminal_miss"))
     assert s["terminal_miss"] <= MISS_TOL, s["terminal_miss"]
     assert s["necessary_conditions"] == "consistent", s["necessary_conditions"]
-    got = {c: (s["arc_values"][c][0], len(s["switch_times"][c])) for c in s["switch_times"]}
+    got = {c: (s["arc_values"][c][0], len(s["switch_times"][c])) for c in s["switch_times"]
+           if c not in case.free_controls}
+    assert sorted(s["non_unique_controls"]) == sorted(case.free_controls)
     wants = [{a.control: (a.first, a.switches) for a in st} for st in (case.structure, *case.alternatives)]
     assert got in wants, (got, wants)
     for a in case.structure:

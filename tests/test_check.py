@@ -30,7 +30,8 @@ def test_check_in_a_pipe_reads_well():
         assert len(ln) <= PIPE_WIDTH, ln
         assert not ln or ln[0] != " " or ln.startswith("  "), ln
     assert not any(ln and ln[0] not in " " and "*" in ln for ln in body), "wrapped to column 0"
-    laws = [ln for ln in body if ln.lstrip().startswith("tau")]
+    laws = [ln for ln in body if ln.lstrip().startswith("tau") and "clip(" in ln]
+    assert len(laws) == 2
     assert all(", -1, 1)" in " ".join(body[body.index(ln):body.index(ln) + 3]) for ln in laws)
     dyn = {ln.split(" = ", 1)[0].strip(): ln.split(" = ", 1)[1] for ln in body if ln.startswith("  dw1/dt")}
     ham = " ".join(ln.strip() for ln in body[body.index(next(ln for ln in body if ln.startswith("  H = "))):][:6])

@@ -113,22 +113,23 @@ def describe(problem: Problem, console: Console) -> None:
     console.print(f"\n[bold]linear model[/] ({'given' if problem.linear_model is not None else 'auto: Jacobian at (x0+xf)/2, u = 0'})")
     for ln in _matrix("A", A) + _matrix("B", B):
         console.print(ln, markup=False, highlight=False, soft_wrap=True)
-    describe_singular(problem, console)
+    describe_singular(problem, console, width)
 
 
-def describe_singular(problem: Problem, console: Console) -> None:
+def describe_singular(problem: Problem, console: Console, width: int = PIPE_WIDTH) -> None:
     """Print each control's switching function σ_i = pᵀg_i and its singular law, order and the
     generalized Legendre–Clebsch quantity (toc_cli.singular), or why there is none."""
-    console.print("\n[bold]singular arcs[/] (time-optimal H = 1 + pᵀf, σ_i = ∂H/∂u_i; other controls "
-                  "held constant; Kelley's generalized Legendre–Clebsch condition)")
+    console.print("\n[bold]singular arcs[/] (time-optimal H = 1 + pᵀf, σ_i = ∂H/∂u_i, other controls "
+                  "held constant)")
     try:
         arcs = singular_laws(problem)
     except NotControlAffine:
         console.print("  not analysed: f is not affine in u, so σ_i = ∂H/∂u_i depends on u")
         return
     for arc in arcs:
-        for line in _singular_lines(arc):
-            console.print(line, markup=False, highlight=False, soft_wrap=True)
+        for head, text in _singular_lines(arc):
+            for ln in (wrap_expression(head, text, width) if text else [head]):
+                console.print(ln, markup=False, highlight=False, soft_wrap=True)
 
 
 def _shown(e: sp.Expr) -> str:
@@ -136,14 +137,18 @@ def _shown(e: sp.Expr) -> str:
     return str(e) if n <= SHOWN_MAX_OPS else f"(an expression of {n} operations, not shown)"
 
 
-def _singular_lines(arc: SingularArc) -> list[str]:
+def _singular_lines(arc: SingularArc) -> list[tuple[str, str]]:
+    """(head, expression) pairs of one control's singular-arc lines (expression '' for text)."""
     c = arc.control
-    lines = [f"  {c}: σ = {_shown(arc.switching)}"]
+    lines = [(f"  {c}: σ = ", _shown(arc.switching))]
     if arc.law is None or not arc.exists:
-        return lines + [f"    {arc.reason}"]
+        return lines + [(f"    {arc.reason}", "")]
     q = arc.order
     kind = " (constant: a singular arc is a fixed-value arc, like a bang arc)" if arc.constant else ""
-    lines.append(f"    singular law, order {q}: {c} = {_shown(arc.law)}{kind}")
-    lines.append("    on the arc: " + ", ".join(f"{_shown(e)} = 0" for e in arc.derivatives))
-    lines.append(f"    GLC (−1)^{q} ∂/∂{c} d^{2 * q}σ/dt^{2 * q} = {_shown(arc.glc)}  (≥ 0 on a minimizing arc)")
+    lines.append((f"    singular law, order {q}{kind}:", ""))
+    lines.append((f"      {c} = ", _shown(arc.law)))
+    lines.append(("    on the arc:", ""))
+    lines += [("      0 = ", _shown(e)) for e in arc.derivatives]
+    lines.append((f"    generalized Legendre–Clebsch (Kelley), ≥ 0 on a minimizing arc:", ""))
+    lines.append((f"      (−1)^{q} ∂/∂{c} d^{2 * q}σ/dt^{2 * q} = ", _shown(arc.glc)))
     return lines

@@ -194,6 +194,21 @@ def solve(
     raise typer.Exit(outcome.status.exit_code)
 
 
+def _arc_notes(summary: dict) -> list[str]:
+    """Lines on the answer's singular arcs and non-unique controls."""
+    notes = []
+    for c, kinds in (summary.get("arc_kinds") or {}).items():
+        edges = [0.0, *summary["switch_times"][c], summary["tf"]]
+        for k, kind in enumerate(kinds):
+            if kind == "singular":
+                notes.append(f"singular arc: {c} = {summary['arc_values'][c][k]:g} on "
+                             f"[{edges[k]:.10g}, {edges[k + 1]:.10g}]")
+    for c in summary.get("non_unique_controls") or []:
+        notes.append(f"{c} is non-unique: it does not set tf (σ ≡ 0); the answer gives it a feasible "
+                     f"bang-bang control with {len(summary['switch_times'][c])} switches")
+    return notes
+
+
 def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
     """The one-line answer on stderr (or the failure), and the JSON summary on stdout."""
     loop = outcome.loop
@@ -215,6 +230,8 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
         for note in outcome.message.split("; "):
             if "finishes at" in note:                 # another extremal: the user should know
                 err.print(f"  note: {note}")
+        for note in _arc_notes(summary):
+            err.print(f"  {note}", highlight=False)
     if not (quiet or as_json) and outcome.final is not None:
         for c in outcome.final.candidates:
             mark = "[green]✓[/]" if c.accepted else "[red]✗[/]"

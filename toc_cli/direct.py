@@ -59,6 +59,13 @@ class DirectSolution:
     def failed(cls, reason: str) -> "DirectSolution":
         return cls(ok=False, reason=reason)
 
+    def piecewise(self, num: int):
+        """(t, u): the control on ``num`` uniform times, as the mesh holds it (constant on
+        each interval; interior values kept, e.g. a singular arc's)."""
+        t = np.linspace(0.0, self.tf, num)
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.u.shape[1] - 1)
+        return t, self.u[:, k]
+
     def sampled(self, num: int, bounds):
         """(t, u): the control on ``num`` uniform times, each interval at an interior
         value split into its two neighbours' bounds in proportion (the same impulse):
@@ -236,6 +243,32 @@ def perturbed_guess(problem: Problem, tf: float, N: int, tune: DirectTuning):
     return tf, xg, ug + (tune.perturb * half * rng.uniform(-1.0, 1.0, problem.m))[:, None]
 
 
+def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectTuning):
+    """States integrated from x0 under every control held at its upper (``level`` = 1) or
+    lower (0) bound for tf: a guess that satisfies the dynamics, where the straight line
+    contradicts them (a Dubins car whose target lies behind it).  None when the
+    rollout leaves the state box."""
+    from scipy.integrate import solve_ivp
+
+    from .prepare import dynamics_funcs
+
+    funcs = dynamics_funcs(problem)
+    u = np.array([b[level] for b in problem.bounds], float)
+    box = tune.x_box * max(problem.boundary_max, 1.0)
+
+    def rhs(t, x):
+        return np.array([float(fi(*x, *u)) for fi in funcs])
+
+    def out(t, x):
+        return box - float(np.max(np.abs(x)))
+    out.terminal = True
+    sol = solve_ivp(rhs, (0.0, tf), np.asarray(problem.initial, float), rtol=tune.rollout_rtol,
+                    dense_output=True, events=out)
+    if sol.status != 0:
+        return None
+    return tf, (lambda s: sol.sol(np.asarray(s) * tf)), np.tile(u[:, None], N)
+
+
 def warm_start_guess(ws, N: int):
     """The linear model's minimum-energy solution at tf0 (eqs 13–16), controls at interval midpoints."""
     def xg(s):
@@ -263,6 +296,18 @@ def solve_direct(problem: Problem, kappa: dict, warm=None, tune: DirectTuning = 
     else:
         guesses = [("straight-line guess", straight_line_guess(problem, tf0, N)),
                    ("perturbed straight-line guess", perturbed_guess(problem, tf0, N, tune))]
+    best, why = _best_of(tr, guesses, t0, tune)
+    if best is None and time.perf_counter() - t0 < tune.max_seconds:
+        # the straight line may contradict the dynamics: start from where they go
+        rolls = [(f"rollout at the {side} bounds", rollout_guess(problem, tf0, N, level, tune))
+                 for level, side in ((1, "upper"), (0, "lower"))]
+        best, more = _best_of(tr, [(name, g) for name, g in rolls if g is not None], t0, tune)
+        why += more
+    return best or DirectSolution.failed("; ".join(why) or "no guess")
+
+
+def _best_of(tr: _Transcription, guesses, t0: float, tune: DirectTuning):
+    """(the lowest-tf solution from ``guesses``, or None; the failures' reasons)."""
     best, why = None, []
     for name, (tf, xg, ug) in guesses:
         tr.set_guess(tf, xg, ug)
@@ -273,4 +318,4 @@ def solve_direct(problem: Problem, kappa: dict, warm=None, tune: DirectTuning = 
             why.append(got.reason)
         if time.perf_counter() - t0 > tune.max_seconds:
             break
-    return best or DirectSolution.failed("; ".join(why) or "no guess")
+    return best, why

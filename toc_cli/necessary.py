@@ -36,6 +36,15 @@ class NecessaryConditions:
         would lower H (eq. 10 violated).
     t, sigma, H, p : ndarray, shapes (N,), (m, N), (N,), (n, N)
         The costate sweep.
+    sigma_on_singular : list over controls of float, or None
+        max |σ_i| on the control's singular arcs, relative to max |σ_i| (0 on an
+        exact singular arc; None without singular arcs).
+    non_unique : list of str
+        Controls whose σ vanishes on all of [0, tf] (below ``non_unique_sigma``):
+        they do not set tf, and any feasible choice of them is optimal.
+    glc_on_singular : list over controls of float, or None
+        Least generalized Legendre–Clebsch value on each control's singular arcs
+        (≥ 0 needed; NaN without a law).
     """
 
     checked: bool
@@ -49,6 +58,9 @@ class NecessaryConditions:
     sigma: np.ndarray | None = None
     H: np.ndarray | None = None
     p: np.ndarray | None = None
+    sigma_on_singular: list | None = None
+    non_unique: list | None = None
+    glc_on_singular: list | None = None
 
     @classmethod
     def unchecked(cls, reason: str) -> "NecessaryConditions":
@@ -164,17 +176,60 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
     for sw in bb.switches:
         for ts in sw:
             near |= np.abs(t - ts) < tune.switch_window * bb.tf
-    sigma_at_switch = []
+    sigma_at_switch, singular = [], _on_singular_arcs(problem, bb, t)
     for i, sw in enumerate(bb.switches):
         scale = max(float(np.max(np.abs(sig[i]))), 1e-300)
         sigma_at_switch.append([float(np.interp(ts, t, sig[i]) / scale) for ts in sw])
-    frac_wrong = float(np.mean(wrong & ~near))
+    # a control whose σ_i vanishes on all of [0, tf] does not set tf (non-unique): any
+    # feasible value is optimal, and its switches need no σ_i = 0
+    non_unique = [i for i in range(problem.m) if float(np.max(np.abs(sig[i]))) < tune.non_unique_sigma]
+    for i in non_unique:
+        sigma_at_switch[i] = [0.0 for _ in sigma_at_switch[i]]
+    # on a singular arc σ_i ≡ 0: every value of u_i minimizes H, and σ_i itself is the check
+    on_arc = singular.any(axis=0)
+    sigma_singular = [float(np.max(np.abs(sig[i][singular[i] & ~near]), initial=0.0)
+                            / max(float(np.max(np.abs(sig[i]))), 1e-300)) for i in range(problem.m)]
+    glc = _glc_on_singular(problem, singular & ~near, x, p, U) if on_arc.any() else None
+    frac_wrong = float(np.mean(wrong & ~near & ~on_arc))
     spread = float(np.max(H) - np.min(H))
     consistent = (frac_wrong == 0.0 and spread < tune.hamiltonian_spread
-                  and all(abs(s) < tune.sigma_at_switch for ss in sigma_at_switch for s in ss))
+                  and all(abs(s) < tune.sigma_at_switch for ss in sigma_at_switch for s in ss)
+                  and all(s < tune.sigma_at_switch for s in sigma_singular)
+                  and (glc is None or all(g >= -tune.glc_tol for g in glc if g == g)))
     return NecessaryConditions(checked=True, consistent=bool(consistent), hamiltonian_spread=spread,
                                H_mean=float(np.mean(H)), sigma_at_switch=sigma_at_switch,
-                               wrong_minimizer_fraction=frac_wrong, t=t, sigma=sig, H=H, p=p)
+                               wrong_minimizer_fraction=frac_wrong, t=t, sigma=sig, H=H, p=p,
+                               sigma_on_singular=sigma_singular if on_arc.any() else None,
+                               non_unique=[problem.controls[i] for i in non_unique], glc_on_singular=glc)
+
+
+def _glc_on_singular(problem: Problem, mask: np.ndarray, x, p, U) -> list:
+    """Per control, the least value on its singular arcs of Kelley's generalized
+    Legendre–Clebsch quantity (−1)^q ∂/∂u_i d^{2q}σ_i/dt^{2q} (toc_cli.singular); it must
+    be ≥ 0 on a minimizing arc.  NaN where the control has no singular arc or no law."""
+    from .singular import cached_law
+
+    out = []
+    for i in range(problem.m):
+        law = cached_law(problem, i) if mask[i].any() else None
+        if law is None or law.glc_fn is None:
+            out.append(float("nan"))
+            continue
+        k = mask[i]
+        w = np.array([U[problem.controls.index(str(o))][k] for o in law.others]) if law.others else ()
+        out.append(float(np.min(law.glc_fn(x[:, k], p[:, k], w))))
+    return out
+
+
+def _on_singular_arcs(problem: Problem, bb: BangBang, t: np.ndarray) -> np.ndarray:
+    """(m, N) mask: the grid points on a singular arc of each control."""
+    mask = np.zeros((problem.m, t.size), bool)
+    for i, (kinds, sw) in enumerate(zip(bb.kinds(problem), bb.switches)):
+        edges = np.r_[0.0, sw, bb.tf]
+        for k, kind in enumerate(kinds):
+            if kind == "singular":
+                mask[i] |= (t > edges[k]) & (t < edges[k + 1])
+    return mask
 
 
 def _switching_functions(problem, flow, x, p, U, Sg, H, tune: VerifyTuning):

@@ -38,7 +38,8 @@ from .prepare import (check_initial, check_warm, controllable, direct_warm_start
 from .problem import Problem
 from .result import CandidateRow, Final, FinishStatus, SolveOutcome, Status
 from .settings import SolveOptions, Tuning
-from .structure import read_structure, with_bumps
+from .singular import constant_singular_values
+from .structure import interior_controls, non_unique_seeds, read_structure, with_bumps
 from .verify import replay_tabulated
 
 __all__ = ["solve_problem", "sign_vplus", "warm_start", "loop_control", "HandOff"]
@@ -332,12 +333,18 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None) -> 
         return _loop_answer(out, FinishStatus.OFF, "", None, t0, tn)
     cand, guess = handed, None
     if cand is None:
-        guess, why = read_structure(p, *sampled_control(out.system, b, tn.structure.samples), b.tf,
-                                    tune=tn.structure)
+        samples = sampled_control(out.system, b, tn.structure.samples)
+        guess, why = read_structure(p, *samples, b.tf, tune=tn.structure)
+        if guess is None and constant_singular_values(p, interior_controls(p, *samples, b.tf, tn.structure)):
+            guess, why = read_structure(p, *samples, b.tf, tune=tn.structure, singular=constant_singular_values(p))
         if guess is None:
-            return _loop_answer(out, FinishStatus.FALLBACK, why, None, t0, tn)
-        policy = Policy(without_guard=True, loop_tf=b.tf, comparison=(out.system, out.system.kappa))
-        cand = evaluate(p, guess, policy, source="loop", flow=out.compiled_flow(), tuning=tn)
+            cand = _non_unique_finish(out, samples, tn)
+            if cand is None:
+                return _loop_answer(out, FinishStatus.FALLBACK, why + _singular_note(p, samples, b.tf, tn),
+                                    None, t0, tn)
+        else:
+            policy = Policy(without_guard=True, loop_tf=b.tf, comparison=(out.system, out.system.kappa))
+            cand = evaluate(p, guess, policy, source="loop", flow=out.compiled_flow(), tuning=tn)
     smoothed = _comparison(out, cand, guess, tn)
     rows = [CandidateRow.of(cand)]
     if not cand.accepted:
@@ -409,23 +416,25 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
         return fin
     d = job.result()
     rows = list(fin.candidates) if fin is not None else []
-    seed, why = (read_structure(p, *d.sampled(tn.structure.samples, p.bounds), d.tf, tune=tn.structure)
-                 if d.ok else (None, d.reason))
-    if seed is None:
+    seeds, why = _direct_seeds(p, d, tn)
+    if not seeds:
         rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds, why))
         return replace(fin, candidates=rows) if fin is not None else None
-    if fin is not None and fin.bb is not None and _same_structure(seed, fin.bb, tn):
+    if fin is not None and fin.bb is not None and _same_structure(seeds[0], fin.bb, tn):
         rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds,
                                                f"same structure as the answer ({fin.source}); not finished again"))
         return replace(fin, candidates=rows)
     flow = out.compiled_flow()
-    cand = evaluate(p, seed, Policy(without_guard=True), source="direct", flow=flow, tuning=tn)
-    if not cand.accepted:
-        # a coarse mesh's switch times may put a sensitive system off the shooting map's
-        # domain: make them feasible at the direct tf first (bounded least squares)
-        second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source="direct", flow=flow,
-                          tuning=tn)
-        cand = second if second.accepted else cand
+    for n_seed, seed in enumerate(seeds):
+        cand = evaluate(p, seed, Policy(without_guard=True), source="direct", flow=flow, tuning=tn)
+        if not cand.accepted and n_seed == 0:
+            # a coarse mesh's switch times may put a sensitive system off the shooting map's
+            # domain: make them feasible at the direct tf first (bounded least squares)
+            second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source="direct",
+                              flow=flow, tuning=tn)
+            cand = second if second.accepted else cand
+        if cand.accepted:
+            break
     rows.append(CandidateRow.of(cand))
     if not cand.accepted or (fin is not None and fin.proven and cand.tf >= fin.tf * (1 - tn.verify.improvement)):
         return replace(fin, candidates=rows) if fin is not None else None
@@ -433,6 +442,54 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
                  replay=cand.replay, necessary=cand.necessary, switch_times=cand.structure.switch_times(p),
                  seconds=cand.seconds, smoothed=fin.smoothed if fin is not None else None,
                  candidates=rows)
+
+
+def _singular_note(p: Problem, samples, tf: float, tn: Tuning) -> str:
+    """Why the finish cannot follow the interior controls' singular arcs, when they have a
+    law (one that depends on x and p: the finish follows constant ones only)."""
+    from .singular import cached_law
+
+    notes = []
+    for i in interior_controls(p, *samples, tf, tn.structure):
+        law = cached_law(p, i)
+        if law is not None and law.exists and not law.constant:
+            notes.append(f"{p.controls[i]} has a singular law of order {law.order} that depends on the "
+                         f"state and costate; the finish follows constant singular controls only")
+    return "".join(f"; {n}" for n in notes)
+
+
+def _non_unique_finish(out: SolveOutcome, samples, tn: Tuning):
+    """The first accepted finish of :func:`~toc_cli.structure.non_unique_seeds` of the
+    loop's control (fewest switches first), or None."""
+    p, b = out.problem, out.loop.best
+    for seed in non_unique_seeds(p, *samples, b.tf, tn.structure, constant_singular_values(p)):
+        cand = evaluate(p, seed, Policy(without_guard=True, loop_tf=b.tf), source="loop",
+                        flow=out.compiled_flow(), tuning=tn)
+        if cand.accepted:
+            return cand
+    return None
+
+
+def _direct_seeds(p: Problem, d, tn: Tuning) -> tuple[list, str]:
+    """Structures read from the direct candidate: its bang-bang reading (interior mesh
+    values split between the bounds), then, where a control has a constant singular
+    control, the reading with singular arcs at it.  Returns (seeds, why none)."""
+    if not d.ok:
+        return [], d.reason
+    seed, why = read_structure(p, *d.sampled(tn.structure.samples, p.bounds), d.tf, tune=tn.structure)
+    seeds = [seed] if seed is not None else []
+    mesh = d.piecewise(tn.structure.samples)
+    interior = interior_controls(p, *mesh, d.tf, tn.structure)
+    if not interior:
+        return seeds, why
+    singular = constant_singular_values(p, interior)
+    if singular:
+        alt, why_alt = read_structure(p, *mesh, d.tf, tune=tn.structure, singular=singular)
+        if alt is not None and alt.has_singular(p):
+            seeds.append(alt)
+        why = why if seeds else why_alt
+    seeds += non_unique_seeds(p, *mesh, d.tf, tn.structure, singular)
+    return seeds, why
 
 
 def _same_structure(a, b, tuning: Tuning) -> bool:

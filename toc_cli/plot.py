@@ -78,6 +78,8 @@ ZERO_SPEED_RTOL = 1e-8
 #: Markers of the start x(0) and the target x(tf).
 START_MARK = {"marker": "o", "color": "k", "ms": 5, "ls": "none", "zorder": 5}
 TARGET_MARK = {"marker": "*", "color": "C3", "ms": 10, "ls": "none", "zorder": 5}
+#: Colours of the arc kinds in the arcs figure (singular arcs, e.g. the Dubins car's S).
+ARC_COLOURS = {"upper": "C3", "lower": "C0", "singular": "C2"}
 #: Style of the final bang-bang control drawn over the loop's iterations.
 FINAL_STYLE = {"color": "k", "lw": 0.9, "alpha": 0.8}
 #: Greek letter names that state and control names may use (drawn as the letter).
@@ -292,7 +294,8 @@ def draw_figures(view: ResultView) -> dict:
         for key, draw in (("states", _states_figure), ("controls", _controls_figure),
                           ("phase_plane", _phase_plane_figure), ("iterations_controls", _iterations_figure),
                           ("convergence", _convergence_figure), ("R_history", _R_history_figure),
-                          ("switching_functions", _switching_figure), ("friction_force", _friction_figure)):
+                          ("switching_functions", _switching_figure), ("friction_force", _friction_figure),
+                          ("arcs", _arcs_figure)):
             fig = draw(view)
             if fig is not None:
                 figs[key] = fig
@@ -407,6 +410,44 @@ def _phase_plane_figure(view: ResultView):
     ax.set_ylabel(_with_unit(tex(sn[1]), su[1]))
     ax.grid(alpha=GRID_ALPHA)
     ax.set_title(f"{view.name}: phase plane")
+    _legend_below(fig, *ax.get_legend_handles_labels(), ncols=2)
+    return fig
+
+
+def _arcs_figure(view: ResultView):
+    """The first two states against each other, coloured by the kind (lower, upper,
+    singular) of the arc of the first control that has a singular arc: for the Dubins
+    car, the path in the plane with its C and S segments.  Only answers with singular arcs."""
+    import json
+
+    if "trajectory" not in view.h5 or "summary" not in view.h5.attrs:
+        return None
+    s = json.loads(_text(view.h5.attrs["summary"]))
+    kinds = s.get("arc_kinds") or {}
+    control = next((c for c, k in kinds.items() if "singular" in k), None)
+    t, X, _, (sn, _), (su, _) = view.trajectory()
+    if control is None or X.shape[1] < 2:
+        return None
+    edges = [0.0, *s["switch_times"][control], s["tf"]]
+    fig = _figure(PHASE_SIZE)
+    ax = fig.subplots()
+    seen = set()
+    for k, kind in enumerate(kinds[control]):
+        on = (t >= edges[k]) & (t <= edges[k + 1])
+        value = s["arc_values"][control][k]
+        label = None if kind in seen else (f"{kind} {'arc' if kind == 'singular' else 'bound'} "
+                                           f"({tex(control)} = {value:g})")
+        seen.add(kind)
+        ax.plot(X[on, 0], X[on, 1], "-", color=ARC_COLOURS[kind], lw=2.0, label=label)
+    x0, xf = view.ends(X)
+    ax.plot(x0[0], x0[1], **START_MARK, label="start")
+    if xf[0] is not None and xf[1] is not None:
+        ax.plot(xf[0], xf[1], **TARGET_MARK, label="target")
+    ax.set_xlabel(_with_unit(tex(sn[0]), su[0]))
+    ax.set_ylabel(_with_unit(tex(sn[1]), su[1]))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=GRID_ALPHA)
+    ax.set_title(view.title(f"arcs of {tex(control)}"))
     _legend_below(fig, *ax.get_legend_handles_labels(), ncols=2)
     return fig
 

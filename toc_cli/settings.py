@@ -83,6 +83,9 @@ class StructureTuning:
     #: An excursion from a bound reaching this fraction of the way to the midpoint
     #: without crossing it is read as a short opposite arc being born.
     bump: float = 0.5
+    #: Shortest run (fraction of tf) of a control at one level when reading singular arcs;
+    #: shorter ones are a coarse mesh's blurred junctions and join a neighbour.
+    min_singular_run: float = 0.03
     #: Uniform points on which a loop solution's control is sampled to read it.
     samples: int = 20001
 
@@ -229,6 +232,12 @@ class VerifyTuning:
     #: the next (relative to σ's range).
     hamiltonian_spread: float = 1e-5
     sigma_at_switch: float = 1e-3
+    #: max |σ_i| over [0, tf] (H units, p0 = 1) below which control i does not set tf
+    #: (non-unique): round-off of an exact extremal is ~1e-15, a control that matters O(1).
+    non_unique_sigma: float = 1e-9
+    #: Least value of the generalized Legendre–Clebsch quantity accepted on a singular arc
+    #: (it must be ≥ 0; this much below is round-off).
+    glc_tol: float = 1e-8
     #: A finished tf more than this fraction above the loop's is a wrong local solution
     #: (not for sign() problems whose necessary conditions hold: the loop solved eq. 32).
     loop_tf_slack: float = 1e-3
@@ -286,6 +295,8 @@ class DirectTuning:
     #: off their midpoints, drawn uniformly from this seed.
     perturb: float = 0.5
     perturb_seed: int = 0
+    #: Relative tolerance of the rollout guesses (states under constant bound controls).
+    rollout_rtol: float = 1e-6
     #: Smallest admissible tf (keeps h = T/N positive).
     min_tf: float = 1e-3
     #: States are boxed at this multiple of max(|x0|, |xf|, 1) (IPOPT must not wander off).

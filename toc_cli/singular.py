@@ -465,3 +465,38 @@ def _result(can, i, control, sigma, vs, k, a, b, note) -> SingularArc:
 def singular_laws(problem: Problem, seconds: float = TIME_LIMIT) -> tuple[SingularArc, ...]:
     """:func:`singular_law` of every control, the others kept as symbols."""
     return tuple(singular_law(problem, i, seconds=seconds) for i in range(problem.m))
+
+
+#: Seconds the solve's pipeline lets the derivation of one control's singular law take
+#: (``toc check`` allows TIME_LIMIT); beyond it the control gets no singular arcs.
+PIPELINE_SECONDS = 5.0
+
+
+_LAWS: dict = {}
+
+
+def cached_law(problem: Problem, i: int) -> SingularArc | None:
+    """:func:`singular_law` of control i within :data:`PIPELINE_SECONDS`, cached per dynamics
+    and bounds (None when f is not affine in u)."""
+    key = (tuple(sp.srepr(e) for e in problem.dynamics), tuple(map(tuple, problem.bounds)), i)
+    if key not in _LAWS:
+        try:
+            _LAWS[key] = singular_law(problem, i, seconds=PIPELINE_SECONDS)
+        except NotControlAffine:
+            _LAWS[key] = None
+    return _LAWS[key]
+
+
+def constant_singular_values(problem: Problem, controls=None) -> dict[int, float]:
+    """{control index: value} of the controls (all, or the indices ``controls``) whose
+    singular control is a constant (the Dubins car's u = 0), so that a singular arc is an
+    arc of a fixed value that the bang-bang finish handles (toc_cli.structure).  Cached
+    per dynamics and bounds; each derivation bounded by :data:`PIPELINE_SECONDS`."""
+    if not is_affine_in_u(problem):
+        return {}
+    out = {}
+    for i in (range(problem.m) if controls is None else controls):
+        law = cached_law(problem, int(i))
+        if law is not None and law.exists and law.constant:
+            out[int(i)] = law.constant_value
+    return out

@@ -1,8 +1,10 @@
 """Switching structures: bang-bang controls, reading them from a sampled control,
 and arc surgery.
 
-A :class:`BangBang` holds, per control, the value of each arc (always one of
-the control's two bounds) and the switch times between them.  Every edit that
+A :class:`BangBang` holds, per control, the value of each arc and the switch
+times between them.  An arc's value is one of the control's two bounds, or,
+on a singular arc whose singular control is a constant (the Dubins car's
+straight segment, u = 0; toc_cli.singular), that constant strictly inside.  Every edit that
 puts in an arc of the other bound goes through :func:`opposite`, so that
 asymmetric bounds (u ∈ [−2, 1]) get the other bound, never ``-value``.
 """
@@ -15,6 +17,10 @@ import numpy as np
 
 from .problem import Problem
 from .settings import DEFAULT, StructureTuning
+
+
+#: An arc value farther than this fraction of the range from both bounds is a singular arc's.
+SINGULAR_REL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -49,11 +55,20 @@ class BangBang:
         return sum(len(s) for s in self.switches)
 
     def signs(self, problem: Problem) -> list[str]:
-        """Per control, ``+``/``-`` for each arc at the upper/lower bound."""
+        """Per control, ``+``/``-`` for each arc at the upper/lower bound, ``s`` for a singular arc."""
+        return ["".join({"upper": "+", "lower": "-", "singular": "s"}[k] for k in kinds)
+                for kinds in self.kinds(problem)]
+
+    def kinds(self, problem: Problem) -> list[list[str]]:
+        """Per control, ``lower``, ``upper`` or ``singular`` (a value inside the bounds) for each arc."""
         out = []
         for (lo, hi), v in zip(problem.bounds, self.values):
-            out.append("".join("+" if abs(val - hi) < abs(val - lo) else "-" for val in v))
+            tol = SINGULAR_REL * (hi - lo)
+            out.append(["upper" if val >= hi - tol else "lower" if val <= lo + tol else "singular" for val in v])
         return out
+
+    def has_singular(self, problem: Problem) -> bool:
+        return any("singular" in k for k in self.kinds(problem))
 
     def label(self, problem: Problem) -> str:
         return "|".join(self.signs(problem))
@@ -74,7 +89,8 @@ def from_lists(values, switches, tf) -> BangBang:
 
 
 def opposite(bounds: tuple[float, float], value: float) -> float:
-    """The other bound of a control whose arc is at ``value``."""
+    """The other bound of a control whose arc is at ``value`` (the upper one after a
+    singular arc's interior value)."""
     lo, hi = bounds
     return lo if value == hi else hi
 
@@ -100,18 +116,26 @@ def _midpoint_crossings(ui, t, mid) -> list[float]:
 
 
 def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
-                   max_interior: float | None = None, tune: StructureTuning = DEFAULT.structure):
+                   max_interior: float | None = None, tune: StructureTuning = DEFAULT.structure,
+                   singular: dict | None = None):
     """Arc values and switch times of a near-bang-bang control sampled on t.
 
     A control counts as bang-bang when it is away from its bounds for at most
-    ``max_interior`` of tf (default ``tune.max_interior``).  Returns
-    (BangBang, "") or (None, reason).
+    ``max_interior`` of tf (default ``tune.max_interior``).  A control that is
+    not, and whose singular control is a constant (``singular``: {control
+    index: value}, from toc_cli.singular), is read with singular arcs at that
+    value (:func:`_read_with_singular`).  Returns (BangBang, "") or (None, reason).
     """
     max_interior = tune.max_interior if max_interior is None else max_interior
     values, switches = [], []
     for i, (lo, hi) in enumerate(problem.bounds):
         ui = u[i]
         frac = _interior_fraction(ui, t, tf, lo, hi, tune.at_bound)
+        if frac > max_interior and singular and i in singular:
+            vals, sw = _read_with_singular(ui, t, tf, (lo, hi), singular[i], tune)
+            values.append(vals)
+            switches.append(sw)
+            continue
         if frac > max_interior:
             return None, (f"control {problem.controls[i]} is away from its bounds for {100 * frac:.0f}% "
                           f"of tf (not bang-bang; singular arc?)")
@@ -122,6 +146,87 @@ def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
         values.append(np.array(vals, float))
         switches.append(np.array(sw, float))
     return BangBang(values=values, switches=switches, tf=float(tf)), ""
+
+
+def _read_with_singular(ui, t, tf, bounds, value, tune: StructureTuning):
+    """Arcs of a control that lies at its bounds or at the constant singular ``value``.
+
+    Every sample goes to the nearest of the three levels; interior runs shorter
+    than ``tune.min_singular_run`` of tf (the blurred junctions of a coarse mesh)
+    join their longer neighbour (a short run at either end is a short arc); a junction is where the control crosses the
+    midpoint of the two levels next to the run boundary.  Returns (values, switches).
+    """
+    levels = np.array([bounds[0], value, bounds[1]], float)
+    cls = np.argmin(np.abs(ui[None, :] - levels[:, None]), axis=0)
+    edges = np.r_[0, np.flatnonzero(np.diff(cls)) + 1, cls.size]
+    runs = [[int(cls[a]), a, b] for a, b in zip(edges[:-1], edges[1:])]
+    while len(runs) > 2:
+        # only interior runs can be a junction's blur; a short end run is a short arc
+        lens = [np.inf] + [t[min(b, t.size - 1)] - t[a] for _, a, b in runs[1:-1]] + [np.inf]
+        k = int(np.argmin(lens))
+        if lens[k] >= tune.min_singular_run * tf:
+            break
+        j = k - 1 if k == len(runs) - 1 or (k > 0 and lens[k - 1] >= lens[k + 1]) else k + 1
+        runs[j][1], runs[j][2] = min(runs[j][1], runs[k][1]), max(runs[j][2], runs[k][2])
+        runs.pop(k)
+        merged = [runs[0]]
+        for r in runs[1:]:
+            if r[0] == merged[-1][0]:
+                merged[-1][2] = r[2]
+            else:
+                merged.append(r)
+        runs = merged
+    switches = []
+    for (c0, _, b0), (c1, _, _) in zip(runs[:-1], runs[1:]):
+        mid = (levels[c0] + levels[c1]) / 2
+        cross = [tc for tc in _midpoint_crossings(ui, t, mid) if abs(tc - t[b0]) < tune.min_singular_run * tf]
+        switches.append(min(cross, key=lambda tc: abs(tc - t[b0])) if cross else float(t[b0]))
+    return np.array([levels[c] for c, _, _ in runs], float), np.array(switches, float)
+
+
+def interior_controls(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
+                      tune: StructureTuning = DEFAULT.structure) -> list[int]:
+    """Indices of the controls away from their bounds for more than ``tune.max_interior`` of tf."""
+    return [i for i, (lo, hi) in enumerate(problem.bounds)
+            if _interior_fraction(u[i], t, tf, lo, hi, tune.at_bound) > tune.max_interior]
+
+
+def non_unique_seeds(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
+                     tune: StructureTuning = DEFAULT.structure, singular: dict | None = None) -> list:
+    """Bang-bang seeds for controls that may not set tf (issue: non-unique controls).
+
+    A control that stays inside its bounds with no constant singular control
+    may be one that does not set tf: the others reach the target at their
+    tf whatever it does within a feasible set (the loop's minimum-energy
+    solution then keeps it inside).  Each such control gets k = 1 … n
+    switches, evenly spaced, with either first bound (fewest switches first);
+    the others keep the structure read from their samples.  The finish then
+    makes the whole control feasible at the tf the others set, and
+    toc_cli.necessary says whether the control was indeed non-unique (σ ≡ 0).
+    """
+    lo_hi = problem.bounds
+    free = [i for i in interior_controls(problem, t, u, tf, tune) if not (singular and i in singular)]
+    if not free:
+        return []
+    held = np.array(u, float, copy=True)
+    for i in free:
+        held[i] = lo_hi[i][1]
+    base, _ = read_structure(problem, t, held, tf, tune=tune, singular=singular)
+    if base is None:
+        return []
+    seeds = []
+    for k in range(1, problem.n + 1):
+        for first in (1, 0):
+            values = [np.array(v, float) for v in base.values]
+            switches = [np.array(sw, float) for sw in base.switches]
+            for i in free:
+                vals = [lo_hi[i][first]]
+                for _ in range(k):
+                    vals.append(opposite(lo_hi[i], vals[-1]))
+                values[i] = np.array(vals, float)
+                switches[i] = tf * np.arange(1, k + 1) / (k + 1)
+            seeds.append(BangBang(values=values, switches=switches, tf=float(tf)))
+    return seeds
 
 
 def _bumps(ui, t, lo, hi, tune: StructureTuning):
@@ -170,14 +275,18 @@ def with_bumps(problem: Problem, t: np.ndarray, u: np.ndarray, bb: BangBang,
 
 
 def _drop_arc(values: list, sw: list, k: int) -> None:
-    """Remove arc k in place: an end arc with its switch, an interior one with both (its
-    neighbours, which have the same value, merge)."""
+    """Remove arc k in place: an end arc with its switch, an interior one with both when
+    its neighbours have the same value (they merge), else with one switch at its middle
+    (a singular arc between two different bounds)."""
     if k == 0:
         values.pop(0)
         sw.pop(0)
     elif k == len(sw):
         values.pop()
         sw.pop()
+    elif values[k - 1] != values[k + 1]:
+        values.pop(k)
+        sw[k - 1:k + 1] = [(sw[k - 1] + sw[k]) / 2]
     else:
         values.pop(k)
         values.pop(k)

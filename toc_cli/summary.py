@@ -46,6 +46,12 @@ def _final(outcome, fin) -> dict:
     s["source"] = fin.source
     if fin.bb is not None:
         s["arc_values"] = {c: [float(x) for x in v] for c, v in zip(outcome.problem.controls, fin.bb.values)}
+        s["arc_kinds"] = dict(zip(outcome.problem.controls, fin.bb.kinds(outcome.problem)))
+        s["non_unique_controls"] = list(nec.non_unique or []) if nec.checked else []
+        if nec.checked and nec.sigma_on_singular is not None:
+            s["sigma_on_singular"] = dict(zip(outcome.problem.controls, nec.sigma_on_singular))
+            s["glc_on_singular"] = {c: (g if g == g else None)
+                                    for c, g in zip(outcome.problem.controls, nec.glc_on_singular or [])}
     if fin.candidates:
         s["candidates"] = [asdict(c) for c in fin.candidates]
     if fin.starts:

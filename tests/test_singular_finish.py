@@ -1,0 +1,99 @@
+"""Singular arcs and non-unique controls in the finish (Dubins car, two axes)."""
+
+import numpy as np
+import pytest
+
+from analytic import dubins_length
+from toc_cli.pipeline import solve_problem
+from toc_cli.problem import load_problem
+from toc_cli.structure import BangBang, from_lists, read_structure, remove_short_arcs
+from toc_cli.summary import make_summary
+
+DUBINS = """\
+name: dubins_test
+title: Dubins car
+states: [x, y, th]
+controls: [u]
+dynamics: {{x: cos(th), y: sin(th), th: u}}
+bounds: {{u: [-1, 1]}}
+initial: {{x: 0, y: 0, th: 0}}
+final: {{x: {x!r}, y: {y!r}, th: {th!r}}}
+solver: {{tf0: 10, R: [1]}}
+"""
+
+
+def _dubins(tmp_path, target):
+    path = tmp_path / "dubins.yaml"
+    path.write_text(DUBINS.format(x=target[0], y=target[1], th=target[2]))
+    return load_problem(path)
+
+
+@pytest.mark.parametrize("target, word", [
+    ((5.0, 2.0, 0.0), "LSR"),                 # CSC, equal headings
+    ((3.0, -4.0, -2.0), None),                # different headings (word from the closed form)
+    ((1.0, 0.5, np.pi), "RLR"),               # CCC
+])
+def test_dubins_car_matches_the_closed_form(tmp_path, target, word):
+    length, best, segments = dubins_length((0.0, 0.0, 0.0), target)
+    if word is not None:
+        assert best == word
+    # the closed form takes headings modulo 2π; the problem asks for θ(tf) itself, so the
+    # target must be the heading the shortest path reaches (its net rotation)
+    net = sum({"L": 1.0, "R": -1.0, "S": 0.0}[c] * s for c, s in zip(best, segments))
+    assert abs(net - target[2]) < 1e-9, (best, net)
+    prob = _dubins(tmp_path, target)
+    out = solve_problem(prob)
+    assert out.status == "converged", out.message
+    fin = out.final
+    assert abs(fin.tf - length) < 1e-8, (fin.tf, length, best)
+    assert fin.replay.terminal_miss < 1e-8
+    kinds = fin.bb.kinds(prob)[0]
+    if "S" in best:
+        k = kinds.index("singular")
+        assert fin.bb.values[0][k] == 0.0                      # u = 0 on the straight segment
+        assert kinds.count("singular") == 1 and len(kinds) == 3
+        assert max(fin.necessary.sigma_on_singular) < 1e-6
+        # on a straight segment H = 1 + p_x cos θ + p_y sin θ = 0, so Kelley's quantity
+        # −(p_x cos θ + p_y sin θ) is exactly 1 (toc_cli.singular's law, independent costates)
+        assert abs(fin.necessary.glc_on_singular[0] - 1.0) < 1e-6
+    else:
+        assert "singular" not in kinds and len(kinds) == 3
+    s = make_summary(out, tmp_path / "d.h5", None)
+    assert s["arc_kinds"]["u"] == kinds
+
+
+def test_two_axis_non_unique_control(tmp_path):
+    prob = load_problem(__import__("pathlib").Path(__file__).parent.parent / "problems" / "two_axis.yaml")
+    out = solve_problem(prob)
+    assert out.status == "converged", out.message
+    assert abs(out.final.tf - 4.0) < 1e-9 and out.final.replay.terminal_miss < 1e-8
+    assert out.final.necessary.non_unique == ["u1"]
+    s = make_summary(out, tmp_path / "t.h5", None)
+    assert s["non_unique_controls"] == ["u1"]
+
+
+def test_read_structure_with_a_constant_singular_arc():
+    from toc_cli.settings import DEFAULT
+
+    prob_bounds = [(-1.0, 1.0)]
+
+    class P:                                               # the attributes read_structure uses
+        bounds = prob_bounds
+        controls = ("u",)
+
+    t = np.linspace(0.0, 5.0, 5001)
+    u = np.where(t < 1.0, 1.0, np.where(t < 4.0, 0.0, -1.0))
+    u[(t > 0.99) & (t < 1.02)] = 0.5                       # a blurred junction
+    bb, why = read_structure(P, t, u[None, :], 5.0, singular={0: 0.0}, tune=DEFAULT.structure)
+    assert why == "" and list(bb.values[0]) == [1.0, 0.0, -1.0]
+    assert abs(bb.switches[0][0] - 1.0) < 0.03 and abs(bb.switches[0][1] - 4.0) < 1e-3
+    bb2, why = read_structure(P, t, u[None, :], 5.0, tune=DEFAULT.structure)
+    assert bb2 is None and "singular arc?" in why           # without a singular law: refused
+
+
+def test_dropping_a_short_singular_arc_keeps_both_bounds():
+    bb = from_lists([[1.0, 0.0, -1.0]], [[2.0, 2.001]], 5.0)
+    out, removed = remove_short_arcs(bb, 0.01)
+    assert removed == 1 and list(out.values[0]) == [1.0, -1.0]
+    assert abs(out.switches[0][0] - 2.0005) < 1e-12
+    assert isinstance(out, BangBang)
