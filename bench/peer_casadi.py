@@ -2,7 +2,9 @@
 
 Legendre collocation of degree 3 on N intervals, piecewise-constant control,
 free final time, minimize tf, from the straight line (as a CasADi user would
-write it; IPOPT tol 1e-10).  The dynamics come from toc's own whitelist
+write it; IPOPT tol 1e-10); where IPOPT fails from it (the harmonic oscillator:
+Infeasible_Problem_Detected), from the rollout of constant mid-range controls, the
+guess a user tries next, with the failed attempt's time reported apart.  The dynamics come from toc's own whitelist
 parser (sympy), turned into a CasADi Function (toc_cli.direct.dynamics_function);
 nothing of toc's solvers is used.  Prints one JSON line: tf, status, seconds,
 iterations.  ``transcribe`` and ``straight_line`` serve bench/reference_direct.py too.
@@ -71,6 +73,25 @@ def straight_line(opti, p, T, Xk, Uk, Xc, tau, u_guess=None):
     opti.set_initial(Uk, np.repeat(ug[:, None], N, axis=1))
 
 
+def rollout(opti, p, T, Xk, Uk, Xc, tau, dyn):
+    """The guess a CasADi user tries next when the straight line fails: the states the
+    dynamics give under constant mid-range controls over solver.tf0."""
+    from scipy.integrate import solve_ivp
+
+    N = Uk.shape[1]
+    u = np.array([(lo + hi) / 2 for lo, hi in p.bounds], float)
+    f = sp.lambdify([*p.x_syms, *p.u_syms], list(dyn), modules="numpy")
+    T0 = p.solver.tf0
+    sol = solve_ivp(lambda t, x: np.array(f(*x, *u), float), (0.0, T0), np.array(p.initial, float),
+                    dense_output=True, rtol=1e-8)
+    s = np.linspace(0.0, 1.0, N + 1)
+    opti.set_initial(T, T0)
+    opti.set_initial(Xk, sol.sol(s * T0))
+    for k in range(N):
+        opti.set_initial(Xc[k], sol.sol((s[k] + np.asarray(tau[1:]) / N) * T0))
+    opti.set_initial(Uk, np.repeat(u[:, None], N, axis=1))
+
+
 def solve(path: str, N: int = 400, degree: int = 3) -> dict:
     p = load_problem(path)
     dyn = list(p.dynamics)
@@ -80,21 +101,32 @@ def solve(path: str, N: int = 400, degree: int = 3) -> dict:
         from toc_cli.prepare import sign_vplus, warm_start as _ws
         vp = sign_vplus(p, _ws(p)[0])
         dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(p.sign_k * vp[a] * a)) for e in dyn]
-    opti, T, Xk, Uk, Xc, tau = transcribe(p, dyn, N, degree)
-    straight_line(opti, p, T, Xk, Uk, Xc, tau)
-    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "max_iter": 3000, "tol": 1e-10,
-                                                 "max_cpu_time": 300.0})
-    status = "ok"
-    try:
-        sol = opti.solve()
-        tf = float(sol.value(T))
-        iters = int(sol.stats()["iter_count"])
-    except RuntimeError as exc:
-        status = f"failed: {str(exc).splitlines()[-1][:80]}"
-        tf = float(opti.debug.value(T))
-        iters = -1
+    failed_seconds, guess = 0.0, "straight line"
+    for guess in ("straight line", "rollout"):
+        t0 = time.perf_counter()
+        opti, T, Xk, Uk, Xc, tau = transcribe(p, dyn, N, degree)
+        if guess == "straight line":
+            straight_line(opti, p, T, Xk, Uk, Xc, tau)
+        else:
+            rollout(opti, p, T, Xk, Uk, Xc, tau, dyn)
+        opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "max_iter": 3000,
+                                                     "tol": 1e-10, "max_cpu_time": 300.0})
+        status = "ok"
+        try:
+            sol = opti.solve()
+            tf = float(sol.value(T))
+            iters = int(sol.stats()["iter_count"])
+            break
+        except RuntimeError as exc:
+            status = f"failed: {str(exc).splitlines()[-1][:80]}"
+            tf = float(opti.debug.value(T))
+            iters = -1
+            failed_seconds += time.perf_counter() - t0
+    # failed_seconds: what a user who knows the working guess does not pay (bench/run.py
+    # subtracts it from the peer's wall time)
     return {"problem": p.name, "tf": tf, "status": status, "iterations": iters, "N": N, "degree": degree,
-            "model": "eq. 32 smoothed" if smoothed else "original"}
+            "model": "eq. 32 smoothed" if smoothed else "original", "guess": guess,
+            "failed_seconds": failed_seconds if status == "ok" else 0.0}
 
 
 if __name__ == "__main__":

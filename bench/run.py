@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard",
-         "spacecraft_slew", "two_link_arm"]
+         "spacecraft_slew", "two_link_arm", "dubins_car", "dubins_car_ccc", "two_axis"]
 
 
 def references(strategy: str) -> dict:
@@ -91,9 +91,12 @@ def main() -> int:
             if peer:
                 ps, pwall, perr = timed([sys.executable, str(ROOT / "bench" / "peer_casadi.py"), str(path),
                                          str(args.N)], repeat=args.repeat)
+                if ps and ps.get("failed_seconds"):
+                    pwall -= ps["failed_seconds"]          # a user who knows the working guess
                 row.update({"peer_wall_s": round(pwall, 3), "peer_error": perr})
                 if ps:
-                    row.update({"peer_tf": ps["tf"], "peer_status": ps["status"], "peer_model": ps["model"]})
+                    row.update({"peer_tf": ps["tf"], "peer_status": ps["status"], "peer_model": ps["model"],
+                                "peer_guess": ps.get("guess", "straight line")})
                     pref = ref.get("smoothed_tf") if ps["model"] != "original" else ref.get("tf")
                     # the peer is measured against the optimum it converged near (local or global)
                     if ref.get("local_tf") and ps["model"] == "original" and \
