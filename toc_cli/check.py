@@ -149,6 +149,6 @@ def _singular_lines(arc: SingularArc) -> list[tuple[str, str]]:
     lines.append((f"      {c} = ", _shown(arc.law)))
     lines.append(("    on the arc:", ""))
     lines += [("      0 = ", _shown(e)) for e in arc.derivatives]
-    lines.append((f"    generalized Legendre–Clebsch (Kelley), ≥ 0 on a minimizing arc:", ""))
+    lines.append(("    generalized Legendre–Clebsch (Kelley), ≥ 0 on a minimizing arc:", ""))
     lines.append((f"      (−1)^{q} ∂/∂{c} d^{2 * q}σ/dt^{2 * q} = ", _shown(arc.glc)))
     return lines

@@ -141,7 +141,7 @@ def solve(
     time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, help="Seconds the solve may take (default: solver.time_limit, 600); then status timeout, exit 1, the best result so far written.")] = None,
 ):
     """Solve a time-optimal control problem and write the HDF5 result."""
-    from .output import check_writable, write_result
+    from .output import check_writable
     from .pipeline import solve_problem
     from .problem import load_problem
 
@@ -176,22 +176,30 @@ def solve(
         for w in outcome.warnings:
             err.print(f"[yellow]warning:[/] {w}")
         summary = make_summary(outcome, out, opts)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # the write itself is not interrupted
-        try:
-            write_result(out, outcome, summary, opts)
-        except KeyboardInterrupt:
-            raise typer.Exit(130)
-        except OSError as exc:
-            # the disk filled up or went away during the solve: keep the answer on stdout
-            err.print(f"[red]error:[/] --output: cannot write {out}: {exc.strerror or exc}; "
-                      f"the summary follows on stdout")
-            sys.stdout.write(json.dumps(summary) + "\n")
-            raise typer.Exit(1)
+        _write(out, outcome, summary, opts)
     finally:
         signal.signal(signal.SIGTERM, old)
     _report(outcome, summary, out, quiet, as_json)
     _DONE["quick_exit"] = True           # the result file is written and closed
     raise typer.Exit(outcome.status.exit_code)
+
+
+def _write(out, outcome, summary: dict, opts) -> None:
+    """Write the result file, not interrupted by SIGTERM; on a disk error the summary goes
+    to stdout (exit 1)."""
+    from .output import write_result
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        write_result(out, outcome, summary, opts)
+    except KeyboardInterrupt:
+        raise typer.Exit(130)
+    except OSError as exc:
+        # the disk filled up or went away during the solve: keep the answer on stdout
+        err.print(f"[red]error:[/] --output: cannot write {out}: {exc.strerror or exc}; "
+                  f"the summary follows on stdout")
+        sys.stdout.write(json.dumps(summary) + "\n")
+        raise typer.Exit(1)
 
 
 def _arc_notes(summary: dict) -> list[str]:
