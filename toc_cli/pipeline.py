@@ -94,6 +94,8 @@ def _conclude(out: SolveOutcome) -> None:
     """The status and message the user gets (see :class:`~toc_cli.result.Status`)."""
     loop, fin = out.loop, out.final
     notes = [loop.message] if loop.message else []
+    if fin is not None and loop.best is None and loop.message:
+        notes = [f"the seed loop found no solution ({loop.message}); the answer is the {fin.source} candidate's"]
     if loop.status == Status.INTERRUPTED:
         out.status, out.message = Status.INTERRUPTED, loop.message
         return
