@@ -487,16 +487,39 @@ def cached_law(problem: Problem, i: int) -> SingularArc | None:
     return _LAWS[key]
 
 
+_CONSTANTS: dict = {}
+
+
+def _constant_values_of(problem: Problem, controls: tuple) -> dict:
+    """{i: constant singular value or None} for the controls (run in a child process)."""
+    out = {}
+    for i in controls:
+        law = cached_law(problem, i)
+        out[i] = law.constant_value if law is not None and law.exists and law.constant else None
+    return out
+
+
 def constant_singular_values(problem: Problem, controls=None) -> dict[int, float]:
     """{control index: value} of the controls (all, or the indices ``controls``) whose
     singular control is a constant (the Dubins car's u = 0), so that a singular arc is an
-    arc of a fixed value that the bang-bang finish handles (toc_cli.structure).  Cached
-    per dynamics and bounds; each derivation bounded by :data:`PIPELINE_SECONDS`."""
+    arc of a fixed value that the bang-bang finish handles (toc_cli.structure).
+
+    The derivation runs in a child process (toc_cli.background) bounded by
+    :data:`PIPELINE_SECONDS` per control, since a solve's own time limit holds
+    the alarm timer; a control whose derivation does not finish gets no singular
+    arcs.  Cached per dynamics and bounds.
+    """
+    from .background import Background
+
     if not is_affine_in_u(problem):
         return {}
-    out = {}
-    for i in (range(problem.m) if controls is None else controls):
-        law = cached_law(problem, int(i))
-        if law is not None and law.exists and law.constant:
-            out[int(i)] = law.constant_value
-    return out
+    wanted = tuple(int(i) for i in (range(problem.m) if controls is None else controls))
+    key = (tuple(sp.srepr(e) for e in problem.dynamics), tuple(map(tuple, problem.bounds)))
+    known = _CONSTANTS.setdefault(key, {})
+    missing = tuple(i for i in wanted if i not in known)
+    if missing:
+        job = Background(_constant_values_of, problem, missing, failed=lambda reason: {},
+                         timeout=PIPELINE_SECONDS * len(missing) + 1.0)
+        got = job.result()
+        known.update({i: got.get(i) for i in missing})
+    return {i: known[i] for i in wanted if known[i] is not None}
