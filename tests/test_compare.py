@@ -59,3 +59,12 @@ def test_compare_junit_and_expected_values(tmp_path):
     assert cases["di_wrong"].find("failure").get("type") == "wrong answer"
     r2 = subprocess.run([c for c in cmd if c != str(wrong)], capture_output=True, text=True, timeout=300)
     assert r2.returncode == 0, r2.stderr                  # reused result, right value: passes
+
+
+def test_answer_row_names_singular_arcs_and_non_unique_controls():
+    from toc_cli.report import _arc_remarks
+
+    s = {"arc_kinds": {"u1": ["upper", "lower"], "u2": ["upper", "singular", "lower"]},
+         "non_unique_controls": ["u1"]}
+    assert _arc_remarks(s) == " (singular arc: u2; u1 non-unique)"
+    assert _arc_remarks({"arc_kinds": {"u": ["upper", "lower"]}, "non_unique_controls": []}) == ""

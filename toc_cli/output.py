@@ -379,7 +379,7 @@ def write_verification(h5, outcome) -> None:
     if fin.candidates:
         _candidates_table(h5, fin.candidates)
     if fin.bb is not None:
-        _bang_bang_group(h5, p, fin.bb)
+        _bang_bang_group(h5, p, fin.bb, fin.necessary.non_unique if fin.necessary.checked else [])
 
 
 def _necessary_datasets(v, p, nec) -> None:
@@ -431,12 +431,15 @@ def _candidates_table(h5, rows) -> None:
             ("candidate",))
 
 
-def _bang_bang_group(h5, p, bb) -> None:
-    """``/bang_bang/<control>/{values, switches}``: the finished bang-bang control."""
+def _bang_bang_group(h5, p, bb, non_unique=()) -> None:
+    """``/bang_bang/<control>/{values, switches}``: the finished bang-bang control; per
+    control the attributes ``arc_kinds`` (lower, upper, singular per arc) and
+    ``non_unique`` (the control does not set tf)."""
     g = h5.create_group("bang_bang")
     set_attrs(g, tf=bb.tf)
-    for c, vals, sws in zip(p.controls, bb.values, bb.switches):
+    for c, vals, sws, kinds in zip(p.controls, bb.values, bb.switches, bb.kinds(p)):
         gc = g.create_group(c)
+        set_attrs(gc, arc_kinds=json.dumps(kinds), non_unique=bool(c in (non_unique or ())))
         dataset(gc, "values", np.asarray(vals, float), f"Value of control {c} on each of its arcs.", ("arc",),
                 units=p.units.get(c))
         dataset(gc, "switches", np.asarray(sws, float), f"Times at which control {c} switches between arcs.",

@@ -140,6 +140,13 @@ def compare_records(paths, summaries: list[dict]) -> list[dict]:
     return records
 
 
+def _arc_remarks(s: dict) -> str:
+    """`` (singular arc: u; u1 non-unique)`` for the answer's row, or ''."""
+    notes = [f"singular arc: {c}" for c, kinds in (s.get("arc_kinds") or {}).items() if "singular" in kinds]
+    notes += [f"{c} non-unique" for c in s.get("non_unique_controls") or []]
+    return f" ({'; '.join(notes)})" if notes else ""
+
+
 def compare_rows(summaries: list[dict]) -> list[dict]:
     """One row per method: the literature entries, then toc's loop, its answer, and every
     other candidate (the direct one, ...)."""
@@ -157,7 +164,8 @@ def compare_rows(summaries: list[dict]) -> list[dict]:
                      "tf": s.get("tf_loop"), "rel_diff": ((s["tf_loop"] - ref) / ref) if (ref and s.get("tf_loop")) else None,
                      "terminal_miss": None, "bvp_solves": s.get("bvp_solves"), "seconds": s.get("seconds")})
         if s.get("finish") == "ok" or s.get("source", "loop") != "loop":
-            rows.append({"problem": s["problem"], "method": f"toc: {s.get('source', 'finish')}", "source": s["output"],
+            rows.append({"problem": s["problem"], "method": f"toc: {s.get('source', 'finish')}{_arc_remarks(s)}",
+                         "source": s["output"],
                          "tf": s.get("tf"), "rel_diff": 0.0 if s.get("tf_verified") else None,
                          "terminal_miss": s.get("terminal_miss"), "bvp_solves": s.get("bvp_solves"),
                          "seconds": s.get("seconds")})
