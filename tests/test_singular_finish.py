@@ -9,6 +9,8 @@ from toc_cli.problem import load_problem
 from toc_cli.structure import BangBang, from_lists, read_structure, remove_short_arcs
 from toc_cli.summary import make_summary
 
+DATA = __import__("pathlib").Path(__file__).parent / "data"
+
 DUBINS = """\
 name: dubins_test
 title: Dubins car
@@ -97,3 +99,38 @@ def test_dropping_a_short_singular_arc_keeps_both_bounds():
     assert removed == 1 and list(out.values[0]) == [1.0, -1.0]
     assert abs(out.switches[0][0] - 2.0005) < 1e-12
     assert isinstance(out, BangBang)
+
+
+@pytest.mark.slow
+def test_varying_singular_arc_matches_a_fine_direct_solve(tmp_path):
+    """A singular arc whose control depends on x and p (the car in a shear current): the
+    shooting finish's tf against independent direct collocations on 200 and 400 intervals
+    (their error falls as the mesh is refined; toc's answer lies beyond both, within the
+    last difference), the replay, σ ≡ 0 on the arc and Kelley's condition; toc verify
+    replays the stored control too."""
+    import subprocess
+    import sys
+    from dataclasses import replace
+
+    from toc_cli.direct import solve_direct
+    from toc_cli.settings import DEFAULT
+
+    path = DATA / "dubins_current.yaml"
+    prob = load_problem(path)
+    out = solve_problem(prob)
+    assert out.status == "converged", out.message
+    fin = out.final
+    assert fin.singular is not None and fin.singular.structure.kinds == [["upper", "singular", "lower"]]
+    assert fin.replay.terminal_miss < 1e-8
+    assert max(fin.necessary.sigma_on_singular) < 1e-6 and fin.necessary.glc_on_singular[0] > 0
+    refs = [solve_direct(prob, {}, None, replace(DEFAULT.direct, intervals=N, tol=1e-10)).tf for N in (200, 400)]
+    assert refs[0] > refs[1] > fin.tf                     # the mesh error shrinks toward toc's tf
+    assert fin.tf > refs[1] - 2 * (refs[0] - refs[1]), (fin.tf, refs)
+    assert (refs[1] - fin.tf) / fin.tf < 1e-8, (fin.tf, refs)
+    h5 = tmp_path / "c.h5"
+    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve", str(path), "-o", str(h5), "-q"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    v = subprocess.run([sys.executable, "-m", "toc_cli.cli", "verify", str(h5)], capture_output=True, text=True,
+                       timeout=300)
+    assert v.returncode == 0 and "singular arcs" in v.stdout and "(verified)" in v.stdout, v.stdout + v.stderr

@@ -209,8 +209,9 @@ def _arc_notes(summary: dict) -> list[str]:
         edges = [0.0, *summary["switch_times"][c], summary["tf"]]
         for k, kind in enumerate(kinds):
             if kind == "singular":
-                notes.append(f"singular arc: {c} = {summary['arc_values'][c][k]:g} on "
-                             f"[{edges[k]:.10g}, {edges[k + 1]:.10g}]")
+                v = summary["arc_values"][c][k]
+                law = f"{v:g}" if v is not None else "its singular law u(x, p) (toc check prints it)"
+                notes.append(f"singular arc: {c} = {law} on [{edges[k]:.10g}, {edges[k + 1]:.10g}]")
     for c in summary.get("non_unique_controls") or []:
         notes.append(f"{c} is non-unique: it does not set tf (σ ≡ 0); the answer gives it a feasible "
                      f"bang-bang control with {len(summary['switch_times'][c])} switches")

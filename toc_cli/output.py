@@ -211,6 +211,8 @@ def final_trajectory_arrays(outcome):
     if fin.bb is not None:
         # right-continuous control; at a switch time the new arc's value
         u = np.array([control_at(fin.bb.values, fin.bb.switches, tk) for tk in t]).T
+    elif fin.control is not None:            # varying singular arcs (toc_cli.singular_finish)
+        u = np.array([fin.control(tk) for tk in t]).T
     else:
         b = outcome.loop.best
         u, _ = outcome.system.control(b.sol(t / b.tf), b.R)
@@ -313,11 +315,16 @@ def _trajectories(h5, outcome, tuning) -> None:
         fin = outcome.final
         t, x, u, p, src = final_trajectory_arrays(outcome)
         n = tuning.verify.grid_points
-        grid = (f"{n} uniform points on [0, tf] plus the switch times" if fin.bb is not None
+        grid = (f"{n} uniform points on [0, tf] plus the switch times" if fin.bb is not None or fin.control
                 else f"{n} uniform points on [0, tf] plus the loop's mesh nodes")
         g = _group(h5, "trajectory", (t, x, u, p), problem,
                    "the final answer (states replayed on the original dynamics)", grid)
         set_attrs(g, tf=fin.tf, source=str(fin.source))
+        if fin.singular is not None:
+            # the junctions of varying singular arcs: toc verify interpolates the control
+            # between them (it is smooth there)
+            set_attrs(g, breaks=np.array(sorted(x for sw in fin.switch_times.values() for x in sw), float),
+                      arc_kinds=json.dumps(dict(zip(problem.controls, fin.singular.structure.kinds))))
         set_attrs(g["costates"], source=src)
         write_verification(h5, outcome)
     w = outcome.warm

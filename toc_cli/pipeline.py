@@ -420,7 +420,11 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
     rows = list(fin.candidates) if fin is not None else []
     seeds, why = _direct_seeds(p, d, tn)
     if not seeds:
-        rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds, why))
+        sing = _varying_singular(out, d, tn, rows) if d.ok else None
+        if sing is not None and (fin is None or not fin.proven or sing.tf < fin.tf * (1 - tn.verify.improvement)):
+            return sing
+        if sing is None:
+            rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds, why))
         return replace(fin, candidates=rows) if fin is not None else None
     if fin is not None and fin.bb is not None and _same_structure(seeds[0], fin.bb, tn):
         rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds,
@@ -438,12 +442,54 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
         if cand.accepted:
             break
     rows.append(CandidateRow.of(cand))
+    if not cand.accepted:
+        sing = _varying_singular(out, d, tn, rows)
+        if sing is not None and (fin is None or not fin.proven or sing.tf < fin.tf * (1 - tn.verify.improvement)):
+            return sing
     if not cand.accepted or (fin is not None and fin.proven and cand.tf >= fin.tf * (1 - tn.verify.improvement)):
         return replace(fin, candidates=rows) if fin is not None else None
     return Final(tf=float(cand.tf), source="direct", finish=FinishStatus.OK, finish_reason="", bb=cand.structure,
                  replay=cand.replay, necessary=cand.necessary, switch_times=cand.structure.switch_times(p),
                  seconds=cand.seconds, smoothed=fin.smoothed if fin is not None else None,
                  candidates=rows)
+
+
+def _varying_singular(out: SolveOutcome, d, tn: Tuning, rows: list) -> Final | None:
+    """The direct candidate's structure with singular arcs whose control varies, finished by
+    shooting on the state–costate flow (toc_cli.singular_finish), replayed and checked;
+    a Final when accepted (``rows`` gets its candidate row either way), else None."""
+    from .singular import cached_law
+    from .singular_finish import answer_control, check_singular, read_varying, solve_singular
+    from .verify import replay
+
+    p, t0 = out.problem, time.perf_counter()
+    mesh = d.piecewise(tn.structure.samples)
+    interior = interior_controls(p, *mesh, d.tf, tn.structure)
+    laws = {i: cached_law(p, i) for i in interior}
+    if (p.uses_sign or not laws or d.p is None
+            or not all(v is not None and v.exists and not v.constant and v.law_fn is not None for v in laws.values())):
+        return None
+    flow = out.compiled_flow()
+    ans, why = solve_singular(p, flow, read_varying(p, *mesh, d.tf, set(laws), tn.structure), d.p[:, 0], laws)
+    if ans is None:
+        rows.append(CandidateRow.not_evaluated("direct (singular arcs)", d.tf, time.perf_counter() - t0, why))
+        return None
+    st, control = ans.structure, answer_control(p, flow, laws, ans)
+    breaks = sorted(float(x) for sw in st.switches for x in sw)
+    rep = replay(p, control, st.tf, breaks=breaks, tune=tn.verify,
+                 grid=np.union1d(np.linspace(0.0, st.tf, tn.verify.grid_points), breaks))
+    nec = check_singular(p, flow, laws, ans, tn.verify)
+    reason = ("" if rep.verified(tn.verify) and nec.consistent else
+              f"the replay misses the target by {rep.terminal_miss:.1e}" if not rep.verified(tn.verify)
+              else "necessary conditions not met")
+    rows.append(CandidateRow(source="direct (singular arcs)", tf=st.tf, verified=rep.verified(tn.verify),
+                             terminal_miss=rep.terminal_miss, necessary=nec.label, accepted=not reason,
+                             reason=reason, seconds=time.perf_counter() - t0))
+    if reason:
+        return None
+    return Final(tf=st.tf, source="direct", finish=FinishStatus.OK, finish_reason="", bb=None, replay=rep,
+                 necessary=nec, switch_times={c: [float(x) for x in sw] for c, sw in zip(p.controls, st.switches)},
+                 seconds=time.perf_counter() - t0, candidates=rows, singular=ans, control=control)
 
 
 def _singular_note(p: Problem, samples, tf: float, tn: Tuning) -> str:
@@ -463,7 +509,12 @@ def _singular_note(p: Problem, samples, tf: float, tn: Tuning) -> str:
 def _non_unique_finish(out: SolveOutcome, samples, tn: Tuning):
     """The first accepted finish of :func:`~toc_cli.structure.non_unique_seeds` of the
     loop's control (fewest switches first), or None."""
+    from .singular import cached_law
+
     p, b = out.problem, out.loop.best
+    interior = interior_controls(p, *samples, b.tf, tn.structure)
+    if all((law := cached_law(p, i)) is not None and law.exists for i in interior):
+        return None                        # singular arcs, not a control that does not set tf
     for seed in non_unique_seeds(p, *samples, b.tf, tn.structure, constant_singular_values(p)):
         cand = evaluate(p, seed, Policy(without_guard=True, loop_tf=b.tf), source="loop",
                         flow=out.compiled_flow(), tuning=tn)

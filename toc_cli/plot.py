@@ -435,8 +435,9 @@ def _arcs_figure(view: ResultView):
     for k, kind in enumerate(kinds[control]):
         on = (t >= edges[k]) & (t <= edges[k + 1])
         value = s["arc_values"][control][k]
+        shown = f"{value:g}" if value is not None else f"{tex(control)}ˢ(x, p)"
         label = None if kind in seen else (f"{kind} {'arc' if kind == 'singular' else 'bound'} "
-                                           f"({tex(control)} = {value:g})")
+                                           f"({tex(control)} = {shown})")
         seen.add(kind)
         ax.plot(X[on, 0], X[on, 1], "-", color=ARC_COLOURS[kind], lw=2.0, label=label)
     x0, xf = view.ends(X)

@@ -77,6 +77,9 @@ class Final:
         The multistart's starts (start 0, the loop's, is not among them).
     candidates : list of CandidateRow
         Every candidate answer that was evaluated (the loop's, the direct one, ...).
+    singular, control : SingularAnswer and its u(t), or None
+        An answer with singular arcs whose control varies (toc_cli.singular_finish);
+        ``bb`` is then None.
     """
 
     tf: float
@@ -91,6 +94,8 @@ class Final:
     smoothed: SmoothedComparison | None = None
     starts: list = field(default_factory=list)
     candidates: list = field(default_factory=list)
+    singular: object = None                  # a SingularAnswer (toc_cli.singular_finish), bb is None
+    control: object = field(default=None, repr=False)   # its u(t) (callable)
 
     @property
     def verified(self) -> bool:

@@ -47,6 +47,12 @@ def _final(outcome, fin) -> dict:
     if fin.bb is not None:
         s["arc_values"] = {c: [float(x) for x in v] for c, v in zip(outcome.problem.controls, fin.bb.values)}
         s["arc_kinds"] = dict(zip(outcome.problem.controls, fin.bb.kinds(outcome.problem)))
+    elif fin.singular is not None:                      # varying singular arcs: no value (null)
+        st = fin.singular.structure
+        s["arc_values"] = {c: [None if x != x else float(x) for x in v] for c, v in zip(outcome.problem.controls,
+                                                                                       st.values)}
+        s["arc_kinds"] = dict(zip(outcome.problem.controls, st.kinds))
+    if fin.bb is not None or fin.singular is not None:
         s["non_unique_controls"] = list(nec.non_unique or []) if nec.checked else []
         if nec.checked and nec.sigma_on_singular is not None:
             s["sigma_on_singular"] = dict(zip(outcome.problem.controls, nec.sigma_on_singular))

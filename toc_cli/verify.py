@@ -149,6 +149,24 @@ def _segment(rhs, x, a, b, tf, events, grid, gx, path, kw, tune: VerifyTuning):
     return x
 
 
+def _piecewise_cubic(t, u, breaks):
+    """u(t) by a cubic spline through the samples of each piece between ``breaks`` (the
+    control is smooth inside a piece and jumps at its ends; samples at a break belong to
+    the piece that starts there)."""
+    from scipy.interpolate import CubicSpline
+
+    edges = np.r_[t[0], np.asarray(breaks, float), t[-1] + 1.0]
+    splines = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        k = (t >= a) & (t < b)
+        splines.append(CubicSpline(t[k], u[k], axis=0) if k.sum() >= 4 else (lambda tt, uu=u[k][0]: uu))
+
+    def control(tt):
+        j = min(int(np.searchsorted(edges, tt, side="right")) - 1, len(splines) - 1)
+        return np.asarray(splines[j](tt), float)
+    return control
+
+
 def verify_file(path) -> dict:
     """Replay the control stored in a result file on the problem it stores."""
     import h5py
@@ -172,13 +190,16 @@ def verify_file(path) -> dict:
                 t = h5["trajectory"]["t"][()]
                 u = h5["trajectory"]["controls"][()]
                 tf = float(t[-1])
-                kind = "tabulated"
+                breaks = h5["trajectory"].attrs.get("breaks")
+                kind = "tabulated" if breaks is None else "singular arcs"
             else:
                 raise InputError("", f"{path}: the result has no control to replay")
     except (OSError, KeyError) as exc:
         raise InputError("", f"{path}: not a toc result file ({exc})") from None
     if kind == "bang-bang":
         rep = replay_bang_bang(problem, values, switches, tf, on_grid=False)
+    elif kind == "singular arcs":
+        rep = replay(problem, _piecewise_cubic(t, u, breaks), tf, breaks=list(breaks))
     else:
         rep = replay_tabulated(problem, lambda tt: np.array([np.interp(tt, t, u[:, i])
                                                              for i in range(problem.m)]), tf)

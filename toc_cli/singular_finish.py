@@ -1,0 +1,303 @@
+"""The finish of a structure with singular arcs whose control depends on x and p.
+
+A singular arc whose singular control is a constant (the Dubins car's u = 0)
+is an arc of a fixed value, finished like a bang arc (toc_cli.switching).
+Where u_i^s(x, p) varies (toc_cli.singular), the control on the arc needs the
+costate, so the finish shoots on the state–costate flow of the time-optimal
+Hamiltonian H = 1 + pᵀf (Pontryagin; Bryson & Ho 1975, §8.3):
+
+* unknowns: p(0), every junction (switch) time, tf;
+* on each interval every control is at its arc's bound or, on a singular
+  arc, at u_i^s(x, p, other controls); ẋ = f, ṗ = −f_xᵀp;
+* conditions: x(tf) = x_f for the fixed states and p(tf) = 0 for the free
+  ones (transversality); H(0) = 0 (free tf; H is constant); σ_i = 0 at every
+  bang-bang switch of control i; σ_i = σ̇_i = … = σ_i^{(2q−1)} = 0 where a
+  singular arc of order q begins (its law keeps d^{2q}σ_i/dt^{2q} = 0
+  after), nothing where it ends.
+
+An order-1 arc between two bang arcs adds two junctions and two conditions,
+so the system stays square.  It is solved by Levenberg–Marquardt
+(scipy.optimize.least_squares) from the switch times read from a sampled
+control and a costate estimate (the direct candidate's multipliers).  The
+answer is replayed with the states integrated anew under the control
+u(t) = u^s(x(t), p(t)) of the shooting solution (toc_cli.verify.replay),
+and checked: H constant, σ_i ≈ 0 on singular arcs and at bang switches,
+u minimizing H on bang arcs, Kelley's generalized Legendre–Clebsch quantity
+≥ 0 on singular arcs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import least_squares
+
+from .flow import Flow
+from .necessary import NecessaryConditions
+from .problem import Problem
+from .settings import DEFAULT, StructureTuning, VerifyTuning
+
+#: Integration tolerances of the shooting (relative; atol is 0.1×).
+SHOOT_RTOL = 1e-12
+#: Residual (max norm) below which the shooting has converged; iterations of least squares.
+SHOOT_TOL = 1e-10
+SHOOT_MAX_EVAL = 400
+
+
+@dataclass(frozen=True)
+class SingularStructure:
+    """Per control: arc kinds (``lower``, ``upper``, ``singular``), arc values (bounds;
+    NaN on singular arcs) and switch times; and tf."""
+
+    kinds: list
+    values: list
+    switches: list
+    tf: float
+
+    def z(self) -> np.ndarray:
+        return np.concatenate([*self.switches, [self.tf]])
+
+    def with_z(self, z) -> "SingularStructure":
+        out, k = [], 0
+        for sw in self.switches:
+            out.append(np.sort(np.clip(np.asarray(z[k:k + len(sw)], float), 0.0, z[-1])))
+            k += len(sw)
+        return SingularStructure(self.kinds, self.values, out, float(z[-1]))
+
+    def edges(self) -> np.ndarray:
+        return np.unique(np.r_[0.0, np.concatenate(self.switches), self.tf])
+
+    def arc_at(self, i: int, t: float) -> int:
+        return int(np.searchsorted(self.switches[i], t, side="right"))
+
+
+@dataclass(frozen=True)
+class SingularAnswer:
+    """A finished structure with varying singular arcs: ``structure``, p(0), and the
+    shooting's dense pieces [(a, b, OdeSolution of [x; p])]."""
+
+    structure: SingularStructure
+    p0: np.ndarray
+    pieces: list
+    residual: float
+
+    def state_costate(self, t: float) -> np.ndarray:
+        for a, b, sol in self.pieces:
+            if t <= b or (a, b, sol) == self.pieces[-1]:
+                return sol(min(max(t, a), b))
+        raise ValueError(t)
+
+
+def read_varying(problem: Problem, t, u, tf: float, singular: set, tune: StructureTuning) -> SingularStructure:
+    """Arcs of a sampled control: at a bound, or (controls in ``singular``) inside them.
+
+    A sample within ``tune.at_bound`` of the range from a bound is at that
+    bound, else inside; interior runs shorter than ``tune.min_singular_run``
+    of tf (a junction's blur) join a neighbour; a junction is at the first
+    sample of the new run.
+    """
+    kinds, values, switches = [], [], []
+    for i, (lo, hi) in enumerate(problem.bounds):
+        ui, span = u[i], hi - lo
+        if i in singular:
+            cls = np.where(ui >= hi - tune.at_bound * span, 2, np.where(ui <= lo + tune.at_bound * span, 0, 1))
+        else:
+            cls = np.where(ui > (lo + hi) / 2, 2, 0)
+        runs = _runs(cls, t, tf, tune.min_singular_run)
+        kinds.append([("lower", "singular", "upper")[c] for c, _ in runs])
+        values.append(np.array([(lo, np.nan, hi)[c] for c, _ in runs], float))
+        switches.append(np.array([t0 for _, t0 in runs[1:]], float))
+    return SingularStructure(kinds, values, switches, float(tf))
+
+
+def _runs(cls, t, tf, min_run) -> list:
+    """[(class, start time)] of the runs of ``cls``, short interior runs merged."""
+    edges = np.r_[0, np.flatnonzero(np.diff(cls)) + 1, cls.size]
+    runs = [[int(cls[a]), a, b] for a, b in zip(edges[:-1], edges[1:])]
+    while len(runs) > 2:
+        lens = [np.inf] + [t[min(b, t.size - 1)] - t[a] for _, a, b in runs[1:-1]] + [np.inf]
+        k = int(np.argmin(lens))
+        if lens[k] >= min_run * tf:
+            break
+        j = k - 1 if lens[k - 1] >= lens[k + 1] else k + 1
+        runs[j][1], runs[j][2] = min(runs[j][1], runs[k][1]), max(runs[j][2], runs[k][2])
+        runs.pop(k)
+        merged = [runs[0]]
+        for r in runs[1:]:
+            if r[0] == merged[-1][0]:
+                merged[-1][2] = r[2]
+            else:
+                merged.append(r)
+        runs = merged
+    return [(c, float(t[a])) for c, a, _ in runs]
+
+
+class _Shooting:
+    """The residual of the shooting system (see the module doc)."""
+
+    def __init__(self, problem: Problem, flow: Flow, laws: dict, st: SingularStructure):
+        self.problem, self.flow, self.laws, self.st = problem, flow, laws, st
+        self.n = problem.n
+        self.size = 0                     # residual length, fixed by the first evaluation
+        self.lo = np.array([b[0] for b in problem.bounds], float)
+        self.hi = np.array([b[1] for b in problem.bounds], float)
+
+    def controls(self, st: SingularStructure, t_mid: float, x, p) -> np.ndarray:
+        """u on the interval containing t_mid at the point (x, p)."""
+        arcs = [st.arc_at(i, t_mid) for i in range(self.problem.m)]
+        u = np.array([st.values[i][k] for i, k in enumerate(arcs)], float)
+        for i, k in enumerate(arcs):
+            if st.kinds[i][k] == "singular":
+                law = self.laws[i]
+                w = np.array([u[self.problem.controls.index(str(o))] for o in law.others], float)
+                u[i] = float(law.law_fn(x, p, w))
+        return u
+
+    def pieces(self, st: SingularStructure, p0, dense=False):
+        """Integrate [x; p] interval by interval; [(a, b, y(a), y(b), sol)]."""
+        y = np.r_[np.asarray(self.problem.initial, float), p0]
+        out, edges = [], st.edges()
+        for a, b in zip(edges[:-1], edges[1:]):
+            mid = (a + b) / 2
+
+            def rhs(t, yy, mid=mid):
+                x, p = yy[:self.n], yy[self.n:]
+                fv, J = self.flow.f_fx(x, self.controls(st, mid, x, p), ())
+                return np.r_[fv, -J.T @ p]
+            sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=SHOOT_RTOL, atol=0.1 * SHOOT_RTOL,
+                            dense_output=dense)
+            if not sol.success:
+                raise FloatingPointError(sol.message)
+            out.append((a, b, y, sol.y[:, -1], sol.sol if dense else None))
+            y = sol.y[:, -1]
+        return out
+
+    def residual(self, z) -> np.ndarray:
+        p0, st = z[:self.n], self.st.with_z(z[self.n:])
+        try:
+            segs = self.pieces(st, p0)
+        except (FloatingPointError, ValueError, OverflowError):
+            if not self.size:
+                raise
+            return np.full(self.size, 1e3)
+        at = {a: ya for a, _, ya, _, _ in segs}
+        at[st.tf] = segs[-1][3]
+        yf = segs[-1][3]
+        r = [yf[i] - v for i, v in enumerate(self.problem.final) if v is not None]
+        r += [yf[self.n + i] for i, v in enumerate(self.problem.final) if v is None]
+        x0 = np.asarray(self.problem.initial, float)
+        r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * (st.edges()[1]), x0, p0), ()))
+        at[0.0] = np.r_[x0, p0]
+        for i in range(self.problem.m):
+            r += self._junctions(st, i, at)
+        self.size = self.size or len(r)
+        return np.asarray(r, float)
+
+    def _junctions(self, st: SingularStructure, i: int, at: dict) -> list:
+        """σ_i = 0 at a bang-bang switch; σ_i and its derivatives up to 2q−1 at the start of a
+        singular arc (also at t = 0)."""
+        out, kinds = [], st.kinds[i]
+        starts = [(0.0, 0)] if kinds[0] == "singular" else []
+        for k, ts in enumerate(st.switches[i]):
+            y = at[ts]
+            if kinds[k + 1] == "singular":
+                starts.append((ts, k + 1))
+            elif kinds[k] != "singular":
+                x, p = y[:self.n], y[self.n:]
+                u = self.controls(st, ts, x, p)
+                ua, ub = u.copy(), u.copy()
+                ua[i], ub[i] = self.hi[i], self.lo[i]
+                out.append(p @ (self.flow.f(x, ua, ()) - self.flow.f(x, ub, ())) / (self.hi[i] - self.lo[i]))
+        for ts, k in starts:
+            y = at[ts]
+            law = self.laws[i]
+            x, p = y[:self.n], y[self.n:]
+            u = self.controls(st, ts + 1e-12 * st.tf, x, p)
+            w = np.array([u[self.problem.controls.index(str(o))] for o in law.others], float)
+            out += list(np.atleast_1d(law.derivatives_fn(x, p, w)))
+        return out
+
+
+
+def solve_singular(problem: Problem, flow: Flow, st: SingularStructure, p0_guess, laws: dict):
+    """(SingularAnswer, '') or (None, reason): the shooting of the module doc."""
+    sh = _Shooting(problem, flow, laws, st)
+    z0 = np.r_[np.asarray(p0_guess, float), st.z()]
+    try:
+        r0 = sh.residual(z0)
+        if r0.size < z0.size:
+            return None, (f"the singular-arc shooting has {r0.size} conditions for {z0.size} unknowns "
+                          f"(structure {st.kinds})")
+        res = least_squares(sh.residual, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                            max_nfev=SHOOT_MAX_EVAL)
+    except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
+        return None, f"the singular-arc shooting failed ({exc})"
+    err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
+    if not err < SHOOT_TOL:
+        return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
+    p0, out = res.x[:problem.n], st.with_z(res.x[problem.n:])
+    pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True)]
+    return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err), ""
+
+
+def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer):
+    """u(t) of the answer: bounds on bang arcs, u^s(x(t), p(t)) of the shooting on singular ones."""
+    sh = _Shooting(problem, flow, laws, ans.structure)
+
+    def control(t):
+        y = ans.state_costate(float(t))
+        return sh.controls(ans.structure, float(t), y[:problem.n], y[problem.n:])
+    return control
+
+
+def check_singular(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer,
+                   tune: VerifyTuning = DEFAULT.verify) -> NecessaryConditions:
+    """H constant, σ at switches and on singular arcs, minimizer on bang arcs, GLC ≥ 0."""
+    st = ans.structure
+    t = np.linspace(0.0, st.tf, tune.costate_points)
+    Y = np.array([ans.state_costate(tk) for tk in t]).T
+    x, p = Y[:problem.n], Y[problem.n:]
+    control = answer_control(problem, flow, laws, ans)
+    U = np.array([control(tk) for tk in t]).T
+    H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U))
+    sig = np.zeros((problem.m, t.size))
+    wrong = np.zeros(t.size, bool)
+    on_arc = np.zeros((problem.m, t.size), bool)
+    near = np.zeros(t.size, bool)
+    for sw in st.switches:
+        for ts in sw:
+            near |= np.abs(t - ts) < tune.switch_window * st.tf
+    glc, sigma_singular, sigma_at_switch = [], [], []
+    for i, (lo, hi) in enumerate(problem.bounds):
+        Ua, Ub = U.copy(), U.copy()
+        Ua[i], Ub[i] = hi, lo
+        sig[i] = np.einsum("iN,iN->N", p, flow.f_vec(x, Ua) - flow.f_vec(x, Ub))
+        edges = np.r_[0.0, st.switches[i], st.tf]
+        for k, kind in enumerate(st.kinds[i]):
+            if kind == "singular":
+                on_arc[i] |= (t > edges[k]) & (t < edges[k + 1])
+        for v in np.linspace(lo, hi, tune.minimizer_levels):
+            Uv = U.copy()
+            Uv[i] = v
+            wrong |= (1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, Uv))) < H - tune.minimizer_tol * (1 + np.abs(H))
+        scale = max(float(np.max(np.abs(sig[i]))), 1e-300)
+        sigma_at_switch.append([float(np.interp(ts, t, sig[i]) / scale) for ts in st.switches[i]])
+        k = on_arc[i] & ~near
+        sigma_singular.append(float(np.max(np.abs(sig[i][k]), initial=0.0) / scale))
+        if k.any() and laws.get(i) is not None:
+            law = laws[i]
+            w = np.array([U[problem.controls.index(str(o))][k] for o in law.others]) if law.others else ()
+            glc.append(float(np.min(law.glc_fn(x[:, k], p[:, k], w))))
+        else:
+            glc.append(float("nan"))
+    frac_wrong = float(np.mean(wrong & ~near & ~on_arc.any(axis=0)))
+    spread = float(np.max(H) - np.min(H))
+    consistent = (frac_wrong == 0.0 and spread < tune.hamiltonian_spread
+                  and all(s < tune.sigma_at_switch for s in sigma_singular)
+                  and all(g >= -tune.glc_tol for g in glc if g == g))
+    return NecessaryConditions(checked=True, consistent=bool(consistent), hamiltonian_spread=spread,
+                               H_mean=float(np.mean(H)), sigma_at_switch=sigma_at_switch,
+                               wrong_minimizer_fraction=frac_wrong, t=t, sigma=sig, H=H, p=p,
+                               sigma_on_singular=sigma_singular, non_unique=[], glc_on_singular=glc)
