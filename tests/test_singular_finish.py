@@ -34,6 +34,7 @@ def _dubins(tmp_path, target):
     ((5.0, 2.0, 0.0), "LSR"),                 # CSC, equal headings
     ((3.0, -4.0, -2.0), None),                # different headings (word from the closed form)
     ((1.0, 0.5, np.pi), "RLR"),               # CCC
+    ((4.0, 1.0, np.pi / 2), None),            # straight, then a quarter turn: the S arc starts at t = 0
 ])
 def test_dubins_car_matches_the_closed_form(tmp_path, target, word):
     length, best, segments = dubins_length((0.0, 0.0, 0.0), target)
@@ -53,7 +54,7 @@ def test_dubins_car_matches_the_closed_form(tmp_path, target, word):
     if "S" in best:
         k = kinds.index("singular")
         assert fin.bb.values[0][k] == 0.0                      # u = 0 on the straight segment
-        assert kinds.count("singular") == 1 and len(kinds) == 3
+        assert kinds.count("singular") == 1 and len(kinds) == 3 - sum(sg < 1e-9 for sg in segments)
         assert max(fin.necessary.sigma_on_singular) < 1e-6
         # on a straight segment H = 1 + p_x cos θ + p_y sin θ = 0, so Kelley's quantity
         # −(p_x cos θ + p_y sin θ) is exactly 1 (toc_cli.singular's law, independent costates)

@@ -168,6 +168,8 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
                                 sens=True, dense=True, x_max=x_max, rtol=tune.necessary_rtol,
                                 atol=tune.necessary_atol)
     nu = multipliers(problem, S[list(problem.fixed)])
+    if bb.has_singular(problem):
+        nu = _singular_multipliers(problem, flow, bb, nu, S[list(problem.fixed)], segs, tune)
     t, x, p, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune)
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
     H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U, Sg))
@@ -201,6 +203,41 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
                                wrong_minimizer_fraction=frac_wrong, t=t, sigma=sig, H=H, p=p,
                                sigma_on_singular=sigma_singular if on_arc.any() else None,
                                non_unique=[problem.controls[i] for i in non_unique], glc_on_singular=glc)
+
+
+def _singular_multipliers(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, segs,
+                          tune: VerifyTuning) -> np.ndarray:
+    """ν of a structure with singular arcs: of all ν with Sᵀν = −e_tf, the one whose
+    costate makes σ_i vanish on control i's singular arcs (least squares).
+
+    When a singular arc starts at t = 0 or ends at tf, the switch times and tf
+    do not fix ν (x0 lies on the singular surface: the Dubins car heading
+    straight at a turn); the minimum-norm ν of :func:`multipliers` then gives
+    a costate with σ ≠ 0 on the arc.  The costate is linear in ν, so σ of
+    ν₀ + N·c (N: null space of Sᵀ) is fitted over c.
+    """
+    _, sv, vt = np.linalg.svd(S_fixed.T)
+    rank = int(np.sum(sv > tune.multiplier_rcond * (sv[0] if sv.size else 1.0)))
+    null = vt[rank:]
+    if not len(null):
+        return nu
+    mask = _on_singular_arcs(problem, bb, np.linspace(0.0, bb.tf, tune.costate_points))
+
+    def sigma(v):
+        t, x, p, Sg = costate_trajectory(problem, flow, bb, v, segs, tune=tune)
+        U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
+        out = []
+        for i, (lo, hi) in enumerate(problem.bounds):
+            if mask[i].any():
+                Ua, Ub = U.copy(), U.copy()
+                Ua[i], Ub[i] = hi, lo
+                out.append(np.einsum("iN,iN->N", p, flow.f_vec(x, Ua, Sg) - flow.f_vec(x, Ub, Sg))[mask[i]])
+        return np.concatenate(out)
+
+    b = sigma(nu)
+    A = np.array([sigma(nu + v) - b for v in null]).T          # linear in ν
+    c = np.linalg.lstsq(A, -b, rcond=None)[0]
+    return nu + null.T @ c
 
 
 def _glc_on_singular(problem: Problem, mask: np.ndarray, x, p, U) -> list:

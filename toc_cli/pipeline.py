@@ -39,7 +39,7 @@ from .problem import Problem
 from .result import CandidateRow, Final, FinishStatus, SolveOutcome, Status
 from .settings import SolveOptions, Tuning
 from .singular import constant_singular_values
-from .structure import interior_controls, non_unique_seeds, read_structure, with_bumps
+from .structure import interior_controls, non_unique_seeds, read_structure, with_bumps, with_short_end_arcs
 from .verify import replay_tabulated
 
 __all__ = ["solve_problem", "sign_vplus", "warm_start", "loop_control", "HandOff"]
@@ -540,6 +540,7 @@ def _direct_seeds(p: Problem, d, tn: Tuning) -> tuple[list, str]:
         alt, why_alt = read_structure(p, *mesh, d.tf, tune=tn.structure, singular=singular)
         if alt is not None and alt.has_singular(p):
             seeds.append(alt)
+            seeds += with_short_end_arcs(p, alt, tn.structure.min_singular_run * d.tf / 3)
         why = why if seeds else why_alt
     seeds += non_unique_seeds(p, *mesh, d.tf, tn.structure, singular)
     return seeds, why

@@ -184,6 +184,26 @@ def _read_with_singular(ui, t, tf, bounds, value, tune: StructureTuning):
     return np.array([levels[c] for c, _, _ in runs], float), np.array(switches, float)
 
 
+def with_short_end_arcs(problem: Problem, bb: BangBang, length: float) -> list:
+    """``bb`` with a bang arc of either bound and ``length`` added before a singular first
+    arc or after a singular last arc, control by control: arcs shorter than a coarse
+    mesh interval (a Dubins RSL whose L is 0.007 long) are invisible in its control."""
+    out = []
+    for j, kinds in enumerate(bb.kinds(problem)):
+        for at_start in (True, False):
+            if kinds[0 if at_start else -1] != "singular":
+                continue
+            for bound in problem.bounds[j]:
+                values = [np.array(v, float) for v in bb.values]
+                switches = [np.array(sw, float) for sw in bb.switches]
+                if at_start:
+                    values[j], switches[j] = np.r_[bound, values[j]], np.r_[length, switches[j]]
+                else:
+                    values[j], switches[j] = np.r_[values[j], bound], np.r_[switches[j], bb.tf - length]
+                out.append(BangBang(values=values, switches=switches, tf=bb.tf))
+    return out
+
+
 def interior_controls(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
                       tune: StructureTuning = DEFAULT.structure) -> list[int]:
     """Indices of the controls away from their bounds for more than ``tune.max_interior`` of tf."""
