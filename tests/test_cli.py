@@ -205,3 +205,16 @@ def test_short_tf0_is_doubled(tmp_path):
     with h5py.File(tmp_path / "x.h5") as h5:
         assert json.loads(h5.attrs["settings"])["tf0"] > tf
         assert not h5["iterations"]["success"][0]       # the failed tf0 attempts are in the log
+
+def test_live_display_lists_the_candidates(tmp_path):
+    """Every evaluated candidate appears under the loop's table as it comes (not with --quiet)."""
+    r = run("solve", DATA / "double_integrator.yaml", "-o", tmp_path / "d.h5")
+    assert r.returncode == 0, r.stderr
+    lines = r.stderr.splitlines()
+    cands = [ln for ln in lines if "candidate " in ln and ("✓" in ln or "✗" in ln)]
+    assert any("candidate loop" in ln for ln in cands), r.stderr
+    assert any("candidate direct" in ln for ln in cands), r.stderr
+    answer = next(i for i, ln in enumerate(lines) if ln.startswith("converged"))
+    assert all(lines.index(c) < answer for c in cands)          # in the display, before the answer
+    q = run("solve", DATA / "double_integrator.yaml", "-o", tmp_path / "q.h5", "--quiet")
+    assert q.returncode == 0 and "candidate" not in q.stderr and "converged" in q.stderr

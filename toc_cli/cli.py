@@ -87,6 +87,7 @@ class Progress:
         self.quiet = quiet
         self.t0 = time.perf_counter()
         self.rows: list = []
+        self.candidates: list = []             # CandidateRow, as each is evaluated
         self.live = None if quiet else Live(self._render(), console=err, refresh_per_second=8,
                                             transient=False)
 
@@ -114,10 +115,18 @@ class Progress:
         tf_best = f"{ok[-1].tf:.6f}" if ok else "—"
         t.caption = (f"{len(self.rows)} BVP solves, best feasible tf = {tf_best}, "
                      f"{time.perf_counter() - self.t0:.1f} s")
+        for c in self.candidates:
+            mark = "[green]✓[/]" if c.accepted else "[red]✗[/]"
+            t.caption += (f"\n{mark} candidate {c.source}: tf = {c.tf:.10g}, {c.necessary}"
+                          + (f" ({c.reason})" if c.reason else ""))
+        t.caption_justify = "left"
         return t
 
-    def __call__(self, attempt):
-        self.rows.append(attempt)
+    def __call__(self, item):
+        """A BVP attempt of the loop, or an evaluated candidate (CandidateRow)."""
+        from .result import CandidateRow
+
+        (self.candidates if isinstance(item, CandidateRow) else self.rows).append(item)
         if self.live:
             self.live.update(self._render())
 
@@ -241,11 +250,6 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
                 err.print(f"  note: {note}")
         for note in _arc_notes(summary):
             err.print(f"  {note}", highlight=False)
-    if not (quiet or as_json) and outcome.final is not None:
-        for c in outcome.final.candidates:
-            mark = "[green]✓[/]" if c.accepted else "[red]✗[/]"
-            err.print(f"  {mark} candidate {c.source}: tf = {c.tf:.10g}, {c.necessary}"
-                      + (f" ({c.reason})" if c.reason else ""), highlight=False)
     if as_json:
         sys.stdout.write(json.dumps(summary) + "\n")
 

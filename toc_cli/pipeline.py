@@ -62,6 +62,7 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
     with time_limit(limit) as deadline:
         try:
             out, handed, direct_job = _prepare_and_loop(problem, opts, on_attempt)
+            out.notify = on_attempt
         except TimeLimit:
             raise SolveError(f"{key}: the time limit of {limit:g} s was reached before the first feasible "
                              f"solution; raise it, or simplify the problem", status="timeout") from None
@@ -349,6 +350,7 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None) -> 
             cand = evaluate(p, guess, policy, source="loop", flow=out.compiled_flow(), tuning=tn)
     smoothed = _comparison(out, cand, guess, tn)
     rows = [CandidateRow.of(cand)]
+    out.tell(rows[-1])
     if not cand.accepted:
         return replace(_loop_answer(out, FinishStatus.FALLBACK, cand.reason, smoothed, t0, tn), candidates=rows)
     return Final(tf=float(cand.tf), source="finish", finish=FinishStatus.OK, finish_reason="",
@@ -425,10 +427,12 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
             return sing
         if sing is None:
             rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds, why))
+            out.tell(rows[-1])
         return replace(fin, candidates=rows) if fin is not None else None
     if fin is not None and fin.bb is not None and _same_structure(seeds[0], fin.bb, tn):
         rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds,
                                                f"same structure as the answer ({fin.source}); not finished again"))
+        out.tell(rows[-1])
         return replace(fin, candidates=rows)
     flow = out.compiled_flow()
     for n_seed, seed in enumerate(seeds):
@@ -442,6 +446,7 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
         if cand.accepted:
             break
     rows.append(CandidateRow.of(cand))
+    out.tell(rows[-1])
     if not cand.accepted:
         sing = _varying_singular(out, d, tn, rows)
         if sing is not None and (fin is None or not fin.proven or sing.tf < fin.tf * (1 - tn.verify.improvement)):
@@ -473,6 +478,7 @@ def _varying_singular(out: SolveOutcome, d, tn: Tuning, rows: list) -> Final | N
     ans, why = solve_singular(p, flow, read_varying(p, *mesh, d.tf, set(laws), tn.structure), d.p[:, 0], laws)
     if ans is None:
         rows.append(CandidateRow.not_evaluated("direct (singular arcs)", d.tf, time.perf_counter() - t0, why))
+        out.tell(rows[-1])
         return None
     st, control = ans.structure, answer_control(p, flow, laws, ans)
     breaks = sorted(float(x) for sw in st.switches for x in sw)
@@ -485,6 +491,7 @@ def _varying_singular(out: SolveOutcome, d, tn: Tuning, rows: list) -> Final | N
     rows.append(CandidateRow(source="direct (singular arcs)", tf=st.tf, verified=rep.verified(tn.verify),
                              terminal_miss=rep.terminal_miss, necessary=nec.label, accepted=not reason,
                              reason=reason, seconds=time.perf_counter() - t0))
+    out.tell(rows[-1])
     if reason:
         return None
     return Final(tf=st.tf, source="direct", finish=FinishStatus.OK, finish_reason="", bb=None, replay=rep,

@@ -150,6 +150,13 @@ class SolveOutcome:
     message: str = ""
     warm_start_source: str = "linear model"
     _flow: object = field(default=None, repr=False)
+    #: Called with each CandidateRow as it is evaluated (the live display), or None.
+    notify: object = field(default=None, repr=False)
+
+    def tell(self, row) -> None:
+        """Pass an evaluated candidate's row to :attr:`notify`."""
+        if self.notify is not None:
+            self.notify(row)
 
     def compiled_flow(self):
         """The problem's :class:`~toc_cli.flow.Flow` (original dynamics), compiled once per
