@@ -121,7 +121,7 @@ def test_varying_singular_arc_matches_a_fine_direct_solve(tmp_path):
     out = solve_problem(prob)
     assert out.status == "converged", out.message
     fin = out.final
-    assert fin.singular is not None and fin.singular.structure.kinds == [["upper", "singular", "lower"]]
+    assert fin.singular is not None and fin.singular.structure.kinds(prob) == [["upper", "singular", "lower"]]
     assert fin.replay.terminal_miss < 1e-8
     assert max(fin.necessary.sigma_on_singular) < 1e-6 and fin.necessary.glc_on_singular[0] > 0
     refs = [solve_direct(prob, {}, None, replace(DEFAULT.direct, intervals=N, tol=1e-10)).tf for N in (200, 400)]

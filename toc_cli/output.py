@@ -324,7 +324,7 @@ def _trajectories(h5, outcome, tuning) -> None:
             # the junctions of varying singular arcs: toc verify interpolates the control
             # between them (it is smooth there)
             set_attrs(g, breaks=np.array(sorted(x for sw in fin.switch_times.values() for x in sw), float),
-                      arc_kinds=json.dumps(dict(zip(problem.controls, fin.singular.structure.kinds))))
+                      arc_kinds=json.dumps(dict(zip(problem.controls, fin.singular.structure.kinds(problem)))))
         set_attrs(g["costates"], source=src)
         write_verification(h5, outcome)
     w = outcome.warm

@@ -38,6 +38,7 @@ from .flow import Flow
 from .necessary import NecessaryConditions
 from .problem import Problem
 from .settings import DEFAULT, StructureTuning, VerifyTuning
+from .structure import BangBang, merged_runs
 
 #: Integration tolerances of the shooting (relative; atol is 0.1×).
 SHOOT_RTOL = 1e-12
@@ -46,39 +47,32 @@ SHOOT_TOL = 1e-10
 SHOOT_MAX_EVAL = 400
 
 
-@dataclass(frozen=True)
-class SingularStructure:
-    """Per control: arc kinds (``lower``, ``upper``, ``singular``), arc values (bounds;
-    NaN on singular arcs) and switch times; and tf."""
+def _edges(st: BangBang) -> np.ndarray:
+    """0, every junction of every control, tf: the intervals of constant arc kinds."""
+    return np.unique(np.r_[0.0, np.concatenate(st.switches), st.tf])
 
-    kinds: list
-    values: list
-    switches: list
-    tf: float
 
-    def z(self) -> np.ndarray:
-        return np.concatenate([*self.switches, [self.tf]])
+def _arc_at(st: BangBang, i: int, t: float) -> int:
+    return int(np.searchsorted(st.switches[i], t, side="right"))
 
-    def with_z(self, z) -> "SingularStructure":
-        out, k = [], 0
-        for sw in self.switches:
-            out.append(np.sort(np.clip(np.asarray(z[k:k + len(sw)], float), 0.0, z[-1])))
-            k += len(sw)
-        return SingularStructure(self.kinds, self.values, out, float(z[-1]))
 
-    def edges(self) -> np.ndarray:
-        return np.unique(np.r_[0.0, np.concatenate(self.switches), self.tf])
-
-    def arc_at(self, i: int, t: float) -> int:
-        return int(np.searchsorted(self.switches[i], t, side="right"))
+def _with_z(st: BangBang, z) -> BangBang:
+    """``st.with_z(z)`` with the switch times clipped to [0, tf] and sorted (the shooting's
+    iterates may cross)."""
+    tf, out, k = float(z[-1]), [], 0
+    for sw in st.switches:
+        out.append(np.sort(np.clip(np.asarray(z[k:k + len(sw)], float), 0.0, tf)))
+        k += len(sw)
+    return st.with_z(np.r_[np.concatenate(out) if out else [], tf])
 
 
 @dataclass(frozen=True)
 class SingularAnswer:
-    """A finished structure with varying singular arcs: ``structure``, p(0), and the
+    """A finished structure with varying singular arcs: ``structure`` (a BangBang whose
+    singular arcs have the value NaN: their control is u^s(x, p)), p(0), and the
     shooting's dense pieces [(a, b, OdeSolution of [x; p])]."""
 
-    structure: SingularStructure
+    structure: BangBang
     p0: np.ndarray
     pieces: list
     residual: float
@@ -90,75 +84,54 @@ class SingularAnswer:
         raise ValueError(t)
 
 
-def read_varying(problem: Problem, t, u, tf: float, singular: set, tune: StructureTuning) -> SingularStructure:
-    """Arcs of a sampled control: at a bound, or (controls in ``singular``) inside them.
+def read_varying(problem: Problem, t, u, tf: float, singular: set, tune: StructureTuning) -> BangBang:
+    """Arcs of a sampled control: at a bound, or (controls in ``singular``) inside them
+    (value NaN).
 
     A sample within ``tune.at_bound`` of the range from a bound is at that
     bound, else inside; interior runs shorter than ``tune.min_singular_run``
-    of tf (a junction's blur) join a neighbour; a junction is at the first
-    sample of the new run.
+    of tf (a junction's blur) join a neighbour (toc_cli.structure.merged_runs);
+    a junction is at the first sample of the new run.
     """
-    kinds, values, switches = [], [], []
+    values, switches = [], []
     for i, (lo, hi) in enumerate(problem.bounds):
         ui, span = u[i], hi - lo
         if i in singular:
             cls = np.where(ui >= hi - tune.at_bound * span, 2, np.where(ui <= lo + tune.at_bound * span, 0, 1))
         else:
             cls = np.where(ui > (lo + hi) / 2, 2, 0)
-        runs = _runs(cls, t, tf, tune.min_singular_run)
-        kinds.append([("lower", "singular", "upper")[c] for c, _ in runs])
-        values.append(np.array([(lo, np.nan, hi)[c] for c, _ in runs], float))
-        switches.append(np.array([t0 for _, t0 in runs[1:]], float))
-    return SingularStructure(kinds, values, switches, float(tf))
-
-
-def _runs(cls, t, tf, min_run) -> list:
-    """[(class, start time)] of the runs of ``cls``, short interior runs merged."""
-    edges = np.r_[0, np.flatnonzero(np.diff(cls)) + 1, cls.size]
-    runs = [[int(cls[a]), a, b] for a, b in zip(edges[:-1], edges[1:])]
-    while len(runs) > 2:
-        lens = [np.inf] + [t[min(b, t.size - 1)] - t[a] for _, a, b in runs[1:-1]] + [np.inf]
-        k = int(np.argmin(lens))
-        if lens[k] >= min_run * tf:
-            break
-        j = k - 1 if lens[k - 1] >= lens[k + 1] else k + 1
-        runs[j][1], runs[j][2] = min(runs[j][1], runs[k][1]), max(runs[j][2], runs[k][2])
-        runs.pop(k)
-        merged = [runs[0]]
-        for r in runs[1:]:
-            if r[0] == merged[-1][0]:
-                merged[-1][2] = r[2]
-            else:
-                merged.append(r)
-        runs = merged
-    return [(c, float(t[a])) for c, a, _ in runs]
+        runs = merged_runs(cls, t, tf, tune.min_singular_run)
+        values.append(np.array([(lo, np.nan, hi)[c] for c, _, _ in runs], float))
+        switches.append(np.array([float(t[a]) for _, a, _ in runs[1:]], float))
+    return BangBang(values=values, switches=switches, tf=float(tf))
 
 
 class _Shooting:
     """The residual of the shooting system (see the module doc)."""
 
-    def __init__(self, problem: Problem, flow: Flow, laws: dict, st: SingularStructure):
+    def __init__(self, problem: Problem, flow: Flow, laws: dict, st: BangBang):
         self.problem, self.flow, self.laws, self.st = problem, flow, laws, st
         self.n = problem.n
         self.size = 0                     # residual length, fixed by the first evaluation
+        self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
         self.lo = np.array([b[0] for b in problem.bounds], float)
         self.hi = np.array([b[1] for b in problem.bounds], float)
 
-    def controls(self, st: SingularStructure, t_mid: float, x, p) -> np.ndarray:
+    def controls(self, st: BangBang, t_mid: float, x, p) -> np.ndarray:
         """u on the interval containing t_mid at the point (x, p)."""
-        arcs = [st.arc_at(i, t_mid) for i in range(self.problem.m)]
+        arcs = [_arc_at(st, i, t_mid) for i in range(self.problem.m)]
         u = np.array([st.values[i][k] for i, k in enumerate(arcs)], float)
         for i, k in enumerate(arcs):
-            if st.kinds[i][k] == "singular":
+            if self.kinds[i][k] == "singular":
                 law = self.laws[i]
                 w = np.array([u[self.problem.controls.index(str(o))] for o in law.others], float)
                 u[i] = float(law.law_fn(x, p, w))
         return u
 
-    def pieces(self, st: SingularStructure, p0, dense=False):
+    def pieces(self, st: BangBang, p0, dense=False):
         """Integrate [x; p] interval by interval; [(a, b, y(a), y(b), sol)]."""
         y = np.r_[np.asarray(self.problem.initial, float), p0]
-        out, edges = [], st.edges()
+        out, edges = [], _edges(st)
         for a, b in zip(edges[:-1], edges[1:]):
             mid = (a + b) / 2
 
@@ -175,7 +148,7 @@ class _Shooting:
         return out
 
     def residual(self, z) -> np.ndarray:
-        p0, st = z[:self.n], self.st.with_z(z[self.n:])
+        p0, st = z[:self.n], _with_z(self.st, z[self.n:])
         try:
             segs = self.pieces(st, p0)
         except (FloatingPointError, ValueError, OverflowError):
@@ -188,17 +161,17 @@ class _Shooting:
         r = [yf[i] - v for i, v in enumerate(self.problem.final) if v is not None]
         r += [yf[self.n + i] for i, v in enumerate(self.problem.final) if v is None]
         x0 = np.asarray(self.problem.initial, float)
-        r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * (st.edges()[1]), x0, p0), ()))
+        r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * _edges(st)[1], x0, p0), ()))
         at[0.0] = np.r_[x0, p0]
         for i in range(self.problem.m):
             r += self._junctions(st, i, at)
         self.size = self.size or len(r)
         return np.asarray(r, float)
 
-    def _junctions(self, st: SingularStructure, i: int, at: dict) -> list:
+    def _junctions(self, st: BangBang, i: int, at: dict) -> list:
         """σ_i = 0 at a bang-bang switch; σ_i and its derivatives up to 2q−1 at the start of a
         singular arc (also at t = 0)."""
-        out, kinds = [], st.kinds[i]
+        out, kinds = [], self.kinds[i]
         starts = [(0.0, 0)] if kinds[0] == "singular" else []
         for k, ts in enumerate(st.switches[i]):
             y = at[ts]
@@ -221,7 +194,7 @@ class _Shooting:
 
 
 
-def solve_singular(problem: Problem, flow: Flow, st: SingularStructure, p0_guess, laws: dict):
+def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: dict):
     """(SingularAnswer, '') or (None, reason): the shooting of the module doc."""
     sh = _Shooting(problem, flow, laws, st)
     z0 = np.r_[np.asarray(p0_guess, float), st.z()]
@@ -229,7 +202,7 @@ def solve_singular(problem: Problem, flow: Flow, st: SingularStructure, p0_guess
         r0 = sh.residual(z0)
         if r0.size < z0.size:
             return None, (f"the singular-arc shooting has {r0.size} conditions for {z0.size} unknowns "
-                          f"(structure {st.kinds})")
+                          f"(structure {st.label(problem)})")
         res = least_squares(sh.residual, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
                             max_nfev=SHOOT_MAX_EVAL)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
@@ -237,7 +210,7 @@ def solve_singular(problem: Problem, flow: Flow, st: SingularStructure, p0_guess
     err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
     if not err < SHOOT_TOL:
         return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
-    p0, out = res.x[:problem.n], st.with_z(res.x[problem.n:])
+    p0, out = res.x[:problem.n], _with_z(st, res.x[problem.n:])
     pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True)]
     return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err), ""
 
@@ -275,7 +248,7 @@ def check_singular(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer
         Ua[i], Ub[i] = hi, lo
         sig[i] = np.einsum("iN,iN->N", p, flow.f_vec(x, Ua) - flow.f_vec(x, Ub))
         edges = np.r_[0.0, st.switches[i], st.tf]
-        for k, kind in enumerate(st.kinds[i]):
+        for k, kind in enumerate(st.kinds(problem)[i]):
             if kind == "singular":
                 on_arc[i] |= (t > edges[k]) & (t < edges[k + 1])
         for v in np.linspace(lo, hi, tune.minimizer_levels):

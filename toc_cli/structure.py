@@ -148,25 +148,21 @@ def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
     return BangBang(values=values, switches=switches, tf=float(tf)), ""
 
 
-def _read_with_singular(ui, t, tf, bounds, value, tune: StructureTuning):
-    """Arcs of a control that lies at its bounds or at the constant singular ``value``.
+def merged_runs(cls: np.ndarray, t: np.ndarray, tf: float, min_run: float) -> list:
+    """[[class, first sample, end sample]] of the runs of the sample classes ``cls``.
 
-    Every sample goes to the nearest of the three levels; interior runs shorter
-    than ``tune.min_singular_run`` of tf (the blurred junctions of a coarse mesh)
-    join their longer neighbour (a short run at either end is a short arc); a junction is where the control crosses the
-    midpoint of the two levels next to the run boundary.  Returns (values, switches).
+    Interior runs shorter than ``min_run`` of tf join their longer neighbour (a
+    coarse mesh blurs a junction over an interval); the runs at either end are
+    kept however short (there a short run is a short arc, not a junction).
     """
-    levels = np.array([bounds[0], value, bounds[1]], float)
-    cls = np.argmin(np.abs(ui[None, :] - levels[:, None]), axis=0)
     edges = np.r_[0, np.flatnonzero(np.diff(cls)) + 1, cls.size]
     runs = [[int(cls[a]), a, b] for a, b in zip(edges[:-1], edges[1:])]
     while len(runs) > 2:
-        # only interior runs can be a junction's blur; a short end run is a short arc
         lens = [np.inf] + [t[min(b, t.size - 1)] - t[a] for _, a, b in runs[1:-1]] + [np.inf]
         k = int(np.argmin(lens))
-        if lens[k] >= tune.min_singular_run * tf:
+        if lens[k] >= min_run * tf:
             break
-        j = k - 1 if k == len(runs) - 1 or (k > 0 and lens[k - 1] >= lens[k + 1]) else k + 1
+        j = k - 1 if lens[k - 1] >= lens[k + 1] else k + 1
         runs[j][1], runs[j][2] = min(runs[j][1], runs[k][1]), max(runs[j][2], runs[k][2])
         runs.pop(k)
         merged = [runs[0]]
@@ -176,6 +172,21 @@ def _read_with_singular(ui, t, tf, bounds, value, tune: StructureTuning):
             else:
                 merged.append(r)
         runs = merged
+    return runs
+
+
+def _read_with_singular(ui, t, tf, bounds, value, tune: StructureTuning):
+    """Arcs of a control that lies at its bounds or at the constant singular ``value``.
+
+    Every sample goes to the nearest of the three levels; interior runs shorter
+    than ``tune.min_singular_run`` of tf (the blurred junctions of a coarse mesh)
+    join their longer neighbour (a short run at either end is a short arc;
+    :func:`merged_runs`); a junction is where the control crosses the midpoint
+    of the two levels next to the run boundary.  Returns (values, switches).
+    """
+    levels = np.array([bounds[0], value, bounds[1]], float)
+    cls = np.argmin(np.abs(ui[None, :] - levels[:, None]), axis=0)
+    runs = merged_runs(cls, t, tf, tune.min_singular_run)
     switches = []
     for (c0, _, b0), (c1, _, _) in zip(runs[:-1], runs[1:]):
         mid = (levels[c0] + levels[c1]) / 2

@@ -51,7 +51,7 @@ def _final(outcome, fin) -> dict:
         st = fin.singular.structure
         s["arc_values"] = {c: [None if x != x else float(x) for x in v] for c, v in zip(outcome.problem.controls,
                                                                                        st.values)}
-        s["arc_kinds"] = dict(zip(outcome.problem.controls, st.kinds))
+        s["arc_kinds"] = dict(zip(outcome.problem.controls, st.kinds(outcome.problem)))
     if fin.bb is not None or fin.singular is not None:
         s["non_unique_controls"] = list(nec.non_unique or []) if nec.checked else []
         if nec.checked and nec.sigma_on_singular is not None:
