@@ -135,3 +135,14 @@ def test_varying_singular_arc_matches_a_fine_direct_solve(tmp_path):
     v = subprocess.run([sys.executable, "-m", "toc_cli.cli", "verify", str(h5)], capture_output=True, text=True,
                        timeout=300)
     assert v.returncode == 0 and "singular arcs" in v.stdout and "(verified)" in v.stdout, v.stdout + v.stderr
+
+
+@pytest.mark.slow
+def test_varying_singular_arc_from_the_loop_alone():
+    """--strategy paper (no direct candidate): the loop's structure, its minimum-energy
+    costate scaled to H(0) = 0, gives the same shooting answer as the direct candidate's."""
+    prob = load_problem(DATA / "dubins_current.yaml")
+    fast, paper = solve_problem(prob), solve_problem(prob, strategy="paper")
+    assert paper.status == "converged" and paper.final.singular is not None, paper.message
+    assert abs(paper.final.tf - fast.final.tf) < 1e-10 * fast.final.tf
+    assert paper.final.replay.terminal_miss < 1e-8

@@ -343,8 +343,13 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None) -> 
         if guess is None:
             cand = _non_unique_finish(out, samples, tn)
             if cand is None:
-                return _loop_answer(out, FinishStatus.FALLBACK, why + _singular_note(p, samples, b.tf, tn),
-                                    None, t0, tn)
+                rows: list = []
+                sing = _loop_singular(out, samples, tn, rows)
+                if sing is not None:
+                    return sing
+                fallback = _loop_answer(out, FinishStatus.FALLBACK, why + _singular_note(p, samples, b.tf, tn),
+                                        None, t0, tn)
+                return replace(fallback, candidates=rows) if rows else fallback
         else:
             policy = Policy(without_guard=True, loop_tf=b.tf, comparison=(out.system, out.system.kappa))
             cand = evaluate(p, guess, policy, source="loop", flow=out.compiled_flow(), tuning=tn)
@@ -460,24 +465,45 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
 
 
 def _varying_singular(out: SolveOutcome, d, tn: Tuning, rows: list) -> Final | None:
-    """The direct candidate's structure with singular arcs whose control varies, finished by
-    shooting on the state–costate flow (toc_cli.singular_finish), replayed and checked;
-    a Final when accepted (``rows`` gets its candidate row either way), else None."""
+    """The direct candidate's structure with varying singular arcs (see
+    :func:`_singular_final`), from its mesh control and its costate estimates."""
+    if not d.ok or d.p is None:
+        return None
+    return _singular_final(out, d.piecewise(tn.structure.samples), d.tf, d.p[:, 0], "direct", tn, rows)
+
+
+def _loop_singular(out: SolveOutcome, samples, tn: Tuning, rows: list) -> Final | None:
+    """The loop's structure with varying singular arcs (see :func:`_singular_final`); its
+    minimum-energy costate, scaled to the time-optimal H(0) = 1 + pᵀf = 0, starts the shooting."""
+    p, b = out.problem, out.loop.best
+    y0 = b.sol(np.array([0.0]))[:, 0]
+    x0, p0 = y0[:p.n], y0[p.n:]
+    h = float(p0 @ out.compiled_flow().f(x0, samples[1][:, 0], ()))
+    if not (np.isfinite(h) and h < 0):
+        return None
+    return _singular_final(out, samples, b.tf, -p0 / h, "loop", tn, rows)
+
+
+def _singular_final(out: SolveOutcome, mesh, tf: float, p0, source: str, tn: Tuning, rows: list) -> Final | None:
+    """A sampled control's structure with singular arcs whose control varies, finished by
+    shooting on the state–costate flow (toc_cli.singular_finish) from the costate ``p0``,
+    replayed and checked; a Final when accepted (``rows`` gets its candidate row either
+    way), else None."""
     from .singular import cached_law
     from .singular_finish import answer_control, check_singular, read_varying, solve_singular
     from .verify import replay
 
     p, t0 = out.problem, time.perf_counter()
-    mesh = d.piecewise(tn.structure.samples)
-    interior = interior_controls(p, *mesh, d.tf, tn.structure)
+    interior = interior_controls(p, *mesh, tf, tn.structure)
     laws = {i: cached_law(p, i) for i in interior}
-    if (p.uses_sign or not laws or d.p is None
+    if (p.uses_sign or not laws
             or not all(v is not None and v.exists and not v.constant and v.law_fn is not None for v in laws.values())):
         return None
+    label = f"{source} (singular arcs)"
     flow = out.compiled_flow()
-    ans, why = solve_singular(p, flow, read_varying(p, *mesh, d.tf, set(laws), tn.structure), d.p[:, 0], laws)
+    ans, why = solve_singular(p, flow, read_varying(p, *mesh, tf, set(laws), tn.structure), p0, laws)
     if ans is None:
-        rows.append(CandidateRow.not_evaluated("direct (singular arcs)", d.tf, time.perf_counter() - t0, why))
+        rows.append(CandidateRow.not_evaluated(label, tf, time.perf_counter() - t0, why))
         out.tell(rows[-1])
         return None
     st, control = ans.structure, answer_control(p, flow, laws, ans)
@@ -488,13 +514,14 @@ def _varying_singular(out: SolveOutcome, d, tn: Tuning, rows: list) -> Final | N
     reason = ("" if rep.verified(tn.verify) and nec.consistent else
               f"the replay misses the target by {rep.terminal_miss:.1e}" if not rep.verified(tn.verify)
               else "necessary conditions not met")
-    rows.append(CandidateRow(source="direct (singular arcs)", tf=st.tf, verified=rep.verified(tn.verify),
+    rows.append(CandidateRow(source=label, tf=st.tf, verified=rep.verified(tn.verify),
                              terminal_miss=rep.terminal_miss, necessary=nec.label, accepted=not reason,
                              reason=reason, seconds=time.perf_counter() - t0))
     out.tell(rows[-1])
     if reason:
         return None
-    return Final(tf=st.tf, source="direct", finish=FinishStatus.OK, finish_reason="", bb=None, replay=rep,
+    return Final(tf=st.tf, source="finish" if source == "loop" else source, finish=FinishStatus.OK,
+                 finish_reason="", bb=None, replay=rep,
                  necessary=nec, switch_times={c: [float(x) for x in sw] for c, sw in zip(p.controls, st.switches)},
                  seconds=time.perf_counter() - t0, candidates=rows, singular=ans, control=control)
 
