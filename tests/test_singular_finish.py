@@ -146,3 +146,29 @@ def test_varying_singular_arc_from_the_loop_alone():
     assert paper.status == "converged" and paper.final.singular is not None, paper.message
     assert abs(paper.final.tf - fast.final.tf) < 1e-10 * fast.final.tf
     assert paper.final.replay.terminal_miss < 1e-8
+
+
+def test_arcs_figure_of_a_singular_answer(tmp_path):
+    """toc plot draws NAME_arcs for an answer with a singular arc: the path in the plane,
+    one line per arc coloured by its kind, with a legend entry for the singular arc."""
+    import subprocess
+    import sys
+
+    from toc_cli.plot import ARC_COLOURS
+
+    h5 = tmp_path / "d.h5"
+    prob = __import__("pathlib").Path(__file__).parent.parent / "problems" / "dubins_car.yaml"
+    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve", str(prob), "-o", str(h5), "-q"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    import h5py
+
+    from toc_cli.plot import ResultView, _arcs_figure
+
+    with h5py.File(h5) as f:
+        fig = _arcs_figure(ResultView(f))
+    ax = fig.axes[0]
+    colours = [ln.get_color() for ln in ax.get_lines() if ln.get_linestyle() == "-"]
+    assert colours[:3] == [ARC_COLOURS["upper"], ARC_COLOURS["singular"], ARC_COLOURS["lower"]]
+    labels = [t.get_text() for t in fig.legends[0].get_texts()] if fig.legends else []
+    assert any("singular arc" in lb for lb in labels), labels
