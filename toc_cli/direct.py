@@ -243,16 +243,13 @@ def perturbed_guess(problem: Problem, tf: float, N: int, tune: DirectTuning):
     return tf, xg, ug + (tune.perturb * half * rng.uniform(-1.0, 1.0, problem.m))[:, None]
 
 
-def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectTuning):
+def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectTuning, funcs):
     """States integrated from x0 under every control held at its upper (``level`` = 1) or
     lower (0) bound for tf: a guess that satisfies the dynamics, where the straight line
-    contradicts them (a Dubins car whose target lies behind it).  None when the
-    rollout leaves the state box."""
+    contradicts them (a Dubins car whose target lies behind it).  ``funcs``: the dynamics
+    from toc_cli.prepare.dynamics_funcs.  None when the rollout leaves the state box."""
     from scipy.integrate import solve_ivp
 
-    from .prepare import dynamics_funcs
-
-    funcs = dynamics_funcs(problem)
     u = np.array([b[level] for b in problem.bounds], float)
     box = tune.x_box * max(problem.boundary_max, 1.0)
 
@@ -299,7 +296,10 @@ def solve_direct(problem: Problem, kappa: dict, warm=None, tune: DirectTuning = 
     best, why = _best_of(tr, guesses, t0, tune)
     if best is None and time.perf_counter() - t0 < tune.max_seconds:
         # the straight line may contradict the dynamics: start from where they go
-        rolls = [(f"rollout at the {side} bounds", rollout_guess(problem, tf0, N, level, tune))
+        from .prepare import dynamics_funcs
+
+        funcs = dynamics_funcs(problem)
+        rolls = [(f"rollout at the {side} bounds", rollout_guess(problem, tf0, N, level, tune, funcs))
                  for level, side in ((1, "upper"), (0, "lower"))]
         best, more = _best_of(tr, [(name, g) for name, g in rolls if g is not None], t0, tune)
         why += more

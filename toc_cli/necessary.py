@@ -172,6 +172,15 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
         nu = _singular_multipliers(problem, flow, bb, nu, S[list(problem.fixed)], segs, tune)
     t, x, p, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune)
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
+    return conditions(problem, flow, bb, t, x, p, U, Sg, tune)
+
+
+def conditions(problem: Problem, flow: Flow, bb: BangBang, t, x, p, U, Sg,
+               tune: VerifyTuning = DEFAULT.verify) -> NecessaryConditions:
+    """Pontryagin's conditions on a state–costate sweep (t, x, p; controls U, signs Sg) of
+    the structure ``bb`` (its arc kinds and switch times): H constant, σ_i = 0 at the
+    switches and on singular arcs, u minimizing H elsewhere (eq. 10), Kelley's GLC ≥ 0
+    on singular arcs; controls with σ_i ≡ 0 are non-unique."""
     H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U, Sg))
     sig, wrong = _switching_functions(problem, flow, x, p, U, Sg, H, tune)
     near = np.zeros(t.size, bool)                  # away from the switches only
@@ -221,11 +230,12 @@ def _singular_multipliers(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixe
     null = vt[rank:]
     if not len(null):
         return nu
-    mask = _on_singular_arcs(problem, bb, np.linspace(0.0, bb.tf, tune.costate_points))
+    t = np.linspace(0.0, bb.tf, tune.costate_points)          # costate_trajectory's grid
+    mask = _on_singular_arcs(problem, bb, t)
+    U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
 
     def sigma(v):
-        t, x, p, Sg = costate_trajectory(problem, flow, bb, v, segs, tune=tune)
-        U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
+        _, x, p, Sg = costate_trajectory(problem, flow, bb, v, segs, tune=tune)
         out = []
         for i, (lo, hi) in enumerate(problem.bounds):
             if mask[i].any():

@@ -338,8 +338,10 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None) -> 
     if cand is None:
         samples = sampled_control(out.system, b, tn.structure.samples)
         guess, why = read_structure(p, *samples, b.tf, tune=tn.structure)
-        if guess is None and constant_singular_values(p, interior_controls(p, *samples, b.tf, tn.structure)):
-            guess, why = read_structure(p, *samples, b.tf, tune=tn.structure, singular=constant_singular_values(p))
+        singular = constant_singular_values(p, interior_controls(p, *samples, b.tf, tn.structure)) if guess is None \
+            else {}
+        if singular:
+            guess, why = read_structure(p, *samples, b.tf, tune=tn.structure, singular=singular)
         if guess is None:
             cand = _non_unique_finish(out, samples, tn)
             if cand is None:
@@ -426,42 +428,52 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
     d = job.result()
     rows = list(fin.candidates) if fin is not None else []
     seeds, why = _direct_seeds(p, d, tn)
-    if not seeds:
-        sing = _varying_singular(out, d, tn, rows) if d.ok else None
-        if sing is not None and (fin is None or not fin.proven or sing.tf < fin.tf * (1 - tn.verify.improvement)):
-            return sing
-        if sing is None:
-            rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds, why))
-            out.tell(rows[-1])
-        return replace(fin, candidates=rows) if fin is not None else None
-    if fin is not None and fin.bb is not None and _same_structure(seeds[0], fin.bb, tn):
+    if seeds and fin is not None and fin.bb is not None and _same_structure(seeds[0], fin.bb, tn):
         rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds,
                                                f"same structure as the answer ({fin.source}); not finished again"))
         out.tell(rows[-1])
         return replace(fin, candidates=rows)
-    flow = out.compiled_flow()
-    for n_seed, seed in enumerate(seeds):
+    cand = _first_accepted(out, seeds, tn)
+    if cand is not None:
+        rows.append(CandidateRow.of(cand))
+        out.tell(rows[-1])
+    if cand is None or not cand.accepted:
+        # singular arcs whose control varies (none of the seeds can follow them)
+        sing = _varying_singular(out, d, tn, rows)
+        if sing is not None and _beats(sing.tf, fin, tn):
+            return sing
+        if cand is None and sing is None:
+            rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds, why))
+            out.tell(rows[-1])
+        return replace(fin, candidates=rows) if fin is not None else None
+    if not _beats(cand.tf, fin, tn):
+        return replace(fin, candidates=rows)
+    return Final(tf=float(cand.tf), source="direct", finish=FinishStatus.OK, finish_reason="", bb=cand.structure,
+                 replay=cand.replay, necessary=cand.necessary, switch_times=cand.structure.switch_times(p),
+                 seconds=cand.seconds, smoothed=fin.smoothed if fin is not None else None,
+                 candidates=rows)
+
+
+def _beats(tf: float, fin: Final | None, tn: Tuning) -> bool:
+    """An accepted candidate at ``tf`` replaces the answer ``fin``: there is none, it is not
+    proven, or ``tf`` is lower by more than ``verify.improvement``."""
+    return fin is None or not fin.proven or tf < fin.tf * (1 - tn.verify.improvement)
+
+
+def _first_accepted(out: SolveOutcome, seeds: list, tn: Tuning) -> Candidate | None:
+    """The first seed whose evaluation is accepted, else the last seed's evaluation (None
+    without seeds).  The first seed is tried a second time feasible first: a coarse mesh's
+    switch times may put a sensitive system off the shooting map's domain."""
+    p, flow, cand = out.problem, out.compiled_flow(), None
+    for k, seed in enumerate(seeds):
         cand = evaluate(p, seed, Policy(without_guard=True), source="direct", flow=flow, tuning=tn)
-        if not cand.accepted and n_seed == 0:
-            # a coarse mesh's switch times may put a sensitive system off the shooting map's
-            # domain: make them feasible at the direct tf first (bounded least squares)
+        if not cand.accepted and k == 0:
             second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source="direct",
                               flow=flow, tuning=tn)
             cand = second if second.accepted else cand
         if cand.accepted:
             break
-    rows.append(CandidateRow.of(cand))
-    out.tell(rows[-1])
-    if not cand.accepted:
-        sing = _varying_singular(out, d, tn, rows)
-        if sing is not None and (fin is None or not fin.proven or sing.tf < fin.tf * (1 - tn.verify.improvement)):
-            return sing
-    if not cand.accepted or (fin is not None and fin.proven and cand.tf >= fin.tf * (1 - tn.verify.improvement)):
-        return replace(fin, candidates=rows) if fin is not None else None
-    return Final(tf=float(cand.tf), source="direct", finish=FinishStatus.OK, finish_reason="", bb=cand.structure,
-                 replay=cand.replay, necessary=cand.necessary, switch_times=cand.structure.switch_times(p),
-                 seconds=cand.seconds, smoothed=fin.smoothed if fin is not None else None,
-                 candidates=rows)
+    return cand
 
 
 def _varying_singular(out: SolveOutcome, d, tn: Tuning, rows: list) -> Final | None:

@@ -39,7 +39,7 @@ import itertools
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -475,51 +475,51 @@ PIPELINE_SECONDS = 5.0
 _LAWS: dict = {}
 
 
+def _derived(problem: Problem, i: int) -> SingularArc | None:
+    """:func:`singular_law` without its compiled functions (it crosses a process boundary),
+    or None when f is not affine in u."""
+    try:
+        law = singular_law(problem, i, seconds=PIPELINE_SECONDS)
+    except NotControlAffine:
+        return None
+    return replace(law, law_fn=None, derivatives_fn=None, glc_fn=None)
+
+
+def _compiled(arc: SingularArc | None) -> SingularArc | None:
+    """``arc`` with its numpy functions (see :class:`SingularArc`)."""
+    if arc is None or arc.law is None:
+        return arc
+    return replace(arc, law_fn=_PointFunc([arc.law], arc.x, arc.p, arc.others, scalar=True),
+                   derivatives_fn=_PointFunc(arc.derivatives, arc.x, arc.p, arc.others, scalar=False),
+                   glc_fn=_PointFunc([arc.glc], arc.x, arc.p, arc.others, scalar=True))
+
+
 def cached_law(problem: Problem, i: int) -> SingularArc | None:
-    """:func:`singular_law` of control i within :data:`PIPELINE_SECONDS`, cached per dynamics
-    and bounds (None when f is not affine in u)."""
+    """:func:`singular_law` of control i for the solve's pipeline, cached per dynamics and
+    bounds; None when f is not affine in u or the derivation did not finish.
+
+    The sympy work runs in a child process (toc_cli.background) bounded by
+    :data:`PIPELINE_SECONDS`, since a solve's own time limit holds the alarm timer;
+    the parent only compiles the expressions it gets back.
+    """
+    from .background import Background
+
     key = (tuple(sp.srepr(e) for e in problem.dynamics), tuple(map(tuple, problem.bounds)), i)
     if key not in _LAWS:
-        try:
-            _LAWS[key] = singular_law(problem, i, seconds=PIPELINE_SECONDS)
-        except NotControlAffine:
-            _LAWS[key] = None
+        job = Background(_derived, problem, i, failed=lambda reason: None, timeout=PIPELINE_SECONDS + 1.0)
+        _LAWS[key] = _compiled(job.result())
     return _LAWS[key]
-
-
-_CONSTANTS: dict = {}
-
-
-def _constant_values_of(problem: Problem, controls: tuple) -> dict:
-    """{i: constant singular value or None} for the controls (run in a child process)."""
-    out = {}
-    for i in controls:
-        law = cached_law(problem, i)
-        out[i] = law.constant_value if law is not None and law.exists and law.constant else None
-    return out
 
 
 def constant_singular_values(problem: Problem, controls=None) -> dict[int, float]:
     """{control index: value} of the controls (all, or the indices ``controls``) whose
     singular control is a constant (the Dubins car's u = 0), so that a singular arc is an
-    arc of a fixed value that the bang-bang finish handles (toc_cli.structure).
-
-    The derivation runs in a child process (toc_cli.background) bounded by
-    :data:`PIPELINE_SECONDS` per control, since a solve's own time limit holds
-    the alarm timer; a control whose derivation does not finish gets no singular
-    arcs.  Cached per dynamics and bounds.
-    """
-    from .background import Background
-
+    arc of a fixed value that the bang-bang finish handles (toc_cli.structure)."""
     if not is_affine_in_u(problem):
         return {}
-    wanted = tuple(int(i) for i in (range(problem.m) if controls is None else controls))
-    key = (tuple(sp.srepr(e) for e in problem.dynamics), tuple(map(tuple, problem.bounds)))
-    known = _CONSTANTS.setdefault(key, {})
-    missing = tuple(i for i in wanted if i not in known)
-    if missing:
-        job = Background(_constant_values_of, problem, missing, failed=lambda reason: {},
-                         timeout=PIPELINE_SECONDS * len(missing) + 1.0)
-        got = job.result()
-        known.update({i: got.get(i) for i in missing})
-    return {i: known[i] for i in wanted if known[i] is not None}
+    out = {}
+    for i in (range(problem.m) if controls is None else controls):
+        law = cached_law(problem, int(i))
+        if law is not None and law.exists and law.constant:
+            out[int(i)] = law.constant_value
+    return out

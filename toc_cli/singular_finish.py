@@ -35,7 +35,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
 from .flow import Flow
-from .necessary import NecessaryConditions
+from .necessary import NecessaryConditions, conditions
 from .problem import Problem
 from .settings import DEFAULT, StructureTuning, VerifyTuning
 from .structure import BangBang, merged_runs
@@ -227,50 +227,12 @@ def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer
 
 def check_singular(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer,
                    tune: VerifyTuning = DEFAULT.verify) -> NecessaryConditions:
-    """H constant, σ at switches and on singular arcs, minimizer on bang arcs, GLC ≥ 0."""
+    """Pontryagin's conditions (toc_cli.necessary.conditions) on the shooting's own
+    state–costate trajectory: H constant, σ at the switches and on the singular arcs,
+    the minimizer on bang arcs, GLC ≥ 0."""
     st = ans.structure
     t = np.linspace(0.0, st.tf, tune.costate_points)
     Y = np.array([ans.state_costate(tk) for tk in t]).T
-    x, p = Y[:problem.n], Y[problem.n:]
     control = answer_control(problem, flow, laws, ans)
     U = np.array([control(tk) for tk in t]).T
-    H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U))
-    sig = np.zeros((problem.m, t.size))
-    wrong = np.zeros(t.size, bool)
-    on_arc = np.zeros((problem.m, t.size), bool)
-    near = np.zeros(t.size, bool)
-    for sw in st.switches:
-        for ts in sw:
-            near |= np.abs(t - ts) < tune.switch_window * st.tf
-    glc, sigma_singular, sigma_at_switch = [], [], []
-    for i, (lo, hi) in enumerate(problem.bounds):
-        Ua, Ub = U.copy(), U.copy()
-        Ua[i], Ub[i] = hi, lo
-        sig[i] = np.einsum("iN,iN->N", p, flow.f_vec(x, Ua) - flow.f_vec(x, Ub))
-        edges = np.r_[0.0, st.switches[i], st.tf]
-        for k, kind in enumerate(st.kinds(problem)[i]):
-            if kind == "singular":
-                on_arc[i] |= (t > edges[k]) & (t < edges[k + 1])
-        for v in np.linspace(lo, hi, tune.minimizer_levels):
-            Uv = U.copy()
-            Uv[i] = v
-            wrong |= (1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, Uv))) < H - tune.minimizer_tol * (1 + np.abs(H))
-        scale = max(float(np.max(np.abs(sig[i]))), 1e-300)
-        sigma_at_switch.append([float(np.interp(ts, t, sig[i]) / scale) for ts in st.switches[i]])
-        k = on_arc[i] & ~near
-        sigma_singular.append(float(np.max(np.abs(sig[i][k]), initial=0.0) / scale))
-        if k.any() and laws.get(i) is not None:
-            law = laws[i]
-            w = np.array([U[problem.controls.index(str(o))][k] for o in law.others]) if law.others else ()
-            glc.append(float(np.min(law.glc_fn(x[:, k], p[:, k], w))))
-        else:
-            glc.append(float("nan"))
-    frac_wrong = float(np.mean(wrong & ~near & ~on_arc.any(axis=0)))
-    spread = float(np.max(H) - np.min(H))
-    consistent = (frac_wrong == 0.0 and spread < tune.hamiltonian_spread
-                  and all(s < tune.sigma_at_switch for s in sigma_singular)
-                  and all(g >= -tune.glc_tol for g in glc if g == g))
-    return NecessaryConditions(checked=True, consistent=bool(consistent), hamiltonian_spread=spread,
-                               H_mean=float(np.mean(H)), sigma_at_switch=sigma_at_switch,
-                               wrong_minimizer_fraction=frac_wrong, t=t, sigma=sig, H=H, p=p,
-                               sigma_on_singular=sigma_singular, non_unique=[], glc_on_singular=glc)
+    return conditions(problem, flow, st, t, Y[:problem.n], Y[problem.n:], U, np.zeros((0, t.size)), tune)

@@ -199,20 +199,9 @@ def with_short_end_arcs(problem: Problem, bb: BangBang, length: float) -> list:
     """``bb`` with a bang arc of either bound and ``length`` added before a singular first
     arc or after a singular last arc, control by control: arcs shorter than a coarse
     mesh interval (a Dubins RSL whose L is 0.007 long) are invisible in its control."""
-    out = []
-    for j, kinds in enumerate(bb.kinds(problem)):
-        for at_start in (True, False):
-            if kinds[0 if at_start else -1] != "singular":
-                continue
-            for bound in problem.bounds[j]:
-                values = [np.array(v, float) for v in bb.values]
-                switches = [np.array(sw, float) for sw in bb.switches]
-                if at_start:
-                    values[j], switches[j] = np.r_[bound, values[j]], np.r_[length, switches[j]]
-                else:
-                    values[j], switches[j] = np.r_[values[j], bound], np.r_[switches[j], bb.tf - length]
-                out.append(BangBang(values=values, switches=switches, tf=bb.tf))
-    return out
+    return [with_end_arc(problem, bb, j, at_start, length, value=bound)
+            for j, kinds in enumerate(bb.kinds(problem)) for at_start in (True, False)
+            if kinds[0 if at_start else -1] == "singular" for bound in problem.bounds[j]]
 
 
 def interior_controls(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
@@ -361,16 +350,18 @@ def short_arcs(bb: BangBang, rel: float) -> list[tuple[float, int, int]]:
     return sorted(out)
 
 
-def with_end_arc(problem: Problem, bb: BangBang, j: int, at_start: bool, length: float) -> BangBang:
-    """``bb`` with an arc of the opposite bound of ``length`` added at the start or the end
-    of control j (a sweep neighbour's structure across a switching surface)."""
+def with_end_arc(problem: Problem, bb: BangBang, j: int, at_start: bool, length: float,
+                 value: float | None = None) -> BangBang:
+    """``bb`` with an arc of ``length`` added at the start or the end of control j, at
+    ``value`` (default: the bound opposite to the end arc's; a sweep neighbour's
+    structure across a switching surface)."""
     values = [np.array(v, float) for v in bb.values]
     switches = [np.array(s, float) for s in bb.switches]
     v, s = values[j], switches[j]
     if at_start:
-        values[j] = np.r_[opposite(problem.bounds[j], v[0]), v]
+        values[j] = np.r_[opposite(problem.bounds[j], v[0]) if value is None else value, v]
         switches[j] = np.r_[length, s]
     else:
-        values[j] = np.r_[v, opposite(problem.bounds[j], v[-1])]
+        values[j] = np.r_[v, opposite(problem.bounds[j], v[-1]) if value is None else value]
         switches[j] = np.r_[s, bb.tf - length]
     return BangBang(values=values, switches=switches, tf=bb.tf)
