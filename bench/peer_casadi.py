@@ -4,12 +4,19 @@ Legendre collocation of degree 3 on N intervals, piecewise-constant control,
 free final time, minimize tf, from the straight line (as a CasADi user would
 write it; IPOPT tol 1e-10); where IPOPT fails from it (the harmonic oscillator:
 Infeasible_Problem_Detected), from the rollout of constant mid-range controls, the
-guess a user tries next, with the failed attempt's time reported apart.  The dynamics come from toc's own whitelist
-parser (sympy), turned into a CasADi Function (toc_cli.direct.dynamics_function);
-nothing of toc's solvers is used.  Prints one JSON line: tf, status, seconds,
-iterations.  ``transcribe`` and ``straight_line`` serve bench/reference_direct.py too.
+guess a user tries next, with the failed attempt's time reported apart.
 
-Usage: python bench/peer_casadi.py PROBLEM.yaml [N]
+Two steps, so that the timed process is what a CasADi user's script is:
+
+- ``python bench/peer_casadi.py --export PROBLEM.yaml OUT`` (not timed) reads the file
+  with toc's whitelist parser and writes ``OUT.json`` (bounds, boundary values, tf0)
+  and ``OUT.casadi``, the dynamics f(x, u) as a serialized CasADi Function (sign()
+  smoothed as eq. 32 with toc's v⁺, the model toc's loop uses).  A user writes f by
+  hand in CasADi; nothing of toc's solvers is used.
+- ``python bench/peer_casadi.py OUT [N]`` (timed) imports casadi and numpy only,
+  transcribes, solves, and prints one JSON line: tf, status, seconds, iterations.
+
+``transcribe``, ``straight_line`` and ``export`` serve bench/reference_direct.py too.
 """
 
 from __future__ import annotations
@@ -22,20 +29,57 @@ T_START = time.perf_counter()
 
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
-import sympy as sp  # noqa: E402
 
-from dataclasses import replace  # noqa: E402
 
-from toc_cli.direct import collocation_basis, dynamics_function  # noqa: E402  (the basis and CasADi's f)
-from toc_cli.problem import load_problem  # noqa: E402
+def export(problem, dyn=None) -> tuple[dict, "ca.Function"]:
+    """(the problem's numbers, f(x, u) as a CasADi Function) of a parsed toc Problem;
+    ``dyn``: other sympy dynamics (default: the problem's, sign() smoothed as eq. 32)."""
+    import sympy as sp
+    from dataclasses import replace
 
-def transcribe(p, dyn, N: int, degree: int):
-    """The NLP of the time-optimal problem: Legendre collocation of ``dyn`` (sympy
-    expressions of p's states and controls) on N intervals, piecewise-constant
-    controls in their bounds, free T, minimize T.  Returns (opti, T, X, U, Xc, tau)."""
+    from toc_cli.direct import dynamics_function
+
+    p = problem
+    smoothed = dyn is None and p.uses_sign
+    if dyn is None:
+        dyn = list(p.dynamics)
+        if smoothed:
+            # IPOPT needs smooth dynamics: the same eq. 32 model toc's loop uses
+            from toc_cli.prepare import sign_vplus, warm_start
+
+            vp = sign_vplus(p, warm_start(p)[0])
+            dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(p.sign_k * vp[a] * a)) for e in dyn]
     f = dynamics_function(replace(p, dynamics=tuple(dyn)), {})
+    meta = {"problem": p.name, "n": p.n, "m": p.m, "initial": [float(v) for v in p.initial],
+            "final": [None if v is None else float(v) for v in p.final],
+            "bounds": [[float(lo), float(hi)] for lo, hi in p.bounds], "tf0": float(p.solver.tf0),
+            "model": "eq. 32 smoothed" if smoothed else "original"}
+    return meta, f
+
+
+def collocation_basis(degree: int):
+    """τ (degree + 1 points, τ0 = 0), C[r, j] = dℓ_r/dτ(τ_j), D[r] = ℓ_r(1): Legendre collocation."""
+    tau = [0.0] + list(ca.collocation_points(degree, "legendre"))
+    C = np.zeros((degree + 1, degree + 1))
+    D = np.zeros(degree + 1)
+    for j in range(degree + 1):
+        poly = np.poly1d([1.0])
+        for r in range(degree + 1):
+            if r != j:
+                poly *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+        D[j] = poly(1.0)
+        dp = np.polyder(poly)
+        for r in range(degree + 1):
+            C[j, r] = dp(tau[r])
+    return np.array(tau), C, D
+
+
+def transcribe(meta: dict, f: "ca.Function", N: int, degree: int):
+    """The NLP of the time-optimal problem: Legendre collocation of f(x, u) on N
+    intervals, piecewise-constant controls in their bounds, free T, minimize T.
+    Returns (opti, T, X, U, Xc, tau)."""
     tau, C, D = collocation_basis(degree)
-    n, m = p.n, p.m
+    n, m = meta["n"], meta["m"]
     opti = ca.Opti()
     T = opti.variable()
     opti.subject_to(T >= 1e-3)
@@ -43,72 +87,72 @@ def transcribe(p, dyn, N: int, degree: int):
     Uk = opti.variable(m, N)
     Xc = [opti.variable(n, degree) for _ in range(N)]
     h = T / N
-    opti.subject_to(Xk[:, 0] == np.array(p.initial, float))
+    opti.subject_to(Xk[:, 0] == np.array(meta["initial"], float))
     for k in range(N):
         xs = [Xk[:, k]] + [Xc[k][:, j] for j in range(degree)]
         for j in range(1, degree + 1):
             opti.subject_to(sum(C[r, j] * xs[r] for r in range(degree + 1)) == h * f(xs[j], Uk[:, k]))
         opti.subject_to(Xk[:, k + 1] == sum(D[r] * xs[r] for r in range(degree + 1)))
-        for i, (lo, hi) in enumerate(p.bounds):
-            opti.subject_to(opti.bounded(lo, Uk[i, k], hi))
-    for i, v in enumerate(p.final):
+    for i, (lo, hi) in enumerate(meta["bounds"]):
+        opti.subject_to(opti.bounded(lo, Uk[i, :], hi))
+    for i, v in enumerate(meta["final"]):
         if v is not None:
             opti.subject_to(Xk[i, N] == v)
     opti.minimize(T)
     return opti, T, Xk, Uk, Xc, tau
 
 
-def straight_line(opti, p, T, Xk, Uk, Xc, tau, u_guess=None):
+def straight_line(opti, meta: dict, T, Xk, Uk, Xc, tau, u_guess=None):
     """The guess a CasADi user writes: x0 → target in a straight line (free final
-    states stay at x0) over solver.tf0, constant controls (0 unless given)."""
+    states stay at x0) over tf0, constant controls (0 unless given)."""
     N = Uk.shape[1]
-    x0 = np.array(p.initial, float)
-    xf = np.array([v if v is not None else x0[i] for i, v in enumerate(p.final)], float)
+    x0 = np.array(meta["initial"], float)
+    xf = np.array([v if v is not None else x0[i] for i, v in enumerate(meta["final"])], float)
     s = np.linspace(0.0, 1.0, N + 1)
-    opti.set_initial(T, p.solver.tf0)
+    opti.set_initial(T, meta["tf0"])
     opti.set_initial(Xk, x0[:, None] + np.outer(xf - x0, s))
     for k in range(N):
         opti.set_initial(Xc[k], x0[:, None] + np.outer(xf - x0, s[k] + np.asarray(tau[1:]) / N))
-    ug = np.zeros(p.m) if u_guess is None else np.asarray(u_guess, float)
+    ug = np.zeros(meta["m"]) if u_guess is None else np.asarray(u_guess, float)
     opti.set_initial(Uk, np.repeat(ug[:, None], N, axis=1))
 
 
-def rollout(opti, p, T, Xk, Uk, Xc, tau, dyn):
+def rollout(opti, meta: dict, f: "ca.Function", T, Xk, Uk, Xc, tau, substeps: int = 20):
     """The guess a CasADi user tries next when the straight line fails: the states the
-    dynamics give under constant mid-range controls over solver.tf0."""
-    from scipy.integrate import solve_ivp
-
+    dynamics give under constant mid-range controls over tf0 (RK4, ``substeps`` per
+    collocation interval, at the interval ends; the collocation points interpolate)."""
     N = Uk.shape[1]
-    u = np.array([(lo + hi) / 2 for lo, hi in p.bounds], float)
-    f = sp.lambdify([*p.x_syms, *p.u_syms], list(dyn), modules="numpy")
-    T0 = p.solver.tf0
-    sol = solve_ivp(lambda t, x: np.array(f(*x, *u), float), (0.0, T0), np.array(p.initial, float),
-                    dense_output=True, rtol=1e-8)
-    s = np.linspace(0.0, 1.0, N + 1)
+    u = np.array([(lo + hi) / 2 for lo, hi in meta["bounds"]], float)
+    T0 = meta["tf0"]
+    h = T0 / (N * substeps)
+    x, uu = ca.SX.sym("x", meta["n"]), ca.SX.sym("u", meta["m"])
+    k1 = f(x, uu)
+    k2 = f(x + h / 2 * k1, uu)
+    k3 = f(x + h / 2 * k2, uu)
+    k4 = f(x + h * k3, uu)
+    step = ca.Function("step", [x, uu], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    xs = np.array(step.mapaccum(N * substeps)(np.array(meta["initial"], float), np.repeat(u[:, None], N * substeps,
+                                                                                        axis=1)))
+    X = np.hstack([np.array(meta["initial"], float)[:, None], xs[:, substeps - 1::substeps]])
     opti.set_initial(T, T0)
-    opti.set_initial(Xk, sol.sol(s * T0))
+    opti.set_initial(Xk, X)
     for k in range(N):
-        opti.set_initial(Xc[k], sol.sol((s[k] + np.asarray(tau[1:]) / N) * T0))
+        w = np.asarray(tau[1:])
+        opti.set_initial(Xc[k], X[:, [k]] * (1 - w) + X[:, [k + 1]] * w)
     opti.set_initial(Uk, np.repeat(u[:, None], N, axis=1))
 
 
-def solve(path: str, N: int = 400, degree: int = 3) -> dict:
-    p = load_problem(path)
-    dyn = list(p.dynamics)
-    smoothed = p.uses_sign
-    if smoothed:
-        # IPOPT needs smooth dynamics: the same eq. 32 model toc's loop uses
-        from toc_cli.prepare import sign_vplus, warm_start as _ws
-        vp = sign_vplus(p, _ws(p)[0])
-        dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(p.sign_k * vp[a] * a)) for e in dyn]
-    failed_seconds, guess = 0.0, "straight line"
+def solve(base: str, N: int = 400, degree: int = 3) -> dict:
+    meta = json.loads(open(base + ".json").read())
+    f = ca.Function.load(base + ".casadi")
+    failed_seconds, status, guess = 0.0, "ok", "straight line"
     for guess in ("straight line", "rollout"):
         t0 = time.perf_counter()
-        opti, T, Xk, Uk, Xc, tau = transcribe(p, dyn, N, degree)
+        opti, T, Xk, Uk, Xc, tau = transcribe(meta, f, N, degree)
         if guess == "straight line":
-            straight_line(opti, p, T, Xk, Uk, Xc, tau)
+            straight_line(opti, meta, T, Xk, Uk, Xc, tau)
         else:
-            rollout(opti, p, T, Xk, Uk, Xc, tau, dyn)
+            rollout(opti, meta, f, T, Xk, Uk, Xc, tau)
         opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "max_iter": 3000,
                                                      "tol": 1e-10, "max_cpu_time": 300.0})
         status = "ok"
@@ -124,12 +168,24 @@ def solve(path: str, N: int = 400, degree: int = 3) -> dict:
             failed_seconds += time.perf_counter() - t0
     # failed_seconds: what a user who knows the working guess does not pay (bench/run.py
     # subtracts it from the peer's wall time)
-    return {"problem": p.name, "tf": tf, "status": status, "iterations": iters, "N": N, "degree": degree,
-            "model": "eq. 32 smoothed" if smoothed else "original", "guess": guess,
+    return {"problem": meta["problem"], "tf": tf, "status": status, "iterations": iters, "N": N,
+            "degree": degree, "model": meta["model"], "guess": guess,
             "failed_seconds": failed_seconds if status == "ok" else 0.0}
 
 
+def _export_files(path: str, base: str) -> None:
+    from toc_cli.problem import load_problem
+
+    meta, f = export(load_problem(path))
+    f.save(base + ".casadi")
+    with open(base + ".json", "w") as fh:
+        json.dump(meta, fh)
+
+
 if __name__ == "__main__":
-    res = solve(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 400)
-    res["seconds"] = time.perf_counter() - T_START
-    print(json.dumps(res))
+    if sys.argv[1] == "--export":
+        _export_files(sys.argv[2], sys.argv[3])
+    else:
+        res = solve(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 400)
+        res["seconds"] = time.perf_counter() - T_START
+        print(json.dumps(res))

@@ -82,11 +82,12 @@ DEFAULTS = {
 def collocation(p, N: int = 200, degree: int = 3, u_guess=None) -> dict:
     """The benchmark peer's transcription (bench/peer_casadi.py, independent of toc's
     solvers) from the straight line with a constant control guess, IPOPT tol 1e-10."""
-    from peer_casadi import straight_line, transcribe
+    from peer_casadi import export, straight_line, transcribe
 
     m = p.m
-    opti, T, Xk, Uk, Xc, tau = transcribe(p, list(p.dynamics), N, degree)
-    straight_line(opti, p, T, Xk, Uk, Xc, tau, u_guess)
+    meta, f = export(p, list(p.dynamics))
+    opti, T, Xk, Uk, Xc, tau = transcribe(meta, f, N, degree)
+    straight_line(opti, meta, T, Xk, Uk, Xc, tau, u_guess)
     opti.solver("ipopt", {"print_time": False},
                 {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 3000, "max_cpu_time": 300.0})
     try:

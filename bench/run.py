@@ -89,8 +89,12 @@ def main() -> int:
                 if ref.get("tf"):
                     row["toc_rel_error"] = abs(s["tf"] - ref["tf"]) / ref["tf"]
             if peer:
-                ps, pwall, perr = timed([sys.executable, str(ROOT / "bench" / "peer_casadi.py"), str(path),
-                                         str(args.N)], repeat=args.repeat)
+                peer_py = str(ROOT / "bench" / "peer_casadi.py")
+                # the peer's dynamics are exported first, untimed: a CasADi user writes them by hand
+                subprocess.run([sys.executable, peer_py, "--export", str(path), f"{tmp}/{name}"], check=True,
+                               cwd=ROOT)
+                ps, pwall, perr = timed([sys.executable, peer_py, f"{tmp}/{name}", str(args.N)],
+                                        repeat=args.repeat)
                 if ps and ps.get("failed_seconds"):
                     pwall -= ps["failed_seconds"]          # a user who knows the working guess
                 row.update({"peer_wall_s": round(pwall, 3), "peer_error": perr})

@@ -115,6 +115,11 @@ class _Diverged(Exception):
     pass
 
 
+class _Refined(Exception):
+    def __init__(self, nodes):
+        self.nodes = nodes
+
+
 class _NonFinite(Exception):
     def __init__(self, eta, y):
         self.eta, self.y = np.atleast_1d(eta), y.reshape(y.shape[0], -1)
@@ -169,7 +174,8 @@ class TPBVP:
         xs = ", ".join(f"{a} = {b:.4g}" for a, b in zip(self.states, y[:n, k]))
         return f"non-finite {what} of {name} at t = {eta[k] * tf:.6g} ({xs})"
 
-    def solve(self, system: PMPSystem, tf: float, R, eta, y, tol: float, max_nodes: int):
+    def solve(self, system: PMPSystem, tf: float, R, eta, y, tol: float, max_nodes: int,
+              max_growth: float | None = None):
         """Solve at fixed tf; return (BVPSolution or None, nodes, residual, message).
 
         A Newton iterate whose right-hand side is not finite ends the attempt
@@ -177,8 +183,11 @@ class TPBVP:
         around the blow-up before giving up); the message names the equation.
         """
         fun0, jac = system.bvp_functions(tf, R)
+        grown = np.inf if max_growth is None else max_growth * eta.size
 
         def fun(eta_, y_):
+            if eta_.size > grown:
+                raise _Refined(eta_.size)
             if np.max(np.abs(y_[: self.n])) > self.x_max:
                 raise _Diverged()
             f = fun0(eta_, y_)
@@ -195,6 +204,10 @@ class TPBVP:
                 return None, int(len(eta)), float("nan"), (
                     f"Newton iterate diverged (|x| > {self.x_max:g}, {self.tune.x_max_factor:g} x the "
                     f"boundary values)")
+            except _Refined as rf:
+                return None, rf.nodes, float("nan"), (
+                    f"no solution on the mesh: one refinement grew it from {eta.size} to {rf.nodes} nodes "
+                    f"(more than {max_growth:g}x)")
             except _NonFinite as nf:
                 return None, int(len(nf.eta)), float("nan"), self._nonfinite(system, nf.eta, nf.y, tf, R)
             except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
@@ -334,7 +347,8 @@ class Fig1Loop:
 
     def _attempt(self, system, n, i, tf, delta, R, eta, y):
         t0 = time.perf_counter()
-        sol, nodes, resid, msg = self.bvp.solve(system, tf, R, eta, y, self.cfg.tol, self._node_cap())
+        growth = self.tune.refine_growth if self.fast and self.result.best is not None else None
+        sol, nodes, resid, msg = self.bvp.solve(system, tf, R, eta, y, self.cfg.tol, self._node_cap(), growth)
         tk = self.target_kappa
         scale = float(system.kappa[0] / tk[0]) if tk.size else 1.0
         a = Attempt(n=n, i=i, tf=float(tf), delta=float(delta), success=sol is not None,

@@ -43,6 +43,10 @@ class LoopTuning:
     node_growth: float = 2.0
     #: ... but never below this many nodes (an infeasible tf otherwise refines to max_nodes).
     min_node_cap: int = 500
+    #: Fast strategy, steps from a feasible solution: one mesh refinement that multiplies
+    #: the nodes by more than this means Newton's method failed on most of the mesh, and
+    #: the attempt ends there (solve_bvp would solve again on the tripled mesh first).
+    refine_growth: float = 2.5
     #: Fraction of a control's range from a bound within which it counts as at the bound.
     at_bound: float = 0.05
     #: A failed solve is retried by κ homotopy only while some control is away from
@@ -181,7 +185,7 @@ class HandoffTuning:
     """The fast strategy's hand-off from the loop to the finish (toc_cli.pipeline)."""
 
     #: Largest fraction of tf a control may be away from its bounds for the hand-off to try.
-    max_interior: float = 0.4
+    max_interior: float = 0.6
     #: Give up on a structure that needs a tf this fraction above the loop's ...
     tf_cap: float = 0.02
     #: ... or still misses the target by this much (scaled) after the restoration
