@@ -91,6 +91,6 @@ def test_costate_jumps_at_friction_events():
     t, x, pp, _ = costate_trajectory(p, flow, bb, nu, segs, jumps=False)
     assert np.any(np.diff(np.sign(x[1])) != 0)               # the velocity does cross zero
     U = np.array([control_at(fin.bb.values, fin.bb.switches, tk) for tk in t]).T
-    S = np.sign(flow._g[0](*x))[None, :]
+    S = np.array([np.sign(flow.g(xk)) for xk in x.T]).T
     H = 1.0 + np.einsum("iN,iN->N", pp, flow.f_vec(x, U, S))
     assert np.max(H) - np.min(H) > 1e-3                      # without the jumps the check fails

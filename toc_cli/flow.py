@@ -18,7 +18,7 @@ import numpy as np
 import sympy as sp
 from scipy.integrate import ode, solve_ivp
 
-from .pmp import sign_arguments
+from .pmp import scalar_function, sign_arguments
 from .problem import Problem
 from .settings import DEFAULT
 
@@ -55,13 +55,14 @@ class Flow:
                        for e in problem.dynamics])
         args = [*x, *u, *s]
         fx = f.jacobian(x)
-        self._f = sp.lambdify(args, list(f), modules="numpy", cse=True)
+        self._f = sp.lambdify(args, list(f), modules="numpy", cse=True)        # on arrays (f_vec)
+        self._fs = scalar_function(args, list(f))
         # f and f_x in one call (the costate sweep needs both)
-        self._ffx = sp.lambdify(args, [*f, *fx], modules="numpy", cse=True)
+        self._ffx = scalar_function(args, [*f, *fx])
         self._f_sym, self._fx_sym, self._args = f, fx, args
         self._sens: dict = {}
-        self._g = [sp.lambdify(x, g, modules="numpy") for g in self.sign_args]
-        self._dg = [sp.lambdify(x, [sp.diff(g, xi) for xi in x], modules="numpy") for g in self.sign_args]
+        self._g = [scalar_function(x, [g]) for g in self.sign_args]
+        self._dg = [scalar_function(x, [sp.diff(g, xi) for xi in x]) for g in self.sign_args]
         self.ns = len(self.sign_args)
         self.target_zero = _target_zero(problem, self.sign_args)
 
@@ -73,7 +74,7 @@ class Flow:
         return out
 
     def f(self, x, u, s):
-        return np.array(self._f(*x, *u, *s), dtype=float)
+        return self._fs(*_floats(x), *_floats(u), *_floats(s))
 
     def f_vec(self, X, U, S=()):
         """f on many points: X (n, N), U (m, N), S (ns, N) -> (n, N)."""
@@ -82,7 +83,7 @@ class Flow:
         return np.array([np.broadcast_to(np.asarray(v, float), (N,)) for v in vals])
 
     def f_fx(self, x, u, s):
-        v = np.array(self._ffx(*x, *u, *s), dtype=float)
+        v = self._ffx(*_floats(x), *_floats(u), *_floats(s))
         return v[: self.n], v[self.n:].reshape(self.n, self.n)
 
     def sens_rhs(self, nz: int):
@@ -94,16 +95,15 @@ class Flow:
         if nz not in self._sens:
             S = sp.Matrix(self.n, nz, sp.symbols(f"S_0:{self.n * nz}", real=True))
             out = [*self._f_sym, *(self._fx_sym * S)]
-            fn = sp.lambdify([*self._args[: self.n], *S, *self._args[self.n:]], out,
-                             modules="numpy", cse=True)
-            self._sens[nz] = fn
+            self._sens[nz] = scalar_function([*self._args[: self.n], *S, *self._args[self.n:]], out)
         return self._sens[nz]
 
     def g(self, x):
-        return np.array([gj(*x) for gj in self._g], dtype=float)
+        xs = _floats(x)
+        return np.array([gj(*xs)[0] for gj in self._g], dtype=float)
 
     def dg(self, j, x):
-        return np.array(self._dg[j](*x), dtype=float)
+        return self._dg[j](*_floats(x))
 
     def initial_signs(self, x, u):
         """sign(g_j) at x; where g_j = 0, the sign the flow moves g_j to."""
@@ -119,6 +119,11 @@ class Flow:
             else:
                 raise Sticking(f"{self.sign_args[j]} = 0 at the start of an arc and friction holds it")
         return s
+
+
+def _floats(v) -> list:
+    """Python floats (the math module's fast path) of a vector."""
+    return np.asarray(v, dtype=float).tolist()
 
 
 def _target_zero(problem: Problem, sign_args) -> np.ndarray:
@@ -267,7 +272,7 @@ def _piece_events(flow, watched, s, x_max) -> list:
     evs = []
     for j in watched:
         def ev(t, y, j=j):
-            return flow._g[j](*y[:n])
+            return flow._g[j](*y[:n].tolist())[0]
         ev.terminal = True
         ev.direction = -s[j] if s[j] != 0 else 0
         evs.append(ev)
@@ -286,15 +291,17 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, skip=Non
 
     if sens:
         fn = flow.sens_rhs(S.shape[1])
-        us = (*u, *s)
+        us = (*_floats(u), *_floats(s))
 
         def rhs(t, y):
-            return np.array(fn(*y, *us), dtype=float)
+            return fn(*y.tolist(), *us)
 
         y0 = np.concatenate([x, S.ravel()])
     else:
+        fs, us = flow._fs, (*_floats(u), *_floats(s))
+
         def rhs(t, y):
-            return flow.f(y, u, s)
+            return fs(*y.tolist(), *us)
 
         y0 = x
     if not watched and not dense:

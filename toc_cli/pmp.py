@@ -17,6 +17,7 @@ are replaced by (2/π)·atan(k·v⁺·v) (eq. 32) in the BVP model.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -50,6 +51,36 @@ class VecFunc:
             for i, v in zip(self.nz, vals):
                 out[i] = v
         return out.reshape(self.shape + (N,))
+
+
+#: Functions that sympy prints for the math module with the same meaning as for numpy.
+_MATH_SAFE = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.sinh, sp.cosh, sp.tanh,
+              sp.exp, sp.log, sp.Abs, sp.sign, sp.Min, sp.Max)
+
+
+def scalar_function(args, exprs):
+    """``exprs`` compiled for float arguments: f(*floats) -> float array.
+
+    The integrators call the right-hand side with one point at a time, where
+    numpy's ufuncs on scalars cost several times Python's math functions; so
+    the math module is used wherever every function in ``exprs`` has a math
+    counterpart (else numpy, e.g. for Heaviside).  A domain or overflow error
+    gives NaNs, as numpy would (the integration then fails where it does today).
+    """
+    exprs = list(exprs)
+    k = len(exprs)
+    funcs = set().union(*(sp.sympify(e).atoms(sp.Function) for e in exprs)) if exprs else set()
+    safe = all(isinstance(f, _MATH_SAFE) for f in funcs)
+    fn = sp.lambdify(args, exprs, modules="math" if safe else "numpy", cse=True)
+    if not safe:
+        return lambda *a: np.array(fn(*a), dtype=float)
+
+    def call(*a):
+        try:
+            return np.array(fn(*a), dtype=float)
+        except (ArithmeticError, ValueError, TypeError):     # math.sqrt(-1), exp overflow, complex powers
+            return np.full(k, math.nan)
+    return call
 
 
 def smooth_sign(expr: sp.Expr, kappa: dict[sp.Expr, sp.Expr]) -> sp.Expr:

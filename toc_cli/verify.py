@@ -12,9 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-import sympy as sp
 
-from .pmp import sign_arguments
+from .pmp import scalar_function, sign_arguments
 from .problem import Problem
 from .settings import DEFAULT, VerifyTuning
 
@@ -71,13 +70,12 @@ def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | No
         once per segment, at its midpoint.
     """
     # scalar (not vectorized) original dynamics: one call per right-hand side evaluation
-    f = sp.lambdify([*problem.x_syms, *problem.u_syms], list(problem.dynamics), modules="numpy",
-                    cse=True)
+    f = scalar_function([*problem.x_syms, *problem.u_syms], list(problem.dynamics))
     seg_u: list = [None]
 
     def rhs(t, xs):
-        u = seg_u[0] if seg_u[0] is not None else np.asarray(control(t), float).reshape(-1)
-        return np.array(f(*xs, *u), dtype=float)
+        u = seg_u[0] if seg_u[0] is not None else np.asarray(control(t), float).reshape(-1).tolist()
+        return f(*xs.tolist(), *u)
 
     x = np.asarray(problem.initial, float)
     edges = [0.0, *sorted(b for b in breaks if 0.0 < b < tf), tf]
@@ -91,7 +89,7 @@ def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | No
             if b - a <= 0:
                 continue
             if constant_between_breaks:
-                seg_u[0] = np.asarray(control((a + b) / 2), float).reshape(-1)
+                seg_u[0] = np.asarray(control((a + b) / 2), float).reshape(-1).tolist()
             x = _segment(rhs, x, a, b, tf, events, grid, gx, path, kw, tune)
             if x is None:
                 return Replay(t=np.concatenate(path[0]), x=np.hstack(path[1]), terminal_miss=float("inf"),
@@ -108,10 +106,10 @@ def _sign_events(problem: Problem) -> list:
     segment boundary."""
     events = []
     for a in sign_arguments(problem):
-        g = sp.lambdify(problem.x_syms, a, modules="numpy")
+        g = scalar_function(problem.x_syms, [a])
 
         def ev(t, xs, g=g):
-            return g(*xs)
+            return g(*xs.tolist())[0]
         ev.terminal = True
         events.append(ev)
     return events
