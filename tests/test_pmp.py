@@ -130,3 +130,23 @@ def test_bvp_attempt_names_the_non_finite_equation():
     assert msg.startswith("non-finite right-hand side of dynamics.x2 at t = ")
     t_bad = float(msg.split("at t = ")[1].split()[0])
     assert 2.5 <= t_bad <= 5.0 and "x1 = -2.5" in msg
+
+
+def test_scalar_function_matches_numpy_and_gives_nan_on_domain_errors():
+    """The integrators' scalar right-hand sides (math module) agree with numpy's lambdify;
+    a function without a math counterpart falls back to numpy; sqrt(-1) gives NaN, not an error."""
+    from toc_cli.pmp import scalar_function
+
+    x, y = sp.symbols("x y", real=True)
+    exprs = [sp.sin(x) * y + sp.atan(100 * x), sp.sign(y) * sp.Abs(x), sp.Min(x, y) + sp.Max(x, 2 * y),
+             sp.exp(x) * sp.cos(y) / (1 + y**2), sp.atan2(y, x), sp.tanh(x) * sp.sqrt(1 + y**2)]
+    f = scalar_function([x, y], exprs)
+    ref = sp.lambdify([x, y], exprs, modules="numpy")
+    rng = np.random.default_rng(3)
+    for a, b in rng.uniform(-2, 2, (50, 2)):
+        assert np.allclose(f(float(a), float(b)), np.array(ref(a, b), float), rtol=1e-14, atol=1e-15)
+    h = scalar_function([x], [sp.Heaviside(x), x])                 # numpy fallback
+    assert np.allclose(h(0.5), [1.0, 0.5]) and np.allclose(h(-0.5), [0.0, -0.5])
+    g = scalar_function([x], [sp.sqrt(x), sp.exp(x)])
+    assert np.all(np.isnan(g(-1.0))) and np.all(np.isnan(g(1e4)))
+    assert np.allclose(g(4.0), [2.0, np.exp(4.0)])
