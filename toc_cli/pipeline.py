@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 
@@ -38,6 +39,7 @@ from .prepare import (check_initial, check_warm, controllable, direct_warm_start
 from .problem import Problem
 from .result import CandidateRow, Final, FinishStatus, SolveOutcome, Status
 from .settings import SolveOptions, Tuning
+from .smoothed import SmoothedComparison, eq32_problem, finish_model
 from .singular import constant_singular_values
 from .structure import interior_controls, non_unique_seeds, read_structure, with_bumps, with_short_end_arcs
 from .verify import replay_tabulated
@@ -70,7 +72,7 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
         try:
             if loop.status != Status.INTERRUPTED:
                 if loop.best is not None:
-                    out.final = _answer(out, opts, handed)
+                    out.final = _answer(out, opts, handed, direct_job)
                 out.final = _with_direct(out, opts, direct_job)
                 direct_job = None
                 if opts.multistart > 1 and out.final is not None and out.final.bb is not None:
@@ -158,16 +160,19 @@ def _prepare_and_loop(problem: Problem, opts: SolveOptions, on_attempt):
         ws, notes, why, failure = None, [], str(exc), exc
     vplus = sign_vplus(problem, ws) if ws is not None else {a: 1.0 for a in sign_arguments(problem)}
     job = _start_direct(problem, vplus, ws, opts)
+    # the direct job's child follows its solve with the eq. 32 comparison (sign() problems):
+    # the hand-off then starts none of its own
+    compare = not (job is not None and problem.uses_sign)
     try:
         if why and job is not None:
-            run = _from_direct(problem, vplus, lm, job, opts, on_attempt, why, failure=failure)
+            run = _from_direct(problem, vplus, lm, job, opts, on_attempt, why, failure=failure, compare=compare)
         else:
             notes += [f"{why}; no direct candidate to start from (casadi missing, or --strategy paper)"] if why else []
-            run = _doubling_loops(problem, ws, lm, vplus, opts, on_attempt, funcs, notes)
+            run = _doubling_loops(problem, ws, lm, vplus, opts, on_attempt, funcs, notes, compare)
             if run[0].best is None and run[0].status != Status.INTERRUPTED and job is not None:
                 run = _from_direct(problem, vplus, lm, job, opts, on_attempt,
                                    f"the loop found no solution from the linear warm start ({run[0].message})",
-                                   earlier=run)
+                                   earlier=run, compare=compare)
     except BaseException:
         if job is not None:
             job.cancel()
@@ -175,7 +180,7 @@ def _prepare_and_loop(problem: Problem, opts: SolveOptions, on_attempt):
     return run[-1], run[1], job
 
 
-def _doubling_loops(problem, ws, lm, vplus, opts: SolveOptions, on_attempt, funcs, notes):
+def _doubling_loops(problem, ws, lm, vplus, opts: SolveOptions, on_attempt, funcs, notes, compare=True):
     """PMP system and loop from the linear warm start at tf0, doubling tf0 while the TPBVP
     has no solution there.  Returns (LoopResult, hand-off Candidate or None, SolveOutcome)."""
     tune = opts.tuning.loop
@@ -188,7 +193,7 @@ def _doubling_loops(problem, ws, lm, vplus, opts: SolveOptions, on_attempt, func
             check_warm(problem, ws, funcs)
             vplus = sign_vplus(problem, ws)
         system = derive(problem, vplus=vplus, linear_model=lm)
-        loop, handed = _loops(problem, system, ws, opts, on_attempt, notes)
+        loop, handed = _loops(problem, system, ws, opts, on_attempt, notes, compare)
         if loop.best is not None or loop.status == Status.INTERRUPTED or k == tune.max_tf0_doublings:
             break
         # no solution at tf0 itself: the target may not be reachable that fast
@@ -206,7 +211,7 @@ def _doubling_loops(problem, ws, lm, vplus, opts: SolveOptions, on_attempt, func
 
 
 def _from_direct(problem, vplus, lm, job, opts: SolveOptions, on_attempt, why: str, earlier=None,
-                 failure: SolveError | None = None):
+                 failure: SolveError | None = None, compare: bool = True):
     """The loop from the direct candidate's trajectory and costates (``why``: the reason).
     Without a direct solution: the earlier run when there is one, else a SolveError (the
     linear warm start's own ``failure`` when that was the reason)."""
@@ -223,7 +228,7 @@ def _from_direct(problem, vplus, lm, job, opts: SolveOptions, on_attempt, why: s
     ws = direct_warm_start(problem, system, d, opts.tuning.direct)
     problem = replace(problem, solver=replace(problem.solver, tf0=ws.tf))
     notes = [f"{why}: the loop starts from the direct candidate (tf0 = {ws.tf:.6g})"]
-    loop, handed = _loops(problem, system, ws, opts, on_attempt, notes)
+    loop, handed = _loops(problem, system, ws, opts, on_attempt, notes, compare)
     if earlier is not None:
         loop.attempts = earlier[0].attempts + loop.attempts
     out = SolveOutcome(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop, seconds=0.0,
@@ -239,7 +244,7 @@ def _unreachable(loop: LoopResult, tf0_given: float, tf0_last: float, doublings:
             + (f"; the last solve produced a {nan[-1]}" if nan else ""))
 
 
-def _loops(problem, system, ws, opts: SolveOptions, on_attempt, notes: list):
+def _loops(problem, system, ws, opts: SolveOptions, on_attempt, notes: list, compare: bool = True):
     """The loop, with the fast strategy's hand-off; on sign() problems the fast strategy
     first runs it on a softer smoothing (``fast_kappa_scale``), and again on eq. 32's κ
     when that pass ends without an accepted hand-off."""
@@ -247,10 +252,10 @@ def _loops(problem, system, ws, opts: SolveOptions, on_attempt, notes: list):
     with_handoff = opts.finish and opts.strategy == "fast"
     soft = with_handoff and system.kappa.size > 0
     scale = tuning.loop.fast_kappa_scale
-    loop, handed = _run_loop(problem, system, ws, opts, on_attempt, with_handoff, scale if soft else 1.0)
+    loop, handed = _run_loop(problem, system, ws, opts, on_attempt, with_handoff, scale if soft else 1.0, compare)
     if soft and handed is None and loop.status != Status.INTERRUPTED:
         first = loop
-        loop, handed = _run_loop(problem, system, ws, opts, on_attempt, with_handoff, 1.0)
+        loop, handed = _run_loop(problem, system, ws, opts, on_attempt, with_handoff, 1.0, compare)
         loop.attempts = first.attempts + loop.attempts
         notes.append(f"fast strategy: the loop on κ·{scale:g} ended without a finish "
                      f"({first.message}); ran it again on eq. 32's κ")
@@ -259,11 +264,13 @@ def _loops(problem, system, ws, opts: SolveOptions, on_attempt, notes: list):
     return loop, handed
 
 
-def _run_loop(problem, system, ws, opts: SolveOptions, on_attempt, with_handoff: bool, kappa_scale: float):
-    """One run of the Fig. 1 loop; returns (LoopResult, the accepted hand-off or None)."""
+def _run_loop(problem, system, ws, opts: SolveOptions, on_attempt, with_handoff: bool, kappa_scale: float,
+              compare: bool = True):
+    """One run of the Fig. 1 loop; returns (LoopResult, the accepted hand-off or None).
+    ``compare``: the hand-off starts the eq. 32 comparison itself."""
     run = Fig1Loop(problem, system, ws, strategy=opts.strategy, kappa_scale=kappa_scale,
                    on_attempt=on_attempt, tune=opts.tuning.loop)
-    handoff = HandOff(problem, system, opts.tuning) if with_handoff else None
+    handoff = HandOff(problem, system, opts.tuning, compare) if with_handoff else None
     handed = None
     try:
         for acc in run:
@@ -287,8 +294,8 @@ class HandOff:
     same structure read later).
     """
 
-    def __init__(self, problem: Problem, system: PMPSystem, tuning: Tuning):
-        self.problem, self.system, self.tuning = problem, system, tuning
+    def __init__(self, problem: Problem, system: PMPSystem, tuning: Tuning, compare: bool = True):
+        self.problem, self.system, self.tuning, self.compare = problem, system, tuning, compare
         self.kappa = system.kappa.copy()         # eq. 32's κ (the loop may run on a softer one)
         self.tried: set = set()
         self.bumped: dict = {}                   # bumped structure -> the loop's tf when last tried
@@ -308,7 +315,7 @@ class HandOff:
                 self.flow = Flow(p)
             h = tn.handoff
             policy = Policy(slsqp=False, max_newton=h.max_newton, tf_cap=h.tf_cap, restore_miss=h.restore_miss,
-                            loop_tf=best.tf, comparison=(self.system, self.kappa))
+                            loop_tf=best.tf, comparison=(self.system, self.kappa) if self.compare else None)
             cand = evaluate(p, seed, policy, source="loop", flow=self.flow, tuning=tn)
             if cand.accepted:
                 return cand
@@ -328,8 +335,9 @@ class HandOff:
 # ---- the answer ------------------------------------------------------------------------------
 
 
-def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None) -> Final:
-    """The hand-off's candidate, else the final finish of the loop's solution, else the loop's control."""
+def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, direct_job=None) -> Final:
+    """The hand-off's candidate, else the final finish of the loop's solution, else the loop's control.
+    ``direct_job``: the direct candidate's, whose child may carry the eq. 32 comparison."""
     t0 = time.perf_counter()
     p, b, tn = out.problem, out.loop.best, opts.tuning
     if not (opts.finish and out.loop.status == Status.CONVERGED):
@@ -353,9 +361,10 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None) -> 
                                         None, t0, tn)
                 return replace(fallback, candidates=rows) if rows else fallback
         else:
-            policy = Policy(without_guard=True, loop_tf=b.tf, comparison=(out.system, out.system.kappa))
+            own = direct_job is None or not p.uses_sign
+            policy = Policy(without_guard=True, loop_tf=b.tf, comparison=(out.system, out.system.kappa) if own else None)
             cand = evaluate(p, guess, policy, source="loop", flow=out.compiled_flow(), tuning=tn)
-    smoothed = _comparison(out, cand, guess, tn)
+    smoothed = _comparison(out, cand, guess, tn, direct_job)
     rows = [CandidateRow.of(cand)]
     out.tell(rows[-1])
     if not cand.accepted:
@@ -366,11 +375,19 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None) -> 
                  smoothed=smoothed, candidates=rows)
 
 
-def _comparison(out: SolveOutcome, cand: Candidate, guess, tuning: Tuning):
-    """The eq. 32 comparison (sign() problems): from the candidate's job when it started
-    one, else from its finished control (or the seed) here."""
+def _comparison(out: SolveOutcome, cand: Candidate, guess, tuning: Tuning, direct_job=None):
+    """The eq. 32 comparison (sign() problems): the direct job's, when its child finished the
+    same structure on the same κ; else from the candidate's job when it started one; else
+    from its finished control (or the seed) here."""
     if not out.problem.uses_sign:
         return None
+    if direct_job is not None and cand.structure is not None:
+        sm, values = direct_job.follow_up()
+        if (sm is not None and sm.finish == "ok" and np.array_equal(sm.kappa, out.system.kappa)
+                and _same_arcs(values, cand.structure.values)):
+            if cand.comparison is not None:
+                cand.comparison.cancel()
+            return sm
     if cand.comparison is not None:
         return cand.comparison.result()
     from .smoothed import finish_smoothed
@@ -408,15 +425,36 @@ def _start_direct(problem: Problem, vplus: dict, ws, opts: SolveOptions):
         return None
     from .background import Background
     from .direct import DirectSolution, solve_direct
-    from .pmp import sign_arguments
 
     # eq. 32's κ, softened as in the fast loop's first pass: the direct solution only has
     # to reveal the switching structure, and the finish uses the true sign()
     soft = opts.tuning.loop.fast_kappa_scale
     kappa = {a: soft * problem.sign_k * vplus[a] for a in sign_arguments(problem)}
     tn = opts.tuning
+    then = None
+    if problem.uses_sign:
+        full = {a: problem.sign_k * vplus[a] for a in sign_arguments(problem)}
+        then = partial(_direct_comparison, problem, full, tn)
     return Background(solve_direct, problem, kappa, ws, tn.direct, failed=DirectSolution.failed,
-                      timeout=tn.direct.max_seconds + tn.verify.background_timeout / 10)
+                      timeout=tn.direct.max_seconds + tn.verify.background_timeout / 10, then=then,
+                      then_failed=lambda reason: (SmoothedComparison.failed(reason), ()))
+
+
+def _direct_comparison(problem: Problem, kappa: dict, tn: Tuning, d):
+    """(In the direct job's child, after its solve.)  The eq. 32 comparison finished from the
+    direct candidate's first structure, on eq. 32's own κ (``kappa``): the direct candidate
+    solves a smoothed model, so its structure is the comparison's.  Returns
+    (SmoothedComparison, that structure's arc values)."""
+    seeds, why = _direct_seeds(problem, d, tn)
+    if not seeds:
+        return SmoothedComparison.failed(why), ()
+    sm = finish_model(eq32_problem(problem, kappa), list(kappa.values()), seeds[0], tn)
+    return sm, tuple(tuple(float(v) for v in vals) for vals in seeds[0].values)
+
+
+def _same_arcs(a, b) -> bool:
+    """The same arc values, control by control."""
+    return len(a) == len(b) and all(len(x) == len(y) and np.all(np.asarray(x) == np.asarray(y)) for x, y in zip(a, b))
 
 
 def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
@@ -595,7 +633,7 @@ def _direct_seeds(p: Problem, d, tn: Tuning) -> tuple[list, str]:
 def _same_structure(a, b, tuning: Tuning) -> bool:
     """Same arc values and switch times within ``search.same_switch`` of tf: the finish
     would end at the same extremal."""
-    if any(len(x) != len(y) or np.any(np.asarray(x) != np.asarray(y)) for x, y in zip(a.values, b.values)):
+    if not _same_arcs(a.values, b.values):
         return False
     tol = tuning.search.same_switch * max(a.tf, b.tf)
     return all(np.all(np.abs(np.asarray(x) - np.asarray(y)) <= tol) for x, y in zip(a.switches, b.switches))

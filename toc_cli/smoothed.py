@@ -50,14 +50,27 @@ def smoothed_problem(problem: Problem, system: PMPSystem, kappa) -> Problem:
     return replace(problem, dynamics=dyn)
 
 
+def eq32_problem(problem: Problem, kappa: dict) -> Problem:
+    """The problem with sign(v) replaced by eq. 32's (2/π)·atan(κ_v·v) (``kappa``: sign
+    argument -> κ), without a PMP system (the direct candidate's child builds it so)."""
+    from .pmp import smooth_sign
+
+    return replace(problem, dynamics=tuple(smooth_sign(e, kappa) if e.has(sp.sign) else e
+                                           for e in problem.dynamics))
+
+
 def finish_smoothed(problem: Problem, system: PMPSystem, kappa, guess: BangBang,
                     tuning: Tuning = DEFAULT) -> SmoothedComparison:
     """Bang-bang finish on the smoothed model (eq. 32, steepness ``kappa``), from ``guess``
     (the true-sign answer when there is one: the eq. 32 optimum is near it)."""
+    return finish_model(smoothed_problem(problem, system, kappa), kappa, guess, tuning)
+
+
+def finish_model(ps: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:
+    """Bang-bang finish of ``guess`` on the eq. 32 model ``ps`` (steepness ``kappa``), replayed."""
     from .switching import solve_bang_bang
     from .verify import replay_bang_bang
 
-    ps = smoothed_problem(problem, system, kappa)
     v = tuning.verify
     # a comparison to ~1e-9: the steep atan makes tight integration of this model costly
     res = solve_bang_bang(ps, guess, tune=replace(tuning.finish, tol=v.smoothed_tol, rtol=v.smoothed_rtol))

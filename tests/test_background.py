@@ -1,0 +1,45 @@
+"""toc_cli.background: a child process's value, its follow-up value, failures and cancel."""
+
+import os
+
+from toc_cli.background import Background
+
+
+def _pid_and(x):
+    return os.getpid(), x
+
+
+def _double(v):
+    return os.getpid(), 2 * v[1]
+
+
+def _boom(v):
+    raise ValueError("no")
+
+
+def test_value_and_follow_up_come_from_one_child():
+    job = Background(_pid_and, 21, then=_double, then_failed=lambda r: ("failed", r))
+    pid, x = job.result()
+    assert x == 21 and pid != os.getpid()
+    pid2, y = job.follow_up()
+    assert y == 42 and pid2 == pid                      # the same child computed both
+    assert job.follow_up() == (pid2, y)                 # asked again: the same value
+
+
+def test_follow_up_that_raises_gives_then_failed():
+    job = Background(_pid_and, 1, then=_boom, then_failed=lambda r: ("failed", r))
+    assert job.result()[1] == 1
+    assert job.follow_up() == ("failed", "ValueError: no")
+
+
+def test_cancel_after_the_first_value_gives_then_failed():
+    job = Background(_pid_and, 1, then=_double, then_failed=lambda r: ("failed", r))
+    job.result()
+    job.cancel()
+    assert job.follow_up()[0] == "failed"
+
+
+def test_a_job_without_follow_up_is_joined_after_its_value():
+    job = Background(_pid_and, 5)
+    assert job.result()[1] == 5
+    assert job._proc is None
