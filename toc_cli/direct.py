@@ -147,7 +147,10 @@ def collocation_basis(degree: int):
 
 
 class _Transcription:
-    """The NLP: variables T, X (n, N+1), collocation states, U (m, N); constraints; objective T."""
+    """The NLP: w = (T, X (n, N+1), collocation states (n, N·d), U (m, N)); collocation and
+    continuity constraints; objective T.  SX expressions and ``nlpsol`` (no Opti layer:
+    building it and IPOPT's derivatives are several times cheaper); the fixed start and
+    target states, the state box and the control bounds are bounds on w."""
 
     def __init__(self, problem: Problem, kappa: dict, tune: DirectTuning):
         import casadi as ca
@@ -156,60 +159,60 @@ class _Transcription:
         n, m, N, d = problem.n, problem.m, tune.intervals, tune.degree
         self.tau, C, D = collocation_basis(d)
         f = dynamics_function(problem, kappa)
-        opti = ca.Opti()
-        self.opti = opti
-        self.T = opti.variable()
-        self.X = opti.variable(n, N + 1)
-        self.U = opti.variable(m, N)
-        self.Xc = [opti.variable(n, d) for _ in range(N)]
-        self.cont = []                                   # continuity constraints (costate estimates)
-        opti.subject_to(self.T >= tune.min_tf)
-        opti.subject_to(self.X[:, 0] == np.asarray(problem.initial, float))
-        h = self.T / N
+        # one interval's collocation residuals and end state, mapped over the N intervals
+        xk, xc, uk, hk = ca.SX.sym("x", n), ca.SX.sym("xc", n, d), ca.SX.sym("u", m), ca.SX.sym("h")
+        xs = [xk] + [xc[:, j] for j in range(d)]
+        res = [sum(C[r, j] * xs[r] for r in range(d + 1)) - hk * f(xs[j], uk) for j in range(1, d + 1)]
+        interval = ca.Function("interval", [xk, xc, uk, hk], [ca.vertcat(*res), sum(D[r] * xs[r] for r in range(d + 1))])
+        T, X = ca.MX.sym("T"), ca.MX.sym("X", n, N + 1)
+        Xc, U = ca.MX.sym("Xc", n, N * d), ca.MX.sym("U", m, N)
+        coll, ends = interval.map(N)(X[:, :N], Xc, U, ca.repmat(T / N, 1, N))
+        self.n_coll = n * d * N                          # the continuity rows follow (costate estimates)
+        w = ca.vertcat(T, ca.vec(X), ca.vec(Xc), ca.vec(U))
+        self._solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": T, "g": ca.vertcat(ca.vec(coll), ca.vec(X[:, 1:] - ends))},
+                                 {"print_time": False, "ipopt": {
+                                     "print_level": 0, "sb": "yes", "max_iter": tune.max_iter, "tol": tune.tol,
+                                     "max_cpu_time": tune.max_seconds}})
         x_box = tune.x_box * max(problem.boundary_max, 1.0)
-        for k in range(N):
-            xs = [self.X[:, k]] + [self.Xc[k][:, j] for j in range(d)]
-            for j in range(1, d + 1):
-                opti.subject_to(sum(C[r, j] * xs[r] for r in range(d + 1)) == h * f(xs[j], self.U[:, k]))
-            c = self.X[:, k + 1] == sum(D[r] * xs[r] for r in range(d + 1))
-            opti.subject_to(c)
-            self.cont.append(c)
-            for i, (lo, hi) in enumerate(problem.bounds):
-                opti.subject_to(opti.bounded(lo, self.U[i, k], hi))
-        opti.subject_to(opti.bounded(-x_box, ca.vec(self.X), x_box))
+        xlo, xhi = np.full((n, N + 1), -x_box), np.full((n, N + 1), x_box)
+        xlo[:, 0] = xhi[:, 0] = np.asarray(problem.initial, float)
         for i, v in enumerate(problem.final):
             if v is not None:
-                opti.subject_to(self.X[i, N] == v)
-        opti.minimize(self.T)
-        opti.solver("ipopt", {"print_time": False},
-                    {"print_level": 0, "sb": "yes", "max_iter": tune.max_iter, "tol": tune.tol,
-                     "max_cpu_time": tune.max_seconds})
+                xlo[i, N] = xhi[i, N] = v
+        lo = np.array([b[0] for b in problem.bounds], float)
+        hi = np.array([b[1] for b in problem.bounds], float)
+        inf = np.full(n * N * d, np.inf)
+        self.lbx = np.r_[tune.min_tf, xlo.ravel("F"), -inf, np.repeat(lo[None, :], N, axis=0).ravel()]
+        self.ubx = np.r_[np.inf, xhi.ravel("F"), inf, np.repeat(hi[None, :], N, axis=0).ravel()]
+        self.lo, self.hi = lo, hi
+        self.w0 = None
 
     def set_guess(self, tf: float, xg, ug) -> None:
         """xg(s) -> (n, len(s)) states at normalized times s; ug (m, N) controls."""
         N = self.tune.intervals
         s = np.linspace(0.0, 1.0, N + 1)
-        self.opti.set_initial(self.T, tf)
-        self.opti.set_initial(self.X, xg(s))
-        for k in range(N):
-            self.opti.set_initial(self.Xc[k], xg(s[k] + self.tau[1:] / N))
-        lo = np.array([b[0] for b in self.problem.bounds])
-        hi = np.array([b[1] for b in self.problem.bounds])
-        self.opti.set_initial(self.U, np.clip(ug, lo[:, None], hi[:, None]))
+        xc = np.hstack([np.asarray(xg(s[k] + self.tau[1:] / N), float) for k in range(N)])
+        u = np.clip(np.asarray(ug, float), self.lo[:, None], self.hi[:, None])
+        self.w0 = np.r_[tf, np.asarray(xg(s), float).ravel("F"), xc.ravel("F"), u.ravel("F")]
 
     def solve(self, guess: str, t0: float) -> DirectSolution:
+        p, N = self.problem, self.tune.intervals
+        n, m, d = p.n, p.m, self.tune.degree
         try:
-            sol = self.opti.solve()
+            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
         except RuntimeError as exc:
-            stats = self.opti.stats()
-            return DirectSolution.failed(f"IPOPT from the {guess}: {stats.get('return_status', exc)}")
-        tf = float(sol.value(self.T))
-        X = np.atleast_2d(sol.value(self.X)).reshape(self.problem.n, -1)
-        U = np.atleast_2d(sol.value(self.U)).reshape(self.problem.m, -1)
-        lam = np.array([np.atleast_1d(sol.value(self.opti.dual(c))) for c in self.cont]).T   # (n, N)
-        return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, X.shape[1]), x=X, u=U,
-                              p=_costates(lam, tf), guess=guess,
-                              iterations=int(sol.stats()["iter_count"]), seconds=time.perf_counter() - t0)
+            return DirectSolution.failed(f"IPOPT from the {guess}: {exc}")
+        stats = self._solver.stats()
+        if not stats.get("success", False):
+            return DirectSolution.failed(f"IPOPT from the {guess}: {stats.get('return_status', 'failed')}")
+        w = np.asarray(sol["x"], float).ravel()
+        tf = float(w[0])
+        X = w[1: 1 + n * (N + 1)].reshape((n, N + 1), order="F")
+        U = w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F")
+        lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:].reshape((n, N), order="F")
+        return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, N + 1), x=X, u=U,
+                              p=_costates(lam, tf), guess=guess, iterations=int(stats.get("iter_count", 0)),
+                              seconds=time.perf_counter() - t0)
 
 
 def _costates(lam: np.ndarray, tf: float) -> np.ndarray:
