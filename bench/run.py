@@ -6,8 +6,9 @@ Writes results/bench.json and results/bench.md and prints the ratio table.
 
 Usage: python bench/run.py [--no-peer] [--strategy fast|paper] [--repeat R] [PROBLEM ...]
 
-Each command runs ``--repeat`` times (default 3) and the fastest run counts: the
-machine is shared, and the minimum is the least disturbed measurement.
+Each command runs ``--repeat`` times (default 3), toc and the peer alternating, and the
+fastest run counts: the machine is shared, and the minimum is the least disturbed
+measurement.
 """
 
 from __future__ import annotations
@@ -40,14 +41,18 @@ def references(strategy: str) -> dict:
     return out
 
 
-def timed(cmd: list[str], timeout: float = 900, repeat: int = 1) -> tuple[dict | None, float, str]:
-    """Run ``cmd`` ``repeat`` times; (its last JSON line, the smallest wall time, error)."""
-    best = None
-    for _ in range(repeat):
-        got = _timed_once(cmd, timeout)
-        if best is None or (got[0] is not None and got[1] < best[1]):
-            best = got
+def _better(best, got):
+    """The faster of two (JSON, wall, error) runs; a run with output beats one without."""
+    if best is None or (got[0] is not None and (best[0] is None or got[1] < best[1])):
+        return got
     return best
+
+
+def _peer_wall(got):
+    """A peer run's wall time without its failed first guess (a user who knows the working
+    guess does not pay it)."""
+    s, wall, err = got
+    return (s, wall - (s.get("failed_seconds") or 0.0) if s else wall, err)
 
 
 def _timed_once(cmd: list[str], timeout: float) -> tuple[dict | None, float, str]:
@@ -78,8 +83,22 @@ def main() -> int:
         for name in args.problems:
             path = ROOT / "problems" / f"{name}.yaml"
             ref = refs.get(name, {})
-            s, wall, err = timed([sys.executable, "-m", "toc_cli.cli", "solve", str(path), "--json", "--quiet",
-                                  "--strategy", args.strategy, "-o", f"{tmp}/{name}.h5"], repeat=args.repeat)
+            toc_cmd = [sys.executable, "-m", "toc_cli.cli", "solve", str(path), "--json", "--quiet",
+                       "--strategy", args.strategy, "-o", f"{tmp}/{name}.h5"]
+            peer_cmd = None
+            if peer:
+                peer_py = str(ROOT / "bench" / "peer_casadi.py")
+                # the peer's dynamics are exported first, untimed: a CasADi user writes them by hand
+                subprocess.run([sys.executable, peer_py, "--export", str(path), f"{tmp}/{name}"], check=True,
+                               cwd=ROOT)
+                peer_cmd = [sys.executable, peer_py, f"{tmp}/{name}", str(args.N)]
+            best_toc = best_peer = None
+            for _ in range(args.repeat):
+                # toc and the peer alternate, so that both see the same spells of machine load
+                best_toc = _better(best_toc, _timed_once(toc_cmd, 900))
+                if peer_cmd:
+                    best_peer = _better(best_peer, _peer_wall(_timed_once(peer_cmd, 900)))
+            s, wall, err = best_toc
             row = {"problem": name, "reference_tf": ref.get("tf"), "toc_wall_s": round(wall, 3),
                    "toc_error": err}
             if s:
@@ -88,15 +107,8 @@ def main() -> int:
                             "status": s.get("status"), "source": s.get("source")})
                 if ref.get("tf"):
                     row["toc_rel_error"] = abs(s["tf"] - ref["tf"]) / ref["tf"]
-            if peer:
-                peer_py = str(ROOT / "bench" / "peer_casadi.py")
-                # the peer's dynamics are exported first, untimed: a CasADi user writes them by hand
-                subprocess.run([sys.executable, peer_py, "--export", str(path), f"{tmp}/{name}"], check=True,
-                               cwd=ROOT)
-                ps, pwall, perr = timed([sys.executable, peer_py, f"{tmp}/{name}", str(args.N)],
-                                        repeat=args.repeat)
-                if ps and ps.get("failed_seconds"):
-                    pwall -= ps["failed_seconds"]          # a user who knows the working guess
+            if peer_cmd:
+                ps, pwall, perr = best_peer
                 row.update({"peer_wall_s": round(pwall, 3), "peer_error": perr})
                 if ps:
                     row.update({"peer_tf": ps["tf"], "peer_status": ps["status"], "peer_model": ps["model"],
