@@ -223,3 +223,25 @@ def test_end_guard_never_hides_a_real_crossing():
     wide = solve_bang_bang(p, BangBang(values=[np.array([-1.0, 1.0])], switches=[np.array([ts])],
                                        tf=tf), flow, end_guard=0.9)
     assert not wide.ok and "end guard skipped a crossing" in wide.reason, wide.reason
+
+
+def test_necessary_conditions_when_the_final_friction_event_lands_at_tf(problems_dir):
+    """The spring-mass optimum as one finish left it (a hand-off from tf = 2.25): its
+    velocities reach zero at tf, and in the forward run one crossing lands at tf + round-off,
+    a zero-length last segment.  Applying that event (its saltation at tf) made ν wrong and
+    H NaN, and the right answer was refuted; the check treats it as the arrival."""
+    from toc_cli.necessary import check_necessary
+    from toc_cli.problem import load_problem
+
+    p = load_problem(problems_dir / "double_spring_mass.yaml")
+    tf = 2.1142764914980785
+    bb = BangBang(values=[np.array([4.0, -4.0, 4.0, -4.0]), np.array([4.0, -4.0])],
+                  switches=[np.array([1.041962064001218, 1.542302521370752, 1.9624930913493916]),
+                            np.array([1.4912529832293684])], tf=tf)
+    flow = Flow(p)
+    _, _, segs = integrate_arcs(flow, np.asarray(p.initial, float), bb.values, bb.switches, tf, sens=True,
+                                dense=True, rtol=1e-12, atol=1e-13)
+    assert segs[-1].t[-1] - segs[-1].t[0] < 1e-12 * tf            # the case: a zero-length last piece
+    nec = check_necessary(p, flow, bb)
+    assert nec.checked and nec.consistent
+    assert nec.hamiltonian_spread < 1e-9 and abs(nec.H_mean) < 1e-9

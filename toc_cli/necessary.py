@@ -162,11 +162,12 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
                     tune: VerifyTuning = DEFAULT.verify) -> NecessaryConditions:
     """PMP checks of a finished bang-bang solution (see the module doc)."""
     # ν and the pieces from ONE forward run: where a velocity reaches zero exactly
-    # at tf, two runs may disagree on whether that last event happens
+    # at tf, two runs may disagree on whether that last event happens; an event within
+    # round-off of tf is the arrival, not a crossing (roundoff.arrival_eps)
     x_max = DEFAULT.finish.x_max_factor * max(problem.boundary_max, 1.0)
     _, S, segs = integrate_arcs(flow, np.asarray(problem.initial, float), bb.values, bb.switches, bb.tf,
                                 sens=True, dense=True, x_max=x_max, rtol=tune.necessary_rtol,
-                                atol=tune.necessary_atol)
+                                atol=tune.necessary_atol, end_guard=DEFAULT.roundoff.arrival_eps)
     nu = multipliers(problem, S[list(problem.fixed)])
     if bb.has_singular(problem):
         nu = _singular_multipliers(problem, flow, bb, nu, S[list(problem.fixed)], segs, tune)

@@ -288,17 +288,18 @@ def _run_loop(problem, system, ws, opts: SolveOptions, on_attempt, with_handoff:
 class HandOff:
     """The fast strategy's test of a loop solution: is its structure accepted?
 
-    Each structure read from the loop is evaluated once; the structure with the
-    short arcs that the control's bumps announce is tried again once the loop's
-    tf has dropped by ``handoff.bump_retry`` (a bumped try does not block the
-    same structure read later).
+    A structure read from the loop (and the structure with the short arcs that the
+    control's bumps announce) is evaluated again only once the loop's tf has dropped by
+    ``handoff.retry`` since its last try: a structure that fails from a loop solution
+    far above the optimum (the finish's Newton stalls) often finishes from a closer one.
+    A bumped try does not block the same structure read later.
     """
 
     def __init__(self, problem: Problem, system: PMPSystem, tuning: Tuning, compare: bool = True):
         self.problem, self.system, self.tuning, self.compare = problem, system, tuning, compare
         self.kappa = system.kappa.copy()         # eq. 32's κ (the loop may run on a softer one)
-        self.tried: set = set()
-        self.bumped: dict = {}                   # bumped structure -> the loop's tf when last tried
+        self.tried: dict = {}                    # structure -> the loop's tf when last tried
+        self.bumped: dict = {}                   # likewise, the bumped structures
         self.flow: Flow | None = None            # compiled at the first evaluation
 
     def offer(self, acc: Accepted) -> Candidate | None:
@@ -323,12 +324,12 @@ class HandOff:
 
     def _fresh(self, seed, bump: bool, tf: float) -> bool:
         key = tuple(tuple(v) for v in seed.values)
-        if key in self.tried or (bump and tf > self.bumped.get(key, np.inf) * (1 - self.tuning.handoff.bump_retry)):
-            return False
+        last = self.tried.get(key, np.inf)
         if bump:
-            self.bumped[key] = tf
-        else:
-            self.tried.add(key)
+            last = min(last, self.bumped.get(key, np.inf))
+        if tf > last * (1 - self.tuning.handoff.retry):
+            return False
+        (self.bumped if bump else self.tried)[key] = tf
         return True
 
 

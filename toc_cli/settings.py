@@ -185,7 +185,7 @@ class HandoffTuning:
     """The fast strategy's hand-off from the loop to the finish (toc_cli.pipeline)."""
 
     #: Largest fraction of tf a control may be away from its bounds for the hand-off to try.
-    max_interior: float = 0.6
+    max_interior: float = 0.75
     #: Give up on a structure that needs a tf this fraction above the loop's ...
     tf_cap: float = 0.02
     #: ... or still misses the target by this much (scaled) after the restoration
@@ -193,8 +193,9 @@ class HandoffTuning:
     restore_miss: float = 1e-3
     #: Iterations of the hand-off's KKT Newton (no SLSQP: the loop goes on instead).
     max_newton: int = 10
-    #: A bumped structure that failed is tried again once the loop's tf is this fraction lower.
-    bump_retry: float = 0.01
+    #: A structure (or bumped structure) that failed is tried again once the loop's tf is
+    #: this fraction lower than at its last try.
+    retry: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -322,6 +323,10 @@ class RoundOff:
     surface_eps: float = 1e-13
     #: A target value within this (absolute) of a sign argument's zero puts it on the zero.
     target_eps: float = 1e-12
+    #: A sign argument that vanishes at the target and crosses zero within this of tf
+    #: arrives there: the necessary-conditions check does not apply that event (its
+    #: zero-length last segment and saltation at tf made ν wrong and H NaN).
+    arrival_eps: float = 1e-8
     #: Default integration tolerances of the flow (DOP853): rtol, atol.
     rtol: float = 1e-12
     atol: float = 1e-13
