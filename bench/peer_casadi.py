@@ -13,7 +13,8 @@ Two steps, so that the timed process is what a CasADi user's script is:
   and ``OUT.casadi``, the dynamics f(x, u) as a serialized CasADi Function (sign()
   smoothed as eq. 32 with toc's v⁺, the model toc's loop uses).  A user writes f by
   hand in CasADi; nothing of toc's solvers is used.
-- ``python bench/peer_casadi.py OUT [N]`` (timed) imports casadi and numpy only,
+- ``python bench/peer_casadi.py OUT [N]`` (timed) imports casadi and numpy only (and
+  toc's Legendre coefficients, toc_cli.collocation, which imports nothing else),
   transcribes, solves, and prints one JSON line: tf, status, seconds, iterations.
 
 ``transcribe``, ``straight_line`` and ``export`` serve bench/reference_direct.py too.
@@ -29,6 +30,8 @@ T_START = time.perf_counter()
 
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
+
+from toc_cli.collocation import collocation_basis  # noqa: E402  (numpy and casadi only)
 
 
 def export(problem, dyn=None) -> tuple[dict, "ca.Function"]:
@@ -55,23 +58,6 @@ def export(problem, dyn=None) -> tuple[dict, "ca.Function"]:
             "bounds": [[float(lo), float(hi)] for lo, hi in p.bounds], "tf0": float(p.solver.tf0),
             "model": "eq. 32 smoothed" if smoothed else "original"}
     return meta, f
-
-
-def collocation_basis(degree: int):
-    """τ (degree + 1 points, τ0 = 0), C[r, j] = dℓ_r/dτ(τ_j), D[r] = ℓ_r(1): Legendre collocation."""
-    tau = [0.0] + list(ca.collocation_points(degree, "legendre"))
-    C = np.zeros((degree + 1, degree + 1))
-    D = np.zeros(degree + 1)
-    for j in range(degree + 1):
-        poly = np.poly1d([1.0])
-        for r in range(degree + 1):
-            if r != j:
-                poly *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
-        D[j] = poly(1.0)
-        dp = np.polyder(poly)
-        for r in range(degree + 1):
-            C[j, r] = dp(tau[r])
-    return np.array(tau), C, D
 
 
 def transcribe(meta: dict, f: "ca.Function", N: int, degree: int):

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from .collocation import collocation_basis
 from .problem import Problem
 from .settings import DEFAULT, DirectTuning
 
@@ -125,25 +126,6 @@ def dynamics_function(problem: Problem, kappa: dict):
     U = ca.SX.sym("u", problem.m)
     out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
     return ca.Function("f", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
-
-
-def collocation_basis(degree: int):
-    """τ (degree + 1 points, τ0 = 0), C[r, j] = dℓ_r/dτ(τ_j), D[r] = ℓ_r(1): Legendre collocation."""
-    import casadi as ca
-
-    tau = [0.0] + list(ca.collocation_points(degree, "legendre"))
-    C = np.zeros((degree + 1, degree + 1))
-    D = np.zeros(degree + 1)
-    for j in range(degree + 1):
-        poly = np.poly1d([1.0])
-        for r in range(degree + 1):
-            if r != j:
-                poly *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
-        D[j] = poly(1.0)
-        dp = np.polyder(poly)
-        for r in range(degree + 1):
-            C[j, r] = dp(tau[r])
-    return np.array(tau), C, D
 
 
 class _Transcription:
