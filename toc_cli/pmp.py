@@ -33,20 +33,23 @@ class VecFunc:
     """Vectorized numeric function of a (possibly sparse) array of expressions.
 
     ``f(*args)`` with array arguments of shape (N,) returns an array of shape
-    ``shape + (N,)``; constant entries are broadcast.
+    ``shape + (N,)``; constant entries are broadcast.  Compiled at the first call
+    (a system derives some functions that a run never evaluates).
     """
 
     def __init__(self, exprs, args, shape):
         flat = list(sp.Matrix(exprs).reshape(int(np.prod(shape)), 1)) if shape else [exprs]
         self.shape = tuple(shape)
         self.nz = [i for i, e in enumerate(flat) if e != 0]
-        nz_exprs = [flat[i] for i in self.nz]
-        self._f = sp.lambdify(args, nz_exprs, modules="numpy", cse=True) if nz_exprs else None
+        self._exprs, self._sym_args = [flat[i] for i in self.nz], args
+        self._f = None
 
     def __call__(self, *args):
         N = np.shape(args[0])[-1] if np.ndim(args[0]) else 1
         out = np.zeros((int(np.prod(self.shape)) if self.shape else 1, N))
-        if self._f is not None:
+        if self._exprs:
+            if self._f is None:
+                self._f = sp.lambdify(self._sym_args, self._exprs, modules="numpy", cse=True)
             vals = self._f(*args)
             for i, v in zip(self.nz, vals):
                 out[i] = v
