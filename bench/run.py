@@ -68,6 +68,21 @@ def _timed_once(cmd: list[str], timeout: float) -> tuple[dict | None, float, str
     return json.loads(line[-1]), wall, ""
 
 
+def markdown(rows: list, strategy: str, N: int) -> str:
+    """results/bench.md: one table row per problem (the peer's tf marked when it is a local optimum)."""
+    md = ["| problem | toc tf | rel. error | BVP solves | toc wall s | peer tf | peer rel. error | peer wall s | toc/peer |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        def f(k, fmt):
+            v = r.get(k)
+            return format(v, fmt) if isinstance(v, (int, float)) and v is not None else (r.get(k) or "—")
+        note = f" ({r['peer_note']})" if r.get("peer_note") else ""
+        md.append(f"| {r['problem']} | {f('toc_tf', '.10g')} | {f('toc_rel_error', '.1e')} | {f('bvp_solves', 'd')} | "
+                  f"{f('toc_wall_s', '.2f')} | {f('peer_tf', '.8g')}{note} | {f('peer_rel_error', '.1e')} | "
+                  f"{f('peer_wall_s', '.2f')} | {f('ratio_toc_over_peer', '.2f')} |")
+    return f"# toc benchmark (strategy {strategy}, peer N = {N})\n\n" + "\n".join(md) + "\n"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("problems", nargs="*", default=SEEDS)
@@ -127,17 +142,8 @@ def main() -> int:
     out = ROOT / "results"
     out.mkdir(exist_ok=True)
     (out / "bench.json").write_text(json.dumps({"strategy": args.strategy, "N": args.N, "rows": rows}, indent=1))
-    md = ["| problem | toc tf | rel. error | BVP solves | toc wall s | peer tf | peer rel. error | peer wall s | toc/peer |",
-          "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        def f(k, fmt):
-            v = r.get(k)
-            return format(v, fmt) if isinstance(v, (int, float)) and v is not None else (r.get(k) or "—")
-        md.append(f"| {r['problem']} | {f('toc_tf', '.10g')} | {f('toc_rel_error', '.1e')} | {f('bvp_solves', 'd')} | "
-                  f"{f('toc_wall_s', '.2f')} | {f('peer_tf', '.8g')} | {f('peer_rel_error', '.1e')} | "
-                  f"{f('peer_wall_s', '.2f')} | {f('ratio_toc_over_peer', '.2f')} |")
-    text = "\n".join(md)
-    (out / "bench.md").write_text(f"# toc benchmark (strategy {args.strategy}, peer N = {args.N})\n\n{text}\n")
+    text = markdown(rows, args.strategy, args.N)
+    (out / "bench.md").write_text(text)
     print(text)
     return 0
 
