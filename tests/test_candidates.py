@@ -82,3 +82,19 @@ def test_unverified_answer_exits_1(tmp_path):
     assert s["status"] == "unverified" and s["tf_verified"] is None
     assert s["terminal_miss"] > 1e-8 and "misses the target" in s["message"]
     assert out.exists()
+
+
+def test_refuted_but_feasible_finish_beats_the_loops_smooth_control():
+    """F-8 from α(0) = 0.3599: the finished bang-bang control replays to the target (miss
+    ~1e-12) below the loop's tf, but H, cubic in u, has its minimum inside the bounds on
+    part of [0, tf], so the necessary conditions refute it.  The answer is that feasible
+    control, reported unverified with the reason, not the loop's smooth control (which
+    misses the target and is slower)."""
+    out = solve_problem(load_problem(DATA / "f8_garrard_nonlinear_u.yaml"))
+    fin = out.final
+    assert out.status.value == "unverified"
+    assert fin.source == "finish" and fin.bb is not None
+    assert fin.verified and fin.replay.terminal_miss < 1e-8
+    assert fin.necessary.checked and not fin.necessary.consistent
+    assert fin.tf < out.loop.tf
+    assert "another control value gives a lower H" in out.message and "nonlinear in u" in out.message

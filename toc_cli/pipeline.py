@@ -33,12 +33,12 @@ from .evaluate import Candidate, Policy, evaluate
 from .flow import Flow
 from .loop import Accepted, Fig1Loop, LoopResult, sampled_control
 from .necessary import NecessaryConditions
-from .pmp import PMPSystem, derive, linearize, sign_arguments
+from .pmp import PMPSystem, derive, is_affine_in_u, linearize, sign_arguments
 from .prepare import (check_initial, check_warm, controllable, direct_warm_start, dynamics_funcs, sign_vplus,
                       warm_start)
 from .problem import Problem
 from .result import CandidateRow, Final, FinishStatus, SolveOutcome, Status
-from .settings import SolveOptions, Tuning
+from .settings import DEFAULT, SolveOptions, Tuning
 from .smoothed import SmoothedComparison, eq32_problem, finish_model
 from .singular import constant_singular_values
 from .structure import interior_controls, non_unique_seeds, read_structure, with_bumps, with_short_end_arcs
@@ -116,9 +116,26 @@ def _conclude(out: SolveOutcome) -> None:
             why = (f"the necessary conditions could not be checked ({fin.finish}"
                    f"{': ' + fin.finish_reason if fin.finish_reason else ''})")
         else:
-            why = "the answer does not satisfy the necessary conditions"
+            why = "the answer does not satisfy the necessary conditions" + _refutation(out.problem, fin.necessary)
         notes.insert(0, f"unverified: {why}")
     out.message = "; ".join(notes)
+
+
+def _refutation(problem: Problem, nec) -> str:
+    """Which necessary condition fails, for the message (see toc_cli.necessary)."""
+    tune = DEFAULT.verify
+    out = []
+    if nec.wrong_minimizer_fraction > 0:
+        out.append(f"on {100 * nec.wrong_minimizer_fraction:.1f}% of [0, tf] another control value gives a lower H"
+                   + ("" if is_affine_in_u(problem) else
+                      " (f is nonlinear in u, so H can have its minimum inside the bounds: the optimum may "
+                      "have arcs off the bounds, and this bang-bang control is an upper bound)"))
+    if not nec.hamiltonian_spread < tune.hamiltonian_spread:
+        out.append(f"H varies by {nec.hamiltonian_spread:.1e} along the trajectory")
+    bad = [s for ss in (nec.sigma_at_switch or []) for s in ss if not abs(s) < tune.sigma_at_switch]
+    if bad:
+        out.append(f"a switching function is {max(abs(b) for b in bad):.1e} (relative) at a switch, not 0")
+    return f": {'; '.join(out)}" if out else ""
 
 
 def _disagreements(fin: Final) -> list[str]:
@@ -368,12 +385,21 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, dir
     smoothed = _comparison(out, cand, guess, tn, direct_job)
     rows = [CandidateRow.of(cand)]
     out.tell(rows[-1])
-    if not cand.accepted:
+    if not cand.accepted and not _feasible_and_faster(cand, b.tf, tn):
         return replace(_loop_answer(out, FinishStatus.FALLBACK, cand.reason, smoothed, t0, tn), candidates=rows)
+    # accepted, or a finished control that reaches the target faster than the loop's own
+    # but fails the necessary conditions: the better feasible answer, reported unverified
     return Final(tf=float(cand.tf), source="finish", finish=FinishStatus.OK, finish_reason="",
                  bb=cand.structure, replay=cand.replay, necessary=cand.necessary,
                  switch_times=cand.structure.switch_times(p), seconds=time.perf_counter() - t0,
                  smoothed=smoothed, candidates=rows)
+
+
+def _feasible_and_faster(cand: Candidate, loop_tf: float, tn: Tuning) -> bool:
+    """A finished bang-bang control that replays to the target in less than the loop's tf
+    (its necessary conditions may fail: it is still the best feasible control found)."""
+    return (cand.structure is not None and cand.replay is not None and cand.replay.verified(tn.verify)
+            and cand.necessary.checked and cand.tf < loop_tf)
 
 
 def _comparison(out: SolveOutcome, cand: Candidate, guess, tuning: Tuning, direct_job=None):
