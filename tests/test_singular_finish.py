@@ -172,3 +172,31 @@ def test_arcs_figure_of_a_singular_answer(tmp_path):
     assert colours[:3] == [ARC_COLOURS["upper"], ARC_COLOURS["singular"], ARC_COLOURS["lower"]]
     labels = [t.get_text() for t in fig.legends[0].get_texts()] if fig.legends else []
     assert any("singular arc" in lb for lb in labels), labels
+
+
+def test_singular_shooting_stops_at_its_time_budget(monkeypatch):
+    """The shooting integrates every arc in Python; on a 7-state slew one residual took
+    minutes.  Its budget (SHOOT_MAX_SECONDS) is checked inside the integration, so even
+    the first residual stops, and the reason names the budget.  With the budget the
+    shear-current car's answer comes back as before (the same call, the budget restored)."""
+    import toc_cli.singular_finish as S
+
+    prob = load_problem(DATA / "dubins_current.yaml")
+    out = solve_problem(prob)
+    fin = out.final
+    assert fin.singular is not None
+    laws = _laws(prob)
+    st, p0 = fin.singular.structure, fin.singular.p0
+    monkeypatch.setattr(S, "SHOOT_MAX_SECONDS", 0.0)
+    ans, why = S.solve_singular(prob, out.compiled_flow(), st, p0, laws)
+    assert ans is None and "time budget of 0 s" in why
+    monkeypatch.setattr(S, "SHOOT_MAX_SECONDS", 30.0)
+    ans, why = S.solve_singular(prob, out.compiled_flow(), st, p0, laws)
+    assert ans is not None and abs(ans.structure.tf - fin.tf) < 1e-9 * fin.tf, why
+
+
+def _laws(prob):
+    from toc_cli.singular import cached_law
+
+    return {i: law for i in range(prob.m) if (law := cached_law(prob, i)) is not None and law.exists
+            and not law.constant}

@@ -28,6 +28,7 @@ u minimizing H on bang arcs, Kelley's generalized Legendre–Clebsch quantity
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,13 @@ SHOOT_RTOL = 1e-12
 #: Residual (max norm) below which the shooting has converged; iterations of least squares.
 SHOOT_TOL = 1e-10
 SHOOT_MAX_EVAL = 400
+#: Wall-time budget of one shooting (s): a residual integrates every arc at SHOOT_RTOL in
+#: Python, and a 7-state law can make 400 of them last minutes.
+SHOOT_MAX_SECONDS = 30.0
+
+
+class _OverBudget(Exception):
+    pass
 
 
 def _edges(st: BangBang) -> np.ndarray:
@@ -116,6 +124,9 @@ class _Shooting:
         self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
         self.lo = np.array([b[0] for b in problem.bounds], float)
         self.hi = np.array([b[1] for b in problem.bounds], float)
+        # the other controls each law depends on, as indices (str() of a symbol is slow)
+        self.others = {i: [problem.controls.index(str(o)) for o in law.others] for i, law in laws.items()}
+        self.deadline: float | None = None   # time.perf_counter() past which an integration stops
 
     def controls(self, st: BangBang, t_mid: float, x, p) -> np.ndarray:
         """u on the interval containing t_mid at the point (x, p)."""
@@ -123,9 +134,7 @@ class _Shooting:
         u = np.array([st.values[i][k] for i, k in enumerate(arcs)], float)
         for i, k in enumerate(arcs):
             if self.kinds[i][k] == "singular":
-                law = self.laws[i]
-                w = np.array([u[self.problem.controls.index(str(o))] for o in law.others], float)
-                u[i] = float(law.law_fn(x, p, w))
+                u[i] = float(self.laws[i].law_fn(x, p, u[self.others[i]]))
         return u
 
     def pieces(self, st: BangBang, p0, dense=False):
@@ -136,6 +145,8 @@ class _Shooting:
             mid = (a + b) / 2
 
             def rhs(t, yy, mid=mid):
+                if self.deadline is not None and time.perf_counter() > self.deadline:
+                    raise _OverBudget
                 x, p = yy[:self.n], yy[self.n:]
                 fv, J = self.flow.f_fx(x, self.controls(st, mid, x, p), ())
                 return np.r_[fv, -J.T @ p]
@@ -188,8 +199,7 @@ class _Shooting:
             law = self.laws[i]
             x, p = y[:self.n], y[self.n:]
             u = self.controls(st, ts + 1e-12 * st.tf, x, p)
-            w = np.array([u[self.problem.controls.index(str(o))] for o in law.others], float)
-            out += list(np.atleast_1d(law.derivatives_fn(x, p, w)))
+            out += list(np.atleast_1d(law.derivatives_fn(x, p, u[self.others[i]])))
         return out
 
 
@@ -198,19 +208,24 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     """(SingularAnswer, '') or (None, reason): the shooting of the module doc."""
     sh = _Shooting(problem, flow, laws, st)
     z0 = np.r_[np.asarray(p0_guess, float), st.z()]
+    sh.deadline = time.perf_counter() + SHOOT_MAX_SECONDS
+    residual = sh.residual
     try:
-        r0 = sh.residual(z0)
+        r0 = residual(z0)
         if r0.size < z0.size:
             return None, (f"the singular-arc shooting has {r0.size} conditions for {z0.size} unknowns "
                           f"(structure {st.label(problem)})")
-        res = least_squares(sh.residual, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+        res = least_squares(residual, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
                             max_nfev=SHOOT_MAX_EVAL)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
         return None, f"the singular-arc shooting failed ({exc})"
+    except _OverBudget:
+        return None, f"the singular-arc shooting reached its time budget of {SHOOT_MAX_SECONDS:g} s"
     err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
     if not err < SHOOT_TOL:
         return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
     p0, out = res.x[:problem.n], _with_z(st, res.x[problem.n:])
+    sh.deadline = None
     pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True)]
     return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err), ""
 
