@@ -46,7 +46,7 @@ import numpy as np
 import sympy as sp
 
 from .deadline import TimeLimit, time_limit
-from .pmp import VecFunc, is_affine_in_u
+from .pmp import VecFunc, is_affine_in_u, scalar_function
 from .problem import Problem
 
 #: Highest order q of a singular arc searched for (u_i looked for up to d^{2q}σ/dt^{2q}).
@@ -349,10 +349,17 @@ class _PointFunc:
         self.n, self.k, self.scalar = len(x), len(others), scalar
         exprs = list(exprs)
         self._f = VecFunc(sp.Matrix(exprs), [*x, *p, *others], (len(exprs), 1))
+        self._exprs, self._args, self._point = exprs, [*x, *p, *others], None
 
     def __call__(self, x, p, w=()):
         x, p = np.asarray(x, dtype=float), np.asarray(p, dtype=float)
         one = x.ndim == 1
+        if one:
+            # one point (the shooting's right-hand side): the math-module function
+            if self._point is None:
+                self._point = scalar_function(self._args, self._exprs)
+            out = self._point(*x.tolist(), *p.tolist(), *np.asarray(w, dtype=float).ravel().tolist())
+            return out[0] if self.scalar else out
         x, p = np.atleast_2d(x.T).T if one else x, np.atleast_2d(p.T).T if one else p
         N = x.shape[1]
         w = np.asarray(w, dtype=float)
