@@ -55,7 +55,7 @@ class Policy:
         The loop's tf, for the not-worse-than-the-loop rule (None: no such rule).
     replay_grid : bool
         Store the replay on the output grid (for the answer; not needed for a seed).
-    comparison : (PMPSystem, κ) or None
+    comparison : ndarray (eq. 32's κ per sign argument) or None
         Start the eq. 32 comparison finish (toc_cli.smoothed) from the finished
         control on another core, while this one replays and checks.
     """
@@ -200,6 +200,5 @@ def _start_comparison(problem: Problem, policy: Policy, bb: BangBang, tuning: Tu
     from .background import Background
     from .smoothed import SmoothedComparison, finish_smoothed
 
-    system, kappa = policy.comparison
-    return Background(finish_smoothed, problem, system, kappa, bb, tuning,
+    return Background(finish_smoothed, problem, policy.comparison, bb, tuning,
                       failed=SmoothedComparison.failed, timeout=tuning.verify.background_timeout)

@@ -45,6 +45,8 @@ class NecessaryConditions:
     glc_on_singular : list over controls of float, or None
         Least generalized Legendre–Clebsch value on each control's singular arcs
         (≥ 0 needed; NaN without a law).
+    failures : tuple of str
+        The conditions that fail, in words (empty when consistent).
     """
 
     checked: bool
@@ -61,6 +63,7 @@ class NecessaryConditions:
     sigma_on_singular: list | None = None
     non_unique: list | None = None
     glc_on_singular: list | None = None
+    failures: tuple = ()
 
     @classmethod
     def unchecked(cls, reason: str) -> "NecessaryConditions":
@@ -204,15 +207,29 @@ def conditions(problem: Problem, flow: Flow, bb: BangBang, t, x, p, U, Sg,
     glc = _glc_on_singular(problem, singular & ~near, x, p, U) if on_arc.any() else None
     frac_wrong = float(np.mean(wrong & ~near & ~on_arc))
     spread = float(np.max(H) - np.min(H))
-    consistent = (frac_wrong == 0.0 and spread < tune.hamiltonian_spread
-                  and all(abs(s) < tune.sigma_at_switch for ss in sigma_at_switch for s in ss)
-                  and all(s < tune.sigma_at_switch for s in sigma_singular)
-                  and (glc is None or all(g >= -tune.glc_tol for g in glc if g == g)))
-    return NecessaryConditions(checked=True, consistent=bool(consistent), hamiltonian_spread=spread,
+    failures = _failures(frac_wrong, spread, sigma_at_switch, sigma_singular, glc, tune)
+    return NecessaryConditions(checked=True, consistent=not failures, failures=failures, hamiltonian_spread=spread,
                                H_mean=float(np.mean(H)), sigma_at_switch=sigma_at_switch,
                                wrong_minimizer_fraction=frac_wrong, t=t, sigma=sig, H=H, p=p,
                                sigma_on_singular=sigma_singular if on_arc.any() else None,
                                non_unique=[problem.controls[i] for i in non_unique], glc_on_singular=glc)
+
+
+def _failures(frac_wrong, spread, sigma_at_switch, sigma_singular, glc, tune: VerifyTuning) -> tuple:
+    """The conditions of :func:`conditions` that fail, in words."""
+    out = []
+    if not frac_wrong == 0.0:
+        out.append(f"on {100 * frac_wrong:.1f}% of [0, tf] another control value gives a lower H")
+    if not spread < tune.hamiltonian_spread:
+        out.append(f"H varies by {spread:.1e} along the trajectory")
+    bad = [abs(s) for ss in sigma_at_switch for s in ss if not abs(s) < tune.sigma_at_switch]
+    if bad:
+        out.append(f"a switching function is {max(bad):.1e} (relative) at a switch, not 0")
+    if not all(s < tune.sigma_at_switch for s in sigma_singular):
+        out.append(f"σ is {max(sigma_singular):.1e} (relative) on a singular arc, not 0")
+    if glc is not None and not all(g >= -tune.glc_tol for g in glc if g == g):
+        out.append(f"Kelley's condition fails on a singular arc (GLC {min(g for g in glc if g == g):.2g})")
+    return tuple(out)
 
 
 def _singular_multipliers(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, segs,

@@ -38,8 +38,8 @@ from .prepare import (check_initial, check_warm, controllable, direct_warm_start
                       warm_start)
 from .problem import Problem
 from .result import CandidateRow, Final, FinishStatus, SolveOutcome, Status
-from .settings import DEFAULT, SolveOptions, Tuning
-from .smoothed import SmoothedComparison, eq32_problem, finish_model
+from .settings import SolveOptions, Tuning
+from .smoothed import SmoothedComparison, finish_smoothed
 from .singular import constant_singular_values
 from .structure import interior_controls, non_unique_seeds, read_structure, with_bumps, with_short_end_arcs
 from .verify import replay_tabulated
@@ -122,19 +122,12 @@ def _conclude(out: SolveOutcome) -> None:
 
 
 def _refutation(problem: Problem, nec) -> str:
-    """Which necessary condition fails, for the message (see toc_cli.necessary)."""
-    tune = DEFAULT.verify
-    out = []
-    if nec.wrong_minimizer_fraction > 0:
-        out.append(f"on {100 * nec.wrong_minimizer_fraction:.1f}% of [0, tf] another control value gives a lower H"
-                   + ("" if is_affine_in_u(problem) else
-                      " (f is nonlinear in u, so H can have its minimum inside the bounds: the optimum may "
-                      "have arcs off the bounds, and this bang-bang control is an upper bound)"))
-    if not nec.hamiltonian_spread < tune.hamiltonian_spread:
-        out.append(f"H varies by {nec.hamiltonian_spread:.1e} along the trajectory")
-    bad = [s for ss in (nec.sigma_at_switch or []) for s in ss if not abs(s) < tune.sigma_at_switch]
-    if bad:
-        out.append(f"a switching function is {max(abs(b) for b in bad):.1e} (relative) at a switch, not 0")
+    """Which necessary conditions fail (toc_cli.necessary), for the message; with dynamics
+    nonlinear in u, the hint that H's minimum may lie inside the bounds."""
+    out = list(nec.failures)
+    if nec.wrong_minimizer_fraction > 0 and not is_affine_in_u(problem):
+        out[0] += (" (f is nonlinear in u, so H can have its minimum inside the bounds: the optimum may "
+                   "have arcs off the bounds, and this bang-bang control is an upper bound)")
     return f": {'; '.join(out)}" if out else ""
 
 
@@ -177,9 +170,7 @@ def _prepare_and_loop(problem: Problem, opts: SolveOptions, on_attempt):
         ws, notes, why, failure = None, [], str(exc), exc
     vplus = sign_vplus(problem, ws) if ws is not None else {a: 1.0 for a in sign_arguments(problem)}
     job = _start_direct(problem, vplus, ws, opts)
-    # the direct job's child follows its solve with the eq. 32 comparison (sign() problems):
-    # the hand-off then starts none of its own
-    compare = not (job is not None and problem.uses_sign)
+    compare = _own_comparison(problem, job)
     try:
         if why and job is not None:
             run = _from_direct(problem, vplus, lm, job, opts, on_attempt, why, failure=failure, compare=compare)
@@ -333,7 +324,7 @@ class HandOff:
                 self.flow = Flow(p)
             h = tn.handoff
             policy = Policy(slsqp=False, max_newton=h.max_newton, tf_cap=h.tf_cap, restore_miss=h.restore_miss,
-                            loop_tf=best.tf, comparison=(self.system, self.kappa) if self.compare else None)
+                            loop_tf=best.tf, comparison=self.kappa if self.compare else None)
             cand = evaluate(p, seed, policy, source="loop", flow=self.flow, tuning=tn)
             if cand.accepted:
                 return cand
@@ -379,8 +370,8 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, dir
                                         None, t0, tn)
                 return replace(fallback, candidates=rows) if rows else fallback
         else:
-            own = direct_job is None or not p.uses_sign
-            policy = Policy(without_guard=True, loop_tf=b.tf, comparison=(out.system, out.system.kappa) if own else None)
+            own = _own_comparison(p, direct_job)
+            policy = Policy(without_guard=True, loop_tf=b.tf, comparison=out.system.kappa if own else None)
             cand = evaluate(p, guess, policy, source="loop", flow=out.compiled_flow(), tuning=tn)
     smoothed = _comparison(out, cand, guess, tn, direct_job)
     rows = [CandidateRow.of(cand)]
@@ -417,10 +408,8 @@ def _comparison(out: SolveOutcome, cand: Candidate, guess, tuning: Tuning, direc
             return sm
     if cand.comparison is not None:
         return cand.comparison.result()
-    from .smoothed import finish_smoothed
-
     start = cand.structure if cand.structure is not None else (cand.seed or guess)
-    return finish_smoothed(out.problem, out.system, out.system.kappa, start, tuning)
+    return finish_smoothed(out.problem, out.system.kappa, start, tuning)
 
 
 def _loop_answer(out: SolveOutcome, finish: FinishStatus, reason: str, smoothed, t0: float,
@@ -460,14 +449,20 @@ def _start_direct(problem: Problem, vplus: dict, ws, opts: SolveOptions):
     tn = opts.tuning
     then = None
     if problem.uses_sign:
-        full = {a: problem.sign_k * vplus[a] for a in sign_arguments(problem)}
+        full = [problem.sign_k * vplus[a] for a in sign_arguments(problem)]
         then = partial(_direct_comparison, problem, full, tn)
     return Background(solve_direct, problem, kappa, ws, tn.direct, failed=DirectSolution.failed,
                       timeout=tn.direct.max_seconds + tn.verify.background_timeout / 10, then=then,
                       then_failed=lambda reason: (SmoothedComparison.failed(reason), ()))
 
 
-def _direct_comparison(problem: Problem, kappa: dict, tn: Tuning, d):
+def _own_comparison(problem: Problem, direct_job) -> bool:
+    """Whether an evaluation starts the eq. 32 comparison itself: not where the direct job's
+    child follows its solve with it (sign() problems with a direct candidate)."""
+    return direct_job is None or not problem.uses_sign
+
+
+def _direct_comparison(problem: Problem, kappa: list, tn: Tuning, d):
     """(In the direct job's child, after its solve.)  The eq. 32 comparison finished from the
     direct candidate's first structure, on eq. 32's own κ (``kappa``): the direct candidate
     solves a smoothed model, so its structure is the comparison's.  Returns
@@ -475,7 +470,7 @@ def _direct_comparison(problem: Problem, kappa: dict, tn: Tuning, d):
     seeds, why = _direct_seeds(problem, d, tn)
     if not seeds:
         return SmoothedComparison.failed(why), ()
-    sm = finish_model(eq32_problem(problem, kappa), list(kappa.values()), seeds[0], tn)
+    sm = finish_smoothed(problem, kappa, seeds[0], tn)
     return sm, tuple(tuple(float(v) for v in vals) for vals in seeds[0].values)
 
 

@@ -209,13 +209,12 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     sh = _Shooting(problem, flow, laws, st)
     z0 = np.r_[np.asarray(p0_guess, float), st.z()]
     sh.deadline = time.perf_counter() + SHOOT_MAX_SECONDS
-    residual = sh.residual
     try:
-        r0 = residual(z0)
+        r0 = sh.residual(z0)
         if r0.size < z0.size:
             return None, (f"the singular-arc shooting has {r0.size} conditions for {z0.size} unknowns "
                           f"(structure {st.label(problem)})")
-        res = least_squares(residual, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+        res = least_squares(sh.residual, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
                             max_nfev=SHOOT_MAX_EVAL)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
         return None, f"the singular-arc shooting failed ({exc})"

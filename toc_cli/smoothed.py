@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 
 import sympy as sp
 
-from .pmp import PMPSystem
+from .pmp import sign_arguments, smooth_sign
 from .problem import Problem
 from .settings import DEFAULT, Tuning
 from .structure import BangBang
@@ -43,30 +43,22 @@ class SmoothedComparison:
         return out
 
 
-def smoothed_problem(problem: Problem, system: PMPSystem, kappa) -> Problem:
-    """The problem with sign(v) replaced by eq. 32's (2/π)·atan(κ·v), κ = k·v⁺."""
-    kap = {sp.Symbol(f"kappa_{j}", positive=True): float(k) for j, k in enumerate(kappa)}
-    dyn = tuple(sp.sympify(e).xreplace(kap) for e in system.f_sym)
-    return replace(problem, dynamics=dyn)
-
-
-def eq32_problem(problem: Problem, kappa: dict) -> Problem:
-    """The problem with sign(v) replaced by eq. 32's (2/π)·atan(κ_v·v) (``kappa``: sign
-    argument -> κ), without a PMP system (the direct candidate's child builds it so)."""
-    from .pmp import smooth_sign
-
+def eq32_problem(problem: Problem, kappa) -> Problem:
+    """The problem with sign(v) replaced by eq. 32's (2/π)·atan(κ_v·v); ``kappa``: sign
+    argument -> κ, or the κ values in the order of :func:`~toc_cli.pmp.sign_arguments`."""
+    if not isinstance(kappa, dict):
+        kappa = dict(zip(sign_arguments(problem), (float(k) for k in kappa)))
     return replace(problem, dynamics=tuple(smooth_sign(e, kappa) if e.has(sp.sign) else e
                                            for e in problem.dynamics))
 
 
-def finish_smoothed(problem: Problem, system: PMPSystem, kappa, guess: BangBang,
-                    tuning: Tuning = DEFAULT) -> SmoothedComparison:
-    """Bang-bang finish on the smoothed model (eq. 32, steepness ``kappa``), from ``guess``
-    (the true-sign answer when there is one: the eq. 32 optimum is near it)."""
-    return finish_model(smoothed_problem(problem, system, kappa), kappa, guess, tuning)
+def finish_smoothed(problem: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:
+    """Bang-bang finish on the smoothed model (eq. 32, steepness ``kappa`` in sign-argument
+    order), from ``guess`` (the true-sign answer when there is one: the eq. 32 optimum is near it)."""
+    return _finish_model(eq32_problem(problem, kappa), kappa, guess, tuning)
 
 
-def finish_model(ps: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:
+def _finish_model(ps: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:
     """Bang-bang finish of ``guess`` on the eq. 32 model ``ps`` (steepness ``kappa``), replayed."""
     from .switching import solve_bang_bang
     from .verify import replay_bang_bang
