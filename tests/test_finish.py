@@ -94,3 +94,25 @@ def test_costate_jumps_at_friction_events():
     S = np.array([np.sign(flow.g(xk)) for xk in x.T]).T
     H = 1.0 + np.einsum("iN,iN->N", pp, flow.f_vec(x, U, S))
     assert np.max(H) - np.min(H) > 1e-3                      # without the jumps the check fails
+
+
+def test_newton_from_a_far_seed_keeps_full_steps_by_the_second_order_correction(problems_dir):
+    """The spring-mass structure read from a loop solution 13% above the optimum: the
+    restoration lands on x(tf) = x_f, but the terminal map curves so much along Newton's
+    (right) direction that every full step raises |c| and the line search halves it until
+    Newton stalls.  The correction back onto x(tf) = x_f keeps the full steps; the finish
+    then ends at the independent reference (tests/data/references.json), with Newton's
+    own budget and no SLSQP (the fast strategy's hand-off settings)."""
+    import json
+
+    ref = json.loads((DATA / "references.json").read_text())["double_spring_mass"]["tf"]
+    p = load_problem(problems_dir / "double_spring_mass.yaml")
+    seed = BangBang(values=[np.array([4.0, -4.0, 4.0, -4.0]), np.array([4.0, -4.0])],
+                    switches=[np.array([1.2151, 1.7298, 2.3372]), np.array([1.6725])], tf=2.39072)
+    from dataclasses import replace
+    from toc_cli.settings import DEFAULT
+
+    res = solve_bang_bang(p, seed, tune=replace(DEFAULT.finish, max_newton=DEFAULT.handoff.max_newton),
+                          slsqp=False)
+    assert res.ok, res.reason
+    assert abs(res.bb.tf - ref) / ref < 1e-9, (res.bb.tf, ref)

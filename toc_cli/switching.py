@@ -304,7 +304,7 @@ class _Newton:
         return self.e + self.S.T @ self.nu
 
     def merit(self) -> float:
-        return float(np.linalg.norm(self.c) + np.linalg.norm(self.grad()))
+        return self._merit(self.c, self.S, self.nu)
 
     def tighten(self) -> None:
         """Loose integration while far from the solution, tight at the end."""
@@ -338,7 +338,12 @@ class _Newton:
     def line_search(self, dz, dnu):
         """Backtracking on the merit |c| + |g|: a full step may raise it by up to
         ``nonmonotone`` (not twice in a row; a strictly monotone merit often damps
-        Newton's steps far too much).  Steps that reorder switches, flip tf or
+        Newton's steps far too much).  A full step that is refused gets a
+        second-order correction first: one minimum-norm step from its end back
+        onto x(tf; z) = x_f, with the Jacobian there.  Far from the optimum the
+        terminal map curves away from its tangent (the full step's |c| jumps
+        although its direction is right), and the correction keeps the step's
+        length instead of halving it.  Steps that reorder switches, flip tf or
         blow the state up are damped."""
         t = self.tune
         merit = self.merit()
@@ -350,14 +355,31 @@ class _Newton:
                 try:
                     ct, St = self.eval(zt)
                     nut = self.nu + lam * dnu
-                    mt = np.linalg.norm(ct) + np.linalg.norm(self.e + St.T @ nut)
+                    mt = self._merit(ct, St, nut)
                     if mt < merit * (slack if lam == 1.0 else 1.0) or lam < t.lambda_accept:
                         return lam, zt, nut, ct, St, mt, merit
+                    if lam == 1.0:
+                        corrected = self._corrected(zt, ct, St, nut, merit * slack)
+                        if corrected is not None:
+                            return (1.0, *corrected, merit)
                 except (Diverged, Sticking):
                     pass
             lam /= 2
             if lam < t.lambda_fail:
                 raise RuntimeError("no admissible Newton step")
+
+    def _merit(self, c, S, nu) -> float:
+        return float(np.linalg.norm(c) + np.linalg.norm(self.e + S.T @ nu))
+
+    def _corrected(self, zt, ct, St, nut, bound: float):
+        """The second-order correction of the full step ending at ``zt`` (see
+        :meth:`line_search`): (z, ν, c, S, merit) when its merit is below ``bound``, else None."""
+        zs = zt + np.linalg.lstsq(St, -ct, rcond=None)[0]
+        if not _ordered(self.bb, zs):
+            return None
+        cs, Ss = self.eval(zs)
+        ms = self._merit(cs, Ss, nut)
+        return (zs, nut, cs, Ss, ms) if ms < bound else None
 
     def take(self, lam, zt, nut, ct, St, mt, merit) -> None:
         if lam < 1.0:
