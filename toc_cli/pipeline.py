@@ -71,10 +71,13 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
         loop = out.loop
         try:
             if loop.status != Status.INTERRUPTED:
+                pending: list = []            # the loop's structure, when it needs the singular shooting
                 if loop.best is not None:
-                    out.final = _answer(out, opts, handed, direct_job)
+                    out.final = _answer(out, opts, handed, direct_job, pending if direct_job is not None else None)
                 out.final = _with_direct(out, opts, direct_job)
                 direct_job = None
+                if pending:
+                    out.final = _deferred_singular(out, opts, pending[0])
                 if opts.multistart > 1 and out.final is not None and out.final.bb is not None:
                     out.final = global_search(out, opts)
         except KeyboardInterrupt:
@@ -84,6 +87,8 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
         finally:
             if direct_job is not None:
                 direct_job.cancel()
+    if out.final is not None and out.final.replay is None:   # the loop's control, replay deferred
+        out.final = replace(out.final, replay=_loop_replay(out, opts.tuning))
     _conclude(out)
     if deadline.expired:
         out.status = Status.TIMEOUT
@@ -344,9 +349,12 @@ class HandOff:
 # ---- the answer ------------------------------------------------------------------------------
 
 
-def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, direct_job=None) -> Final:
+def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, direct_job=None,
+            pending: list | None = None) -> Final:
     """The hand-off's candidate, else the final finish of the loop's solution, else the loop's control.
-    ``direct_job``: the direct candidate's, whose child may carry the eq. 32 comparison."""
+    ``direct_job``: the direct candidate's, whose child may carry the eq. 32 comparison.
+    ``pending``: where a loop structure that needs the varying-singular-arc shooting is put
+    instead of shooting now (see :func:`_deferred_singular`); None: shoot now."""
     t0 = time.perf_counter()
     p, b, tn = out.problem, out.loop.best, opts.tuning
     if not (opts.finish and out.loop.status == Status.CONVERGED):
@@ -363,11 +371,16 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, dir
             cand = _non_unique_finish(out, samples, tn)
             if cand is None:
                 rows: list = []
-                sing = _loop_singular(out, samples, tn, rows)
+                sing = None
+                if pending is not None:
+                    pending.append(samples)
+                else:
+                    sing = _loop_singular(out, samples, tn, rows)
                 if sing is not None:
                     return sing
+                # (when deferred, the loop's control is replayed only if it stays the answer)
                 fallback = _loop_answer(out, FinishStatus.FALLBACK, why + _singular_note(p, samples, b.tf, tn),
-                                        None, t0, tn)
+                                        None, t0, tn, replayed=pending is None)
                 return replace(fallback, candidates=rows) if rows else fallback
         else:
             own = _own_comparison(p, direct_job)
@@ -384,6 +397,28 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, dir
                  bb=cand.structure, replay=cand.replay, necessary=cand.necessary,
                  switch_times=cand.structure.switch_times(p), seconds=time.perf_counter() - t0,
                  smoothed=smoothed, candidates=rows)
+
+
+def _deferred_singular(out: SolveOutcome, opts: SolveOptions, samples) -> Final:
+    """The varying-singular-arc shooting of the loop's structure (:func:`_loop_singular`),
+    after the direct candidate: it integrates the state–costate flow through the singular
+    laws and may take its whole budget (``singular_finish.SHOOT_MAX_SECONDS``), so it runs
+    only when the direct candidate left no proven answer.  A proven answer is a verified
+    extremal (its switching functions were checked, singular stretches included), and
+    the loop's control off its bounds is then read as the minimum-energy smoothing of
+    that answer's arcs, not as singular arcs; the candidate row says so."""
+    fin, tn = out.final, opts.tuning
+    rows = list(fin.candidates) if fin is not None else []
+    if fin is not None and fin.proven:
+        rows.append(CandidateRow.not_evaluated(
+            "loop (singular arcs)", out.loop.best.tf, 0.0,
+            f"not shot: the {fin.source} candidate's answer is verified and meets the necessary conditions"))
+        out.tell(rows[-1])
+        return replace(fin, candidates=rows)
+    sing = _loop_singular(out, samples, tn, rows)
+    if sing is not None and _beats(sing.tf, fin, tn):
+        return replace(sing, candidates=rows, smoothed=fin.smoothed if fin is not None else None)
+    return replace(fin, candidates=rows) if fin is not None else sing
 
 
 def _feasible_and_faster(cand: Candidate, loop_tf: float, tn: Tuning) -> bool:
@@ -413,14 +448,21 @@ def _comparison(out: SolveOutcome, cand: Candidate, guess, tuning: Tuning, direc
 
 
 def _loop_answer(out: SolveOutcome, finish: FinishStatus, reason: str, smoothed, t0: float,
-                 tuning: Tuning) -> Final:
-    """The loop's own (smooth) control as the answer, replayed on the original dynamics."""
+                 tuning: Tuning, replayed: bool = True) -> Final:
+    """The loop's own (smooth) control as the answer, replayed on the original dynamics
+    (``replayed=False``: not yet, its replay is None)."""
     b = out.loop.best
-    grid = np.union1d(np.linspace(0.0, b.tf, tuning.verify.grid_points), b.t)
-    rep = replay_tabulated(out.problem, loop_control(out), b.tf, grid=grid, tune=tuning.verify)
+    rep = _loop_replay(out, tuning) if replayed else None
     return Final(tf=float(b.tf), source="loop", finish=finish, finish_reason=reason, bb=None, replay=rep,
                  necessary=NecessaryConditions.unchecked(""), switch_times=loop_switch_times(out, tuning),
                  seconds=time.perf_counter() - t0, smoothed=smoothed)
+
+
+def _loop_replay(out: SolveOutcome, tuning: Tuning):
+    """The replay of the loop's control on the original dynamics, on the verify grid and its mesh."""
+    b = out.loop.best
+    grid = np.union1d(np.linspace(0.0, b.tf, tuning.verify.grid_points), b.t)
+    return replay_tabulated(out.problem, loop_control(out), b.tf, grid=grid, tune=tuning.verify)
 
 
 # ---- the direct candidate -------------------------------------------------------------------
