@@ -279,15 +279,25 @@ def solve_direct(problem: Problem, kappa: dict, warm=None, tune: DirectTuning = 
         guesses = [("straight-line guess", straight_line_guess(problem, tf0, N)),
                    ("perturbed straight-line guess", perturbed_guess(problem, tf0, N, tune))]
     best, why = _best_of(tr, guesses, t0, tune)
-    if best is None and time.perf_counter() - t0 < tune.max_seconds:
-        # the straight line may contradict the dynamics: start from where they go
+    if best is None:
+        # the straight line may contradict the dynamics: start from where they go.  A
+        # control held at a bound winds the state up the longer it is held (a spacecraft
+        # spun up for all of tf0 keeps turns that IPOPT does not undo: a 180-degree slew
+        # whose target fixes q4 = 0 ended at 8.86 from tf0 = 6, at 3.244 from tf0/4),
+        # so the shortest horizon that IPOPT solves from is taken
         from .prepare import dynamics_funcs
 
         funcs = dynamics_funcs(problem)
-        rolls = [(f"rollout at the {side} bounds", rollout_guess(problem, tf0, N, level, tune, funcs))
-                 for level, side in ((1, "upper"), (0, "lower"))]
-        best, more = _best_of(tr, [(name, g) for name, g in rolls if g is not None], t0, tune)
-        why += more
+        for frac in tune.rollout_horizons:
+            if time.perf_counter() - t0 >= tune.max_seconds:
+                break
+            rolls = [(f"rollout at the {side} bounds for {frac:g}·tf0",
+                      rollout_guess(problem, frac * tf0, N, level, tune, funcs))
+                     for level, side in ((1, "upper"), (0, "lower"))]
+            best, more = _best_of(tr, [(name, g) for name, g in rolls if g is not None], t0, tune)
+            why += more
+            if best is not None:
+                break
     return best or DirectSolution.failed("; ".join(why) or "no guess")
 
 

@@ -302,6 +302,9 @@ class DirectTuning:
     perturb_seed: int = 0
     #: Relative tolerance of the rollout guesses (states under constant bound controls).
     rollout_rtol: float = 1e-6
+    #: Horizons of the rollout guesses as fractions of solver.tf0, shortest first: the
+    #: first horizon from which IPOPT solves ends the stage.
+    rollout_horizons: tuple = (0.25, 0.5, 1.0)
     #: Smallest admissible tf (keeps h = T/N positive).
     min_tf: float = 1e-3
     #: States are boxed at this multiple of max(|x0|, |xf|, 1) (IPOPT must not wander off).
