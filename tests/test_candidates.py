@@ -98,3 +98,16 @@ def test_refuted_but_feasible_finish_beats_the_loops_smooth_control():
     assert fin.necessary.checked and not fin.necessary.consistent
     assert fin.tf < out.loop.tf
     assert "another control value gives a lower H" in out.message and "nonlinear in u" in out.message
+
+
+@pytest.mark.slow
+def test_slew_in_the_regular_form_is_not_answered_by_a_winding_extremal():
+    """The same 180-degree slew with q4(tf) = 0 fixed and q3 free: only the rollout guesses
+    reach IPOPT's solution there, and held for all of tf0 they wind the body up (an
+    extremal at 8.78 that meets the necessary conditions).  The answer must be the
+    reference of problems/spacecraft_slew.yaml (an independent direct solve refined by
+    switching-time optimization), which this well-posed form reaches to round-off."""
+    ref = REFERENCES["spacecraft_slew"]["tf"]
+    out = solve_problem(load_problem(DATA / "spacecraft_slew_q4.yaml"))
+    assert out.status.value == "converged", out.message
+    assert abs(out.final.tf - ref) / ref < 1e-9, (out.final.tf, ref)
