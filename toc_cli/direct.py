@@ -262,8 +262,9 @@ def warm_start_guess(ws, N: int):
 
 def solve_direct(problem: Problem, kappa: dict, warm=None, tune: DirectTuning = DEFAULT.direct) -> DirectSolution:
     """The direct candidate: from the warm start (when given), from the straight line and
-    from a symmetry-breaking perturbation of it; the lowest tf that IPOPT solves.  Never
-    raises: a failure is a DirectSolution."""
+    from a symmetry-breaking perturbation of it, then from the rollouts (see
+    :func:`_rollouts`); the lowest tf that IPOPT solves.  Never raises: a failure is a
+    DirectSolution."""
     t0 = time.perf_counter()
     try:
         tr = _Transcription(problem, kappa, tune)
@@ -279,26 +280,40 @@ def solve_direct(problem: Problem, kappa: dict, warm=None, tune: DirectTuning = 
         guesses = [("straight-line guess", straight_line_guess(problem, tf0, N)),
                    ("perturbed straight-line guess", perturbed_guess(problem, tf0, N, tune))]
     best, why = _best_of(tr, guesses, t0, tune)
-    if best is None:
-        # the straight line may contradict the dynamics: start from where they go.  A
-        # control held at a bound winds the state up the longer it is held (a spacecraft
-        # spun up for all of tf0 keeps turns that IPOPT does not undo: a 180-degree slew
-        # whose target fixes q4 = 0 ended at 8.86 from tf0 = 6, at 3.244 from tf0/4),
-        # so the shortest horizon that IPOPT solves from is taken
-        from .prepare import dynamics_funcs
-
-        funcs = dynamics_funcs(problem)
-        for frac in tune.rollout_horizons:
-            if time.perf_counter() - t0 >= tune.max_seconds:
-                break
-            rolls = [(f"rollout at the {side} bounds for {frac:g}·tf0",
-                      rollout_guess(problem, frac * tf0, N, level, tune, funcs))
-                     for level, side in ((1, "upper"), (0, "lower"))]
-            best, more = _best_of(tr, [(name, g) for name, g in rolls if g is not None], t0, tune)
-            why += more
-            if best is not None:
-                break
+    if time.perf_counter() - t0 < tune.max_seconds:
+        rolled, more = _rollouts(problem, tr, t0, tune,
+                                 tune.rollout_horizons if best is None else (tune.rollout_after,))
+        if rolled is not None and (best is None or rolled.tf < best.tf):
+            best = rolled
+        why += more if best is None else []
     return best or DirectSolution.failed("; ".join(why) or "no guess")
+
+
+def _rollouts(problem: Problem, tr: "_Transcription", t0: float, tune: DirectTuning, horizons):
+    """IPOPT from the states integrated under every control held at its upper, then its
+    lower bound: guesses that satisfy the dynamics where the straight line contradicts
+    them, and that start on either side of a symmetric problem (the first arc turning
+    left or right).  A control held at a bound winds the state up the longer it is held
+    (a spacecraft spun up for all of tf0 keeps turns that IPOPT does not undo: a
+    180-degree slew whose target fixes q4 = 0 ended at 8.86 from tf0 = 6, at 3.244 from
+    tf0/4), so the ``horizons`` (fractions of tf0) run from the shortest, and the first
+    one IPOPT solves from ends the stage.  Returns (lowest-tf solution or None, reasons)."""
+    from .prepare import dynamics_funcs
+
+    funcs = dynamics_funcs(problem)
+    tf0, N = problem.solver.tf0, tune.intervals
+    best, why = None, []
+    for frac in horizons:
+        if time.perf_counter() - t0 >= tune.max_seconds:
+            break
+        rolls = [(f"rollout at the {side} bounds for {frac:g}·tf0",
+                  rollout_guess(problem, frac * tf0, N, level, tune, funcs))
+                 for level, side in ((1, "upper"), (0, "lower"))]
+        best, more = _best_of(tr, [(name, g) for name, g in rolls if g is not None], t0, tune)
+        why += more
+        if best is not None:
+            break
+    return best, why
 
 
 def _best_of(tr: _Transcription, guesses, t0: float, tune: DirectTuning):

@@ -303,8 +303,11 @@ class DirectTuning:
     #: Relative tolerance of the rollout guesses (states under constant bound controls).
     rollout_rtol: float = 1e-6
     #: Horizons of the rollout guesses as fractions of solver.tf0, shortest first: the
-    #: first horizon from which IPOPT solves ends the stage.
+    #: first horizon from which IPOPT solves ends the stage.  After a straight-line or
+    #: warm-start solution, the rollouts run at the one horizon ``rollout_after`` only
+    #: (the other side of a symmetric problem; they run on the core beside the loop).
     rollout_horizons: tuple = (0.25, 0.5, 1.0)
+    rollout_after: float = 0.5
     #: Smallest admissible tf (keeps h = T/N positive).
     min_tf: float = 1e-3
     #: States are boxed at this multiple of max(|x0|, |xf|, 1) (IPOPT must not wander off).
