@@ -213,3 +213,31 @@ def dubins_length(q0, q1, radius=1.0):
         if best is None or length < best[0]:
             best = (length, word, tuple(radius * s for s in seg))
     return best
+
+
+def dubins_length_exact_heading(q0, q1, radius=1.0):
+    """Shortest Dubins path whose signed heading change is exactly q1[2] − q0[2].
+
+    :func:`dubins_length` takes headings modulo 2π, but a problem whose state is θ asks
+    for θ(tf) itself: a word whose net rotation is off by 2πk (k ≠ 0) must add |k| whole
+    turns to one of its arcs that turns the right way (2π·radius of length each), and a
+    word with no such arc cannot reach that heading.  The shortest of the six words so
+    corrected.  Returns (length, word, segments, k) with the word's own segments.
+    """
+    dx, dy = q1[0] - q0[0], q1[1] - q0[1]
+    phi = np.arctan2(dy, dx)
+    d = np.hypot(dx, dy) / radius
+    a, b = _mod2pi(q0[2] - phi), _mod2pi(q1[2] - phi)
+    want = (q1[2] - q0[2]) * radius
+    turn = {"L": 1.0, "R": -1.0, "S": 0.0}
+    best = None
+    for word, seg in _dubins_words(d, a, b):
+        seg = [radius * v for v in seg]
+        net = sum(turn[c] * v for c, v in zip(word, seg))
+        k = int(round((net - want) / (2 * np.pi * radius)))
+        if k != 0 and not any(turn[c] == -np.sign(k) for c in word):
+            continue
+        length = sum(seg) + 2 * np.pi * radius * abs(k)
+        if best is None or length < best[0]:
+            best = (length, word, tuple(seg), k)
+    return best

@@ -234,3 +234,27 @@ def test_dubins_words_replay(seed):
         seg_w = [radius * v for v in s]
         assert _close(_replay(q0, w, seg_w, radius), q1) < REPLAY_TOL, w
         assert sum(seg_w) >= L - 1e-12
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dubins_exact_heading_reference(seed):
+    """The reference for a problem whose state is θ itself: its path replays to q1 with
+    the heading exact (not modulo 2π), and it is the closed form whenever the closed
+    form's own word already turns by exactly that much."""
+    from analytic import dubins_length_exact_heading
+
+    rng = np.random.default_rng(100 + seed)
+    q1 = (*rng.uniform(-4, 4, 2), rng.uniform(-np.pi, np.pi))
+    L, word, seg, k = dubins_length_exact_heading((0, 0, 0), q1)
+    seg = list(seg)
+    if k:                                   # the whole turns go on the first arc turning the right way
+        j = next(i for i, c in enumerate(word) if {"L": 1, "R": -1, "S": 0}[c] == -np.sign(k))
+        seg[j] += 2 * np.pi * abs(k)
+    assert sum(seg) == pytest.approx(L, rel=1e-14)
+    q = _replay((0, 0, 0), word, seg)
+    assert np.hypot(q[0] - q1[0], q[1] - q1[1]) + abs(q[2] - q1[2]) < REPLAY_TOL
+    L0, word0, seg0 = dubins_length((0, 0, 0), q1)
+    assert L >= L0 - 1e-12
+    net0 = sum({"L": 1, "R": -1, "S": 0}[c] * s for c, s in zip(word0, seg0))
+    if abs(net0 - q1[2]) < 1e-9:
+        assert L == pytest.approx(L0, rel=1e-14)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from analytic import dubins_length
+from analytic import dubins_length, dubins_length_exact_heading
 from toc_cli.pipeline import solve_problem
 from toc_cli.problem import load_problem
 from toc_cli.structure import BangBang, from_lists, read_structure, remove_short_arcs
@@ -28,6 +28,22 @@ def _dubins(tmp_path, target):
     path = tmp_path / "dubins.yaml"
     path.write_text(DUBINS.format(x=target[0], y=target[1], th=target[2]))
     return load_problem(path)
+
+
+@pytest.mark.parametrize("target", [
+    # behind the car: the first guesses end on a path with a whole extra turn (11.7076,
+    # once answered converged); the rollout starts find the shortest one
+    (-2.198, -1.599, 2.347),
+    # RSR whose S is 0.10 long, shorter than two coarse mesh intervals: the direct
+    # control reads it as an L arc, and that RLR is refuted (once unverified, 3.7e-6 off)
+    (-0.025012516851965927, -2.0198806237813534, -3.0674886055886197),
+])
+def test_dubins_car_with_the_heading_exact(tmp_path, target):
+    """Targets whose shortest path (θ(tf) itself, not modulo 2π) toc once missed."""
+    length, word, _, _ = dubins_length_exact_heading((0.0, 0.0, 0.0), target)
+    out = solve_problem(_dubins(tmp_path, target))
+    assert out.status == "converged", out.message
+    assert abs(out.final.tf - length) < 1e-8 * length, (out.final.tf, length, word)
 
 
 @pytest.mark.parametrize("target, word", [

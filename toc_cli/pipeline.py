@@ -41,7 +41,8 @@ from .result import CandidateRow, Final, FinishStatus, SolveOutcome, Status
 from .settings import SolveOptions, Tuning
 from .smoothed import SmoothedComparison, finish_smoothed
 from .singular import constant_singular_values
-from .structure import interior_controls, non_unique_seeds, read_structure, with_bumps, with_short_end_arcs
+from .structure import (interior_controls, non_unique_seeds, read_structure, with_bumps, with_short_end_arcs,
+                        with_singular_middles)
 from .verify import replay_tabulated
 
 __all__ = ["solve_problem", "sign_vplus", "warm_start", "loop_control", "HandOff"]
@@ -536,6 +537,11 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
         out.tell(rows[-1])
         return replace(fin, candidates=rows)
     cand = _first_accepted(out, seeds, tn)
+    if cand is not None and not cand.accepted:
+        # a short singular arc read as a bang arc (see structure.with_singular_middles)
+        middles = with_singular_middles(p, seeds[0], constant_singular_values(p))
+        alt = _first_accepted(out, middles, tn) if middles else None
+        cand = alt if alt is not None and alt.accepted else cand
     if cand is not None:
         rows.append(CandidateRow.of(cand))
         out.tell(rows[-1])

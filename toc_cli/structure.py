@@ -350,6 +350,26 @@ def short_arcs(bb: BangBang, rel: float) -> list[tuple[float, int, int]]:
     return sorted(out)
 
 
+def with_singular_middles(problem: Problem, bb: BangBang, singular: dict) -> list:
+    """``bb`` with one of its inner bang arcs (neither first nor last) made singular at
+    the constant singular value of its control (``singular``: {control index: value}),
+    shortest arc first.  A singular arc shorter than a coarse mesh interval or two is
+    read as a bang arc of the bound it leans to (a Dubins RSR whose S is 0.10 long is
+    read RLR); the bang-bang structure then finishes to a control that the necessary
+    conditions refute, and this variant is the structure to try next."""
+    out = []
+    for j, value in singular.items():
+        v, sw = bb.values[j], bb.switches[j]
+        lens = np.diff([0.0, *sw, bb.tf])
+        kinds = bb.kinds(problem)[j]
+        for k in sorted(range(1, len(v) - 1), key=lambda k: lens[k]):
+            if kinds[k] != "singular":
+                values = [np.array(x, float) for x in bb.values]
+                values[j][k] = value
+                out.append(BangBang(values=values, switches=[np.array(x, float) for x in bb.switches], tf=bb.tf))
+    return out
+
+
 def with_end_arc(problem: Problem, bb: BangBang, j: int, at_start: bool, length: float,
                  value: float | None = None) -> BangBang:
     """``bb`` with an arc of ``length`` added at the start or the end of control j, at
