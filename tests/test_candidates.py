@@ -71,6 +71,22 @@ def test_slew_against_the_literature():
 
 
 @pytest.mark.slow
+def test_slew_with_its_degenerate_terminal_condition_is_checked_at_the_optimum():
+    """q3(tf) = 1 on |q| = 1 has a vanishing gradient at the target, so ν (growing like
+    1/q4(tf)) is not defined at the optimum, and its inaccuracy made the check refute the
+    exact answer (H spread 0.88) and accept a finish 2e-7 above it.  The costate is then
+    the least-norm one over every state: the answer is the independent reference to 1e-9,
+    consistent, and the check says what it did."""
+    ref = REFERENCES["spacecraft_slew"]["tf"]
+    out = solved(BY_NAME["spacecraft_slew"], "fast")
+    assert out.status == "converged", out.message
+    assert abs(out.tf - ref) / ref < 1e-9, (out.tf, ref)
+    nec = out.final.necessary
+    assert nec.consistent and nec.hamiltonian_spread < 1e-8
+    assert "rank-deficient" in nec.reason
+
+
+@pytest.mark.slow
 def test_unverified_answer_exits_1(tmp_path):
     """Without the finish the answer is the loop's smooth control: its replay misses the
     target by more than 1e-8, so the status is unverified, exit 1, and the result is written."""

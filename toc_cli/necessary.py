@@ -10,7 +10,7 @@ how well H is constant, σ vanishes at the switches, and u minimizes H (eq. 10).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -96,8 +96,8 @@ def multipliers(problem: Problem, S: np.ndarray, rcond: float = DEFAULT.verify.m
     return np.linalg.lstsq(S.T, e, rcond=rcond)[0]
 
 
-def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarray, segs, *,
-                       jumps: bool = True, tune: VerifyTuning = DEFAULT.verify):
+def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarray | None, segs, *,
+                       jumps: bool = True, tune: VerifyTuning = DEFAULT.verify, p_tf: np.ndarray | None = None):
     """States, costates and signs on a grid: p(tf) = ν (fixed states), 0 (free); ṗ = −f_xᵀp backward.
 
     The sweep goes backward over the pieces ``segs`` of the forward solution
@@ -114,8 +114,11 @@ def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarra
     (sign(g_j(x)) is ambiguous where g_j = 0).
     """
     n = problem.n
-    p = np.zeros(n)
-    p[list(problem.fixed)] = nu
+    if p_tf is not None:                          # (the whole costate at tf given)
+        p = np.array(p_tf, float)
+    else:
+        p = np.zeros(n)
+        p[list(problem.fixed)] = nu
     t_all = np.linspace(0.0, bb.tf, tune.costate_points)
     Y = np.full((2 * n, t_all.size), np.nan)
     signs = np.zeros((flow.ns, t_all.size))
@@ -171,12 +174,27 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
     _, S, segs = integrate_arcs(flow, np.asarray(problem.initial, float), bb.values, bb.switches, bb.tf,
                                 sens=True, dense=True, x_max=x_max, rtol=tune.necessary_rtol,
                                 atol=tune.necessary_atol, end_guard=DEFAULT.roundoff.arrival_eps)
-    nu = multipliers(problem, S[list(problem.fixed)])
-    if bb.has_singular(problem):
-        nu = _singular_multipliers(problem, flow, bb, nu, S[list(problem.fixed)], segs, tune)
-    t, x, p, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune)
+    S_fixed = S[list(problem.fixed)]
+    p_tf, note = None, ""
+    sv = np.linalg.svd(S_fixed, compute_uv=False) if S_fixed.size else np.zeros(0)
+    if sv.size and not sv[-1] > tune.degenerate_ratio * sv[0] and len(problem.fixed) < problem.n:
+        # a terminal condition whose gradient vanishes at the answer (q3(tf) = 1 on |q| = 1):
+        # ν is not defined there (it grows like 1/q4(tf) and its inaccuracy swamps the
+        # costate), so p(tf) is the least-norm solution of the KKT condition with every
+        # state's sensitivity; the free states' transversality (p = 0) is not imposed
+        p_tf = multipliers(problem, S, rcond=0.0)
+        note = (f"the fixed final states' sensitivities are rank-deficient at the answer (singular value "
+                f"ratio {sv[-1] / sv[0]:.1e}: a terminal condition whose gradient vanishes there); the costate "
+                f"at tf is the least-norm one over every state, the free states' p(tf) = 0 is not checked")
+        nu = None
+    else:
+        nu = multipliers(problem, S_fixed)
+        if bb.has_singular(problem):
+            nu = _singular_multipliers(problem, flow, bb, nu, S_fixed, segs, tune)
+    t, x, p, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune, p_tf=p_tf)
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
-    return conditions(problem, flow, bb, t, x, p, U, Sg, tune)
+    out = conditions(problem, flow, bb, t, x, p, U, Sg, tune)
+    return replace(out, reason=note) if note else out
 
 
 def conditions(problem: Problem, flow: Flow, bb: BangBang, t, x, p, U, Sg,

@@ -243,6 +243,9 @@ def _from_direct(problem, vplus, lm, job, opts: SolveOptions, on_attempt, why: s
     problem = replace(problem, solver=replace(problem.solver, tf0=ws.tf))
     notes = [f"{why}: the loop starts from the direct candidate (tf0 = {ws.tf:.6g})"]
     loop, handed = _loops(problem, system, ws, opts, on_attempt, notes, compare)
+    if loop.best is None and failure is not None and loop.status != Status.INTERRUPTED:
+        # the linear warm start's own failure comes first: it names the YAML key at fault
+        loop.message = f"{failure}; from the direct candidate's warm start (tf0 = {ws.tf:.6g}) {loop.message}"
     if earlier is not None:
         loop.attempts = earlier[0].attempts + loop.attempts
     out = SolveOutcome(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop, seconds=0.0,

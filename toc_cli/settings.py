@@ -227,6 +227,10 @@ class VerifyTuning:
     #: Singular values of ∂x(tf)/∂z below this × the largest are zero when the
     #: multipliers ν (the costates at tf) are computed (a degenerate terminal condition).
     multiplier_rcond: float = 1e-10
+    #: ∂x(tf)/∂z of the fixed states whose smallest singular value is below this × the
+    #: largest is rank-deficient: a terminal condition degenerate at the answer
+    #: (toc_cli.necessary.check_necessary takes the costate at tf over every state then).
+    degenerate_ratio: float = 1e-4
     #: Candidate control values per control at which "u minimizes H" is checked.
     minimizer_levels: int = 21
     #: H(v) < H(u) − this × (1 + |H|) counts as a better control value.
