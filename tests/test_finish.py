@@ -116,3 +116,17 @@ def test_newton_from_a_far_seed_keeps_full_steps_by_the_second_order_correction(
                           slsqp=False)
     assert res.ok, res.reason
     assert abs(res.bb.tf - ref) / ref < 1e-9, (res.bb.tf, ref)
+
+
+def test_costate_sweep_stops_at_its_bound():
+    """The sweep of the necessary conditions is bounded (verify.sweep_max_rhs): past it the
+    conditions are reported not checked, with the bound named, instead of integrating on."""
+    from dataclasses import replace
+    from toc_cli.necessary import safely_checked
+    from toc_cli.settings import DEFAULT
+
+    p = load_problem(DATA / "double_integrator.yaml")
+    bb = BangBang(values=[np.array([-1.0, 1.0])], switches=[np.array([1.0])], tf=2.0)
+    assert safely_checked(p, Flow(p), bb).consistent
+    nec = safely_checked(p, Flow(p), bb, replace(DEFAULT.verify, sweep_max_rhs=10))
+    assert not nec.checked and "verify.sweep_max_rhs" in nec.reason

@@ -138,7 +138,13 @@ def _sweep_piece(flow: Flow, sg, p, t_all, mask, Y, tune: VerifyTuning) -> np.nd
     """Integrate [x; p] backward over one piece; fill Y at the masked grid times; p at its start."""
     n = flow.n
 
+    calls = [0]
+
     def rhs(t, y):
+        calls[0] += 1
+        if calls[0] > tune.sweep_max_rhs:
+            raise RuntimeError(f"the costate sweep reached its bound of {tune.sweep_max_rhs} right-hand "
+                               f"side evaluations on one piece (verify.sweep_max_rhs)")
         fv, J = flow.f_fx(y[:n], sg.u, sg.s)
         return np.concatenate([fv, -J.T @ y[n:]])
 
@@ -175,26 +181,30 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
                                 sens=True, dense=True, x_max=x_max, rtol=tune.necessary_rtol,
                                 atol=tune.necessary_atol, end_guard=DEFAULT.roundoff.arrival_eps)
     S_fixed = S[list(problem.fixed)]
-    p_tf, note = None, ""
     sv = np.linalg.svd(S_fixed, compute_uv=False) if S_fixed.size else np.zeros(0)
     if sv.size and not sv[-1] > tune.degenerate_ratio * sv[0] and len(problem.fixed) < problem.n:
         # a terminal condition whose gradient vanishes at the answer (q3(tf) = 1 on |q| = 1):
-        # ν is not defined there (it grows like 1/q4(tf) and its inaccuracy swamps the
-        # costate), so p(tf) is the least-norm solution of the KKT condition with every
-        # state's sensitivity; the free states' transversality (p = 0) is not imposed
-        p_tf = multipliers(problem, S, rcond=0.0)
-        note = (f"the fixed final states' sensitivities are rank-deficient at the answer (singular value "
+        # ν is not unique there (the least-squares one grows like 1/q4(tf), its inaccuracy
+        # can swamp the costate, and its sweep crawls), so the least-norm costate at tf over
+        # every state, which solves the same KKT condition, is tried first: PMP asks for
+        # one costate that meets all the conditions
+        alt = _conditions_from(problem, flow, bb, segs, tune, p_tf=multipliers(problem, S))
+        if alt.consistent:
+            return replace(alt, reason=(
+                f"the fixed final states' sensitivities are rank-deficient at the answer (singular value "
                 f"ratio {sv[-1] / sv[0]:.1e}: a terminal condition whose gradient vanishes there); the costate "
-                f"at tf is the least-norm one over every state, the free states' p(tf) = 0 is not checked")
-        nu = None
-    else:
-        nu = multipliers(problem, S_fixed)
-        if bb.has_singular(problem):
-            nu = _singular_multipliers(problem, flow, bb, nu, S_fixed, segs, tune)
+                f"is the least-norm one at tf over every state (the free states' p(tf) = 0 is not imposed)"))
+    nu = multipliers(problem, S_fixed)
+    if bb.has_singular(problem):
+        nu = _singular_multipliers(problem, flow, bb, nu, S_fixed, segs, tune)
+    return _conditions_from(problem, flow, bb, segs, tune, nu=nu)
+
+
+def _conditions_from(problem, flow, bb, segs, tune, nu=None, p_tf=None) -> NecessaryConditions:
+    """:func:`conditions` on the costate sweep from ν (fixed states) or from a whole p(tf)."""
     t, x, p, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune, p_tf=p_tf)
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
-    out = conditions(problem, flow, bb, t, x, p, U, Sg, tune)
-    return replace(out, reason=note) if note else out
+    return conditions(problem, flow, bb, t, x, p, U, Sg, tune)
 
 
 def conditions(problem: Problem, flow: Flow, bb: BangBang, t, x, p, U, Sg,

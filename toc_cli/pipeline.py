@@ -556,13 +556,21 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
         if cand is None and sing is None:
             rows.append(CandidateRow.not_evaluated("direct", d.tf, d.seconds, why))
             out.tell(rows[-1])
+        if cand is not None and _feasible_and_faster(cand, np.inf, tn) and (fin is None or not fin.verified):
+            # no verified answer, but this finished control replays to the target: the best
+            # feasible control found, reported unverified with the conditions that fail
+            return _final_of(cand, p, "direct", rows, fin.smoothed if fin is not None else None)
         return replace(fin, candidates=rows) if fin is not None else None
     if not _beats(cand.tf, fin, tn):
         return replace(fin, candidates=rows)
-    return Final(tf=float(cand.tf), source="direct", finish=FinishStatus.OK, finish_reason="", bb=cand.structure,
+    return _final_of(cand, p, "direct", rows, fin.smoothed if fin is not None else None)
+
+
+def _final_of(cand: Candidate, p: Problem, source: str, rows: list, smoothed) -> Final:
+    """A finished candidate as the answer."""
+    return Final(tf=float(cand.tf), source=source, finish=FinishStatus.OK, finish_reason="", bb=cand.structure,
                  replay=cand.replay, necessary=cand.necessary, switch_times=cand.structure.switch_times(p),
-                 seconds=cand.seconds, smoothed=fin.smoothed if fin is not None else None,
-                 candidates=rows)
+                 seconds=cand.seconds, smoothed=smoothed, candidates=rows)
 
 
 def _beats(tf: float, fin: Final | None, tn: Tuning) -> bool:

@@ -223,6 +223,9 @@ class VerifyTuning:
     #: tolerances of its integrations (forward with sensitivities, backward costate).
     costate_points: int = 2001
     necessary_rtol: float = 1e-12
+    #: Bound of the costate sweep: right-hand side evaluations on one piece (about
+    #: 10 s); beyond it the necessary conditions are reported not checked.
+    sweep_max_rhs: int = 1_000_000
     necessary_atol: float = 1e-13
     #: Singular values of ∂x(tf)/∂z below this × the largest are zero when the
     #: multipliers ν (the costates at tf) are computed (a degenerate terminal condition).
