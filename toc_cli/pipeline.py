@@ -72,13 +72,13 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
         loop = out.loop
         try:
             if loop.status != Status.INTERRUPTED:
-                pending: list = []            # the loop's structure, when it needs the singular shooting
+                deferred = None               # the loop's structure, when it needs the singular shooting
                 if loop.best is not None:
-                    out.final = _answer(out, opts, handed, direct_job, pending if direct_job is not None else None)
+                    out.final, deferred = _answer(out, opts, handed, direct_job)
                 out.final = _with_direct(out, opts, direct_job)
                 direct_job = None
-                if pending:
-                    out.final = _deferred_singular(out, opts, pending[0])
+                if deferred is not None:
+                    out.final = _deferred_singular(out, opts, deferred)
                 if opts.multistart > 1 and out.final is not None and out.final.bb is not None:
                     out.final = global_search(out, opts)
         except KeyboardInterrupt:
@@ -353,16 +353,16 @@ class HandOff:
 # ---- the answer ------------------------------------------------------------------------------
 
 
-def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, direct_job=None,
-            pending: list | None = None) -> Final:
+def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, direct_job=None):
     """The hand-off's candidate, else the final finish of the loop's solution, else the loop's control.
     ``direct_job``: the direct candidate's, whose child may carry the eq. 32 comparison.
-    ``pending``: where a loop structure that needs the varying-singular-arc shooting is put
-    instead of shooting now (see :func:`_deferred_singular`); None: shoot now."""
+    Returns (Final, the loop's sampled control when its varying-singular-arc shooting is
+    deferred until after the direct candidate, see :func:`_deferred_singular`; else None):
+    with a direct job it is deferred, without one it runs here."""
     t0 = time.perf_counter()
     p, b, tn = out.problem, out.loop.best, opts.tuning
     if not (opts.finish and out.loop.status == Status.CONVERGED):
-        return _loop_answer(out, FinishStatus.OFF, "", None, t0, tn)
+        return _loop_answer(out, FinishStatus.OFF, "", None, t0, tn), None
     cand, guess = handed, None
     if cand is None:
         samples = sampled_control(out.system, b, tn.structure.samples)
@@ -375,17 +375,14 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, dir
             cand = _non_unique_finish(out, samples, tn)
             if cand is None:
                 rows: list = []
-                sing = None
-                if pending is not None:
-                    pending.append(samples)
-                else:
-                    sing = _loop_singular(out, samples, tn, rows)
+                defer = direct_job is not None
+                sing = None if defer else _loop_singular(out, samples, tn, rows)
                 if sing is not None:
-                    return sing
+                    return sing, None
                 # (when deferred, the loop's control is replayed only if it stays the answer)
                 fallback = _loop_answer(out, FinishStatus.FALLBACK, why + _singular_note(p, samples, b.tf, tn),
-                                        None, t0, tn, replayed=pending is None)
-                return replace(fallback, candidates=rows) if rows else fallback
+                                        None, t0, tn, replayed=not defer)
+                return (replace(fallback, candidates=rows) if rows else fallback), (samples if defer else None)
         else:
             own = _own_comparison(p, direct_job)
             policy = Policy(without_guard=True, loop_tf=b.tf, comparison=out.system.kappa if own else None)
@@ -394,13 +391,10 @@ def _answer(out: SolveOutcome, opts: SolveOptions, handed: Candidate | None, dir
     rows = [CandidateRow.of(cand)]
     out.tell(rows[-1])
     if not cand.accepted and not _feasible_and_faster(cand, b.tf, tn):
-        return replace(_loop_answer(out, FinishStatus.FALLBACK, cand.reason, smoothed, t0, tn), candidates=rows)
+        return replace(_loop_answer(out, FinishStatus.FALLBACK, cand.reason, smoothed, t0, tn), candidates=rows), None
     # accepted, or a finished control that reaches the target faster than the loop's own
     # but fails the necessary conditions: the better feasible answer, reported unverified
-    return Final(tf=float(cand.tf), source="finish", finish=FinishStatus.OK, finish_reason="",
-                 bb=cand.structure, replay=cand.replay, necessary=cand.necessary,
-                 switch_times=cand.structure.switch_times(p), seconds=time.perf_counter() - t0,
-                 smoothed=smoothed, candidates=rows)
+    return _final_of(cand, p, "finish", rows, smoothed, seconds=time.perf_counter() - t0), None
 
 
 def _deferred_singular(out: SolveOutcome, opts: SolveOptions, samples) -> Final:
@@ -411,9 +405,9 @@ def _deferred_singular(out: SolveOutcome, opts: SolveOptions, samples) -> Final:
     extremal (its switching functions were checked, singular stretches included), and
     the loop's control off its bounds is then read as the minimum-energy smoothing of
     that answer's arcs, not as singular arcs; the candidate row says so."""
-    fin, tn = out.final, opts.tuning
-    rows = list(fin.candidates) if fin is not None else []
-    if fin is not None and fin.proven:
+    fin, tn = out.final, opts.tuning            # (never None: at least the loop's own control)
+    rows = list(fin.candidates)
+    if fin.proven:
         rows.append(CandidateRow.not_evaluated(
             "loop (singular arcs)", out.loop.best.tf, 0.0,
             f"not shot: the {fin.source} candidate's answer is verified and meets the necessary conditions"))
@@ -421,8 +415,8 @@ def _deferred_singular(out: SolveOutcome, opts: SolveOptions, samples) -> Final:
         return replace(fin, candidates=rows)
     sing = _loop_singular(out, samples, tn, rows)
     if sing is not None and _beats(sing.tf, fin, tn):
-        return replace(sing, candidates=rows, smoothed=fin.smoothed if fin is not None else None)
-    return replace(fin, candidates=rows) if fin is not None else sing
+        return replace(sing, candidates=rows, smoothed=fin.smoothed)
+    return replace(fin, candidates=rows)
 
 
 def _feasible_and_faster(cand: Candidate, loop_tf: float, tn: Tuning) -> bool:
@@ -542,7 +536,8 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
     cand = _first_accepted(out, seeds, tn)
     if cand is not None and not cand.accepted:
         # a short singular arc read as a bang arc (see structure.with_singular_middles)
-        middles = with_singular_middles(p, seeds[0], constant_singular_values(p))
+        inner = [j for j, v in enumerate(seeds[0].values) if len(v) > 2]    # controls with inner arcs
+        middles = with_singular_middles(p, seeds[0], constant_singular_values(p, inner)) if inner else []
         alt = _first_accepted(out, middles, tn) if middles else None
         cand = alt if alt is not None and alt.accepted else cand
     if cand is not None:
@@ -566,11 +561,11 @@ def _with_direct(out: SolveOutcome, opts: SolveOptions, job) -> Final | None:
     return _final_of(cand, p, "direct", rows, fin.smoothed if fin is not None else None)
 
 
-def _final_of(cand: Candidate, p: Problem, source: str, rows: list, smoothed) -> Final:
-    """A finished candidate as the answer."""
+def _final_of(cand: Candidate, p: Problem, source: str, rows: list, smoothed, seconds: float | None = None) -> Final:
+    """A finished candidate as the answer (``seconds``: default the candidate's own)."""
     return Final(tf=float(cand.tf), source=source, finish=FinishStatus.OK, finish_reason="", bb=cand.structure,
                  replay=cand.replay, necessary=cand.necessary, switch_times=cand.structure.switch_times(p),
-                 seconds=cand.seconds, smoothed=smoothed, candidates=rows)
+                 seconds=cand.seconds if seconds is None else seconds, smoothed=smoothed, candidates=rows)
 
 
 def _beats(tf: float, fin: Final | None, tn: Tuning) -> bool:
