@@ -343,17 +343,20 @@ def plot(
 @app.command()
 def verify(
     result: Annotated[Path, typer.Argument(help="Result HDF5 file written by toc solve.")],
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, help="Seconds the replay may take (default: verify.replay_max_seconds); past it the control is NOT verified.")] = None,
 ):
-    """Replay a result's control through the original dynamics; exit 1 if it misses."""
+    """Replay a result's control through the original dynamics; exit 1 if it misses
+    (or the replay reaches its bound of steps or seconds)."""
     from .verify import verify_file
 
     try:
-        rep = verify_file(result)
+        rep = verify_file(result, time_limit=time_limit)
     except TocError as exc:
         _fail(exc)
+    miss = rep["stopped"] if rep["stopped"] else f"terminal miss = {rep['terminal_miss']:.3e}"
     out_lines.print(
         f"{rep['problem']}: tf = {rep['tf']:.12g}, control = {rep['control']}, "
-        f"terminal miss = {rep['terminal_miss']:.3e} ({'verified' if rep['verified'] else 'NOT verified'})")
+        f"{miss} ({'verified' if rep['verified'] else 'NOT verified'})", markup=False)
     raise typer.Exit(0 if rep["verified"] else 1)
 
 

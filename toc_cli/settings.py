@@ -219,6 +219,12 @@ class VerifyTuning:
     grid_points: int = 2001
     #: A tabulated (loop) control is replayed with steps of at most tf / this.
     loop_steps: int = 4000
+    #: Bounds of one replay: right-hand side evaluations (count; a loop control of a seed
+    #: problem takes up to ~70 000) and wall seconds. A smoothed control replayed on sign()
+    #: dynamics can chatter on a switching surface for minutes; at a bound the replay
+    #: stops and is not verified (Replay.stopped names the bound).
+    replay_max_rhs: int = 500_000
+    replay_max_seconds: float = 60.0
     #: Time points of the costate sweep of the necessary-condition check, and the
     #: tolerances of its integrations (forward with sensitivities, backward costate).
     costate_points: int = 2001

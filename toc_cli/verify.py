@@ -7,6 +7,7 @@ smoothed BVP model, and the integrator is DOP853 with tight tolerances.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,9 +29,22 @@ class Replay:
     miss_vector: np.ndarray
     grid_x: np.ndarray | None = None
     grid: np.ndarray | None = None                 # the times of grid_x
+    #: Why the integration stopped before tf ('' when it reached tf): a bound of the
+    #: replay (``verify.replay_max_rhs``, ``verify.replay_max_seconds``) or a blow-up.
+    stopped: str = ""
+    #: Right-hand side evaluations the replay took.
+    rhs_evaluations: int = 0
 
     def verified(self, tune: VerifyTuning = DEFAULT.verify) -> bool:
-        return self.terminal_miss <= tune.terminal_tol
+        return not self.stopped and self.terminal_miss <= tune.terminal_tol
+
+    def miss_text(self) -> str:
+        """The terminal miss for a message: the number, or why the replay did not reach tf."""
+        return self.stopped if self.stopped else f"{self.terminal_miss:.1e}"
+
+
+class _ReplayBound(Exception):
+    """A bound of the replay was reached (the message names it)."""
 
 
 def replay_bang_bang(problem: Problem, values, switches, tf: float, on_grid: bool = True,
@@ -68,12 +82,28 @@ def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | No
     constant_between_breaks : bool
         The control is constant between breaks (bang-bang): it is evaluated
         once per segment, at its midpoint.
+
+    The replay is bounded by ``tune.replay_max_rhs`` right-hand side evaluations and
+    ``tune.replay_max_seconds`` seconds (a smoothed control replayed on sign()
+    dynamics can chatter on a switching surface with steps of round-off size).  At
+    a bound the integration stops there: the replay is not verified and
+    ``Replay.stopped`` names the bound.
     """
     # scalar (not vectorized) original dynamics: one call per right-hand side evaluation
     f = scalar_function([*problem.x_syms, *problem.u_syms], list(problem.dynamics))
     seg_u: list = [None]
+    calls = [0]
+    max_rhs = tune.replay_max_rhs
+    deadline = time.monotonic() + tune.replay_max_seconds
 
     def rhs(t, xs):
+        calls[0] += 1
+        if calls[0] > max_rhs:
+            raise _ReplayBound(f"the replay stopped at t = {t:.6g} of tf = {tf:.6g}, at its bound of "
+                               f"{max_rhs} right-hand side evaluations (verify.replay_max_rhs)")
+        if calls[0] % 64 == 0 and time.monotonic() > deadline:
+            raise _ReplayBound(f"the replay stopped at t = {t:.6g} of tf = {tf:.6g}, at its bound of "
+                               f"{tune.replay_max_seconds:g} s (verify.replay_max_seconds)")
         u = seg_u[0] if seg_u[0] is not None else np.asarray(control(t), float).reshape(-1).tolist()
         return f(*xs.tolist(), *u)
 
@@ -90,14 +120,20 @@ def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | No
                 continue
             if constant_between_breaks:
                 seg_u[0] = np.asarray(control((a + b) / 2), float).reshape(-1).tolist()
-            x = _segment(rhs, x, a, b, tf, events, grid, gx, path, kw, tune)
+            try:
+                x = _segment(rhs, x, a, b, tf, events, grid, gx, path, kw, tune)
+            except _ReplayBound as bound:
+                x, stopped = None, str(bound)
+            else:
+                stopped = "" if x is not None else f"the replay blew up in [{a:.6g}, {b:.6g}]"
             if x is None:
                 return Replay(t=np.concatenate(path[0]), x=np.hstack(path[1]), terminal_miss=float("inf"),
-                              miss_vector=np.full(problem.n, np.inf))
+                              miss_vector=np.full(problem.n, np.inf), stopped=stopped,
+                              rhs_evaluations=calls[0])
     fixed = list(problem.fixed)
     miss = x[fixed] - np.array([problem.final[i] for i in fixed])
     return Replay(t=np.concatenate(path[0]), x=np.hstack(path[1]), terminal_miss=float(np.linalg.norm(miss)),
-                  miss_vector=miss, grid_x=gx, grid=grid)
+                  miss_vector=miss, grid_x=gx, grid=grid, rhs_evaluations=calls[0])
 
 
 def _sign_events(problem: Problem) -> list:
@@ -165,9 +201,15 @@ def _piecewise_cubic(t, u, breaks):
     return control
 
 
-def verify_file(path) -> dict:
-    """Replay the control stored in a result file on the problem it stores."""
+def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFAULT.verify) -> dict:
+    """Replay the control stored in a result file on the problem it stores.
+
+    ``time_limit`` (seconds, ``toc verify --time-limit``) replaces the replay's
+    ``verify.replay_max_seconds``.  The returned ``stopped`` says why the replay did
+    not reach tf ('' when it did).
+    """
     import h5py
+    from dataclasses import replace as _replace
 
     from .errors import InputError
     from .h5meta import attr_text
@@ -194,12 +236,17 @@ def verify_file(path) -> dict:
                 raise InputError("", f"{path}: the result has no control to replay")
     except (OSError, KeyError) as exc:
         raise InputError("", f"{path}: not a toc result file ({exc})") from None
+    if time_limit is not None and time_limit > 0:
+        tune = _replace(tune, replay_max_seconds=float(time_limit))
     if kind == "bang-bang":
-        rep = replay_bang_bang(problem, values, switches, tf, on_grid=False)
+        rep = replay_bang_bang(problem, values, switches, tf, on_grid=False, tune=tune)
     elif kind == "singular arcs":
-        rep = replay(problem, _piecewise_cubic(t, u, breaks), tf, breaks=list(breaks))
+        rep = replay(problem, _piecewise_cubic(t, u, breaks), tf, breaks=list(breaks), tune=tune)
     else:
         rep = replay_tabulated(problem, lambda tt: np.array([np.interp(tt, t, u[:, i])
-                                                             for i in range(problem.m)]), tf)
+                                                             for i in range(problem.m)]), tf, tune=tune)
+    stopped = rep.stopped
+    if time_limit is not None and time_limit > 0:
+        stopped = stopped.replace("(verify.replay_max_seconds)", "(--time-limit)")
     return {"problem": problem.name, "tf": tf, "control": kind, "terminal_miss": rep.terminal_miss,
-            "verified": rep.verified()}
+            "verified": rep.verified(tune), "stopped": stopped}
