@@ -30,6 +30,7 @@ import h5py
 from . import __version__
 from .errors import InputError, TocError
 from .h5meta import attr_text, set_attrs
+from .jsonout import dumps as strict_json
 from .output import _atomic, atomic_text
 from .settings import SolveOptions
 
@@ -210,7 +211,7 @@ def _store(job: Job, rec: dict) -> None:
             if "summary" in h5.attrs:
                 s = json.loads(attr_text(h5, "summary"))
                 s["output"] = str(job.output)
-                set_attrs(h5, summary=json.dumps(s))
+                set_attrs(h5, summary=strict_json(s))
     _atomic(job.output, fill)
     rec["output"] = str(job.output)
     if rec.get("summary"):
@@ -336,7 +337,7 @@ def run_batch(paths, out_dir, *, workers: int | None = None, scheduler: str | No
         jobs = sorted(settled + todo, key=lambda j: str(j.path))
         records = [_public(j) for j in jobs]
         seconds = time.perf_counter() - t0
-        atomic_text(out_dir / "summary.json", json.dumps(
+        atomic_text(out_dir / "summary.json", strict_json(
             {"schema": SUMMARY_SCHEMA, "toc_version": __version__, "options": options.as_dict(),
              "seconds": seconds, "backend": scheduler or f"local:{workers or os.cpu_count()}",
              "problems": records}, indent=1) + "\n")

@@ -24,6 +24,7 @@ from rich.table import Table
 
 from . import __version__
 from .errors import InputError, TocError
+from .jsonout import dumps as strict_json
 from .settings import SolveOptions
 from .summary import make_summary
 
@@ -176,7 +177,7 @@ def solve(
         # (after the live display has drawn its last frame: the message is the last line)
         if failure is not None:
             if as_json:                   # a JSON reader still gets one object on stdout
-                sys.stdout.write(json.dumps({"problem": prob.name, "status": getattr(failure, "status", "failed"),
+                sys.stdout.write(strict_json({"problem": prob.name, "status": getattr(failure, "status", "failed"),
                                              "message": str(failure), "tf": None, "output": None}) + "\n")
             _fail(failure)
         if outcome is None:
@@ -207,7 +208,7 @@ def _write(out, outcome, summary: dict, opts) -> None:
         # the disk filled up or went away during the solve: keep the answer on stdout
         err.print(f"[red]error:[/] --output: cannot write {out}: {exc.strerror or exc}; "
                   f"the summary follows on stdout")
-        sys.stdout.write(json.dumps(summary) + "\n")
+        sys.stdout.write(strict_json(summary) + "\n")
         raise typer.Exit(1)
 
 
@@ -251,7 +252,7 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
         for note in _arc_notes(summary):
             err.print(f"  {note}", highlight=False)
     if as_json:
-        sys.stdout.write(json.dumps(summary) + "\n")
+        sys.stdout.write(strict_json(summary) + "\n")
 
 
 @app.command()
@@ -310,7 +311,7 @@ def compare(
     rows = compare_rows(summaries)
     console.print(compare_table(rows))
     atomic_text(results / "compare.md", compare_markdown(rows))
-    atomic_text(results / "compare.json", json.dumps({"rows": compare_json_rows(rows)}, indent=1) + "\n")
+    atomic_text(results / "compare.json", strict_json({"rows": compare_json_rows(rows)}, indent=1) + "\n")
     records = compare_records(paths, summaries)
     if junit is not None:
         atomic_text(junit, junit_xml(records, time.perf_counter() - t0, suite="toc compare"))

@@ -33,6 +33,7 @@ import numpy as np
 from . import __version__
 from .errors import InputError
 from .h5meta import STR, as_text, attr_text, dataset, decode_table, set_attrs, unit_list
+from .jsonout import dumps as strict_json
 from .settings import DEFAULT
 
 SNAPSHOT_GRID = 201
@@ -293,7 +294,7 @@ def _root_attrs(h5, outcome, summary: dict, options) -> None:
               tf_loop=float(loop.tf) if loop.tf is not None else np.nan, toc_version=__version__,
               created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
               command=" ".join(sys.argv), problem_yaml=problem.source_text,
-              settings=json.dumps(settings_dict(outcome, options)), summary=json.dumps(summary),
+              settings=strict_json(settings_dict(outcome, options)), summary=strict_json(summary),
               states=list(problem.states), controls=list(problem.controls),
               bounds=np.array(problem.bounds, float), units=json.dumps(problem.units, ensure_ascii=False))
 
