@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast fuzz bench clean
+.PHONY: run test test-fast fuzz bench examples clean
 
 BENCH_STAMP := $(VENV)/.installed-bench
 
@@ -22,9 +22,17 @@ $(STAMP): pyproject.toml
 
 SEEDS := harmonic_oscillator robot_arm double_spring_mass f8_aircraft f8_aircraft_garrard
 
+# run and bench write under results/ (ignored by git); `make examples` copies their tables
+# to the committed docs/examples/ that the README shows (a maintainer's step, on purpose)
 run: $(STAMP)
 	@for p in $(SEEDS); do echo "toc solve problems/$$p.yaml"; $(BIN)/toc solve problems/$$p.yaml --quiet || exit $$?; done
 	$(BIN)/toc compare $(foreach p,$(SEEDS),problems/$(p).yaml)
+
+examples:
+	@test -f results/compare.md || { echo "no results/compare.md: run make run first"; exit 1; }
+	cp results/compare.md results/compare.json docs/examples/
+	@if [ -f results/bench.md ]; then cp results/bench.md results/bench.json docs/examples/; \
+	else echo "no results/bench.md (make bench): docs/examples/bench.* kept"; fi
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -2,9 +2,11 @@
 seed problems, next to the CasADi/IPOPT direct-collocation peer when casadi is
 installed (``pip install .[bench]``), measured in the same run.
 
-Writes results/bench.json and results/bench.md and prints the ratio table.
+Writes OUT/bench.json and OUT/bench.md (``--out``, default results/, which git ignores;
+the committed copy the README shows is docs/examples/, see ``make examples``) and
+prints the ratio table.
 
-Usage: python bench/run.py [--no-peer] [--strategy fast|paper] [--repeat R] [PROBLEM ...]
+Usage: python bench/run.py [--no-peer] [--strategy fast|paper] [--repeat R] [--out DIR] [PROBLEM ...]
 
 Each command runs ``--repeat`` times (default 3), toc and the peer alternating, and the
 fastest run counts: the machine is shared, and the minimum is the least disturbed
@@ -21,6 +23,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from toc_cli.jsonout import dumps as strict_json
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -69,7 +73,7 @@ def _timed_once(cmd: list[str], timeout: float) -> tuple[dict | None, float, str
 
 
 def markdown(rows: list, strategy: str, N: int) -> str:
-    """results/bench.md: one table row per problem (the peer's tf marked when it is a local optimum)."""
+    """bench.md: one table row per problem (the peer's tf marked when it is a local optimum)."""
     md = ["| problem | toc tf | rel. error | BVP solves | toc wall s | peer tf | peer rel. error | peer wall s | toc/peer |",
           "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -90,6 +94,8 @@ def main() -> int:
     ap.add_argument("--strategy", default="fast")
     ap.add_argument("--N", type=int, default=400)
     ap.add_argument("--repeat", type=int, default=3, help="runs of each command; the fastest counts")
+    ap.add_argument("--out", type=Path, default=ROOT / "results",
+                    help="folder of bench.json and bench.md (default results/, not tracked)")
     args = ap.parse_args()
     peer = not args.no_peer and importlib.util.find_spec("casadi") is not None
     refs = references(args.strategy)
@@ -138,10 +144,11 @@ def main() -> int:
                         row["peer_rel_error"] = abs(ps["tf"] - pref) / pref
                 row["ratio_toc_over_peer"] = round(wall / pwall, 3) if pwall > 0 else None
             rows.append(row)
-            print(json.dumps(row), flush=True)
-    out = ROOT / "results"
-    out.mkdir(exist_ok=True)
-    (out / "bench.json").write_text(json.dumps({"strategy": args.strategy, "N": args.N, "rows": rows}, indent=1))
+            print(strict_json(row), flush=True)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(strict_json({"strategy": args.strategy, "N": args.N, "rows": rows}, indent=1)
+                                    + "\n")
     text = markdown(rows, args.strategy, args.N)
     (out / "bench.md").write_text(text)
     print(text)
