@@ -37,7 +37,9 @@ def test_table_covers_the_issue():
                  "negative_tf0", "nan_initial", "inf_bound", "duplicate_state_control",
                  "duplicate_constant_state", "duplicate_definition_control", "definition_self_cycle",
                  "definition_cycle", "not_yaml", "binary_garbage", "empty", "top_level_list",
-                 "billion_laughs", "power_tower", "long_expression", "uncontrollable", "definition_explosion"):
+                 "billion_laughs", "power_tower", "long_expression", "uncontrollable", "definition_explosion",
+                 "state_in_bounds", "expression_in_final", "condition_in_final", "constraints_key",
+                 "final_constraints_key"):
         assert must in names
 
 

@@ -32,6 +32,11 @@ TOP_KEYS = {
     "bounds", "initial", "final", "linear_model", "smoothing", "solver", "literature", "units",
 }
 REQUIRED_KEYS = ("name", "states", "controls", "dynamics", "bounds", "initial", "final")
+#: Path and terminal constraints on expressions, in the syntax problem files will use for
+#: them; this version does not solve them, and the messages say so where a user reaches
+#: for one (a state in bounds:, an expression as a key of final:).
+PATH_CONSTRAINTS, FINAL_CONSTRAINTS = "constraints", "final_constraints"
+_NOT_SOLVED = "which this version of toc does not solve yet"
 
 
 @dataclass(frozen=True)
@@ -388,7 +393,7 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     parse, def_syms = _expression_parser(ctx, states, controls, constants, definitions_raw)
     definitions, def_subs = _definitions(ctx, definitions_raw, def_syms, parse)
     dynamics = _dynamics(ctx, data, states, controls, parse, def_subs)
-    bounds = _bounds(ctx, data, controls, constants)
+    bounds = _bounds(ctx, data, controls, constants, states)
     initial, final = _initial_final(ctx, data, states, constants)
     linear_model = _linear_model(ctx, data, len(states), len(controls), constants)
     sign_k = _sign_k(ctx, data, constants)
@@ -407,6 +412,10 @@ def _check_top_keys(ctx: _Ctx, data: Any) -> None:
     if not isinstance(data, dict):
         raise InputError("", "top level of a problem file must be a mapping")
     for k in data:
+        if k in (PATH_CONSTRAINTS, FINAL_CONSTRAINTS):
+            what = "path constraints" if k == PATH_CONSTRAINTS else "terminal constraints on expressions"
+            raise ctx.err(k, f"{what}, {_NOT_SOLVED}: the limits it solves with are the controls' "
+                             f"bounds: and the targets are final: values of single states")
         if k not in TOP_KEYS:
             raise ctx.err(k, f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
     for k in REQUIRED_KEYS:
@@ -539,8 +548,15 @@ def _dynamics(ctx: _Ctx, data: dict, states, controls, parse, def_subs: dict) ->
     return dynamics
 
 
-def _bounds(ctx: _Ctx, data: dict, controls, constants: dict[str, float]) -> tuple[tuple[float, float], ...]:
-    """``[lower, upper]`` per control, lower < upper."""
+def _bounds(ctx: _Ctx, data: dict, controls, constants: dict[str, float],
+            states=()) -> tuple[tuple[float, float], ...]:
+    """``[lower, upper]`` per control, lower < upper (a state there: the path-constraint hint)."""
+    for k, b in _mapping(ctx, data, "bounds", True).items():
+        if k in states:
+            lo, hi = (_echo(b[0]), _echo(b[1])) if isinstance(b, list) and len(b) == 2 else ("LOWER", "UPPER")
+            raise ctx.err(f"bounds.{k}", f"{k!r} is a state, and bounds: limit controls only (controls: "
+                                         f"{', '.join(controls)}); a limit on a state is a path constraint, "
+                                         f'written {PATH_CONSTRAINTS}: ["{lo} <= {k} <= {hi}"], {_NOT_SOLVED}')
     bounds = []
     for c, b in _named_entries(ctx, data, "bounds", controls, "control", "bounds"):
         if not isinstance(b, list) or len(b) != 2:
@@ -558,6 +574,13 @@ def _initial_final(ctx: _Ctx, data: dict, states,
     """x(0) for every state; x(tf) for at least one (``None`` where free)."""
     initial_raw = _mapping(ctx, data, "initial", True)
     final_raw = _mapping(ctx, data, "final", True)
+    for k, v in final_raw.items():
+        if k not in states and not _IDENT_RE.match(str(k)):          # an expression: a terminal constraint
+            cond = str(k) if any(op in str(k) for op in ("==", "<=", ">=")) else f"{k} == {_echo(v)}"
+            raise ctx.err(f"final.{k}", f"{str(k)!r} is not a state: final: fixes single states "
+                                        f"({', '.join(states)}); a condition on an expression at tf is a "
+                                        f'terminal constraint, written {FINAL_CONSTRAINTS}: ["{cond}"], '
+                                        f"{_NOT_SOLVED}")
     for group, raw in (("initial", initial_raw), ("final", final_raw)):
         _only_names(ctx, raw, group, states, "state")
     initial = tuple(_number(ctx, v, f"initial.{s}", constants)
@@ -567,6 +590,15 @@ def _initial_final(ctx: _Ctx, data: dict, states,
     if all(v is None for v in final):
         raise ctx.err("final", "at least one state must have a target value")
     return initial, final
+
+
+_IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _echo(value, limit: int = 40) -> str:
+    """A user's value quoted back in a hint (never evaluated), cut to ``limit`` characters."""
+    text = " ".join(str(value).split())
+    return text if len(text) <= limit else text[:limit - 1] + "…"
 
 
 def _linear_model(ctx: _Ctx, data: dict, n: int, m: int,
