@@ -89,3 +89,22 @@ def test_verify_command_stops_at_its_time_limit(tmp_path):
     assert "NOT verified" in r.stdout and "1 s (--time-limit)" in r.stdout, r.stdout
     assert "Traceback" not in r.stderr
     assert wall < 1 + 15                     # the limit, plus start-up (sympy, scipy)
+
+
+def test_a_solve_whose_replays_all_stop_goes_on_and_says_which_bound():
+    """Every replay of a solve is bounded (the tuning it is given): the solve ends, the
+    answer is not verified, and the summary names the bound."""
+    from toc_cli.jsonout import dumps
+    from toc_cli.pipeline import solve_problem
+    from toc_cli.problem import load_problem
+    from toc_cli.settings import SolveOptions
+    from toc_cli.summary import make_summary
+    from conftest import ROOT
+
+    p = load_problem(ROOT / "tests" / "data" / "double_integrator.yaml")
+    opts = SolveOptions(direct=False, tuning=replace(DEFAULT, verify=replace(DEFAULT.verify, replay_max_rhs=50)))
+    out = solve_problem(p, opts)
+    assert str(out.status) == "unverified" and not out.final.verified
+    s = make_summary(out, "unused.h5", opts)
+    assert "50 right-hand side evaluations (verify.replay_max_rhs)" in s["replay_stopped"]
+    assert '"terminal_miss": null' in dumps(s)

@@ -35,6 +35,7 @@ def _final(outcome, fin) -> dict:
     s = {
         "tf_verified": fin.tf if fin.verified else None,
         "terminal_miss": fin.replay.terminal_miss,
+        "replay_stopped": fin.replay.stopped,            # '' when the replay reached tf
         "switch_times": fin.switch_times,
         "finish": str(fin.finish),
         "finish_reason": fin.finish_reason,
