@@ -68,7 +68,7 @@ def test_one_panel_per_state_with_start_and_target(di_result):
     for ax in states.axes:
         markers = {line.get_marker() for line in ax.get_lines()}
         assert {"o", "*"} <= markers                  # start and target (both fixed here)
-    assert states.axes[-1].get_xlabel() == "t (s)"
+    assert states.axes[-1].get_xlabel() == "t"                 # the file gives no unit of time
     assert "double_integrator" in states.get_suptitle()
     assert len(figs["controls"].axes) == 1 and figs["controls"].axes[0].get_ylabel() == "$u$"
 

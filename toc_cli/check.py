@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from contextlib import nullcontext
+
 import numpy as np
 import sympy as sp
 from rich.console import Console
+from rich.markup import escape
 
 from .pmp import derive, is_affine_in_u, linearize, sign_arguments
 from .problem import Problem
-from .singular import NotControlAffine, SingularArc, singular_laws
+from .singular import TIME_LIMIT, NotControlAffine, SingularArc, singular_law
 
 #: Largest expression (sympy operations) that ``toc check`` prints in the singular-arc section.
 SHOWN_MAX_OPS = 200
@@ -64,12 +67,16 @@ def _matrix(name: str, M) -> list[str]:
     return [f"  {name} ="] + ["    " + r for r in rows.splitlines()]
 
 
-def describe(problem: Problem, console: Console) -> None:
-    """Print the Hamiltonian, costate equations and control law (eqs 7, 9, 18–19).
+def describe(problem: Problem, console: Console, singular: bool = True, status=None) -> None:
+    """Print the Hamiltonian, costate equations and control law (eqs 7, 9, 18–19), then
+    the singular-arc analysis (unless ``singular`` is False: it is symbolic work that can
+    take seconds per control; ``status(text)``, a context manager such as
+    ``Console.status``, says what runs meanwhile).
 
     Expressions wrap at the console's width (:data:`PIPE_WIDTH` in a pipe) with a
     hanging indent; the Hamiltonian is written from the same dynamics text as
-    the dynamics lines, so a term reads the same in both.
+    the dynamics lines, so a term reads the same in both.  Text from the problem file
+    is never read as markup.
     """
     width = console.width if console.is_terminal else PIPE_WIDTH
 
@@ -80,20 +87,20 @@ def describe(problem: Problem, console: Console) -> None:
     A, B = linearize(problem)
     vplus = {a: sp.Symbol(f"v+[{a}]") for a in sign_arguments(problem)}
     sys_ = derive(problem, vplus={a: 1.0 for a in vplus}, linear_model=(A, B))
-    console.print(f"[bold]{problem.name}[/] — {problem.title}")
-    console.print(f"states   {', '.join(problem.states)}")
-    console.print(f"controls {', '.join(f'{c} ∈ [{lo:g}, {hi:g}]' for c, (lo, hi) in zip(problem.controls, problem.bounds))}")
-    console.print(f"x0 = {list(problem.initial)}")
-    console.print(f"xf = {[('free' if v is None else v) for v in problem.final]}")
-    console.print(f"tf0 = {problem.solver.tf0:g}, α = {problem.solver.alpha:g}, δ0 = {problem.solver.delta:g}, "
-                  f"β = {problem.solver.beta:g}, R0 = {list(problem.solver.R)}")
+    console.print(f"[bold]{escape(problem.name)}[/] — {escape(problem.title)}")
+    console.print(escape(f"states   {', '.join(problem.states)}"))
+    console.print(escape(f"controls {', '.join(f'{c} ∈ [{lo:g}, {hi:g}]' for c, (lo, hi) in zip(problem.controls, problem.bounds))}"))
+    console.print(escape(f"x0 = {list(problem.initial)}"))
+    console.print(escape(f"xf = {[('free' if v is None else v) for v in problem.final]}"))
+    console.print(escape(f"tf0 = {problem.solver.tf0:g}, α = {problem.solver.alpha:g}, δ0 = {problem.solver.delta:g}, "
+                         f"β = {problem.solver.beta:g}, R0 = {list(problem.solver.R)}"))
     console.print("\n[bold]dynamics[/] (BVP model)")
     for s, e in zip(problem.states, sys_.f_sym):
         expr(f"  d{s}/dt = ", e)
     if vplus:
         console.print("  smoothing (eq. 32): " + "; ".join(
             f"sign({a}) ≈ (2/π)·atan(kappa_{j}·{a}), kappa_{j} = {problem.sign_k:g}·max|{a}| of the warm start"
-            for j, a in enumerate(vplus)))
+            for j, a in enumerate(vplus)), markup=False)
     console.print("\n[bold]Hamiltonian[/] (eqs 7, 11)")
     energy = " + ".join(f"{sp.sstr(r)}*{sp.sstr(u)}**2" for r, u in zip(sys_.r, sys_.u))
     adjoint = " + ".join(f"{sp.sstr(pi)}*({sp.sstr(e)})" for pi, e in zip(sys_.p, sys_.f_sym) if e != 0)
@@ -107,29 +114,40 @@ def describe(problem: Problem, console: Console) -> None:
         src = "the secant (f(U⁺) − f(U⁻))/(U⁺ − U⁻) (f is not affine in u; solver.control_law: secant)"
     else:
         src = "the linear model's B (f is not affine in u, §2.3)"
-    console.print(f"\n[bold]control law[/] (eq. 18, B from {src}; saturated by eq. 19)")
+    console.print(f"\n[bold]control law[/] (eq. 18, B from {escape(src)}; saturated by eq. 19)")
     for c, e, (lo, hi) in zip(problem.controls, sys_.uinf_sym, problem.bounds):
         expr(f"  {c} = ", f"clip({sp.sstr(e)}, {lo:g}, {hi:g})")
     console.print(f"\n[bold]linear model[/] ({'given' if problem.linear_model is not None else 'auto: Jacobian at (x0+xf)/2, u = 0'})")
     for ln in _matrix("A", A) + _matrix("B", B):
         console.print(ln, markup=False, highlight=False, soft_wrap=True)
-    describe_singular(problem, console, width)
+    if singular:
+        describe_singular(problem, console, width, status)
+    else:
+        console.print("\n[bold]singular arcs[/] not analysed (--no-singular)")
 
 
-def describe_singular(problem: Problem, console: Console, width: int = PIPE_WIDTH) -> None:
+def describe_singular(problem: Problem, console: Console, width: int = PIPE_WIDTH, status=None) -> None:
     """Print each control's switching function σ_i = pᵀg_i and its singular law, order and the
-    generalized Legendre–Clebsch quantity (toc_cli.singular), or why there is none."""
+    generalized Legendre–Clebsch quantity (toc_cli.singular), or why there is none.
+
+    Each control's lines are printed as soon as its law is derived (the derivation is
+    bounded by :data:`toc_cli.singular.TIME_LIMIT` seconds per control); ``status(text)``
+    (a context manager) is entered around each derivation, saying which control it is."""
     console.print("\n[bold]singular arcs[/] (time-optimal H = 1 + pᵀf, σ_i = ∂H/∂u_i, other controls "
                   "held constant)")
-    try:
-        arcs = singular_laws(problem)
-    except NotControlAffine:
-        console.print("  not analysed: f is not affine in u, so σ_i = ∂H/∂u_i depends on u")
-        return
-    for arc in arcs:
+    for i, c in enumerate(problem.controls):
+        what = (f"deriving the singular-arc law of {c} ({i + 1} of {problem.m}; symbolic, "
+                f"at most {TIME_LIMIT:g} s)")
+        with (status(what) if status is not None else nullcontext()):
+            try:
+                arc = singular_law(problem, i)
+            except NotControlAffine:
+                console.print("  not analysed: f is not affine in u, so σ_i = ∂H/∂u_i depends on u")
+                return
         for head, text in _singular_lines(arc):
             for ln in (wrap_expression(head, text, width) if text else [head]):
                 console.print(ln, markup=False, highlight=False, soft_wrap=True)
+
 
 
 def _shown(e: sp.Expr) -> str:

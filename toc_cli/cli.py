@@ -18,9 +18,13 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from typer.core import TyperGroup
+
 from rich.console import Console
+from rich.console import Group
 from rich.live import Live
 from rich.table import Table
+from rich.text import Text
 
 from . import __version__
 from .errors import InputError, TocError
@@ -28,12 +32,76 @@ from .jsonout import dumps as strict_json
 from .settings import SolveOptions
 from .summary import make_summary
 
-app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, invoke_without_command=True,
+def _no_metavar(option):
+    if option is not None:
+        option.metavar = ""
+    return option
+
+
+class _Group(TyperGroup):
+    """The command group, whose ``--help`` options (its own and its commands') show no
+    ``<bool>`` in the help: typer gives a flag a metavar unless told otherwise (toc's own
+    flags say ``metavar=""``)."""
+
+    def get_help_option(self, ctx):
+        return _no_metavar(super().get_help_option(ctx))
+
+    def get_command(self, ctx, name):
+        command = super().get_command(ctx, name)
+        if command is not None:
+            _no_metavar(command.get_help_option(ctx))
+        return command
+
+
+
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, invoke_without_command=True, cls=_Group,
                   help="Time-optimal control with bounded controls (PMP + minimum-energy continuation).")
-err = Console(stderr=True, highlight=False, soft_wrap=True)
+#: Messages on stderr.  No console of the CLI reads rich markup: messages carry user text
+#: (YAML keys, file names, expressions such as ``[-1]``) that markup would swallow; the
+#: colours come from Text styles (:func:`_say`).
+err = Console(stderr=True, highlight=False, soft_wrap=True, markup=False)
 #: Line output on stdout: never wrapped (a pipe would otherwise get 80 columns and split
 #: numbers from their labels).
-out_lines = Console(highlight=False, soft_wrap=True)
+out_lines = Console(highlight=False, soft_wrap=True, markup=False)
+
+
+def _say(style: str, head: str, rest: str = "") -> None:
+    """One line on stderr: ``head`` in ``style``, then ``rest`` as plain text (never markup)."""
+    err.print(Text.assemble((head, style), rest))
+
+
+def table_console() -> Console:
+    """Console of a table on stdout: COLUMNS when set, else the terminal's width, else 80
+    (rich's own rule); no markup (cells hold user text).  See :func:`print_table`."""
+    return Console(highlight=False, markup=False)
+
+
+def print_table(console: Console, table: Table) -> None:
+    """``table`` when its columns fit the console's width (text columns wrap in it); when
+    even their narrowest layout does not, every row as a block of ``column  value`` lines
+    under the row's first cell.  Nothing is cut either way."""
+    from rich.measure import Measurement
+
+    need = Measurement.get(console, console.options.update_width(10 ** 6), table).minimum
+    if need <= console.width:
+        console.print(table)
+        return
+    if table.title:
+        console.print(table.title)
+    heads = [str(c.header) for c in table.columns]
+    cells = [list(c.cells) for c in table.columns]
+    w = max(map(len, heads[1:]), default=0)
+    for r in range(table.row_count):
+        first = str(cells[0][r])
+        if first:
+            console.print(Text(f"{heads[0]} {first}", style="bold"))
+        for k in range(1, len(heads)):
+            v = str(cells[k][r])
+            if v and v != "—":
+                console.print(Text(f"  {heads[k]:<{w}}  {v}", overflow="fold"))
+    if table.caption:
+        console.print(table.caption)
+
 
 
 
@@ -45,7 +113,7 @@ def _print_version(value: bool) -> None:
 
 @app.callback()
 def _main(ctx: typer.Context,
-          version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+          version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True, metavar="",
                                                 help="Print the version and exit.")] = False):
     """Time-optimal control with bounded controls (PMP + minimum-energy continuation)."""
     if ctx.invoked_subcommand is None:            # bare `toc`: the help, exit 0
@@ -62,7 +130,7 @@ def _options(strategy: str, **fields) -> SolveOptions:
 
 def _fail(exc: TocError) -> None:
     prefix = "error" if exc.exit_code == 2 else "no solution"
-    err.print(f"[red]{prefix}:[/] {exc}", soft_wrap=True, markup=True, highlight=False)
+    _say("red", f"{prefix}:", f" {exc}")
     raise typer.Exit(exc.exit_code)
 
 
@@ -104,24 +172,28 @@ class Progress:
                 err.line()              # the final frame ends without a newline there
 
     def _render(self):
-        t = Table(title=f"toc solve {self.problem.name}", title_justify="left", expand=False)
+        t = Table(title=Text(f"toc solve {self.problem.name}"), title_justify="left", expand=False)
         for c in ("n", "i", "tf", "δ", "nodes", "residual", "R", ""):
             t.add_column(c, justify="right")
         for a in self.rows[-12:]:
-            mark = "[green]✓[/]" if a.success else "[red]✗[/]"
+            mark = Text("✓", "green") if a.success else Text("✗", "red")
             R = ", ".join(f"{r:.3g}" for r in a.R)
             t.add_row(str(a.n), str(a.i), f"{a.tf:.6f}", f"{a.delta:.2e}", str(a.nodes),
                       f"{a.max_residual:.1e}", R, mark)
         ok = [a for a in self.rows if a.success]
         tf_best = f"{ok[-1].tf:.6f}" if ok else "—"
-        t.caption = (f"{len(self.rows)} BVP solves, best feasible tf = {tf_best}, "
-                     f"{time.perf_counter() - self.t0:.1f} s")
-        for c in self.candidates:
-            mark = "[green]✓[/]" if c.accepted else "[red]✗[/]"
-            t.caption += (f"\n{mark} candidate {c.source}: tf = {c.tf:.10g}, {c.necessary}"
-                          + (f" ({c.reason})" if c.reason else ""))
+        t.caption = Text(f"{len(self.rows)} BVP solves, best feasible tf = {tf_best}, "
+                         f"{time.perf_counter() - self.t0:.1f} s")
         t.caption_justify = "left"
-        return t
+        # the candidates under the table, not in its caption (which is cut at the table's width):
+        # each line whole, wrapped at the terminal's width
+        lines = [Text.assemble(("✓", "green") if c.accepted else ("✗", "red"),
+                               f" candidate {c.source}: tf = {c.tf:.10g}, {c.necessary}"
+                               + (f" ({c.reason})" if c.reason else ""), style="dim")
+                 for c in self.candidates]
+        for ln in lines:                   # (the console's soft wrap would let the live display crop them)
+            ln.no_wrap, ln.overflow = False, "fold"
+        return Group(t, *lines)
 
     def __call__(self, item):
         """A BVP attempt of the loop, or an evaluated candidate (CandidateRow)."""
@@ -140,10 +212,10 @@ def default_output(problem_path: str, name: str) -> Path:
 def solve(
     problem: Annotated[Path, typer.Argument(help="Problem YAML file.")],
     output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Result HDF5 file (default results/NAME.h5).")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary object on stdout (the progress display and the answer line are off).")] = False,
+    as_json: Annotated[bool, typer.Option("--json", metavar="", help="Print one JSON summary object on stdout (the progress display and the answer line are off).")] = False,
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value: KEY=VALUE (dotted key, repeatable).")] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No live progress display and no candidate lines; the one-line answer stays.")] = False,
-    no_finish: Annotated[bool, typer.Option("--no-finish", help="Stop after the Fig. 1 loop (no exact bang-bang finish).")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", metavar="", help="No live progress display and no candidate lines; the one-line answer stays.")] = False,
+    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="", help="Stop after the Fig. 1 loop (no exact bang-bang finish).")] = False,
     multistart: Annotated[int, typer.Option("--multistart", min=1, help="Number of starts of the global search (1 = the loop's only).")] = 1,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of the multistart.")] = 0,
     workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Processes for the multistart (default: cores).")] = None,
@@ -181,10 +253,10 @@ def solve(
                                              "message": str(failure), "tf": None, "output": None}) + "\n")
             _fail(failure)
         if outcome is None:
-            err.print("[yellow]interrupted before the first feasible solution; nothing written[/]")
+            _say("yellow", "interrupted before the first feasible solution; nothing written")
             raise typer.Exit(130)
         for w in outcome.warnings:
-            err.print(f"[yellow]warning:[/] {w}")
+            _say("yellow", "warning:", f" {w}")
         summary = make_summary(outcome, out, opts)
         _write(out, outcome, summary, opts)
     finally:
@@ -206,8 +278,8 @@ def _write(out, outcome, summary: dict, opts) -> None:
         raise typer.Exit(130)
     except OSError as exc:
         # the disk filled up or went away during the solve: keep the answer on stdout
-        err.print(f"[red]error:[/] --output: cannot write {out}: {exc.strerror or exc}; "
-                  f"the summary follows on stdout")
+        _say("red", "error:", f" --output: cannot write {out}: {exc.strerror or exc}; "
+                              f"the summary follows on stdout")
         sys.stdout.write(strict_json(summary) + "\n")
         raise typer.Exit(1)
 
@@ -232,25 +304,26 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
     """The one-line answer on stderr (or the failure), and the JSON summary on stdout."""
     loop = outcome.loop
     if outcome.status in ("failed", "timeout"):
-        err.print(f"[red]no solution:[/] {outcome.message}")
+        _say("red", "no solution:", f" {outcome.message}")
     elif outcome.status == "unverified" and not as_json:
-        err.print(f"[yellow]unverified[/]: tf = {summary['tf']:.10g} → {out}: {outcome.message}")
+        _say("yellow", "unverified", f": tf = {summary['tf']:.10g} → {out}: {outcome.message}")
     elif outcome.final is None and not as_json:           # interrupted: the loop's best so far
         tf = summary.get("tf")
-        err.print(f"[yellow]{outcome.status}[/]: best feasible tf = {tf if tf is None else format(tf, '.10g')} "
-                  f"→ {out}: {outcome.message}")
+        _say("yellow", f"{outcome.status}", f": best feasible tf = {tf if tf is None else format(tf, '.10g')} "
+                                            f"→ {out}: {outcome.message}")
     elif not as_json:
         fin = outcome.final
         finish = f"{fin.finish}: {fin.finish_reason}" if fin.finish_reason else str(fin.finish)
         loop_tf = f"{loop.tf:.8g}" if loop.tf is not None else "none"
-        err.print(f"[green]{outcome.status}[/]: tf = {summary['tf']:.10g} (source {fin.source}; loop {loop_tf}, "
-                  f"{loop.bvp_solves} BVP solves; finish {finish}; terminal miss "
-                  f"{fin.replay.terminal_miss:.1e}) in {outcome.seconds:.1f} s → {out}")
+        _say("green", f"{outcome.status}", f": tf = {summary['tf']:.10g} (source {fin.source}; loop {loop_tf}, "
+                                           f"{loop.bvp_solves} BVP solves; finish {finish}; terminal miss "
+                                           f"{fin.replay.terminal_miss:.1e}) in {outcome.seconds:.1f} s → {out}")
         for note in outcome.message.split("; "):
             if "finishes at" in note:                 # another extremal: the user should know
                 err.print(f"  note: {note}")
         for note in _arc_notes(summary):
-            err.print(f"  {note}", highlight=False)
+            err.print(f"  {note}")
+
     if as_json:
         sys.stdout.write(strict_json(summary) + "\n")
 
@@ -259,16 +332,20 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
 def check(
     problem: Annotated[Path, typer.Argument(help="Problem YAML file.")],
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value: KEY=VALUE.")] = None,
+    no_singular: Annotated[bool, typer.Option("--no-singular", metavar="", help="Skip the singular-arc analysis (symbolic; seconds per control on large dynamics).")] = False,
 ):
-    """Validate a problem; print the Hamiltonian, costate equations and control law."""
+    """Validate a problem; print the Hamiltonian, costate equations and control law, then
+    the singular-arc analysis (a status line on the terminal says which control it derives)."""
     from .check import describe
     from .problem import load_problem
 
     try:
         prob = load_problem(problem, list(set_ or []))
-        describe(prob, Console(highlight=False, soft_wrap=not sys.stdout.isatty()))
+        describe(prob, Console(highlight=False, soft_wrap=not sys.stdout.isatty()), singular=not no_singular,
+                 status=(lambda text: err.status(text, spinner="dots")) if err.is_terminal else None)
     except TocError as exc:
         _fail(exc)
+
 
 
 @app.command()
@@ -279,7 +356,7 @@ def table(
     from .report import result_table
 
     try:
-        Console(highlight=False, width=None if sys.stdout.isatty() else 220).print(result_table(results))
+        print_table(table_console(), result_table(results))
     except TocError as exc:
         _fail(exc)
 
@@ -300,7 +377,7 @@ def compare(
     paths = list(problems) if problems else sorted(Path("problems").glob("*.yaml"))
     if not paths:
         _fail(InputError("", "no problem files given and none in problems/"))
-    console = Console(highlight=False, width=None if sys.stdout.isatty() else 200)
+    console = table_console()
     t0 = time.perf_counter()
     try:
         if junit is not None:
@@ -309,7 +386,7 @@ def compare(
     except TocError as exc:
         _fail(exc)
     rows = compare_rows(summaries)
-    console.print(compare_table(rows))
+    print_table(console, compare_table(rows))
     atomic_text(results / "compare.md", compare_markdown(rows))
     atomic_text(results / "compare.json", strict_json({"rows": compare_json_rows(rows)}, indent=1) + "\n")
     records = compare_records(paths, summaries)
@@ -317,7 +394,7 @@ def compare(
         atomic_text(junit, junit_xml(records, time.perf_counter() - t0, suite="toc compare"))
     for r in records:
         if r["status"] != "converged":
-            err.print(f"[red]{r['status']}[/]: {r['name']} ({r['path']}) {r['message']}", markup=True, highlight=False)
+            _say("red", r["status"], f": {r['name']} ({r['path']}) {r['message']}")
     raise typer.Exit(1 if batch_failed(records) else 0)
 
 
@@ -327,7 +404,7 @@ def plot(
     out: Annotated[Optional[Path], typer.Option("-o", "--output", help="Directory for the figures (default: the result's path without .h5).")] = None,
     fmt: Annotated[str, typer.Option("--format", metavar="png|pdf|svg", help="File format of the figures.")] = "png",
     dpi: Annotated[Optional[str], typer.Option("--dpi", metavar="N", help="Resolution of PNG figures in dots per inch (default 150).")] = None,
-    normalized: Annotated[bool, typer.Option("--normalized", help="Time axis t/tf instead of t in seconds.")] = False,
+    normalized: Annotated[bool, typer.Option("--normalized", metavar="", help="Time axis t/tf instead of physical time t.")] = False,
 ):
     """Write the figures of a result, named after the problem (NAME_states.png, NAME_controls.png, ...),
     or the tf map of a sweep file (NAME_tf_map.png)."""
@@ -371,7 +448,7 @@ def batch(
     retries: Annotated[int, typer.Option("--retries", min=0, help="Reruns of a problem whose worker died.")] = 1,
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value in every problem: KEY=VALUE.")] = None,
     multistart: Annotated[int, typer.Option("--multistart", min=1, help="Starts of the global search per problem.")] = 1,
-    no_finish: Annotated[bool, typer.Option("--no-finish", help="Stop after the Fig. 1 loop.")] = False,
+    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="", help="Stop after the Fig. 1 loop.")] = False,
     strategy: Annotated[str, typer.Option("--strategy", help="fast or paper.")] = "fast",
     time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, help="Seconds each solve may take (status timeout; --timeout kills the process instead).")] = None,
     junit: Annotated[Optional[Path], typer.Option("--junit", help="Also write a JUnit XML report (one testcase per problem file) for CI.")] = None,
@@ -397,27 +474,34 @@ def batch(
             done[0] += 1
             msg = rec.get("message", "")
         seconds = f"  [{rec.get('seconds', 0.0):.1f} s]" if status != "retry" and not rec.get("reused") else ""
-        err.print(f"[{colour}]{status:>11}[/] {done[0]}/{total}: {job.name} ({job.path}) {msg}{seconds}",
-                  markup=True, highlight=False)
+        _say(colour, f"{status:>11}", f" {done[0]}/{total}: {job.name} ({job.path}) {msg}{seconds}")
 
     try:
         with _sigterm_interrupts():
             records = run_batch(paths, output, workers=workers, scheduler=scheduler, timeout=timeout,
                                 retries=retries, options=options, report=report, junit=junit)
     except KeyboardInterrupt:
-        err.print(f"[yellow]interrupted[/]: finished results are kept; {output / 'summary.json'} lists them")
+        _say("yellow", "interrupted", f": finished results are kept; {output / 'summary.json'} lists them")
         raise typer.Exit(130)
     except TocError as exc:
         _fail(exc)
-    t = Table(title=f"toc batch → {output}", title_justify="left")
-    for c in ("problem", "status", "tf", "terminal miss", "BVP solves", "seconds", "message"):
-        t.add_column(c, justify="left" if c in ("problem", "status", "message") else "right")
+    print_table(table_console(), batch_table(records, output))
+    raise typer.Exit(1 if batch_failed(records) else 0)
+
+
+def batch_table(records: list[dict], output) -> Table:
+    """The table after ``toc batch``: one row per problem; the message whole (it wraps in its
+    column, the numbers never do)."""
+    t = Table(title=Text(f"toc batch → {output}"), title_justify="left")
+    for c in ("problem", "status", "tf", "terminal miss", "BVP solves", "seconds"):
+        t.add_column(c, justify="left" if c in ("problem", "status") else "right", no_wrap=True)
+    t.add_column("message", justify="left", overflow="fold", min_width=20)
     for r in records:
         tf, miss = r.get("tf"), r.get("terminal_miss")
-        t.add_row(r["name"], r["status"], f"{tf:.10g}" if tf else "—", f"{miss:.1e}" if miss is not None else "—",
-                  str(r.get("bvp_solves") or "—"), f"{r.get('seconds', 0):.1f}", (r.get("message") or "")[:70])
-    Console(highlight=False, width=None if sys.stdout.isatty() else 200).print(t)
-    raise typer.Exit(1 if batch_failed(records) else 0)
+        t.add_row(Text(r["name"]), Text(r["status"]), f"{tf:.10g}" if tf else "—",
+                  f"{miss:.1e}" if miss is not None else "—", str(r.get("bvp_solves") or "—"),
+                  f"{r.get('seconds', 0):.1f}", Text(r.get("message") or ""))
+    return t
 
 
 @app.command()
@@ -428,7 +512,7 @@ def sweep(
     workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Processes (default: cores).")] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Dask scheduler address.")] = None,
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value at every point: KEY=VALUE.")] = None,
-    no_finish: Annotated[bool, typer.Option("--no-finish", help="Stop after the Fig. 1 loop (no neighbour warm starts).")] = False,
+    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="", help="Stop after the Fig. 1 loop (no neighbour warm starts).")] = False,
     strategy: Annotated[str, typer.Option("--strategy", help="fast or paper.")] = "fast",
     time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, help="Seconds each point's full solve may take (default: solver.time_limit).")] = None,
 ):
@@ -461,8 +545,9 @@ def sweep(
                             base=list(set_ or []), options=opts,
                             report=report)
     except KeyboardInterrupt:
-        err.print(f"[yellow]interrupted[/]: the finished points are in {out}")
+        _say("yellow", "interrupted", f": the finished points are in {out}")
         raise typer.Exit(130)
+
     except TocError as exc:
         _fail(exc)
     c = res.counts()
@@ -476,7 +561,23 @@ def sweep(
 
 
 @app.command()
+def init(
+    name: Annotated[str, typer.Argument(help="Name of the new problem file (NAME.yaml).")],
+):
+    """Write a commented template problem file NAME.yaml (a double integrator, tf = 2) to edit;
+    never over an existing file."""
+    from .template import write_template
+
+    try:
+        path = write_template(name)
+    except TocError as exc:
+        _fail(exc)
+    out_lines.print(f"wrote {path}: try `toc check {path}` and `toc solve {path}`")
+
+
+@app.command()
 def version():
+
     """Print the version."""
     typer.echo(__version__)
 

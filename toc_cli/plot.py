@@ -16,9 +16,10 @@ several results can be plotted into one folder:
 * ``NAME_tf_map`` (sweep files): tf over the grid, with the grid points and the
   curves where the number of switches changes.
 
-Time is physical (t in s, or the ``units`` attribute of ``/trajectory/t``)
-unless ``normalized``; then t/tf.  Labels use the ``units`` attribute of a
-dataset where the file has one (one string, or one per column).
+Time is physical (t, with the ``units`` attribute of ``/trajectory/t`` when the
+problem file gives ``units.t``; no unit otherwise) unless ``normalized``; then
+t/tf.  Labels use the ``units`` attribute of a dataset where the file has one
+(one string, or one per column).
 """
 
 from __future__ import annotations
@@ -70,8 +71,12 @@ SWEEP_LABEL_EVERY = 4
 DEFAULT_VPLUS = 1.0
 #: Significant digits of the coefficients in the friction-term legend.
 LABEL_DIGITS = 4
-#: Unit of time when ``/trajectory/t`` has no ``units`` attribute.
-TIME_UNIT = "s"
+#: Unit of time when ``/trajectory/t`` has no ``units`` attribute: none (the problem file
+#: gave no ``units.t``; a label then reads "t", not "t (s)").
+TIME_UNIT = None
+#: The convergence figure's tf axis is logarithmic when its largest tf is more than this
+#: many times its smallest (after tf0 doublings, a linear axis flattens the loop's descent).
+LOG_TF_RATIO = 10.0
 #: |v| at most this fraction of max |v| along a trajectory is round-off of v = 0: at the
 #: ends of the trajectory sign(v) there takes the sign of the nearest arc (else 0).
 ZERO_SPEED_RTOL = 1e-8
@@ -226,16 +231,18 @@ class ResultView:
         return t / end if self.normalized and end > 0 else t
 
     @property
-    def time_unit(self) -> str:
+    def time_unit(self) -> str | None:
+        """The unit of time the file gives, or None."""
         ds = self.h5["trajectory"]["t"] if "trajectory" in self.h5 else None
         return _units(ds, 1)[0] or TIME_UNIT
 
     @property
     def time_label(self) -> str:
-        return "normalized time t/tf" if self.normalized else f"t ({self.time_unit})"
+        return "normalized time t/tf" if self.normalized else _with_unit("t", self.time_unit)
 
     def title(self, what: str) -> str:
-        tf = f", tf = {self.tf:.8g} {self.time_unit}" if np.isfinite(self.tf) else ""
+        unit = f" {self.time_unit}" if self.time_unit else ""
+        tf = f", tf = {self.tf:.8g}{unit}" if np.isfinite(self.tf) else ""
         return f"{self.name}: {what}{tf}"
 
     def trajectory(self, group="trajectory"):
@@ -401,7 +408,7 @@ def _phase_plane_figure(view: ResultView):
     if "warm_start" in h5:
         W = h5["warm_start"]["states"][()]
         tf0 = float(h5["warm_start"].attrs.get("tf", np.nan))
-        ax.plot(W[:, 0], W[:, 1], ":", color="C2", label=f"warm start, tf0 = {tf0:.6g}")
+        ax.plot(W[:, 0], W[:, 1], ":", color="C2", label=_warm_label(h5["warm_start"], tf0))
     x0, xf = view.ends(X)
     ax.plot(*x0, **START_MARK, label="start x(0)")
     if None not in xf:
@@ -412,6 +419,15 @@ def _phase_plane_figure(view: ResultView):
     ax.set_title(f"{view.name}: phase plane")
     _legend_below(fig, *ax.get_legend_handles_labels(), ncols=2)
     return fig
+
+
+def _warm_label(g, tf0: float) -> str:
+    """Legend of the warm start: what it is, and so why it need not end at the target."""
+    what = _text(g["states"].attrs.get("description", "")) if "states" in g else ""
+    if "direct candidate" in what:
+        return f"warm start: the direct candidate's path stretched to tf0 = {tf0:.6g}"
+    return (f"warm start: the linear model's minimum-energy path at tf0 = {tf0:.6g}\n"
+            "(unbounded control, soft terminal weight: it ends near the target, not at it)")
 
 
 def _arcs_figure(view: ResultView):
@@ -498,8 +514,12 @@ def _convergence_figure(view: ResultView):
     ax.plot(k[~ok], it["tf"][~ok], "x", color="C3", label="tf of a failed attempt")
     if np.isfinite(view.tf):
         ax.axhline(view.tf, color="C2", ls="--", lw=1, label=f"final answer, tf = {view.tf:.8g}")
+    tfs = np.asarray(it["tf"], float)
+    tfs = tfs[np.isfinite(tfs) & (tfs > 0)]
+    if tfs.size and tfs.max() > LOG_TF_RATIO * tfs.min():
+        ax.set_yscale("log")                  # tf0 doublings: the descent stays readable
     ax.set_xlabel("BVP attempt of the Fig. 1 loop")
-    ax.set_ylabel(f"tf ({view.time_unit})")
+    ax.set_ylabel(_with_unit("tf", view.time_unit) + (" (log scale)" if ax.get_yscale() == "log" else ""))
     ax.grid(alpha=GRID_ALPHA)
     ax2 = ax.twinx()
     ax2.plot(k, np.cumsum(it["seconds"]), color="gray", lw=1, label="cumulative wall time (right axis)")
@@ -681,7 +701,10 @@ def sweep_figure(path):
     from .sweep import read_sweep
 
     r = read_sweep(path)
+    with h5py.File(path, "r") as h5:
+        r["time_unit"] = _units(h5["tf"], 1)[0] if "tf" in h5 else None
     axes = [(_text(k), v) for k, v in r["axes"]]
+
     if len(axes) not in (1, 2):
         raise InputError("", f"{path}: a map needs one or two grid keys, the sweep has {len(axes)}")
     labels = [key_label(k, u) for (k, _), u in zip(axes, _sweep_units(path, len(axes)))]
@@ -715,7 +738,7 @@ def _map_2d(fig, r, axes, labels) -> None:
     cs = ax.contourf(X, Y, tf, levels=SWEEP_LEVELS, cmap="viridis")
     lines = ax.contour(X, Y, tf, levels=cs.levels[::SWEEP_LABEL_EVERY], colors="k", linewidths=0.4)
     ax.clabel(lines, fontsize=7, fmt="%.3g")
-    fig.colorbar(cs, ax=ax, label="minimum time tf (s)")
+    fig.colorbar(cs, ax=ax, label=_with_unit("minimum time tf", r.get("time_unit")))
     handles = [ax.plot(X.ravel(), Y.ravel(), ".", color="k", ms=2, label="grid point")[0]]
     if np.isfinite(nsw).any() and np.nanmax(nsw) > np.nanmin(nsw):
         levels = np.arange(np.nanmin(nsw), np.nanmax(nsw)) + 0.5
@@ -745,7 +768,7 @@ def _map_1d(fig, r, axes, labels) -> None:
     ax2.set_ylabel("number of switches")
     ax2.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel(labels[0])
-    ax.set_ylabel("minimum time tf (s)")
+    ax.set_ylabel(_with_unit("minimum time tf", r.get("time_unit")))
     ax.grid(alpha=GRID_ALPHA)
     ax.set_title(_sweep_title(r, tf))
     _legend_below(fig, hs, [h.get_label() for h in hs])

@@ -9,6 +9,7 @@ import h5py
 import numpy as np
 import yaml
 from rich.table import Table
+from rich.text import Text
 
 from .errors import InputError
 from .h5meta import attr_text
@@ -46,8 +47,10 @@ def result_table(paths) -> Table:
     t = Table(title="toc results", title_justify="left")
     for c in ("file", "problem", "status", "tf", "tf_loop", "finish", "terminal miss", "reference", "ref. tf",
               "tf vs ref.", "BVP solves", "max nodes", "seconds"):
-        t.add_column(c, justify="left" if c in ("file", "problem", "status", "reference") else "right",
-                     no_wrap=True)
+        # text columns wrap (a long file name or reference folds), numbers never do
+        text = c in ("file", "problem", "status", "finish", "reference")
+        t.add_column(c, justify="left" if text else "right", no_wrap=not text,
+                     overflow="fold" if text else "ellipsis")
     for p in paths:
         kind = _kind(p)
         if kind == "sweep":
@@ -62,9 +65,10 @@ def result_table(paths) -> Table:
         ref = lits[-1] if lits else None
         rel = f"{(tf - float(ref['tf'])) / float(ref['tf']):+.2e}" if (ref and tf) else "—"
         miss = s.get("terminal_miss")
-        t.add_row(str(p), s["problem"], s["status"], f"{tf:.10f}" if tf else "—", f"{tfl:.6f}" if tfl else "—",
-                  str(s.get("finish", "—"))[:30], f"{miss:.1e}" if miss is not None else "—",
-                  ref["method"] if ref else "—", str(ref["tf"]) if ref else "—", rel,
+        t.add_row(Text(str(p)), Text(s["problem"]), Text(s["status"]), f"{tf:.10f}" if tf else "—",
+                  f"{tfl:.6f}" if tfl else "—", Text(str(s.get("finish", "—"))),
+                  f"{miss:.1e}" if miss is not None else "—",
+                  Text(str(ref["method"])) if ref else "—", str(ref["tf"]) if ref else "—", rel,
                   str(s["bvp_solves"]), str(s["nodes_max"]), f"{s['seconds']:.1f}")
     return t
 
@@ -77,7 +81,7 @@ def _sweep_row(path) -> list[str]:
     status = "sweep: " + ", ".join(f"{k} {v}" for v, k in zip(vals, counts))
     tf = s["tf"][np.isfinite(s["tf"])]
     span = f"{tf.min():.6g} … {tf.max():.6g}" if tf.size else "—"
-    return [str(path), s["problem"], status, span, "—", "—", "—", "—", "—", "—",
+    return [Text(str(path)), Text(str(s["problem"])), Text(status), span, "—", "—", "—", "—", "—", "—",
             str(int(np.sum(s["bvp_solves"][s["bvp_solves"] > 0]))), "—", f"{s['wall_seconds']:.1f}"]
 
 
@@ -173,7 +177,7 @@ def compare_rows(summaries: list[dict]) -> list[dict]:
             if c["source"] in ("loop", s.get("source")) and c["accepted"] and c["tf"] == s.get("tf"):
                 continue                                  # the answer's own row is above
             verdict = "accepted" if c["accepted"] else f"not accepted: {c['reason']}"
-            rows.append({"problem": s["problem"], "method": f"toc candidate: {c['source']} ({verdict})"[:90],
+            rows.append({"problem": s["problem"], "method": f"toc candidate: {c['source']} ({verdict})",
                          "source": s["output"], "tf": c["tf"],
                          "rel_diff": (c["tf"] - ref) / ref if (ref and c["tf"] == c["tf"]) else None,
                          "terminal_miss": c["terminal_miss"] if c["verified"] else None, "bvp_solves": None,
@@ -189,12 +193,15 @@ def compare_rows(summaries: list[dict]) -> list[dict]:
 def compare_table(rows: list[dict]) -> Table:
     t = Table(title="toc compare: literature and toc (rel. diff against toc's verified tf)", title_justify="left")
     for c in ("problem", "method", "tf", "rel. diff", "terminal miss", "BVP solves", "seconds"):
-        t.add_column(c, justify="left" if c in ("problem", "method") else "right", no_wrap=True)
+        # the method wraps in its column (a candidate's reason can be long); numbers never do
+        t.add_column(c, justify="left" if c in ("problem", "method") else "right", no_wrap=c != "method",
+                     overflow="fold" if c == "method" else "ellipsis", min_width=24 if c == "method" else None)
     last = None
     for r in rows:
         def f(v, fmt):
             return format(v, fmt) if isinstance(v, (int, float)) else "—"
-        t.add_row(r["problem"] if r["problem"] != last else "", r["method"], f(r["tf"], ".10g"),
+        t.add_row(Text(r["problem"] if r["problem"] != last else ""), Text(r["method"]), f(r["tf"], ".10g"),
+
                   f(r["rel_diff"], "+.2e"), f(r["terminal_miss"], ".1e"), f(r["bvp_solves"], "d"),
                   f(r["seconds"], ".1f"))
         last = r["problem"]
@@ -210,12 +217,18 @@ def compare_markdown(rows: list[dict]) -> str:
     for r in rows:
         def f(v, fmt):
             return format(v, fmt) if isinstance(v, (int, float)) else "—"
-        lines.append(f"| {r['problem']} | {r['method']} | {f(r['tf'], '.10g')} | {f(r['rel_diff'], '+.2e')} | "
+        lines.append(f"| {r['problem']} | {_md_cell(r['method'])} | {f(r['tf'], '.10g')} | {f(r['rel_diff'], '+.2e')} | "
                      f"{f(r['terminal_miss'], '.1e')} | {f(r['bvp_solves'], 'd')} |")
     return "\n".join(lines) + "\n"
 
 
+def _md_cell(text: str) -> str:
+    """Text for one cell of a markdown table, whole: ``|`` escaped, line breaks as spaces."""
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
 def compare_json_rows(rows: list[dict]) -> list[dict]:
+
     """The rows of compare.json: without wall times (see :func:`compare_markdown`), the
     terminal miss to two digits (its last digits depend on the machine's arithmetic)."""
     out = []
