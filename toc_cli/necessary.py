@@ -6,6 +6,14 @@ p(tf) = ν; ν·∂x(tf)/∂τ_k = 0 says the switching function σ = p·(f(u⁺
 vanishes at each switch, and ν·∂x(tf)/∂tf = −1 is H(tf) = 1 + pᵀf = 0.
 :func:`check_necessary` recomputes p independently of the finish and reports
 how well H is constant, σ vanishes at the switches, and u minimizes H (eq. 10).
+
+Where the KKT system is degenerate (a switching function vanishes at an end of
+an arc, or the structure has fewer switches than generic), ν is not unique:
+the multipliers form the family p₀ν̂ + Nc (N: null space of Sᵀ) of the Fritz
+John conditions p₀e_tf + Sᵀν = 0, p₀ ≥ 0, (p₀, ν) ≠ 0 (John 1948), Pontryagin's
+λ₀ = p₀ (Pontryagin et al. 1962, ch. 1: H = p₀ + pᵀf ≡ 0, p₀ = 0 allowed: an
+abnormal extremal).  When the least-norm ν fails, :func:`_family_costate`
+searches that family, by linear programming, for a member that meets eq. 10.
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import linprog
 
 from .flow import Flow, control_at, integrate_arcs
 from .problem import Problem
@@ -47,6 +56,9 @@ class NecessaryConditions:
         (≥ 0 needed; NaN without a law).
     failures : tuple of str
         The conditions that fail, in words (empty when consistent).
+    p0 : float
+        The multiplier of the cost in H = p₀ + pᵀf: 1 for a normal extremal, 0 for an
+        abnormal one (its costate is then scaled to max |σ| = 1).
     """
 
     checked: bool
@@ -64,6 +76,7 @@ class NecessaryConditions:
     non_unique: list | None = None
     glc_on_singular: list | None = None
     failures: tuple = ()
+    p0: float = 1.0
 
     @classmethod
     def unchecked(cls, reason: str) -> "NecessaryConditions":
@@ -197,28 +210,36 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
     nu = multipliers(problem, S_fixed)
     if bb.has_singular(problem):
         nu = _singular_multipliers(problem, flow, bb, nu, S_fixed, segs, tune)
-    return _conditions_from(problem, flow, bb, segs, tune, nu=nu)
+    first = _conditions_from(problem, flow, bb, segs, tune, nu=nu)
+    if first.consistent:
+        return first
+    # ν is not unique where the KKT system is degenerate: PMP asks for one costate of the
+    # family that meets every condition, not for the least-norm one
+    try:
+        other = _family_costate(problem, flow, bb, nu, S_fixed, segs, tune)
+    except Exception as exc:  # the least-norm costate's verdict stands, saying so
+        return replace(first, reason=f"the least-norm costate fails; the search of the multiplier family "
+                                     f"failed: {exc}")
+    return other if other is not None else first
 
 
-def _conditions_from(problem, flow, bb, segs, tune, nu=None, p_tf=None) -> NecessaryConditions:
+def _conditions_from(problem, flow, bb, segs, tune, nu=None, p_tf=None, p0: float = 1.0) -> NecessaryConditions:
     """:func:`conditions` on the costate sweep from ν (fixed states) or from a whole p(tf)."""
     t, x, p, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune, p_tf=p_tf)
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
-    return conditions(problem, flow, bb, t, x, p, U, Sg, tune)
+    return conditions(problem, flow, bb, t, x, p, U, Sg, tune, p0=p0)
 
 
 def conditions(problem: Problem, flow: Flow, bb: BangBang, t, x, p, U, Sg,
-               tune: VerifyTuning = DEFAULT.verify) -> NecessaryConditions:
+               tune: VerifyTuning = DEFAULT.verify, p0: float = 1.0) -> NecessaryConditions:
     """Pontryagin's conditions on a state–costate sweep (t, x, p; controls U, signs Sg) of
-    the structure ``bb`` (its arc kinds and switch times): H constant, σ_i = 0 at the
-    switches and on singular arcs, u minimizing H elsewhere (eq. 10), Kelley's GLC ≥ 0
-    on singular arcs; controls with σ_i ≡ 0 are non-unique."""
-    H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U, Sg))
-    sig, wrong = _switching_functions(problem, flow, x, p, U, Sg, H, tune)
-    near = np.zeros(t.size, bool)                  # away from the switches only
-    for sw in bb.switches:
-        for ts in sw:
-            near |= np.abs(t - ts) < tune.switch_window * bb.tf
+    the structure ``bb`` (its arc kinds and switch times): H = p₀ + pᵀf constant, σ_i = 0
+    at the switches and on singular arcs, u minimizing H elsewhere (eq. 10), Kelley's
+    GLC ≥ 0 on singular arcs; controls with σ_i ≡ 0 are non-unique.  ``p0`` = 0: an
+    abnormal extremal (the costate's scale is then free; see :func:`_family_costate`)."""
+    H = p0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U, Sg))
+    sig, wrong = _switching_functions(problem, flow, x, p, U, Sg, H, tune, p0=p0)
+    near = _near_switches(bb, t, tune)            # away from the switches only
     sigma_at_switch, singular = [], _on_singular_arcs(problem, bb, t)
     for i, sw in enumerate(bb.switches):
         scale = max(float(np.max(np.abs(sig[i]))), 1e-300)
@@ -240,7 +261,8 @@ def conditions(problem: Problem, flow: Flow, bb: BangBang, t, x, p, U, Sg,
                                H_mean=float(np.mean(H)), sigma_at_switch=sigma_at_switch,
                                wrong_minimizer_fraction=frac_wrong, t=t, sigma=sig, H=H, p=p,
                                sigma_on_singular=sigma_singular if on_arc.any() else None,
-                               non_unique=[problem.controls[i] for i in non_unique], glc_on_singular=glc)
+                               non_unique=[problem.controls[i] for i in non_unique], glc_on_singular=glc,
+                               p0=float(p0))
 
 
 def _failures(frac_wrong, spread, sigma_at_switch, sigma_singular, glc, tune: VerifyTuning) -> tuple:
@@ -296,6 +318,162 @@ def _singular_multipliers(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixe
     return nu + null.T @ c
 
 
+def _near_switches(bb: BangBang, t: np.ndarray, tune: VerifyTuning) -> np.ndarray:
+    """The grid points within ``switch_window`` × tf of a switch (not checked for eq. 10)."""
+    near = np.zeros(t.size, bool)
+    for sw in bb.switches:
+        for ts in sw:
+            near |= np.abs(t - ts) < tune.switch_window * bb.tf
+    return near
+
+
+def _family_costate(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, segs,
+                    tune: VerifyTuning) -> NecessaryConditions | None:
+    """A costate of the degenerate KKT family that meets Pontryagin's conditions, or None.
+
+    The multipliers of the finish satisfy the Fritz John conditions (John 1948)
+
+        p₀ e_tf + Sᵀν = 0,   p₀ ≥ 0,   (p₀, ν) ≠ 0,
+
+    S = ∂x(tf)/∂z of the fixed states (z: switch times, tf); p₀ is Pontryagin's λ₀ of
+    H = p₀ + pᵀf (Pontryagin et al. 1962, ch. 1), which may be 0.  With the rows of N a
+    basis of the null space of Sᵀ they are ν = p₀ν̂ + Nᵀc (ν̂ = ``nu``, Sᵀν̂ = −e_tf in the
+    least-squares sense; where that is exact, every member makes σ vanish at the switches
+    and H(tf) = 0).  The costate (eq. 9, with the jumps of :func:`costate_trajectory`) is
+    linear in ν, hence so is
+
+        ΔH_{i,v}(t) = p(t)ᵀ(f(x, u with u_i = v) − f(x, u)),
+
+    and the minimum condition (eq. 10: ΔH ≥ 0 at every level v of every control, away
+    from the switches and singular arcs; σ_i = 0 on control i's singular arcs) is a set
+    of linear inequalities in c.  Linear programs take the member of least violation:
+
+    * normal, p₀ = 1: the least violation, then, within it, the least |c|₁ (nearest
+      the least-norm ν);
+    * abnormal, p₀ = 0 (only when the normal one fails): c normalized by mean ΔH = 1
+      (excludes c = 0), the costate then scaled to max |σ| = 1.  H = pᵀf ≡ 0 there: the
+      harmonic oscillator's single arc of length π into the target, along which σ must
+      vanish at both ends.
+
+    Each is judged by :func:`conditions` on its own costate sweep, and must also have
+    H ≡ 0 (max |H| below ``hamiltonian_spread``: tf is free).  None when ν is unique
+    (the null space is empty) or no member passes.
+    """
+    if not S_fixed.size:
+        return None
+    _, sv, vt = np.linalg.svd(S_fixed.T)
+    rank = int(np.sum(sv > tune.multiplier_rcond * sv[0])) if sv.size else 0
+    null = vt[rank:]
+    k = len(null)
+    if not k:
+        return None
+    t, x, P0, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune)
+    Pn = [costate_trajectory(problem, flow, bb, v, segs, tune=tune)[2] for v in null]
+    if not (np.all(np.isfinite(P0)) and all(np.all(np.isfinite(P)) for P in Pn)):
+        return None
+    U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
+    near, singular = _near_switches(bb, t, tune), _on_singular_arcs(problem, bb, t)
+    keep = ~near & ~singular.any(axis=0)
+    f_u = flow.f_vec(x, U, Sg)
+    ineq, eq = [], []                                  # (direction of f (n, N), mask) blocks
+    for i, (lo, hi) in enumerate(problem.bounds):
+        for v in np.linspace(lo, hi, tune.minimizer_levels):
+            Uv = U.copy()
+            Uv[i] = v
+            ineq.append((flow.f_vec(x, Uv, Sg) - f_u, keep))
+    for i, d in enumerate(_sigma_directions(problem, flow, x, U, Sg)):
+        if (singular[i] & ~near).any():
+            eq.append((d, singular[i] & ~near))
+
+    def rows(P, blocks):
+        return np.concatenate([np.einsum("iN,iN->N", P, d)[m] for d, m in blocks] or [np.zeros(0)])
+
+    G0, Gc = rows(P0, ineq), np.array([rows(P, ineq) for P in Pn]).T.reshape(-1, k)
+    E0, Ec = rows(P0, eq), np.array([rows(P, eq) for P in Pn]).T.reshape(-1, k)
+    live = np.max(np.abs(np.column_stack([G0, Gc])), axis=1) > 0      # ΔH ≡ 0 at v = u
+    G0, Gc = G0[live], Gc[live]
+
+    def least_violation(g0, e0, a_eq=None, b_eq=None, bound_c=None):
+        """min ε: g0 + Gc c ≥ −ε, |e0 + Ec c| ≤ ε; then (bound_c) the least |c|₁ at that ε."""
+        one_g, one_e = np.ones((len(g0), 1)), np.ones((len(e0), 1))
+        A = np.vstack([np.hstack([-Gc, -one_g]), np.hstack([Ec, -one_e]), np.hstack([-Ec, -one_e])])
+        b = np.concatenate([g0, -e0, e0])
+        x = _linprog_rows(np.r_[np.zeros(k), 1.0], A, b, [(None, None)] * k + [(0, None)], a_eq, b_eq)
+        if x is None or not bound_c:
+            return None if x is None else x[:k]
+        eps = x[-1] * (1 + 1e-9) + 1e-15              # the least violation, up to the LP's round-off
+        Ic, zc = np.eye(k), np.zeros((k, 1))
+        x2 = _linprog_rows(np.r_[np.zeros(k + 1), np.ones(k)], np.hstack([A, np.zeros((A.shape[0], k))]), b,
+                           [(None, None)] * k + [(0, eps)] + [(0, None)] * k,
+                           A_fixed=np.vstack([np.hstack([Ic, zc, -Ic]), np.hstack([-Ic, zc, -Ic])]),
+                           b_fixed=np.zeros(2 * k))                   # w ≥ |c|
+        return x[:k] if x2 is None else x2[:k]
+
+    def judged(v, p0, note):
+        out = _conditions_from(problem, flow, bb, segs, tune, nu=v, p0=p0)
+        if out.consistent and float(np.max(np.abs(out.H))) < tune.hamiltonian_spread:
+            return replace(out, reason=note)
+        return None
+
+    c = least_violation(G0, E0, bound_c=True)
+    if c is not None:
+        out = judged(nu + null.T @ c, 1.0,
+                     f"ν is not unique (the KKT conditions of the finish are degenerate: {k} null "
+                     f"direction{'s' if k > 1 else ''}); the costate is the member of that family nearest the "
+                     f"least-norm one that minimizes H")
+        if out is not None:
+            return out
+    if not G0.size:
+        return None
+    c = least_violation(np.zeros_like(G0), np.zeros_like(E0), a_eq=np.r_[np.mean(Gc, axis=0), 0.0][None],
+                        b_eq=[1.0])
+    if c is None:
+        return None
+    v = null.T @ c
+    sigma_dirs = _sigma_directions(problem, flow, x, U, Sg)
+    P = sum(cj * Pj for cj, Pj in zip(c, Pn))
+    scale = max(float(np.max(np.abs(np.einsum("iN,iN->N", P, d)))) for d in sigma_dirs)
+    if not scale > 0:
+        return None
+    return judged(v / scale, 0.0,
+                  f"abnormal extremal: p₀ = 0 and H = pᵀf ≡ 0 (no normal costate of the KKT family, {k} null "
+                  f"direction{'s' if k > 1 else ''}, minimizes H); the costate is scaled to max |σ| = 1")
+
+
+def _linprog_rows(cost, A, b, bounds, A_eq=None, b_eq=None, A_fixed=None, b_fixed=None):
+    """min costᵀx subject to A x ≤ b (and A_eq x = b_eq, A_fixed x ≤ b_fixed), by cutting
+    planes: the costate grid gives tens of thousands of rows in a few unknowns, which
+    HiGHS takes seconds over; a sample of the rows is solved and the most violated of the
+    rest are added until none is violated (the same optimum).  None when an LP fails."""
+    rows = np.unique(np.linspace(0, len(b) - 1, min(len(b), 400)).astype(int)) if len(b) else np.zeros(0, int)
+    tol = 1e-12 * max(1.0, float(np.max(np.abs(b), initial=0.0)), float(np.max(np.abs(A), initial=0.0)))
+    while True:
+        Au, bu = A[rows], b[rows]
+        if A_fixed is not None:
+            Au, bu = np.vstack([Au, A_fixed]), np.r_[bu, b_fixed]
+        lp = linprog(cost, A_ub=Au if len(bu) else None, b_ub=bu if len(bu) else None, A_eq=A_eq, b_eq=b_eq,
+                     bounds=bounds, method="highs")
+        if lp.status != 0:
+            return None
+        viol = A @ lp.x - b
+        viol[rows] = -np.inf
+        bad = np.flatnonzero(viol > tol)
+        if not bad.size:
+            return lp.x
+        worst = bad[np.argsort(viol[bad])[::-1][:max(64, len(b) // 20)]]     # at most ~20 rounds
+        rows = np.union1d(rows, worst)
+
+
+def _sigma_directions(problem, flow, x, U, Sg) -> list:
+    """Per control, f(u_i = hi) − f(u_i = lo) on the grid (σ_i is pᵀ of it)."""
+    out = []
+    for i, (lo, hi) in enumerate(problem.bounds):
+        Ua, Ub = U.copy(), U.copy()
+        Ua[i], Ub[i] = hi, lo
+        out.append(flow.f_vec(x, Ua, Sg) - flow.f_vec(x, Ub, Sg))
+    return out
+
+
 def _glc_on_singular(problem: Problem, mask: np.ndarray, x, p, U) -> list:
     """Per control, the least value on its singular arcs of Kelley's generalized
     Legendre–Clebsch quantity (−1)^q ∂/∂u_i d^{2q}σ_i/dt^{2q} (toc_cli.singular); it must
@@ -325,7 +503,7 @@ def _on_singular_arcs(problem: Problem, bb: BangBang, t: np.ndarray) -> np.ndarr
     return mask
 
 
-def _switching_functions(problem, flow, x, p, U, Sg, H, tune: VerifyTuning):
+def _switching_functions(problem, flow, x, p, U, Sg, H, tune: VerifyTuning, p0: float = 1.0):
     """σ_i = pᵀ(f(u_i = hi) − f(u_i = lo)) on the grid, and where some value of a
     control in its box would lower H (eq. 10)."""
     sig = np.zeros((problem.m, x.shape[1]))
@@ -337,7 +515,7 @@ def _switching_functions(problem, flow, x, p, U, Sg, H, tune: VerifyTuning):
         for v in np.linspace(lo, hi, tune.minimizer_levels):
             Uv = U.copy()
             Uv[i] = v
-            Hv = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, Uv, Sg))
+            Hv = p0 + np.einsum("iN,iN->N", p, flow.f_vec(x, Uv, Sg))
             wrong |= Hv < H - tune.minimizer_tol * (1 + np.abs(H))
     return sig, wrong
 
