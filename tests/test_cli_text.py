@@ -303,3 +303,21 @@ def test_convergence_axis_is_logarithmic_after_tf0_doublings(di_result):
     assert ax.get_yscale() == "log"
     lo, hi = ax.get_ylim()
     assert lo < 2.0 and hi >= 480
+
+
+def test_a_repeated_note_or_warning_prints_once(monkeypatch):
+    """Two candidates with the same structure and tf (a multistart start and the loop's
+    finish) give the same note; it, and a repeated warning, print once."""
+    buf = io.StringIO()
+    monkeypatch.setattr(cli, "err", Console(file=buf, width=200, soft_wrap=True, markup=False))
+    note = "the seed loop's structure finishes at 5.7286478, the answer (multistart start 3) at 3.7808558"
+    outcome = SimpleNamespace(
+        status="converged", message=f"{note}; {note}", seconds=1.0,
+        loop=SimpleNamespace(tf=5.76, bvp_solves=13),
+        final=SimpleNamespace(finish="ok", finish_reason="", source="multistart start 3",
+                              replay=SimpleNamespace(terminal_miss=1e-11)))
+    cli._report(outcome, {"tf": 3.7808558}, "r.h5", quiet=False, as_json=False)
+    cli._print_warnings(["no solution at solver.tf0 = 1; doubled it to 2"] * 2 + ["[x] other"])
+    out = buf.getvalue()
+    assert out.count(note) == 1, out
+    assert out.count("doubled it to 2") == 1 and "warning: [x] other" in out

@@ -255,8 +255,7 @@ def solve(
         if outcome is None:
             _say("yellow", "interrupted before the first feasible solution; nothing written")
             raise typer.Exit(130)
-        for w in outcome.warnings:
-            _say("yellow", "warning:", f" {w}")
+        _print_warnings(outcome.warnings)
         summary = make_summary(outcome, out, opts)
         _write(out, outcome, summary, opts)
     finally:
@@ -282,6 +281,12 @@ def _write(out, outcome, summary: dict, opts) -> None:
                               f"the summary follows on stdout")
         sys.stdout.write(strict_json(summary) + "\n")
         raise typer.Exit(1)
+
+
+def _print_warnings(warnings) -> None:
+    """``warning:`` lines, each text once (a later stage may repeat an earlier one's note)."""
+    for w in dict.fromkeys(warnings):
+        _say("yellow", "warning:", f" {w}")
 
 
 def _arc_notes(summary: dict) -> list[str]:
@@ -318,9 +323,10 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
         _say("green", f"{outcome.status}", f": tf = {summary['tf']:.10g} (source {fin.source}; loop {loop_tf}, "
                                            f"{loop.bvp_solves} BVP solves; finish {finish}; terminal miss "
                                            f"{fin.replay.terminal_miss:.1e}) in {outcome.seconds:.1f} s → {out}")
-        for note in outcome.message.split("; "):
+        for note in dict.fromkeys(outcome.message.split("; ")):     # each once
             if "finishes at" in note:                 # another extremal: the user should know
                 err.print(f"  note: {note}")
+
         for note in _arc_notes(summary):
             err.print(f"  {note}")
 
