@@ -315,7 +315,7 @@ def test_a_repeated_note_or_warning_prints_once(monkeypatch):
         status="converged", message=f"{note}; {note}", seconds=1.0,
         others=[SimpleNamespace(source="the seed loop's structure", tf=5.7286478)],
         loop=SimpleNamespace(tf=5.76, bvp_solves=13),
-        final=SimpleNamespace(finish="ok", finish_reason="", source="multistart start 3",
+        final=SimpleNamespace(finish="ok", finish_reason="", source="multistart start 3", tf=3.7808558,
                               replay=SimpleNamespace(terminal_miss=1e-11)))
     cli._report(outcome, {"tf": 3.7808558}, "r.h5", quiet=False, as_json=False)
     cli._print_warnings(["no solution at solver.tf0 = 1; doubled it to 2"] * 2 + ["[x] other"])
