@@ -9,7 +9,8 @@ import pytest
 
 from toc_cli.settings import SolveOptions
 from toc_cli.structure import BangBang
-from toc_cli.multistart import best_start, multistart, structure_seeds
+from toc_cli.choose import choose
+from toc_cli.multistart import multistart, structure_seeds
 from toc_cli.problem import load_problem
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
@@ -41,10 +42,10 @@ def test_multistart_runs_are_identical():
     p = load_problem(DATA / "double_integrator.yaml")
     r1 = multistart(p, _base(p), SolveOptions(multistart=6, seed=1, workers=2))
     r2 = multistart(p, _base(p), SolveOptions(multistart=6, seed=1, workers=2))
-    assert [(s.origin, s.ok, round(s.tf, 10) if s.ok else None) for s in r1] == \
-           [(s.origin, s.ok, round(s.tf, 10) if s.ok else None) for s in r2]
-    best = best_start(r1)
-    assert best is not None and abs(best.tf - 2.0) < 1e-9
+    assert [(s.source, s.verified, round(s.tf, 10) if s.verified else None) for s in r1] == \
+           [(s.source, s.verified, round(s.tf, 10) if s.verified else None) for s in r2]
+    pick = choose(r1, None, 1e-9)
+    assert pick.index is not None and abs(r1[pick.index].tf - 2.0) < 1e-9
 
 
 @pytest.mark.slow

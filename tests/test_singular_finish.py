@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from analytic import dubins_length, dubins_length_exact_heading
+from toc_cli.flow import Flow
 from toc_cli.pipeline import solve_problem
 from toc_cli.problem import load_problem
 from toc_cli.structure import BangBang, from_lists, read_structure, remove_short_arcs
@@ -204,10 +205,10 @@ def test_singular_shooting_stops_at_its_time_budget(monkeypatch):
     laws = _laws(prob)
     st, p0 = fin.singular.structure, fin.singular.p0
     monkeypatch.setattr(S, "SHOOT_MAX_SECONDS", 0.0)
-    ans, why = S.solve_singular(prob, out.compiled_flow(), st, p0, laws)
+    ans, why = S.solve_singular(prob, Flow(prob), st, p0, laws)
     assert ans is None and "time budget of 0 s" in why
     monkeypatch.setattr(S, "SHOOT_MAX_SECONDS", 30.0)
-    ans, why = S.solve_singular(prob, out.compiled_flow(), st, p0, laws)
+    ans, why = S.solve_singular(prob, Flow(prob), st, p0, laws)
     assert ans is not None and abs(ans.structure.tf - fin.tf) < 1e-9 * fin.tf, why
 
 

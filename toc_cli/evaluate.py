@@ -1,10 +1,12 @@
 """One rule for every candidate answer: finish → replay → necessary conditions → accept.
 
-Every source of a candidate solution (the loop's hand-off, the final finish,
-the multistart's seeds, a sweep point's neighbour) hands a switching
-structure to :func:`evaluate`, which returns a :class:`Candidate`, the one
-currency between the stages.  The acceptance rule is written once, in
-:func:`_verdict`: a candidate is accepted when
+Every source of a candidate solution (the strategies of toc_cli.strategies:
+the loop's hand-off, the final finish, the direct candidate's readings, the
+multistart's seeds; a sweep point's neighbour) hands a switching structure to
+:func:`evaluate`, or a structure with singular arcs whose control varies to
+:func:`evaluate_singular`; both return a :class:`Candidate`, the one currency
+between the stages.  The acceptance rule is written once, in :func:`_verdict`:
+a candidate is accepted when
 
 * the exact finish (toc_cli.switching) converged on the original dynamics;
 * its control, replayed independently (toc_cli.verify), reaches the target
@@ -14,7 +16,7 @@ currency between the stages.  The acceptance rule is written once, in
   when the source has a loop to compare with (but a sign() problem whose
   necessary conditions hold may end above the loop, which solved eq. 32's model).
 
-Among accepted candidates the lowest tf wins (toc_cli.pipeline).
+Which candidate is the answer is decided once, by toc_cli.choose.
 """
 
 from __future__ import annotations
@@ -91,8 +93,20 @@ class Candidate:
     reason : str
         Why it was not accepted ('' when it was).
     seconds : float
+    verified : bool
+        The replay reaches the target within the tolerance the evaluation used.
     comparison : Background or None
         The eq. 32 comparison finish running alongside (``.result()`` waits for it).
+    kind : str
+        ``bang-bang`` (``structure``), ``singular`` (``singular`` and ``control``: singular
+        arcs whose control varies) or ``loop`` (the Fig. 1 loop's own control, replayed
+        only when it is the answer).
+    singular, control : SingularAnswer and its u(t), or None
+    listed : bool
+        The candidate has a row in the candidates table (the multistart's starts have
+        their own table).
+    start : int
+        The multistart's start number (0: not a multistart start).
     """
 
     source: str
@@ -104,11 +118,22 @@ class Candidate:
     accepted: bool
     reason: str
     seconds: float
+    verified: bool = False
     comparison: Any = field(default=None, compare=False)
+    kind: str = "bang-bang"
+    singular: Any = field(default=None, compare=False)
+    control: Any = field(default=None, compare=False, repr=False)
+    listed: bool = True
+    start: int = 0
 
     @property
-    def verified(self) -> bool:
-        return self.replay is not None and self.replay.verified()
+    def is_loop_control(self) -> bool:
+        return self.kind == "loop"
+
+    @property
+    def has_control(self) -> bool:
+        """A finished control (bang-bang or with singular arcs), not the loop's."""
+        return self.structure is not None or self.control is not None
 
     @property
     def consistent(self) -> bool:
@@ -152,22 +177,57 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
                            tune=tuning.verify)
     nec = (safely_checked(problem, flow, bb, tuning.verify) if rep.verified(tuning.verify)
            else NecessaryConditions.unchecked("the replay misses the target"))
-    reason = _verdict(problem, bb, rep, nec, policy, tuning)
+    reason = _verdict(problem, bb.tf, rep, nec, policy.loop_tf, tuning)
     if reason and job is not None:
         job.cancel()
         job = None
     return Candidate(source=source, seed=seed, structure=bb, tf=bb.tf, replay=rep, necessary=nec,
-                     accepted=not reason, reason=reason, seconds=time.perf_counter() - t0, comparison=job)
+                     accepted=not reason, reason=reason, seconds=time.perf_counter() - t0,
+                     verified=rep.verified(tuning.verify), comparison=job)
 
 
-def _verdict(problem, bb, rep, nec, policy: Policy, tuning: Tuning) -> str:
+def evaluate_singular(problem: Problem, flow: Flow, read, p0, laws: dict, *, source: str,
+                      tuning: Tuning = DEFAULT) -> Candidate:
+    """A structure with singular arcs whose control varies (``read``: from
+    toc_cli.singular_finish.read_varying), finished by shooting on the state–costate flow
+    from the costate ``p0``, replayed and checked, accepted by the same rule as
+    :func:`evaluate` (no loop to compare with)."""
+    from .singular_finish import answer_control, check_singular, solve_singular
+    from .verify import replay
+
+    t0 = time.perf_counter()
+    ans, why = solve_singular(problem, flow, read, p0, laws)
+    if ans is None:
+        return Candidate(source=source, seed=None, structure=None, tf=float(read.tf), replay=None,
+                         necessary=NecessaryConditions.unchecked(why), accepted=False, reason=why,
+                         seconds=time.perf_counter() - t0, kind="singular")
+    st, control = ans.structure, answer_control(problem, flow, laws, ans)
+    breaks = sorted(float(x) for sw in st.switches for x in sw)
+    rep = replay(problem, control, st.tf, breaks=breaks, tune=tuning.verify,
+                 grid=np.union1d(np.linspace(0.0, st.tf, tuning.verify.grid_points), breaks))
+    nec = check_singular(problem, flow, laws, ans, tuning.verify)
+    reason = _verdict(problem, st.tf, rep, nec, None, tuning)
+    return Candidate(source=source, seed=None, structure=None, tf=float(st.tf), replay=rep, necessary=nec,
+                     accepted=not reason, reason=reason, seconds=time.perf_counter() - t0,
+                     verified=rep.verified(tuning.verify), kind="singular", singular=ans, control=control)
+
+
+def loop_control(tf: float, reason: str) -> Candidate:
+    """The Fig. 1 loop's own control as a candidate of last resort (``reason``: why the
+    finish fell back to it); it is replayed only if it becomes the answer."""
+    return Candidate(source="loop", seed=None, structure=None, tf=float(tf), replay=None,
+                     necessary=NecessaryConditions.unchecked(""), accepted=False, reason=reason,
+                     seconds=0.0, kind="loop", listed=False)
+
+
+def _verdict(problem, tf: float, rep, nec, loop_tf: float | None, tuning: Tuning) -> str:
     """The acceptance rule (see the module doc): '' when accepted, else why not."""
     if not rep.verified(tuning.verify):
-        return f"the finished control misses the target by {rep.terminal_miss:.1e} in the replay"
+        return f"the finished control misses the target by {rep.miss_text()} in the replay"
     if nec.refuted:
         return "necessary conditions not met"
-    if worse_than_loop(problem, bb.tf, policy.loop_tf, nec, tuning):
-        return _slower(bb.tf, policy.loop_tf)
+    if worse_than_loop(problem, tf, loop_tf, nec, tuning):
+        return _slower(tf, loop_tf)
     return ""
 
 

@@ -20,14 +20,14 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.integrate import solve_bvp
 
 from .pmp import PMPSystem
 from .problem import Problem
-from .result import Status
+from .status import Status
 from .settings import DEFAULT, LoopTuning
 from .warmstart import WarmStart
 
@@ -90,16 +90,20 @@ class Accepted:
     system: PMPSystem
 
 
-@dataclass
+@dataclass(frozen=True)
 class LoopResult:
-    """Outcome of the loop; ``status`` is converged, failed or interrupted (a Status)."""
+    """Outcome of the loop; ``status`` is converged, failed or interrupted (a Status).
+
+    Built by :class:`Fig1Loop` (:attr:`Fig1Loop.result`); the stage above derives
+    its own variants with :func:`dataclasses.replace` (a hand-off, a second pass).
+    """
 
     status: str
     message: str
     best: BVPSolution | None
-    attempts: list[Attempt] = field(default_factory=list)
-    R_history: list[np.ndarray] = field(default_factory=list)
-    snapshots: list[tuple[float, np.ndarray, np.ndarray]] = field(default_factory=list)
+    attempts: tuple[Attempt, ...] = ()
+    R_history: tuple[np.ndarray, ...] = ()
+    snapshots: tuple[tuple[float, np.ndarray, np.ndarray], ...] = ()
     handed_off: bool = False
 
     @property
@@ -109,6 +113,10 @@ class LoopResult:
     @property
     def bvp_solves(self) -> int:
         return len(self.attempts)
+
+    def after(self, earlier: "LoopResult") -> "LoopResult":
+        """This result with ``earlier``'s BVP attempts first (a run that followed it)."""
+        return replace(self, attempts=earlier.attempts + self.attempts)
 
 
 class _Diverged(Exception):
@@ -295,8 +303,8 @@ class Fig1Loop:
 
     An iterator over the accepted solutions (:class:`Accepted`); it knows
     nothing of what its consumer does with them.  The consumer may stop it
-    early with :meth:`hand_off` (then ``break``); :attr:`result` is the
-    outcome either way.
+    early (``break``); :attr:`result` is the outcome either way, and
+    :func:`handed_off` the outcome of a loop stopped at a hand-off.
 
     ``strategy="paper"`` is the verbatim loop.  ``strategy="fast"`` grows the
     step: within a level it doubles after every success, and a failure divides
@@ -316,7 +324,18 @@ class Fig1Loop:
         self.homotopy = kappa_scale >= 1.0
         self.on_attempt = on_attempt
         self.bvp = TPBVP(problem, tune)
-        self.result = LoopResult(status=Status.FAILED, message="", best=None)
+        # the iteration's own state (the result is built from it)
+        self._status, self._message, self._best = Status.FAILED, "", None
+        self._attempts: list[Attempt] = []
+        self._R_history: list[np.ndarray] = []
+        self._snapshots: list = []
+
+    @property
+    def result(self) -> LoopResult:
+        """The outcome so far."""
+        return LoopResult(status=self._status, message=self._message, best=self._best,
+                          attempts=tuple(self._attempts), R_history=tuple(self._R_history),
+                          snapshots=tuple(self._snapshots))
 
     def __iter__(self):
         try:
@@ -324,47 +343,39 @@ class Fig1Loop:
         except KeyboardInterrupt:
             self.interrupted()
 
-    def hand_off(self, acc: Accepted) -> None:
-        """The consumer stops the loop at this solution (the exact finish took over)."""
-        r = self.result
-        r.status, r.handed_off = Status.CONVERGED, True
-        r.message = (f"handed to the exact finish at tf = {acc.solution.tf:.6g} "
-                     f"(level i = {acc.level}, δ = {acc.delta:.3g})")
-
     def interrupted(self) -> None:
-        self.result.status = Status.INTERRUPTED
-        self.result.message = "interrupted; the result is the last feasible tf"
+        """The consumer was interrupted (Ctrl-C, the time limit): the last feasible tf stays."""
+        self._status, self._message = Status.INTERRUPTED, "interrupted; the result is the last feasible tf"
 
     # ---- one BVP attempt, acceptance
 
     def _node_cap(self) -> int:
         # fast: an attempt may grow the mesh to node_growth x the last accepted
         # one; an infeasible tf otherwise refines up to max_nodes before failing
-        best = self.result.best
+        best = self._best
         if not self.fast or best is None:
             return self.cfg.max_nodes
         return int(min(self.cfg.max_nodes, max(self.tune.min_node_cap, self.tune.node_growth * best.eta.size)))
 
     def _attempt(self, system, n, i, tf, delta, R, eta, y):
         t0 = time.perf_counter()
-        growth = self.tune.refine_growth if self.fast and self.result.best is not None else None
+        growth = self.tune.refine_growth if self.fast and self._best is not None else None
         sol, nodes, resid, msg = self.bvp.solve(system, tf, R, eta, y, self.cfg.tol, self._node_cap(), growth)
         tk = self.target_kappa
         scale = float(system.kappa[0] / tk[0]) if tk.size else 1.0
         a = Attempt(n=n, i=i, tf=float(tf), delta=float(delta), success=sol is not None,
                     nodes=nodes, max_residual=resid, seconds=time.perf_counter() - t0,
                     R=tuple(float(r) for r in R), message=msg, kappa_scale=scale)
-        self.result.attempts.append(a)
+        self._attempts.append(a)
         if self.on_attempt is not None:
             self.on_attempt(a)
         return sol
 
     def _accept(self, sol: BVPSolution, level: int, delta: float) -> Accepted:
-        r = self.result
-        r.best = sol
-        r.R_history.append(sol.R.copy())
+        self._best = sol
+        self._R_history.append(sol.R.copy())
         u, _ = self.system.control(sol.y, sol.R)
-        r.snapshots.append((sol.tf, sol.eta.copy(), u))
+        self._snapshots.append((sol.tf, sol.eta.copy(), u))
         return Accepted(solution=sol, level=level, delta=delta, system=self.system)
 
     def _solve_with_homotopy(self, n, i, tf, step, R, eta, y, start):
@@ -384,15 +395,15 @@ class Fig1Loop:
         if sol is None and self.system.kappa.size:
             sol = self._solve_with_homotopy(0, 0, cfg.tf0, 0.0, R, eta0, y0, self.tune.kappa_start_tf0)
         if sol is None:
-            last = self.result.attempts[-1].message if self.result.attempts else ""
+            last = self._attempts[-1].message if self._attempts else ""
             why = f" ({last})" if last.startswith("non-finite") else ""
-            self.result.message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} from the warm start{why}; "
+            self._message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} from the warm start{why}; "
                                    f"try a larger solver.tf0 or a different solver.R")
         return sol
 
     def _step(self, n, i, step):
         """One n-loop step from the best solution: tf − step with R of eq. 23 (i > 0)."""
-        best = self.result.best
+        best = self._best
         tf = best.tf - step
         R_try = best.R
         if i > 0 and self.problem.m > 1:
@@ -412,7 +423,7 @@ class Fig1Loop:
         return sol
 
     def _iterate(self):
-        cfg, result = self.cfg, self.result
+        cfg = self.cfg
         sol = self._start()
         if sol is None:
             return
@@ -421,7 +432,7 @@ class Fig1Loop:
         step = delta
         while delta > cfg.alpha * (1 + self.tune.alpha_slack):
             step = delta
-            while result.best.tf - step > 0:
+            while self._best.tf - step > 0:
                 n += 1
                 sol = self._step(n, i, step)
                 if sol is None:
@@ -431,8 +442,14 @@ class Fig1Loop:
                     step *= 2
             delta = (step if self.fast else delta) / cfg.beta
             i += 1
-        result.status = Status.CONVERGED
-        result.message = f"δ = {delta:.3g} <= α = {cfg.alpha:g}"
+        self._status, self._message = Status.CONVERGED, f"δ = {delta:.3g} <= α = {cfg.alpha:g}"
+
+
+def handed_off(loop: LoopResult, acc: Accepted) -> LoopResult:
+    """The outcome of a loop whose consumer stopped it at ``acc`` (the exact finish took over)."""
+    return replace(loop, status=Status.CONVERGED, handed_off=True,
+                   message=f"handed to the exact finish at tf = {acc.solution.tf:.6g} "
+                           f"(level i = {acc.level}, δ = {acc.delta:.3g})")
 
 
 def kappa_homotopy(system: PMPSystem, solve, R, eta, y, start: float = DEFAULT.loop.kappa_start,

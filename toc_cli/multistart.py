@@ -15,8 +15,8 @@ the exact bang-bang finish:
 Each seed goes to :func:`toc_cli.evaluate.evaluate` (made feasible at its T
 by bounded least squares on the switch times, then tf minimized by the
 finish, the control replayed and the necessary conditions checked).
-Starts run in parallel over the cores; every start's outcome is kept and the
-best replay-verified one is the answer.  The loop's own result is start 0.
+Starts run in parallel over the cores; every start's candidate goes to the
+pool of toc_cli.choose like any other.  The loop's own result is start 0.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from __future__ import annotations
 import itertools
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -57,8 +57,9 @@ class Start:
         return self.ok and self.consistent
 
     @classmethod
-    def of(cls, problem: Problem, index: int, cand: Candidate) -> "Start":
-        bb = cand.structure
+    def of(cls, problem: Problem, cand: Candidate) -> "Start":
+        """The table row of a start's evaluated candidate."""
+        index, bb = cand.start, cand.structure
         if bb is None:
             return cls(index=index, origin=cand.source, ok=False, tf=float("nan"), terminal_miss=float("inf"),
                        consistent=False, n_switches=cand.seed.n_switches, structure=cand.seed.label(problem),
@@ -120,6 +121,8 @@ POLICY = Policy(feasible_first=True, replay_grid=False)
 
 
 # ---- worker side ---------------------------------------------------------------------------
+# One problem and compiled flow per worker process, set by the pool's initializer: a keyed
+# cache by design (one solve's multistart owns the pool), not state shared between solves.
 
 _WORKER: dict = {}
 
@@ -129,16 +132,16 @@ def _init_worker(source_text: str, overrides: list[str], tuning: Tuning):
     _WORKER.update(problem=p, flow=Flow(p), tuning=tuning)
 
 
-def _evaluate_seed(args) -> Start:
+def _evaluate_seed(args) -> Candidate:
     index, origin, lists = args
     p = _WORKER["problem"]
     seed = from_lists(lists["values"], lists["switches"], lists["tf"])
     cand = evaluate(p, seed, POLICY, source=origin, flow=_WORKER["flow"], tuning=_WORKER["tuning"])
-    return Start.of(p, index, cand)
+    return replace(cand, start=index, listed=False)
 
 
-def multistart(problem: Problem, base: BangBang, opts: SolveOptions) -> list[Start]:
-    """Run K − 1 seeded starts in parallel (the loop's result is start 0)."""
+def multistart(problem: Problem, base: BangBang, opts: SolveOptions) -> list[Candidate]:
+    """Evaluate K − 1 seeded starts in parallel (the loop's result is start 0)."""
     K = opts.multistart
     if K <= 1:
         return []
@@ -151,9 +154,3 @@ def multistart(problem: Problem, base: BangBang, opts: SolveOptions) -> list[Sta
     with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
                              initargs=(problem.source_text, list(opts.overrides), opts.tuning)) as ex:
         return list(ex.map(_evaluate_seed, tasks))
-
-
-def best_start(starts: list[Start]) -> Start | None:
-    """The lowest tf among the accepted starts (verified, necessary conditions not refuted)."""
-    good = [s for s in starts if s.accepted]
-    return min(good, key=lambda s: s.tf) if good else None

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from .status import FinishStatus, Status
 
 if TYPE_CHECKING:                       # (types only: no import cycle at run time)
     from .loop import LoopResult
@@ -19,40 +20,7 @@ if TYPE_CHECKING:                       # (types only: no import cycle at run ti
     from .warmstart import WarmStart
 
 
-class Status(str, Enum):
-    """What a solve ended with (the JSON ``status`` and the exit code).
-
-    ``converged`` is a promise: the answer's control replays to the target within
-    ``verify.terminal_tol`` and meets the necessary conditions.  An answer that
-    cannot be shown to do both is ``unverified`` (the result is written, exit 1).
-    """
-
-    CONVERGED = "converged"
-    UNVERIFIED = "unverified"
-    TIMEOUT = "timeout"
-    FAILED = "failed"
-    INTERRUPTED = "interrupted"
-
-    @property
-    def exit_code(self) -> int:
-        return {Status.CONVERGED: 0, Status.INTERRUPTED: 130}.get(self, 1)
-
-    def __str__(self) -> str:
-        return self.value
-
-
-class FinishStatus(str, Enum):
-    """What the exact bang-bang finish did (the JSON ``finish``; the reason is separate)."""
-
-    OK = "ok"                  # the answer is the finished bang-bang control
-    OFF = "off"                # not run (--no-finish, or the loop did not converge)
-    FALLBACK = "fallback"      # no candidate was accepted: the answer is the loop's own control
-
-    def __str__(self) -> str:
-        return self.value
-
-
-@dataclass
+@dataclass(frozen=True)
 class Final:
     """The answer after the loop: an accepted candidate, or the loop's own control.
 
@@ -80,6 +48,10 @@ class Final:
     singular, control : SingularAnswer and its u(t), or None
         An answer with singular arcs whose control varies (toc_cli.singular_finish);
         ``bb`` is then None.
+    verified : bool
+        The replay reaches the target within the solve's ``verify.terminal_tol``.
+    proven : bool
+        Verified, and consistent with the necessary conditions (checked).
     """
 
     tf: float
@@ -92,19 +64,21 @@ class Final:
     switch_times: dict
     seconds: float = 0.0
     smoothed: SmoothedComparison | None = None
-    starts: list = field(default_factory=list)
-    candidates: list = field(default_factory=list)
+    starts: tuple = ()
+    candidates: tuple = ()
     singular: object = None                  # a SingularAnswer (toc_cli.singular_finish), bb is None
     control: object = field(default=None, repr=False)   # its u(t) (callable)
+    verified: bool = False
+    proven: bool = False
 
-    @property
-    def verified(self) -> bool:
-        return self.replay is not None and self.replay.verified()
+    def control_at(self, t: float) -> np.ndarray:
+        """The answer's control at time ``t`` (a finished control: bang-bang, or with
+        singular arcs; the loop's control is sampled by the caller from the loop)."""
+        if self.bb is not None:
+            from .flow import control_at
 
-    @property
-    def proven(self) -> bool:
-        """Verified by the replay and consistent with the necessary conditions (checked)."""
-        return self.verified and self.necessary.checked and self.necessary.consistent
+            return np.asarray(control_at(self.bb.values, self.bb.switches, t), float)
+        return np.asarray(self.control(t), float)
 
 
 @dataclass(frozen=True)
@@ -134,9 +108,13 @@ class CandidateRow:
                    seconds=float(cand.seconds))
 
 
-@dataclass
+@dataclass(frozen=True)
 class SolveOutcome:
-    """Everything one ``toc solve`` produced."""
+    """Everything one ``toc solve`` produced, built once at the end of the solve.
+
+    ``others``: accepted candidates that ended at another extremal (toc_cli.choose);
+    the message names them too.
+    """
 
     problem: Problem
     system: PMPSystem
@@ -144,28 +122,12 @@ class SolveOutcome:
     linear_model: tuple[np.ndarray, np.ndarray]
     loop: LoopResult
     seconds: float
-    warnings: list[str] = field(default_factory=list)
+    warnings: tuple[str, ...] = ()
     final: Final | None = None
     status: Status = Status.FAILED
     message: str = ""
     warm_start_source: str = "linear model"
-    _flow: object = field(default=None, repr=False)
-    #: Called with each CandidateRow as it is evaluated (the live display), or None.
-    notify: object = field(default=None, repr=False)
-
-    def tell(self, row) -> None:
-        """Pass an evaluated candidate's row to :attr:`notify`."""
-        if self.notify is not None:
-            self.notify(row)
-
-    def compiled_flow(self):
-        """The problem's :class:`~toc_cli.flow.Flow` (original dynamics), compiled once per
-        solve and shared by every evaluation after the loop."""
-        if self._flow is None:
-            from .flow import Flow
-
-            self._flow = Flow(self.problem)
-        return self._flow
+    others: tuple = ()
 
     @property
     def tf(self) -> float | None:
