@@ -37,6 +37,8 @@ def runs(everything: bool) -> dict:
     got = {f"{n}/{s}": solve(ROOT / "problems" / f"{n}.yaml", s) for n in SEEDS for s in STRATEGIES}
     if everything:
         for f in sorted((ROOT / "problems").glob("*.yaml")) + sorted((ROOT / "tests" / "data").glob("*.yaml")):
+            if f.stem == "stiff":          # the time limit's test case: it refines for minutes without one
+                continue
             got[f"{f.parent.name}/{f.stem}"] = solve(f, "fast")
     return got
 

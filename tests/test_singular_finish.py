@@ -1,5 +1,7 @@
 """Singular arcs and non-unique controls in the finish (Dubins car, two axes)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -7,6 +9,7 @@ from analytic import dubins_length, dubins_length_exact_heading
 from toc_cli.flow import Flow
 from toc_cli.pipeline import solve_problem
 from toc_cli.problem import load_problem
+from toc_cli.settings import DEFAULT
 from toc_cli.structure import BangBang, from_lists, read_structure, remove_short_arcs
 from toc_cli.summary import make_summary
 
@@ -193,7 +196,7 @@ def test_arcs_figure_of_a_singular_answer(tmp_path):
 
 def test_singular_shooting_stops_at_its_time_budget(monkeypatch):
     """The shooting integrates every arc in Python; on a 7-state slew one residual took
-    minutes.  Its budget (SHOOT_MAX_SECONDS) is checked inside the integration, so even
+    minutes.  Its budget (singular.shoot_max_seconds) is checked inside the integration, so even
     the first residual stops, and the reason names the budget.  With the budget the
     shear-current car's answer comes back as before (the same call, the budget restored)."""
     import toc_cli.singular_finish as S
@@ -204,11 +207,9 @@ def test_singular_shooting_stops_at_its_time_budget(monkeypatch):
     assert fin.singular is not None
     laws = _laws(prob)
     st, p0 = fin.singular.structure, fin.singular.p0
-    monkeypatch.setattr(S, "SHOOT_MAX_SECONDS", 0.0)
-    ans, why = S.solve_singular(prob, Flow(prob), st, p0, laws)
-    assert ans is None and "time budget of 0 s" in why
-    monkeypatch.setattr(S, "SHOOT_MAX_SECONDS", 30.0)
-    ans, why = S.solve_singular(prob, Flow(prob), st, p0, laws)
+    ans, why = S.solve_singular(prob, Flow(prob), st, p0, laws, replace(DEFAULT.singular, shoot_max_seconds=0.0))
+    assert ans is None and "time budget of 0 s" in why and "singular.shoot_max_seconds" in why
+    ans, why = S.solve_singular(prob, Flow(prob), st, p0, laws, DEFAULT.singular)
     assert ans is not None and abs(ans.structure.tf - fin.tf) < 1e-9 * fin.tf, why
 
 

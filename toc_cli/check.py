@@ -11,7 +11,8 @@ from rich.markup import escape
 
 from .pmp import derive, is_affine_in_u, linearize, sign_arguments
 from .problem import Problem
-from .singular import TIME_LIMIT, NotControlAffine, SingularArc, singular_law
+from .settings import DEFAULT
+from .singular import NotControlAffine, SingularArc, singular_law
 
 #: Largest expression (sympy operations) that ``toc check`` prints in the singular-arc section.
 SHOWN_MAX_OPS = 200
@@ -131,13 +132,13 @@ def describe_singular(problem: Problem, console: Console, width: int = PIPE_WIDT
     generalized Legendre–Clebsch quantity (toc_cli.singular), or why there is none.
 
     Each control's lines are printed as soon as its law is derived (the derivation is
-    bounded by :data:`toc_cli.singular.TIME_LIMIT` seconds per control); ``status(text)``
+    bounded by ``singular.check_seconds`` seconds per control); ``status(text)``
     (a context manager) is entered around each derivation, saying which control it is."""
     console.print("\n[bold]singular arcs[/] (time-optimal H = 1 + pᵀf, σ_i = ∂H/∂u_i, other controls "
                   "held constant)")
     for i, c in enumerate(problem.controls):
         what = (f"deriving the singular-arc law of {c} ({i + 1} of {problem.m}; symbolic, "
-                f"at most {TIME_LIMIT:g} s)")
+                f"at most {DEFAULT.singular.check_seconds:g} s)")
         with (status(what) if status is not None else nullcontext()):
             try:
                 arc = singular_law(problem, i)

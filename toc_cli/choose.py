@@ -102,6 +102,6 @@ def choose(pool: Sequence[Candidate], loop_tf: float | None, improvement: float,
     reason = (ONLY if not rivals else HIGHER_TIER if not same
               else EARLIER if any(pool[k].tf < pool[best].tf for k in same) else LOWER_TF)
     tf = pool[best].tf
-    others = tuple(OtherExtremal(c.source, float(c.tf)) for c in pool
-                   if c.accepted and c.listed and abs(c.tf - tf) > distinct * max(1.0, tf))
+    others = tuple(dict.fromkeys(OtherExtremal(c.source, float(c.tf)) for c in pool      # each once
+                                 if c.accepted and c.listed and abs(c.tf - tf) > distinct * max(1.0, tf)))
     return Choice(best, tiers[best], reason, others)

@@ -323,9 +323,9 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
         _say("green", f"{outcome.status}", f": tf = {summary['tf']:.10g} (source {fin.source}; loop {loop_tf}, "
                                            f"{loop.bvp_solves} BVP solves; finish {finish}; terminal miss "
                                            f"{fin.replay.terminal_miss:.1e}) in {outcome.seconds:.1f} s → {out}")
-        for note in dict.fromkeys(outcome.message.split("; ")):     # each once
-            if "finishes at" in note:                 # another extremal: the user should know
-                err.print(f"  note: {note}")
+        for other in outcome.others:                  # another extremal: the user should know
+            err.print(f"  note: {other.source} finishes at {other.tf:.8g}, the answer at {fin.tf:.8g}",
+                      markup=False, highlight=False)
 
         for note in _arc_notes(summary):
             err.print(f"  {note}")

@@ -196,7 +196,7 @@ def evaluate_singular(problem: Problem, flow: Flow, read, p0, laws: dict, *, sou
     from .verify import replay
 
     t0 = time.perf_counter()
-    ans, why = solve_singular(problem, flow, read, p0, laws)
+    ans, why = solve_singular(problem, flow, read, p0, laws, tuning.singular)
     if ans is None:
         return Candidate(source=source, seed=None, structure=None, tf=float(read.tf), replay=None,
                          necessary=NecessaryConditions.unchecked(why), accepted=False, reason=why,

@@ -261,6 +261,9 @@ class VerifyTuning:
     loop_tf_slack: float = 1e-3
     #: A candidate replaces the current answer only when faster by this fraction of tf.
     improvement: float = 1e-9
+    #: An accepted candidate whose tf differs from the answer's by more than this
+    #: (relative to max(1, tf)) ended at another extremal: the message names it.
+    other_extremal: float = 1e-6
     #: The eq. 32 comparison finish: terminal and integration tolerances.
     smoothed_tol: float = 1e-9
     smoothed_rtol: float = 1e-9
@@ -352,6 +355,56 @@ class RoundOff:
 
 
 @dataclass(frozen=True)
+class SingularTuning:
+    """Singular arcs: the symbolic derivation of their laws (toc_cli.singular) and the
+    shooting that follows laws which vary along the arc (toc_cli.singular_finish)."""
+
+    #: Highest order q of a singular arc searched for (u_i looked for up to d^{2q}σ/dt^{2q}).
+    max_order: int = 3
+    #: Wall-clock seconds ``toc check`` lets the derivation of one control's law take.
+    check_seconds: float = 20.0
+    #: Seconds a solve lets it take (its own time limit holds the alarm timer, so the
+    #: derivation runs in a child process); beyond it the control gets no singular arcs.
+    solve_seconds: float = 5.0
+    #: sp.simplify is applied only to expressions of at most this many operations.
+    simplify_max_ops: int = 40
+    #: sp.cancel is applied only to expressions of at most this many operations.
+    cancel_max_ops: int = 400
+    #: Largest d^kσ/dt^k (operations of its p-gradient, after bounded simplification)
+    #: differentiated further: beyond it sympy's time grows without bound.
+    max_ops: int = 5_000
+    #: Sample points of the numerical tests (zero coefficients, the H = 0 rank test).
+    samples: int = 6
+    #: Digits of the high-precision evaluation that decides whether a coefficient is
+    #: identically zero (round-off of double precision would decide it wrongly).
+    zero_digits: int = 30
+    #: |value| below which a coefficient counts as zero at a sample point (at zero_digits).
+    zero_tol: float = 1e-20
+    #: Seed and relative spread of the sample points around the x0–x_f segment.
+    sample_seed: int = 20240601
+    sample_spread: float = 0.3
+    #: Largest derivative (operations) quoted in a reason; larger ones are named only.
+    shown_max_ops: int = 30
+    #: Largest n×n minor (operations) whose determinant the H = 0 test computes.
+    det_max_ops: int = 2_000
+    #: Most combinations of the other controls' bang values tried in the rank test.
+    max_bang_combos: int = 16
+    #: An arc value farther than this fraction of the range from both bounds is a
+    #: singular arc's (closer: at the bound, a bang arc).
+    arc_rel: float = 1e-9
+    #: Integration tolerance of the shooting (relative; atol is shoot_atol_ratio × it).
+    shoot_rtol: float = 1e-12
+    shoot_atol_ratio: float = 0.1
+    #: Residual (max norm) below which the shooting has converged.
+    shoot_tol: float = 1e-10
+    #: Residual evaluations of the shooting's least squares.
+    shoot_max_eval: int = 400
+    #: Wall-time budget of one shooting (s): a residual integrates every arc at shoot_rtol
+    #: in Python, and a 7-state law can make 400 of them last minutes.
+    shoot_max_seconds: float = 30.0
+
+
+@dataclass(frozen=True)
 class Tuning:
     """All tuning of one solve."""
 
@@ -363,6 +416,7 @@ class Tuning:
     search: SearchTuning = field(default_factory=SearchTuning)
     direct: DirectTuning = field(default_factory=DirectTuning)
     roundoff: RoundOff = field(default_factory=RoundOff)
+    singular: SingularTuning = field(default_factory=SingularTuning)
 
 
 DEFAULT = Tuning()

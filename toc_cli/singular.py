@@ -25,7 +25,7 @@ a span at generic states is not enough, since singular arcs lie where the
 rank drops.  Otherwise the arc is "not ruled out" (``exists``), nothing more.
 
 Whether a coefficient is identically zero is decided numerically (at
-ZERO_DIGITS digits, at sample points near the x0–x_f segment) after a bounded
+singular.zero_digits digits, at sample points near the x0–x_f segment) after a bounded
 symbolic simplification, so a large expression that sympy cannot reduce does
 not hide a zero.
 
@@ -48,32 +48,12 @@ import sympy as sp
 from .deadline import TimeLimit, time_limit
 from .pmp import VecFunc, is_affine_in_u, scalar_function
 from .problem import Problem
+from .settings import DEFAULT
 
-#: Highest order q of a singular arc searched for (u_i looked for up to d^{2q}σ/dt^{2q}).
-MAX_ORDER = 3
-#: Wall-clock seconds the derivation of one control's law may take.
-TIME_LIMIT = 20.0
-#: sp.simplify is applied only to expressions of at most this many operations.
-SIMPLIFY_MAX_OPS = 40
-#: sp.cancel is applied only to expressions of at most this many operations (else left as is).
-CANCEL_MAX_OPS = 400
-#: Largest d^kσ/dt^k (operations of its p-gradient, after bounded simplification) differentiated further.
-MAX_OPS = 5_000
-#: Sample points of the numerical tests (zero coefficients, the H = 0 rank test).
-SAMPLES = 6
-#: Digits of the high-precision evaluation that decides whether a coefficient is identically zero.
-ZERO_DIGITS = 30
-#: |value| below which a coefficient counts as zero at a sample point (at ZERO_DIGITS digits).
-ZERO_TOL = 1e-20
-#: Seed and relative spread of the sample points around the x0–x_f segment.
-SAMPLE_SEED = 20240601
-SAMPLE_SPREAD = 0.3
-#: Largest derivative (operations) quoted in a reason; larger ones are named only.
-SHOWN_MAX_OPS = 30
-#: Largest n×n minor (operations) whose determinant the H = 0 test computes.
-DET_MAX_OPS = 2_000
-#: Most combinations of the other controls' bang values tried in the rank test.
-MAX_BANG_COMBOS = 16
+#: The derivation's bounds (orders, sizes, seconds, sample points): the default tuning's.
+#: A law is derived once per problem and cached (:func:`cached_law`), whatever tuning the
+#: solve that asks for it runs with, so the derivation does not take a tuning argument.
+_T = DEFAULT.singular
 
 
 class NotControlAffine(ValueError):
@@ -187,9 +167,9 @@ def _simplify(e: sp.Expr) -> sp.Expr:
     """Bounded-effort simplification: sp.simplify on small expressions, cancel on mid-sized
     ones, nothing on large ones (whether a coefficient vanishes is decided numerically anyway)."""
     ops = sp.count_ops(e)
-    if ops <= SIMPLIFY_MAX_OPS:
+    if ops <= _T.simplify_max_ops:
         return sp.simplify(e)
-    if ops <= CANCEL_MAX_OPS:
+    if ops <= _T.cancel_max_ops:
         return sp.cancel(e)
     return e
 
@@ -213,14 +193,14 @@ class _Samples:
     """Sample points (x near the x0–x_f segment, random p, other controls in their bounds, ±1 signs)."""
 
     def __init__(self, can: _Canonical):
-        rng = np.random.default_rng(SAMPLE_SEED)
+        rng = np.random.default_rng(_T.sample_seed)
         pr = can.problem
         x0 = np.array(pr.initial, dtype=float)
         xf = np.array([a if b is None else b for a, b in zip(pr.initial, pr.final)], dtype=float)
         self.points = []
-        for s in np.linspace(0.1, 0.9, SAMPLES):
+        for s in np.linspace(0.1, 0.9, _T.samples):
             xs = x0 + s * (xf - x0)
-            xs = xs + SAMPLE_SPREAD * (1 + np.abs(xs)) * rng.uniform(-1, 1, xs.shape)
+            xs = xs + _T.sample_spread * (1 + np.abs(xs)) * rng.uniform(-1, 1, xs.shape)
             pt = dict(zip(can.x, xs))
             pt.update(zip(can.p, rng.standard_normal(len(can.p))))
             for c, (lo, hi) in zip(can.u, pr.bounds):
@@ -241,10 +221,10 @@ class _Samples:
             return True
         finite = 0
         for pt in self.points:
-            v = complex(e.evalf(ZERO_DIGITS, subs={k: sp.Float(val, ZERO_DIGITS) for k, val in pt.items()}))
+            v = complex(e.evalf(_T.zero_digits, subs={k: sp.Float(val, _T.zero_digits) for k, val in pt.items()}))
             if not np.isfinite(v):
                 continue
-            if abs(v) > ZERO_TOL:
+            if abs(v) > _T.zero_tol:
                 return False
             finite += 1
         return finite >= 2
@@ -257,17 +237,17 @@ def _derivatives(can: _Canonical, i: int, samples: _Samples, stop: float):
     """v_0 = g_i, v_1, … with σ_i^{(k)} = pᵀv_k, until u_i appears: (vs, k, a, b, note) with
     d^kσ/dt^k = pᵀa + (pᵀb)·u_i.
 
-    k is None when u_i never appears up to order MAX_ORDER or a derivative is
+    k is None when u_i never appears up to order _T.max_order or a derivative is
     identically zero (``note`` says which); b is not identically zero otherwise.
     """
     ui = can.u[i]
     vs = [can.g(i)]
-    for k in range(1, 2 * MAX_ORDER + 1):
+    for k in range(1, 2 * _T.max_order + 1):
         if time.monotonic() > stop:
             raise TimeLimit("derivation time bound")
         size = sum(sp.count_ops(e) for e in vs[-1])
-        if size > MAX_OPS:
-            return vs, None, None, None, (f"d^{k - 1}σ/dt^{k - 1} grew to {size} operations (limit {MAX_OPS}) "
+        if size > _T.max_ops:
+            return vs, None, None, None, (f"d^{k - 1}σ/dt^{k - 1} grew to {size} operations (limit {_T.max_ops}) "
                                           f"before {ui} appeared")
         w = can.bracket(vs[-1])
         b = samples.prune(w.diff(ui).applyfunc(_simplify))
@@ -277,7 +257,7 @@ def _derivatives(can: _Canonical, i: int, samples: _Samples, stop: float):
         if samples.is_zero(a):
             return vs, None, None, None, f"d^{k}σ/dt^{k} ≡ 0, so {ui} never appears"
         vs.append(a)
-    return vs, None, None, None, f"{ui} does not appear up to d^{2 * MAX_ORDER}σ/dt^{2 * MAX_ORDER}"
+    return vs, None, None, None, f"{ui} does not appear up to d^{2 * _T.max_order}σ/dt^{2 * _T.max_order}"
 
 
 def _ruled_out(can: _Canonical, i: int, vs) -> int:
@@ -294,7 +274,7 @@ def _ruled_out(can: _Canonical, i: int, vs) -> int:
             if rows[-1] != r - 1 and r > n:
                 continue                                # already tried with fewer derivatives
             sub = M.extract(list(rows), list(range(n)))
-            if sum(sp.count_ops(e) for e in sub) > DET_MAX_OPS or sub.has(*can.x):
+            if sum(sp.count_ops(e) for e in sub) > _T.det_max_ops or sub.has(*can.x):
                 continue
             det = sub.det(method="berkowitz")
             if all(_nonzero(det.subs({**combo, **signs})) for combo in _bang_combos(can, i)
@@ -305,31 +285,31 @@ def _ruled_out(can: _Canonical, i: int, vs) -> int:
 
 def _nonzero(e: sp.Expr) -> bool:
     try:
-        return abs(complex(e)) > ZERO_TOL
+        return abs(complex(e)) > _T.zero_tol
     except TypeError:                                   # still symbolic: not certified
         return False
 
 
 def _sign_values(can: _Canonical) -> list[dict]:
-    """Every ±1 assignment of the frozen sign() values (at most MAX_BANG_COMBOS)."""
+    """Every ±1 assignment of the frozen sign() values (at most _T.max_bang_combos)."""
     out = [{}]
     for d in can.thaw:
-        out = [{**o, d: v} for o in out for v in (-1, 1)][:MAX_BANG_COMBOS]
+        out = [{**o, d: v} for o in out for v in (-1, 1)][:_T.max_bang_combos]
     return out
 
 
 def _bang_combos(can: _Canonical, i: int) -> list[dict]:
-    """The other controls at every combination of their bounds (at most MAX_BANG_COMBOS)."""
+    """The other controls at every combination of their bounds (at most _T.max_bang_combos)."""
     others = [(c, b) for j, (c, b) in enumerate(zip(can.u, can.problem.bounds)) if j != i and c not in can.fixed]
     combos = [{}]
     for c, (lo, hi) in others:
-        combos = [{**d, c: v} for d in combos for v in (lo, hi)][:MAX_BANG_COMBOS]
+        combos = [{**d, c: v} for d in combos for v in (lo, hi)][:_T.max_bang_combos]
     return combos
 
 
 def _impossible_reason(derivs, r: int, note: str) -> str:
     """``no singular arc possible: …`` from the r leading derivatives that rule the arc out."""
-    shown = ", ".join(f"{_derivative_name(k)} = {e}" if sp.count_ops(e) <= SHOWN_MAX_OPS else _derivative_name(k)
+    shown = ", ".join(f"{_derivative_name(k)} = {e}" if sp.count_ops(e) <= _T.shown_max_ops else _derivative_name(k)
                       for k, e in enumerate(derivs[:r]))
     why = f"{shown} vanish together only at p = 0 (their p-gradients span R^n at every x), where H = 1 ≠ 0"
     return f"no singular arc possible: {why}{' (' + note + ')' if note else ''}"
@@ -393,7 +373,7 @@ def _time_bound(seconds: float):
 
 
 def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
-                 seconds: float = TIME_LIMIT) -> SingularArc:
+                 seconds: float = _T.check_seconds) -> SingularArc:
     """The singular control of control ``i`` with the other controls held constant.
 
     Parameters
@@ -413,7 +393,7 @@ def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
     -------
     SingularArc
         Never raises for a control-affine problem: when u_i does not appear
-        up to order MAX_ORDER, or the time bound is exceeded, ``exists`` is
+        up to order _T.max_order, or the time bound is exceeded, ``exists`` is
         False and ``reason`` says ``no singular law (…)``.
 
     Raises
@@ -469,16 +449,14 @@ def _result(can, i, control, sigma, vs, k, a, b, note) -> SingularArc:
         glc_fn=_PointFunc([glc], can.x, can.p, others, scalar=True))
 
 
-def singular_laws(problem: Problem, seconds: float = TIME_LIMIT) -> tuple[SingularArc, ...]:
+def singular_laws(problem: Problem, seconds: float = _T.check_seconds) -> tuple[SingularArc, ...]:
     """:func:`singular_law` of every control, the others kept as symbols."""
     return tuple(singular_law(problem, i, seconds=seconds) for i in range(problem.m))
 
 
-#: Seconds the solve's pipeline lets the derivation of one control's singular law take
-#: (``toc check`` allows TIME_LIMIT); beyond it the control gets no singular arcs.
-PIPELINE_SECONDS = 5.0
-
-
+#: Derived laws keyed by the problem's dynamics, bounds and the control: a keyed cache by
+#: design (the same dynamics give the same law in every solve of a process: a sweep, a
+#: batch worker), never stale since the key is the symbolic content itself.
 _LAWS: dict = {}
 
 
@@ -486,7 +464,7 @@ def _derived(problem: Problem, i: int) -> SingularArc | None:
     """:func:`singular_law` without its compiled functions (it crosses a process boundary),
     or None when f is not affine in u."""
     try:
-        law = singular_law(problem, i, seconds=PIPELINE_SECONDS)
+        law = singular_law(problem, i, seconds=_T.solve_seconds)
     except NotControlAffine:
         return None
     return replace(law, law_fn=None, derivatives_fn=None, glc_fn=None)
@@ -506,14 +484,14 @@ def cached_law(problem: Problem, i: int) -> SingularArc | None:
     bounds; None when f is not affine in u or the derivation did not finish.
 
     The sympy work runs in a child process (toc_cli.background) bounded by
-    :data:`PIPELINE_SECONDS`, since a solve's own time limit holds the alarm timer;
+    ``singular.solve_seconds``, since a solve's own time limit holds the alarm timer;
     the parent only compiles the expressions it gets back.
     """
     from .background import Background
 
     key = (tuple(sp.srepr(e) for e in problem.dynamics), tuple(map(tuple, problem.bounds)), i)
     if key not in _LAWS:
-        job = Background(_derived, problem, i, failed=lambda reason: None, timeout=PIPELINE_SECONDS + 1.0)
+        job = Background(_derived, problem, i, failed=lambda reason: None, timeout=_T.solve_seconds + 1.0)
         _LAWS[key] = _compiled(job.result())
     return _LAWS[key]
 

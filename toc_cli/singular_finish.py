@@ -38,18 +38,8 @@ from scipy.optimize import least_squares
 from .flow import Flow
 from .necessary import NecessaryConditions, conditions
 from .problem import Problem
-from .settings import DEFAULT, StructureTuning, VerifyTuning
+from .settings import DEFAULT, SingularTuning, StructureTuning, VerifyTuning
 from .structure import BangBang, merged_runs
-
-#: Integration tolerances of the shooting (relative; atol is 0.1×).
-SHOOT_RTOL = 1e-12
-#: Residual (max norm) below which the shooting has converged; iterations of least squares.
-SHOOT_TOL = 1e-10
-SHOOT_MAX_EVAL = 400
-#: Wall-time budget of one shooting (s): a residual integrates every arc at SHOOT_RTOL in
-#: Python, and a 7-state law can make 400 of them last minutes.
-SHOOT_MAX_SECONDS = 30.0
-
 
 class _OverBudget(Exception):
     pass
@@ -117,8 +107,9 @@ def read_varying(problem: Problem, t, u, tf: float, singular: set, tune: Structu
 class _Shooting:
     """The residual of the shooting system (see the module doc)."""
 
-    def __init__(self, problem: Problem, flow: Flow, laws: dict, st: BangBang):
-        self.problem, self.flow, self.laws, self.st = problem, flow, laws, st
+    def __init__(self, problem: Problem, flow: Flow, laws: dict, st: BangBang,
+                 tune: SingularTuning = DEFAULT.singular):
+        self.problem, self.flow, self.laws, self.st, self.tune = problem, flow, laws, st, tune
         self.n = problem.n
         self.size = 0                     # residual length, fixed by the first evaluation
         self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
@@ -150,7 +141,8 @@ class _Shooting:
                 x, p = yy[:self.n], yy[self.n:]
                 fv, J = self.flow.f_fx(x, self.controls(st, mid, x, p), ())
                 return np.r_[fv, -J.T @ p]
-            sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=SHOOT_RTOL, atol=0.1 * SHOOT_RTOL,
+            rtol = self.tune.shoot_rtol
+            sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=self.tune.shoot_atol_ratio * rtol,
                             dense_output=dense)
             if not sol.success:
                 raise FloatingPointError(sol.message)
@@ -165,7 +157,7 @@ class _Shooting:
         except (FloatingPointError, ValueError, OverflowError):
             if not self.size:
                 raise
-            return np.full(self.size, 1e3)
+            return np.full(self.size, _FAILED_RESIDUAL)
         at = {a: ya for a, _, ya, _, _ in segs}
         at[st.tf] = segs[-1][3]
         yf = segs[-1][3]
@@ -204,24 +196,35 @@ class _Shooting:
 
 
 
-def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: dict):
-    """(SingularAnswer, '') or (None, reason): the shooting of the module doc."""
-    sh = _Shooting(problem, flow, laws, st)
+#: The residual of an unknown vector whose integration fails (after the first, which
+#: fixes the residual's size): far above any converged residual, so least squares backs off.
+_FAILED_RESIDUAL = 1e3
+#: xtol, ftol and gtol of the least squares: at double precision's floor, so that
+#: ``singular.shoot_tol`` on the residual, not a step criterion, decides convergence.
+_LSQ_FLOOR = 1e-15
+
+
+def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: dict,
+                   tune: SingularTuning = DEFAULT.singular):
+    """(SingularAnswer, '') or (None, reason): the shooting of the module doc, bounded by
+    ``tune.shoot_max_eval`` residuals and ``tune.shoot_max_seconds``."""
+    sh = _Shooting(problem, flow, laws, st, tune)
     z0 = np.r_[np.asarray(p0_guess, float), st.z()]
-    sh.deadline = time.perf_counter() + SHOOT_MAX_SECONDS
+    sh.deadline = time.perf_counter() + tune.shoot_max_seconds
     try:
         r0 = sh.residual(z0)
         if r0.size < z0.size:
             return None, (f"the singular-arc shooting has {r0.size} conditions for {z0.size} unknowns "
                           f"(structure {st.label(problem)})")
-        res = least_squares(sh.residual, z0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
-                            max_nfev=SHOOT_MAX_EVAL)
+        res = least_squares(sh.residual, z0, method="lm", xtol=_LSQ_FLOOR, ftol=_LSQ_FLOOR, gtol=_LSQ_FLOOR,
+                            max_nfev=tune.shoot_max_eval)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
         return None, f"the singular-arc shooting failed ({exc})"
     except _OverBudget:
-        return None, f"the singular-arc shooting reached its time budget of {SHOOT_MAX_SECONDS:g} s"
+        return None, (f"the singular-arc shooting reached its time budget of {tune.shoot_max_seconds:g} s "
+                      f"(singular.shoot_max_seconds)")
     err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
-    if not err < SHOOT_TOL:
+    if not err < tune.shoot_tol:
         return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
     p0, out = res.x[:problem.n], _with_z(st, res.x[problem.n:])
     sh.deadline = None

@@ -19,8 +19,6 @@ from .problem import Problem
 from .settings import DEFAULT, StructureTuning
 
 
-#: An arc value farther than this fraction of the range from both bounds is a singular arc's.
-SINGULAR_REL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -63,7 +61,7 @@ class BangBang:
         """Per control, ``lower``, ``upper`` or ``singular`` (a value inside the bounds) for each arc."""
         out = []
         for (lo, hi), v in zip(problem.bounds, self.values):
-            tol = SINGULAR_REL * (hi - lo)
+            tol = DEFAULT.singular.arc_rel * (hi - lo)
             out.append(["upper" if val >= hi - tol else "lower" if val <= lo + tol else "singular" for val in v])
         return out
 
