@@ -160,7 +160,7 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
              flow: Flow | None = None, tuning: Tuning = DEFAULT) -> Candidate:
     """Finish ``seed`` on the original dynamics, replay it, check it, accept it or say why not."""
     t0 = time.perf_counter()
-    flow = flow or Flow(problem)
+    flow = flow or Flow(problem, tuning.roundoff)
 
     def rejected(reason, structure=None, replay=None, necessary=None):
         return Candidate(source=source, seed=seed, structure=structure, tf=structure.tf if structure else seed.tf,

@@ -20,9 +20,8 @@ from scipy.integrate import ode, solve_ivp
 
 from .pmp import scalar_function, sign_arguments
 from .problem import Problem
-from .settings import DEFAULT
+from .settings import DEFAULT, RoundOff
 
-_EPS = DEFAULT.roundoff
 
 
 class Sticking(RuntimeError):
@@ -44,8 +43,8 @@ class Segment:
 class Flow:
     """Compiled f(x, u, s), f_x(x, u, s) with s_j standing for sign(g_j(x))."""
 
-    def __init__(self, problem: Problem):
-        self.problem = problem
+    def __init__(self, problem: Problem, roundoff: RoundOff = DEFAULT.roundoff):
+        self.problem, self.eps = problem, roundoff
         self.n, self.m = problem.n, problem.m
         x, u = problem.x_syms, problem.u_syms
         self.sign_args = sign_arguments(problem)
@@ -64,13 +63,13 @@ class Flow:
         self._g = [scalar_function(x, [g]) for g in self.sign_args]
         self._dg = [scalar_function(x, [sp.diff(g, xi) for xi in x]) for g in self.sign_args]
         self.ns = len(self.sign_args)
-        self.target_zero = _target_zero(problem, self.sign_args)
+        self.target_zero = _target_zero(problem, self.sign_args, self.eps)
 
     def with_problem(self, problem: Problem) -> "Flow":
         """This flow (same dynamics and bounds, compiled once) for another x0 or x_f."""
         out = copy.copy(self)
         out.problem = problem
-        out.target_zero = _target_zero(problem, self.sign_args)
+        out.target_zero = _target_zero(problem, self.sign_args, self.eps)
         return out
 
     def f(self, x, u, s):
@@ -126,12 +125,12 @@ def _floats(v) -> list:
     return np.asarray(v, dtype=float).tolist()
 
 
-def _target_zero(problem: Problem, sign_args) -> np.ndarray:
+def _target_zero(problem: Problem, sign_args, eps: RoundOff) -> np.ndarray:
     """Which sign arguments the target puts exactly on their zero (e.g. a final
     velocity of 0): the state reaches g_j = 0 at tf itself."""
     x = problem.x_syms
     fixed = {x[i]: problem.final[i] for i in problem.fixed}
-    return np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < _EPS.target_eps for g in sign_args],
+    return np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < eps.target_eps for g in sign_args],
                     bool)
 
 
@@ -140,7 +139,7 @@ def control_at(values, switches, t):
     return np.array([v[int(np.searchsorted(sw, t, side="right"))] for v, sw in zip(values, switches)])
 
 
-def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=_EPS.rtol, atol=_EPS.atol,
+def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=None, atol=None,
                    dense=False, max_events=DEFAULT.finish.max_events, x_max=None, end_guard=0.0):
     """Integrate the original dynamics under a bang-bang control.
 
@@ -191,7 +190,8 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=_EP
             if flow.ns:
                 s = _resign(flow, x, u, s)
         x, S, s = _arc(flow, x, S, u, s, times[idx], times[idx + 1], tf, t_guard, segs, n_ev,
-                       dict(sens=sens, rtol=rtol, atol=atol, dense=dense, x_max=x_max), max_events)
+                       dict(sens=sens, rtol=flow.eps.rtol if rtol is None else rtol,
+                            atol=flow.eps.atol if atol is None else atol, dense=dense, x_max=x_max), max_events)
     if dense and segs and np.any(segs[-1].s != s):
         # an event exactly at tf: record the final signs as a zero-length piece
         segs.append(Segment(t=np.array([tf, tf]), x=np.stack([x, x], axis=1), u=u.copy(), s=s.copy()))
@@ -205,7 +205,7 @@ def _arc(flow, x, S, u, s, a, b, tf, t_guard, segs, n_ev, kw, max_events):
     (with the end guard past t_guard).  Returns (x, S, s) at b."""
     skip = flow.target_zero if t_guard is not None else None
     t = a
-    while b - t > _EPS.arc_eps * max(1.0, tf):
+    while b - t > flow.eps.arc_eps * max(1.0, tf):
         if t_guard is not None and t < t_guard < b:
             # stop at the guard, then go on without the guarded events
             x, S, t, hit, seg = _piece(flow, x, S, u, s, t, t_guard, **kw)
@@ -221,7 +221,7 @@ def _arc(flow, x, S, u, s, a, b, tf, t_guard, segs, n_ev, kw, max_events):
         n_ev[0] += 1
         if n_ev[0] > max_events:
             raise Sticking("too many friction events (chattering at a zero velocity)")
-        S, s = _flip(flow, x, S, u, s, hit, kw["sens"], stuck=b - t > _EPS.stick_eps * max(1.0, tf), t=t)
+        S, s = _flip(flow, x, S, u, s, hit, kw["sens"], stuck=b - t > flow.eps.stick_eps * max(1.0, tf), t=t)
     return x, S, s
 
 
@@ -245,15 +245,16 @@ def _flip(flow, x, S, u, s, hit, sens, stuck, t):
 def _resign(flow, x, u, s):
     """After a control switch, signs stay unless a sign argument sits at zero."""
     g = flow.g(x)
-    if np.all(np.abs(g) > _EPS.surface_eps):
+    if np.all(np.abs(g) > flow.eps.surface_eps):
         return s
     return flow.initial_signs(x, u)
 
 
-def _piece_fortran(rhs, y0, a, b, rtol, atol, x_max, n):
+def _piece_fortran(rhs, y0, span, tol, x_max, n, nsteps):
     """DOP853 from scipy's Fortran ``ode`` interface: the same method as solve_ivp's
     DOP853 with the stepping loop in compiled code (several times faster)."""
-    r = ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol, nsteps=200_000)
+    (a, b), (rtol, atol) = span, tol
+    r = ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol, nsteps=nsteps)
     r.set_initial_value(y0, a)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
@@ -306,7 +307,7 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, skip=Non
         y0 = x
     if not watched and not dense:
         try:
-            y = _piece_fortran(rhs, y0, a, b, rtol, atol, x_max, n)
+            y = _piece_fortran(rhs, y0, (a, b), (rtol, atol), x_max, n, flow.eps.max_steps)
             return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
         except Diverged:
             pass        # e.g. "step size too small" on a sliver of an arc: solve_ivp below decides
@@ -324,7 +325,7 @@ def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, skip=Non
         for k, te in enumerate(sol.t_events[: len(watched)]):
             if len(te):
                 # ignore an event at the very start of the piece (we just flipped it)
-                if te[0] - a > _EPS.start_event_eps * max(1.0, b):
+                if te[0] - a > flow.eps.start_event_eps * max(1.0, b):
                     hit = watched[k]
                     t_end = te[0]
                     y = sol.y_events[k][0]

@@ -129,7 +129,7 @@ _WORKER: dict = {}
 
 def _init_worker(source_text: str, overrides: list[str], tuning: Tuning):
     p = problem_from_text(source_text, overrides)
-    _WORKER.update(problem=p, flow=Flow(p), tuning=tuning)
+    _WORKER.update(problem=p, flow=Flow(p, tuning.roundoff), tuning=tuning)
 
 
 def _evaluate_seed(args) -> Candidate:
@@ -149,7 +149,7 @@ def multistart(problem: Problem, base: BangBang, opts: SolveOptions) -> list[Can
     tasks = [(i + 1, origin, bb.as_lists()) for i, (origin, bb) in enumerate(seeds)]
     workers = max(1, min(len(tasks), opts.workers or os.cpu_count() or 1))
     if workers == 1:
-        _WORKER.update(problem=problem, flow=Flow(problem), tuning=opts.tuning)
+        _WORKER.update(problem=problem, flow=Flow(problem, opts.tuning.roundoff), tuning=opts.tuning)
         return [_evaluate_seed(t) for t in tasks]
     with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
                              initargs=(problem.source_text, list(opts.overrides), opts.tuning)) as ex:

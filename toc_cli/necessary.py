@@ -192,7 +192,7 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
     x_max = DEFAULT.finish.x_max_factor * max(problem.boundary_max, 1.0)
     _, S, segs = integrate_arcs(flow, np.asarray(problem.initial, float), bb.values, bb.switches, bb.tf,
                                 sens=True, dense=True, x_max=x_max, rtol=tune.necessary_rtol,
-                                atol=tune.necessary_atol, end_guard=DEFAULT.roundoff.arrival_eps)
+                                atol=tune.necessary_atol, end_guard=flow.eps.arrival_eps)
     S_fixed = S[list(problem.fixed)]
     sv = np.linalg.svd(S_fixed, compute_uv=False) if S_fixed.size else np.zeros(0)
     if sv.size and not sv[-1] > tune.degenerate_ratio * sv[0] and len(problem.fixed) < problem.n:

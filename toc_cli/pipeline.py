@@ -372,7 +372,7 @@ class HandOff:
             if seed is None or not self._fresh(seed, bump, best.tf):
                 continue
             if self.flow is None:
-                self.flow = Flow(p)
+                self.flow = Flow(p, tn.roundoff)
             h = tn.handoff
             policy = Policy(slsqp=False, max_newton=h.max_newton, tf_cap=h.tf_cap, restore_miss=h.restore_miss,
                             loop_tf=best.tf, comparison=self.kappa if self.compare else None)
@@ -421,7 +421,7 @@ def _start_direct(problem: Problem, vplus: dict, ws, opts: SolveOptions):
         full = [problem.sign_k * vplus[a] for a in sign_arguments(problem)]
         then = partial(_direct_comparison, problem, full, tn)
     return Background(solve_direct, problem, kappa, ws, tn.direct, failed=DirectSolution.failed,
-                      timeout=tn.direct.max_seconds + tn.verify.background_timeout / 10, then=then,
+                      timeout=tn.direct.max_seconds + tn.direct.follow_up_seconds, then=then,
                       then_failed=lambda reason: (SmoothedComparison.failed(reason), ()))
 
 

@@ -90,6 +90,10 @@ class StructureTuning:
     #: Shortest run (fraction of tf) of a control at one level when reading singular arcs;
     #: shorter ones are a coarse mesh's blurred junctions and join a neighbour.
     min_singular_run: float = 0.03
+    #: Length (fraction of tf) of the bang arcs that the direct reading's variants add
+    #: at the ends of a singular structure (structure.with_short_end_arcs): a third of
+    #: min_singular_run, shorter than any run the reading itself keeps.
+    short_end_arc: float = 0.01
     #: Uniform points on which a loop solution's control is sampled to read it.
     samples: int = 20001
 
@@ -98,8 +102,11 @@ class StructureTuning:
 class FinishTuning:
     """The switching-time optimizer (toc_cli.switching): min tf s.t. x(tf; z) = x_f."""
 
-    #: Terminal tolerance on ‖x(tf) − x_f‖ (state units); the polish must reach 100×.
+    #: Terminal tolerance on ‖x(tf) − x_f‖ (state units) of the KKT Newton ...
     tol: float = 1e-10
+    #: ... and the miss (state units) a finished control may keep after the polish and
+    #: the degenerate-arc removal: 100 × tol, still 100 × below verify.terminal_tol.
+    accept_miss: float = 1e-8
     #: Integration tolerance of the last iterations (looser ones while far off).
     rtol: float = 1e-12
     #: atol of every integration, as a fraction of its rtol.
@@ -303,6 +310,9 @@ class DirectTuning:
     #: Wall-time budget of the whole direct stage (s): IPOPT's max_cpu_time, and no
     #: second guess once it is spent.
     max_seconds: float = 60.0
+    #: Seconds the direct job's child may take beyond max_seconds for its follow-up
+    #: (the eq. 32 comparison finished from the direct structure) before it is dropped.
+    follow_up_seconds: float = 60.0
     #: A control within this fraction of its range from a bound is at the bound
     #: (IPOPT's interior-point solution never sits exactly on it).
     bound_snap: float = 1e-3
@@ -352,6 +362,9 @@ class RoundOff:
     #: Default integration tolerances of the flow (DOP853): rtol, atol.
     rtol: float = 1e-12
     atol: float = 1e-13
+    #: Steps one arc's DOP853 integration may take (scipy's ode ``nsteps``): a bound,
+    #: not a tolerance; an arc that needs more fails as a divergence and says so.
+    max_steps: int = 200_000
 
 
 @dataclass(frozen=True)

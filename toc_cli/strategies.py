@@ -75,7 +75,7 @@ class Context:
     @cached_property
     def flow(self) -> Flow:
         """The original dynamics' state–costate flow, compiled once per solve."""
-        return Flow(self.problem)
+        return Flow(self.problem, self.tuning.roundoff)
 
     @property
     def loop_finished(self) -> bool:
@@ -380,7 +380,7 @@ def direct_seeds(p: Problem, d, tn: Tuning) -> tuple[list, str]:
         alt, why_alt = read_structure(p, *mesh, d.tf, tune=tn.structure, singular=singular)
         if alt is not None and alt.has_singular(p):
             seeds.append(alt)
-            seeds += with_short_end_arcs(p, alt, tn.structure.min_singular_run * d.tf / 3)
+            seeds += with_short_end_arcs(p, alt, tn.structure.short_end_arc * d.tf)
         why = why if seeds else why_alt
     seeds += non_unique_seeds(p, *mesh, d.tf, tn.structure, singular)
     return seeds, why

@@ -165,7 +165,7 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
             else:
                 key = (tuple(map(str, p.dynamics)), tuple(map(tuple, p.bounds)))
                 if key not in flows:
-                    flows[key] = Flow(p)
+                    flows[key] = Flow(p, opts.tuning.roundoff)
                 flow = flows[key].with_problem(p)
                 got = _from_neighbour(p, flow, prev, opts.tuning) if (prev is not None and opts.finish) else None
                 got = got or _full(p, opts)

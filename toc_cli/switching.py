@@ -122,7 +122,7 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
         return got
     bb, iterations, removed = got.bb, got.iterations, got.removed_arcs
     bb, miss = _polish(fit, bb)
-    if not np.isfinite(miss) or miss > tune.tol * 100:
+    if not np.isfinite(miss) or miss > tune.accept_miss:
         return SwitchResult(ok=False, reason=f"terminal condition not met (miss {miss:.1e})",
                             bb=bb, terminal_miss=miss, iterations=iterations, removed_arcs=removed)
     bb, miss, it2, r2 = _drop_degenerate_arcs(fit, bb, miss)
@@ -171,7 +171,7 @@ def _drop_degenerate_arcs(fit: _Fit, bb: BangBang, miss: float):
             if res.bb is None:
                 continue
             cb, cmiss = _polish(fit, res.bb)
-            if np.isfinite(cmiss) and cmiss <= tune.tol * 100 and cb.tf <= bb.tf * (1 + tune.degenerate_slack):
+            if np.isfinite(cmiss) and cmiss <= tune.accept_miss and cb.tf <= bb.tf * (1 + tune.degenerate_slack):
                 bb, miss, removed, improved = cb, cmiss, removed + 1, True
                 break
     return bb, miss, iterations, removed
@@ -193,7 +193,7 @@ def _final_checks(fit: _Fit, bb: BangBang, miss: float, iterations: int, removed
             true_miss = float(np.linalg.norm(xe - fit.xf))
         except (Sticking, RuntimeError):
             true_miss = np.inf
-        if not true_miss <= fit.tune.tol * 100:
+        if not true_miss <= fit.tune.accept_miss:
             return fail(f"with every friction event applied the control misses the target by "
                         f"{true_miss:.1e} (the end guard skipped a crossing)", true_miss)
     return SwitchResult(ok=True, reason="", bb=bb, terminal_miss=miss, iterations=iterations,
