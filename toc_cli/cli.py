@@ -308,8 +308,10 @@ def _arc_notes(summary: dict) -> list[str]:
 def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
     """The one-line answer on stderr (or the failure), and the JSON summary on stdout."""
     loop = outcome.loop
-    if outcome.status in ("failed", "timeout"):
+    if outcome.status == "failed" or (outcome.status == "timeout" and summary.get("tf") is None):
         _say("red", "no solution:", f" {outcome.message}")
+    elif outcome.status == "timeout" and not as_json:
+        _say("yellow", "timeout", f": tf = {summary['tf']:.10g} → {out}: {outcome.message}")
     elif outcome.status == "unverified" and not as_json:
         _say("yellow", "unverified", f": tf = {summary['tf']:.10g} → {out}: {outcome.message}")
     elif outcome.final is None and not as_json:           # interrupted: the loop's best so far

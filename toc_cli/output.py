@@ -258,14 +258,15 @@ def settings_dict(outcome, options) -> dict:
 
     p = outcome.problem
     s = p.solver
-    return {"tf0": s.tf0, "alpha": s.alpha, "delta": s.delta, "beta": s.beta, "R0": list(s.R),
-            "tol": s.tol, "max_nodes": s.max_nodes, "sign_k": p.sign_k,
-            "vplus": {str(k): v for k, v in outcome.system.vplus.items()},
-            "linear_model": {"A": np.asarray(outcome.linear_model[0]).tolist(),
-                             "B": np.asarray(outcome.linear_model[1]).tolist()},
-            "control_law_B": "dynamics" if outcome.system.affine else s.control_law,
-            "overrides": list(options.overrides), "options": options.as_dict(),
-            "tuning": as_dict(options.tuning)}
+    out = {"tf0": s.tf0, "alpha": s.alpha, "delta": s.delta, "beta": s.beta, "R0": list(s.R),
+           "tol": s.tol, "max_nodes": s.max_nodes, "sign_k": p.sign_k,
+           "overrides": list(options.overrides), "options": options.as_dict(), "tuning": as_dict(options.tuning)}
+    if outcome.system is not None:            # (None: x0 meets the target, nothing was derived)
+        out.update(vplus={str(k): v for k, v in outcome.system.vplus.items()},
+                   linear_model={"A": np.asarray(outcome.linear_model[0]).tolist(),
+                                 "B": np.asarray(outcome.linear_model[1]).tolist()},
+                   control_law_B="dynamics" if outcome.system.affine else s.control_law)
+    return out
 
 
 def write_result(path, outcome, summary: dict, options=None, extra=None) -> None:
@@ -329,6 +330,8 @@ def _trajectories(h5, outcome, tuning) -> None:
         set_attrs(g["costates"], source=src)
         write_verification(h5, outcome)
     w = outcome.warm
+    if w is None:                               # x0 meets the target: nothing was solved
+        return
     grid = (f"{w.t.size} uniform points on [0, tf0]" if outcome.warm_start_source == "linear model"
             else "the direct candidate's grid stretched to tf0")
     g = _group(h5, "warm_start", (w.t, w.x, w.u, w.p), problem,

@@ -61,6 +61,8 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
     """
     opts = replace(options or SolveOptions(), **fields)
     t0 = time.perf_counter()
+    if problem.starts_at_target:
+        return _at_target(problem, opts, t0)
     limit, key = ((opts.time_limit, "--time-limit") if opts.time_limit is not None
                   else (problem.solver.time_limit, "solver.time_limit"))
     with time_limit(limit) as deadline:
@@ -80,10 +82,7 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
     final = _final(ctx, found, choice)
     status, message = _conclude(ctx, final, choice, found.interrupted)
     if deadline.expired:
-        status = Status.TIMEOUT
-        message = (f"{key}: the time limit of {limit:g} s was reached; "
-                   + (f"the answer is the best found by then ({message})" if final is not None else
-                      f"no answer was found by then ({message})" if message else "no answer was found by then"))
+        status, message = Status.TIMEOUT, _timeout_message(key, limit, stage.loop, final)
     return SolveOutcome(problem=stage.problem, system=stage.system, warm=stage.warm,
                         linear_model=stage.linear_model, loop=stage.loop, seconds=time.perf_counter() - t0,
                         warnings=stage.warnings, final=final, status=status, message=message,
@@ -91,6 +90,35 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
 
 
 # ---- the answer and the outcome ------------------------------------------------------------------
+
+
+def _at_target(problem: Problem, opts: SolveOptions, t0: float) -> SolveOutcome:
+    """x0 meets the target: tf = 0, no control acts, nothing to derive or solve.  The
+    replay is the single point x0 (its miss is measured, not assumed)."""
+    from .structure import BangBang
+    from .verify import Replay
+
+    x0 = np.asarray(problem.initial, float)
+    miss_vec = np.array([x0[i] - problem.final[i] for i in problem.fixed], float)
+    miss = float(np.linalg.norm(miss_vec))
+    rep = Replay(t=np.zeros(1), x=x0[:, None], terminal_miss=miss, miss_vector=miss_vec,
+                 grid_x=x0[:, None], grid=np.zeros(1))
+    bb = BangBang(values=[np.array([hi], float) for _, hi in problem.bounds],
+                  switches=[np.zeros(0) for _ in problem.bounds], tf=0.0)
+    m = problem.m
+    nec = NecessaryConditions(checked=True, consistent=True, reason="x0 meets the target: tf = 0, no arc to check",
+                              hamiltonian_spread=0.0, sigma_at_switch=[[] for _ in range(m)],
+                              wrong_minimizer_fraction=0.0, t=np.zeros(1), sigma=np.zeros((m, 1)),
+                              H=np.full(1, np.nan), non_unique=[])
+    verified = rep.verified(opts.tuning.verify)
+    final = Final(tf=0.0, source="initial state", finish=FinishStatus.OK, finish_reason="", bb=bb, replay=rep,
+                  necessary=nec, switch_times={c: [] for c in problem.controls}, verified=verified,
+                  proven=verified)
+    loop = LoopResult(status=Status.CONVERGED, message="x0 meets the target: no loop", best=None)
+    return SolveOutcome(problem=problem, system=None, warm=None, linear_model=None, loop=loop,
+                        seconds=time.perf_counter() - t0, final=final,
+                        status=Status.CONVERGED if verified else Status.UNVERIFIED,
+                        message="the initial state meets the target: tf = 0", warm_start_source="none")
 
 
 def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
@@ -152,6 +180,18 @@ def _conclude(ctx: Context, fin: Final | None, choice: Choice, interrupted: bool
     else:
         why = "the answer does not satisfy the necessary conditions" + _refutation(ctx.problem, fin.necessary)
     return Status.UNVERIFIED, "; ".join([f"unverified: {why}"] + notes)
+
+
+def _timeout_message(key: str, limit: float, loop: LoopResult, fin: Final | None) -> str:
+    """What a solve stopped by its time limit has to show."""
+    head = f"{key}: the time limit of {limit:g} s was reached"
+    if fin is not None:
+        return (f"{head} after the loop; the answer is the best candidate found by then "
+                f"({'verified' if fin.proven else 'not verified'})")
+    if loop.best is not None:
+        return (f"{head} in the loop; the result is its last feasible tf ({loop.best.tf:.6g}, a smoothed "
+                f"control, not verified); raise the limit for the exact answer")
+    return f"{head} before the first feasible solution"
 
 
 def _named(source: str) -> str:
@@ -230,8 +270,11 @@ def _prepare_and_loop(problem: Problem, opts: SolveOptions, on_attempt) -> LoopS
             notes = notes + [f"{why}; no direct candidate to start from (casadi missing, or --strategy paper)"]
         stage = _doubling_loops(problem, ws, lm, setup, funcs, tuple(notes))
         if stage.loop.best is None and stage.loop.status != Status.INTERRUPTED and job is not None:
+            # (not the loop's own message: it calls the target unreachable, and the direct
+            # candidate may reach it)
+            tf0 = stage.problem.solver.tf0
             stage = _from_direct(problem, lm, setup, f"the loop found no solution from the linear warm start "
-                                                     f"({stage.loop.message})", earlier=stage)
+                                                     f"(tf0 up to {tf0:g})", earlier=stage)
         return stage
     except BaseException:
         if job is not None:

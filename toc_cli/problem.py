@@ -165,6 +165,11 @@ class Problem:
         return any(e.has(sp.sign) for e in self.dynamics)
 
     @property
+    def starts_at_target(self) -> bool:
+        """x0 meets every fixed final state (to 1e-12 relative): tf = 0 is the answer."""
+        return all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x)) for x, f in zip(self.initial, self.final))
+
+    @property
     def boundary_max(self) -> float:
         """max(|x0|, |x_f|) over all initial and fixed final values: the state scale."""
         return max([abs(v) for v in self.initial] + [abs(v) for v in self.final if v is not None])

@@ -157,8 +157,7 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
                "n_switches": -1, "source": "", "status": "error", "message": ""}
         try:
             p = problem_from_text(source, [*base, *extra])
-            if all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x))
-                   for x, f in zip(p.initial, p.final)):
+            if p.starts_at_target:
                 rec.update(tf=0.0, terminal_miss=0.0, n_switches=0, bvp_solves=0, source="trivial",
                            status="converged", message="initial state meets the target")
                 prev = None
