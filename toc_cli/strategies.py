@@ -299,9 +299,10 @@ def _direct_cands(pool) -> list[Candidate]:
 
 
 def _direct_skipped(ctx: Context, pool) -> bool:
-    """The direct structure is the answer's own (not finished again)."""
+    """The direct structure is the answer's own (not finished again): the answer of the
+    candidates before the direct candidate's."""
     seeds, _ = ctx.direct_seeds
-    ans = ctx.answer(pool)
+    ans = ctx.answer(tuple(c for c in pool if not c.source.startswith("direct")))
     return bool(seeds and ans is not None and ans.structure is not None
                 and _same_structure(seeds[0], ans.structure, ctx.tuning))
 
