@@ -22,7 +22,7 @@ STRATEGIES = ["fast", "paper"]
 
 def solve(path: Path, strategy: str) -> dict:
     with tempfile.TemporaryDirectory() as d:
-        cmd = [sys.executable, "-m", "toc_cli.cli", "solve", str(path),
+        cmd = [sys.executable, "-m", "toc_cli.commands.cli", "solve", str(path),
                "-o", str(Path(d) / "r.h5"), "--json", "--strategy", strategy]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     lines = proc.stdout.strip().splitlines()

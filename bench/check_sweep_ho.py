@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from analytic import harmonic_oscillator_optimum  # noqa: E402
 
-from toc_cli.sweep import read_sweep  # noqa: E402
+from toc_cli.commands.sweep import read_sweep  # noqa: E402
 
 
 def main(path: str) -> int:

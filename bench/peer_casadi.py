@@ -14,7 +14,7 @@ Two steps, so that the timed process is what a CasADi user's script is:
   smoothed as eq. 32 with toc's v⁺, the model toc's loop uses).  A user writes f by
   hand in CasADi; nothing of toc's solvers is used.
 - ``python bench/peer_casadi.py OUT [N]`` (timed) imports casadi and numpy only (and
-  toc's Legendre coefficients, toc_cli.collocation, which imports nothing else),
+  toc's Legendre coefficients, toc_cli.candidates.collocation, which imports nothing else),
   transcribes, solves, and prints one JSON line: tf, status, seconds, iterations.
 
 ``transcribe``, ``straight_line`` and ``export`` serve bench/reference_direct.py too.
@@ -31,7 +31,7 @@ T_START = time.perf_counter()
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
-from toc_cli.collocation import collocation_basis  # noqa: E402  (numpy and casadi only)
+from toc_cli.candidates.collocation import collocation_basis  # noqa: E402  (numpy and casadi only)
 
 
 def export(problem, dyn=None) -> tuple[dict, "ca.Function"]:
@@ -40,7 +40,7 @@ def export(problem, dyn=None) -> tuple[dict, "ca.Function"]:
     import sympy as sp
     from dataclasses import replace
 
-    from toc_cli.direct import dynamics_function
+    from toc_cli.candidates.direct import dynamics_function
 
     p = problem
     smoothed = dyn is None and p.uses_sign
@@ -48,7 +48,7 @@ def export(problem, dyn=None) -> tuple[dict, "ca.Function"]:
         dyn = list(p.dynamics)
         if smoothed:
             # IPOPT needs smooth dynamics: the same eq. 32 model toc's loop uses
-            from toc_cli.prepare import sign_vplus, warm_start
+            from toc_cli.loop.prepare import sign_vplus, warm_start
 
             vp = sign_vplus(p, warm_start(p)[0])
             dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(p.sign_k * vp[a] * a)) for e in dyn]
@@ -160,7 +160,7 @@ def solve(base: str, N: int = 400, degree: int = 3) -> dict:
 
 
 def _export_files(path: str, base: str) -> None:
-    from toc_cli.problem import load_problem
+    from toc_cli.model.problem import load_problem
 
     meta, f = export(load_problem(path))
     f.save(base + ".casadi")

@@ -53,7 +53,7 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))        # bench/peer_casadi.py
-from toc_cli.problem import load_problem  # noqa: E402
+from toc_cli.model.problem import load_problem  # noqa: E402
 
 RTOL = ATOL = 1e-12
 #: at most this many consecutive off-bound intervals count as one switch's transition

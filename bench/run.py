@@ -104,7 +104,7 @@ def main() -> int:
         for name in args.problems:
             path = ROOT / "problems" / f"{name}.yaml"
             ref = refs.get(name, {})
-            toc_cmd = [sys.executable, "-m", "toc_cli.cli", "solve", str(path), "--json", "--quiet",
+            toc_cmd = [sys.executable, "-m", "toc_cli.commands.cli", "solve", str(path), "--json", "--quiet",
                        "--strategy", args.strategy, "-o", f"{tmp}/{name}.h5"]
             peer_cmd = None
             if peer:

@@ -25,8 +25,8 @@ from pathlib import Path
 
 from analytic import (double_integrator_optimum, dubins_length, friction_optimum, harmonic_oscillator_optimum,
                       two_axis_optimum)
-from toc_cli.pipeline import solve_problem
-from toc_cli.problem import build_problem, load_problem
+from toc_cli.solve.pipeline import solve_problem
+from toc_cli.model.problem import build_problem, load_problem
 
 TESTS = Path(__file__).resolve().parent
 PROBLEMS = TESTS.parent / "problems"

@@ -23,7 +23,7 @@ def problems_dir():
 
 def toc_cmd():
     """Command that runs the installed CLI with this interpreter."""
-    return [sys.executable, "-m", "toc_cli.cli"]
+    return [sys.executable, "-m", "toc_cli.commands.cli"]
 
 
 os.environ.setdefault("MPLBACKEND", "Agg")

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from toc_cli.cli import app
+from toc_cli.commands.cli import app
 
 BAD = Path(__file__).parent / "data" / "bad"
 FILES = sorted(BAD.glob("*.yaml"))
@@ -71,7 +71,7 @@ def test_bad_file(path, tmp_path):
 
 
 def test_huge_file_is_refused_unread(tmp_path):
-    from toc_cli.problem import MAX_FILE_BYTES
+    from toc_cli.model.problem import MAX_FILE_BYTES
 
     big = tmp_path / "big.yaml"
     with open(big, "w") as fh:                         # valid YAML, just far too long

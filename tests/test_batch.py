@@ -15,7 +15,7 @@ import pytest
 from analytic import double_integrator_optimum, integrator_time
 from cases import BY_NAME
 from conftest import PROBLEMS, toc_cmd
-from toc_cli.problem import load_problem
+from toc_cli.model.problem import load_problem
 
 DATA = Path(__file__).parent / "data"
 HO_TF = BY_NAME["harmonic_oscillator"].tf                # problems/harmonic_oscillator.yaml, closed form
@@ -104,7 +104,7 @@ def test_timeout_is_recorded_and_others_finish(tmp_path):
 
 
 def _solver_children(parent_pid):
-    """PIDs of ``toc_cli.cli solve`` processes whose ancestor is ``parent_pid``."""
+    """PIDs of ``toc_cli.commands.cli solve`` processes whose ancestor is ``parent_pid``."""
     found = []
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
@@ -114,7 +114,7 @@ def _solver_children(parent_pid):
             stat = (d / "stat").read_text()
         except OSError:
             continue
-        if b"toc_cli.cli" in cmd and b"solve" in cmd:
+        if b"toc_cli.commands.cli" in cmd and b"solve" in cmd:
             ppid = int(stat.rsplit(")", 1)[1].split()[1])
             if ppid == parent_pid:
                 found.append(int(d.name))

@@ -11,10 +11,10 @@ import pytest
 
 from analytic import quadratic_gain_optimum
 from cases import BY_NAME, REFERENCES, solved
-from toc_cli.pipeline import solve_problem
-from toc_cli.prepare import controllable
-from toc_cli.pmp import linearize
-from toc_cli.problem import load_problem
+from toc_cli.solve.pipeline import solve_problem
+from toc_cli.loop.prepare import controllable
+from toc_cli.model.pmp import linearize
+from toc_cli.model.problem import load_problem
 
 pytest.importorskip("casadi")
 DATA = Path(__file__).parent / "data"
@@ -91,7 +91,7 @@ def test_unverified_answer_exits_1(tmp_path):
     """Without the finish the answer is the loop's smooth control: its replay misses the
     target by more than 1e-8, so the status is unverified, exit 1, and the result is written."""
     out = tmp_path / "ho.h5"
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve", str(PROBLEMS / "harmonic_oscillator.yaml"),
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", str(PROBLEMS / "harmonic_oscillator.yaml"),
                         "--no-finish", "--json", "-o", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 1, r.stderr
     s = json.loads(r.stdout)

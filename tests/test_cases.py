@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cases import CASES, solved
-from toc_cli.summary import make_summary
+from toc_cli.io.summary import make_summary
 
 MISS_TOL = 1e-8                         # the replay's verification level (README: tf_verified)
 

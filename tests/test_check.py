@@ -4,7 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from toc_cli.check import PIPE_WIDTH, wrap_expression
+from toc_cli.commands.check import PIPE_WIDTH, wrap_expression
 
 PROBLEMS = Path(__file__).parent.parent / "problems"
 
@@ -21,7 +21,7 @@ def test_wrap_keeps_calls_whole_and_indents():
 
 
 def test_check_in_a_pipe_reads_well():
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "check", str(PROBLEMS / "two_link_arm.yaml")],
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "check", str(PROBLEMS / "two_link_arm.yaml")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()

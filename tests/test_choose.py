@@ -1,13 +1,13 @@
-"""The answer-selection rule (toc_cli.choose) on hand-made candidates: every rule without a solve."""
+"""The answer-selection rule (toc_cli.solve.choose) on hand-made candidates: every rule without a solve."""
 
 from __future__ import annotations
 
 import pytest
 
-from toc_cli.choose import EARLIER, HIGHER_TIER, LOWER_TF, ONLY, Tier, choose, tier
-from toc_cli.evaluate import Candidate, loop_control
-from toc_cli.necessary import NecessaryConditions
-from toc_cli.structure import from_lists
+from toc_cli.solve.choose import EARLIER, HIGHER_TIER, LOWER_TF, ONLY, Tier, choose, tier
+from toc_cli.candidates.evaluate import Candidate, loop_control
+from toc_cli.check.necessary import NecessaryConditions
+from toc_cli.model.structure import from_lists
 
 IMPROVEMENT = 1e-9
 BB = from_lists([[-1.0, 1.0]], [[1.0]], 2.0)

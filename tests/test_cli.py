@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from analytic import double_integrator_optimum, harmonic_oscillator_optimum
-from toc_cli.output import read_result
-from toc_cli.problem import load_problem
+from toc_cli.io.output import read_result
+from toc_cli.model.problem import load_problem
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 
@@ -23,7 +23,7 @@ def _di_time(*overrides):
 
 
 def run(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "toc_cli.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout)
 
 

@@ -18,7 +18,7 @@ from rich.console import Console
 
 from analytic import double_integrator_optimum
 from toc_cli import cli
-from toc_cli.problem import load_problem
+from toc_cli.model.problem import load_problem
 
 DATA = Path(__file__).parent / "data"
 #: What rich markup would swallow: the error of `bounds: {u: [-1]}`.
@@ -26,7 +26,7 @@ BOUNDS_MESSAGE = "must be [lower, upper]"
 
 
 def run(*args, env=None, cwd=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "toc_cli.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, **(env or {})}, cwd=cwd)
 
 
@@ -92,7 +92,7 @@ def test_brackets_in_every_error_path(tmp_path):
 
 
 def test_check_prints_the_title_as_written(tmp_path):
-    from toc_cli.check import describe
+    from toc_cli.commands.check import describe
 
     p = tmp_path / "t.yaml"
     src = (DATA / "double_integrator.yaml").read_text().splitlines()
@@ -113,7 +113,7 @@ def _progress_output(monkeypatch, width, row):
 
 
 def test_candidate_lines_are_whole_at_80_columns(monkeypatch):
-    from toc_cli.result import CandidateRow
+    from toc_cli.solve.result import CandidateRow
 
     reason = ("same structure as the answer (finish); not finished again; refuted where u ∈ [-1, 1] "
               "is held at [lower] on 12% of [0, tf]")
@@ -134,7 +134,7 @@ def _summary(reason):
 
 
 def test_compare_method_is_never_cut():
-    from toc_cli.report import compare_markdown, compare_rows, compare_table
+    from toc_cli.commands.report import compare_markdown, compare_rows, compare_table
 
     reason = ("not finished at its own structure: the exact finish failed to converge (Newton stalled "
               "after 40 steps) and the feasible-first finish missed the target [x, v] by 3e-3")
@@ -251,7 +251,7 @@ def test_init_writes_a_template_that_solves(tmp_path):
 
 
 def _figures(path):
-    from toc_cli.plot import ResultView, draw_figures
+    from toc_cli.commands.plot import ResultView, draw_figures
 
     with h5py.File(path, "r") as h5:
         return draw_figures(ResultView(h5))
@@ -290,7 +290,7 @@ class _View:
 
 
 def test_convergence_axis_is_logarithmic_after_tf0_doublings(di_result):
-    from toc_cli.plot import _convergence_figure
+    from toc_cli.commands.plot import _convergence_figure
 
     with h5py.File(di_result, "r") as h5:
         it = h5["iterations"][()]

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from analytic import double_integrator_optimum
-from toc_cli.problem import load_problem
+from toc_cli.model.problem import load_problem
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 
@@ -19,7 +19,7 @@ def test_compare_table_and_reuse(tmp_path):
     prob.write_text((DATA / "double_integrator.yaml").read_text()
                     + f"literature:\n  - {{method: \"Closed form\", tf: {tf!r}, source: \"x'' = u\"}}\n")
     res = tmp_path / "res"
-    cmd = [sys.executable, "-m", "toc_cli.cli", "compare", str(prob), "--results", str(res)]
+    cmd = [sys.executable, "-m", "toc_cli.commands.cli", "compare", str(prob), "--results", str(res)]
     r1 = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r1.returncode == 0, r1.stderr
     assert "solving" in r1.stderr
@@ -47,7 +47,7 @@ def test_compare_junit_and_expected_values(tmp_path):
     wrong.write_text(base.replace(f"name: {name}", "name: di_wrong")
                      + f"literature:\n  - {{method: \"Closed form\", tf: {tf * 1.001!r}, expect: true}}\n")
     report = tmp_path / "r.xml"
-    cmd = [sys.executable, "-m", "toc_cli.cli", "compare", str(right), str(wrong), "--results",
+    cmd = [sys.executable, "-m", "toc_cli.commands.cli", "compare", str(right), str(wrong), "--results",
            str(tmp_path / "res"), "--junit", str(report)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 1, r.stdout + r.stderr
@@ -62,7 +62,7 @@ def test_compare_junit_and_expected_values(tmp_path):
 
 
 def test_answer_row_names_singular_arcs_and_non_unique_controls():
-    from toc_cli.report import _arc_remarks
+    from toc_cli.commands.report import _arc_remarks
 
     s = {"arc_kinds": {"u1": ["upper", "lower"], "u2": ["upper", "singular", "lower"]},
          "non_unique_controls": ["u1"]}

@@ -13,7 +13,7 @@ import pytest
 @pytest.mark.slow
 def test_sigterm_mid_solve_keeps_result(problems_dir, tmp_path):
     out = tmp_path / "dsm.h5"
-    proc = subprocess.Popen([sys.executable, "-m", "toc_cli.cli", "solve",
+    proc = subprocess.Popen([sys.executable, "-m", "toc_cli.commands.cli", "solve",
                              str(problems_dir / "double_spring_mass.yaml"), "--quiet", "-o", str(out),
                              "--strategy", "paper"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -41,7 +41,7 @@ def test_kill_during_write_never_leaves_a_truncated_file(problems_dir, tmp_path)
         h5.attrs["marker"] = "previous"
     caught = False
     for _ in range(5):                                 # the write window is short; retry a few times
-        proc = subprocess.Popen([sys.executable, "-m", "toc_cli.cli", "solve",
+        proc = subprocess.Popen([sys.executable, "-m", "toc_cli.commands.cli", "solve",
                                  str(problems_dir / "harmonic_oscillator.yaml"), "--quiet", "-o", str(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         while proc.poll() is None:
@@ -60,7 +60,7 @@ def test_kill_during_write_never_leaves_a_truncated_file(problems_dir, tmp_path)
         assert h5.attrs["marker"] == "previous"
     # only a hidden temporary file can be left; the next write replaces the result atomically
     assert all(p.name.startswith(".ho.h5.") for p in _tmp_files(tmp_path))
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve",
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve",
                         str(problems_dir / "harmonic_oscillator.yaml"), "--quiet", "-o", str(out)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -70,7 +70,7 @@ def test_kill_during_write_never_leaves_a_truncated_file(problems_dir, tmp_path)
 
 
 def test_stale_temporary_files_of_live_writers_are_kept(tmp_path):
-    from toc_cli.output import _remove_stale, _tmp_prefix
+    from toc_cli.io.output import _remove_stale, _tmp_prefix
 
     out = tmp_path / "r.h5"
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -86,7 +86,7 @@ def test_stale_temporary_files_of_live_writers_are_kept(tmp_path):
 
 def _solve_quick(problems_dir, out):
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve",
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve",
                         str(problems_dir / "robot_arm.yaml"), "--quiet", "-o", str(out)],
                        capture_output=True, text=True, timeout=60)
     return r, time.perf_counter() - t0

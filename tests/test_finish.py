@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from analytic import harmonic_oscillator_optimum
-from toc_cli.structure import BangBang, read_structure
-from toc_cli.switching import solve_bang_bang
-from toc_cli.flow import Flow, control_at
-from toc_cli.problem import load_problem
-from toc_cli.verify import replay
+from toc_cli.model.structure import BangBang, read_structure
+from toc_cli.finish.switching import solve_bang_bang
+from toc_cli.model.flow import Flow, control_at
+from toc_cli.model.problem import load_problem
+from toc_cli.check.replay import replay
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 
@@ -53,7 +53,7 @@ def test_flow_sensitivities_match_finite_differences(problems_dir):
     fl = Flow(p)
     vals = [np.array([4.0, -4.0, 4.0, -4.0]), np.array([4.0, -4.0])]
     sw = [np.array([1.04, 1.54, 1.96]), np.array([1.49])]
-    from toc_cli.flow import integrate_arcs
+    from toc_cli.model.flow import integrate_arcs
     x, S, _ = integrate_arcs(fl, p.initial, vals, sw, 2.11, sens=True)
     z = np.concatenate([*sw, [2.11]])
     h = 1e-6
@@ -70,10 +70,10 @@ def test_flow_sensitivities_match_finite_differences(problems_dir):
 @pytest.mark.slow
 def test_costate_jumps_at_friction_events():
     """Coulomb friction: H = 1 + pᵀf is constant (= 0) only with the costate jumps."""
-    from toc_cli.flow import Flow, control_at, integrate_arcs
-    from toc_cli.necessary import costate_trajectory, multipliers
-    from toc_cli.pipeline import solve_problem
-    from toc_cli.problem import build_problem
+    from toc_cli.model.flow import Flow, control_at, integrate_arcs
+    from toc_cli.check.necessary import costate_trajectory, multipliers
+    from toc_cli.solve.pipeline import solve_problem
+    from toc_cli.model.problem import build_problem
 
     p = build_problem({"name": "friction", "states": ["x", "v"], "controls": ["u"],
                        "dynamics": {"x": "v", "v": "u - 0.3*sign(v)"}, "bounds": {"u": [-1, 1]},
@@ -122,7 +122,7 @@ def test_costate_sweep_stops_at_its_bound():
     """The sweep of the necessary conditions is bounded (verify.sweep_max_rhs): past it the
     conditions are reported not checked, with the bound named, instead of integrating on."""
     from dataclasses import replace
-    from toc_cli.necessary import safely_checked
+    from toc_cli.check.necessary import safely_checked
     from toc_cli.settings import DEFAULT
 
     p = load_problem(DATA / "double_integrator.yaml")

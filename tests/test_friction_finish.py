@@ -11,11 +11,11 @@ import pytest
 from analytic import friction_optimum
 from cases import friction_problem
 from toc_cli.background import Background
-from toc_cli.flow import Flow, integrate_arcs
-from toc_cli.pipeline import solve_problem
-from toc_cli.smoothed import SmoothedComparison
-from toc_cli.structure import BangBang, with_bumps
-from toc_cli.problem import build_problem
+from toc_cli.model.flow import Flow, integrate_arcs
+from toc_cli.solve.pipeline import solve_problem
+from toc_cli.finish.smoothed import SmoothedComparison
+from toc_cli.model.structure import BangBang, with_bumps
+from toc_cli.model.problem import build_problem
 
 @pytest.mark.slow
 def test_true_sign_finish_matches_closed_form():
@@ -154,9 +154,9 @@ def test_fast_loop_runs_on_the_softer_smoothing():
 def test_restoration_steps_keep_the_switches_ordered():
     from dataclasses import replace
 
-    from toc_cli.problem import load_problem
+    from toc_cli.model.problem import load_problem
     from toc_cli.settings import DEFAULT
-    from toc_cli.switching import _Fit, _restore, _to_boundary
+    from toc_cli.finish.switching import _Fit, _restore, _to_boundary
 
     bb = BangBang(values=[np.array([1.0, -1.0, 1.0])], switches=[np.array([1.0, 2.0])], tf=4.0)
     z = bb.z()
@@ -180,10 +180,10 @@ def test_finish_horizon_refuses_runaway_tf():
 
     from dataclasses import replace
 
-    from toc_cli.flow import Diverged
-    from toc_cli.problem import load_problem
+    from toc_cli.model.flow import Diverged
+    from toc_cli.model.problem import load_problem
     from toc_cli.settings import DEFAULT
-    from toc_cli.switching import _Fit, solve_bang_bang
+    from toc_cli.finish.switching import _Fit, solve_bang_bang
 
     p = load_problem(Path(__file__).parent / "data" / "double_integrator.yaml")
     flow = Flow(p)
@@ -209,7 +209,7 @@ def test_finish_horizon_refuses_runaway_tf():
 def test_end_guard_never_hides_a_real_crossing():
     """A guarded finish whose control only works because the guard skipped a
     crossing before tf is rejected (the unguarded map misses the target)."""
-    from toc_cli.switching import solve_bang_bang
+    from toc_cli.finish.switching import solve_bang_bang
 
     p = friction_problem()
     flow = Flow(p)
@@ -230,8 +230,8 @@ def test_necessary_conditions_when_the_final_friction_event_lands_at_tf(problems
     velocities reach zero at tf, and in the forward run one crossing lands at tf + round-off,
     a zero-length last segment.  Applying that event (its saltation at tf) made ν wrong and
     H NaN, and the right answer was refuted; the check treats it as the arrival."""
-    from toc_cli.necessary import check_necessary
-    from toc_cli.problem import load_problem
+    from toc_cli.check.necessary import check_necessary
+    from toc_cli.model.problem import load_problem
 
     p = load_problem(problems_dir / "double_spring_mass.yaml")
     tf = 2.1142764914980785

@@ -31,7 +31,7 @@ def test_time_limit_raises_in_the_block_and_is_disarmed_after():
 
 def _solve(args, timeout=120):
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve", *map(str, args)], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", *map(str, args)], capture_output=True,
                        text=True, timeout=timeout)
     return r, time.perf_counter() - t0
 

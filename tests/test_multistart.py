@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from toc_cli.settings import SolveOptions
-from toc_cli.structure import BangBang
-from toc_cli.choose import choose
-from toc_cli.multistart import multistart, structure_seeds
-from toc_cli.problem import load_problem
+from toc_cli.model.structure import BangBang
+from toc_cli.solve.choose import choose
+from toc_cli.candidates.multistart import multistart, structure_seeds
+from toc_cli.model.problem import load_problem
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 
@@ -51,7 +51,7 @@ def test_multistart_runs_are_identical():
 @pytest.mark.slow
 def test_f8_garrard_global_optimum(problems_dir, tmp_path):
     """--multistart 24 finds the three-switch optimum 3.78086 of the standard F-8."""
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve", str(problems_dir / "f8_aircraft_garrard.yaml"),
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", str(problems_dir / "f8_aircraft_garrard.yaml"),
                         "--multistart", "24", "--seed", "0", "--json", "-o", str(tmp_path / "g.h5")],
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr

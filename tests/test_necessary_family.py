@@ -26,10 +26,10 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from conftest import PROBLEMS, toc_cmd
-from toc_cli.flow import Flow
-from toc_cli.necessary import check_necessary
-from toc_cli.problem import load_problem
-from toc_cli.structure import BangBang
+from toc_cli.model.flow import Flow
+from toc_cli.check.necessary import check_necessary
+from toc_cli.model.problem import load_problem
+from toc_cli.model.structure import BangBang
 
 HO = PROBLEMS / "harmonic_oscillator.yaml"
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from toc_cli.pipeline import solve_problem
-from toc_cli.problem import load_problem
+from toc_cli.solve.pipeline import solve_problem
+from toc_cli.model.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 HO = ROOT / "problems" / "harmonic_oscillator.yaml"
@@ -23,7 +23,7 @@ def _strict(text: str) -> dict:
 
 
 def _solve(*args, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve", *map(str, args), "-o", str(tmp_path / "r.h5"),
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", *map(str, args), "-o", str(tmp_path / "r.h5"),
                         "--json"], capture_output=True, text=True, timeout=300, cwd=ROOT)
     return r, _strict(r.stdout.strip().splitlines()[-1])
 
@@ -34,7 +34,7 @@ def test_start_at_the_target_is_tf_zero_at_once(tmp_path):
     assert r.returncode == 0, r.stderr
     assert s["status"] == "converged" and s["tf"] == 0.0 and s["bvp_solves"] == 0
     assert s["terminal_miss"] == 0.0
-    v = subprocess.run([sys.executable, "-m", "toc_cli.cli", "verify", str(tmp_path / "r.h5")],
+    v = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "verify", str(tmp_path / "r.h5")],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert v.returncode == 0, v.stdout + v.stderr
 

@@ -8,8 +8,8 @@ import sympy as sp
 import yaml
 
 from toc_cli.errors import InputError
-from toc_cli.expr import parse_expression
-from toc_cli.problem import build_problem, load_problem, load_yaml_text
+from toc_cli.model.expr import parse_expression
+from toc_cli.model.problem import build_problem, load_problem, load_yaml_text
 
 x, y = sp.symbols("x y", real=True)
 NAMES = {"x": x, "y": y}

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from toc_cli.errors import InputError
-from toc_cli.expr import parse_expression
+from toc_cli.model.expr import parse_expression
 
 x, y = sp.symbols("x y", real=True)
 NAMES = {"x": x, "y": y}

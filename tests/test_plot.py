@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from toc_cli.plot import (DEFAULT_DPI, ResultView, draw_figures, key_label, plot_result, sign_held,
+from toc_cli.commands.plot import (DEFAULT_DPI, ResultView, draw_figures, key_label, plot_result, sign_held,
                           sweep_figure, tex, _panels)
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
@@ -20,7 +20,7 @@ FIGURES = {"states", "controls", "phase_plane", "iterations_controls", "converge
 
 
 def run(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "toc_cli.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout)
 
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from toc_cli.pipeline import sign_vplus, warm_start
-from toc_cli.pmp import derive, linearize
-from toc_cli.problem import load_problem
+from toc_cli.solve.pipeline import sign_vplus, warm_start
+from toc_cli.model.pmp import derive, linearize
+from toc_cli.model.problem import load_problem
 
 SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard"]
 
@@ -115,8 +115,8 @@ def test_bvp_attempt_names_the_non_finite_equation():
     """A Newton iterate where log(x1 + 2) is undefined ends the attempt at once, and
     the message names the expression's state and the time (the BVP path of the
     report; the warm-start path is in tests/data/bad/nan_on_warm_start.yaml)."""
-    from toc_cli.loop import TPBVP
-    from toc_cli.problem import build_problem
+    from toc_cli.loop.fig1 import TPBVP
+    from toc_cli.model.problem import build_problem
 
     p = build_problem({"name": "nan", "states": ["x1", "x2"], "controls": ["u"],
                        "dynamics": {"x1": "x2", "x2": "u + 0.1*log(x1 + 2)"}, "bounds": {"u": [-1, 1]},
@@ -135,7 +135,7 @@ def test_bvp_attempt_names_the_non_finite_equation():
 def test_scalar_function_matches_numpy_and_gives_nan_on_domain_errors():
     """The integrators' scalar right-hand sides (math module) agree with numpy's lambdify;
     a function without a math counterpart falls back to numpy; sqrt(-1) gives NaN, not an error."""
-    from toc_cli.pmp import scalar_function
+    from toc_cli.model.pmp import scalar_function
 
     x, y = sp.symbols("x y", real=True)
     exprs = [sp.sin(x) * y + sp.atan(100 * x), sp.sign(y) * sp.Abs(x), sp.Min(x, y) + sp.Max(x, 2 * y),

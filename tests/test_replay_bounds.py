@@ -11,9 +11,9 @@ from dataclasses import replace
 import h5py
 import numpy as np
 
-from toc_cli.problem import problem_from_text
+from toc_cli.model.problem import problem_from_text
 from toc_cli.settings import DEFAULT
-from toc_cli.verify import replay_bang_bang, replay_tabulated
+from toc_cli.check.replay import replay_bang_bang, replay_tabulated
 
 #: A block with Coulomb friction 1 pushed by |u| < 1 from rest sticks at v = 0: the
 #: true sign() dynamics chatter on v = 0 for ever (v' = u - sign(v) changes sign there).
@@ -82,7 +82,7 @@ def test_verify_command_stops_at_its_time_limit(tmp_path):
     t = np.linspace(0.0, 3.0, 301)
     _tabulated_result(out, STICK, t, np.full((t.size, 1), 0.5))
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "verify", str(out), "--time-limit", "1"],
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "verify", str(out), "--time-limit", "1"],
                        capture_output=True, text=True, timeout=120)
     wall = time.perf_counter() - t0
     assert r.returncode == 1, r.stderr
@@ -95,10 +95,10 @@ def test_a_solve_whose_replays_all_stop_goes_on_and_says_which_bound():
     """Every replay of a solve is bounded (the tuning it is given): the solve ends, the
     answer is not verified, and the summary names the bound."""
     from toc_cli.jsonout import dumps
-    from toc_cli.pipeline import solve_problem
-    from toc_cli.problem import load_problem
+    from toc_cli.solve.pipeline import solve_problem
+    from toc_cli.model.problem import load_problem
     from toc_cli.settings import SolveOptions
-    from toc_cli.summary import make_summary
+    from toc_cli.io.summary import make_summary
     from conftest import ROOT
 
     p = load_problem(ROOT / "tests" / "data" / "double_integrator.yaml")

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from cases import BY_NAME, REFERENCES, solved
-from toc_cli.pipeline import loop_control, solve_problem
-from toc_cli.problem import load_problem
-from toc_cli.verify import replay
+from toc_cli.solve.pipeline import loop_control, solve_problem
+from toc_cli.model.problem import load_problem
+from toc_cli.check.replay import replay
 
 
 def _paper(p):

@@ -1,4 +1,4 @@
-"""toc_cli.singular against hand derivations, an integrated singular arc, and the Dubins closed form.
+"""toc_cli.model.singular against hand derivations, an integrated singular arc, and the Dubins closed form.
 
 Every expected law below is derived by hand in the test's docstring (H = 1 + pᵀf,
 ṗ = −∂H/∂x), not by toc.
@@ -13,8 +13,8 @@ from scipy.integrate import solve_ivp
 
 from analytic import _dubins_words, dubins_length
 from conftest import PROBLEMS
-from toc_cli.problem import build_problem, load_problem
-from toc_cli.singular import NotControlAffine, singular_law, switching_functions
+from toc_cli.model.problem import build_problem, load_problem
+from toc_cli.model.singular import NotControlAffine, singular_law, switching_functions
 
 ARC_TOL = 1e-8                           # |σ|, |σ̇| along an integrated singular arc
 REPLAY_TOL = 1e-9                        # Dubins word replay: distance to q1

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from analytic import dubins_length, dubins_length_exact_heading
-from toc_cli.flow import Flow
-from toc_cli.pipeline import solve_problem
-from toc_cli.problem import load_problem
+from toc_cli.model.flow import Flow
+from toc_cli.solve.pipeline import solve_problem
+from toc_cli.model.problem import load_problem
 from toc_cli.settings import DEFAULT
-from toc_cli.structure import BangBang, from_lists, read_structure, remove_short_arcs
-from toc_cli.summary import make_summary
+from toc_cli.model.structure import BangBang, from_lists, read_structure, remove_short_arcs
+from toc_cli.io.summary import make_summary
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 
@@ -77,7 +77,7 @@ def test_dubins_car_matches_the_closed_form(tmp_path, target, word):
         assert kinds.count("singular") == 1 and len(kinds) == 3 - sum(sg < 1e-9 for sg in segments)
         assert max(fin.necessary.sigma_on_singular) < 1e-6
         # on a straight segment H = 1 + p_x cos θ + p_y sin θ = 0, so Kelley's quantity
-        # −(p_x cos θ + p_y sin θ) is exactly 1 (toc_cli.singular's law, independent costates)
+        # −(p_x cos θ + p_y sin θ) is exactly 1 (toc_cli.model.singular's law, independent costates)
         assert abs(fin.necessary.glc_on_singular[0] - 1.0) < 1e-6
     else:
         assert "singular" not in kinds and len(kinds) == 3
@@ -133,7 +133,7 @@ def test_varying_singular_arc_matches_a_fine_direct_solve(tmp_path):
     import sys
     from dataclasses import replace
 
-    from toc_cli.direct import solve_direct
+    from toc_cli.candidates.direct import solve_direct
     from toc_cli.settings import DEFAULT
 
     path = DATA / "dubins_current.yaml"
@@ -149,10 +149,10 @@ def test_varying_singular_arc_matches_a_fine_direct_solve(tmp_path):
     assert fin.tf > refs[1] - 2 * (refs[0] - refs[1]), (fin.tf, refs)
     assert (refs[1] - fin.tf) / fin.tf < 1e-8, (fin.tf, refs)
     h5 = tmp_path / "c.h5"
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve", str(path), "-o", str(h5), "-q"],
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", str(path), "-o", str(h5), "-q"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    v = subprocess.run([sys.executable, "-m", "toc_cli.cli", "verify", str(h5)], capture_output=True, text=True,
+    v = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "verify", str(h5)], capture_output=True, text=True,
                        timeout=300)
     assert v.returncode == 0 and "singular arcs" in v.stdout and "(verified)" in v.stdout, v.stdout + v.stderr
 
@@ -174,16 +174,16 @@ def test_arcs_figure_of_a_singular_answer(tmp_path):
     import subprocess
     import sys
 
-    from toc_cli.plot import ARC_COLOURS
+    from toc_cli.commands.plot import ARC_COLOURS
 
     h5 = tmp_path / "d.h5"
     prob = __import__("pathlib").Path(__file__).parent.parent / "problems" / "dubins_car.yaml"
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "solve", str(prob), "-o", str(h5), "-q"],
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", str(prob), "-o", str(h5), "-q"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     import h5py
 
-    from toc_cli.plot import ResultView, _arcs_figure
+    from toc_cli.commands.plot import ResultView, _arcs_figure
 
     with h5py.File(h5) as f:
         fig = _arcs_figure(ResultView(f))
@@ -199,7 +199,7 @@ def test_singular_shooting_stops_at_its_time_budget(monkeypatch):
     minutes.  Its budget (singular.shoot_max_seconds) is checked inside the integration, so even
     the first residual stops, and the reason names the budget.  With the budget the
     shear-current car's answer comes back as before (the same call, the budget restored)."""
-    import toc_cli.singular_finish as S
+    import toc_cli.finish.singular_finish as S
 
     prob = load_problem(DATA / "dubins_current.yaml")
     out = solve_problem(prob)
@@ -214,7 +214,7 @@ def test_singular_shooting_stops_at_its_time_budget(monkeypatch):
 
 
 def _laws(prob):
-    from toc_cli.singular import cached_law
+    from toc_cli.model.singular import cached_law
 
     return {i: law for i in range(prob.m) if (law := cached_law(prob, i)) is not None and law.exists
             and not law.constant}

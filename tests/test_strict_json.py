@@ -25,7 +25,7 @@ def strict_loads(text):
 
 
 def _toc(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "toc_cli.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout)
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from analytic import double_integrator_optimum
 from toc_cli.errors import InputError
-from toc_cli.sweep import chunks, parse_grid, read_sweep, snake
+from toc_cli.commands.sweep import chunks, parse_grid, read_sweep, snake
 
 DATA = Path(__file__).parent / "data"
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -40,7 +40,7 @@ def test_grid_parser_and_order():
 @pytest.mark.slow
 def test_double_integrator_map_matches_closed_form(tmp_path):
     out = tmp_path / "di_sweep.h5"
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "sweep", str(DATA / "double_integrator.yaml"),
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "sweep", str(DATA / "double_integrator.yaml"),
                         "--grid", "initial.x=-1.5:1.5:4", "--grid", "initial.v=-1:1:3", "-o", str(out),
                         "--workers", "2"], capture_output=True, text=True, timeout=400)
     assert r.returncode == 0, r.stderr
@@ -56,7 +56,7 @@ def test_double_integrator_map_matches_closed_form(tmp_path):
             assert s["terminal_miss"][i, j] < 1e-8
     assert any(src.startswith("neighbour") for src in s["source"].ravel())   # warm starts were used
     figs = tmp_path / "figs"
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "plot", str(out), "-o", str(figs)],
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "plot", str(out), "-o", str(figs)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     data = (figs / "double_integrator_tf_map.png").read_bytes()
@@ -64,7 +64,7 @@ def test_double_integrator_map_matches_closed_form(tmp_path):
 
 
 def test_bad_grid_key_is_input_error(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "sweep", str(DATA / "double_integrator.yaml"),
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "sweep", str(DATA / "double_integrator.yaml"),
                         "--grid", "initial.q=0:1:3", "-o", str(tmp_path / "s.h5")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr
@@ -78,7 +78,7 @@ def test_sweep_on_dask_local_cluster(tmp_path):
     out = tmp_path / "dsw.h5"
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        r = subprocess.run([sys.executable, "-m", "toc_cli.cli", "sweep", str(DATA / "double_integrator.yaml"),
+        r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "sweep", str(DATA / "double_integrator.yaml"),
                             "--grid", "initial.x=0.5:1.5:3", "--grid", "initial.v=-1:0:2", "-o", str(out),
                             "--scheduler", cluster.scheduler_address],
                            capture_output=True, text=True, timeout=240)
@@ -98,9 +98,9 @@ ASYM = DATA / "double_integrator_asym.yaml"
 def test_neighbour_seeds_put_the_other_bound_on_extra_arcs():
     """With u ∈ [−2, 1] the extra arc of a neighbour seed is at the other bound, never at
     −value (−(−2) = 2 is outside the box; −1 is not a bound)."""
-    from toc_cli.problem import load_problem
-    from toc_cli.structure import BangBang
-    from toc_cli.sweep import neighbour_seeds
+    from toc_cli.model.problem import load_problem
+    from toc_cli.model.structure import BangBang
+    from toc_cli.commands.sweep import neighbour_seeds
 
     p = load_problem(ASYM)
     for first, second in ((-2.0, 1.0), (1.0, -2.0)):
@@ -117,9 +117,9 @@ def test_neighbour_seeds_put_the_other_bound_on_extra_arcs():
 def test_asymmetric_sweep_matches_single_solves(tmp_path):
     """Every point of a sweep with bounds [−2, 1], across the switching curve (the first
     arc changes bound between x = −0.5 and 0 at v = 0.5), agrees with a single solve."""
-    from toc_cli.pipeline import solve_problem
-    from toc_cli.problem import load_problem
-    from toc_cli.sweep import run_sweep
+    from toc_cli.solve.pipeline import solve_problem
+    from toc_cli.model.problem import load_problem
+    from toc_cli.commands.sweep import run_sweep
 
     res = run_sweep(ASYM, ["initial.x=-1:1:5", "initial.v=-1:0.5:2"], tmp_path / "asym.h5", workers=1)
     assert (res.status == "converged").all(), res.message

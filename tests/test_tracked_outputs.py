@@ -10,7 +10,7 @@ import pytest
 import typer
 
 from conftest import ROOT
-from toc_cli.cli import app
+from toc_cli.commands.cli import app
 
 #: Files the commands write with their default options, and the README examples' outputs.
 WRITTEN = [

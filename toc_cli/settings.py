@@ -23,7 +23,7 @@ X_MAX_FACTOR = 1e3
 
 @dataclass(frozen=True)
 class LoopTuning:
-    """The Fig. 1 loop (toc_cli.loop) and what prepares it (toc_cli.pipeline)."""
+    """The Fig. 1 loop (toc_cli.loop.fig1) and what prepares it (toc_cli.solve.pipeline)."""
 
     #: See :data:`X_MAX_FACTOR`.
     x_max_factor: float = X_MAX_FACTOR
@@ -78,7 +78,7 @@ class LoopTuning:
 
 @dataclass(frozen=True)
 class StructureTuning:
-    """Reading a switching structure from a sampled control (toc_cli.structure)."""
+    """Reading a switching structure from a sampled control (toc_cli.model.structure)."""
 
     #: Fraction of the range from a bound within which a control counts as at the bound.
     at_bound: float = 0.05
@@ -100,7 +100,7 @@ class StructureTuning:
 
 @dataclass(frozen=True)
 class FinishTuning:
-    """The switching-time optimizer (toc_cli.switching): min tf s.t. x(tf; z) = x_f."""
+    """The switching-time optimizer (toc_cli.finish.switching): min tf s.t. x(tf; z) = x_f."""
 
     #: Terminal tolerance on ‖x(tf) − x_f‖ (state units) of the KKT Newton ...
     tol: float = 1e-10
@@ -189,7 +189,7 @@ class FinishTuning:
 
 @dataclass(frozen=True)
 class HandoffTuning:
-    """The fast strategy's hand-off from the loop to the finish (toc_cli.pipeline)."""
+    """The fast strategy's hand-off from the loop to the finish (toc_cli.solve.pipeline)."""
 
     #: Largest fraction of tf a control may be away from its bounds for the hand-off to try.
     max_interior: float = 0.75
@@ -207,7 +207,7 @@ class HandoffTuning:
 
 @dataclass(frozen=True)
 class VerifyTuning:
-    """Replay and necessary conditions (toc_cli.verify, toc_cli.necessary) and acceptance."""
+    """Replay and necessary conditions (toc_cli.check.replay, toc_cli.check.necessary) and acceptance."""
 
     #: Terminal miss ‖x(tf) − x_f‖ (state units) below which a replayed control is verified.
     terminal_tol: float = 1e-8
@@ -280,7 +280,7 @@ class VerifyTuning:
 
 @dataclass(frozen=True)
 class SearchTuning:
-    """Global search (toc_cli.multistart) and the sweep's neighbour seeds (toc_cli.sweep)."""
+    """Global search (toc_cli.candidates.multistart) and the sweep's neighbour seeds (toc_cli.commands.sweep)."""
 
     #: Fractions of the loop's tf tried as a seed's final time (a better optimum is shorter).
     t_fractions: tuple[float, ...] = (0.85, 0.7, 0.55, 1.0)
@@ -298,7 +298,7 @@ class SearchTuning:
 
 @dataclass(frozen=True)
 class DirectTuning:
-    """The direct collocation candidate (toc_cli.direct, CasADi + IPOPT)."""
+    """The direct collocation candidate (toc_cli.candidates.direct, CasADi + IPOPT)."""
 
     #: Mesh intervals: coarse, the direct solution only has to reveal the switching structure.
     intervals: int = 40
@@ -342,7 +342,7 @@ class DirectTuning:
 
 @dataclass(frozen=True)
 class RoundOff:
-    """Round-off guards of the piecewise integration (toc_cli.flow), as fractions of
+    """Round-off guards of the piecewise integration (toc_cli.model.flow), as fractions of
     max(1, tf) unless said otherwise: not tuning, but named so that none is hidden."""
 
     #: An arc shorter than this is done.
@@ -369,8 +369,8 @@ class RoundOff:
 
 @dataclass(frozen=True)
 class SingularTuning:
-    """Singular arcs: the symbolic derivation of their laws (toc_cli.singular) and the
-    shooting that follows laws which vary along the arc (toc_cli.singular_finish)."""
+    """Singular arcs: the symbolic derivation of their laws (toc_cli.model.singular) and the
+    shooting that follows laws which vary along the arc (toc_cli.finish.singular_finish)."""
 
     #: Highest order q of a singular arc searched for (u_i looked for up to d^{2q}σ/dt^{2q}).
     max_order: int = 3

@@ -1,0 +1,331 @@
+"""The direct candidate: the time-optimal problem transcribed by collocation (CasADi + IPOPT).
+
+Beside the seed's indirect loop, which follows one homotopy branch and may end
+on a local extremal, the problem itself is transcribed directly: free tf,
+piecewise-constant controls within their bounds, Legendre collocation of the
+ORIGINAL dynamics (sign() smoothed as eq. 32, with the loop's κ), minimize tf.
+The mesh is coarse: the direct solution only has to reveal the switching
+structure; the exact finish (toc_cli.candidates.evaluate) does the rest on the original
+dynamics.  It runs in its own process, on the other core, while the loop runs.
+
+The multipliers of the collocation equations estimate the costates (up to the
+sign convention and the interval length), which the direct warm start uses.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+
+from .collocation import collocation_basis
+from ..model.problem import Problem
+from ..settings import DEFAULT, DirectTuning
+
+
+@dataclass(frozen=True)
+class DirectSolution:
+    """A direct collocation solution (``ok``) or why there is none.
+
+    Attributes
+    ----------
+    tf : float
+    t : ndarray, shape (N + 1,)
+        Mesh times.
+    x : ndarray, shape (n, N + 1)
+        States at the mesh times.
+    u : ndarray, shape (m, N)
+        Control on each mesh interval.
+    p : ndarray, shape (n, N + 1)
+        Costate estimates at the mesh times (from the multipliers of the continuity
+        equations, scaled to the time-optimal H = 1 + pᵀf convention).
+    guess : str
+        The initial guess it started from.
+    """
+
+    ok: bool
+    reason: str
+    tf: float = float("nan")
+    t: np.ndarray | None = None
+    x: np.ndarray | None = None
+    u: np.ndarray | None = None
+    p: np.ndarray | None = None
+    guess: str = ""
+    iterations: int = 0
+    seconds: float = 0.0
+
+    @classmethod
+    def failed(cls, reason: str) -> "DirectSolution":
+        return cls(ok=False, reason=reason)
+
+    def piecewise(self, num: int):
+        """(t, u): the control on ``num`` uniform times, as the mesh holds it (constant on
+        each interval; interior values kept, e.g. a singular arc's)."""
+        t = np.linspace(0.0, self.tf, num)
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.u.shape[1] - 1)
+        return t, self.u[:, k]
+
+    def sampled(self, num: int, bounds):
+        """(t, u): the control on ``num`` uniform times, each interval at an interior
+        value split into its two neighbours' bounds in proportion (the same impulse):
+        a switch inside an interval is then located to a fraction of its length."""
+        t = np.linspace(0.0, self.tf, num)
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.u.shape[1] - 1)
+        frac = (t - self.t[k]) / np.diff(self.t)[k]
+        u = self.u[:, k].copy()
+        for i, (lo, hi) in enumerate(bounds):
+            u[i] = _split_interior(self.u[i], k, frac, lo, hi)
+        return t, u
+
+
+def _split_interior(ui: np.ndarray, k: np.ndarray, frac: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Per sample, the interval value ui[k]; but a run of intervals j..l at interior
+    values between arcs at opposite bounds a (before) and b (after) becomes a up to
+    the switch time that keeps the run's impulse, Σ (v − b)/(a − b) intervals, and b after."""
+    out = ui[k].copy()
+    snap = DEFAULT.direct.bound_snap * (hi - lo)
+    inside = (ui > lo + snap) & (ui < hi - snap)
+    ui = np.where(ui >= hi - snap, hi, np.where(ui <= lo + snap, lo, ui))
+    j = 0
+    while j < len(ui):
+        if not inside[j]:
+            j += 1
+            continue
+        l = j
+        while l + 1 < len(ui) and inside[l + 1]:
+            l += 1
+        if j > 0 and l + 1 < len(ui) and ui[j - 1] != ui[l + 1]:
+            a, b = ui[j - 1], ui[l + 1]
+            at = j + float(np.sum((ui[j:l + 1] - b) / (a - b)))       # the switch, in intervals
+            pos = k + frac
+            run = (k >= j) & (k <= l)
+            out[run] = np.where(pos[run] < at, a, b)
+        j = l + 1
+    return out
+
+
+def _casadi_functions():
+    import casadi as ca
+
+    return {"sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "asin": ca.asin, "acos": ca.acos,
+            "atan": ca.atan, "atan2": ca.atan2, "sinh": ca.sinh, "cosh": ca.cosh, "tanh": ca.tanh,
+            "exp": ca.exp, "log": ca.log, "sqrt": ca.sqrt, "Abs": ca.fabs, "Min": ca.fmin,
+            "Max": ca.fmax, "pi": np.pi}
+
+
+def dynamics_function(problem: Problem, kappa: dict):
+    """f(x, u) as a CasADi Function; sign(v) → (2/π)·atan(κ·v) (eq. 32), κ per sign argument."""
+    import casadi as ca
+
+    dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(kappa[a] * a)) if e.has(sp.sign) else e
+           for e in problem.dynamics]
+    fnum = sp.lambdify([*problem.x_syms, *problem.u_syms], dyn, modules=[_casadi_functions(), "math"])
+    X = ca.SX.sym("x", problem.n)
+    U = ca.SX.sym("u", problem.m)
+    out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
+    return ca.Function("f", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
+
+
+class _Transcription:
+    """The NLP: w = (T, X (n, N+1), collocation states (n, N·d), U (m, N)); collocation and
+    continuity constraints; objective T.  SX expressions and ``nlpsol`` (no Opti layer:
+    building it and IPOPT's derivatives are several times cheaper); the fixed start and
+    target states, the state box and the control bounds are bounds on w."""
+
+    def __init__(self, problem: Problem, kappa: dict, tune: DirectTuning):
+        import casadi as ca
+
+        self.problem, self.tune = problem, tune
+        n, m, N, d = problem.n, problem.m, tune.intervals, tune.degree
+        self.tau, C, D = collocation_basis(d)
+        f = dynamics_function(problem, kappa)
+        # one interval's collocation residuals and end state, mapped over the N intervals
+        xk, xc, uk, hk = ca.SX.sym("x", n), ca.SX.sym("xc", n, d), ca.SX.sym("u", m), ca.SX.sym("h")
+        xs = [xk] + [xc[:, j] for j in range(d)]
+        res = [sum(C[r, j] * xs[r] for r in range(d + 1)) - hk * f(xs[j], uk) for j in range(1, d + 1)]
+        interval = ca.Function("interval", [xk, xc, uk, hk], [ca.vertcat(*res), sum(D[r] * xs[r] for r in range(d + 1))])
+        T, X = ca.MX.sym("T"), ca.MX.sym("X", n, N + 1)
+        Xc, U = ca.MX.sym("Xc", n, N * d), ca.MX.sym("U", m, N)
+        coll, ends = interval.map(N)(X[:, :N], Xc, U, ca.repmat(T / N, 1, N))
+        self.n_coll = n * d * N                          # the continuity rows follow (costate estimates)
+        w = ca.vertcat(T, ca.vec(X), ca.vec(Xc), ca.vec(U))
+        self._solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": T, "g": ca.vertcat(ca.vec(coll), ca.vec(X[:, 1:] - ends))},
+                                 {"print_time": False, "ipopt": {
+                                     "print_level": 0, "sb": "yes", "max_iter": tune.max_iter, "tol": tune.tol,
+                                     "max_cpu_time": tune.max_seconds}})
+        x_box = tune.x_box * max(problem.boundary_max, 1.0)
+        xlo, xhi = np.full((n, N + 1), -x_box), np.full((n, N + 1), x_box)
+        xlo[:, 0] = xhi[:, 0] = np.asarray(problem.initial, float)
+        for i, v in enumerate(problem.final):
+            if v is not None:
+                xlo[i, N] = xhi[i, N] = v
+        lo = np.array([b[0] for b in problem.bounds], float)
+        hi = np.array([b[1] for b in problem.bounds], float)
+        inf = np.full(n * N * d, np.inf)
+        self.lbx = np.r_[tune.min_tf, xlo.ravel("F"), -inf, np.repeat(lo[None, :], N, axis=0).ravel()]
+        self.ubx = np.r_[np.inf, xhi.ravel("F"), inf, np.repeat(hi[None, :], N, axis=0).ravel()]
+        self.lo, self.hi = lo, hi
+        self.w0 = None
+
+    def set_guess(self, tf: float, xg, ug) -> None:
+        """xg(s) -> (n, len(s)) states at normalized times s; ug (m, N) controls."""
+        N = self.tune.intervals
+        s = np.linspace(0.0, 1.0, N + 1)
+        xc = np.hstack([np.asarray(xg(s[k] + self.tau[1:] / N), float) for k in range(N)])
+        u = np.clip(np.asarray(ug, float), self.lo[:, None], self.hi[:, None])
+        self.w0 = np.r_[tf, np.asarray(xg(s), float).ravel("F"), xc.ravel("F"), u.ravel("F")]
+
+    def solve(self, guess: str, t0: float) -> DirectSolution:
+        p, N = self.problem, self.tune.intervals
+        n, m, d = p.n, p.m, self.tune.degree
+        try:
+            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
+        except RuntimeError as exc:
+            return DirectSolution.failed(f"IPOPT from the {guess}: {exc}")
+        stats = self._solver.stats()
+        if not stats.get("success", False):
+            return DirectSolution.failed(f"IPOPT from the {guess}: {stats.get('return_status', 'failed')}")
+        w = np.asarray(sol["x"], float).ravel()
+        tf = float(w[0])
+        X = w[1: 1 + n * (N + 1)].reshape((n, N + 1), order="F")
+        U = w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F")
+        lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:].reshape((n, N), order="F")
+        return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, N + 1), x=X, u=U,
+                              p=_costates(lam, tf), guess=guess, iterations=int(stats.get("iter_count", 0)),
+                              seconds=time.perf_counter() - t0)
+
+
+def _costates(lam: np.ndarray, tf: float) -> np.ndarray:
+    """Costate estimates at the mesh times from the continuity multipliers.
+
+    With min T and continuity x_{k+1} = Φ_k, the multiplier λ_k of interval k
+    is the discrete costate at t_{k+1} in the convention of the Lagrangian
+    T + Σ λ_kᵀ(x_{k+1} − Φ_k): it equals −p(t_{k+1}) of H = 1 + pᵀf up to
+    O(h) (CasADi's sign is that of ``opti.dual``).  p(0) is extrapolated.
+    """
+    p = -lam
+    first = 2 * p[:, :1] - p[:, 1:2] if p.shape[1] > 1 else p[:, :1]
+    return np.hstack([first, p])
+
+
+def straight_line_guess(problem: Problem, tf: float, N: int):
+    """x0 → xf linearly (free final states kept at x0), controls at the bounds' midpoints."""
+    x0 = np.asarray(problem.initial, float)
+    xf = np.array([v if v is not None else x0[i] for i, v in enumerate(problem.final)])
+    mid = np.array([(lo + hi) / 2 for lo, hi in problem.bounds])
+    return tf, (lambda s: x0[:, None] + (xf - x0)[:, None] * np.asarray(s)[None, :]), np.tile(mid[:, None], N)
+
+
+def perturbed_guess(problem: Problem, tf: float, N: int, tune: DirectTuning):
+    """The straight line with constant controls off their midpoints, drawn from a fixed
+    seed: a symmetric problem (a slew about one axis) started at u = 0 stays in its
+    symmetric subspace (the eigenaxis manoeuvre); this start breaks the symmetry."""
+    tf, xg, ug = straight_line_guess(problem, tf, N)
+    rng = np.random.default_rng(tune.perturb_seed)
+    half = np.array([(hi - lo) / 2 for lo, hi in problem.bounds])
+    return tf, xg, ug + (tune.perturb * half * rng.uniform(-1.0, 1.0, problem.m))[:, None]
+
+
+def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectTuning, funcs):
+    """States integrated from x0 under every control held at its upper (``level`` = 1) or
+    lower (0) bound for tf: a guess that satisfies the dynamics, where the straight line
+    contradicts them (a Dubins car whose target lies behind it).  ``funcs``: the dynamics
+    from toc_cli.prepare.dynamics_funcs.  None when the rollout leaves the state box."""
+    from scipy.integrate import solve_ivp
+
+    u = np.array([b[level] for b in problem.bounds], float)
+    box = tune.x_box * max(problem.boundary_max, 1.0)
+
+    def rhs(t, x):
+        return np.array([float(fi(*x, *u)) for fi in funcs])
+
+    def out(t, x):
+        return box - float(np.max(np.abs(x)))
+    out.terminal = True
+    sol = solve_ivp(rhs, (0.0, tf), np.asarray(problem.initial, float), rtol=tune.rollout_rtol,
+                    dense_output=True, events=out)
+    if sol.status != 0:
+        return None
+    return tf, (lambda s: sol.sol(np.asarray(s) * tf)), np.tile(u[:, None], N)
+
+
+def warm_start_guess(ws, N: int):
+    """The linear model's minimum-energy solution at tf0 (eqs 13–16), controls at interval midpoints."""
+    def xg(s):
+        return np.array([np.interp(np.asarray(s) * ws.tf, ws.t, xi) for xi in ws.x])
+    smid = (np.arange(N) + 0.5) / N
+    ug = np.array([np.interp(smid * ws.tf, ws.t, ui) for ui in ws.u])
+    return ws.tf, xg, ug
+
+
+def solve_direct(problem: Problem, kappa: dict, warm=None, tune: DirectTuning = DEFAULT.direct) -> DirectSolution:
+    """The direct candidate: from the warm start (when given), from the straight line and
+    from a symmetry-breaking perturbation of it, then from the rollouts (see
+    :func:`_rollouts`); the lowest tf that IPOPT solves.  Never raises: a failure is a
+    DirectSolution."""
+    t0 = time.perf_counter()
+    try:
+        tr = _Transcription(problem, kappa, tune)
+    except Exception as exc:                     # e.g. casadi missing, an expression it cannot take
+        return DirectSolution.failed(f"transcription failed: {type(exc).__name__}: {exc}")
+    tf0, N = problem.solver.tf0, tune.intervals
+    if warm is not None:
+        # the straight line enters as its symmetry-breaking perturbation only: the warm
+        # start already is the symmetric guess's smooth counterpart
+        guesses = [("linear warm start", warm_start_guess(warm, N)),
+                   ("perturbed straight-line guess", perturbed_guess(problem, tf0, N, tune))]
+    else:
+        guesses = [("straight-line guess", straight_line_guess(problem, tf0, N)),
+                   ("perturbed straight-line guess", perturbed_guess(problem, tf0, N, tune))]
+    best, why = _best_of(tr, guesses, t0, tune)
+    if time.perf_counter() - t0 < tune.max_seconds:
+        rolled, more = _rollouts(problem, tr, t0, tune,
+                                 tune.rollout_horizons if best is None else (tune.rollout_after,))
+        if rolled is not None and (best is None or rolled.tf < best.tf):
+            best = rolled
+        why += more if best is None else []
+    return best or DirectSolution.failed("; ".join(why) or "no guess")
+
+
+def _rollouts(problem: Problem, tr: "_Transcription", t0: float, tune: DirectTuning, horizons):
+    """IPOPT from the states integrated under every control held at its upper, then its
+    lower bound: guesses that satisfy the dynamics where the straight line contradicts
+    them, and that start on either side of a symmetric problem (the first arc turning
+    left or right).  A control held at a bound winds the state up the longer it is held
+    (a spacecraft spun up for all of tf0 keeps turns that IPOPT does not undo: a
+    180-degree slew whose target fixes q4 = 0 ended at 8.86 from tf0 = 6, at 3.244 from
+    tf0/4), so the ``horizons`` (fractions of tf0) run from the shortest, and the first
+    one IPOPT solves from ends the stage.  Returns (lowest-tf solution or None, reasons)."""
+    from ..loop.prepare import dynamics_funcs
+
+    funcs = dynamics_funcs(problem)
+    tf0, N = problem.solver.tf0, tune.intervals
+    best, why = None, []
+    for frac in horizons:
+        if time.perf_counter() - t0 >= tune.max_seconds:
+            break
+        rolls = [(f"rollout at the {side} bounds for {frac:g}·tf0",
+                  rollout_guess(problem, frac * tf0, N, level, tune, funcs))
+                 for level, side in ((1, "upper"), (0, "lower"))]
+        best, more = _best_of(tr, [(name, g) for name, g in rolls if g is not None], t0, tune)
+        why += more
+        if best is not None:
+            break
+    return best, why
+
+
+def _best_of(tr: _Transcription, guesses, t0: float, tune: DirectTuning):
+    """(the lowest-tf solution from ``guesses``, or None; the failures' reasons)."""
+    best, why = None, []
+    for name, (tf, xg, ug) in guesses:
+        tr.set_guess(tf, xg, ug)
+        got = tr.solve(name, t0)
+        if got.ok and (best is None or got.tf < best.tf):
+            best = got
+        elif not got.ok:
+            why.append(got.reason)
+        if time.perf_counter() - t0 > tune.max_seconds:
+            break
+    return best, why

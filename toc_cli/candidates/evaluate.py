@@ -1,0 +1,264 @@
+"""One rule for every candidate answer: finish → replay → necessary conditions → accept.
+
+Every source of a candidate solution (the strategies of toc_cli.solve.strategies:
+the loop's hand-off, the final finish, the direct candidate's readings, the
+multistart's seeds; a sweep point's neighbour) hands a switching structure to
+:func:`evaluate`, or a structure with singular arcs whose control varies to
+:func:`evaluate_singular`; both return a :class:`Candidate`, the one currency
+between the stages.  The acceptance rule is written once, in :func:`_verdict`:
+a candidate is accepted when
+
+* the exact finish (toc_cli.finish.switching) converged on the original dynamics;
+* its control, replayed independently (toc_cli.check.replay), reaches the target
+  within ``verify.terminal_tol``;
+* Pontryagin's necessary conditions (toc_cli.check.necessary) are not refuted;
+* it is not worse than the loop's tf by more than ``verify.loop_tf_slack``
+  when the source has a loop to compare with (but a sign() problem whose
+  necessary conditions hold may end above the loop, which solved eq. 32's model).
+
+Which candidate is the answer is decided once, by toc_cli.choose.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..model.flow import Flow
+from ..check.necessary import NecessaryConditions, safely_checked
+from ..model.problem import Problem
+from ..settings import DEFAULT, Tuning
+from ..model.structure import BangBang
+from ..check.replay import Replay, replay_bang_bang
+
+
+@dataclass(frozen=True)
+class Policy:
+    """How :func:`evaluate` finishes a seed (the acceptance rule itself is fixed).
+
+    Attributes
+    ----------
+    feasible_first : bool
+        Make the seed reach the target at its own tf first (a multistart seed far
+        from any solution).
+    slsqp : bool
+        Fall back to SLSQP when the KKT Newton stalls.
+    max_newton : int or None
+        Iterations of the KKT Newton (default: the finish tuning's).
+    without_guard : bool
+        When the finish fails with the end guard, try once without it.
+    tf_cap, restore_miss : float
+        Give up early on a structure that needs a tf above seed.tf·(1 + tf_cap), or
+        still misses the target by restore_miss (scaled) after the restoration.
+    loop_tf : float or None
+        The loop's tf, for the not-worse-than-the-loop rule (None: no such rule).
+    replay_grid : bool
+        Store the replay on the output grid (for the answer; not needed for a seed).
+    comparison : ndarray (eq. 32's κ per sign argument) or None
+        Start the eq. 32 comparison finish (toc_cli.finish.smoothed) from the finished
+        control on another core, while this one replays and checks.
+    """
+
+    feasible_first: bool = False
+    slsqp: bool = True
+    max_newton: int | None = None
+    without_guard: bool = False
+    tf_cap: float = np.inf
+    restore_miss: float = np.inf
+    loop_tf: float | None = None
+    replay_grid: bool = True
+    comparison: Any = None
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A candidate answer and everything known about it.
+
+    Attributes
+    ----------
+    source : str
+        Where the seed came from (``loop``, ``multistart start 3 (...)``, ``neighbour``, ...).
+    seed : BangBang or None
+        The structure the finish started from.
+    structure : BangBang or None
+        The finished bang-bang control (None: the finish failed, or a tabulated control).
+    tf : float
+    replay : Replay or None
+        The control replayed on the original dynamics.
+    necessary : NecessaryConditions
+    accepted : bool
+    reason : str
+        Why it was not accepted ('' when it was).
+    seconds : float
+    verified : bool
+        The replay reaches the target within the tolerance the evaluation used.
+    comparison : Background or None
+        The eq. 32 comparison finish running alongside (``.result()`` waits for it).
+    kind : str
+        ``bang-bang`` (``structure``), ``singular`` (``singular`` and ``control``: singular
+        arcs whose control varies) or ``loop`` (the Fig. 1 loop's own control, replayed
+        only when it is the answer).
+    singular, control : SingularAnswer and its u(t), or None
+    listed : bool
+        The candidate has a row in the candidates table (the multistart's starts have
+        their own table).
+    start : int
+        The multistart's start number (0: not a multistart start).
+    """
+
+    source: str
+    seed: BangBang | None
+    structure: BangBang | None
+    tf: float
+    replay: Replay | None
+    necessary: NecessaryConditions
+    accepted: bool
+    reason: str
+    seconds: float
+    verified: bool = False
+    comparison: Any = field(default=None, compare=False)
+    kind: str = "bang-bang"
+    singular: Any = field(default=None, compare=False)
+    control: Any = field(default=None, compare=False, repr=False)
+    listed: bool = True
+    start: int = 0
+
+    @property
+    def is_loop_control(self) -> bool:
+        return self.kind == "loop"
+
+    @property
+    def has_control(self) -> bool:
+        """A finished control (bang-bang or with singular arcs), not the loop's."""
+        return self.structure is not None or self.control is not None
+
+    @property
+    def consistent(self) -> bool:
+        """Not refuted by the necessary conditions (an unchecked candidate counts)."""
+        return not self.necessary.refuted
+
+
+def worse_than_loop(problem: Problem, tf: float, loop_tf: float | None, necessary: NecessaryConditions | None,
+                    tuning: Tuning = DEFAULT) -> bool:
+    """A finished tf above the loop's (by ``verify.loop_tf_slack``) is a wrong local solution.
+
+    Not with sign() when the necessary conditions hold: the loop solved the
+    eq. 32 model, whose optimum may be faster.  ``necessary=None``: not checked
+    yet (then only a problem without sign() is decided).
+    """
+    if loop_tf is None or tf <= loop_tf * (1 + tuning.verify.loop_tf_slack):
+        return False
+    if not problem.uses_sign:
+        return True
+    return necessary is not None and necessary.refuted
+
+
+def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, source: str = "",
+             flow: Flow | None = None, tuning: Tuning = DEFAULT) -> Candidate:
+    """Finish ``seed`` on the original dynamics, replay it, check it, accept it or say why not."""
+    t0 = time.perf_counter()
+    flow = flow or Flow(problem, tuning.roundoff)
+
+    def rejected(reason, structure=None, replay=None, necessary=None):
+        return Candidate(source=source, seed=seed, structure=structure, tf=structure.tf if structure else seed.tf,
+                         replay=replay, necessary=necessary or NecessaryConditions.unchecked(reason),
+                         accepted=False, reason=reason, seconds=time.perf_counter() - t0)
+
+    bb, why = _finish(problem, flow, seed, policy, tuning)
+    if bb is None:
+        return rejected(why)
+    if worse_than_loop(problem, bb.tf, policy.loop_tf, None, tuning):
+        return rejected(_slower(bb.tf, policy.loop_tf), bb)
+    job = _start_comparison(problem, policy, bb, tuning)
+    rep = replay_bang_bang(problem, bb.values, bb.switches, bb.tf, on_grid=policy.replay_grid,
+                           tune=tuning.verify)
+    nec = (safely_checked(problem, flow, bb, tuning.verify) if rep.verified(tuning.verify)
+           else NecessaryConditions.unchecked("the replay misses the target"))
+    reason = _verdict(problem, bb.tf, rep, nec, policy.loop_tf, tuning)
+    if reason and job is not None:
+        job.cancel()
+        job = None
+    return Candidate(source=source, seed=seed, structure=bb, tf=bb.tf, replay=rep, necessary=nec,
+                     accepted=not reason, reason=reason, seconds=time.perf_counter() - t0,
+                     verified=rep.verified(tuning.verify), comparison=job)
+
+
+def evaluate_singular(problem: Problem, flow: Flow, read, p0, laws: dict, *, source: str,
+                      tuning: Tuning = DEFAULT) -> Candidate:
+    """A structure with singular arcs whose control varies (``read``: from
+    toc_cli.singular_finish.read_varying), finished by shooting on the state–costate flow
+    from the costate ``p0``, replayed and checked, accepted by the same rule as
+    :func:`evaluate` (no loop to compare with)."""
+    from ..finish.singular_finish import answer_control, check_singular, solve_singular
+    from ..check.replay import replay
+
+    t0 = time.perf_counter()
+    ans, why = solve_singular(problem, flow, read, p0, laws, tuning.singular)
+    if ans is None:
+        return Candidate(source=source, seed=None, structure=None, tf=float(read.tf), replay=None,
+                         necessary=NecessaryConditions.unchecked(why), accepted=False, reason=why,
+                         seconds=time.perf_counter() - t0, kind="singular")
+    st, control = ans.structure, answer_control(problem, flow, laws, ans)
+    breaks = sorted(float(x) for sw in st.switches for x in sw)
+    rep = replay(problem, control, st.tf, breaks=breaks, tune=tuning.verify,
+                 grid=np.union1d(np.linspace(0.0, st.tf, tuning.verify.grid_points), breaks))
+    nec = check_singular(problem, flow, laws, ans, tuning.verify)
+    reason = _verdict(problem, st.tf, rep, nec, None, tuning)
+    return Candidate(source=source, seed=None, structure=None, tf=float(st.tf), replay=rep, necessary=nec,
+                     accepted=not reason, reason=reason, seconds=time.perf_counter() - t0,
+                     verified=rep.verified(tuning.verify), kind="singular", singular=ans, control=control)
+
+
+def loop_control(tf: float, reason: str) -> Candidate:
+    """The Fig. 1 loop's own control as a candidate of last resort (``reason``: why the
+    finish fell back to it); it is replayed only if it becomes the answer."""
+    return Candidate(source="loop", seed=None, structure=None, tf=float(tf), replay=None,
+                     necessary=NecessaryConditions.unchecked(""), accepted=False, reason=reason,
+                     seconds=0.0, kind="loop", listed=False)
+
+
+def _verdict(problem, tf: float, rep, nec, loop_tf: float | None, tuning: Tuning) -> str:
+    """The acceptance rule (see the module doc): '' when accepted, else why not."""
+    if not rep.verified(tuning.verify):
+        return f"the finished control misses the target by {rep.miss_text()} in the replay"
+    if nec.refuted:
+        return "necessary conditions not met"
+    if worse_than_loop(problem, tf, loop_tf, nec, tuning):
+        return _slower(tf, loop_tf)
+    return ""
+
+
+def _slower(tf, loop_tf) -> str:
+    return f"the bang-bang solution ({tf:.8g}) is worse than the loop's tf ({loop_tf:.8g})"
+
+
+def _finish(problem, flow, seed: BangBang, policy: Policy, tuning: Tuning):
+    """(finished BangBang, '') or (None, reason)."""
+    from dataclasses import replace
+
+    from ..finish.switching import feasible_at, solve_bang_bang
+
+    tune = tuning.finish if policy.max_newton is None else replace(tuning.finish, max_newton=policy.max_newton)
+    if policy.feasible_first:
+        seed, miss = feasible_at(problem, flow, seed, tune)
+        if not miss < tune.feasible_miss:
+            return None, f"no feasible point at T = {seed.tf:.4g} (miss {miss:.1e})"
+    res = solve_bang_bang(problem, seed, flow, tune=tune, slsqp=policy.slsqp,
+                          tf_cap=seed.tf * (1 + policy.tf_cap), restore_miss=policy.restore_miss)
+    if not res.ok and policy.without_guard and flow.target_zero.any():
+        res = solve_bang_bang(problem, seed, flow, tune=tune, slsqp=policy.slsqp, end_guard=0.0,
+                              tf_cap=seed.tf * (1 + policy.tf_cap), restore_miss=policy.restore_miss)
+    return (res.bb, "") if res.ok else (None, res.reason)
+
+
+def _start_comparison(problem: Problem, policy: Policy, bb: BangBang, tuning: Tuning):
+    if policy.comparison is None or not problem.uses_sign:
+        return None
+    from ..background import Background
+    from ..finish.smoothed import SmoothedComparison, finish_smoothed
+
+    return Background(finish_smoothed, problem, policy.comparison, bb, tuning,
+                      failed=SmoothedComparison.failed, timeout=tuning.verify.background_timeout)

@@ -1,0 +1,201 @@
+"""Independent replay: integrate the ORIGINAL dynamics under a given control.
+
+The control is taken as a function of time only; the dynamics are the
+problem's own expressions (true sign(), the full u² and u³ terms), not the
+smoothed BVP model, and the integrator is DOP853 with tight tolerances.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+from ..model.pmp import scalar_function, sign_arguments
+from ..model.problem import Problem
+from ..settings import DEFAULT, VerifyTuning
+
+
+@dataclass(frozen=True)
+class Replay:
+    """Replayed trajectory and terminal miss ‖x(tf) − xf‖ over the fixed states."""
+
+    t: np.ndarray
+    x: np.ndarray
+    terminal_miss: float
+    miss_vector: np.ndarray
+    grid_x: np.ndarray | None = None
+    grid: np.ndarray | None = None                 # the times of grid_x
+    #: Why the integration stopped before tf ('' when it reached tf): a bound of the
+    #: replay (``verify.replay_max_rhs``, ``verify.replay_max_seconds``) or a blow-up.
+    stopped: str = ""
+    #: Right-hand side evaluations the replay took.
+    rhs_evaluations: int = 0
+
+    def verified(self, tune: VerifyTuning = DEFAULT.verify) -> bool:
+        return not self.stopped and self.terminal_miss <= tune.terminal_tol
+
+    def miss_text(self) -> str:
+        """The terminal miss for a message: the number, or why the replay did not reach tf."""
+        return self.stopped if self.stopped else f"{self.terminal_miss:.1e}"
+
+
+class _ReplayBound(Exception):
+    """A bound of the replay was reached (the message names it)."""
+
+
+def replay_bang_bang(problem: Problem, values, switches, tf: float, on_grid: bool = True,
+                     tune: VerifyTuning = DEFAULT.verify) -> Replay:
+    """Replay a bang-bang control (arc values and switch times per control).
+
+    Integration restarts at every switch and the control is constant in
+    between.  ``on_grid``: also store the states on ``tune.grid_points``
+    uniform times plus the switch times (``Replay.grid``, ``Replay.grid_x``).
+    """
+    from ..model.flow import control_at
+
+    switch_times = [float(t) for sw in switches for t in sw]
+    grid = np.union1d(np.linspace(0.0, tf, tune.grid_points), switch_times) if on_grid else None
+    return replay(problem, lambda t: control_at(values, switches, t), tf, breaks=switch_times, grid=grid,
+                  constant_between_breaks=True, tune=tune)
+
+
+def replay_tabulated(problem: Problem, control, tf: float, grid=None,
+                     tune: VerifyTuning = DEFAULT.verify) -> Replay:
+    """Replay a smooth (tabulated or interpolated) control with steps of at most tf / loop_steps."""
+    return replay(problem, control, tf, max_step=tf / tune.loop_steps, grid=grid, tune=tune)
+
+
+def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | None = None, grid=None,
+           constant_between_breaks: bool = False, tune: VerifyTuning = DEFAULT.verify) -> Replay:
+    """Integrate ẋ = f(x, control(t)) from x0 over [0, tf].
+
+    Parameters
+    ----------
+    control : callable
+        t (float) -> u, shape (m,).
+    breaks : sequence of float
+        Times where the control is discontinuous (switch times); integration restarts there.
+    constant_between_breaks : bool
+        The control is constant between breaks (bang-bang): it is evaluated
+        once per segment, at its midpoint.
+
+    The replay is bounded by ``tune.replay_max_rhs`` right-hand side evaluations and
+    ``tune.replay_max_seconds`` seconds (a smoothed control replayed on sign()
+    dynamics can chatter on a switching surface with steps of round-off size).  At
+    a bound the integration stops there: the replay is not verified and
+    ``Replay.stopped`` names the bound.
+    """
+    # scalar (not vectorized) original dynamics: one call per right-hand side evaluation
+    f = scalar_function([*problem.x_syms, *problem.u_syms], list(problem.dynamics))
+    seg_u: list = [None]
+    calls = [0]
+    max_rhs = tune.replay_max_rhs
+    deadline = time.monotonic() + tune.replay_max_seconds
+
+    def rhs(t, xs):
+        calls[0] += 1
+        if calls[0] > max_rhs:
+            raise _ReplayBound(f"the replay stopped at t = {t:.6g} of tf = {tf:.6g}, at its bound of "
+                               f"{max_rhs} right-hand side evaluations (verify.replay_max_rhs)")
+        if calls[0] % 64 == 0 and time.monotonic() > deadline:
+            raise _ReplayBound(f"the replay stopped at t = {t:.6g} of tf = {tf:.6g}, at its bound of "
+                               f"{tune.replay_max_seconds:g} s (verify.replay_max_seconds)")
+        u = seg_u[0] if seg_u[0] is not None else np.asarray(control(t), float).reshape(-1).tolist()
+        return f(*xs.tolist(), *u)
+
+    x = np.asarray(problem.initial, float)
+    edges = [0.0, *sorted(b for b in breaks if 0.0 < b < tf), tf]
+    grid = np.asarray(grid, float) if grid is not None else None
+    gx = np.full((problem.n, grid.size), np.nan) if grid is not None else None
+    path = ([np.array([0.0])], [x[:, None]])
+    events = _sign_events(problem)
+    kw = {"max_step": max_step} if max_step else {}
+    with np.errstate(all="ignore"):
+        for a, b in zip(edges[:-1], edges[1:]):
+            if b - a <= 0:
+                continue
+            if constant_between_breaks:
+                seg_u[0] = np.asarray(control((a + b) / 2), float).reshape(-1).tolist()
+            try:
+                x = _segment(rhs, x, a, b, tf, events, grid, gx, path, kw, tune)
+            except _ReplayBound as bound:
+                x, stopped = None, str(bound)
+            else:
+                stopped = "" if x is not None else f"the replay blew up in [{a:.6g}, {b:.6g}]"
+            if x is None:
+                return Replay(t=np.concatenate(path[0]), x=np.hstack(path[1]), terminal_miss=float("inf"),
+                              miss_vector=np.full(problem.n, np.inf), stopped=stopped,
+                              rhs_evaluations=calls[0])
+    fixed = list(problem.fixed)
+    miss = x[fixed] - np.array([problem.final[i] for i in fixed])
+    return Replay(t=np.concatenate(path[0]), x=np.hstack(path[1]), terminal_miss=float(np.linalg.norm(miss)),
+                  miss_vector=miss, grid_x=gx, grid=grid, rhs_evaluations=calls[0])
+
+
+def _sign_events(problem: Problem) -> list:
+    """Terminal events g_j(x) = 0 of the sign() arguments: integration restarts where
+    one crosses zero, so that the discontinuity of the friction force lies on a
+    segment boundary."""
+    events = []
+    for a in sign_arguments(problem):
+        g = scalar_function(problem.x_syms, [a])
+
+        def ev(t, xs, g=g):
+            return g(*xs.tolist())[0]
+        ev.terminal = True
+        events.append(ev)
+    return events
+
+
+def _segment(rhs, x, a, b, tf, events, grid, gx, path, kw, tune: VerifyTuning):
+    """Integrate [a, b] (one arc of the control), restarting at sign() crossings; append
+    to ``path`` and fill ``gx`` on the grid.  Returns x(b), or None on a blow-up."""
+    scale = max(1.0, tf)
+    t = a
+    restarts = 0
+    while b - t > tune.segment_eps * scale:
+        # after tune.max_restarts (chattering at a zero velocity) the rest of
+        # the segment is integrated without stopping at crossings
+        evs = (events or None) if restarts <= tune.max_restarts else None
+        seg = solve_ivp(rhs, (t, b), x, method="DOP853", rtol=tune.rtol, atol=tune.atol,
+                        events=evs, dense_output=grid is not None, **kw)
+        if seg.status == -1 or not np.all(np.isfinite(seg.y)):
+            return None
+        t_new = seg.t[-1]
+        if seg.status == 1 and t_new - t < tune.start_event_eps * scale:
+            # the event fired at the start (we sit on the surface): step past it
+            seg = solve_ivp(rhs, (t, min(b, t + tune.step_past * scale)), x, method="DOP853",
+                            rtol=tune.rtol, atol=tune.atol)
+            t_new = seg.t[-1]
+        restarts += 1
+        if grid is not None and seg.sol is not None:
+            inside = (grid >= t) & (grid <= t_new)
+            if inside.any():
+                gx[:, inside] = seg.sol(grid[inside])
+        x = seg.y[:, -1]
+        path[0].append(seg.t[1:])
+        path[1].append(seg.y[:, 1:])
+        t = t_new
+    return x
+
+
+def _piecewise_cubic(t, u, breaks):
+    """u(t) by a cubic spline through the samples of each piece between ``breaks`` (the
+    control is smooth inside a piece and jumps at its ends; samples at a break belong to
+    the piece that starts there)."""
+    from scipy.interpolate import CubicSpline
+
+    edges = np.r_[t[0], np.asarray(breaks, float), t[-1] + 1.0]
+    splines = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        k = (t >= a) & (t < b)
+        splines.append(CubicSpline(t[k], u[k], axis=0) if k.sum() >= 4 else (lambda tt, uu=u[k][0]: uu))
+
+    def control(tt):
+        j = min(int(np.searchsorted(edges, tt, side="right")) - 1, len(splines) - 1)
+        return np.asarray(splines[j](tt), float)
+    return control

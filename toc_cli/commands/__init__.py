@@ -1,0 +1,1 @@
+"""The command line: one module per command group (solve/check/table/compare/plot/verify, batch, sweep, init)."""

@@ -1,0 +1,371 @@
+"""``toc sweep``: one problem over a Cartesian grid of overridden YAML values.
+
+The grid is walked in snake order (the last key fastest, every other line
+reversed), so consecutive points are neighbours, and cut into contiguous
+chunks; a chunk is one task on the local process pool or a Dask worker.
+Inside a chunk each point is first tried from its neighbour's bang-bang
+solution: the switch times are made feasible for the new point, the finish
+lowers tf, and the answer is kept only when the replay verifies it and the
+necessary conditions of the minimum principle hold.  Otherwise the point
+gets the full pipeline (warm start, Fig. 1 loop, finish).
+
+The result is one HDF5 file (``kind = "sweep"``) holding the grid axes and,
+per point, tf, status, terminal miss, BVP solves, switch count and source.
+It is rewritten atomically after every chunk, so an interrupted sweep keeps
+every finished point.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import replace
+from itertools import product
+
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError, TocError
+from ..candidates.evaluate import Policy, evaluate
+from ..solve.result import Status
+from ..settings import DEFAULT, SolveOptions, Tuning
+from ..model.structure import BangBang, with_end_arc
+
+#: Largest number of grid points of one sweep (an input limit, not tuning).
+MAX_POINTS = 100_000
+STATUSES = ("converged", "unverified", "timeout", "failed", "input error", "error", "not run")
+
+
+def parse_grid(items: list[str]) -> list[tuple[str, np.ndarray]]:
+    """``KEY=START:STOP:COUNT`` items → [(key, values)]."""
+    if not items:
+        raise InputError("--grid", "give at least one --grid KEY=START:STOP:COUNT")
+    axes, seen = [], set()
+    for item in items:
+        if "=" not in item:
+            raise InputError("--grid", f"expected KEY=START:STOP:COUNT, got {item!r}")
+        key, spec = (s.strip() for s in item.split("=", 1))
+        parts = spec.split(":")
+        if not key or len(parts) != 3:
+            raise InputError("--grid", f"expected KEY=START:STOP:COUNT, got {item!r}")
+        try:
+            start, stop = float(parts[0]), float(parts[1])
+            count = int(parts[2])
+        except ValueError:
+            raise InputError("--grid", f"{key}: START and STOP must be numbers and COUNT an integer, "
+                                       f"got {spec!r}") from None
+        if not (math.isfinite(start) and math.isfinite(stop)):
+            raise InputError("--grid", f"{key}: START and STOP must be finite")
+        if count < 1:
+            raise InputError("--grid", f"{key}: COUNT must be at least 1, got {count}")
+        if key in seen:
+            raise InputError("--grid", f"{key} is given twice")
+        seen.add(key)
+        axes.append((key, np.linspace(start, stop, count)))
+    n = math.prod(len(v) for _, v in axes)
+    if n > MAX_POINTS:
+        raise InputError("--grid", f"{n} grid points (limit {MAX_POINTS})")
+    return axes
+
+
+def snake(shape: tuple[int, ...]) -> list[tuple[int, ...]]:
+    """Grid indices in boustrophedon order: consecutive indices differ in one coordinate by one."""
+    if len(shape) == 1:
+        return [(i,) for i in range(shape[0])]
+    out = []
+    for k, head in enumerate(snake(shape[:-1])):
+        tail = range(shape[-1]) if k % 2 == 0 else range(shape[-1] - 1, -1, -1)
+        out += [(*head, j) for j in tail]
+    return out
+
+
+def chunks(order: list, workers: int, line: int) -> list[list]:
+    """Contiguous pieces of the snake: whole lines when there are enough of them."""
+    n = len(order)
+    size = line if n // max(line, 1) >= 2 * workers else max(1, math.ceil(n / (2 * workers)))
+    return [order[i:i + size] for i in range(0, n, size)]
+
+
+def _override(key: str, value: float) -> str:
+    return f"{key}={float(value)!r}"
+
+
+# ---- worker side ---------------------------------------------------------------------------
+
+
+def neighbour_seeds(problem, prev: BangBang, tuning: Tuning = DEFAULT):
+    """The neighbour's structure, then the same with one short extra arc at either end.
+
+    Across a switching surface of the map the optimal structure gains an arc
+    at the start or the end; the extra seeds let the finish find it.  The extra
+    arc is at the other bound (:func:`toc_cli.structure.opposite`).
+    """
+    yield "neighbour", prev
+    eps = tuning.search.extra_arc * prev.tf
+    for j, (vals, sws) in enumerate(zip(prev.values, prev.switches)):
+        if len(vals) == 0 or (len(sws) and (sws[0] <= eps or sws[-1] >= prev.tf - eps)):
+            continue
+        yield "neighbour + first arc", with_end_arc(problem, prev, j, True, eps)
+        yield "neighbour + last arc", with_end_arc(problem, prev, j, False, eps)
+
+
+#: A neighbour's structure is close to a solution: no feasibility stage, no SLSQP.
+NEIGHBOUR_POLICY = Policy(slsqp=False, replay_grid=False)
+
+
+def _from_neighbour(p, flow, prev: BangBang, tuning: Tuning) -> dict | None:
+    """Finish a point from its neighbour's bang-bang solution; None when none is accepted."""
+    for origin, seed in neighbour_seeds(p, prev, tuning):
+        cand = evaluate(p, seed, NEIGHBOUR_POLICY, source=origin, flow=flow, tuning=tuning)
+        if cand.accepted:
+            bb = cand.structure
+            return {"tf": bb.tf, "terminal_miss": cand.replay.terminal_miss, "n_switches": bb.n_switches,
+                    "bvp_solves": 0, "source": origin, "status": str(Status.CONVERGED), "message": "", "bb": bb}
+    return None
+
+
+def _full(p, opts: SolveOptions) -> dict:
+    from ..solve.pipeline import solve_problem
+
+    out = solve_problem(p, replace(opts, workers=1))
+    fin = out.final
+    rec = {"tf": out.tf, "bvp_solves": out.loop.bvp_solves, "source": "full", "status": str(out.status),
+           "message": "" if out.status == Status.CONVERGED else out.message,
+           "terminal_miss": fin.replay.terminal_miss if fin is not None else float("nan"),
+           "n_switches": fin.bb.n_switches if (fin is not None and fin.bb is not None) else -1, "bb": None}
+    if out.status == Status.CONVERGED and fin is not None and fin.bb is not None and fin.verified:
+        rec["bb"] = fin.bb
+    return rec
+
+
+def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str]]],
+                opts: SolveOptions) -> list[dict]:
+    """Solve the points of one chunk in order, each warm started from the previous one."""
+    from ..model.flow import Flow
+    from ..model.problem import problem_from_text
+
+    flows: dict = {}
+    prev = None
+    out = []
+    for index, extra in points:
+        t0 = time.perf_counter()
+        rec = {"index": list(index), "tf": float("nan"), "terminal_miss": float("nan"), "bvp_solves": -1,
+               "n_switches": -1, "source": "", "status": "error", "message": ""}
+        try:
+            p = problem_from_text(source, [*base, *extra])
+            if p.starts_at_target:
+                rec.update(tf=0.0, terminal_miss=0.0, n_switches=0, bvp_solves=0, source="trivial",
+                           status="converged", message="initial state meets the target")
+                prev = None
+            else:
+                key = (tuple(map(str, p.dynamics)), tuple(map(tuple, p.bounds)))
+                if key not in flows:
+                    flows[key] = Flow(p, opts.tuning.roundoff)
+                flow = flows[key].with_problem(p)
+                got = _from_neighbour(p, flow, prev, opts.tuning) if (prev is not None and opts.finish) else None
+                got = got or _full(p, opts)
+                prev = got.pop("bb")
+                rec.update(got)
+        except TocError as exc:
+            rec.update(status="input error" if exc.exit_code == 2 else "failed", message=str(exc))
+            prev = None
+        except Exception as exc:                      # one bad point never stops the sweep
+            rec.update(status="error", message=f"{type(exc).__name__}: {exc}"[:300])
+            prev = None
+        rec["seconds"] = time.perf_counter() - t0
+        out.append(rec)
+    return out
+
+
+# ---- client side ---------------------------------------------------------------------------
+
+
+class SweepResult:
+    """The grid and the per-point arrays, filled as chunks come back."""
+
+    def __init__(self, problem, axes, base):
+        self.problem = problem
+        self.axes = axes
+        self.base = base
+        shape = tuple(len(v) for _, v in axes)
+        self.shape = shape
+        self.tf = np.full(shape, np.nan)
+        self.terminal_miss = np.full(shape, np.nan)
+        self.bvp_solves = np.full(shape, -1, dtype=np.int64)
+        self.n_switches = np.full(shape, -1, dtype=np.int64)
+        self.seconds = np.full(shape, np.nan)
+        self.status = np.full(shape, "not run", dtype=object)
+        self.source = np.full(shape, "", dtype=object)
+        self.message = np.full(shape, "", dtype=object)
+        self.wall = 0.0
+        self.backend = ""
+
+    def add(self, records):
+        for r in records:
+            i = tuple(r["index"])
+            for name in ("tf", "terminal_miss", "bvp_solves", "n_switches", "seconds", "status",
+                         "source", "message"):
+                getattr(self, name)[i] = r[name]
+
+    def counts(self) -> dict:
+        vals, n = np.unique(self.status.astype(str), return_counts=True)
+        return {str(v): int(k) for v, k in zip(vals, n)}
+
+    def write(self, path) -> None:
+        """Write the sweep file atomically: root attributes, ``/grid`` and the per-point arrays."""
+        from ..io.h5meta import STR, dataset, set_attrs
+        from ..io.output import atomic_h5
+
+        keys = [k for k, _ in self.axes]
+
+        def fill(h5):
+            set_attrs(h5, kind="sweep", problem=self.problem.name, problem_yaml=self.problem.source_text,
+                      toc_version=__version__,
+                      created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                      keys=keys, overrides=json.dumps(self.base), wall_seconds=self.wall, backend=self.backend,
+                      counts=json.dumps(self.counts()),
+                      units=json.dumps(self.problem.units, ensure_ascii=False))
+            g = h5.create_group("grid")
+            for i, (k, v) in enumerate(self.axes):
+                ds = dataset(g, f"axis{i}", v, f"Values of {k} along axis {i} of the grid.", (k,),
+                             units=key_unit(self.problem, k))
+                set_attrs(ds, key=k)
+            for name, (text, units) in self._columns().items():
+                dataset(h5, name, getattr(self, name), text, keys, units=units)
+            for name, text in POINT_TEXT.items():
+                dataset(h5, name, getattr(self, name).astype(str).astype(object), text, keys, dtype=STR)
+        atomic_h5(path, fill)
+
+    def _columns(self) -> dict:
+        """Numeric per-point arrays: name → (description, units)."""
+        t = self.problem.time_unit
+        return {"tf": ("Minimum time at each grid point (NaN where none was found).", t),
+                "terminal_miss": ("Terminal miss of the replayed answer at each grid point.", None),
+                "bvp_solves": ("BVP solves spent at each grid point (0: from the neighbour; -1: not run).", None),
+                "n_switches": ("Number of switches of the answer at each grid point (-1: none).", None),
+                "seconds": ("Wall seconds spent at each grid point.", "s")}
+
+
+#: The string arrays of a sweep file and their descriptions.
+POINT_TEXT = {"status": "Status of each grid point (converged, unverified, failed, ..., not run).",
+              "source": "Where each point's answer comes from (full, neighbour, ..., trivial).",
+              "message": "Message of each grid point ('' when converged)."}
+
+
+def key_unit(problem, key: str) -> str | None:
+    """The unit of the value a ``--grid`` key sets: a state's for ``initial.<s>``/``final.<s>``,
+    a control's for ``bounds.<c>...``, the time's for ``solver.tf0``; else None."""
+    parts = key.split(".")
+    if len(parts) == 2 and parts[0] in ("initial", "final") and parts[1] in problem.states:
+        return problem.units.get(parts[1])
+    if len(parts) >= 2 and parts[0] == "bounds" and parts[1] in problem.controls:
+        return problem.units.get(parts[1])
+    if key == "solver.tf0":
+        return problem.time_unit
+    return None
+
+
+def run_sweep(problem_path, grid: list[str], out, *, workers: int | None = None,
+              scheduler: str | None = None, base: list[str] | None = None, options: SolveOptions | None = None,
+              report=None) -> SweepResult:
+    """Solve the grid; write ``out`` after every chunk; return the result."""
+    from ..io.output import check_writable
+    from ..model.problem import load_problem, read_problem_text
+
+    base = list(base or [])
+    options = options or SolveOptions()
+    axes = parse_grid(grid)
+    prob = load_problem(problem_path, base)
+    # every grid value must make a valid problem: check the corners before any solving
+    for corner in product(*[(v[0], v[-1]) for _, v in axes]):
+        load_problem(problem_path, [*base, *[_override(k, c) for (k, _), c in zip(axes, corner)]])
+    check_writable(out)
+    source = read_problem_text(problem_path)
+    res = SweepResult(prob, axes, base)
+    workers = workers or os.cpu_count() or 1
+    order = snake(res.shape)
+    pieces = chunks(order, workers, res.shape[-1])
+    tasks = [[(idx, [_override(k, v[i]) for (k, v), i in zip(axes, idx)]) for idx in piece]
+             for piece in pieces]
+    report = report or (lambda res, recs: None)
+    t0 = time.perf_counter()
+    res.backend = scheduler or f"local:{workers}"
+
+    def take(recs):
+        res.add(recs)
+        res.wall = time.perf_counter() - t0
+        res.write(out)
+        report(res, recs)
+
+    try:
+        if scheduler:
+            _run_dask(scheduler, source, base, tasks, options, take)
+        else:
+            _run_local(workers, source, base, tasks, options, take)
+    finally:
+        res.wall = time.perf_counter() - t0
+        res.write(out)
+    return res
+
+
+def _run_local(workers, source, base, tasks, options, take):
+    if workers == 1:
+        for t in tasks:
+            take(sweep_chunk(source, base, t, options))
+        return
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
+        running = {pool.submit(sweep_chunk, source, base, t, options) for t in tasks}
+        while running:
+            done, running = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                take(fut.result())
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.kill()
+        raise
+    pool.shutdown()
+
+
+def _run_dask(scheduler, source, base, tasks, options, take):
+    from .batch import dask_client
+
+    client, as_completed = dask_client(scheduler)
+    try:
+        futs = [client.submit(sweep_chunk, source, base, t, options, pure=False, retries=1) for t in tasks]
+        for fut in as_completed(futs):
+            try:
+                take(fut.result())
+            except Exception as exc:                 # a chunk whose worker kept dying
+                i = futs.index(fut)
+                take([{"index": list(idx), "tf": float("nan"), "terminal_miss": float("nan"),
+                       "bvp_solves": -1, "n_switches": -1, "source": "", "status": "error",
+                       "message": f"{type(exc).__name__}: {exc}"[:300], "seconds": float("nan")}
+                      for idx, _ in tasks[i]])
+    finally:
+        client.close()
+
+
+def read_sweep(path) -> dict:
+    """The arrays of a sweep file (for plots and tests), strings as ``str`` (old files and new)."""
+    import h5py
+
+    from ..io.h5meta import attr_text, read_strings
+
+    with h5py.File(path, "r") as h5:
+        if attr_text(h5, "kind", None) != "sweep":
+            raise InputError("", f"{path}: not a toc sweep file")
+        axes = [(attr_text(h5["grid"][k], "key"), h5["grid"][k][()])
+                for k in sorted(h5["grid"], key=lambda s: int(s[4:]))]
+        out = {"problem": attr_text(h5, "problem"), "axes": axes,
+               "wall_seconds": float(h5.attrs["wall_seconds"]), "backend": attr_text(h5, "backend")}
+        for name in ("tf", "terminal_miss", "bvp_solves", "n_switches", "seconds"):
+            out[name] = h5[name][()]
+        for name in POINT_TEXT:
+            out[name] = read_strings(h5[name])
+    return out

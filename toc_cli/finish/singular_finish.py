@@ -1,0 +1,255 @@
+"""The finish of a structure with singular arcs whose control depends on x and p.
+
+A singular arc whose singular control is a constant (the Dubins car's u = 0)
+is an arc of a fixed value, finished like a bang arc (toc_cli.finish.switching).
+Where u_i^s(x, p) varies (toc_cli.model.singular), the control on the arc needs the
+costate, so the finish shoots on the state–costate flow of the time-optimal
+Hamiltonian H = 1 + pᵀf (Pontryagin; Bryson & Ho 1975, §8.3):
+
+* unknowns: p(0), every junction (switch) time, tf;
+* on each interval every control is at its arc's bound or, on a singular
+  arc, at u_i^s(x, p, other controls); ẋ = f, ṗ = −f_xᵀp;
+* conditions: x(tf) = x_f for the fixed states and p(tf) = 0 for the free
+  ones (transversality); H(0) = 0 (free tf; H is constant); σ_i = 0 at every
+  bang-bang switch of control i; σ_i = σ̇_i = … = σ_i^{(2q−1)} = 0 where a
+  singular arc of order q begins (its law keeps d^{2q}σ_i/dt^{2q} = 0
+  after), nothing where it ends.
+
+An order-1 arc between two bang arcs adds two junctions and two conditions,
+so the system stays square.  It is solved by Levenberg–Marquardt
+(scipy.optimize.least_squares) from the switch times read from a sampled
+control and a costate estimate (the direct candidate's multipliers).  The
+answer is replayed with the states integrated anew under the control
+u(t) = u^s(x(t), p(t)) of the shooting solution (toc_cli.verify.replay),
+and checked: H constant, σ_i ≈ 0 on singular arcs and at bang switches,
+u minimizing H on bang arcs, Kelley's generalized Legendre–Clebsch quantity
+≥ 0 on singular arcs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import least_squares
+
+from ..model.flow import Flow
+from ..check.necessary import NecessaryConditions, conditions
+from ..model.problem import Problem
+from ..settings import DEFAULT, SingularTuning, StructureTuning, VerifyTuning
+from ..model.structure import BangBang, merged_runs
+
+class _OverBudget(Exception):
+    pass
+
+
+def _edges(st: BangBang) -> np.ndarray:
+    """0, every junction of every control, tf: the intervals of constant arc kinds."""
+    return np.unique(np.r_[0.0, np.concatenate(st.switches), st.tf])
+
+
+def _arc_at(st: BangBang, i: int, t: float) -> int:
+    return int(np.searchsorted(st.switches[i], t, side="right"))
+
+
+def _with_z(st: BangBang, z) -> BangBang:
+    """``st.with_z(z)`` with the switch times clipped to [0, tf] and sorted (the shooting's
+    iterates may cross)."""
+    tf, out, k = float(z[-1]), [], 0
+    for sw in st.switches:
+        out.append(np.sort(np.clip(np.asarray(z[k:k + len(sw)], float), 0.0, tf)))
+        k += len(sw)
+    return st.with_z(np.r_[np.concatenate(out) if out else [], tf])
+
+
+@dataclass(frozen=True)
+class SingularAnswer:
+    """A finished structure with varying singular arcs: ``structure`` (a BangBang whose
+    singular arcs have the value NaN: their control is u^s(x, p)), p(0), and the
+    shooting's dense pieces [(a, b, OdeSolution of [x; p])]."""
+
+    structure: BangBang
+    p0: np.ndarray
+    pieces: list
+    residual: float
+
+    def state_costate(self, t: float) -> np.ndarray:
+        for a, b, sol in self.pieces:
+            if t <= b or (a, b, sol) == self.pieces[-1]:
+                return sol(min(max(t, a), b))
+        raise ValueError(t)
+
+
+def read_varying(problem: Problem, t, u, tf: float, singular: set, tune: StructureTuning) -> BangBang:
+    """Arcs of a sampled control: at a bound, or (controls in ``singular``) inside them
+    (value NaN).
+
+    A sample within ``tune.at_bound`` of the range from a bound is at that
+    bound, else inside; interior runs shorter than ``tune.min_singular_run``
+    of tf (a junction's blur) join a neighbour (toc_cli.structure.merged_runs);
+    a junction is at the first sample of the new run.
+    """
+    values, switches = [], []
+    for i, (lo, hi) in enumerate(problem.bounds):
+        ui, span = u[i], hi - lo
+        if i in singular:
+            cls = np.where(ui >= hi - tune.at_bound * span, 2, np.where(ui <= lo + tune.at_bound * span, 0, 1))
+        else:
+            cls = np.where(ui > (lo + hi) / 2, 2, 0)
+        runs = merged_runs(cls, t, tf, tune.min_singular_run)
+        values.append(np.array([(lo, np.nan, hi)[c] for c, _, _ in runs], float))
+        switches.append(np.array([float(t[a]) for _, a, _ in runs[1:]], float))
+    return BangBang(values=values, switches=switches, tf=float(tf))
+
+
+class _Shooting:
+    """The residual of the shooting system (see the module doc)."""
+
+    def __init__(self, problem: Problem, flow: Flow, laws: dict, st: BangBang,
+                 tune: SingularTuning = DEFAULT.singular):
+        self.problem, self.flow, self.laws, self.st, self.tune = problem, flow, laws, st, tune
+        self.n = problem.n
+        self.size = 0                     # residual length, fixed by the first evaluation
+        self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
+        self.lo = np.array([b[0] for b in problem.bounds], float)
+        self.hi = np.array([b[1] for b in problem.bounds], float)
+        # the other controls each law depends on, as indices (str() of a symbol is slow)
+        self.others = {i: [problem.controls.index(str(o)) for o in law.others] for i, law in laws.items()}
+        self.deadline: float | None = None   # time.perf_counter() past which an integration stops
+
+    def controls(self, st: BangBang, t_mid: float, x, p) -> np.ndarray:
+        """u on the interval containing t_mid at the point (x, p)."""
+        arcs = [_arc_at(st, i, t_mid) for i in range(self.problem.m)]
+        u = np.array([st.values[i][k] for i, k in enumerate(arcs)], float)
+        for i, k in enumerate(arcs):
+            if self.kinds[i][k] == "singular":
+                u[i] = float(self.laws[i].law_fn(x, p, u[self.others[i]]))
+        return u
+
+    def pieces(self, st: BangBang, p0, dense=False):
+        """Integrate [x; p] interval by interval; [(a, b, y(a), y(b), sol)]."""
+        y = np.r_[np.asarray(self.problem.initial, float), p0]
+        out, edges = [], _edges(st)
+        for a, b in zip(edges[:-1], edges[1:]):
+            mid = (a + b) / 2
+
+            def rhs(t, yy, mid=mid):
+                if self.deadline is not None and time.perf_counter() > self.deadline:
+                    raise _OverBudget
+                x, p = yy[:self.n], yy[self.n:]
+                fv, J = self.flow.f_fx(x, self.controls(st, mid, x, p), ())
+                return np.r_[fv, -J.T @ p]
+            rtol = self.tune.shoot_rtol
+            sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=self.tune.shoot_atol_ratio * rtol,
+                            dense_output=dense)
+            if not sol.success:
+                raise FloatingPointError(sol.message)
+            out.append((a, b, y, sol.y[:, -1], sol.sol if dense else None))
+            y = sol.y[:, -1]
+        return out
+
+    def residual(self, z) -> np.ndarray:
+        p0, st = z[:self.n], _with_z(self.st, z[self.n:])
+        try:
+            segs = self.pieces(st, p0)
+        except (FloatingPointError, ValueError, OverflowError):
+            if not self.size:
+                raise
+            return np.full(self.size, _FAILED_RESIDUAL)
+        at = {a: ya for a, _, ya, _, _ in segs}
+        at[st.tf] = segs[-1][3]
+        yf = segs[-1][3]
+        r = [yf[i] - v for i, v in enumerate(self.problem.final) if v is not None]
+        r += [yf[self.n + i] for i, v in enumerate(self.problem.final) if v is None]
+        x0 = np.asarray(self.problem.initial, float)
+        r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * _edges(st)[1], x0, p0), ()))
+        at[0.0] = np.r_[x0, p0]
+        for i in range(self.problem.m):
+            r += self._junctions(st, i, at)
+        self.size = self.size or len(r)
+        return np.asarray(r, float)
+
+    def _junctions(self, st: BangBang, i: int, at: dict) -> list:
+        """σ_i = 0 at a bang-bang switch; σ_i and its derivatives up to 2q−1 at the start of a
+        singular arc (also at t = 0)."""
+        out, kinds = [], self.kinds[i]
+        starts = [(0.0, 0)] if kinds[0] == "singular" else []
+        for k, ts in enumerate(st.switches[i]):
+            y = at[ts]
+            if kinds[k + 1] == "singular":
+                starts.append((ts, k + 1))
+            elif kinds[k] != "singular":
+                x, p = y[:self.n], y[self.n:]
+                u = self.controls(st, ts, x, p)
+                ua, ub = u.copy(), u.copy()
+                ua[i], ub[i] = self.hi[i], self.lo[i]
+                out.append(p @ (self.flow.f(x, ua, ()) - self.flow.f(x, ub, ())) / (self.hi[i] - self.lo[i]))
+        for ts, k in starts:
+            y = at[ts]
+            law = self.laws[i]
+            x, p = y[:self.n], y[self.n:]
+            u = self.controls(st, ts + 1e-12 * st.tf, x, p)
+            out += list(np.atleast_1d(law.derivatives_fn(x, p, u[self.others[i]])))
+        return out
+
+
+
+#: The residual of an unknown vector whose integration fails (after the first, which
+#: fixes the residual's size): far above any converged residual, so least squares backs off.
+_FAILED_RESIDUAL = 1e3
+#: xtol, ftol and gtol of the least squares: at double precision's floor, so that
+#: ``singular.shoot_tol`` on the residual, not a step criterion, decides convergence.
+_LSQ_FLOOR = 1e-15
+
+
+def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: dict,
+                   tune: SingularTuning = DEFAULT.singular):
+    """(SingularAnswer, '') or (None, reason): the shooting of the module doc, bounded by
+    ``tune.shoot_max_eval`` residuals and ``tune.shoot_max_seconds``."""
+    sh = _Shooting(problem, flow, laws, st, tune)
+    z0 = np.r_[np.asarray(p0_guess, float), st.z()]
+    sh.deadline = time.perf_counter() + tune.shoot_max_seconds
+    try:
+        r0 = sh.residual(z0)
+        if r0.size < z0.size:
+            return None, (f"the singular-arc shooting has {r0.size} conditions for {z0.size} unknowns "
+                          f"(structure {st.label(problem)})")
+        res = least_squares(sh.residual, z0, method="lm", xtol=_LSQ_FLOOR, ftol=_LSQ_FLOOR, gtol=_LSQ_FLOOR,
+                            max_nfev=tune.shoot_max_eval)
+    except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
+        return None, f"the singular-arc shooting failed ({exc})"
+    except _OverBudget:
+        return None, (f"the singular-arc shooting reached its time budget of {tune.shoot_max_seconds:g} s "
+                      f"(singular.shoot_max_seconds)")
+    err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
+    if not err < tune.shoot_tol:
+        return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
+    p0, out = res.x[:problem.n], _with_z(st, res.x[problem.n:])
+    sh.deadline = None
+    pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True)]
+    return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err), ""
+
+
+def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer):
+    """u(t) of the answer: bounds on bang arcs, u^s(x(t), p(t)) of the shooting on singular ones."""
+    sh = _Shooting(problem, flow, laws, ans.structure)
+
+    def control(t):
+        y = ans.state_costate(float(t))
+        return sh.controls(ans.structure, float(t), y[:problem.n], y[problem.n:])
+    return control
+
+
+def check_singular(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer,
+                   tune: VerifyTuning = DEFAULT.verify) -> NecessaryConditions:
+    """Pontryagin's conditions (toc_cli.necessary.conditions) on the shooting's own
+    state–costate trajectory: H constant, σ at the switches and on the singular arcs,
+    the minimizer on bang arcs, GLC ≥ 0."""
+    st = ans.structure
+    t = np.linspace(0.0, st.tf, tune.costate_points)
+    Y = np.array([ans.state_costate(tk) for tk in t]).T
+    control = answer_control(problem, flow, laws, ans)
+    U = np.array([control(tk) for tk in t]).T
+    return conditions(problem, flow, st, t, Y[:problem.n], Y[problem.n:], U, np.zeros((0, t.size)), tune)

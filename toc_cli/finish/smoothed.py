@@ -1,0 +1,74 @@
+"""The eq. 32 comparison: the bang-bang finish on the smoothed model the loop solved.
+
+For problems with sign(), the loop of Fig. 1 solves the model with sign(v)
+replaced by (2/π)·atan(κ·v), κ = k·v⁺ (eq. 32), while the finish solves the
+true sign().  Both optima are reported; this module computes the first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import sympy as sp
+
+from ..model.pmp import sign_arguments, smooth_sign
+from ..model.problem import Problem
+from ..settings import DEFAULT, Tuning
+from ..model.structure import BangBang
+
+
+@dataclass(frozen=True)
+class SmoothedComparison:
+    """The finished optimum of the eq. 32 model (``finish`` ok) or why there is none."""
+
+    finish: str                       # a FinishStatus value: ok or fallback
+    reason: str = ""
+    tf: float | None = None
+    terminal_miss: float = float("nan")
+    switch_times: dict = field(default_factory=dict)
+    kappa: tuple = ()
+
+    @classmethod
+    def failed(cls, reason: str) -> "SmoothedComparison":
+        return cls(finish="fallback", reason=reason)
+
+    def as_dict(self) -> dict:
+        """The summary's ``smoothed_model`` object."""
+        out = {"tf": self.tf, "finish": self.finish}
+        if self.reason:
+            out["finish_reason"] = self.reason
+        if self.finish == "ok":
+            out.update(terminal_miss=self.terminal_miss, switch_times=self.switch_times,
+                       kappa=list(self.kappa))
+        return out
+
+
+def eq32_problem(problem: Problem, kappa) -> Problem:
+    """The problem with sign(v) replaced by eq. 32's (2/π)·atan(κ_v·v); ``kappa``: sign
+    argument -> κ, or the κ values in the order of :func:`~toc_cli.pmp.sign_arguments`."""
+    if not isinstance(kappa, dict):
+        kappa = dict(zip(sign_arguments(problem), (float(k) for k in kappa)))
+    return replace(problem, dynamics=tuple(smooth_sign(e, kappa) if e.has(sp.sign) else e
+                                           for e in problem.dynamics))
+
+
+def finish_smoothed(problem: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:
+    """Bang-bang finish on the smoothed model (eq. 32, steepness ``kappa`` in sign-argument
+    order), from ``guess`` (the true-sign answer when there is one: the eq. 32 optimum is near it)."""
+    return _finish_model(eq32_problem(problem, kappa), kappa, guess, tuning)
+
+
+def _finish_model(ps: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:
+    """Bang-bang finish of ``guess`` on the eq. 32 model ``ps`` (steepness ``kappa``), replayed."""
+    from .switching import solve_bang_bang
+    from ..check.replay import replay_bang_bang
+
+    v = tuning.verify
+    # a comparison to ~1e-9: the steep atan makes tight integration of this model costly
+    res = solve_bang_bang(ps, guess, tune=replace(tuning.finish, tol=v.smoothed_tol, rtol=v.smoothed_rtol))
+    if not res.ok:
+        return SmoothedComparison.failed(res.reason)
+    bb = res.bb
+    rep = replay_bang_bang(ps, bb.values, bb.switches, bb.tf, on_grid=False, tune=v)
+    return SmoothedComparison(finish="ok", tf=bb.tf, terminal_miss=rep.terminal_miss,
+                              switch_times=bb.switch_times(ps), kappa=tuple(float(k) for k in kappa))

@@ -1,0 +1,546 @@
+"""The switching-time optimizer of the exact bang-bang finish.
+
+For a fixed switching structure (toc_cli.model.structure), on the ORIGINAL dynamics:
+
+    minimize tf  over  z = (switch times, tf)   s.t.  x(tf; z) = x_f,
+
+with exact sensitivities S = ∂x(tf)/∂z (toc_cli.flow.integrate_arcs).  The
+stages run in this order: restoration steps onto x(tf) = x_f, the KKT Newton
+(SLSQP when it stalls), removal of arcs that shrank to nothing and a refit,
+the polish of the terminal condition, then the removal of degenerate short
+arcs.  Its KKT conditions are Pontryagin's (see toc_cli.check.necessary).
+
+Nothing here changes a shared object: the horizon (largest admissible tf) and
+the end guard are fields of the :class:`_Fit` that every stage receives.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..model.flow import Diverged, Flow, Sticking, integrate_arcs
+from ..model.problem import Problem
+from ..settings import DEFAULT, FinishTuning
+from ..model.structure import BangBang, remove_short_arcs, short_arcs, without_arc
+
+
+@dataclass(frozen=True)
+class SwitchResult:
+    """Outcome of :func:`solve_bang_bang`: the finished control or why there is none."""
+
+    ok: bool
+    reason: str
+    bb: BangBang | None = None
+    terminal_miss: float = float("nan")
+    iterations: int = 0
+    removed_arcs: int = 0
+
+
+@dataclass(frozen=True)
+class NewtonResult:
+    """Outcome of one KKT Newton (or SLSQP) run; ``near``: the last iterate when it is close."""
+
+    bb: BangBang | None
+    reason: str
+    iterations: int
+    near: BangBang | None = None
+
+
+@dataclass(frozen=True)
+class _Fit:
+    """What every stage needs: the flow, the boundary values, the horizon and the tuning."""
+
+    flow: Flow
+    x0: np.ndarray
+    xf: np.ndarray
+    fixed: list
+    horizon: float
+    guard: float
+    tune: FinishTuning
+
+    @classmethod
+    def of(cls, problem: Problem, flow: Flow, tune: FinishTuning, horizon=np.inf, guard=0.0) -> "_Fit":
+        fixed = list(problem.fixed)
+        return cls(flow=flow, x0=np.asarray(problem.initial, float),
+                   xf=np.array([problem.final[i] for i in fixed]), fixed=fixed, horizon=horizon,
+                   guard=guard, tune=tune)
+
+    @property
+    def x_scale(self) -> float:
+        return 1.0 + self.flow.problem.boundary_max
+
+    @property
+    def x_max(self) -> float:
+        return self.tune.x_max_factor * max(self.flow.problem.boundary_max, 1.0)
+
+    def terminal(self, bb: BangBang, rtol: float, sens: bool = True, guard: float | None = None):
+        """(x(tf) of the fixed states, S of the fixed states or None)."""
+        if not bb.tf <= self.horizon:
+            raise Diverged(f"tf = {bb.tf:.6g} is beyond {self.horizon:.6g}")
+        x, S, _ = integrate_arcs(self.flow, self.x0, bb.values, bb.switches, bb.tf, sens=sens, rtol=rtol,
+                                 atol=rtol * self.tune.atol_ratio, x_max=self.x_max,
+                                 end_guard=self.guard if guard is None else guard,
+                                 max_events=self.tune.max_events)
+        return x[self.fixed], (S[self.fixed] if sens else None)
+
+    def miss(self, bb: BangBang, rtol: float):
+        """(x(tf) − x_f, S)."""
+        c, S = self.terminal(bb, rtol)
+        return c - self.xf, S
+
+
+def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
+                    tune: FinishTuning = DEFAULT.finish, slsqp: bool = True, end_guard: float | None = None,
+                    tf_cap: float = np.inf, restore_miss: float = np.inf) -> SwitchResult:
+    """Minimize tf over the switch times of a fixed structure (see the module doc).
+
+    ``slsqp``: fall back to SLSQP (slower, more robust) when Newton stalls.
+    ``end_guard`` (default ``tune.end_guard``): see
+    :func:`toc_cli.flow.integrate_arcs` (only sign arguments that vanish at the
+    target are guarded).  ``tf_cap``: give up at once when the restoration needs
+    a tf above it (the structure is then most likely wrong); ``restore_miss``:
+    likewise when the restoration leaves a scaled terminal miss above it.  An
+    iterate with tf above ``tune.tf_horizon`` times the start's counts as diverged.
+    """
+    fit = _Fit.of(problem, flow or Flow(problem), tune, horizon=tune.tf_horizon * bb.tf,
+                  guard=tune.end_guard if end_guard is None else end_guard)
+    rb, rmiss = _restore(fit, bb)
+    if rb is not None:
+        if rb.tf > tf_cap:
+            return SwitchResult(ok=False, reason=f"this structure needs tf = {rb.tf:.6g} to reach the "
+                                f"target, above {tf_cap:.6g}", bb=rb, terminal_miss=rmiss)
+        if rmiss > restore_miss * fit.x_scale:
+            return SwitchResult(ok=False, reason=f"this structure does not reach the target near "
+                                f"tf = {rb.tf:.6g} (miss {rmiss:.1e} after the restoration)",
+                                bb=rb, terminal_miss=rmiss)
+        bb = rb
+    got = _fit_and_refit(fit, bb, slsqp)
+    if not got.ok:
+        return got
+    bb, iterations, removed = got.bb, got.iterations, got.removed_arcs
+    bb, miss = _polish(fit, bb)
+    if not np.isfinite(miss) or miss > tune.accept_miss:
+        return SwitchResult(ok=False, reason=f"terminal condition not met (miss {miss:.1e})",
+                            bb=bb, terminal_miss=miss, iterations=iterations, removed_arcs=removed)
+    bb, miss, it2, r2 = _drop_degenerate_arcs(fit, bb, miss)
+    return _final_checks(fit, bb, miss, iterations + it2, removed + r2)
+
+
+def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
+    """KKT Newton (a fresh start from a close iterate, then SLSQP), refitted after
+    arcs that shrank to nothing are merged."""
+    removed = total = 0
+    for _ in range(fit.tune.max_refits):
+        res = _kkt_newton(fit, bb)
+        if res.bb is None and res.near is not None:
+            # Newton got close but ran out of iterations: a fresh start from there
+            # (new Hessian) usually ends it in a few steps; if it stalls (e.g.
+            # friction events limit its accuracy), SLSQP from there
+            near = res.near
+            res = _kkt_newton(fit, near)
+            if res.bb is None:
+                res = _optimize(fit, near)
+        elif res.bb is None and slsqp:
+            res = _optimize(fit, bb)
+        total += res.iterations
+        if res.bb is None:
+            return SwitchResult(ok=False, reason=res.reason, iterations=total, removed_arcs=removed)
+        bb, r = remove_short_arcs(res.bb, fit.tune.merge_arc * res.bb.tf)
+        if r == 0:
+            break
+        removed += r
+    return SwitchResult(ok=True, reason="", bb=bb, iterations=total, removed_arcs=removed)
+
+
+def _drop_degenerate_arcs(fit: _Fit, bb: BangBang, miss: float):
+    """Degenerate optimum: an arc whose length tends to zero stalls Newton at a
+    small but finite length (tf is then off by about that length).  Try each
+    short arc removed; keep the fewer-arc solution when it is feasible and not
+    slower.  Returns (bb, miss, iterations, removed)."""
+    tune = fit.tune
+    iterations = removed = 0
+    improved = True
+    while improved:
+        improved = False
+        for _, j, k in short_arcs(bb, tune.degenerate_arc):
+            res = _kkt_newton(fit, without_arc(bb, j, k))
+            iterations += res.iterations
+            if res.bb is None:
+                continue
+            cb, cmiss = _polish(fit, res.bb)
+            if np.isfinite(cmiss) and cmiss <= tune.accept_miss and cb.tf <= bb.tf * (1 + tune.degenerate_slack):
+                bb, miss, removed, improved = cb, cmiss, removed + 1, True
+                break
+    return bb, miss, iterations, removed
+
+
+def _final_checks(fit: _Fit, bb: BangBang, miss: float, iterations: int, removed: int) -> SwitchResult:
+    """Switches in order; with the end guard, the target reached with every event applied."""
+    def fail(reason, m):
+        return SwitchResult(ok=False, reason=reason, bb=bb, terminal_miss=m, iterations=iterations,
+                            removed_arcs=removed)
+
+    if any(np.any(np.diff(np.r_[0.0, sw, bb.tf]) < -fit.tune.order_slack) for sw in bb.switches):
+        return fail("switch times out of order", miss)
+    flow = fit.flow
+    if fit.guard and flow.ns and flow.target_zero.any():
+        # the guard must not have skipped a genuine crossing before tf
+        try:
+            xe, _ = fit.terminal(bb, fit.tune.rtol, sens=False, guard=0.0)
+            true_miss = float(np.linalg.norm(xe - fit.xf))
+        except (Sticking, RuntimeError):
+            true_miss = np.inf
+        if not true_miss <= fit.tune.accept_miss:
+            return fail(f"with every friction event applied the control misses the target by "
+                        f"{true_miss:.1e} (the end guard skipped a crossing)", true_miss)
+    return SwitchResult(ok=True, reason="", bb=bb, terminal_miss=miss, iterations=iterations,
+                        removed_arcs=removed)
+
+
+# ---- restoration and polish: minimum-norm Newton steps on x(tf; z) = x_f --------------------
+
+
+def _restore(fit: _Fit, bb: BangBang):
+    """Safeguarded minimum-norm Newton steps towards x(tf; z) = x_f (loose integration).
+
+    A step changes no time by more than ``restore_step``·tf and goes at most
+    ``restore_frac`` of the way to reordering the switches (it is scaled down
+    otherwise); a step whose end cannot be integrated ends the restoration.
+    The miss may rise on the way (the steps are not damped: where they lead
+    says whether the structure can reach the target near this tf).  Returns
+    (BangBang, miss), or (None, inf) when not even the start can be evaluated.
+    """
+    tune = fit.tune
+    z = bb.z()
+    try:
+        c, S = fit.miss(bb, tune.rtol_far)
+    except (Sticking, RuntimeError):
+        return None, np.inf
+    miss = float(np.linalg.norm(c))
+    for _ in range(tune.restore_iters):
+        if miss < tune.restore_done:
+            break
+        dz = np.linalg.lstsq(S, -c, rcond=None)[0]
+        big = np.max(np.abs(dz)) / (tune.restore_step * z[-1])
+        dz = dz / big if big > 1 else dz
+        zt = z + _to_boundary(bb, z, dz, tune.restore_frac) * dz
+        if not _ordered(bb, zt):
+            break
+        try:
+            ct, St = fit.miss(bb.with_z(zt), tune.rtol_far)
+        except (Sticking, RuntimeError):
+            break
+        z, c, S, miss = zt, ct, St, float(np.linalg.norm(ct))
+    return bb.with_z(z), miss
+
+
+def _to_boundary(bb: BangBang, z, dz, frac: float) -> float:
+    """Largest step length <= 1 along dz that keeps ``frac`` of every arc length."""
+    a, k = 1.0, 0
+    for sw in bb.switches:
+        idx = list(range(k, k + len(sw)))
+        zs = np.r_[0.0, z[idx], z[-1]]
+        ds = np.r_[0.0, dz[idx], dz[-1]]
+        gap, dgap = np.diff(zs), np.diff(ds)
+        shrink = dgap < 0
+        if np.any(shrink):
+            a = min(a, float(np.min(frac * gap[shrink] / -dgap[shrink])))
+        k += len(sw)
+    return max(a, 0.0)
+
+
+def _polish(fit: _Fit, bb: BangBang):
+    """Minimum-norm Newton steps on x(tf; z) = x_f at the final integration tolerance."""
+    tune = fit.tune
+    z = bb.z()
+    miss = np.inf
+    for _ in range(tune.polish_iters):
+        try:
+            c, S = fit.miss(bb.with_z(z), tune.rtol)
+        except (Sticking, RuntimeError):
+            return bb.with_z(z), np.inf
+        miss = float(np.linalg.norm(c))
+        if miss < tune.tol * tune.stop_c:
+            break
+        z = z + np.linalg.lstsq(S, -c, rcond=None)[0]
+    return bb.with_z(z), miss
+
+
+def _ordered(bb: BangBang, z) -> bool:
+    k = 0
+    for sw in bb.switches:
+        seg = np.r_[0.0, z[k:k + len(sw)], z[-1]]
+        if np.any(np.diff(seg) < 0):
+            return False
+        k += len(sw)
+    return z[-1] > 0
+
+
+# ---- the KKT Newton ------------------------------------------------------------------------
+
+
+class _Newton:
+    """State of one KKT Newton run (see :func:`_kkt_newton`)."""
+
+    def __init__(self, fit: _Fit, bb: BangBang):
+        self.fit, self.bb, self.tune = fit, bb, fit.tune
+        self.nz = bb.n_switches + 1
+        self.e = np.zeros(self.nz)
+        self.e[-1] = 1.0
+        self.rt = self.tune.rtol_far
+        self.z = bb.z()
+        self.c, self.S = fit.miss(bb, self.rt)
+        self.nu = np.linalg.lstsq(self.S.T, -self.e, rcond=None)[0]
+        self.H = None                     # Hessian of νᵀx(tf; z); None: take a fresh one
+        self.uphill_ok = True
+
+    def eval(self, z, rt=None):
+        return self.fit.miss(self.bb.with_z(z), self.rt if rt is None else rt)
+
+    def grad(self) -> np.ndarray:
+        return self.e + self.S.T @ self.nu
+
+    def merit(self) -> float:
+        return self._merit(self.c, self.S, self.nu)
+
+    def tighten(self) -> None:
+        """Loose integration while far from the solution, tight at the end."""
+        t = self.tune
+        m = self.merit()
+        want = max(t.rtol, t.rtol_far if m > t.merit_far else (t.rtol_near if m > t.merit_near else t.rtol))
+        if want < self.rt:
+            self.rt = want
+            self.c, self.S = self.eval(self.z)
+
+    def hessian(self) -> None:
+        """Hessian of νᵀx(tf; z) by forward differences of S."""
+        if self.H is not None:
+            return
+        t = self.tune
+        h = max(t.hess_min, np.sqrt(self.rt) * t.hess_sqrt) * max(1.0, self.bb.tf)
+        H = np.zeros((self.nz, self.nz))
+        for k in range(self.nz):
+            zk = self.z.copy()
+            zk[k] += h
+            _, Sk = self.eval(zk)
+            H[:, k] = (Sk - self.S).T @ self.nu / h
+        self.H = (H + H.T) / 2
+
+    def direction(self):
+        nc = len(self.c)
+        K = np.block([[self.H, self.S.T], [self.S, np.zeros((nc, nc))]])
+        step = np.linalg.lstsq(K, -np.concatenate([self.grad(), self.c]), rcond=None)[0]
+        return step[:self.nz], step[self.nz:]
+
+    def line_search(self, dz, dnu):
+        """Backtracking on the merit |c| + |g|: a full step may raise it by up to
+        ``nonmonotone`` (not twice in a row; a strictly monotone merit often damps
+        Newton's steps far too much).  A full step that is refused gets a
+        second-order correction first: one minimum-norm step from its end back
+        onto x(tf; z) = x_f, with the Jacobian there.  Far from the optimum the
+        terminal map curves away from its tangent (the full step's |c| jumps
+        although its direction is right), and the correction keeps the step's
+        length instead of halving it.  Steps that reorder switches, flip tf or
+        blow the state up are damped."""
+        t = self.tune
+        merit = self.merit()
+        slack = t.nonmonotone if self.uphill_ok else 1.0
+        lam = 1.0
+        while True:
+            zt = self.z + lam * dz
+            if _ordered(self.bb, zt):
+                try:
+                    ct, St = self.eval(zt)
+                    nut = self.nu + lam * dnu
+                    mt = self._merit(ct, St, nut)
+                    if mt < merit * (slack if lam == 1.0 else 1.0) or lam < t.lambda_accept:
+                        return lam, zt, nut, ct, St, mt, merit
+                    if lam == 1.0:
+                        corrected = self._corrected(zt, ct, St, nut, merit * slack)
+                        if corrected is not None:
+                            return (1.0, *corrected, merit)
+                except (Diverged, Sticking):
+                    pass
+            lam /= 2
+            if lam < t.lambda_fail:
+                raise RuntimeError("no admissible Newton step")
+
+    def _merit(self, c, S, nu) -> float:
+        return float(np.linalg.norm(c) + np.linalg.norm(self.e + S.T @ nu))
+
+    def _corrected(self, zt, ct, St, nut, bound: float):
+        """The second-order correction of the full step ending at ``zt`` (see
+        :meth:`line_search`): (z, ν, c, S, merit) when its merit is below ``bound``, else None."""
+        zs = zt + np.linalg.lstsq(St, -ct, rcond=None)[0]
+        if not _ordered(self.bb, zs):
+            return None
+        cs, Ss = self.eval(zs)
+        ms = self._merit(cs, Ss, nut)
+        return (zs, nut, cs, Ss, ms) if ms < bound else None
+
+    def take(self, lam, zt, nut, ct, St, mt, merit) -> None:
+        if lam < 1.0:
+            self.H = None                 # a damped step: take a fresh Hessian next time
+        else:
+            # symmetric rank-one update from the change of the Lagrangian's gradient
+            s = zt - self.z
+            r = (St - self.S).T @ nut - self.H @ s
+            if abs(r @ s) > self.tune.sr1_skip * np.linalg.norm(r) * np.linalg.norm(s):
+                self.H = self.H + np.outer(r, r) / (r @ s)
+        self.uphill_ok = mt < merit
+        self.z, self.nu, self.c, self.S = zt, nut, ct, St
+
+    def converged(self, dz) -> bool:
+        t = self.tune
+        return (self.rt <= t.rtol and np.linalg.norm(self.c) < t.tol * t.stop_c
+                and np.linalg.norm(self.grad()) < t.tol * t.stop_g
+                and np.max(np.abs(dz)) < t.tol * t.stop_dz * max(1.0, self.z[-1]))
+
+
+def _kkt_newton(fit: _Fit, bb: BangBang) -> NewtonResult:
+    """Newton's method on the KKT system of min tf s.t. x(tf; z) = x_f.
+
+    Unknowns (z, ν); equations e_tf + S(z)ᵀν = 0 and x(tf; z) − x_f = 0.
+    S is exact (sensitivities); the Hessian of νᵀx(tf; z) is taken by forward
+    differences of S, then updated by SR1 after every full step (a damped step
+    calls for a fresh one).  Gives up when it stalls (``stall_steps`` heavily
+    damped steps) or runs out of ``max_newton`` iterations; ``near`` is then
+    the last iterate when it is close.  The integration tolerance tightens from
+    ``rtol_far`` to ``rtol`` as it converges.
+    """
+    t = fit.tune
+    try:
+        nw = _Newton(fit, bb)
+        stalled = 0
+        for it in range(1, t.max_newton + 1):
+            nw.tighten()
+            nw.hessian()
+            dz, dnu = nw.direction()
+            step = nw.line_search(dz, dnu)
+            stalled = stalled + 1 if step[0] <= t.stall_lambda else 0
+            if stalled >= t.stall_steps:
+                raise RuntimeError(f"{stalled} heavily damped steps in a row (stalled)")
+            nw.take(*step)
+            if nw.converged(dz):
+                return NewtonResult(bb.with_z(nw.z), "", it)
+        c, g = np.linalg.norm(nw.c), np.linalg.norm(nw.grad())
+        if c < t.done_c and g < t.done_g:
+            return NewtonResult(bb.with_z(nw.z), "", t.max_newton)   # the polish tightens x(tf) = x_f
+        near = bb.with_z(nw.z) if (c < t.near_c and g < t.near_g) else None
+        return NewtonResult(None, f"KKT Newton did not converge (|c| = {c:.1e}, |g| = {g:.1e})",
+                            t.max_newton, near)
+    except (Sticking, RuntimeError, np.linalg.LinAlgError) as exc:
+        return NewtonResult(None, f"KKT Newton failed: {exc}", 0)
+
+
+# ---- SLSQP fallback -----------------------------------------------------------------------
+
+
+class _Abort(Exception):
+    pass
+
+
+def _order_rows(bb: BangBang) -> np.ndarray:
+    """G with G z >= 0 ⇔ 0 <= τ_1 <= ... <= τ_k <= tf for every control."""
+    nz = bb.n_switches + 1
+    rows, k = [], 0
+    for sw in bb.switches:
+        prev = None
+        for j in [*range(k, k + len(sw)), nz - 1]:
+            r = np.zeros(nz)
+            r[j] = 1.0
+            if prev is not None:
+                r[prev] = -1.0
+            rows.append(r)
+            prev = j
+        k += len(sw)
+    return np.array(rows)
+
+
+def _optimize(fit: _Fit, bb: BangBang) -> NewtonResult:
+    """SLSQP on (switch times, tf) with exact constraint Jacobians."""
+    from scipy.optimize import minimize          # (imported here: off the common path)
+
+    t = fit.tune
+    cache: dict = {}
+
+    def evaluate(z):
+        key = z.tobytes()
+        if key not in cache:
+            try:
+                c, S = fit.miss(bb.with_z(z), t.slsqp_rtol)
+            except Sticking as exc:
+                raise _Abort(str(exc)) from None
+            cache.clear()
+            cache[key] = (c, S)
+        return cache[key]
+
+    G = _order_rows(bb)
+    cons = [{"type": "eq", "fun": lambda z: evaluate(z)[0], "jac": lambda z: evaluate(z)[1]},
+            {"type": "ineq", "fun": lambda z: G @ z, "jac": lambda z: G}]
+    obj_grad = np.zeros(bb.n_switches + 1)
+    obj_grad[-1] = 1.0
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            res = minimize(lambda z: z[-1], bb.z(), jac=lambda z: obj_grad, method="SLSQP",
+                           constraints=cons, options={"maxiter": t.slsqp_maxiter, "ftol": t.slsqp_ftol})
+    except _Abort as exc:
+        return NewtonResult(None, str(exc), 0)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+        return NewtonResult(None, f"finish failed: {exc}", 0)
+    if not np.all(np.isfinite(res.x)) or res.x[-1] <= 0:
+        return NewtonResult(None, f"finish diverged ({res.message})", int(res.nit))
+    return NewtonResult(bb.with_z(res.x), "", int(res.nit))
+
+
+# ---- feasibility at a fixed tf (multistart seeds) -----------------------------------------
+
+
+def feasible_at(problem: Problem, flow: Flow, bb: BangBang, tune: FinishTuning = DEFAULT.finish):
+    """Switch times that reach x_f at the fixed tf = bb.tf (bounded least squares).
+
+    The multistart's first stage: from a random structure, find a feasible
+    point before :func:`solve_bang_bang` lowers tf.  A blow-up of the state
+    counts as a large residual.  Returns (BangBang, miss).
+    """
+    from scipy.optimize import least_squares     # (imported here: off the common path)
+
+    fit = replace(_Fit.of(problem, flow, tune, guard=tune.end_guard),
+                  tune=replace(tune, atol_ratio=tune.feasible_atol_ratio))
+    T = bb.tf
+    last: dict = {}
+
+    def split(tau):
+        out, k = [], 0
+        for sw in bb.switches:
+            out.append(np.sort(tau[k:k + len(sw)]))
+            k += len(sw)
+        return out
+
+    def resid(tau):
+        try:
+            c, S = fit.miss(BangBang(values=bb.values, switches=split(tau), tf=T), tune.feasible_rtol)
+        except (RuntimeError, Sticking):
+            last["S"] = None
+            return np.full(len(fit.fixed), fit.x_max)
+        last["S"] = S[:, :-1]
+        return c
+
+    def jac(tau):
+        resid(tau)
+        S = last.get("S")
+        return S if S is not None else np.zeros((len(fit.fixed), len(tau)))
+
+    tau0 = np.concatenate(bb.switches)
+    if tau0.size == 0:
+        return bb, float(np.linalg.norm(resid(tau0)))
+    eps, lsq = tune.feasible_margin, tune.feasible_lsq_tol
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        res = least_squares(resid, np.clip(tau0, eps, T - eps), jac=jac, bounds=(0.0, T), method="trf",
+                            xtol=lsq, ftol=lsq, gtol=lsq, max_nfev=tune.feasible_nfev)
+    return BangBang(values=bb.values, switches=split(res.x), tf=T), float(np.linalg.norm(res.fun))

@@ -1,0 +1,59 @@
+"""``toc verify``: replay the control a result file stores on the problem it stores."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..settings import DEFAULT, VerifyTuning
+from ..check.replay import _piecewise_cubic, replay, replay_bang_bang, replay_tabulated
+
+
+def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFAULT.verify) -> dict:
+    """Replay the control stored in a result file on the problem it stores.
+
+    ``time_limit`` (seconds, ``toc verify --time-limit``) replaces the replay's
+    ``verify.replay_max_seconds``.  The returned ``stopped`` says why the replay did
+    not reach tf ('' when it did).
+    """
+    import h5py
+    from dataclasses import replace as _replace
+
+    from ..errors import InputError
+    from .h5meta import attr_text
+    from .output import stored_problem
+
+    try:
+        with h5py.File(path, "r") as h5:
+            problem, _ = stored_problem(h5)     # with the --set overrides it was solved with
+            if "bang_bang" in h5:
+                g = h5["bang_bang"]
+                tf = float(g.attrs["tf"])
+                names = attr_text(h5, "controls")
+                values = [g[c]["values"][()] for c in names]
+                switches = [g[c]["switches"][()] for c in names]
+                kind = "bang-bang"
+                t = u = None
+            elif "trajectory" in h5:
+                t = h5["trajectory"]["t"][()]
+                u = h5["trajectory"]["controls"][()]
+                tf = float(t[-1])
+                breaks = h5["trajectory"].attrs.get("breaks")
+                kind = "tabulated" if breaks is None else "singular arcs"
+            else:
+                raise InputError("", f"{path}: the result has no control to replay")
+    except (OSError, KeyError) as exc:
+        raise InputError("", f"{path}: not a toc result file ({exc})") from None
+    if time_limit is not None and time_limit > 0:
+        tune = _replace(tune, replay_max_seconds=float(time_limit))
+    if kind == "bang-bang":
+        rep = replay_bang_bang(problem, values, switches, tf, on_grid=False, tune=tune)
+    elif kind == "singular arcs":
+        rep = replay(problem, _piecewise_cubic(t, u, breaks), tf, breaks=list(breaks), tune=tune)
+    else:
+        rep = replay_tabulated(problem, lambda tt: np.array([np.interp(tt, t, u[:, i])
+                                                             for i in range(problem.m)]), tf, tune=tune)
+    stopped = rep.stopped
+    if time_limit is not None and time_limit > 0:
+        stopped = stopped.replace("(verify.replay_max_seconds)", "(--time-limit)")
+    return {"problem": problem.name, "tf": tf, "control": kind, "terminal_miss": rep.terminal_miss,
+            "verified": rep.verified(tune), "stopped": stopped}

@@ -1,0 +1,344 @@
+"""Piecewise-constant-control flow of the ORIGINAL dynamics, with sensitivities.
+
+Used by the exact bang-bang finish and the replay.  sign(v) terms are kept
+as they are: each sign argument g_j(x) is an event function, the integration
+stops where g_j crosses zero, and the sign is flipped there.  The sensitivity
+matrix S = ∂x/∂z of the terminal state with respect to the switch times and
+tf is carried along (Ṡ = f_x S), with the jump f(u⁻) − f(u⁺) at a switch and
+the saltation update S⁺ = S⁻ + (f⁺ − f⁻)(∇gᵀS⁻)/(∇gᵀf⁻) at a friction event.
+"""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+from scipy.integrate import ode, solve_ivp
+
+from .pmp import scalar_function, sign_arguments
+from .problem import Problem
+from ..settings import DEFAULT, RoundOff
+
+
+
+class Sticking(RuntimeError):
+    """A velocity reached zero and friction would hold it there (not handled)."""
+
+
+class Diverged(RuntimeError):
+    """The state left the box |x| <= x_max (finite-time blow-up under this control)."""
+
+
+@dataclass
+class Segment:
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    s: np.ndarray
+
+
+class Flow:
+    """Compiled f(x, u, s), f_x(x, u, s) with s_j standing for sign(g_j(x))."""
+
+    def __init__(self, problem: Problem, roundoff: RoundOff = DEFAULT.roundoff):
+        self.problem, self.eps = problem, roundoff
+        self.n, self.m = problem.n, problem.m
+        x, u = problem.x_syms, problem.u_syms
+        self.sign_args = sign_arguments(problem)
+        s = sp.symbols(f"s_0:{len(self.sign_args)}", real=True) if self.sign_args else ()
+        rep = {a: si for a, si in zip(self.sign_args, s)}
+        f = sp.Matrix([e.replace(sp.sign, lambda a: rep[a]) if e.has(sp.sign) else e
+                       for e in problem.dynamics])
+        args = [*x, *u, *s]
+        fx = f.jacobian(x)
+        self._f = sp.lambdify(args, list(f), modules="numpy", cse=True)        # on arrays (f_vec)
+        self._fs = scalar_function(args, list(f))
+        # f and f_x in one call (the costate sweep needs both)
+        self._ffx = scalar_function(args, [*f, *fx])
+        self._f_sym, self._fx_sym, self._args = f, fx, args
+        self._sens: dict = {}
+        self._g = [scalar_function(x, [g]) for g in self.sign_args]
+        self._dg = [scalar_function(x, [sp.diff(g, xi) for xi in x]) for g in self.sign_args]
+        self.ns = len(self.sign_args)
+        self.target_zero = _target_zero(problem, self.sign_args, self.eps)
+
+    def with_problem(self, problem: Problem) -> "Flow":
+        """This flow (same dynamics and bounds, compiled once) for another x0 or x_f."""
+        out = copy.copy(self)
+        out.problem = problem
+        out.target_zero = _target_zero(problem, self.sign_args, self.eps)
+        return out
+
+    def f(self, x, u, s):
+        return self._fs(*_floats(x), *_floats(u), *_floats(s))
+
+    def f_vec(self, X, U, S=()):
+        """f on many points: X (n, N), U (m, N), S (ns, N) -> (n, N)."""
+        N = X.shape[1]
+        vals = self._f(*X, *U, *S)
+        return np.array([np.broadcast_to(np.asarray(v, float), (N,)) for v in vals])
+
+    def f_fx(self, x, u, s):
+        v = self._ffx(*_floats(x), *_floats(u), *_floats(s))
+        return v[: self.n], v[self.n:].reshape(self.n, self.n)
+
+    def sens_rhs(self, nz: int):
+        """One compiled function (x, S (n×nz, row-major), u, s) -> [f; (f_x S) row-major].
+
+        The right-hand side of the state and its sensitivities in one call
+        (about twice faster than f_fx plus a matrix product); one per nz.
+        """
+        if nz not in self._sens:
+            S = sp.Matrix(self.n, nz, sp.symbols(f"S_0:{self.n * nz}", real=True))
+            out = [*self._f_sym, *(self._fx_sym * S)]
+            self._sens[nz] = scalar_function([*self._args[: self.n], *S, *self._args[self.n:]], out)
+        return self._sens[nz]
+
+    def g(self, x):
+        xs = _floats(x)
+        return np.array([gj(*xs)[0] for gj in self._g], dtype=float)
+
+    def dg(self, j, x):
+        return self._dg[j](*_floats(x))
+
+    def initial_signs(self, x, u):
+        """sign(g_j) at x; where g_j = 0, the sign the flow moves g_j to."""
+        s = np.sign(self.g(x)) if self.ns else np.zeros(0)
+        for j in np.flatnonzero(s == 0):
+            for cand in (1.0, -1.0):
+                s2 = s.copy()
+                s2[j] = cand
+                rate = self.dg(j, x) @ self.f(x, u, s2)
+                if np.sign(rate) == cand:
+                    s = s2
+                    break
+            else:
+                raise Sticking(f"{self.sign_args[j]} = 0 at the start of an arc and friction holds it")
+        return s
+
+
+def _floats(v) -> list:
+    """Python floats (the math module's fast path) of a vector."""
+    return np.asarray(v, dtype=float).tolist()
+
+
+def _target_zero(problem: Problem, sign_args, eps: RoundOff) -> np.ndarray:
+    """Which sign arguments the target puts exactly on their zero (e.g. a final
+    velocity of 0): the state reaches g_j = 0 at tf itself."""
+    x = problem.x_syms
+    fixed = {x[i]: problem.final[i] for i in problem.fixed}
+    return np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < eps.target_eps for g in sign_args],
+                    bool)
+
+
+def control_at(values, switches, t):
+    """Piecewise-constant control: arc k of control i holds values[i][k]."""
+    return np.array([v[int(np.searchsorted(sw, t, side="right"))] for v, sw in zip(values, switches)])
+
+
+def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=None, atol=None,
+                   dense=False, max_events=DEFAULT.finish.max_events, x_max=None, end_guard=0.0):
+    """Integrate the original dynamics under a bang-bang control.
+
+    Parameters
+    ----------
+    values : list over controls of arrays, shape (k_i + 1,)
+        Control value on each arc.
+    switches : list over controls of arrays, shape (k_i,)
+        Switch times (sorted).
+    tf : float
+    sens : bool
+        Also return S = ∂x(tf)/∂z, z = (switch times control by control, tf).
+    end_guard : float
+        Events of the sign arguments that vanish at the target
+        (``flow.target_zero``, e.g. a final velocity of zero) are not applied
+        in the last ``end_guard·tf``: the sign of the final approach is kept.
+        Such a velocity reaches zero exactly at tf, so without the guard the
+        map z -> x(tf) has a kink at the solution (the crossing falls just
+        before or just after tf) and Newton's method converges only linearly,
+        or stalls.  At a solution the guarded crossing is at tf itself, so the
+        guard does not change it; the replay, which has no guard, checks that.
+
+    Returns
+    -------
+    x_tf : ndarray (n,)
+    S : ndarray (n, nz) or None
+    segments : list of Segment (if dense)
+    """
+    offsets = np.cumsum([0] + [len(sw) for sw in switches])
+    events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
+    times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
+    t_guard = tf * (1 - end_guard) if (end_guard and flow.ns and flow.target_zero.any()) else None
+    x = np.asarray(x0, float).copy()
+    S = np.zeros((flow.n, int(offsets[-1]) + 1)) if sens else None
+    arcs = [0] * flow.m
+    u = np.array([values[i][0] for i in range(flow.m)], float)
+    s = flow.initial_signs(x, u)
+    segs: list[Segment] = []
+    n_ev = [0]
+    for idx in range(len(times) - 1):
+        if idx > 0:                                     # a control switch at times[idx]
+            _, i, k = events[idx - 1]
+            u_old = u.copy()
+            arcs[i] = k + 1
+            u = np.array([values[c][arcs[c]] for c in range(flow.m)], float)
+            if sens:
+                S[:, offsets[i] + k] += flow.f(x, u_old, s) - flow.f(x, u, s)
+            if flow.ns:
+                s = _resign(flow, x, u, s)
+        x, S, s = _arc(flow, x, S, u, s, times[idx], times[idx + 1], tf, t_guard, segs, n_ev,
+                       dict(sens=sens, rtol=flow.eps.rtol if rtol is None else rtol,
+                            atol=flow.eps.atol if atol is None else atol, dense=dense, x_max=x_max), max_events)
+    if dense and segs and np.any(segs[-1].s != s):
+        # an event exactly at tf: record the final signs as a zero-length piece
+        segs.append(Segment(t=np.array([tf, tf]), x=np.stack([x, x], axis=1), u=u.copy(), s=s.copy()))
+    if sens:
+        S[:, -1] += flow.f(x, u, s)
+    return x, S, segs
+
+
+def _arc(flow, x, S, u, s, a, b, tf, t_guard, segs, n_ev, kw, max_events):
+    """Integrate one arc [a, b] of constant u, flipping signs at friction events
+    (with the end guard past t_guard).  Returns (x, S, s) at b."""
+    skip = flow.target_zero if t_guard is not None else None
+    t = a
+    while b - t > flow.eps.arc_eps * max(1.0, tf):
+        if t_guard is not None and t < t_guard < b:
+            # stop at the guard, then go on without the guarded events
+            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, t_guard, **kw)
+        else:
+            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, **kw,
+                                       skip=skip if (t_guard is not None and t >= t_guard) else None)
+        if seg is not None:
+            segs.append(seg)
+        if hit is None:
+            if t < b:
+                continue            # stopped at the guard
+            break
+        n_ev[0] += 1
+        if n_ev[0] > max_events:
+            raise Sticking("too many friction events (chattering at a zero velocity)")
+        S, s = _flip(flow, x, S, u, s, hit, kw["sens"], stuck=b - t > flow.eps.stick_eps * max(1.0, tf), t=t)
+    return x, S, s
+
+
+def _flip(flow, x, S, u, s, hit, sens, stuck, t):
+    """A friction event of sign argument ``hit`` at x: flip its sign, apply the saltation
+    update S⁺ = S⁻ + (f⁺ − f⁻)(∇gᵀS⁻)/(∇gᵀf⁻); raise Sticking when friction holds it
+    at zero (``stuck``: not at the very end of the arc)."""
+    s_old = s.copy()
+    s = s.copy()
+    s[hit] = -s[hit]
+    rate = flow.dg(hit, x) @ flow.f(x, u, s)
+    if np.sign(rate) != s[hit] and stuck:
+        raise Sticking(f"{flow.sign_args[hit]} reaches 0 at t = {t:.6g} and friction holds it")
+    if sens:
+        fm, fp = flow.f(x, u, s_old), flow.f(x, u, s)
+        dg = flow.dg(hit, x)
+        S = S + np.outer(fp - fm, dg @ S) / (dg @ fm)
+    return S, s
+
+
+def _resign(flow, x, u, s):
+    """After a control switch, signs stay unless a sign argument sits at zero."""
+    g = flow.g(x)
+    if np.all(np.abs(g) > flow.eps.surface_eps):
+        return s
+    return flow.initial_signs(x, u)
+
+
+def _piece_fortran(rhs, y0, span, tol, x_max, n, nsteps):
+    """DOP853 from scipy's Fortran ``ode`` interface: the same method as solve_ivp's
+    DOP853 with the stepping loop in compiled code (several times faster)."""
+    (a, b), (rtol, atol) = span, tol
+    r = ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol, nsteps=nsteps)
+    r.set_initial_value(y0, a)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
+        y = r.integrate(b)
+    if not r.successful() or not np.all(np.isfinite(y)):
+        raise Diverged(f"integration failed (dop853 code {r.get_return_code()})")
+    if x_max is not None and np.max(np.abs(y[:n])) > x_max:
+        raise Diverged(f"|x| exceeded {x_max:g} by t = {b:.4g}")
+    return y
+
+
+def _piece_events(flow, watched, s, x_max) -> list:
+    """Terminal events: each watched sign argument crossing zero in the direction that
+    flips its sign, and |x| reaching x_max (a blow-up)."""
+    n = flow.n
+    evs = []
+    for j in watched:
+        def ev(t, y, j=j):
+            return flow._g[j](*y[:n].tolist())[0]
+        ev.terminal = True
+        ev.direction = -s[j] if s[j] != 0 else 0
+        evs.append(ev)
+    if x_max is not None:
+        def blow(t, y):
+            return x_max - np.max(np.abs(y[:n]))
+        blow.terminal = True
+        evs.append(blow)
+    return evs
+
+
+def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, skip=None):
+    """Integrate from a towards b; stop at the first event of a sign argument not in ``skip``."""
+    n = flow.n
+    watched = [j for j in range(flow.ns) if skip is None or not skip[j]]
+
+    if sens:
+        fn = flow.sens_rhs(S.shape[1])
+        us = (*_floats(u), *_floats(s))
+
+        def rhs(t, y):
+            return fn(*y.tolist(), *us)
+
+        y0 = np.concatenate([x, S.ravel()])
+    else:
+        fs, us = flow._fs, (*_floats(u), *_floats(s))
+
+        def rhs(t, y):
+            return fs(*y.tolist(), *us)
+
+        y0 = x
+    if not watched and not dense:
+        try:
+            y = _piece_fortran(rhs, y0, (a, b), (rtol, atol), x_max, n, flow.eps.max_steps)
+            return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
+        except Diverged:
+            pass        # e.g. "step size too small" on a sliver of an arc: solve_ivp below decides
+    evs = _piece_events(flow, watched, s, x_max)
+    sol = solve_ivp(rhs, (a, b), y0, method="DOP853", rtol=rtol, atol=atol, events=evs or None,
+                    dense_output=False)
+    if sol.status == -1:
+        raise Diverged(f"integration failed: {sol.message}")
+    if x_max is not None and sol.status == 1 and len(sol.t_events[-1]):
+        raise Diverged(f"|x| exceeded {x_max:g} at t = {sol.t_events[-1][0]:.4g}")
+    y = sol.y[:, -1]
+    hit = None
+    t_end = sol.t[-1]
+    if sol.status == 1:
+        for k, te in enumerate(sol.t_events[: len(watched)]):
+            if len(te):
+                # ignore an event at the very start of the piece (we just flipped it)
+                if te[0] - a > flow.eps.start_event_eps * max(1.0, b):
+                    hit = watched[k]
+                    t_end = te[0]
+                    y = sol.y_events[k][0]
+                    break
+        if hit is None:
+            # event at the start only: continue past it
+            sol = solve_ivp(rhs, (a, b), y0, method="DOP853", rtol=rtol, atol=atol)
+            y, t_end = sol.y[:, -1], b
+    seg = None
+    if dense:
+        keep = sol.t <= t_end
+        seg = Segment(t=np.append(sol.t[keep], t_end), x=np.hstack([sol.y[:n, keep], y[:n, None]]),
+                      u=u.copy(), s=s.copy())
+    xn = y[:n]
+    Sn = y[n:].reshape(n, -1) if sens else None
+    return xn, Sn, t_end, hit, seg

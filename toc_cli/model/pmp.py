@@ -1,0 +1,305 @@
+"""Pontryagin system of the fixed-tf minimum-energy problem (paper §2.2–2.3).
+
+From a :class:`~toc_cli.problem.Problem` this module derives, once and with
+sympy:
+
+* the Hamiltonian H = uᵀRu + pᵀf (eqs 7, 11), R = diag(r);
+* the costate equations ṗ = −∂H/∂x (eq. 9; eq. 17 for systems of form (1));
+* the unbounded control law u∞ = −½R⁻¹Bᵀp (eq. 18), with B = ∂f/∂u when f is
+  affine in u and the linear model's B̄ otherwise (§2.3, F-8 §4.4), saturated
+  by eq. 19;
+* the normalized-time right-hand side d[x; p]/dη = tf·[ẋ; ṗ] (eq. 20) and its
+  analytic Jacobian, through the saturated control;
+
+and lambdifies them to vectorized numpy functions.  Coulomb terms sign(v)
+are replaced by (2/π)·atan(k·v⁺·v) (eq. 32) in the BVP model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import sympy as sp
+
+from .problem import Problem
+
+
+# --------------------------------------------------------------------------- lambdify helpers
+
+
+class VecFunc:
+    """Vectorized numeric function of a (possibly sparse) array of expressions.
+
+    ``f(*args)`` with array arguments of shape (N,) returns an array of shape
+    ``shape + (N,)``; constant entries are broadcast.  Compiled at the first call
+    (a system derives some functions that a run never evaluates).
+    """
+
+    def __init__(self, exprs, args, shape):
+        flat = list(sp.Matrix(exprs).reshape(int(np.prod(shape)), 1)) if shape else [exprs]
+        self.shape = tuple(shape)
+        self.nz = [i for i, e in enumerate(flat) if e != 0]
+        self._exprs, self._sym_args = [flat[i] for i in self.nz], args
+        self._f = None
+
+    def __call__(self, *args):
+        N = np.shape(args[0])[-1] if np.ndim(args[0]) else 1
+        out = np.zeros((int(np.prod(self.shape)) if self.shape else 1, N))
+        if self._exprs:
+            if self._f is None:
+                self._f = sp.lambdify(self._sym_args, self._exprs, modules="numpy", cse=True)
+            vals = self._f(*args)
+            for i, v in zip(self.nz, vals):
+                out[i] = v
+        return out.reshape(self.shape + (N,))
+
+
+#: Functions that sympy prints for the math module with the same meaning as for numpy.
+_MATH_SAFE = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.sinh, sp.cosh, sp.tanh,
+              sp.exp, sp.log, sp.Abs, sp.sign, sp.Min, sp.Max)
+
+
+def scalar_function(args, exprs):
+    """``exprs`` compiled for float arguments: f(*floats) -> float array.
+
+    The integrators call the right-hand side with one point at a time, where
+    numpy's ufuncs on scalars cost several times Python's math functions; so
+    the math module is used wherever every function in ``exprs`` has a math
+    counterpart (else numpy, e.g. for Heaviside).  A domain or overflow error
+    gives NaNs, as numpy would (the integration then fails where it does today).
+    """
+    exprs = list(exprs)
+    k = len(exprs)
+    funcs = set().union(*(sp.sympify(e).atoms(sp.Function) for e in exprs)) if exprs else set()
+    safe = all(isinstance(f, _MATH_SAFE) for f in funcs)
+    fn = sp.lambdify(args, exprs, modules="math" if safe else "numpy", cse=True)
+    if not safe:
+        return lambda *a: np.array(fn(*a), dtype=float)
+
+    def call(*a):
+        try:
+            return np.array(fn(*a), dtype=float)
+        except (ArithmeticError, ValueError, TypeError):     # math.sqrt(-1), exp overflow, complex powers
+            return np.full(k, math.nan)
+    return call
+
+
+def smooth_sign(expr: sp.Expr, kappa: dict[sp.Expr, sp.Expr]) -> sp.Expr:
+    """Replace every sign(v) by (2/π)·atan(κ·v) (eq. 32, with κ = k·v⁺)."""
+    return expr.replace(sp.sign, lambda arg: 2 / sp.pi * sp.atan(kappa[arg] * arg))
+
+
+def sign_arguments(problem: Problem) -> list[sp.Expr]:
+    """The distinct arguments v of sign(v) in the dynamics, in a stable order."""
+    args: list[sp.Expr] = []
+    for e in problem.dynamics:
+        for s in sorted(e.atoms(sp.sign), key=sp.default_sort_key):
+            if s.args[0] not in args:
+                args.append(s.args[0])
+    return args
+
+
+def is_affine_in_u(problem: Problem) -> bool:
+    u = problem.u_syms
+    for e in problem.dynamics:
+        for a in u:
+            d = sp.diff(e, a)
+            if any(d.has(b) for b in u) or d.has(sp.sign) and any(s.args[0].has(*u) for s in d.atoms(sp.sign)):
+                return False
+    return True
+
+
+def secant_B(problem: Problem, f: sp.Matrix) -> sp.Matrix:
+    """Column i: (f(x, u_i = U⁺) − f(x, u_i = U⁻)) / (U⁺ − U⁻), others at mid-range.
+
+    For f affine in u this is ∂f/∂u.  Otherwise Bᵀp is the exact switching
+    function of a bang-bang control, so the saturated law of eq. 18 switches
+    where the true Hamiltonian does (``solver.control_law: secant``).
+    """
+    u = problem.u_syms
+    mids = {c: (lo + hi) / 2 for c, (lo, hi) in zip(u, problem.bounds)}
+    cols = []
+    for i, c in enumerate(u):
+        lo, hi = problem.bounds[i]
+        hi_pt = {**mids, c: hi}
+        lo_pt = {**mids, c: lo}
+        cols.append((f.subs(hi_pt) - f.subs(lo_pt)) / (hi - lo))
+    return sp.Matrix.hstack(*cols)
+
+
+def linearize(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """``linear_model: auto``: Jacobian of f at x̄ = (x0+xf)/2, u = 0 (§3).
+
+    sign() is given zero slope; for form (1) this is Ā = A(x̄₁), B̄ = B(x̄₁).
+    Free final states use their initial value in x̄.
+    """
+    if problem.linear_model is not None:
+        return problem.linear_model
+    x, u = problem.x_syms, problem.u_syms
+    xbar = [(a + (b if b is not None else a)) / 2 for a, b in zip(problem.initial, problem.final)]
+    point = {**dict(zip(x, xbar)), **{c: 0.0 for c in u}}
+    signs = sorted({s for e in problem.dynamics for s in e.atoms(sp.sign)}, key=sp.default_sort_key)
+    dummies = {s: sp.Dummy("s") for s in signs}
+    sign_vals = {dummies[s]: float(sp.sign(s.args[0].subs(point))) for s in signs}
+    f = sp.Matrix([e.xreplace(dummies) for e in problem.dynamics])
+    A = f.jacobian(x).subs(point).subs(sign_vals)
+    B = f.jacobian(u).subs(point).subs(sign_vals)
+    try:
+        return np.array(A.evalf(), dtype=float), np.array(B.evalf(), dtype=float)
+    except (TypeError, ValueError):
+        from ..errors import SolveError
+        raise SolveError("linear_model: the dynamics cannot be linearized at the boundary midpoint "
+                         "(not finite there); give linear_model: {A: ..., B: ...}") from None
+
+
+# --------------------------------------------------------------------------- the system
+
+
+@dataclass
+class PMPSystem:
+    """Numeric PMP system; see the module docstring.
+
+    Attributes
+    ----------
+    n, m : int
+        Numbers of states and controls; y = [x; p] has 2n entries.
+    f_sym, pdot_sym : sympy Matrix, shape (n, 1)
+        BVP-model dynamics (sign smoothed) and costate equations (eq. 9).
+    H_sym : sympy Expr
+        Hamiltonian (eqs 7, 11).
+    uinf_sym : sympy Matrix, shape (m, 1)
+        Unbounded control law (eq. 18).
+    lo, hi : ndarray, shape (m,)
+        Control bounds (eq. 19).
+    """
+
+    problem: Problem
+    n: int
+    m: int
+    x: tuple
+    p: tuple
+    u: tuple
+    r: tuple
+    f_sym: sp.Matrix
+    pdot_sym: sp.Matrix
+    H_sym: sp.Expr
+    uinf_sym: sp.Matrix
+    Bctl_sym: sp.Matrix
+    affine: bool
+    vplus: dict
+    kappa: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    _f: VecFunc = field(repr=False, default=None)
+    _uinf: VecFunc = field(repr=False, default=None)
+    _J: VecFunc = field(repr=False, default=None)
+    _Ju: VecFunc = field(repr=False, default=None)
+    _duinf: VecFunc = field(repr=False, default=None)
+    _H: VecFunc = field(repr=False, default=None)
+
+    # ---- numeric evaluation; y has shape (2n, N)
+
+    def _args(self, y, u, R):
+        N = y.shape[1]
+        Rb = [np.full(N, float(r)) for r in R]
+        Kb = [np.full(N, float(k)) for k in self.kappa]
+        return [*y[: self.n], *y[self.n:], *u, *Rb, *Kb]
+
+    def control(self, y, R):
+        """Saturated control (eqs 18–19) and the mask of unsaturated entries."""
+        N = y.shape[1]
+        uinf = self._uinf(*self._args(y, np.zeros((self.m, N)), R))[:, 0, :]
+        u = np.clip(uinf, self.lo[:, None], self.hi[:, None])
+        free = (uinf > self.lo[:, None]) & (uinf < self.hi[:, None])
+        return u, free
+
+    def rhs(self, y, R):
+        """[ẋ; ṗ] in physical time, shape (2n, N)."""
+        u, _ = self.control(y, R)
+        return self._f(*self._args(y, u, R))[:, 0, :]
+
+    def jac(self, y, R):
+        """∂[ẋ; ṗ]/∂y through the saturated control, shape (2n, 2n, N)."""
+        u, free = self.control(y, R)
+        a = self._args(y, u, R)
+        J = self._J(*a)
+        Ju = self._Ju(*a)              # (2n, m, N)
+        du = self._duinf(*a)            # (m, 2n, N)
+        du = du * free[:, None, :]
+        return J + np.einsum("ikN,kjN->ijN", Ju, du)
+
+    def hamiltonian(self, y, u, R):
+        return self._H(*self._args(y, u, R))[0, 0]
+
+    def with_kappa(self, kappa) -> "PMPSystem":
+        """The same system with another smoothing steepness κ (eq. 32); this one is unchanged."""
+        return replace(self, kappa=np.array(kappa, dtype=float))
+
+    def bvp_functions(self, tf, R):
+        """fun, fun_jac for ``solve_bvp`` in normalized time η (eq. 20)."""
+        R = tuple(float(r) for r in R)
+
+        def fun(eta, y):
+            return tf * self.rhs(y, R)
+
+        def fun_jac(eta, y):
+            return tf * self.jac(y, R)
+
+        return fun, fun_jac
+
+
+def derive(problem: Problem, vplus: dict | None = None,
+           linear_model: tuple[np.ndarray, np.ndarray] | None = None) -> PMPSystem:
+    """Derive and lambdify the PMP system of a problem.
+
+    Parameters
+    ----------
+    vplus : dict, optional
+        sign argument -> v⁺ = max|v| over the warm start (eq. 32).
+    linear_model : (A, B), optional
+        Linear model; its B is used in eq. 18 when f is not affine in u.
+    """
+    n, m = problem.n, problem.m
+    x = problem.x_syms
+    u = problem.u_syms
+    p = tuple(sp.Symbol(f"p_{s}", real=True) for s in problem.states)
+    r = tuple(sp.Symbol(f"r_{c}", positive=True) for c in problem.controls)
+    sargs = sign_arguments(problem)
+    vplus = {a: float((vplus or {}).get(a, 1.0)) for a in sargs}
+    ksyms = {a: sp.Symbol(f"kappa_{j}", positive=True) for j, a in enumerate(sargs)}
+    kappa = np.array([problem.sign_k * vplus[a] for a in sargs], dtype=float)
+    f = sp.Matrix([smooth_sign(e, ksyms) if e.has(sp.sign) else e for e in problem.dynamics])
+    P = sp.Matrix(p)
+    U = sp.Matrix(u)
+    H = sum(ri * ui**2 for ri, ui in zip(r, u)) + (P.T * f)[0, 0]
+    fx = f.jacobian(x)
+    pdot = -(fx.T * P)
+    affine = is_affine_in_u(problem)
+    if affine:
+        Bctl = f.jacobian(u)
+    elif problem.solver.control_law == "secant":
+        Bctl = secant_B(problem, f)
+    else:
+        if linear_model is None:
+            linear_model = linearize(problem)
+        Bctl = sp.Matrix(linear_model[1].tolist())
+    uinf = sp.Matrix([-(Bctl[:, i].T * P)[0, 0] / (2 * r[i]) for i in range(m)])
+    rhs = sp.Matrix.vstack(f, pdot)
+    Y = sp.Matrix([*x, *p])
+    J = rhs.jacobian(Y)
+    Ju = rhs.jacobian(U)
+    dU = uinf.jacobian(Y)
+    args = [*x, *p, *u, *r, *ksyms.values()]
+    lo = np.array([b[0] for b in problem.bounds], dtype=float)
+    hi = np.array([b[1] for b in problem.bounds], dtype=float)
+    sys_ = PMPSystem(problem=problem, n=n, m=m, x=x, p=p, u=u, r=r, f_sym=f, pdot_sym=pdot,
+                     H_sym=H, uinf_sym=uinf, Bctl_sym=Bctl, affine=affine, vplus=vplus, kappa=kappa, lo=lo, hi=hi)
+    sys_._f = VecFunc(rhs, args, (2 * n, 1))
+    sys_._uinf = VecFunc(uinf, args, (m, 1))
+    sys_._J = VecFunc(J, args, (2 * n, 2 * n))
+    sys_._Ju = VecFunc(Ju, args, (2 * n, m))
+    sys_._duinf = VecFunc(dU, args, (m, 2 * n))
+    sys_._H = VecFunc(sp.Matrix([H]), args, (1, 1))
+    return sys_

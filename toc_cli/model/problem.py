@@ -1,0 +1,747 @@
+"""Problem file (version 1): safe YAML loading, ``--set`` overrides, validation.
+
+The result is a frozen :class:`Problem`.  Every error is an
+:class:`~toc_cli.errors.InputError` naming the dotted YAML key and, where the
+YAML loader knows it, the line.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import sympy as sp
+import yaml
+
+from ..errors import InputError, UnsolvableError
+from .expr import RESERVED, _scope_text, _sym, parse_constant, parse_expression
+
+#: Largest problem file accepted, in bytes.
+MAX_FILE_BYTES = 1_000_000
+#: Most YAML nodes accepted in one file.
+MAX_NODES = 100_000
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+_IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+TOP_KEYS = {
+    "name", "title", "states", "controls", "constants", "definitions", "dynamics",
+    "bounds", "initial", "final", "linear_model", "smoothing", "solver", "literature", "units",
+}
+REQUIRED_KEYS = ("name", "states", "controls", "dynamics", "bounds", "initial", "final")
+#: Path and terminal constraints on expressions, in the syntax problem files will use for
+#: them; this version does not solve them, and the messages say so where a user reaches
+#: for one (a state in bounds:, an expression as a key of final:).
+PATH_CONSTRAINTS, FINAL_CONSTRAINTS = "constraints", "final_constraints"
+_NOT_SOLVED = "which this version of toc does not solve yet"
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """The Fig. 1 loop parameters (paper §4 defaults) and collocation settings.
+
+    Attributes
+    ----------
+    tf0 : float
+        Initial final time t_f^(0).
+    alpha : float
+        Accuracy α: the loop stops when δ <= α.
+    delta : float
+        Initial decrement δ^(0) = 6^6·1e-5.
+    beta : float
+        Reduction rate β of δ.
+    R : tuple of float, length m
+        Initial diagonal of R (eq. 11).
+    tol : float
+        Relative collocation residual tolerance passed to ``solve_bvp``.
+    max_nodes : int
+        Mesh cap for one BVP solve.
+    control_law : str
+        B of the control law (eq. 18) when f is not affine in u: ``linear_model``
+        (the linear model's B, paper §2.3) or ``secant`` (per control
+        (f(x, U⁺) − f(x, U⁻))/(U⁺ − U⁻), the others at mid-range).  No effect
+        when f is affine in u (B = ∂f/∂u).
+    time_limit : float
+        Wall-clock seconds the whole solve may take (``--time-limit`` wins).
+    """
+
+    tf0: float
+    alpha: float = 1.0e-5
+    delta: float = 0.46656
+    beta: float = 6.0
+    R: tuple[float, ...] = ()
+    tol: float = 1.0e-3
+    max_nodes: int = 4000
+    control_law: str = "linear_model"
+    time_limit: float = 600.0
+
+
+SOLVER_DEFAULTS = {"alpha": 1.0e-5, "delta": 0.46656, "beta": 6.0, "tol": 1.0e-3, "max_nodes": 4000,
+                   "time_limit": 600.0}
+#: Most states and controls of a problem (a solve beyond them would take hours: README, limits).
+MAX_STATES = 40
+MAX_CONTROLS = 20
+#: Largest expression (nodes of its tree) that a definition may expand to once the
+#: definitions it uses are substituted: the PMP derivation differentiates it twice.
+MAX_TREE_NODES = 20_000
+#: Smallest ``solver.max_nodes`` accepted (mesh nodes of one BVP solve).
+MIN_MAX_NODES = 10
+#: Entry of the diagonal of R (eq. 11) for each control when ``solver.R`` is absent.
+DEFAULT_R = 1
+#: k of the eq. 32 smoothing (2/π)·atan(k·v⁺·v) of sign() when ``smoothing.sign`` is absent.
+DEFAULT_SIGN_K = 100
+#: The key of ``units`` that names the unit of time (not a state or control).
+TIME_KEY = "t"
+#: Longest unit string accepted in ``units`` (a unit, not a description).
+MAX_UNIT_CHARS = 40
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A validated time-optimal control problem.
+
+    ``dynamics`` are sympy expressions in the state and control symbols with
+    constants and definitions substituted.  ``final`` holds a value per
+    state, ``None`` where the state is free at tf.  ``units`` maps state
+    names, control names and ``t`` (time) to unit strings; names without a
+    unit are absent.
+    """
+
+    name: str
+    title: str
+    states: tuple[str, ...]
+    controls: tuple[str, ...]
+    constants: dict[str, float]
+    dynamics: tuple[sp.Expr, ...]
+    bounds: tuple[tuple[float, float], ...]
+    initial: tuple[float, ...]
+    final: tuple[float | None, ...]
+    linear_model: tuple[np.ndarray, np.ndarray] | None
+    sign_k: float
+    solver: SolverSettings
+    literature: tuple[dict, ...]
+    source_text: str = ""
+    path: str = ""
+    data: dict = field(default_factory=dict)
+    definitions: tuple[tuple[str, sp.Expr], ...] = ()
+    units: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def m(self) -> int:
+        return len(self.controls)
+
+    @property
+    def x_syms(self) -> tuple[sp.Symbol, ...]:
+        return tuple(sp.Symbol(s, real=True) for s in self.states)
+
+    @property
+    def u_syms(self) -> tuple[sp.Symbol, ...]:
+        return tuple(sp.Symbol(c, real=True) for c in self.controls)
+
+    @property
+    def fixed(self) -> tuple[int, ...]:
+        """Indices of the states fixed at tf."""
+        return tuple(i for i, v in enumerate(self.final) if v is not None)
+
+    @property
+    def expected(self) -> dict | None:
+        """The literature entry marked ``expect: true`` (tf, rtol, method), or None."""
+        return next((e for e in self.literature if e.get("expect")), None)
+
+    @property
+    def time_unit(self) -> str | None:
+        """The unit of time from ``units.t``, or None."""
+        return self.units.get(TIME_KEY)
+
+    @property
+    def uses_sign(self) -> bool:
+        return any(e.has(sp.sign) for e in self.dynamics)
+
+    @property
+    def starts_at_target(self) -> bool:
+        """x0 meets every fixed final state (to 1e-12 relative): tf = 0 is the answer."""
+        return all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x)) for x, f in zip(self.initial, self.final))
+
+    @property
+    def boundary_max(self) -> float:
+        """max(|x0|, |x_f|) over all initial and fixed final values: the state scale."""
+        return max([abs(v) for v in self.initial] + [abs(v) for v in self.final if v is not None])
+
+
+# --------------------------------------------------------------------------- YAML
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """SafeLoader that refuses aliases (no "billion laughs") and caps size."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            ev = self.peek_event()
+            raise InputError("", f"YAML aliases are not allowed (line {ev.start_mark.line + 1})")
+        self._toc_count = getattr(self, "_toc_count", 0) + 1
+        if self._toc_count > MAX_NODES:
+            raise InputError("", f"file has more than {MAX_NODES} YAML nodes")
+        return super().compose_node(parent, index)
+
+
+#: The only YAML tags a problem file may use (the implicit ones of plain YAML).
+_TAGS = {f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "map", "seq")}
+#: Characters of a refused YAML tag quoted in the error (a tag can be arbitrarily long).
+_TAG_SHOWN = 60
+
+
+def _to_python(loader, node, path: str, lines: dict[str, int]):
+    lines.setdefault(path, node.start_mark.line + 1)
+    if node.tag not in _TAGS:
+        tag = node.tag.replace("tag:yaml.org,2002:", "!!")
+        raise InputError(path, f"YAML tag {tag[:_TAG_SHOWN]} is not allowed", node.start_mark.line + 1)
+    if isinstance(node, yaml.MappingNode):
+        out: dict[str, Any] = {}
+        for knode, vnode in node.value:
+            if not isinstance(knode, yaml.ScalarNode):
+                raise InputError(path, "mapping keys must be plain names", knode.start_mark.line + 1)
+            key = str(loader.construct_object(knode))
+            sub = f"{path}.{key}" if path else key
+            if key in out:
+                raise InputError(sub, "duplicate key", knode.start_mark.line + 1)
+            lines[sub] = knode.start_mark.line + 1
+            out[key] = _to_python(loader, vnode, sub, lines)
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        return [_to_python(loader, v, f"{path}.{i}", lines) for i, v in enumerate(node.value)]
+    return loader.construct_object(node)
+
+
+def load_yaml_text(text: str) -> tuple[Any, dict[str, int]]:
+    """Parse YAML text without aliases; return (data, {dotted key: line})."""
+    lines: dict[str, int] = {}
+    loader = _NoAliasLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            raise InputError("", "file is empty")
+        data = _to_python(loader, node, "", lines)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise InputError("", f"not valid YAML: {where}{problem}") from None
+    except RecursionError:
+        raise InputError("", "YAML is nested too deeply") from None
+    finally:
+        loader.dispose()
+    return data, lines
+
+
+def read_problem_text(path: str | Path) -> str:
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise InputError("", f"cannot read {path}: {exc.strerror}") from None
+    if p.is_dir():
+        raise InputError("", f"{path} is a directory, not a problem file")
+    if size > MAX_FILE_BYTES:
+        raise InputError("", f"{path} is {size} bytes (limit {MAX_FILE_BYTES})")
+    raw = p.read_bytes()
+    if b"\x00" in raw:
+        raise InputError("", f"{path} is binary, not a YAML problem file")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError("", f"{path} is not UTF-8 text") from None
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` from ``--set``; VALUE is read as a YAML scalar or flow list."""
+    if "=" not in item:
+        raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
+    key, value = item.split("=", 1)
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise InputError("--set", f"bad key {key!r}")
+    data, _ = load_yaml_text(value) if value.strip() else (None, {})
+    return key, data
+
+
+def apply_overrides(data: dict, overrides: list[tuple[str, Any]]) -> dict:
+    """Set dotted keys in a nested mapping (list entries by index)."""
+    for key, value in overrides:
+        parts = key.split(".")
+        node = data
+        for depth, part in enumerate(parts):
+            last = depth == len(parts) - 1
+            where = ".".join(parts[: depth + 1])
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise InputError(key, f"--set: {where} is not an index of the list")
+                idx = int(part)
+                if last:
+                    node[idx] = value
+                else:
+                    node = node[idx]
+            elif isinstance(node, dict):
+                if last:
+                    node[part] = value
+                else:
+                    if part not in node or node[part] is None:
+                        node[part] = {}
+                    node = node[part]
+            else:
+                raise InputError(key, f"--set: {'.'.join(parts[:depth])} is not a mapping")
+    return data
+
+
+# --------------------------------------------------------------------------- validation
+
+
+class _Ctx:
+    def __init__(self, lines: dict[str, int]):
+        self.lines = lines
+
+    def err(self, key: str, msg: str) -> InputError:
+        return InputError(key, msg, self._line(key))
+
+    def _line(self, key: str) -> int | None:
+        while key:
+            if key in self.lines:
+                return self.lines[key]
+            key = key.rpartition(".")[0]
+        return None
+
+    def wrap(self, exc: InputError) -> InputError:
+        return exc.with_line(self._line(exc.key))
+
+
+def _number(ctx: _Ctx, value, key: str, constants=None) -> float:
+    try:
+        return parse_constant(value, key, constants)
+    except InputError as exc:
+        raise ctx.wrap(exc) from None
+
+
+def _name_list(ctx: _Ctx, data: dict, key: str) -> tuple[str, ...]:
+    v = data.get(key)
+    if not isinstance(v, list) or not v:
+        raise ctx.err(key, "must be a non-empty list of names")
+    for i, s in enumerate(v):
+        _check_ident(ctx, s, f"{key}.{i}")
+    return tuple(v)
+
+
+def _check_ident(ctx: _Ctx, s, key: str):
+    if not isinstance(s, str) or not _IDENT_RE.match(s):
+        raise ctx.err(key, f"{s!r} is not a valid name (letters, digits, _; not starting with a digit)")
+    if s.startswith("__"):
+        raise ctx.err(key, f"name {s!r} is not allowed (dunder)")
+    if s in RESERVED:
+        raise ctx.err(key, f"name {s!r} is reserved (a function or constant)")
+
+
+def _mapping(ctx: _Ctx, data: dict, key: str, required: bool) -> dict:
+    v = data.get(key)
+    if v is None:
+        if required:
+            raise ctx.err(key, "required key is missing")
+        return {}
+    if not isinstance(v, dict):
+        raise ctx.err(key, "must be a mapping")
+    return v
+
+
+def _only_names(ctx: _Ctx, raw: dict, key: str, names, kind: str) -> None:
+    """Every key of the mapping ``key`` is one of ``names`` (each a ``kind``: state or control)."""
+    for k in raw:
+        if k not in names:
+            raise ctx.err(f"{key}.{k}", f"{k!r} is not a {kind} ({kind}s: {', '.join(names)})")
+
+
+def _each_name(ctx: _Ctx, raw: dict, key: str, names, kind: str, what: str):
+    """Yield ``(name, raw[name])`` for each of ``names`` in order; fail at the
+    first one missing from the mapping ``key`` (lazily, so that an error in an
+    earlier entry is reported first)."""
+    for s in names:
+        if s not in raw:
+            raise ctx.err(key, f"{kind} {s!r} has no {what}")
+        yield s, raw[s]
+
+
+def _named_entries(ctx: _Ctx, data: dict, key: str, names, kind: str, what: str):
+    """The required mapping ``key`` with one entry per name and no other key:
+    its ``(name, value)`` pairs in the order of ``names``."""
+    raw = _mapping(ctx, data, key, True)
+    _only_names(ctx, raw, key, names, kind)
+    return _each_name(ctx, raw, key, names, kind, what)
+
+
+def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: str = "",
+                  path: str = "") -> Problem:
+    """Validate parsed YAML data and build a :class:`Problem`.
+
+    The sections are checked in this order, so that of several errors the
+    first one in this order is reported: top-level keys, name and title,
+    names, constants, definitions, dynamics, bounds, initial and final,
+    linear model, smoothing, solver, literature, units.
+    """
+    ctx = _Ctx(lines or {})
+    _check_top_keys(ctx, data)
+    name, title = _name_and_title(ctx, data)
+    states, controls, constants_raw, definitions_raw = _declared_names(ctx, data)
+    constants = _constants(ctx, constants_raw)
+    parse, def_syms = _expression_parser(ctx, states, controls, constants, definitions_raw)
+    definitions, def_subs = _definitions(ctx, definitions_raw, def_syms, parse)
+    dynamics = _dynamics(ctx, data, states, controls, parse, def_subs)
+    bounds = _bounds(ctx, data, controls, constants, states)
+    initial, final = _initial_final(ctx, data, states, constants)
+    linear_model = _linear_model(ctx, data, len(states), len(controls), constants)
+    sign_k = _sign_k(ctx, data, constants)
+    solver = _solver_settings(ctx, data, len(controls), constants)
+    literature = _literature(ctx, data)
+    units = _units(ctx, data, states, controls)
+    return Problem(name=name, title=title, states=states, controls=controls, constants=constants,
+                   dynamics=dynamics, bounds=bounds, initial=initial,
+                   final=final, linear_model=linear_model, sign_k=sign_k, solver=solver,
+                   literature=literature, source_text=source_text, path=path, data=data,
+                   definitions=tuple(definitions.items()), units=units)
+
+
+def _check_top_keys(ctx: _Ctx, data: Any) -> None:
+    """The top level is a mapping of known keys holding every required one."""
+    if not isinstance(data, dict):
+        raise InputError("", "top level of a problem file must be a mapping")
+    for k in data:
+        if k in (PATH_CONSTRAINTS, FINAL_CONSTRAINTS):
+            what = "path constraints" if k == PATH_CONSTRAINTS else "terminal constraints on expressions"
+            raise ctx.err(k, f"{what}, {_NOT_SOLVED}: the limits it solves with are the controls' "
+                             f"bounds: and the targets are final: values of single states")
+        if k not in TOP_KEYS:
+            raise ctx.err(k, f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
+    for k in REQUIRED_KEYS:
+        if k not in data or data[k] is None:
+            raise ctx.err(k, "required key is missing")
+
+
+def _name_and_title(ctx: _Ctx, data: dict) -> tuple[str, str]:
+    """``name`` (a file-name-safe identifier) and ``title`` (default: the name)."""
+    name = data["name"]
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise ctx.err("name", "must match [A-Za-z0-9_-]+")
+    title = data.get("title") or name
+    if not isinstance(title, str):
+        raise ctx.err("title", "must be a string")
+    return name, title
+
+
+def _declared_names(ctx: _Ctx, data: dict) -> tuple[tuple[str, ...], tuple[str, ...], dict, dict]:
+    """States, controls and the raw constants and definitions mappings.
+
+    Every name is a valid identifier and is declared once across the four groups.
+    """
+    states = _name_list(ctx, data, "states")
+    controls = _name_list(ctx, data, "controls")
+    if len(states) > MAX_STATES:
+        raise ctx.err("states", f"{len(states)} states (limit {MAX_STATES}): the TPBVP has 2n = {2 * len(states)} "
+                      f"equations with a dense (2n)² Jacobian at every mesh node, and the derivation and "
+                      f"the sensitivities grow as n²; see the README's limits")
+    if len(controls) > MAX_CONTROLS:
+        raise ctx.err("controls", f"{len(controls)} controls (limit {MAX_CONTROLS}); see the README's limits")
+    constants_raw = _mapping(ctx, data, "constants", False)
+    definitions_raw = _mapping(ctx, data, "definitions", False)
+    seen: dict[str, str] = {}
+    for group, names in (("states", states), ("controls", controls),
+                         ("constants", list(constants_raw)), ("definitions", list(definitions_raw))):
+        for i, s in enumerate(names):
+            key = f"{group}.{i}" if group in ("states", "controls") else f"{group}.{s}"
+            _check_ident(ctx, s, key)
+            if s in seen:
+                raise ctx.err(key, f"name {s!r} is already used in {seen[s]}")
+            seen[s] = group
+    return states, controls, constants_raw, definitions_raw
+
+
+def _constants(ctx: _Ctx, constants_raw: dict) -> dict[str, float]:
+    """Constant values in file order; each may use the constants before it."""
+    constants: dict[str, float] = {}
+    for k, v in constants_raw.items():
+        constants[k] = _number(ctx, v, f"constants.{k}", constants)
+    return constants
+
+
+def _expression_parser(ctx: _Ctx, states, controls, constants: dict[str, float], definitions_raw: dict):
+    """``parse(value, key)``: an expression in the states, controls, constants
+    (substituted) and definition names (kept as the symbols ``def_syms``, also returned)."""
+    x_syms = {s: sp.Symbol(s, real=True) for s in states}
+    u_syms = {c: sp.Symbol(c, real=True) for c in controls}
+    base = {**x_syms, **u_syms, **{k: _sym(v) for k, v in constants.items()}}
+    def_syms = {d: sp.Symbol(d, real=True) for d in definitions_raw}
+    scope = _scope_text(states, controls, list(constants), list(definitions_raw))
+
+    def parse(value, key):
+        try:
+            return parse_expression(value, key, {**base, **def_syms}, scope)
+        except InputError as exc:
+            raise ctx.wrap(exc) from None
+
+    return parse, def_syms
+
+
+def _definitions(ctx: _Ctx, definitions_raw: dict, def_syms: dict, parse) -> tuple[dict[str, sp.Expr], dict]:
+    """Each definition with the definitions it uses substituted.
+
+    Parsed with all definition names visible, then resolved in dependency
+    order so that a cycle can be reported as such.  Also returns the
+    substitution {definition symbol: resolved expression}.
+    """
+    def_raw_expr = {d: parse(v, f"definitions.{d}") for d, v in definitions_raw.items()}
+    resolved: dict[str, sp.Expr] = {}
+    sizes: dict[sp.Symbol, int] = {}                   # expanded tree size of each definition
+
+    def resolve(d: str, stack: tuple[str, ...]):
+        if d in resolved:
+            return resolved[d]
+        if d in stack:
+            cycle = " -> ".join(stack[stack.index(d):] + (d,))
+            raise ctx.err(f"definitions.{stack[0]}", f"definition cycle: {cycle}")
+        e = def_raw_expr[d]
+        subs = {def_syms[o]: resolve(o, stack + (d,)) for o in def_raw_expr if def_syms[o] in e.free_symbols}
+        # the size is counted before anything is expanded: a chain d_k = d_{k-1}·d_{k-1} + ...
+        # doubles at every step, and expanding it would take exponential time
+        size = _tree_size(e, sizes)
+        if size > MAX_TREE_NODES:
+            raise ctx.err(f"definitions.{d}", f"expands to {size:.3g} expression nodes once the definitions "
+                          f"it uses are substituted (limit {MAX_TREE_NODES}); introduce a state or "
+                          f"simplify the chain")
+        sizes[def_syms[d]] = size
+        resolved[d] = e.xreplace(subs) if subs else e
+        return resolved[d]
+
+    for d in def_raw_expr:
+        resolve(d, ())
+    return resolved, {def_syms[d]: e for d, e in resolved.items()}
+
+
+def _tree_size(e: sp.Expr, sizes: dict) -> int:
+    """Nodes of ``e`` as a tree, each symbol in ``sizes`` counting as the tree it stands for."""
+    n, stack = 0, [e]
+    while stack:
+        x = stack.pop()
+        if x in sizes:
+            n += sizes[x]
+            continue
+        n += 1
+        stack.extend(x.args)
+    return n
+
+
+def _dynamics(ctx: _Ctx, data: dict, states, controls, parse, def_subs: dict) -> tuple[sp.Expr, ...]:
+    """One right-hand side per state, definitions substituted; some control must appear."""
+    entries = _named_entries(ctx, data, "dynamics", states, "state", "dynamics")
+    dynamics = tuple(parse(v, f"dynamics.{s}").xreplace(def_subs) for s, v in entries)
+    u_syms = {sp.Symbol(c, real=True) for c in controls}
+    if not any(e.free_symbols & u_syms for e in dynamics):
+        raise UnsolvableError("dynamics", "no control appears in the dynamics, so the system is "
+                              "uncontrollable; the target can be reached only if it is on the free "
+                              "motion. Check that the controls enter the dynamics",
+                              ctx._line("dynamics"))
+    return dynamics
+
+
+def _bounds(ctx: _Ctx, data: dict, controls, constants: dict[str, float],
+            states=()) -> tuple[tuple[float, float], ...]:
+    """``[lower, upper]`` per control, lower < upper (a state there: the path-constraint hint)."""
+    for k, b in _mapping(ctx, data, "bounds", True).items():
+        if k in states:
+            lo, hi = (_echo(b[0]), _echo(b[1])) if isinstance(b, list) and len(b) == 2 else ("LOWER", "UPPER")
+            raise ctx.err(f"bounds.{k}", f"{k!r} is a state, and bounds: limit controls only (controls: "
+                                         f"{', '.join(controls)}); a limit on a state is a path constraint, "
+                                         f'written {PATH_CONSTRAINTS}: ["{lo} <= {k} <= {hi}"], {_NOT_SOLVED}')
+    bounds = []
+    for c, b in _named_entries(ctx, data, "bounds", controls, "control", "bounds"):
+        if not isinstance(b, list) or len(b) != 2:
+            raise ctx.err(f"bounds.{c}", "must be [lower, upper]")
+        lo = _number(ctx, b[0], f"bounds.{c}.0", constants)
+        hi = _number(ctx, b[1], f"bounds.{c}.1", constants)
+        if not lo < hi:
+            raise ctx.err(f"bounds.{c}", f"lower bound {lo:g} must be below upper bound {hi:g}")
+        bounds.append((lo, hi))
+    return tuple(bounds)
+
+
+def _initial_final(ctx: _Ctx, data: dict, states,
+                   constants: dict[str, float]) -> tuple[tuple[float, ...], tuple[float | None, ...]]:
+    """x(0) for every state; x(tf) for at least one (``None`` where free)."""
+    initial_raw = _mapping(ctx, data, "initial", True)
+    final_raw = _mapping(ctx, data, "final", True)
+    for k, v in final_raw.items():
+        if k not in states and not _IDENT_RE.match(str(k)):          # an expression: a terminal constraint
+            cond = str(k) if any(op in str(k) for op in ("==", "<=", ">=")) else f"{k} == {_echo(v)}"
+            raise ctx.err(f"final.{k}", f"{str(k)!r} is not a state: final: fixes single states "
+                                        f"({', '.join(states)}); a condition on an expression at tf is a "
+                                        f'terminal constraint, written {FINAL_CONSTRAINTS}: ["{cond}"], '
+                                        f"{_NOT_SOLVED}")
+    for group, raw in (("initial", initial_raw), ("final", final_raw)):
+        _only_names(ctx, raw, group, states, "state")
+    initial = tuple(_number(ctx, v, f"initial.{s}", constants)
+                    for s, v in _each_name(ctx, initial_raw, "initial", states, "state", "initial value"))
+    final = tuple(_number(ctx, final_raw[s], f"final.{s}", constants) if s in final_raw else None
+                  for s in states)
+    if all(v is None for v in final):
+        raise ctx.err("final", "at least one state must have a target value")
+    return initial, final
+
+
+_IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _echo(value, limit: int = 40) -> str:
+    """A user's value quoted back in a hint (never evaluated), cut to ``limit`` characters."""
+    text = " ".join(str(value).split())
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
+def _linear_model(ctx: _Ctx, data: dict, n: int, m: int,
+                  constants: dict[str, float]) -> tuple[np.ndarray, np.ndarray] | None:
+    """``linear_model``: ``auto`` (or absent) gives ``None``; else the given A (n x n) and B (n x m)."""
+    lm = data.get("linear_model", "auto")
+    if lm is None or lm == "auto":
+        return None
+    if not isinstance(lm, dict):
+        raise ctx.err("linear_model", "must be 'auto' or a mapping with A and B")
+    for k in lm:
+        if k not in ("A", "B"):
+            raise ctx.err(f"linear_model.{k}", "unknown key (allowed: A, B)")
+    mats = []
+    for k, shape in (("A", (n, n)), ("B", (n, m))):
+        rows = lm.get(k)
+        if not isinstance(rows, list) or len(rows) != shape[0] or not all(
+                isinstance(r, list) and len(r) == shape[1] for r in rows):
+            raise ctx.err(f"linear_model.{k}", f"must be a {shape[0]}x{shape[1]} list of rows")
+        mats.append(np.array([[_number(ctx, v, f"linear_model.{k}.{i}.{j}", constants)
+                               for j, v in enumerate(r)] for i, r in enumerate(rows)]))
+    return mats[0], mats[1]
+
+
+def _sign_k(ctx: _Ctx, data: dict, constants: dict[str, float]) -> float:
+    """``smoothing.sign``: the positive k of the eq. 32 smoothing of sign()."""
+    sm = _mapping(ctx, data, "smoothing", False)
+    for k in sm:
+        if k != "sign":
+            raise ctx.err(f"smoothing.{k}", "unknown key (allowed: sign)")
+    sign_k = _number(ctx, sm.get("sign", DEFAULT_SIGN_K), "smoothing.sign", constants)
+    if sign_k <= 0:
+        raise ctx.err("smoothing.sign", "must be positive")
+    return sign_k
+
+
+def _solver_settings(ctx: _Ctx, data: dict, m: int, constants: dict[str, float]) -> SolverSettings:
+    """``solver``: tf0 (required), the loop parameters, R (one per control) and the control law."""
+    sv = _mapping(ctx, data, "solver", False)
+    allowed = {"tf0", "R", "control_law", *SOLVER_DEFAULTS}
+    for k in sv:
+        if k not in allowed:
+            raise ctx.err(f"solver.{k}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    if "tf0" not in sv:
+        raise ctx.err("solver.tf0", "required: an initial final time long enough for the bounds")
+    vals = {}
+    for k in ("tf0", "alpha", "delta", "beta", "tol", "time_limit"):
+        v = _number(ctx, sv.get(k, SOLVER_DEFAULTS.get(k)), f"solver.{k}", constants)
+        if v <= 0:
+            raise ctx.err(f"solver.{k}", f"must be positive, got {v:g}")
+        vals[k] = v
+    if vals["beta"] <= 1:
+        raise ctx.err("solver.beta", f"must be greater than 1, got {vals['beta']:g}")
+    mn = sv.get("max_nodes", SOLVER_DEFAULTS["max_nodes"])
+    if isinstance(mn, bool) or not isinstance(mn, int) or mn < MIN_MAX_NODES:
+        raise ctx.err("solver.max_nodes", f"must be an integer >= {MIN_MAX_NODES}")
+    R_raw = sv.get("R", [DEFAULT_R] * m)
+    if not isinstance(R_raw, list) or len(R_raw) != m:
+        raise ctx.err("solver.R", f"must be a list of {m} positive numbers (one per control)")
+    R = tuple(_number(ctx, r, f"solver.R.{i}", constants) for i, r in enumerate(R_raw))
+    if any(r <= 0 for r in R):
+        raise ctx.err("solver.R", "entries must be positive")
+    law = sv.get("control_law", "linear_model")
+    if law not in ("linear_model", "secant"):
+        raise ctx.err("solver.control_law", "must be linear_model (paper §2.3) or secant")
+    return SolverSettings(tf0=vals["tf0"], alpha=vals["alpha"], delta=vals["delta"],
+                          beta=vals["beta"], R=R, tol=vals["tol"], max_nodes=mn, control_law=law,
+                          time_limit=vals["time_limit"])
+
+
+#: Relative tolerance of an expected literature value (``expect: true``) without its own ``rtol``.
+EXPECT_RTOL = 1e-6
+LITERATURE_KEYS = ("method", "tf", "source", "note", "expect", "rtol")
+
+
+def _literature(ctx: _Ctx, data: dict) -> tuple[dict, ...]:
+    """``literature``: a list of {method, tf, source, note, expect, rtol} (all but method and tf
+    optional).  ``expect: true`` marks the value toc must reproduce to ``rtol`` (default
+    1e-6): ``toc batch`` fails the problem otherwise."""
+    lit_raw = data.get("literature") or []
+    if not isinstance(lit_raw, list):
+        raise ctx.err("literature", "must be a list of {method, tf, source}")
+    literature = []
+    for i, e in enumerate(lit_raw):
+        if not isinstance(e, dict) or "method" not in e or "tf" not in e:
+            raise ctx.err(f"literature.{i}", "each entry needs method and tf")
+        for k in e:
+            if k not in LITERATURE_KEYS:
+                raise ctx.err(f"literature.{i}.{k}", f"unknown key (allowed: {', '.join(LITERATURE_KEYS)})")
+        expect = e.get("expect", False)
+        if not isinstance(expect, bool):
+            raise ctx.err(f"literature.{i}.expect", "must be true or false")
+        rtol = _number(ctx, e.get("rtol", EXPECT_RTOL), f"literature.{i}.rtol")
+        if not rtol > 0:
+            raise ctx.err(f"literature.{i}.rtol", f"must be positive, got {rtol:g}")
+        literature.append({"method": str(e["method"]),
+                           "tf": _number(ctx, e["tf"], f"literature.{i}.tf"),
+                           "source": str(e.get("source", "")), "note": str(e.get("note", "")),
+                           "expect": expect, "rtol": rtol})
+    if sum(e["expect"] for e in literature) > 1:
+        raise ctx.err("literature", "at most one entry may have expect: true")
+    return tuple(literature)
+
+
+def _units(ctx: _Ctx, data: dict, states, controls) -> dict[str, str]:
+    """``units``: an optional map from state names, control names and ``t`` (time)
+    to short unit strings, e.g. ``{theta: rad, theta_dot: rad/s, t: s}``."""
+    raw = _mapping(ctx, data, "units", False)
+    names = (*states, *controls)
+    if TIME_KEY in raw and TIME_KEY in names:
+        raise ctx.err(f"units.{TIME_KEY}", f"ambiguous: {TIME_KEY!r} is the time in units and also a "
+                                           f"state or control name; rename that {TIME_KEY}")
+    units = {}
+    for k, v in raw.items():
+        key = f"units.{k}"
+        if k != TIME_KEY and k not in names:
+            raise ctx.err(key, f"{k!r} is not a state, a control or {TIME_KEY} (states: {', '.join(states)}; "
+                               f"controls: {', '.join(controls)})")
+        if not isinstance(v, str):
+            raise ctx.err(key, f"must be a unit string such as 'rad/s', got {v!r}"[:200])
+        if not v.strip() or len(v) > MAX_UNIT_CHARS or not v.isprintable():
+            raise ctx.err(key, f"must be a non-empty one-line unit string of at most {MAX_UNIT_CHARS} "
+                               f"characters, got {v[:MAX_UNIT_CHARS + 1]!r}")
+        units[k] = v.strip()
+    return units
+
+
+def problem_from_text(text: str, overrides: list[str] | None = None, path: str = "") -> Problem:
+    """Parse, override and validate the text of a problem file."""
+    data, lines = load_yaml_text(text)
+    if overrides:
+        if not isinstance(data, dict):
+            raise InputError("", "top level of a problem file must be a mapping")
+        data = apply_overrides(data, [parse_override(o) for o in overrides])
+    return build_problem(data, lines, source_text=text, path=path)
+
+
+def load_problem(path: str | Path, overrides: list[str] | None = None) -> Problem:
+    """Read, parse, override and validate a problem file."""
+    return problem_from_text(read_problem_text(path), overrides, path=str(path))
+

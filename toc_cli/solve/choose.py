@@ -1,0 +1,107 @@
+"""The one rule that picks the answer among the evaluated candidates.
+
+Every candidate source (the strategies of :mod:`toc_cli.solve.strategies`) hands
+its evaluated :class:`~toc_cli.evaluate.Candidate` to the pool; :func:`choose`
+is a pure function of that pool, in evaluation order.  Each candidate falls
+in one tier (:class:`Tier`):
+
+* ``PROVEN``: accepted (replayed to the target, not refuted, not slower than
+  the loop) and the necessary conditions were checked and hold;
+* ``ACCEPTED``: accepted, the necessary conditions could not be checked;
+* ``FEASIBLE``: a finished control that replays to the target, faster than
+  the loop's own control, but refuted by the necessary conditions: the best
+  feasible control found when nothing is accepted (reported ``unverified``);
+* ``LOOP``: the Fig. 1 loop's own (smoothed) control, the answer of last resort;
+* ``NONE``: not an answer (the finish failed, the replay misses the target, ...).
+
+A higher tier wins.  Within a tier the earlier candidate stays the answer
+unless a later one is lower by more than ``verify.improvement`` (relative):
+two sources that finish the same extremal agree to round-off, and the
+answer does not flip between them on the last bits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Sequence
+
+from ..candidates.evaluate import Candidate
+
+
+class Tier(IntEnum):
+    """How far a candidate is established (see the module doc); higher is better."""
+
+    NONE = -1
+    LOOP = 0
+    FEASIBLE = 1
+    ACCEPTED = 2
+    PROVEN = 3
+
+
+class Reason(str):
+    """Why the chosen candidate is the answer (typed: one of the constants below)."""
+
+
+ONLY = Reason("the only candidate of its tier")
+HIGHER_TIER = Reason("it is established further than every other candidate")
+LOWER_TF = Reason("it has the lowest tf of its tier")
+EARLIER = Reason("an earlier candidate of its tier, within verify.improvement of the lowest tf")
+
+
+@dataclass(frozen=True)
+class OtherExtremal:
+    """An accepted candidate that ended more than ``tolerance`` (relative) away from the
+    answer: another extremal, which the user should know about."""
+
+    source: str
+    tf: float
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The answer among the pool: ``index`` into it (None: no candidate is an answer)."""
+
+    index: int | None
+    tier: Tier
+    reason: Reason | None
+    others: tuple[OtherExtremal, ...] = ()
+
+
+def tier(c: Candidate, loop_tf: float | None) -> Tier:
+    """The tier of one candidate; ``loop_tf``: the loop's tf (None: the loop found none)."""
+    if c.is_loop_control:
+        return Tier.LOOP
+    if c.accepted:
+        return Tier.PROVEN if c.necessary.checked and c.necessary.consistent else Tier.ACCEPTED
+    faster = loop_tf is None or c.tf < loop_tf
+    if c.has_control and c.verified and c.necessary.checked and faster:
+        return Tier.FEASIBLE
+    return Tier.NONE
+
+
+def choose(pool: Sequence[Candidate], loop_tf: float | None, improvement: float,
+           distinct: float = 1e-6) -> Choice:
+    """The answer among ``pool`` (in evaluation order), see the module doc.
+
+    ``improvement``: the relative margin by which a later candidate of the same tier must
+    be lower to replace an earlier one.  ``distinct``: the relative tf difference beyond
+    which another accepted candidate is reported as another extremal.
+    """
+    tiers = [tier(c, loop_tf) for c in pool]
+    best = None
+    for k, t in enumerate(tiers):
+        if t == Tier.NONE:
+            continue
+        if best is None or t > tiers[best] or (t == tiers[best] and pool[k].tf < pool[best].tf * (1 - improvement)):
+            best = k
+    if best is None:
+        return Choice(None, Tier.NONE, None)
+    rivals = [k for k, t in enumerate(tiers) if t != Tier.NONE and k != best]
+    same = [k for k in rivals if tiers[k] == tiers[best]]
+    reason = (ONLY if not rivals else HIGHER_TIER if not same
+              else EARLIER if any(pool[k].tf < pool[best].tf for k in same) else LOWER_TF)
+    tf = pool[best].tf
+    others = tuple(dict.fromkeys(OtherExtremal(c.source, float(c.tf)) for c in pool      # each once
+                                 if c.accepted and c.listed and abs(c.tf - tf) > distinct * max(1.0, tf)))
+    return Choice(best, tiers[best], reason, others)

@@ -1,0 +1,505 @@
+"""Everything toc tries after the Fig. 1 loop, in the order it tries it.
+
+:data:`STRATEGIES` is the list; read it top to bottom.  Each entry has a name,
+a rule for when it applies (a function of the solve's :class:`Context` and
+of the candidates evaluated so far), what it yields, and the tuning that
+bounds it.  Every candidate goes through toc_cli.candidates.evaluate (finish → replay →
+necessary conditions → accept), and the answer is picked once, at the end,
+by toc_cli.solve.choose from all of them.  A new kind of candidate is a new entry.
+
+The entries, briefly (their docstrings say more):
+
+1. the loop's hand-off (fast strategy; evaluated inside the loop, reported here);
+2. the loop's structure, read from its control at the last accepted tf;
+3. the non-unique readings of the loop's control (where no structure is read);
+4. singular arcs whose control varies, shot from the loop's costate (no
+   direct candidate: it runs here);
+5. the eq. 32 comparison of the loop's candidate (sign() problems);
+6. the loop's own control, the answer of last resort;
+7. the direct candidate's readings (toc_cli.candidates.direct, on the other core);
+8. the direct structure with an inner arc made singular;
+9. singular arcs whose control varies, shot from the direct candidate's costate;
+10. the loop's singular-arc shooting deferred after the direct candidate
+    (only when nothing proven is known: it may take its whole budget);
+11. the multistart (``--multistart K``), seeded from the answer's structure.
+
+Data flows one way: a strategy reads the context and the candidates so far and
+returns what it found (:class:`Found`); it never edits them.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Callable
+
+import numpy as np
+
+from .choose import Choice, choose
+from ..candidates.evaluate import Candidate, Policy, evaluate, evaluate_singular, loop_control
+from ..model.flow import Flow
+from ..loop.fig1 import LoopResult, sampled_control
+from ..model.pmp import PMPSystem
+from ..model.problem import Problem
+from .result import CandidateRow, Status
+from ..settings import SolveOptions, Tuning
+from ..model.singular import cached_law, constant_singular_values
+from ..finish.smoothed import finish_smoothed
+from ..model.structure import (interior_controls, non_unique_seeds, read_structure, with_short_end_arcs,
+                        with_singular_middles)
+
+
+# ---- the context ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Context:
+    """What every strategy may read: the problem, its PMP system, the loop's result, the
+    hand-off's candidate, the direct job, the options and the event sink.  Derived values
+    (the compiled flow, the loop's sampled control and its reading, the direct solution
+    and its readings) are computed once, at their first use."""
+
+    problem: Problem
+    system: PMPSystem
+    opts: SolveOptions
+    loop: LoopResult
+    handed: Candidate | None = None
+    direct: Any = None                     # a toc_cli.background.Background, or None
+    events: Callable | None = None         # called with each CandidateRow (the live display)
+
+    @property
+    def tuning(self) -> Tuning:
+        return self.opts.tuning
+
+    @cached_property
+    def flow(self) -> Flow:
+        """The original dynamics' state–costate flow, compiled once per solve."""
+        return Flow(self.problem, self.tuning.roundoff)
+
+    @property
+    def loop_finished(self) -> bool:
+        """The loop converged and the finish is on: its control is read for a structure."""
+        return bool(self.opts.finish and self.loop.status == Status.CONVERGED and self.loop.best is not None)
+
+    @property
+    def loop_tf(self) -> float | None:
+        return self.loop.tf
+
+    @cached_property
+    def samples(self):
+        """(t, u): the loop's saturated control sampled on ``structure.samples`` times."""
+        return sampled_control(self.system, self.loop.best, self.tuning.structure.samples)
+
+    @cached_property
+    def loop_reading(self):
+        """(structure or None, why not): the loop's control read as bang-bang, else with
+        singular arcs at the constant singular values of its interior controls."""
+        p, b, st = self.problem, self.loop.best, self.tuning.structure
+        guess, why = read_structure(p, *self.samples, b.tf, tune=st)
+        if guess is None:
+            singular = constant_singular_values(p, interior_controls(p, *self.samples, b.tf, st))
+            if singular:
+                guess, why = read_structure(p, *self.samples, b.tf, tune=st, singular=singular)
+        return guess, why
+
+    @cached_property
+    def direct_solution(self):
+        """The direct candidate (waits for the other core)."""
+        return self.direct.result()
+
+    @cached_property
+    def direct_seeds(self) -> tuple[list, str]:
+        return direct_seeds(self.problem, self.direct_solution, self.tuning)
+
+    def answer(self, pool) -> Candidate | None:
+        """The answer so far (toc_cli.solve.choose over ``pool``)."""
+        c = self.choice(pool)
+        return None if c.index is None else pool[c.index]
+
+    def choice(self, pool) -> Choice:
+        return choose(pool, self.loop_tf, self.tuning.verify.improvement, self.tuning.verify.other_extremal)
+
+
+@dataclass(frozen=True)
+class Found:
+    """What one strategy found: candidates and rows of candidates it did not finish
+    (``items``, in order), and the eq. 32 comparison (sign() problems) when it made one."""
+
+    items: tuple = ()
+    comparison: Any = None
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """One source of candidates: ``applies(ctx, pool)`` says whether it runs after the
+    candidates ``pool``; ``run(ctx, pool)`` returns a :class:`Found`.  ``yields`` says
+    what it gives, ``budget`` which tuning bounds it."""
+
+    name: str
+    applies: Callable[[Context, tuple], bool]
+    run: Callable[[Context, tuple], Found]
+    yields: str
+    budget: str
+
+
+@dataclass(frozen=True)
+class Search:
+    """Every strategy's findings: the evaluated candidates (``pool``, in order), the
+    candidate table's rows, the eq. 32 comparison, and whether an interrupt (Ctrl-C, the
+    time limit) ended the search early."""
+
+    pool: tuple = ()
+    rows: tuple = ()
+    comparison: Any = None
+    interrupted: bool = False
+
+
+def search(ctx: Context, strategies=None) -> Search:
+    """Run the applicable strategies in order; an interrupt keeps what was found."""
+    pool, rows, comparison = (), (), None
+    try:
+        for s in (STRATEGIES if strategies is None else strategies):
+            if not s.applies(ctx, pool):
+                continue
+            found = s.run(ctx, pool)
+            for item in found.items:
+                if isinstance(item, Candidate):
+                    pool += (item,)
+                    if not item.listed:
+                        continue
+                    item = CandidateRow.of(item)
+                rows += (item,)
+                if ctx.events is not None:
+                    ctx.events(item)
+            comparison = found.comparison if found.comparison is not None else comparison
+    except KeyboardInterrupt:
+        return Search(pool, rows, comparison, interrupted=True)
+    return Search(pool, rows, comparison)
+
+
+# ---- 1–6: from the loop ---------------------------------------------------------------------
+
+
+def _from_loop(pool) -> list[Candidate]:
+    """The bang-bang candidates finished from the loop's structure (entries 1–3)."""
+    return [c for c in pool if c.source == "loop" and c.kind == "bang-bang"]
+
+
+def _hand_off(ctx: Context, pool) -> Found:
+    """The fast strategy offers every loop solution from the first failure on to the
+    hand-off (toc_cli.pipeline.HandOff), which evaluates its structure; an accepted one
+    ended the loop.  Evaluated inside the loop: reported here."""
+    return Found((ctx.handed,))
+
+
+def _loop_structure(ctx: Context, pool) -> Found:
+    """The structure read from the loop's control at its last tf (bang-bang, or with
+    singular arcs at constant singular values), finished with the not-worse-than-the-loop
+    rule; it starts the eq. 32 comparison itself unless the direct job's child does."""
+    own = _own_comparison(ctx.problem, ctx.direct)
+    policy = Policy(without_guard=True, loop_tf=ctx.loop_tf, comparison=ctx.system.kappa if own else None)
+    cand = evaluate(ctx.problem, ctx.loop_reading[0], policy, source="loop", flow=ctx.flow, tuning=ctx.tuning)
+    return Found((cand,))
+
+
+def _loop_non_unique(ctx: Context, pool) -> Found:
+    """Where no structure is read and some interior control has no singular law: the
+    non-unique readings (toc_cli.structure.non_unique_seeds, fewest switches first); the
+    first accepted one."""
+    p, b, tn = ctx.problem, ctx.loop.best, ctx.tuning
+    interior = interior_controls(p, *ctx.samples, b.tf, tn.structure)
+    if all((law := cached_law(p, i)) is not None and law.exists for i in interior):
+        return Found()                     # singular arcs, not a control that does not set tf
+    for seed in non_unique_seeds(p, *ctx.samples, b.tf, tn.structure, constant_singular_values(p)):
+        cand = evaluate(p, seed, Policy(without_guard=True, loop_tf=b.tf), source="loop", flow=ctx.flow, tuning=tn)
+        if cand.accepted:
+            return Found((cand,))
+    return Found()
+
+
+def _no_loop_structure(ctx: Context, pool) -> bool:
+    return ctx.loop_finished and ctx.handed is None and ctx.loop_reading[0] is None and not _from_loop(pool)
+
+
+def _loop_singular(ctx: Context, pool) -> Found:
+    """Singular arcs whose control varies (toc_cli.finish.singular_finish), shot from the loop's
+    minimum-energy costate scaled to the time-optimal H(0) = 1 + pᵀf = 0."""
+    p, b = ctx.problem, ctx.loop.best
+    y0 = b.sol(np.array([0.0]))[:, 0]
+    x0, p0 = y0[:p.n], y0[p.n:]
+    h = float(p0 @ ctx.flow.f(x0, ctx.samples[1][:, 0], ()))
+    if not (np.isfinite(h) and h < 0):
+        return Found()
+    return _singular(ctx, ctx.samples, b.tf, -p0 / h, "loop")
+
+
+def _deferred_loop_singular(ctx: Context, pool) -> Found:
+    """The loop's singular-arc shooting after the direct candidate: it may take its whole
+    budget, so it runs only when nothing proven is known.  A proven answer is a verified
+    extremal (its switching functions were checked, singular stretches included), and the
+    loop's control off its bounds is then the minimum-energy smoothing of its arcs."""
+    ans = ctx.answer(pool)
+    if ans is not None and ans.accepted and ans.necessary.checked and ans.necessary.consistent:
+        return Found((CandidateRow.not_evaluated(
+            "loop (singular arcs)", ctx.loop_tf, 0.0,
+            f"not shot: the {answer_source(ans)} candidate's answer is verified and meets the necessary "
+            f"conditions"),))
+    return _loop_singular(ctx, pool)
+
+
+def _comparison(ctx: Context, pool) -> Found:
+    """The eq. 32 comparison (the smoothed model solved to the same precision) of the loop's
+    candidate: the direct job's, when its child finished the same structure on the same κ;
+    else from the candidate's own job; else finished here from its control (or seed)."""
+    cand = _from_loop(pool)[-1]
+    if ctx.direct is not None and cand.structure is not None:
+        sm, values = ctx.direct.follow_up()
+        if (sm is not None and sm.finish == "ok" and np.array_equal(sm.kappa, ctx.system.kappa)
+                and _same_arcs(values, cand.structure.values)):
+            if cand.comparison is not None:
+                cand.comparison.cancel()
+            return Found(comparison=sm)
+    if cand.comparison is not None:
+        return Found(comparison=cand.comparison.result())
+    start = cand.structure if cand.structure is not None else cand.seed
+    return Found(comparison=finish_smoothed(ctx.problem, ctx.system.kappa, start, ctx.tuning))
+
+
+def _loop_control(ctx: Context, pool) -> Found:
+    """The loop's own (smoothed) control: the answer when nothing better is found."""
+    reason = ""
+    if ctx.loop_finished:
+        loop = _from_loop(pool)
+        if loop:
+            reason = loop[-1].reason
+        else:
+            reason = ctx.loop_reading[1] + _singular_note(ctx)
+    return Found((loop_control(ctx.loop_tf, reason),))
+
+
+def _singular_note(ctx: Context) -> str:
+    """Why the finish cannot follow the interior controls' singular arcs, when they have a
+    law that depends on x and p and no shooting of it was accepted."""
+    p, tn = ctx.problem, ctx.tuning
+    notes = []
+    for i in interior_controls(p, *ctx.samples, ctx.loop_tf, tn.structure):
+        law = cached_law(p, i)
+        if law is not None and law.exists and not law.constant:
+            notes.append(f"{p.controls[i]} has a singular law of order {law.order} that depends on the "
+                         f"state and costate; the finish follows constant singular controls only")
+    return "".join(f"; {n}" for n in notes)
+
+
+# ---- 7–9: from the direct candidate ----------------------------------------------------------
+
+
+def _direct_cands(pool) -> list[Candidate]:
+    return [c for c in pool if c.source == "direct"]
+
+
+def _direct_skipped(ctx: Context, pool) -> bool:
+    """The direct structure is the answer's own (not finished again): the answer of the
+    candidates before the direct candidate's."""
+    seeds, _ = ctx.direct_seeds
+    ans = ctx.answer(tuple(c for c in pool if not c.source.startswith("direct")))
+    return bool(seeds and ans is not None and ans.structure is not None
+                and _same_structure(seeds[0], ans.structure, ctx.tuning))
+
+
+def _direct(ctx: Context, pool) -> Found:
+    """The direct candidate's readings (:func:`_direct_seeds`), the first accepted one;
+    not finished again when its first reading is the answer's structure."""
+    d = ctx.direct_solution
+    if _direct_skipped(ctx, pool):
+        ans = ctx.answer(pool)
+        return Found((CandidateRow.not_evaluated(
+            "direct", d.tf, d.seconds, f"same structure as the answer ({answer_source(ans)}); not finished again"),))
+    cand = _first_accepted(ctx, ctx.direct_seeds[0])
+    return Found((cand,) if cand is not None else ())
+
+
+def _direct_refused(ctx: Context, pool) -> bool:
+    """The direct candidate ran, its structure was finished and nothing from it was accepted."""
+    return (ctx.direct is not None and not _direct_skipped(ctx, pool)
+            and not any(c.accepted for c in _direct_cands(pool)))
+
+
+def _direct_middles(ctx: Context, pool) -> Found:
+    """A short singular arc read as a bang arc: the direct structure with one inner arc
+    made singular at its control's constant singular value (structure.with_singular_middles)."""
+    first = ctx.direct_seeds[0][0]
+    inner = [j for j, v in enumerate(first.values) if len(v) > 2]    # controls with inner arcs
+    middles = with_singular_middles(ctx.problem, first, constant_singular_values(ctx.problem, inner)) if inner else []
+    alt = _first_accepted(ctx, middles) if middles else None
+    return Found((alt,) if alt is not None and alt.accepted else ())
+
+
+def _direct_singular(ctx: Context, pool) -> Found:
+    """Singular arcs whose control varies, shot from the direct candidate's mesh control and
+    costate estimates; when the direct candidate gave nothing at all, a row that says why."""
+    d = ctx.direct_solution
+    found = Found()
+    if d.ok and d.p is not None:
+        found = _singular(ctx, d.piecewise(ctx.tuning.structure.samples), d.tf, d.p[:, 0], "direct")
+    if not found.items and not _direct_cands(pool):
+        return Found((CandidateRow.not_evaluated("direct", d.tf, d.seconds, ctx.direct_seeds[1]),))
+    return found
+
+
+def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
+    """The first seed whose evaluation is accepted, else the last seed's evaluation (None
+    without seeds).  The first seed is tried a second time feasible first: a coarse mesh's
+    switch times may put a sensitive system off the shooting map's domain."""
+    p, tn, cand = ctx.problem, ctx.tuning, None
+    for k, seed in enumerate(seeds):
+        cand = evaluate(p, seed, Policy(without_guard=True), source="direct", flow=ctx.flow, tuning=tn)
+        if not cand.accepted and k == 0:
+            second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source="direct",
+                              flow=ctx.flow, tuning=tn)
+            cand = second if second.accepted else cand
+        if cand.accepted:
+            break
+    return cand
+
+
+def direct_seeds(p: Problem, d, tn: Tuning) -> tuple[list, str]:
+    """Structures read from the direct candidate: its bang-bang reading (interior mesh
+    values split between the bounds), then, where a control has a constant singular
+    control, the reading with singular arcs at it (and its short end arcs), then the
+    non-unique readings.  Returns (seeds, why none)."""
+    if not d.ok:
+        return [], d.reason
+    seed, why = read_structure(p, *d.sampled(tn.structure.samples, p.bounds), d.tf, tune=tn.structure)
+    seeds = [seed] if seed is not None else []
+    mesh = d.piecewise(tn.structure.samples)
+    interior = interior_controls(p, *mesh, d.tf, tn.structure)
+    if not interior:
+        return seeds, why
+    singular = constant_singular_values(p, interior)
+    if singular:
+        alt, why_alt = read_structure(p, *mesh, d.tf, tune=tn.structure, singular=singular)
+        if alt is not None and alt.has_singular(p):
+            seeds.append(alt)
+            seeds += with_short_end_arcs(p, alt, tn.structure.short_end_arc * d.tf)
+        why = why if seeds else why_alt
+    seeds += non_unique_seeds(p, *mesh, d.tf, tn.structure, singular)
+    return seeds, why
+
+
+# ---- shared: singular shooting, structures ----------------------------------------------------
+
+
+def _singular(ctx: Context, mesh, tf: float, p0, source: str) -> Found:
+    """A sampled control's structure with singular arcs whose control varies, evaluated
+    (toc_cli.evaluate.evaluate_singular) from the costate ``p0``; nothing where a control
+    off its bounds has no varying law, or on sign() problems."""
+    from ..finish.singular_finish import read_varying
+
+    p, tn = ctx.problem, ctx.tuning
+    interior = interior_controls(p, *mesh, tf, tn.structure)
+    laws = {i: cached_law(p, i) for i in interior}
+    if (p.uses_sign or not laws
+            or not all(v is not None and v.exists and not v.constant and v.law_fn is not None for v in laws.values())):
+        return Found()
+    read = read_varying(p, *mesh, tf, set(laws), tn.structure)
+    return Found((evaluate_singular(p, ctx.flow, read, p0, laws, source=f"{source} (singular arcs)", tuning=tn),))
+
+
+def _same_arcs(a, b) -> bool:
+    """The same arc values, control by control."""
+    return len(a) == len(b) and all(len(x) == len(y) and np.all(np.asarray(x) == np.asarray(y)) for x, y in zip(a, b))
+
+
+def _same_structure(a, b, tuning: Tuning) -> bool:
+    """Same arc values and switch times within ``search.same_switch`` of tf: the finish
+    would end at the same extremal."""
+    if not _same_arcs(a.values, b.values):
+        return False
+    tol = tuning.search.same_switch * max(a.tf, b.tf)
+    return all(np.all(np.abs(np.asarray(x) - np.asarray(y)) <= tol) for x, y in zip(a.switches, b.switches))
+
+
+def _own_comparison(problem: Problem, direct_job) -> bool:
+    """Whether an evaluation starts the eq. 32 comparison itself: not where the direct job's
+    child follows its solve with it (sign() problems with a direct candidate)."""
+    return direct_job is None or not problem.uses_sign
+
+
+def answer_source(c: Candidate) -> str:
+    """The answer's ``source`` as the summary gives it: ``finish`` (from the loop's
+    structure), ``loop`` (its own control), ``direct``, ``multistart start K (...)``."""
+    if c.is_loop_control:
+        return "loop"
+    if c.start:
+        return f"multistart start {c.start} ({c.source})"
+    base = c.source.removesuffix(" (singular arcs)")
+    return "finish" if base == "loop" else base
+
+
+# ---- 11: the multistart ---------------------------------------------------------------------
+
+
+def _multistart(ctx: Context, pool) -> Found:
+    """``--multistart K``: K − 1 structures seeded from the answer's (toc_cli.candidates.multistart),
+    each made feasible and finished by the same ``evaluate``, on every core."""
+    from ..candidates.multistart import multistart
+
+    return Found(tuple(multistart(ctx.problem, ctx.answer(pool).structure, ctx.opts)))
+
+
+def _answer_is_bang_bang(ctx: Context, pool) -> bool:
+    ans = ctx.answer(pool)
+    return ctx.opts.multistart > 1 and ans is not None and ans.structure is not None
+
+
+# ---- the list ----------------------------------------------------------------------------------
+
+
+STRATEGIES: tuple[Strategy, ...] = (
+    Strategy("loop hand-off",
+             applies=lambda ctx, pool: ctx.handed is not None,
+             run=_hand_off, yields="the accepted finish of a loop solution's structure",
+             budget="handoff.max_newton, handoff.tf_cap, handoff.restore_miss"),
+    Strategy("loop structure",
+             applies=lambda ctx, pool: ctx.loop_finished and ctx.handed is None and ctx.loop_reading[0] is not None,
+             run=_loop_structure, yields="the finish of the loop's structure at its last tf",
+             budget="finish.max_newton"),
+    Strategy("loop non-unique readings",
+             applies=lambda ctx, pool: _no_loop_structure(ctx, pool),
+             run=_loop_non_unique, yields="the first accepted non-unique reading of the loop's control",
+             budget="finish.max_newton per reading"),
+    Strategy("loop singular arcs",
+             applies=lambda ctx, pool: ctx.direct is None and _no_loop_structure(ctx, pool),
+             run=_loop_singular, yields="singular arcs with a varying law, shot from the loop's costate",
+             budget="singular.shoot_max_seconds"),
+    Strategy("eq. 32 comparison",
+             applies=lambda ctx, pool: ctx.problem.uses_sign and bool(_from_loop(pool)),
+             run=_comparison, yields="the loop candidate's structure finished on the smoothed model",
+             budget="verify.background_timeout"),
+    Strategy("loop control",
+             applies=lambda ctx, pool: ctx.loop.best is not None,
+             run=_loop_control, yields="the loop's own control (replayed only if it is the answer)",
+             budget="verify.replay_max_rhs, verify.replay_max_seconds"),
+    Strategy("direct candidate",
+             applies=lambda ctx, pool: ctx.direct is not None,
+             run=_direct, yields="the first accepted reading of the direct candidate's control",
+             budget="direct.max_seconds, finish.max_newton per reading"),
+    Strategy("direct singular middle",
+             applies=lambda ctx, pool: (_direct_refused(ctx, pool) and bool(_direct_cands(pool))
+                                        and bool(ctx.direct_seeds[0])),
+             run=_direct_middles, yields="the direct structure with one inner arc made singular",
+             budget="finish.max_newton per variant"),
+    Strategy("direct singular arcs",
+             applies=lambda ctx, pool: _direct_refused(ctx, pool),
+             run=_direct_singular, yields="singular arcs with a varying law, shot from the direct costate",
+             budget="singular.shoot_max_seconds"),
+    Strategy("loop singular arcs, after the direct candidate",
+             applies=lambda ctx, pool: ctx.direct is not None and _no_loop_structure(ctx, pool),
+             run=_deferred_loop_singular, yields="as 'loop singular arcs', when nothing proven is known",
+             budget="singular.shoot_max_seconds"),
+    Strategy("multistart",
+             applies=_answer_is_bang_bang,
+             run=_multistart, yields="K - 1 seeded structures, finished on every core",
+             budget="--multistart K, search.*"),
+)
