@@ -17,7 +17,7 @@ import pytest
 from rich.console import Console
 
 from analytic import double_integrator_optimum
-from toc_cli import cli
+from toc_cli.commands import cli
 from toc_cli.model.problem import load_problem
 
 DATA = Path(__file__).parent / "data"
@@ -194,7 +194,7 @@ def test_flags_show_no_type_in_help():
 def test_check_says_what_the_singular_analysis_does(monkeypatch):
     """Each control's derivation runs under a status naming it (a spinner on a terminal);
     --no-singular skips the symbolic work."""
-    from toc_cli import check
+    from toc_cli.commands import check
 
     p = load_problem(DATA / "double_integrator.yaml")
     said = []

@@ -17,7 +17,7 @@ from toc_cli.commands.report import _kind, load_summary
 from toc_cli.settings import SolveOptions
 from toc_cli.io.summary import make_summary
 from toc_cli.commands.sweep import read_sweep, run_sweep
-from toc_cli.check.replay import verify_file
+from toc_cli.io.verify_file import verify_file
 
 #: A small problem that writes every group: sign() (smoothed model), bang-bang, candidates,
 #: multistart; the units include non-ASCII text.

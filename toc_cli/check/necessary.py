@@ -359,6 +359,61 @@ def _family_costate(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, seg
     H ≡ 0 (max |H| below ``hamiltonian_spread``: tf is free).  None when ν is unique
     (the null space is empty) or no member passes.
     """
+    fam = _family(problem, flow, bb, nu, S_fixed, segs, tune)
+    if fam is None:
+        return None
+    k = fam.k
+    many = f"{k} null direction{'s' if k > 1 else ''}"
+
+    def judged(v, p0, note):
+        out = _conditions_from(problem, flow, bb, segs, tune, nu=v, p0=p0)
+        if out.consistent and float(np.max(np.abs(out.H))) < tune.hamiltonian_spread:
+            return replace(out, reason=note)
+        return None
+
+    c = _least_violation(fam, fam.G0, fam.E0, least_c=True)
+    if c is not None:
+        out = judged(nu + fam.null.T @ c, 1.0,
+                     f"ν is not unique (the KKT conditions of the finish are degenerate: {many}); the costate "
+                     f"is the member of that family nearest the least-norm one that minimizes H")
+        if out is not None:
+            return out
+    member = _abnormal_member(problem, flow, fam)
+    if member is None:
+        return None
+    return judged(member, 0.0, f"abnormal extremal: p₀ = 0 and H = pᵀf ≡ 0 (no normal costate of the KKT family, "
+                               f"{many}, minimizes H); the costate is scaled to max |σ| = 1")
+
+
+#: Slack on the least violation found by the first linear program when the second one
+#: minimizes |c|₁ within it: relative and absolute, the LP solver's round-off.
+_LP_REL, _LP_ABS = 1e-9, 1e-15
+
+
+@dataclass(frozen=True)
+class _Family:
+    """The multiplier family ν = p₀ν̂ + Nᵀc of :func:`_family_costate` on the costate grid:
+    ΔH rows (inequalities, G0 + Gc c ≥ 0) and σ rows on singular arcs (E0 + Ec c = 0) of
+    the least-norm member (…0) and of each null direction (…c, one column per row of N);
+    the null directions' costates ``Pn`` and the sweep (x, U, Sg)."""
+
+    null: np.ndarray
+    G0: np.ndarray
+    Gc: np.ndarray
+    E0: np.ndarray
+    Ec: np.ndarray
+    Pn: list
+    x: np.ndarray
+    U: np.ndarray
+    Sg: object
+
+    @property
+    def k(self) -> int:
+        return len(self.null)
+
+
+def _family(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, segs, tune: VerifyTuning) -> _Family | None:
+    """The rows of :class:`_Family`; None when ν is unique or a costate is not finite."""
     if not S_fixed.size:
         return None
     _, sv, vt = np.linalg.svd(S_fixed.T)
@@ -391,53 +446,43 @@ def _family_costate(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, seg
     G0, Gc = rows(P0, ineq), np.array([rows(P, ineq) for P in Pn]).T.reshape(-1, k)
     E0, Ec = rows(P0, eq), np.array([rows(P, eq) for P in Pn]).T.reshape(-1, k)
     live = np.max(np.abs(np.column_stack([G0, Gc])), axis=1) > 0      # ΔH ≡ 0 at v = u
-    G0, Gc = G0[live], Gc[live]
+    return _Family(null=null, G0=G0[live], Gc=Gc[live], E0=E0, Ec=Ec, Pn=Pn, x=x, U=U, Sg=Sg)
 
-    def least_violation(g0, e0, a_eq=None, b_eq=None, bound_c=None):
-        """min ε: g0 + Gc c ≥ −ε, |e0 + Ec c| ≤ ε; then (bound_c) the least |c|₁ at that ε."""
-        one_g, one_e = np.ones((len(g0), 1)), np.ones((len(e0), 1))
-        A = np.vstack([np.hstack([-Gc, -one_g]), np.hstack([Ec, -one_e]), np.hstack([-Ec, -one_e])])
-        b = np.concatenate([g0, -e0, e0])
-        x = _linprog_rows(np.r_[np.zeros(k), 1.0], A, b, [(None, None)] * k + [(0, None)], a_eq, b_eq)
-        if x is None or not bound_c:
-            return None if x is None else x[:k]
-        eps = x[-1] * (1 + 1e-9) + 1e-15              # the least violation, up to the LP's round-off
-        Ic, zc = np.eye(k), np.zeros((k, 1))
-        x2 = _linprog_rows(np.r_[np.zeros(k + 1), np.ones(k)], np.hstack([A, np.zeros((A.shape[0], k))]), b,
-                           [(None, None)] * k + [(0, eps)] + [(0, None)] * k,
-                           A_fixed=np.vstack([np.hstack([Ic, zc, -Ic]), np.hstack([-Ic, zc, -Ic])]),
-                           b_fixed=np.zeros(2 * k))                   # w ≥ |c|
-        return x[:k] if x2 is None else x2[:k]
 
-    def judged(v, p0, note):
-        out = _conditions_from(problem, flow, bb, segs, tune, nu=v, p0=p0)
-        if out.consistent and float(np.max(np.abs(out.H))) < tune.hamiltonian_spread:
-            return replace(out, reason=note)
+def _least_violation(fam: _Family, g0, e0, a_eq=None, b_eq=None, least_c: bool = False):
+    """min ε: g0 + Gc c ≥ −ε, |e0 + Ec c| ≤ ε (and a_eq [c, ε] = b_eq); then (``least_c``)
+    the least |c|₁ at that ε.  Returns c, or None when the linear program fails."""
+    k, Gc, Ec = fam.k, fam.Gc, fam.Ec
+    one_g, one_e = np.ones((len(g0), 1)), np.ones((len(e0), 1))
+    A = np.vstack([np.hstack([-Gc, -one_g]), np.hstack([Ec, -one_e]), np.hstack([-Ec, -one_e])])
+    b = np.concatenate([g0, -e0, e0])
+    x = _linprog_rows(np.r_[np.zeros(k), 1.0], A, b, [(None, None)] * k + [(0, None)], a_eq, b_eq)
+    if x is None or not least_c:
+        return None if x is None else x[:k]
+    eps = x[-1] * (1 + _LP_REL) + _LP_ABS          # the least violation, up to the LP's round-off
+    Ic, zc = np.eye(k), np.zeros((k, 1))
+    x2 = _linprog_rows(np.r_[np.zeros(k + 1), np.ones(k)], np.hstack([A, np.zeros((A.shape[0], k))]), b,
+                       [(None, None)] * k + [(0, eps)] + [(0, None)] * k,
+                       A_fixed=np.vstack([np.hstack([Ic, zc, -Ic]), np.hstack([-Ic, zc, -Ic])]),
+                       b_fixed=np.zeros(2 * k))                   # w ≥ |c|
+    return x[:k] if x2 is None else x2[:k]
+
+
+def _abnormal_member(problem: Problem, flow: Flow, fam: _Family):
+    """The abnormal member (p₀ = 0) of least violation, c normalized by mean ΔH = 1 (which
+    excludes c = 0), its ν scaled to max |σ| = 1; None when there is none."""
+    if not fam.G0.size:
         return None
-
-    c = least_violation(G0, E0, bound_c=True)
-    if c is not None:
-        out = judged(nu + null.T @ c, 1.0,
-                     f"ν is not unique (the KKT conditions of the finish are degenerate: {k} null "
-                     f"direction{'s' if k > 1 else ''}); the costate is the member of that family nearest the "
-                     f"least-norm one that minimizes H")
-        if out is not None:
-            return out
-    if not G0.size:
-        return None
-    c = least_violation(np.zeros_like(G0), np.zeros_like(E0), a_eq=np.r_[np.mean(Gc, axis=0), 0.0][None],
-                        b_eq=[1.0])
+    c = _least_violation(fam, np.zeros_like(fam.G0), np.zeros_like(fam.E0),
+                         a_eq=np.r_[np.mean(fam.Gc, axis=0), 0.0][None], b_eq=[1.0])
     if c is None:
         return None
-    v = null.T @ c
-    sigma_dirs = _sigma_directions(problem, flow, x, U, Sg)
-    P = sum(cj * Pj for cj, Pj in zip(c, Pn))
+    sigma_dirs = _sigma_directions(problem, flow, fam.x, fam.U, fam.Sg)
+    P = sum(cj * Pj for cj, Pj in zip(c, fam.Pn))
     scale = max(float(np.max(np.abs(np.einsum("iN,iN->N", P, d)))) for d in sigma_dirs)
     if not scale > 0:
         return None
-    return judged(v / scale, 0.0,
-                  f"abnormal extremal: p₀ = 0 and H = pᵀf ≡ 0 (no normal costate of the KKT family, {k} null "
-                  f"direction{'s' if k > 1 else ''}, minimizes H); the costate is scaled to max |σ| = 1")
+    return fam.null.T @ c / scale
 
 
 def _linprog_rows(cost, A, b, bounds, A_eq=None, b_eq=None, A_fixed=None, b_fixed=None):

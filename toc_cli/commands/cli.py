@@ -433,7 +433,7 @@ def verify(
 ):
     """Replay a result's control through the original dynamics; exit 1 if it misses
     (or the replay reaches its bound of steps or seconds)."""
-    from ..check.replay import verify_file
+    from ..io.verify_file import verify_file
 
     try:
         rep = verify_file(result, time_limit=time_limit)

@@ -24,7 +24,7 @@ TEMPLATE = """\
 # This one is the double integrator: a unit mass at position x with velocity v,
 # pushed by a force u with |u| <= 1, from rest at x = 1 to rest at x = 0.  The
 # answer is bang-bang: u = -1 until t = 1, then u = +1; tf = 2.
-# Edit the keys below for your own system (the README's "Problem file" lists
+# Edit the keys below for your own system (docs/guide.md, "Problem file", lists
 # every key).
 
 name: {name}                  # names the result file; letters, digits, _ and -
