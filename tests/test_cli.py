@@ -151,7 +151,7 @@ def test_no_tmp_left(ho_result):
 
 
 def test_check_prints_pmp(problems_dir):
-    r = run("check", problems_dir / "robot_arm.yaml")
+    r = run("check", problems_dir / "robot_arm.yaml", "--no-singular")
     assert r.returncode == 0, r.stderr
     assert "Hamiltonian" in r.stdout and "costate" in r.stdout and "clip(" in r.stdout
 

@@ -69,7 +69,7 @@ def replay_tabulated(problem: Problem, control, tf: float, grid=None,
     return replay(problem, control, tf, max_step=tf / tune.loop_steps, grid=grid, tune=tune)
 
 
-def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | None = None, grid=None,
+def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | None = None, grid=None, *,
            constant_between_breaks: bool = False, tune: VerifyTuning = DEFAULT.verify) -> Replay:
     """Integrate ẋ = f(x, control(t)) from x0 over [0, tf].
 
@@ -79,6 +79,10 @@ def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | No
         t (float) -> u, shape (m,).
     breaks : sequence of float
         Times where the control is discontinuous (switch times); integration restarts there.
+    max_step : float or None
+        Largest step of the integrator (a tabulated control).
+    grid : array or None
+        Times on which ``Replay.grid_x`` is filled.
     constant_between_breaks : bool
         The control is constant between breaks (bang-bang): it is evaluated
         once per segment, at its midpoint.
@@ -89,51 +93,94 @@ def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | No
     a bound the integration stops there: the replay is not verified and
     ``Replay.stopped`` names the bound.
     """
-    # scalar (not vectorized) original dynamics: one call per right-hand side evaluation
-    f = scalar_function([*problem.x_syms, *problem.u_syms], list(problem.dynamics))
-    seg_u: list = [None]
-    calls = [0]
-    max_rhs = tune.replay_max_rhs
-    deadline = time.monotonic() + tune.replay_max_seconds
-
-    def rhs(t, xs):
-        calls[0] += 1
-        if calls[0] > max_rhs:
-            raise _ReplayBound(f"the replay stopped at t = {t:.6g} of tf = {tf:.6g}, at its bound of "
-                               f"{max_rhs} right-hand side evaluations (verify.replay_max_rhs)")
-        if calls[0] % 64 == 0 and time.monotonic() > deadline:
-            raise _ReplayBound(f"the replay stopped at t = {t:.6g} of tf = {tf:.6g}, at its bound of "
-                               f"{tune.replay_max_seconds:g} s (verify.replay_max_seconds)")
-        u = seg_u[0] if seg_u[0] is not None else np.asarray(control(t), float).reshape(-1).tolist()
-        return f(*xs.tolist(), *u)
-
+    run = _Replayer(problem, control, tf, grid, {"max_step": max_step} if max_step else {}, tune)
     x = np.asarray(problem.initial, float)
     edges = [0.0, *sorted(b for b in breaks if 0.0 < b < tf), tf]
-    grid = np.asarray(grid, float) if grid is not None else None
-    gx = np.full((problem.n, grid.size), np.nan) if grid is not None else None
-    path = ([np.array([0.0])], [x[:, None]])
-    events = _sign_events(problem)
-    kw = {"max_step": max_step} if max_step else {}
     with np.errstate(all="ignore"):
         for a, b in zip(edges[:-1], edges[1:]):
             if b - a <= 0:
                 continue
             if constant_between_breaks:
-                seg_u[0] = np.asarray(control((a + b) / 2), float).reshape(-1).tolist()
+                run.seg_u = np.asarray(control((a + b) / 2), float).reshape(-1).tolist()
             try:
-                x = _segment(rhs, x, a, b, tf, events, grid, gx, path, kw, tune)
+                x = run.segment(x, a, b)
             except _ReplayBound as bound:
                 x, stopped = None, str(bound)
             else:
                 stopped = "" if x is not None else f"the replay blew up in [{a:.6g}, {b:.6g}]"
             if x is None:
-                return Replay(t=np.concatenate(path[0]), x=np.hstack(path[1]), terminal_miss=float("inf"),
-                              miss_vector=np.full(problem.n, np.inf), stopped=stopped,
-                              rhs_evaluations=calls[0])
+                return Replay(t=np.concatenate(run.path[0]), x=np.hstack(run.path[1]), terminal_miss=float("inf"),
+                              miss_vector=np.full(problem.n, np.inf), stopped=stopped, rhs_evaluations=run.calls)
     fixed = list(problem.fixed)
     miss = x[fixed] - np.array([problem.final[i] for i in fixed])
-    return Replay(t=np.concatenate(path[0]), x=np.hstack(path[1]), terminal_miss=float(np.linalg.norm(miss)),
-                  miss_vector=miss, grid_x=gx, grid=grid, rhs_evaluations=calls[0])
+    return Replay(t=np.concatenate(run.path[0]), x=np.hstack(run.path[1]), terminal_miss=float(np.linalg.norm(miss)),
+                  miss_vector=miss, grid_x=run.gx, grid=run.grid, rhs_evaluations=run.calls)
+
+
+class _Replayer:
+    """One replay: the bounded right-hand side, the path so far, the grid being filled."""
+
+    def __init__(self, problem: Problem, control, tf: float, grid, kw: dict, tune: VerifyTuning):
+        # scalar (not vectorized) original dynamics: one call per right-hand side evaluation
+        self.f = scalar_function([*problem.x_syms, *problem.u_syms], list(problem.dynamics))
+        self.control, self.tf, self.kw, self.tune = control, tf, kw, tune
+        self.seg_u = None                  # the segment's constant control, or None
+        self.calls = 0
+        self.deadline = time.monotonic() + tune.replay_max_seconds
+        self.grid = np.asarray(grid, float) if grid is not None else None
+        self.gx = np.full((problem.n, self.grid.size), np.nan) if self.grid is not None else None
+        x0 = np.asarray(problem.initial, float)
+        self.path = ([np.array([0.0])], [x0[:, None]])
+        self.events = _sign_events(problem)
+
+    def rhs(self, t, xs):
+        self.calls += 1
+        tune, tf = self.tune, self.tf
+        if self.calls > tune.replay_max_rhs:
+            raise _ReplayBound(f"the replay stopped at t = {t:.6g} of tf = {tf:.6g}, at its bound of "
+                               f"{tune.replay_max_rhs} right-hand side evaluations (verify.replay_max_rhs)")
+        if self.calls % _CLOCK_EVERY == 0 and time.monotonic() > self.deadline:
+            raise _ReplayBound(f"the replay stopped at t = {t:.6g} of tf = {tf:.6g}, at its bound of "
+                               f"{tune.replay_max_seconds:g} s (verify.replay_max_seconds)")
+        u = self.seg_u if self.seg_u is not None else np.asarray(self.control(t), float).reshape(-1).tolist()
+        return self.f(*xs.tolist(), *u)
+
+    def segment(self, x, a, b):
+        """Integrate [a, b] (one arc of the control), restarting at sign() crossings; append
+        to the path and fill the grid.  Returns x(b), or None on a blow-up."""
+        tune, grid = self.tune, self.grid
+        scale = max(1.0, self.tf)
+        t = a
+        restarts = 0
+        while b - t > tune.segment_eps * scale:
+            # after tune.max_restarts (chattering at a zero velocity) the rest of
+            # the segment is integrated without stopping at crossings
+            evs = (self.events or None) if restarts <= tune.max_restarts else None
+            seg = solve_ivp(self.rhs, (t, b), x, method="DOP853", rtol=tune.rtol, atol=tune.atol,
+                            events=evs, dense_output=grid is not None, **self.kw)
+            if seg.status == -1 or not np.all(np.isfinite(seg.y)):
+                return None
+            t_new = seg.t[-1]
+            if seg.status == 1 and t_new - t < tune.start_event_eps * scale:
+                # the event fired at the start (we sit on the surface): step past it
+                seg = solve_ivp(self.rhs, (t, min(b, t + tune.step_past * scale)), x, method="DOP853",
+                                rtol=tune.rtol, atol=tune.atol)
+                t_new = seg.t[-1]
+            restarts += 1
+            if grid is not None and seg.sol is not None:
+                inside = (grid >= t) & (grid <= t_new)
+                if inside.any():
+                    self.gx[:, inside] = seg.sol(grid[inside])
+            x = seg.y[:, -1]
+            self.path[0].append(seg.t[1:])
+            self.path[1].append(seg.y[:, 1:])
+            t = t_new
+        return x
+
+
+#: Right-hand side evaluations between two looks at the clock (time.monotonic costs as
+#: much as a small right-hand side).
+_CLOCK_EVERY = 64
 
 
 def _sign_events(problem: Problem) -> list:
@@ -151,39 +198,7 @@ def _sign_events(problem: Problem) -> list:
     return events
 
 
-def _segment(rhs, x, a, b, tf, events, grid, gx, path, kw, tune: VerifyTuning):
-    """Integrate [a, b] (one arc of the control), restarting at sign() crossings; append
-    to ``path`` and fill ``gx`` on the grid.  Returns x(b), or None on a blow-up."""
-    scale = max(1.0, tf)
-    t = a
-    restarts = 0
-    while b - t > tune.segment_eps * scale:
-        # after tune.max_restarts (chattering at a zero velocity) the rest of
-        # the segment is integrated without stopping at crossings
-        evs = (events or None) if restarts <= tune.max_restarts else None
-        seg = solve_ivp(rhs, (t, b), x, method="DOP853", rtol=tune.rtol, atol=tune.atol,
-                        events=evs, dense_output=grid is not None, **kw)
-        if seg.status == -1 or not np.all(np.isfinite(seg.y)):
-            return None
-        t_new = seg.t[-1]
-        if seg.status == 1 and t_new - t < tune.start_event_eps * scale:
-            # the event fired at the start (we sit on the surface): step past it
-            seg = solve_ivp(rhs, (t, min(b, t + tune.step_past * scale)), x, method="DOP853",
-                            rtol=tune.rtol, atol=tune.atol)
-            t_new = seg.t[-1]
-        restarts += 1
-        if grid is not None and seg.sol is not None:
-            inside = (grid >= t) & (grid <= t_new)
-            if inside.any():
-                gx[:, inside] = seg.sol(grid[inside])
-        x = seg.y[:, -1]
-        path[0].append(seg.t[1:])
-        path[1].append(seg.y[:, 1:])
-        t = t_new
-    return x
-
-
-def _piecewise_cubic(t, u, breaks):
+def piecewise_cubic(t, u, breaks):
     """u(t) by a cubic spline through the samples of each piece between ``breaks`` (the
     control is smooth inside a piece and jumps at its ends; samples at a break belong to
     the piece that starts there)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..settings import DEFAULT, VerifyTuning
-from ..check.replay import _piecewise_cubic, replay, replay_bang_bang, replay_tabulated
+from ..check.replay import piecewise_cubic, replay, replay_bang_bang, replay_tabulated
 
 
 def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFAULT.verify) -> dict:
@@ -48,7 +48,7 @@ def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFA
     if kind == "bang-bang":
         rep = replay_bang_bang(problem, values, switches, tf, on_grid=False, tune=tune)
     elif kind == "singular arcs":
-        rep = replay(problem, _piecewise_cubic(t, u, breaks), tf, breaks=list(breaks), tune=tune)
+        rep = replay(problem, piecewise_cubic(t, u, breaks), tf, breaks=list(breaks), tune=tune)
     else:
         rep = replay_tabulated(problem, lambda tt: np.array([np.interp(tt, t, u[:, i])
                                                              for i in range(problem.m)]), tf, tune=tune)

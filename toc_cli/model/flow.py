@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import copy
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import sympy as sp
@@ -171,14 +171,14 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=Non
     offsets = np.cumsum([0] + [len(sw) for sw in switches])
     events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
     times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
-    t_guard = tf * (1 - end_guard) if (end_guard and flow.ns and flow.target_zero.any()) else None
+    run = _Run(flow=flow, tf=tf, sens=sens, rtol=flow.eps.rtol if rtol is None else rtol,
+               atol=flow.eps.atol if atol is None else atol, dense=dense, x_max=x_max, max_events=max_events,
+               t_guard=tf * (1 - end_guard) if (end_guard and flow.ns and flow.target_zero.any()) else None)
     x = np.asarray(x0, float).copy()
     S = np.zeros((flow.n, int(offsets[-1]) + 1)) if sens else None
     arcs = [0] * flow.m
     u = np.array([values[i][0] for i in range(flow.m)], float)
     s = flow.initial_signs(x, u)
-    segs: list[Segment] = []
-    n_ev = [0]
     for idx in range(len(times) - 1):
         if idx > 0:                                     # a control switch at times[idx]
             _, i, k = events[idx - 1]
@@ -189,9 +189,8 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=Non
                 S[:, offsets[i] + k] += flow.f(x, u_old, s) - flow.f(x, u, s)
             if flow.ns:
                 s = _resign(flow, x, u, s)
-        x, S, s = _arc(flow, x, S, u, s, times[idx], times[idx + 1], tf, t_guard, segs, n_ev,
-                       dict(sens=sens, rtol=flow.eps.rtol if rtol is None else rtol,
-                            atol=flow.eps.atol if atol is None else atol, dense=dense, x_max=x_max), max_events)
+        x, S, s = run.arc(x, S, u, s, (times[idx], times[idx + 1]))
+    segs = run.segs
     if dense and segs and np.any(segs[-1].s != s):
         # an event exactly at tf: record the final signs as a zero-length piece
         segs.append(Segment(t=np.array([tf, tf]), x=np.stack([x, x], axis=1), u=u.copy(), s=s.copy()))
@@ -200,35 +199,60 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=Non
     return x, S, segs
 
 
-def _arc(flow, x, S, u, s, a, b, tf, t_guard, segs, n_ev, kw, max_events):
-    """Integrate one arc [a, b] of constant u, flipping signs at friction events
-    (with the end guard past t_guard).  Returns (x, S, s) at b."""
-    skip = flow.target_zero if t_guard is not None else None
-    t = a
-    while b - t > flow.eps.arc_eps * max(1.0, tf):
-        if t_guard is not None and t < t_guard < b:
-            # stop at the guard, then go on without the guarded events
-            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, t_guard, **kw)
-        else:
-            x, S, t, hit, seg = _piece(flow, x, S, u, s, t, b, **kw,
-                                       skip=skip if (t_guard is not None and t >= t_guard) else None)
-        if seg is not None:
-            segs.append(seg)
-        if hit is None:
-            if t < b:
-                continue            # stopped at the guard
-            break
-        n_ev[0] += 1
-        if n_ev[0] > max_events:
-            raise Sticking("too many friction events (chattering at a zero velocity)")
-        S, s = _flip(flow, x, S, u, s, hit, kw["sens"], stuck=b - t > flow.eps.stick_eps * max(1.0, tf), t=t)
-    return x, S, s
+@dataclass
+class _Run:
+    """One :func:`integrate_arcs` call: its options, the end guard's time (None: no
+    guard), and what it collects (dense segments, the count of friction events)."""
+
+    flow: Flow
+    tf: float
+    sens: bool
+    rtol: float
+    atol: float
+    dense: bool
+    x_max: float | None
+    max_events: int
+    t_guard: float | None
+    segs: list = field(default_factory=list)
+    n_events: int = 0
+
+    def arc(self, x, S, u, s, span):
+        """Integrate one arc span = (a, b) of constant u, flipping signs at friction events
+        (with the end guard past t_guard).  Returns (x, S, s) at b."""
+        flow, tf, t_guard = self.flow, self.tf, self.t_guard
+        a, b = span
+        skip = flow.target_zero if t_guard is not None else None
+        t = a
+        while b - t > flow.eps.arc_eps * max(1.0, tf):
+            if t_guard is not None and t < t_guard < b:
+                # stop at the guard, then go on without the guarded events
+                x, S, t, hit, seg = self.piece(x, S, u, s, (t, t_guard))
+            else:
+                x, S, t, hit, seg = self.piece(x, S, u, s, (t, b),
+                                               skip=skip if (t_guard is not None and t >= t_guard) else None)
+            if seg is not None:
+                self.segs.append(seg)
+            if hit is None:
+                if t < b:
+                    continue            # stopped at the guard
+                break
+            self.n_events += 1
+            if self.n_events > self.max_events:
+                raise Sticking("too many friction events (chattering at a zero velocity)")
+            S, s = _flip(flow, (x, S, u, s), hit, self.sens, stuck=b - t > flow.eps.stick_eps * max(1.0, tf), t=t)
+        return x, S, s
+
+    def piece(self, x, S, u, s, span, skip=None):
+        """Integrate from a towards b (span = (a, b)); stop at the first event of a sign
+        argument not in ``skip``.  Returns (x, S, t_end, the event's index or None, Segment or None)."""
+        return _piece(self.flow, (x, S, u, s), span, self, skip)
 
 
-def _flip(flow, x, S, u, s, hit, sens, stuck, t):
-    """A friction event of sign argument ``hit`` at x: flip its sign, apply the saltation
-    update S⁺ = S⁻ + (f⁺ − f⁻)(∇gᵀS⁻)/(∇gᵀf⁻); raise Sticking when friction holds it
-    at zero (``stuck``: not at the very end of the arc)."""
+def _flip(flow, state, hit, sens, stuck, t):
+    """A friction event of sign argument ``hit`` at state = (x, S, u, s): flip its sign,
+    apply the saltation update S⁺ = S⁻ + (f⁺ − f⁻)(∇gᵀS⁻)/(∇gᵀf⁻); raise Sticking when
+    friction holds it at zero (``stuck``: not at the very end of the arc)."""
+    x, S, u, s = state
     s_old = s.copy()
     s = s.copy()
     s[hit] = -s[hit]
@@ -285,8 +309,10 @@ def _piece_events(flow, watched, s, x_max) -> list:
     return evs
 
 
-def _piece(flow, x, S, u, s, a, b, sens, rtol, atol, dense, x_max=None, skip=None):
-    """Integrate from a towards b; stop at the first event of a sign argument not in ``skip``."""
+def _piece(flow, state, span, run: _Run, skip=None):
+    """:meth:`_Run.piece`: one solve_ivp (or Fortran DOP853) call with the run's options."""
+    (x, S, u, s), (a, b) = state, span
+    sens, rtol, atol, dense, x_max = run.sens, run.rtol, run.atol, run.dense, run.x_max
     n = flow.n
     watched = [j for j in range(flow.ns) if skip is None or not skip[j]]
 
