@@ -136,9 +136,10 @@ def _full(p, opts: SolveOptions) -> dict:
     rec = {"tf": out.tf, "bvp_solves": out.loop.bvp_solves, "source": "full", "status": str(out.status),
            "message": "" if out.status == Status.CONVERGED else out.message,
            "terminal_miss": fin.replay.terminal_miss if fin is not None else float("nan"),
-           "n_switches": fin.bb.n_switches if (fin is not None and fin.bb is not None) else -1, "bb": None}
-    if out.status == Status.CONVERGED and fin is not None and fin.bb is not None and fin.verified:
-        rec["bb"] = fin.bb
+           "n_switches": fin.answer.arcs.n_switches if (fin is not None and fin.answer.arcs is not None) else -1,
+           "bb": None}
+    if out.status == Status.CONVERGED and fin is not None and fin.answer.bang_bang is not None and fin.verified:
+        rec["bb"] = fin.answer.bang_bang
     return rec
 
 

@@ -203,20 +203,11 @@ def final_trajectory_arrays(outcome):
     Costates are the time-optimal ones of the finish (p(tf) = ν) where the
     PMP check computed them, else the loop's (minimum-energy) costates.
     """
-    from ..model.flow import control_at
-
     fin = outcome.final
     p = outcome.problem
     t = fin.replay.grid
     x = fin.replay.grid_x
-    if fin.bb is not None:
-        # right-continuous control; at a switch time the new arc's value
-        u = np.array([control_at(fin.bb.values, fin.bb.switches, tk) for tk in t]).T
-    elif fin.control is not None:            # varying singular arcs (toc_cli.finish.singular_finish)
-        u = np.array([fin.control(tk) for tk in t]).T
-    else:
-        b = outcome.loop.best
-        u, _ = outcome.system.control(b.sol(t / b.tf), b.R)
+    u = fin.answer.controls(t)               # right-continuous at a switch: the new arc's value
     nec = fin.necessary
     if nec.checked and nec.p is not None:
         lam = np.array([np.interp(t, nec.t, pk) for pk in nec.p])
@@ -317,16 +308,16 @@ def _trajectories(h5, outcome, tuning) -> None:
         fin = outcome.final
         t, x, u, p, src = final_trajectory_arrays(outcome)
         n = tuning.verify.grid_points
-        grid = (f"{n} uniform points on [0, tf] plus the switch times" if fin.bb is not None or fin.control
+        grid = (f"{n} uniform points on [0, tf] plus the switch times" if fin.answer.arcs is not None
                 else f"{n} uniform points on [0, tf] plus the loop's mesh nodes")
         g = _group(h5, "trajectory", (t, x, u, p), problem,
                    "the final answer (states replayed on the original dynamics)", grid)
         set_attrs(g, tf=fin.tf, source=str(fin.source))
-        if fin.singular is not None:
+        if fin.answer.breaks is not None:
             # the junctions of varying singular arcs: toc verify interpolates the control
             # between them (it is smooth there)
-            set_attrs(g, breaks=np.array(sorted(x for sw in fin.switch_times.values() for x in sw), float),
-                      arc_kinds=json.dumps(dict(zip(problem.controls, fin.singular.structure.kinds(problem)))))
+            set_attrs(g, breaks=fin.answer.breaks,
+                      arc_kinds=json.dumps(dict(zip(problem.controls, fin.answer.arcs.kinds(problem)))))
         set_attrs(g["costates"], source=src)
         write_verification(h5, outcome)
     w = outcome.warm
@@ -389,8 +380,8 @@ def write_verification(h5, outcome) -> None:
         _multistart_table(h5, fin.starts)
     if fin.candidates:
         _candidates_table(h5, fin.candidates)
-    if fin.bb is not None:
-        _bang_bang_group(h5, p, fin.bb, fin.necessary.non_unique if fin.necessary.checked else [])
+    if fin.answer.bang_bang is not None:
+        _bang_bang_group(h5, p, fin.answer.bang_bang, fin.necessary.non_unique if fin.necessary.checked else [])
 
 
 def _necessary_datasets(v, p, nec) -> None:

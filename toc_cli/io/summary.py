@@ -45,20 +45,16 @@ def _final(outcome, fin) -> dict:
     if fin.smoothed is not None:
         s["smoothed_model"] = fin.smoothed.as_dict()
     s["source"] = fin.source
-    if fin.bb is not None:
-        s["arc_values"] = {c: [float(x) for x in v] for c, v in zip(outcome.problem.controls, fin.bb.values)}
-        s["arc_kinds"] = dict(zip(outcome.problem.controls, fin.bb.kinds(outcome.problem)))
-    elif fin.singular is not None:                      # varying singular arcs: no value (null)
-        st = fin.singular.structure
-        s["arc_values"] = {c: [None if x != x else float(x) for x in v] for c, v in zip(outcome.problem.controls,
-                                                                                       st.values)}
-        s["arc_kinds"] = dict(zip(outcome.problem.controls, st.kinds(outcome.problem)))
-    if fin.bb is not None or fin.singular is not None:
+    arcs = fin.answer.arcs                              # None: the loop's own control
+    if arcs is not None:
+        controls = outcome.problem.controls
+        # a singular arc whose control varies has no value (NaN): null
+        s["arc_values"] = {c: [None if x != x else float(x) for x in v] for c, v in zip(controls, arcs.values)}
+        s["arc_kinds"] = dict(zip(controls, arcs.kinds(outcome.problem)))
         s["non_unique_controls"] = list(nec.non_unique or []) if nec.checked else []
         if nec.checked and nec.sigma_on_singular is not None:
-            s["sigma_on_singular"] = dict(zip(outcome.problem.controls, nec.sigma_on_singular))
-            s["glc_on_singular"] = {c: (g if g == g else None)
-                                    for c, g in zip(outcome.problem.controls, nec.glc_on_singular or [])}
+            s["sigma_on_singular"] = dict(zip(controls, nec.sigma_on_singular))
+            s["glc_on_singular"] = {c: (g if g == g else None) for c, g in zip(controls, nec.glc_on_singular or [])}
     if fin.candidates:
         s["candidates"] = [asdict(c) for c in fin.candidates]
     if fin.starts:

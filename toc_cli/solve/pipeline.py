@@ -36,7 +36,7 @@ from ..model.pmp import PMPSystem, derive, is_affine_in_u, linearize, sign_argum
 from ..loop.prepare import (check_initial, check_warm, controllable, direct_warm_start, dynamics_funcs, sign_vplus,
                       warm_start)
 from ..model.problem import Problem
-from .result import Final, SolveOutcome
+from .result import BangBangAnswer, Final, LoopAnswer, SingularArcsAnswer, SolveOutcome
 from ..settings import SolveOptions, Tuning
 from ..finish.smoothed import SmoothedComparison, finish_smoothed
 from ..status import FinishStatus, Status
@@ -111,7 +111,8 @@ def _at_target(problem: Problem, opts: SolveOptions, t0: float) -> SolveOutcome:
                               wrong_minimizer_fraction=0.0, t=np.zeros(1), sigma=np.zeros((m, 1)),
                               H=np.full(1, np.nan), non_unique=[])
     verified = rep.verified(opts.tuning.verify)
-    final = Final(tf=0.0, source="initial state", finish=FinishStatus.OK, finish_reason="", bb=bb, replay=rep,
+    final = Final(tf=0.0, source="initial state", finish=FinishStatus.OK, finish_reason="", answer=BangBangAnswer(bb),
+                  replay=rep,
                   necessary=nec, switch_times={c: [] for c in problem.controls}, verified=verified,
                   proven=verified)
     loop = LoopResult(status=Status.CONVERGED, message="x0 meets the target: no loop", best=None)
@@ -132,7 +133,7 @@ def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
     if c.is_loop_control:
         rep = _loop_replay(ctx, tn)
         finish = FinishStatus.FALLBACK if ctx.loop_finished else FinishStatus.OFF
-        return Final(finish=finish, finish_reason=c.reason, bb=None, replay=rep,
+        return Final(finish=finish, finish_reason=c.reason, answer=LoopAnswer(ctx.system, ctx.loop.best), replay=rep,
                      necessary=NecessaryConditions.unchecked(""), verified=rep.verified(tn.verify),
                      switch_times=loop_switch_times(ctx.problem, ctx.system, ctx.loop, tn), **common)
     rep = c.replay
@@ -143,8 +144,9 @@ def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
     else:
         switch_times = {u: [float(x) for x in sw] for u, sw in zip(p.controls, c.singular.structure.switches)}
     verified = rep.verified(tn.verify)
-    return Final(finish=FinishStatus.OK, finish_reason="", bb=c.structure, replay=rep, necessary=c.necessary,
-                 switch_times=switch_times, singular=c.singular, control=c.control, verified=verified,
+    answer = BangBangAnswer(c.structure) if c.structure is not None else SingularArcsAnswer(c.singular, c.control)
+    return Final(finish=FinishStatus.OK, finish_reason="", answer=answer, replay=rep, necessary=c.necessary,
+                 switch_times=switch_times, verified=verified,
                  proven=verified and c.necessary.checked and c.necessary.consistent, **common)
 
 

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from ..model.flow import control_at
 from ..status import FinishStatus, Status
 
 if TYPE_CHECKING:                       # (types only: no import cycle at run time)
@@ -18,6 +19,72 @@ if TYPE_CHECKING:                       # (types only: no import cycle at run ti
     from ..model.structure import BangBang
     from ..check.replay import Replay
     from ..loop.warmstart import WarmStart
+
+
+# ---- the answer's control, by kind ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BangBangAnswer:
+    """A finished bang-bang control (arcs at the bounds, or at constant singular values)."""
+
+    structure: BangBang
+    kind = "bang-bang"
+
+    @property
+    def arcs(self) -> BangBang:
+        return self.structure
+
+    @property
+    def bang_bang(self) -> BangBang:
+        """The structure a neighbour can be seeded with (sweep) and ``/bang_bang`` stores."""
+        return self.structure
+
+    breaks = None                 # the replay grid has the switch times; /bang_bang stores them
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        """u at the times ``t``, shape (m, N); right-continuous at a switch."""
+        return np.array([control_at(self.structure.values, self.structure.switches, tk) for tk in t]).T
+
+
+@dataclass(frozen=True)
+class SingularArcsAnswer:
+    """A control with singular arcs whose value varies along the arc
+    (toc_cli.finish.singular_finish): ``law`` gives u(t) from the shooting's costate."""
+
+    singular: Any
+    law: Callable = field(repr=False)
+    kind = "singular arcs"
+
+    @property
+    def arcs(self) -> BangBang:
+        return self.singular.structure          # NaN as the value of a varying singular arc
+
+    bang_bang = None
+
+    @property
+    def breaks(self) -> np.ndarray:
+        """The junction times, where the control may jump (``toc verify`` interpolates between)."""
+        return np.array(sorted(float(x) for sw in self.arcs.switches for x in sw), float)
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        return np.array([self.law(tk) for tk in t]).T
+
+
+@dataclass(frozen=True)
+class LoopAnswer:
+    """The Fig. 1 loop's own saturated control (eq. 19) at its last accepted tf."""
+
+    system: Any = field(repr=False)
+    solution: Any = field(repr=False)
+    kind = "loop"
+    arcs = None
+    bang_bang = None
+    breaks = None
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        b = self.solution
+        return self.system.control(b.sol(np.asarray(t) / b.tf), b.R)[0]
 
 
 @dataclass(frozen=True)
@@ -32,8 +99,9 @@ class Final:
     finish : FinishStatus
     finish_reason : str
         Why the finish fell back ('' otherwise).
-    bb : BangBang or None
-        Arc values and switch times when the answer is a finished control.
+    answer : BangBangAnswer, SingularArcsAnswer or LoopAnswer
+        The control itself, by kind: ``controls(t)``, ``arcs`` (arc values and switch
+        times; None for the loop's control), ``breaks``, ``bang_bang``.
     replay : Replay
         The answer's control replayed through the original dynamics.
     necessary : NecessaryConditions
@@ -45,9 +113,6 @@ class Final:
         The multistart's starts (start 0, the loop's, is not among them).
     candidates : list of CandidateRow
         Every candidate answer that was evaluated (the loop's, the direct one, ...).
-    singular, control : SingularAnswer and its u(t), or None
-        An answer with singular arcs whose control varies (toc_cli.finish.singular_finish);
-        ``bb`` is then None.
     verified : bool
         The replay reaches the target within the solve's ``verify.terminal_tol``.
     proven : bool
@@ -58,7 +123,7 @@ class Final:
     source: str
     finish: FinishStatus
     finish_reason: str
-    bb: BangBang | None
+    answer: BangBangAnswer | SingularArcsAnswer | LoopAnswer
     replay: Replay
     necessary: NecessaryConditions
     switch_times: dict
@@ -66,19 +131,18 @@ class Final:
     smoothed: SmoothedComparison | None = None
     starts: tuple = ()
     candidates: tuple = ()
-    singular: object = None                  # a SingularAnswer (toc_cli.finish.singular_finish), bb is None
-    control: object = field(default=None, repr=False)   # its u(t) (callable)
     verified: bool = False
     proven: bool = False
 
-    def control_at(self, t: float) -> np.ndarray:
-        """The answer's control at time ``t`` (a finished control: bang-bang, or with
-        singular arcs; the loop's control is sampled by the caller from the loop)."""
-        if self.bb is not None:
-            from ..model.flow import control_at
+    @property
+    def bb(self) -> BangBang | None:
+        """The bang-bang structure (None for the other kinds of answer)."""
+        return self.answer.bang_bang
 
-            return np.asarray(control_at(self.bb.values, self.bb.switches, t), float)
-        return np.asarray(self.control(t), float)
+    @property
+    def singular(self):
+        """The singular-arc shooting's answer (None for the other kinds)."""
+        return getattr(self.answer, "singular", None)
 
 
 @dataclass(frozen=True)
