@@ -1,3 +1,4 @@
+import pytest
 """toc check output: wrapping with a hanging indent, whole calls, one way of writing a term."""
 
 import subprocess
@@ -20,6 +21,7 @@ def test_wrap_keeps_calls_whole_and_indents():
     assert joined == text                                             # nothing lost or reordered
 
 
+@pytest.mark.slow
 def test_check_in_a_pipe_reads_well():
     r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "check", str(PROBLEMS / "two_link_arm.yaml")],
                        capture_output=True, text=True, timeout=120)

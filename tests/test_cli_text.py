@@ -65,6 +65,7 @@ def di_result(tmp_path_factory):
 # --------------------------------------------------------------------------- markup
 
 
+@pytest.mark.slow
 def test_brackets_in_every_error_path(tmp_path):
     """`bounds: {u: [-1]}` names the whole rule in solve, check, sweep, compare and batch
     (its progress line and its table); a file name with brackets in table, plot, verify."""

@@ -111,6 +111,7 @@ def test_formats(di_result, tmp_path, fmt, magic):
         assert b"<svg" in files[0].read_bytes()[:2000]
 
 
+@pytest.mark.slow
 def test_cli_format_svg_and_dpi(di_result, tmp_path):
     r = run("plot", di_result, "-o", tmp_path / "svg", "--format", "svg")
     assert r.returncode == 0, r.stderr
