@@ -29,7 +29,8 @@ from toc_cli.jsonout import dumps as strict_json
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard",
-         "spacecraft_slew", "two_link_arm", "dubins_car", "dubins_car_ccc", "two_axis"]
+         "spacecraft_slew", "two_link_arm", "dubins_car", "dubins_car_ccc", "two_axis",
+         "brachistochrone", "zermelo", "particle_steering"]
 
 
 def references(strategy: str) -> dict:

@@ -241,3 +241,82 @@ def dubins_length_exact_heading(q0, q1, radius=1.0):
         if best is None or length < best[0]:
             best = (length, word, tuple(seg), k)
     return best
+
+
+# ---- interior arcs: steering angles (written from the textbook conditions, not from toc) ----
+
+
+def brachistochrone_time(drop=5.0, run=10.0, g=9.80665):
+    """Least time from rest down a cycloid through a point ``run`` across and ``drop``
+    below the start: x = r(φ − sin φ), drop = r(1 − cos φ), T = φ √(r/g)."""
+    import math
+    from scipy.optimize import brentq
+
+    phi = brentq(lambda f: (f - math.sin(f)) / (1 - math.cos(f)) - run / drop, 0.1, 2 * math.pi - 1e-6,
+                 xtol=1e-15, rtol=1e-15)
+    r = drop / (1 - math.cos(phi))
+    return phi * math.sqrt(r / g), phi, r
+
+
+def _shoot(rhs, y0_of, residual, z0):
+    """fsolve on z of residual(y(tf)) with y integrated by DOP853 at 1e-13 (tf = z[-1])."""
+    from scipy.integrate import solve_ivp
+
+    def F(z):
+        sol = solve_ivp(rhs, (0.0, z[-1]), y0_of(z), method="DOP853", rtol=1e-13, atol=1e-13)
+        return residual(z, sol.y[:, -1])
+    z, info, ok, msg = fsolve(F, z0, xtol=1e-14, full_output=True)
+    return z, float(np.max(np.abs(F(z)))), ok == 1
+
+
+def zermelo_optimum(x0=(3.5, -1.8)):
+    """Zermelo's ship, ẋ = cos θ − y, ẏ = sin θ, to the origin in least time.
+    H = 1 + p_x (cos θ − y) + p_y sin θ: p_x constant, ṗ_y = p_x, θ = atan2(−p_y, −p_x).
+    Returns (tf, p_x, p_y(0), residual) from shooting on (p_x, p_y(0), tf)."""
+    def th(px, py):
+        return np.arctan2(-py, -px)
+
+    def rhs(t, y):
+        x, yy, px, py = y
+        a = th(px, py)
+        return [np.cos(a) - yy, np.sin(a), 0.0, px]
+
+    def resid(z, yf):
+        px, py, _ = z
+        a = th(px, py)
+        return [yf[0], yf[1], 1 + px * (np.cos(a) - x0[1]) + py * np.sin(a)]
+
+    best = None
+    # a coarse scan of directions of p(0) (|p| is fixed by H(0) = 0) and of tf
+    guesses = [(r * np.cos(a), r * np.sin(a), T) for a in np.linspace(-np.pi, np.pi, 12, endpoint=False)
+               for r in (0.5, 2.0) for T in (4.0, 6.0)]
+    for guess in guesses:
+        z, r, ok = _shoot(rhs, lambda z: [x0[0], x0[1], z[0], z[1]], resid, np.array(guess))
+        if ok and r < 1e-10 and z[2] > 0 and (best is None or z[2] < best[0]):
+            best = (float(z[2]), float(z[0]), float(z[1]), r)
+    return best
+
+
+def steering_optimum(a=100.0, target=(5.0, 45.0, 0.0)):
+    """Particle steering: ẍ = a cos u, ÿ = a sin u, from rest to y = 5, ẋ = 45, ẏ = 0, x
+    free.  p_x = 0 (x free), p_y constant, p_vx constant, ṗ_vy = −p_y; u = atan2(−p_vy, −p_vx)
+    (inside ±π/2 where p_vx < 0).  Returns (tf, residual) from shooting on (p_y, p_vx, p_vy(0), tf)."""
+    def u_of(pvx, pvy):
+        return np.arctan2(-pvy, -pvx)
+
+    def rhs(t, s):
+        y, vx, vy, py, pvx, pvy = s
+        u = u_of(pvx, pvy)
+        return [vy, a * np.cos(u), a * np.sin(u), 0.0, 0.0, -py]
+
+    def resid(z, sf):
+        py, pvx, pvy, _ = z
+        u = u_of(pvx, pvy)
+        return [sf[0] - target[0], sf[1] - target[1], sf[2] - target[2], 1 + a * (pvx * np.cos(u) + pvy * np.sin(u))]
+
+    best = None
+    for guess in ((1.0, -0.02, -0.01, 0.55), (2.0, -0.01, -0.02, 0.5), (0.5, -0.015, -0.005, 0.6)):
+        z, r, ok = _shoot(rhs, lambda z: [0.0, 0.0, 0.0, z[0], z[1], z[2]], resid, np.array(guess))
+        if ok and r < 1e-10 and z[3] > 0 and (best is None or z[3] < best[0]):
+            best = (float(z[3]), r)
+    return best

@@ -23,8 +23,8 @@ import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from analytic import (double_integrator_optimum, dubins_length, friction_optimum, harmonic_oscillator_optimum,
-                      two_axis_optimum)
+from analytic import (brachistochrone_time, double_integrator_optimum, dubins_length, friction_optimum,
+                      harmonic_oscillator_optimum, two_axis_optimum)
 from toc_cli.solve.pipeline import solve_problem
 from toc_cli.model.problem import build_problem, load_problem
 
@@ -48,10 +48,11 @@ SWITCH_WHY = "switch times of a finish converged to ~1e-12; 1e-8 is the level of
 
 @dataclass(frozen=True)
 class Arcs:
-    """Structure of one control: the value of its first arc and its number of switches."""
+    """Structure of one control: the value of its first arc (None: an interior arc, whose
+    control varies) and its number of switches."""
 
     control: str
-    first: float
+    first: float | None
     switches: int
 
 
@@ -257,6 +258,17 @@ def _two_axis_case():
                 rtol_reason=CLOSED_FORM_WHY, free_controls=("u1",))
 
 
+INTERIOR_WHY = ("closed form or independent shooting at rtol 1e-13; the interior-arc shooting converges its "
+                "residual to 1e-10 and the replay integrates at rtol 1e-11: 1e-9 leaves room for both")
+
+
+def _interior_case(name, control, tf, source):
+    """A problems/ file whose control is interior on the whole of [0, tf] (toc_cli.model.interior):
+    the paper's loop has no answer (its control law uses the linear model's B), so fast only."""
+    return Case(name=name, path=f"{name}.yaml", tf=tf, structure=(Arcs(control, None, 0),), source=source,
+                rtol=CLOSED_FORM_RTOL, rtol_reason=INTERIOR_WHY, strategies=("fast",))
+
+
 def _robot_arm():
     tf = REFERENCES["robot_arm"]["tf"]
     # references.json: the independent shooting found u1's switches at tf/4 and 3tf/4
@@ -299,6 +311,12 @@ CASES: tuple[Case, ...] = (
     _dubins_case("dubins_car", 1.0),
     _dubins_case("dubins_car_ccc", -1.0),
     _two_axis_case(),
+    # interior arcs: steering angles whose minimizer of H lies inside the bounds
+    _interior_case("brachistochrone", "theta", brachistochrone_time()[0],
+                   "tests/analytic.py brachistochrone_time (the cycloid)"),
+    _interior_case("zermelo", "theta", REFERENCES["zermelo"]["tf"], REFERENCES["zermelo"]["source"]),
+    _interior_case("particle_steering", "u", REFERENCES["particle_steering"]["tf"],
+                   REFERENCES["particle_steering"]["source"]),
 )
 
 BY_NAME = {c.name: c for c in CASES}

@@ -12,7 +12,8 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import fsolve
 
-from analytic import double_integrator_optimum, friction_optimum
+from analytic import (brachistochrone_time, double_integrator_optimum, friction_optimum, steering_optimum,
+                      zermelo_optimum)
 
 
 def _integrate(x0, v0, values, switches, tf, mu=0.0):
@@ -77,3 +78,41 @@ def test_friction_closed_form_by_shooting():
     tf, ts = friction_optimum(1.0, 0.5, 0.3)
     np.testing.assert_allclose(_integrate(1.0, 0.5, [-1.0, 1.0], [ts], tf, mu=0.3), [0, 0], atol=1e-9)
     assert abs(_shortest_one_switch(1.0, 0.5, -1.0, 1.0, mu=0.3) - tf) < 1e-9 * tf
+
+
+def test_brachistochrone_cycloid_reaches_the_end_point():
+    """The cycloid's time: the bead on x = r(φ − sin φ), drop r(1 − cos φ) at φ(t) = t √(g/r)
+    is at (10, 5) at T; and T is below the straight chute's time (a sanity bound)."""
+    g = 9.80665
+    T, phi, r = brachistochrone_time(5.0, 10.0, g)
+    assert r * (phi - np.sin(phi)) == pytest.approx(10.0, rel=1e-13)
+    assert r * (1 - np.cos(phi)) == pytest.approx(5.0, rel=1e-13)
+    assert T == pytest.approx(phi * np.sqrt(r / g), rel=1e-15)
+    chute = np.sqrt(2 * (10.0**2 + 5.0**2) / (g * 5.0 / np.hypot(10.0, 5.0)))
+    assert T < chute
+
+
+def _reference(name):
+    import json
+    from pathlib import Path
+
+    return json.loads((Path(__file__).parent / "data" / "references.json").read_text())[name]["tf"]
+
+
+@pytest.mark.slow
+def test_zermelo_reference_is_the_shooting_of_the_textbook_conditions():
+    """references.json's Zermelo tf is what the independent shooting gives (7 s: a scan of
+    costate directions), and its control, replayed from the found costate, reaches the origin."""
+    tf, px, py0, resid = zermelo_optimum()
+    assert resid < 1e-12 and tf == pytest.approx(_reference("zermelo"), rel=1e-12)
+
+    def rhs(t, y):
+        a = np.arctan2(-(py0 + px * t), -px)
+        return [np.cos(a) - y[1], np.sin(a)]
+    end = solve_ivp(rhs, (0, tf), [3.5, -1.8], method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+    np.testing.assert_allclose(end, [0, 0], atol=1e-10)
+
+
+def test_steering_reference_is_the_shooting_of_the_textbook_conditions():
+    tf, resid = steering_optimum()
+    assert resid < 1e-12 and tf == pytest.approx(_reference("particle_steering"), rel=1e-12)

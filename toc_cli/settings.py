@@ -260,6 +260,9 @@ class VerifyTuning:
     #: max |σ_i| over [0, tf] (H units, p0 = 1) below which control i does not set tf
     #: (non-unique): round-off of an exact extremal is ~1e-15, a control that matters O(1).
     non_unique_sigma: float = 1e-9
+    #: Largest |∂H/∂u_i| accepted on an interior arc (absolute: H = 1 + pᵀf is scaled by
+    #: the cost of time), and the least ∂²H/∂u_i² is held to −glc_tol (Legendre–Clebsch).
+    interior_gradient: float = 1e-6
     #: Least value of the generalized Legendre–Clebsch quantity accepted on a singular arc
     #: (it must be ≥ 0; this much below is round-off).
     glc_tol: float = 1e-8
@@ -415,6 +418,10 @@ class SingularTuning:
     #: Wall-time budget of one shooting (s): a residual integrates every arc at shoot_rtol
     #: in Python, and a 7-state law can make 400 of them last minutes.
     shoot_max_seconds: float = 30.0
+    #: The same budget for the interior-arc shooting (toc_cli.model.interior) from the
+    #: direct candidate: single shooting converges in well under a second on the steering
+    #: problems, and where it does not (a stiff F-8 model) more time has not helped.
+    interior_shoot_seconds: float = 10.0
 
 
 @dataclass(frozen=True)

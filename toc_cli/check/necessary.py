@@ -59,6 +59,8 @@ class NecessaryConditions:
     p0 : float
         The multiplier of the cost in H = p₀ + pᵀf: 1 for a normal extremal, 0 for an
         abnormal one (its costate is then scaled to max |σ| = 1).
+    interior_gradient, legendre_clebsch : float or None
+        On interior arcs: max |∂H/∂u_i| (0 on an exact one) and least ∂²H/∂u_i² (≥ 0).
     """
 
     checked: bool
@@ -77,6 +79,10 @@ class NecessaryConditions:
     glc_on_singular: list | None = None
     failures: tuple = ()
     p0: float = 1.0
+    #: On interior arcs (toc_cli.check.interior): max |∂H/∂u_i| and least ∂²H/∂u_i²
+    #: (None without interior arcs).
+    interior_gradient: float | None = None
+    legendre_clebsch: float | None = None
 
     @classmethod
     def unchecked(cls, reason: str) -> "NecessaryConditions":

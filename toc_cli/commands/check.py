@@ -121,10 +121,26 @@ def describe(problem: Problem, console: Console, singular: bool = True, status=N
     console.print(f"\n[bold]linear model[/] ({'given' if problem.linear_model is not None else 'auto: Jacobian at (x0+xf)/2, u = 0'})")
     for ln in _matrix("A", A) + _matrix("B", B):
         console.print(ln, markup=False, highlight=False, soft_wrap=True)
+    if not is_affine_in_u(problem):
+        describe_interior(problem, console, expr)
     if singular:
         describe_singular(problem, console, width, status)
     else:
         console.print("\n[bold]singular arcs[/] not analysed (--no-singular)")
+
+
+def describe_interior(problem: Problem, console: Console, expr) -> None:
+    """Print the interior-arc law u_i = argmin H of every control f is not affine in
+    (toc_cli.model.interior), as the exact finish uses it."""
+    from ..model.interior import interior_laws
+
+    console.print("\n[bold]interior arcs[/] (time-optimal H = 1 + pᵀf minimized over the bounds, eq. 10)")
+    for i, law in interior_laws(problem).items():
+        c = problem.controls[i]
+        what = ("an angle: the minimizer on the circle, always admissible" if law.angle else
+                f"{law.kind}; where the minimum is outside [{law.bounds[0]:g}, {law.bounds[1]:g}] the arc saturates")
+        console.print(escape(f"  {c}: {what}"), highlight=False)
+        expr("    ", law.expression)
 
 
 def describe_singular(problem: Problem, console: Console, width: int = PIPE_WIDTH, status=None) -> None:

@@ -299,6 +299,9 @@ def _arc_notes(summary: dict) -> list[str]:
                 v = summary["arc_values"][c][k]
                 law = f"{v:g}" if v is not None else "its singular law u(x, p) (toc check prints it)"
                 notes.append(f"singular arc: {c} = {law} on [{edges[k]:.10g}, {edges[k + 1]:.10g}]")
+            elif kind == "interior":
+                notes.append(f"interior arc: {c} = argmin of H inside its bounds (toc check prints the law) "
+                             f"on [{edges[k]:.10g}, {edges[k + 1]:.10g}]")
     for c in summary.get("non_unique_controls") or []:
         notes.append(f"{c} is non-unique: it does not set tf (σ ≡ 0); the answer gives it a feasible "
                      f"bang-bang control with {len(summary['switch_times'][c])} switches")

@@ -84,7 +84,7 @@ ZERO_SPEED_RTOL = 1e-8
 START_MARK = {"marker": "o", "color": "k", "ms": 5, "ls": "none", "zorder": 5}
 TARGET_MARK = {"marker": "*", "color": "C3", "ms": 10, "ls": "none", "zorder": 5}
 #: Colours of the arc kinds in the arcs figure (singular arcs, e.g. the Dubins car's S).
-ARC_COLOURS = {"upper": "C3", "lower": "C0", "singular": "C2"}
+ARC_COLOURS = {"upper": "C3", "lower": "C0", "singular": "C2", "interior": "C4"}
 #: Style of the final bang-bang control drawn over the loop's iterations.
 FINAL_STYLE = {"color": "k", "lw": 0.9, "alpha": 0.8}
 #: Greek letter names that state and control names may use (drawn as the letter).
@@ -440,7 +440,7 @@ def _arcs_figure(view: ResultView):
         return None
     s = json.loads(_text(view.h5.attrs["summary"]))
     kinds = s.get("arc_kinds") or {}
-    control = next((c for c, k in kinds.items() if "singular" in k), None)
+    control = next((c for c, k in kinds.items() if "singular" in k or "interior" in k), None)
     t, X, _, (sn, _), (su, _) = view.trajectory()
     if control is None or X.shape[1] < 2:
         return None
@@ -451,8 +451,9 @@ def _arcs_figure(view: ResultView):
     for k, kind in enumerate(kinds[control]):
         on = (t >= edges[k]) & (t <= edges[k + 1])
         value = s["arc_values"][control][k]
-        shown = f"{value:g}" if value is not None else f"{tex(control)}ˢ(x, p)"
-        label = None if kind in seen else (f"{kind} {'arc' if kind == 'singular' else 'bound'} "
+        law = "argmin H" if kind == "interior" else f"{tex(control)}ˢ(x, p)"
+        shown = f"{value:g}" if value is not None else law
+        label = None if kind in seen else (f"{kind} {'arc' if kind in ('singular', 'interior') else 'bound'} "
                                            f"({tex(control)} = {shown})")
         seen.add(kind)
         ax.plot(X[on, 0], X[on, 1], "-", color=ARC_COLOURS[kind], lw=2.0, label=label)

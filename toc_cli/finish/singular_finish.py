@@ -36,6 +36,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
 from ..model.flow import Flow
+from ..check.interior import interior_conditions
 from ..check.necessary import NecessaryConditions, conditions
 from ..model.problem import Problem
 from ..settings import DEFAULT, SingularTuning, StructureTuning, VerifyTuning
@@ -74,6 +75,10 @@ class SingularAnswer:
     p0: np.ndarray
     pieces: list
     residual: float
+    #: Controls whose NaN arcs are interior arcs (u = argmin H; toc_cli.model.interior),
+    #: not singular ones, and those of them that are angles (stored unwrapped).
+    interior: tuple = ()
+    angles: tuple = ()
 
     def state_costate(self, t: float) -> np.ndarray:
         for a, b, sol in self.pieces:
@@ -102,6 +107,18 @@ def read_varying(problem: Problem, t, u, tf: float, singular: set, tune: Structu
         values.append(np.array([(lo, np.nan, hi)[c] for c, _, _ in runs], float))
         switches.append(np.array([float(t[a]) for _, a, _ in runs[1:]], float))
     return BangBang(values=values, switches=switches, tf=float(tf))
+
+
+def read_interior(problem: Problem, t, u, tf: float, laws: dict, tune: StructureTuning) -> BangBang:
+    """Arcs of a sampled control with interior arcs (``laws``: {index: InteriorLaw}): as
+    :func:`read_varying`, except that an angle control is interior on the whole of
+    [0, tf] (its minimizer is on the circle: it never rests at a bound)."""
+    st = read_varying(problem, t, u, tf, set(laws), tune)
+    values, switches = list(st.values), list(st.switches)
+    for i, law in laws.items():
+        if law.angle:
+            values[i], switches[i] = np.array([np.nan]), np.zeros(0)
+    return BangBang(values=values, switches=switches, tf=st.tf)
 
 
 class _Shooting:
@@ -173,7 +190,10 @@ class _Shooting:
 
     def _junctions(self, st: BangBang, i: int, at: dict) -> list:
         """σ_i = 0 at a bang-bang switch; σ_i and its derivatives up to 2q−1 at the start of a
-        singular arc (also at t = 0)."""
+        singular arc (also at t = 0); ∂H/∂u_i = 0 at the bound where an interior arc meets
+        a bang arc (toc_cli.model.interior: the minimizer leaves the bound there)."""
+        if getattr(self.laws.get(i), "interior", False):
+            return self._interior_junctions(st, i, at)
         out, kinds = [], self.kinds[i]
         starts = [(0.0, 0)] if kinds[0] == "singular" else []
         for k, ts in enumerate(st.switches[i]):
@@ -192,6 +212,23 @@ class _Shooting:
             x, p = y[:self.n], y[self.n:]
             u = self.controls(st, ts + 1e-12 * st.tf, x, p)
             out += list(np.atleast_1d(law.derivatives_fn(x, p, u[self.others[i]])))
+        return out
+
+    def _interior_junctions(self, st: BangBang, i: int, at: dict) -> list:
+        """At a junction of an interior arc of control i with a bang arc (value b): the
+        unconstrained minimizer is at b, ∂H/∂u_i(x, p, u_i = b) = 0 (one condition per
+        junction; none at t = 0 or tf)."""
+        out, kinds, law = [], self.kinds[i], self.laws[i]
+        for k, ts in enumerate(st.switches[i]):
+            x, p = at[ts][:self.n], at[ts][self.n:]
+            u = self.controls(st, ts, x, p)
+            if kinds[k] != "singular" and kinds[k + 1] != "singular":     # bound to bound: H equal
+                ua, ub = u.copy(), u.copy()
+                ua[i], ub[i] = self.hi[i], self.lo[i]
+                out.append(p @ (self.flow.f(x, ua, ()) - self.flow.f(x, ub, ())) / (self.hi[i] - self.lo[i]))
+                continue
+            bound = st.values[i][k] if kinds[k] != "singular" else st.values[i][k + 1]
+            out.append(law.derivatives(x, p, bound, u[self.others[i]])[0])
         return out
 
 
@@ -229,7 +266,9 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     p0, out = res.x[:problem.n], _with_z(st, res.x[problem.n:])
     sh.deadline = None
     pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True)]
-    return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err), ""
+    interior = tuple(i for i, law in laws.items() if getattr(law, "interior", False))
+    angles = tuple(i for i in interior if laws[i].angle)
+    return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err, interior=interior, angles=angles), ""
 
 
 def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer):
@@ -252,4 +291,6 @@ def check_singular(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer
     Y = np.array([ans.state_costate(tk) for tk in t]).T
     control = answer_control(problem, flow, laws, ans)
     U = np.array([control(tk) for tk in t]).T
+    if any(getattr(law, "interior", False) for law in laws.values()):
+        return interior_conditions(problem, flow, st, (t, Y[:problem.n], Y[problem.n:], U), laws, tune)
     return conditions(problem, flow, st, t, Y[:problem.n], Y[problem.n:], U, np.zeros((0, t.size)), tune)

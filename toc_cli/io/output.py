@@ -317,7 +317,7 @@ def _trajectories(h5, outcome, tuning) -> None:
             # the junctions of varying singular arcs: toc verify interpolates the control
             # between them (it is smooth there)
             set_attrs(g, breaks=fin.answer.breaks,
-                      arc_kinds=json.dumps(dict(zip(problem.controls, fin.answer.arcs.kinds(problem)))))
+                      arc_kinds=json.dumps(dict(zip(problem.controls, fin.answer.arc_kinds(problem)))))
         set_attrs(g["costates"], source=src)
         write_verification(h5, outcome)
     w = outcome.warm

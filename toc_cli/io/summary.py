@@ -50,8 +50,11 @@ def _final(outcome, fin) -> dict:
         controls = outcome.problem.controls
         # a singular arc whose control varies has no value (NaN): null
         s["arc_values"] = {c: [None if x != x else float(x) for x in v] for c, v in zip(controls, arcs.values)}
-        s["arc_kinds"] = dict(zip(controls, arcs.kinds(outcome.problem)))
+        s["arc_kinds"] = dict(zip(controls, fin.answer.arc_kinds(outcome.problem)))
         s["non_unique_controls"] = list(nec.non_unique or []) if nec.checked else []
+        if nec.checked and nec.interior_gradient is not None:
+            s["interior_gradient"] = nec.interior_gradient        # max |∂H/∂u| on interior arcs
+            s["legendre_clebsch"] = nec.legendre_clebsch          # least ∂²H/∂u² there
         if nec.checked and nec.sigma_on_singular is not None:
             s["sigma_on_singular"] = dict(zip(controls, nec.sigma_on_singular))
             s["glc_on_singular"] = {c: (g if g == g else None) for c, g in zip(controls, nec.glc_on_singular or [])}

@@ -46,6 +46,10 @@ class BangBangAnswer:
         """u at the times ``t``, shape (m, N); right-continuous at a switch."""
         return np.array([control_at(self.structure.values, self.structure.switches, tk) for tk in t]).T
 
+    def arc_kinds(self, problem: Problem) -> list[list[str]]:
+        """Per control, ``lower``, ``upper`` or ``singular`` for each arc."""
+        return self.structure.kinds(problem)
+
 
 @dataclass(frozen=True)
 class SingularArcsAnswer:
@@ -68,7 +72,19 @@ class SingularArcsAnswer:
         return np.array(sorted(float(x) for sw in self.arcs.switches for x in sw), float)
 
     def controls(self, t: np.ndarray) -> np.ndarray:
-        return np.array([self.law(tk) for tk in t]).T
+        """u at the times ``t``; an angle control unwrapped (its crossing of ±π is no jump
+        of the motion, and a stored control is interpolated between the junctions)."""
+        u = np.array([self.law(tk) for tk in t]).T
+        for i in self.singular.angles:
+            u[i] = np.unwrap(u[i])
+        return u
+
+    def arc_kinds(self, problem: Problem) -> list[list[str]]:
+        """Per control, ``lower``, ``upper``, ``singular`` or ``interior`` for each arc."""
+        kinds = self.arcs.kinds(problem)
+        for i in self.singular.interior:
+            kinds[i] = ["interior" if k == "singular" else k for k in kinds[i]]
+        return kinds
 
 
 @dataclass(frozen=True)
@@ -81,6 +97,9 @@ class LoopAnswer:
     arcs = None
     bang_bang = None
     breaks = None
+
+    def arc_kinds(self, problem: Problem):
+        return None
 
     def controls(self, t: np.ndarray) -> np.ndarray:
         b = self.solution

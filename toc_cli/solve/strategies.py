@@ -19,9 +19,11 @@ The entries, briefly (their docstrings say more):
 7. the direct candidate's readings (toc_cli.candidates.direct, on the other core);
 8. the direct structure with an inner arc made singular;
 9. singular arcs whose control varies, shot from the direct candidate's costate;
-10. the loop's singular-arc shooting deferred after the direct candidate
+10. interior arcs (a control f is not affine in, at the minimizer of H inside
+    its bounds), shot from the direct candidate's costate;
+11. the loop's singular-arc shooting deferred after the direct candidate
     (only when nothing proven is known: it may take its whole budget);
-11. the multistart (``--multistart K``), seeded from the answer's structure.
+12. the multistart (``--multistart K``), seeded from the answer's structure.
 
 Data flows one way: a strategy reads the context and the candidates so far and
 returns what it found (:class:`Found`); it never edits them.
@@ -30,7 +32,7 @@ returns what it found (:class:`Found`); it never edits them.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any, Callable
 
@@ -102,6 +104,13 @@ class Context:
             if singular:
                 guess, why = read_structure(p, *self.samples, b.tf, tune=st, singular=singular)
         return guess, why
+
+    @cached_property
+    def interior_laws(self) -> dict:
+        """{control index: InteriorLaw} of the controls f is not affine in (toc_cli.model.interior)."""
+        from ..model.interior import interior_laws
+
+        return interior_laws(self.problem)
 
     @cached_property
     def direct_solution(self):
@@ -347,6 +356,26 @@ def _direct_singular(ctx: Context, pool) -> Found:
     return found
 
 
+def _direct_interior(ctx: Context, pool) -> Found:
+    """Interior arcs (toc_cli.model.interior): where f is not affine in a control, the
+    minimizer of H may lie inside its bounds.  The direct candidate's control read with
+    interior arcs there (an angle control: on the whole of [0, tf]), shot on the
+    state–costate flow with u = argmin H from the direct candidate's costate estimates."""
+    from ..finish.singular_finish import read_interior
+
+    d, p, tn = ctx.direct_solution, ctx.problem, ctx.tuning
+    read = read_interior(p, *d.piecewise(tn.structure.samples), d.tf, ctx.interior_laws, tn.structure)
+    budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
+    return Found((evaluate_singular(p, ctx.flow, read, d.p[:, 0], ctx.interior_laws,
+                                    source="direct (interior arcs)", tuning=budget),))
+
+
+def _interior_possible(ctx: Context, pool) -> bool:
+    d = ctx.direct_solution if ctx.direct is not None else None
+    return (d is not None and d.ok and d.p is not None and bool(ctx.interior_laws)
+            and not any(c.accepted for c in _direct_cands(pool)))
+
+
 def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
     """The first seed whose evaluation is accepted, else the last seed's evaluation (None
     without seeds).  The first seed is tried a second time feasible first: a coarse mesh's
@@ -433,7 +462,7 @@ def answer_source(c: Candidate) -> str:
         return "loop"
     if c.start:
         return f"multistart start {c.start} ({c.source})"
-    base = c.source.removesuffix(" (singular arcs)")
+    base = c.source.removesuffix(" (singular arcs)").removesuffix(" (interior arcs)")
     return "finish" if base == "loop" else base
 
 
@@ -494,6 +523,10 @@ STRATEGIES: tuple[Strategy, ...] = (
              applies=lambda ctx, pool: _direct_refused(ctx, pool),
              run=_direct_singular, yields="singular arcs with a varying law, shot from the direct costate",
              budget="singular.shoot_max_seconds"),
+    Strategy("direct interior arcs",
+             applies=_interior_possible,
+             run=_direct_interior, yields="interior arcs (u = argmin H inside the bounds), shot from the direct costate",
+             budget="singular.interior_shoot_seconds"),
     Strategy("loop singular arcs, after the direct candidate",
              applies=lambda ctx, pool: ctx.direct is not None and _no_loop_structure(ctx, pool),
              run=_deferred_loop_singular, yields="as 'loop singular arcs', when nothing proven is known",

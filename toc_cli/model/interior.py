@@ -1,0 +1,181 @@
+"""Interior arcs: the control that minimizes H where f is not affine in it.
+
+On the time-optimal Hamiltonian H = 1 + pᵀf (eq. 7 with L = 1), Pontryagin's
+minimum condition (eq. 10) picks u_i* = argmin over [U_i⁻, U_i⁺] of H(x, p, u)
+with the other controls held.  Where f is affine in u_i the minimum is at a
+bound (bang) or undetermined (singular: toc_cli.model.singular).  Otherwise it
+may lie inside the bounds, and the law is derived here once, symbolically:
+
+* ``trig``: H = A + B cos u_i + C sin u_i (u_i only inside sin and cos: a
+  steering or thrust angle) has its unconstrained minimum at
+  u_i = atan2(−C, −B) (Bryson & Ho 1975, §2.7); where the bounds span 2π the
+  control is an **angle** and that minimum is always admissible;
+* ``polynomial``: H a polynomial in u_i (a quadratic gain, a cubic control
+  effectiveness): the real roots of ∂H/∂u_i inside the bounds, and the bounds;
+* ``numeric``: any other dependence, minimized pointwise (a grid of
+  ``levels`` values, then a bounded scalar minimization around the best).
+
+Where the unconstrained minimum is outside the bounds, or H is not convex in
+u_i there, the candidates are the interior minimum and both bounds, and the
+lowest H wins: the arc saturates.  ∂H/∂u_i and ∂²H/∂u_i² are compiled too,
+for the necessary conditions (∂H/∂u_i = 0 and the Legendre–Clebsch condition
+∂²H/∂u_i² ≥ 0 on an interior arc).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import sympy as sp
+
+from .pmp import is_affine_in_u, scalar_function
+from .problem import Problem
+
+#: Grid of values of a ``numeric`` law before its local refinement.
+NUMERIC_LEVELS = 41
+
+
+@dataclass(frozen=True)
+class InteriorLaw:
+    """u_i*(x, p, other controls) of control i (see the module doc).
+
+    Attributes
+    ----------
+    index : int
+    kind : str
+        ``trig``, ``polynomial`` or ``numeric``.
+    angle : bool
+        The bounds span 2π and u_i enters through sin and cos only: the minimizer is
+        taken on the circle, and crossing a bound is no discontinuity of the motion.
+    others : tuple of sympy.Symbol
+        The other controls the law depends on (their values are passed in that order).
+    expression : str
+        The law as text (``toc check``).
+    """
+
+    index: int
+    kind: str
+    angle: bool
+    bounds: tuple[float, float]
+    others: tuple
+    expression: str
+    _coef: Callable = field(repr=False, compare=False)      # (x, p, others) -> coefficients
+    _H: Callable = field(repr=False, compare=False)         # (x, p, u_i, others) -> H - 1
+    _dH: Callable = field(repr=False, compare=False)        # -> [∂H/∂u_i, ∂²H/∂u_i²]
+    interior = True
+
+    def law_fn(self, x, p, others=()) -> float:
+        """u_i* at one point (the shooting's right-hand side calls it)."""
+        args = (*_floats(x), *_floats(p), *_floats(others))
+        lo, hi = self.bounds
+        if self.kind == "trig":
+            B, C = self._coef(*args)
+            u = math.atan2(-C, -B)
+            if self.angle:
+                return _wrapped(u, lo, hi)
+            cands = [lo, hi] + ([_wrapped(u, lo, hi)] if lo <= _wrapped(u, lo, hi) <= hi else [])
+        elif self.kind == "polynomial":
+            c = np.asarray(self._coef(*args), float)          # highest power first
+            d = np.polyder(c)
+            roots = np.roots(d) if np.any(d != 0) else np.zeros(0)
+            cands = [lo, hi] + [float(r.real) for r in roots if abs(r.imag) < 1e-12 and lo <= r.real <= hi]
+            return min(cands, key=lambda v: float(np.polyval(c, v)))
+        else:
+            grid = np.linspace(lo, hi, NUMERIC_LEVELS)
+            h = [self.H(x, p, g, others) for g in grid]
+            k = int(np.nanargmin(h))
+            cands = [grid[k], _refine(lambda v: self.H(x, p, v, others), grid, k)]
+        return min(cands, key=lambda v: self.H(x, p, v, others))
+
+    def H(self, x, p, u, others=()) -> float:
+        """H − 1 = pᵀf at u_i = u (the terms that depend on u_i)."""
+        return float(self._H(*_floats(x), *_floats(p), float(u), *_floats(others))[0])
+
+    def derivatives(self, x, p, u, others=()) -> tuple[float, float]:
+        """(∂H/∂u_i, ∂²H/∂u_i²) at u_i = u."""
+        d = self._dH(*_floats(x), *_floats(p), float(u), *_floats(others))
+        return float(d[0]), float(d[1])
+
+
+def _floats(v) -> list:
+    return [float(a) for a in np.atleast_1d(v)]
+
+
+def _wrapped(u: float, lo: float, hi: float) -> float:
+    """u moved by a whole turn into [lo, hi] where it can be (an angle: into [lo, lo + 2π));
+    else u itself (then outside the bounds)."""
+    if hi - lo >= 2 * math.pi - 1e-12:
+        return lo + (u - lo) % (2 * math.pi)
+    return next((v for v in (u, u - 2 * math.pi, u + 2 * math.pi) if lo <= v <= hi), u)
+
+
+def _refine(h, grid, k) -> float:
+    """The minimum of h near grid[k], bracketed by its neighbours."""
+    from scipy.optimize import minimize_scalar
+
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    res = minimize_scalar(h, bounds=(a, b), method="bounded", options={"xatol": 1e-13})
+    return float(res.x)
+
+
+def costate_symbols(problem: Problem) -> tuple:
+    return tuple(sp.Symbol(f"p_{s}", real=True) for s in problem.states)
+
+
+def interior_law(problem: Problem, i: int) -> InteriorLaw | None:
+    """The law of control i, or None where f is affine in u_i (bang or singular arcs)."""
+    u = problem.u_syms[i]
+    f = list(problem.dynamics)
+    if all(sp.Poly(sp.expand(e), u).degree() <= 1 if e.is_polynomial(u) else False for e in f):
+        return None
+    x, p = problem.x_syms, costate_symbols(problem)
+    H = sp.expand(sum(pk * fk for pk, fk in zip(p, f)))
+    others = tuple(sorted((H.free_symbols & set(problem.u_syms)) - {u}, key=str))
+    lo, hi = (float(b) for b in problem.bounds[i])
+    coef, kind, text = _trig(H, u)
+    if coef is None:
+        coef, kind, text = _polynomial(H, u)
+    args = [*x, *p, *others]
+    dH = [sp.diff(H, u), sp.diff(H, u, 2)]
+    angle = kind == "trig" and hi - lo >= 2 * math.pi - 1e-12
+    return InteriorLaw(index=i, kind=kind or "numeric", angle=angle, bounds=(lo, hi), others=others,
+                       expression=text or f"argmin over [{lo:g}, {hi:g}] of pᵀf",
+                       _coef=scalar_function(args, coef) if coef is not None else (lambda *a: np.zeros(0)),
+                       _H=scalar_function([*x, *p, u, *others], [H]),
+                       _dH=scalar_function([*x, *p, u, *others], dH))
+
+
+def _trig(H, u):
+    """(B, C) of H = A + B cos u + C sin u, or (None, '', '')."""
+    c, s = sp.Dummy("c"), sp.Dummy("s")
+    Ht = sp.expand(sp.expand_trig(H)).subs({sp.cos(u): c, sp.sin(u): s})
+    if u in Ht.free_symbols or not Ht.is_polynomial(c, s):
+        return None, "", ""
+    poly = sp.Poly(Ht, c, s)
+    if poly.total_degree() > 1:
+        return None, "", ""
+    B, C = Ht.coeff(c), Ht.coeff(s)
+    return [B, C], "trig", f"{u} = atan2({sp.sstr(-C)}, {sp.sstr(-B)})"
+
+
+def _polynomial(H, u):
+    """H's coefficients in u, highest power first, or (None, '', '')."""
+    if not H.is_polynomial(u):
+        return None, "", ""
+    coeffs = sp.Poly(H, u).all_coeffs()
+    return coeffs, "polynomial", f"{u} = argmin over the bounds of {sp.sstr(sp.Poly(H, u).as_expr())}"
+
+
+def interior_laws(problem: Problem) -> dict[int, InteriorLaw]:
+    """{control index: law} of every control f is not affine in."""
+    if is_affine_in_u(problem):
+        return {}
+    out = {}
+    for i in range(problem.m):
+        law = interior_law(problem, i)
+        if law is not None:
+            out[i] = law
+    return out
