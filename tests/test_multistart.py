@@ -44,7 +44,7 @@ def test_multistart_runs_are_identical():
     r2 = multistart(p, _base(p), SolveOptions(multistart=6, seed=1, workers=2))
     assert [(s.source, s.verified, round(s.tf, 10) if s.verified else None) for s in r1] == \
            [(s.source, s.verified, round(s.tf, 10) if s.verified else None) for s in r2]
-    pick = choose(r1, None, 1e-9)
+    pick = choose(r1, 1e-9)
     assert pick.index is not None and abs(r1[pick.index].tf - 2.0) < 1e-9
 
 

@@ -8,10 +8,14 @@ in one tier (:class:`Tier`):
 * ``PROVEN``: accepted (replayed to the target, not refuted, not slower than
   the loop) and the necessary conditions were checked and hold;
 * ``ACCEPTED``: accepted, the necessary conditions could not be checked;
-* ``FEASIBLE``: a finished control that replays to the target, faster than
-  the loop's own control, but refuted by the necessary conditions: the best
-  feasible control found when nothing is accepted (reported ``unverified``);
-* ``LOOP``: the Fig. 1 loop's own (smoothed) control, the answer of last resort;
+* ``FEASIBLE``: a finished control that replays to the target but is not
+  accepted (refuted by the necessary conditions, or slower than the loop): the
+  best feasible control found when nothing is accepted (reported
+  ``unverified``); it must be faster than the loop's own control, unless that
+  control was replayed and misses the target: a candidate that reached the
+  target is never dropped for one that did not;
+* ``LOOP``: the Fig. 1 loop's own (smoothed) control, the answer of last resort
+  (it is replayed only once it is chosen, and the choice is then made again);
 * ``NONE``: not an answer (the finish failed, the replay misses the target, ...).
 
 A higher tier wins.  Within a tier the earlier candidate stays the answer
@@ -68,27 +72,28 @@ class Choice:
     others: tuple[OtherExtremal, ...] = ()
 
 
-def tier(c: Candidate, loop_tf: float | None) -> Tier:
-    """The tier of one candidate; ``loop_tf``: the loop's tf (None: the loop found none)."""
+def tier(c: Candidate, loop: Candidate | None) -> Tier:
+    """The tier of one candidate; ``loop``: the loop's own control in the pool (None: the
+    loop found no solution)."""
     if c.is_loop_control:
         return Tier.LOOP
     if c.accepted:
         return Tier.PROVEN if c.necessary.checked and c.necessary.consistent else Tier.ACCEPTED
-    faster = loop_tf is None or c.tf < loop_tf
-    if c.has_control and c.verified and c.necessary.checked and faster:
+    beats_loop = loop is None or c.tf < loop.tf or (loop.replay is not None and not loop.verified)
+    if c.has_control and c.verified and beats_loop:
         return Tier.FEASIBLE
     return Tier.NONE
 
 
-def choose(pool: Sequence[Candidate], loop_tf: float | None, improvement: float,
-           distinct: float = 1e-6) -> Choice:
+def choose(pool: Sequence[Candidate], improvement: float, distinct: float = 1e-6) -> Choice:
     """The answer among ``pool`` (in evaluation order), see the module doc.
 
     ``improvement``: the relative margin by which a later candidate of the same tier must
     be lower to replace an earlier one.  ``distinct``: the relative tf difference beyond
     which another accepted candidate is reported as another extremal.
     """
-    tiers = [tier(c, loop_tf) for c in pool]
+    loop = next((c for c in pool if c.is_loop_control), None)
+    tiers = [tier(c, loop) for c in pool]
     best = None
     for k, t in enumerate(tiers):
         if t == Tier.NONE:

@@ -78,7 +78,7 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
         finally:
             if stage.direct is not None:
                 stage.direct.cancel()
-    choice = ctx.choice(found.pool)
+    found, choice = _chosen(ctx, found)
     final = _final(ctx, found, choice)
     status, message = _conclude(ctx, final, choice, found.interrupted)
     if deadline.expired:
@@ -122,6 +122,20 @@ def _at_target(problem: Problem, opts: SolveOptions, t0: float) -> SolveOutcome:
                         message="the initial state meets the target: tf = 0", warm_start_source="none")
 
 
+def _chosen(ctx: Context, found: Search) -> tuple[Search, Choice]:
+    """The choice (toc_cli.solve.choose); where it falls on the loop's own control, that
+    control is replayed and the choice made again: a candidate that reached the target
+    outranks a loop control that misses it."""
+    choice = ctx.choice(found.pool)
+    if choice.index is None or not found.pool[choice.index].is_loop_control:
+        return found, choice
+    rep = _loop_replay(ctx, ctx.tuning)
+    verified = rep.verified(ctx.tuning.verify)
+    pool = tuple(replace(c, replay=rep, verified=verified) if c.is_loop_control else c for c in found.pool)
+    found = replace(found, pool=pool)
+    return found, ctx.choice(pool)
+
+
 def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
     """The chosen candidate as the answer (None: no candidate is one)."""
     if choice.index is None:
@@ -131,7 +145,7 @@ def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
     common = dict(tf=float(c.tf), source=answer_source(c), smoothed=found.comparison, starts=starts,
                   candidates=found.rows, seconds=float(c.seconds))
     if c.is_loop_control:
-        rep = _loop_replay(ctx, tn)
+        rep = c.replay                                      # (replayed by _chosen)
         finish = FinishStatus.FALLBACK if ctx.loop_finished else FinishStatus.OFF
         return Final(finish=finish, finish_reason=c.reason, answer=LoopAnswer(ctx.system, ctx.loop.best), replay=rep,
                      necessary=NecessaryConditions.unchecked(""), verified=rep.verified(tn.verify),

@@ -127,7 +127,7 @@ class Context:
         return None if c.index is None else pool[c.index]
 
     def choice(self, pool) -> Choice:
-        return choose(pool, self.loop_tf, self.tuning.verify.improvement, self.tuning.verify.other_extremal)
+        return choose(pool, self.tuning.verify.improvement, self.tuning.verify.other_extremal)
 
 
 @dataclass(frozen=True)
