@@ -53,8 +53,8 @@ def test_flow_sensitivities_match_finite_differences(problems_dir):
     fl = Flow(p)
     vals = [np.array([4.0, -4.0, 4.0, -4.0]), np.array([4.0, -4.0])]
     sw = [np.array([1.04, 1.54, 1.96]), np.array([1.49])]
-    from toc_cli.model.flow import integrate_arcs
-    x, S, _ = integrate_arcs(fl, p.initial, vals, sw, 2.11, sens=True)
+    from toc_cli.model.flow import ArcOptions, integrate_arcs
+    x, S, _ = integrate_arcs(fl, p.initial, BangBang(values=vals, switches=sw, tf=2.11), ArcOptions(sens=True))
     z = np.concatenate([*sw, [2.11]])
     h = 1e-6
     for k in range(z.size):
@@ -62,7 +62,7 @@ def test_flow_sensitivities_match_finite_differences(problems_dir):
         zp[k] += h
         zm[k] -= h
         def term(zz):
-            return integrate_arcs(fl, p.initial, vals, [zz[:3], zz[3:4]], zz[4])[0]
+            return integrate_arcs(fl, p.initial, BangBang(values=vals, switches=[zz[:3], zz[3:4]], tf=zz[4]))[0]
         fd = (term(zp) - term(zm)) / (2 * h)
         np.testing.assert_allclose(S[:, k], fd, rtol=1e-5, atol=1e-6)
 
@@ -70,7 +70,7 @@ def test_flow_sensitivities_match_finite_differences(problems_dir):
 @pytest.mark.slow
 def test_costate_jumps_at_friction_events():
     """Coulomb friction: H = 1 + pᵀf is constant (= 0) only with the costate jumps."""
-    from toc_cli.model.flow import Flow, control_at, integrate_arcs
+    from toc_cli.model.flow import ArcOptions, Flow, control_at, integrate_arcs
     from toc_cli.check.necessary import costate_trajectory, multipliers
     from toc_cli.solve.pipeline import solve_problem
     from toc_cli.model.problem import build_problem
@@ -86,7 +86,7 @@ def test_costate_jumps_at_friction_events():
     assert nec.hamiltonian_spread < 1e-6 and abs(nec.H_mean) < 1e-6
     flow = Flow(p)
     bb = fin.bb
-    _, S, segs = integrate_arcs(flow, p.initial, bb.values, bb.switches, bb.tf, sens=True, dense=True)
+    _, S, segs = integrate_arcs(flow, p.initial, bb, ArcOptions(sens=True, dense=True))
     nu = multipliers(p, S[list(p.fixed)])
     t, x, pp, _ = costate_trajectory(p, flow, bb, nu, segs, jumps=False)
     assert np.any(np.diff(np.sign(x[1])) != 0)               # the velocity does cross zero

@@ -11,7 +11,7 @@ import pytest
 from analytic import friction_optimum
 from cases import friction_problem
 from toc_cli.background import Background
-from toc_cli.model.flow import Flow, integrate_arcs
+from toc_cli.model.flow import ArcOptions, Flow, integrate_arcs
 from toc_cli.solve.pipeline import solve_problem
 from toc_cli.finish.smoothed import SmoothedComparison
 from toc_cli.model.structure import BangBang, with_bumps
@@ -41,7 +41,7 @@ def test_end_guard_makes_the_terminal_map_smooth():
     vals, sw = [np.array([-1.0, 1.0])], [np.array([ts])]
 
     def v_end(T, guard):
-        x, _, _ = integrate_arcs(flow, p.initial, vals, sw, T, end_guard=guard)
+        x, _, _ = integrate_arcs(flow, p.initial, BangBang(values=vals, switches=sw, tf=T), ArcOptions(end_guard=guard))
         return x[1]
 
     # at the optimum the guard changes nothing
@@ -239,8 +239,8 @@ def test_necessary_conditions_when_the_final_friction_event_lands_at_tf(problems
                   switches=[np.array([1.041962064001218, 1.542302521370752, 1.9624930913493916]),
                             np.array([1.4912529832293684])], tf=tf)
     flow = Flow(p)
-    _, _, segs = integrate_arcs(flow, np.asarray(p.initial, float), bb.values, bb.switches, tf, sens=True,
-                                dense=True, rtol=1e-12, atol=1e-13)
+    _, _, segs = integrate_arcs(flow, np.asarray(p.initial, float), bb,
+                                ArcOptions(sens=True, dense=True, rtol=1e-12, atol=1e-13))
     assert segs[-1].t[-1] - segs[-1].t[0] < 1e-12 * tf            # the case: a zero-length last piece
     nec = check_necessary(p, flow, bb)
     assert nec.checked and nec.consistent

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import linprog
 
-from ..model.flow import Flow, control_at, integrate_arcs
+from ..model.flow import ArcOptions, Flow, control_at, integrate_arcs
 from ..model.problem import Problem
 from ..settings import DEFAULT, VerifyTuning
 from ..model.structure import BangBang
@@ -189,6 +189,29 @@ def _jump(flow: Flow, prev, nxt, p) -> np.ndarray:
     return p
 
 
+@dataclass(frozen=True)
+class _Check:
+    """One check of a finished structure: what every step of it shares (the forward run's
+    pieces ``segs``, which gave ν)."""
+
+    problem: Problem
+    flow: Flow
+    bb: BangBang
+    segs: list
+    tune: VerifyTuning
+
+    def sweep(self, nu=None, p_tf=None):
+        """:func:`costate_trajectory` from ν (fixed states) or from a whole p(tf)."""
+        return costate_trajectory(self.problem, self.flow, self.bb, nu, self.segs, tune=self.tune, p_tf=p_tf)
+
+    def conditions_from(self, nu=None, p_tf=None, p0: float = 1.0) -> NecessaryConditions:
+        """:func:`conditions` on the costate sweep from ν or from a whole p(tf)."""
+        t, x, p, Sg = self.sweep(nu, p_tf)
+        bb = self.bb
+        U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
+        return conditions(self.problem, self.flow, bb, (t, x, p, U, Sg), self.tune, p0=p0)
+
+
 def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
                     tune: VerifyTuning = DEFAULT.verify) -> NecessaryConditions:
     """PMP checks of a finished bang-bang solution (see the module doc)."""
@@ -196,9 +219,10 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
     # at tf, two runs may disagree on whether that last event happens; an event within
     # round-off of tf is the arrival, not a crossing (roundoff.arrival_eps)
     x_max = DEFAULT.finish.x_max_factor * max(problem.boundary_max, 1.0)
-    _, S, segs = integrate_arcs(flow, np.asarray(problem.initial, float), bb.values, bb.switches, bb.tf,
-                                sens=True, dense=True, x_max=x_max, rtol=tune.necessary_rtol,
-                                atol=tune.necessary_atol, end_guard=flow.eps.arrival_eps)
+    _, S, segs = integrate_arcs(flow, np.asarray(problem.initial, float), bb,
+                                ArcOptions(sens=True, dense=True, x_max=x_max, rtol=tune.necessary_rtol,
+                                           atol=tune.necessary_atol, end_guard=flow.eps.arrival_eps))
+    check = _Check(problem, flow, bb, segs, tune)
     S_fixed = S[list(problem.fixed)]
     sv = np.linalg.svd(S_fixed, compute_uv=False) if S_fixed.size else np.zeros(0)
     if sv.size and not sv[-1] > tune.degenerate_ratio * sv[0] and len(problem.fixed) < problem.n:
@@ -207,7 +231,7 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
         # can swamp the costate, and its sweep crawls), so the least-norm costate at tf over
         # every state, which solves the same KKT condition, is tried first: PMP asks for
         # one costate that meets all the conditions
-        alt = _conditions_from(problem, flow, bb, segs, tune, p_tf=multipliers(problem, S))
+        alt = check.conditions_from(p_tf=multipliers(problem, S))
         if alt.consistent:
             return replace(alt, reason=(
                 f"the fixed final states' sensitivities are rank-deficient at the answer (singular value "
@@ -215,36 +239,30 @@ def check_necessary(problem: Problem, flow: Flow, bb: BangBang,
                 f"is the least-norm one at tf over every state (the free states' p(tf) = 0 is not imposed)"))
     nu = multipliers(problem, S_fixed)
     if bb.has_singular(problem):
-        nu = _singular_multipliers(problem, flow, bb, nu, S_fixed, segs, tune)
-    first = _conditions_from(problem, flow, bb, segs, tune, nu=nu)
+        nu = _singular_multipliers(check, nu, S_fixed)
+    first = check.conditions_from(nu=nu)
     if first.consistent:
         return first
     # ν is not unique where the KKT system is degenerate: PMP asks for one costate of the
     # family that meets every condition, not for the least-norm one
     try:
-        other = _family_costate(problem, flow, bb, nu, S_fixed, segs, tune)
+        other = _family_costate(check, nu, S_fixed)
     except Exception as exc:  # the least-norm costate's verdict stands, saying so
         return replace(first, reason=f"the least-norm costate fails; the search of the multiplier family "
                                      f"failed: {exc}")
     return other if other is not None else first
 
 
-def _conditions_from(problem, flow, bb, segs, tune, nu=None, p_tf=None, p0: float = 1.0) -> NecessaryConditions:
-    """:func:`conditions` on the costate sweep from ν (fixed states) or from a whole p(tf)."""
-    t, x, p, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune, p_tf=p_tf)
-    U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
-    return conditions(problem, flow, bb, t, x, p, U, Sg, tune, p0=p0)
-
-
-def conditions(problem: Problem, flow: Flow, bb: BangBang, t, x, p, U, Sg,
+def conditions(problem: Problem, flow: Flow, bb: BangBang, sweep,
                tune: VerifyTuning = DEFAULT.verify, p0: float = 1.0) -> NecessaryConditions:
-    """Pontryagin's conditions on a state–costate sweep (t, x, p; controls U, signs Sg) of
+    """Pontryagin's conditions on a state–costate sweep = (t, x, p, U, Sg) (controls U, signs Sg) of
     the structure ``bb`` (its arc kinds and switch times): H = p₀ + pᵀf constant, σ_i = 0
     at the switches and on singular arcs, u minimizing H elsewhere (eq. 10), Kelley's
     GLC ≥ 0 on singular arcs; controls with σ_i ≡ 0 are non-unique.  ``p0`` = 0: an
     abnormal extremal (the costate's scale is then free; see :func:`_family_costate`)."""
+    t, x, p, U, Sg = sweep
     H = p0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U, Sg))
-    sig, wrong = _switching_functions(problem, flow, x, p, U, Sg, H, tune, p0=p0)
+    sig, wrong = _switching_functions(problem, flow, (x, p, U, Sg), H, tune, p0=p0)
     near = _near_switches(bb, t, tune)            # away from the switches only
     sigma_at_switch, singular = [], _on_singular_arcs(problem, bb, t)
     for i, sw in enumerate(bb.switches):
@@ -288,8 +306,7 @@ def _failures(frac_wrong, spread, sigma_at_switch, sigma_singular, glc, tune: Ve
     return tuple(out)
 
 
-def _singular_multipliers(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, segs,
-                          tune: VerifyTuning) -> np.ndarray:
+def _singular_multipliers(check: _Check, nu, S_fixed) -> np.ndarray:
     """ν of a structure with singular arcs: of all ν with Sᵀν = −e_tf, the one whose
     costate makes σ_i vanish on control i's singular arcs (least squares).
 
@@ -299,6 +316,7 @@ def _singular_multipliers(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixe
     a costate with σ ≠ 0 on the arc.  The costate is linear in ν, so σ of
     ν₀ + N·c (N: null space of Sᵀ) is fitted over c.
     """
+    problem, flow, bb, tune = check.problem, check.flow, check.bb, check.tune
     _, sv, vt = np.linalg.svd(S_fixed.T)
     rank = int(np.sum(sv > tune.multiplier_rcond * (sv[0] if sv.size else 1.0)))
     null = vt[rank:]
@@ -309,7 +327,7 @@ def _singular_multipliers(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixe
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
 
     def sigma(v):
-        _, x, p, Sg = costate_trajectory(problem, flow, bb, v, segs, tune=tune)
+        _, x, p, Sg = check.sweep(v)
         out = []
         for i, (lo, hi) in enumerate(problem.bounds):
             if mask[i].any():
@@ -333,8 +351,7 @@ def _near_switches(bb: BangBang, t: np.ndarray, tune: VerifyTuning) -> np.ndarra
     return near
 
 
-def _family_costate(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, segs,
-                    tune: VerifyTuning) -> NecessaryConditions | None:
+def _family_costate(check: _Check, nu, S_fixed) -> NecessaryConditions | None:
     """A costate of the degenerate KKT family that meets Pontryagin's conditions, or None.
 
     The multipliers of the finish satisfy the Fritz John conditions (John 1948)
@@ -365,15 +382,15 @@ def _family_costate(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, seg
     H ≡ 0 (max |H| below ``hamiltonian_spread``: tf is free).  None when ν is unique
     (the null space is empty) or no member passes.
     """
-    fam = _family(problem, flow, bb, nu, S_fixed, segs, tune)
+    fam = _family(check, nu, S_fixed)
     if fam is None:
         return None
     k = fam.k
     many = f"{k} null direction{'s' if k > 1 else ''}"
 
     def judged(v, p0, note):
-        out = _conditions_from(problem, flow, bb, segs, tune, nu=v, p0=p0)
-        if out.consistent and float(np.max(np.abs(out.H))) < tune.hamiltonian_spread:
+        out = check.conditions_from(nu=v, p0=p0)
+        if out.consistent and float(np.max(np.abs(out.H))) < check.tune.hamiltonian_spread:
             return replace(out, reason=note)
         return None
 
@@ -384,7 +401,7 @@ def _family_costate(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, seg
                      f"is the member of that family nearest the least-norm one that minimizes H")
         if out is not None:
             return out
-    member = _abnormal_member(problem, flow, fam)
+    member = _abnormal_member(check.problem, check.flow, fam)
     if member is None:
         return None
     return judged(member, 0.0, f"abnormal extremal: p₀ = 0 and H = pᵀf ≡ 0 (no normal costate of the KKT family, "
@@ -418,8 +435,9 @@ class _Family:
         return len(self.null)
 
 
-def _family(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, segs, tune: VerifyTuning) -> _Family | None:
+def _family(check: _Check, nu, S_fixed) -> _Family | None:
     """The rows of :class:`_Family`; None when ν is unique or a costate is not finite."""
+    problem, flow, bb, tune = check.problem, check.flow, check.bb, check.tune
     if not S_fixed.size:
         return None
     _, sv, vt = np.linalg.svd(S_fixed.T)
@@ -428,8 +446,8 @@ def _family(problem: Problem, flow: Flow, bb: BangBang, nu, S_fixed, segs, tune:
     k = len(null)
     if not k:
         return None
-    t, x, P0, Sg = costate_trajectory(problem, flow, bb, nu, segs, tune=tune)
-    Pn = [costate_trajectory(problem, flow, bb, v, segs, tune=tune)[2] for v in null]
+    t, x, P0, Sg = check.sweep(nu)
+    Pn = [check.sweep(v)[2] for v in null]
     if not (np.all(np.isfinite(P0)) and all(np.all(np.isfinite(P)) for P in Pn)):
         return None
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
@@ -554,9 +572,10 @@ def _on_singular_arcs(problem: Problem, bb: BangBang, t: np.ndarray) -> np.ndarr
     return mask
 
 
-def _switching_functions(problem, flow, x, p, U, Sg, H, tune: VerifyTuning, p0: float = 1.0):
-    """σ_i = pᵀ(f(u_i = hi) − f(u_i = lo)) on the grid, and where some value of a
-    control in its box would lower H (eq. 10)."""
+def _switching_functions(problem, flow, sweep, H, tune: VerifyTuning, p0: float = 1.0):
+    """σ_i = pᵀ(f(u_i = hi) − f(u_i = lo)) on the grid of sweep = (x, p, U, Sg), and where
+    some value of a control in its box would lower H (eq. 10)."""
+    x, p, U, Sg = sweep
     sig = np.zeros((problem.m, x.shape[1]))
     wrong = np.zeros(x.shape[1], bool)
     for i, (lo, hi) in enumerate(problem.bounds):

@@ -293,4 +293,4 @@ def check_singular(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer
     U = np.array([control(tk) for tk in t]).T
     if any(getattr(law, "interior", False) for law in laws.values()):
         return interior_conditions(problem, flow, st, (t, Y[:problem.n], Y[problem.n:], U), laws, tune)
-    return conditions(problem, flow, st, t, Y[:problem.n], Y[problem.n:], U, np.zeros((0, t.size)), tune)
+    return conditions(problem, flow, st, (t, Y[:problem.n], Y[problem.n:], U, np.zeros((0, t.size))), tune)

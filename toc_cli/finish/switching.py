@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..model.flow import Diverged, Flow, Sticking, integrate_arcs
+from ..model.flow import ArcOptions, Diverged, Flow, Sticking, integrate_arcs
 from ..model.problem import Problem
 from ..settings import DEFAULT, FinishTuning
 from ..model.structure import BangBang, remove_short_arcs, short_arcs, without_arc
@@ -80,10 +80,10 @@ class _Fit:
         """(x(tf) of the fixed states, S of the fixed states or None)."""
         if not bb.tf <= self.horizon:
             raise Diverged(f"tf = {bb.tf:.6g} is beyond {self.horizon:.6g}")
-        x, S, _ = integrate_arcs(self.flow, self.x0, bb.values, bb.switches, bb.tf, sens=sens, rtol=rtol,
-                                 atol=rtol * self.tune.atol_ratio, x_max=self.x_max,
-                                 end_guard=self.guard if guard is None else guard,
-                                 max_events=self.tune.max_events)
+        x, S, _ = integrate_arcs(self.flow, self.x0, bb,
+                                 ArcOptions(sens=sens, rtol=rtol, atol=rtol * self.tune.atol_ratio, x_max=self.x_max,
+                                            end_guard=self.guard if guard is None else guard,
+                                            max_events=self.tune.max_events))
         return x[self.fixed], (S[self.fixed] if sens else None)
 
     def miss(self, bb: BangBang, rtol: float):

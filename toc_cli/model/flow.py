@@ -139,17 +139,32 @@ def control_at(values, switches, t):
     return np.array([v[int(np.searchsorted(sw, t, side="right"))] for v, sw in zip(values, switches)])
 
 
-def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=None, atol=None,
-                   dense=False, max_events=DEFAULT.finish.max_events, x_max=None, end_guard=0.0):
+@dataclass(frozen=True)
+class ArcOptions:
+    """How :func:`integrate_arcs` integrates (see its parameters); rtol, atol None: the
+    flow's round-off tuning."""
+
+    sens: bool = False
+    rtol: float | None = None
+    atol: float | None = None
+    dense: bool = False
+    max_events: int = DEFAULT.finish.max_events
+    x_max: float | None = None
+    end_guard: float = 0.0
+
+
+def integrate_arcs(flow: Flow, x0, control, opts: ArcOptions = ArcOptions()):
     """Integrate the original dynamics under a bang-bang control.
 
     Parameters
     ----------
-    values : list over controls of arrays, shape (k_i + 1,)
-        Control value on each arc.
-    switches : list over controls of arrays, shape (k_i,)
-        Switch times (sorted).
-    tf : float
+    control : BangBang (or any object with ``values``, ``switches``, ``tf``)
+        ``values``: per control, the value on each arc, shape (k_i + 1,);
+        ``switches``: per control, the sorted switch times, shape (k_i,); ``tf``.
+    opts : ArcOptions
+        ``rtol``, ``atol``: integration tolerances; ``dense``: return the pieces;
+        ``max_events``: friction events before it counts as chattering; ``x_max``: the
+        blow-up bound.  With ``sens`` and ``end_guard``:
     sens : bool
         Also return S = ∂x(tf)/∂z, z = (switch times control by control, tf).
     end_guard : float
@@ -168,11 +183,14 @@ def integrate_arcs(flow: Flow, x0, values, switches, tf, *, sens=False, rtol=Non
     S : ndarray (n, nz) or None
     segments : list of Segment (if dense)
     """
+    values, switches, tf = control.values, control.switches, control.tf
+    sens, dense, end_guard = opts.sens, opts.dense, opts.end_guard
     offsets = np.cumsum([0] + [len(sw) for sw in switches])
     events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
     times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
-    run = _Run(flow=flow, tf=tf, sens=sens, rtol=flow.eps.rtol if rtol is None else rtol,
-               atol=flow.eps.atol if atol is None else atol, dense=dense, x_max=x_max, max_events=max_events,
+    run = _Run(flow=flow, tf=tf, sens=sens, rtol=flow.eps.rtol if opts.rtol is None else opts.rtol,
+               atol=flow.eps.atol if opts.atol is None else opts.atol, dense=dense, x_max=opts.x_max,
+               max_events=opts.max_events,
                t_guard=tf * (1 - end_guard) if (end_guard and flow.ns and flow.target_zero.any()) else None)
     x = np.asarray(x0, float).copy()
     S = np.zeros((flow.n, int(offsets[-1]) + 1)) if sens else None
