@@ -37,8 +37,9 @@ from toc_cli.candidates.collocation import collocation_basis  # noqa: E402  (num
 def export(problem, dyn=None) -> tuple[dict, "ca.Function"]:
     """(the problem's numbers, f(x, u) as a CasADi Function) of a parsed toc Problem;
     ``dyn``: other sympy dynamics (default: the problem's, sign() smoothed as eq. 32)."""
-    import sympy as sp
     from dataclasses import replace
+
+    import sympy as sp
 
     from toc_cli.candidates.direct import dynamics_function
 

@@ -42,15 +42,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys  # noqa: E402
 import time
+from pathlib import Path  # noqa: E402
 
 import numpy as np
 import sympy as sp
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares, minimize
-
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))        # bench/peer_casadi.py
 from toc_cli.model.problem import load_problem  # noqa: E402

@@ -250,6 +250,7 @@ def brachistochrone_time(drop=5.0, run=10.0, g=9.80665):
     """Least time from rest down a cycloid through a point ``run`` across and ``drop``
     below the start: x = r(φ − sin φ), drop = r(1 − cos φ), T = φ √(r/g)."""
     import math
+
     from scipy.optimize import brentq
 
     phi = brentq(lambda f: (f - math.sin(f)) / (1 - math.cos(f)) - run / drop, 0.1, 2 * math.pi - 1e-6,

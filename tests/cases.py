@@ -25,8 +25,9 @@ from pathlib import Path
 
 from analytic import (brachistochrone_time, double_integrator_optimum, dubins_length, friction_optimum,
                       harmonic_oscillator_optimum, two_axis_optimum)
-from toc_cli.solve.pipeline import solve_problem
+
 from toc_cli.model.problem import build_problem, load_problem
+from toc_cli.solve.pipeline import solve_problem
 
 TESTS = Path(__file__).resolve().parent
 PROBLEMS = TESTS.parent / "problems"

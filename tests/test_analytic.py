@@ -9,11 +9,10 @@ switch at most is all PMP allows).
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
-from scipy.optimize import fsolve
-
 from analytic import (brachistochrone_time, double_integrator_optimum, friction_optimum, steering_optimum,
                       zermelo_optimum)
+from scipy.integrate import solve_ivp
+from scipy.optimize import fsolve
 
 
 def _integrate(x0, v0, values, switches, tf, mu=0.0):

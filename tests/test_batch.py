@@ -11,10 +11,10 @@ from pathlib import Path
 
 import h5py
 import pytest
-
 from analytic import double_integrator_optimum, integrator_time
 from cases import BY_NAME
 from conftest import PROBLEMS, toc_cmd
+
 from toc_cli.model.problem import load_problem
 
 DATA = Path(__file__).parent / "data"

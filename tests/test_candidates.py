@@ -8,13 +8,13 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from analytic import quadratic_gain_optimum
 from cases import BY_NAME, REFERENCES, solved
-from toc_cli.solve.pipeline import solve_problem
+
 from toc_cli.loop.prepare import controllable
 from toc_cli.model.pmp import linearize
 from toc_cli.model.problem import load_problem
+from toc_cli.solve.pipeline import solve_problem
 
 pytest.importorskip("casadi")
 DATA = Path(__file__).parent / "data"

@@ -6,8 +6,8 @@ The answer is read only through ``toc_cli.summary.make_summary`` (the documented
 
 import numpy as np
 import pytest
-
 from cases import CASES, solved
+
 from toc_cli.io.summary import make_summary
 
 MISS_TOL = 1e-8                         # the replay's verification level (README: tf_verified)

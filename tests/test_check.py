@@ -1,4 +1,5 @@
 import pytest
+
 """toc check output: wrapping with a hanging indent, whole calls, one way of writing a term."""
 
 import subprocess

@@ -6,10 +6,10 @@ from dataclasses import replace
 
 import pytest
 
-from toc_cli.solve.choose import EARLIER, HIGHER_TIER, LOWER_TF, ONLY, Tier, choose, tier
 from toc_cli.candidates.evaluate import Candidate, loop_control
 from toc_cli.check.necessary import NecessaryConditions
 from toc_cli.model.structure import from_lists
+from toc_cli.solve.choose import EARLIER, HIGHER_TIER, LOWER_TF, ONLY, Tier, choose, tier
 
 IMPROVEMENT = 1e-9
 BB = from_lists([[-1.0, 1.0]], [[1.0]], 2.0)

@@ -7,8 +7,8 @@ import sys
 import h5py
 import numpy as np
 import pytest
-
 from analytic import double_integrator_optimum, harmonic_oscillator_optimum
+
 from toc_cli.io.output import read_result
 from toc_cli.model.problem import load_problem
 

@@ -14,9 +14,9 @@ from types import SimpleNamespace
 import h5py
 import numpy as np
 import pytest
+from analytic import double_integrator_optimum
 from rich.console import Console
 
-from analytic import double_integrator_optimum
 from toc_cli.commands import cli
 from toc_cli.model.problem import load_problem
 

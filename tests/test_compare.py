@@ -5,8 +5,8 @@ import subprocess
 import sys
 
 import pytest
-
 from analytic import double_integrator_optimum
+
 from toc_cli.model.problem import load_problem
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-
 from analytic import harmonic_oscillator_optimum
-from toc_cli.model.structure import BangBang, read_structure
+
+from toc_cli.check.replay import replay
 from toc_cli.finish.switching import solve_bang_bang
 from toc_cli.model.flow import Flow, control_at
 from toc_cli.model.problem import load_problem
-from toc_cli.check.replay import replay
+from toc_cli.model.structure import BangBang, read_structure
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 
@@ -70,10 +70,10 @@ def test_flow_sensitivities_match_finite_differences(problems_dir):
 @pytest.mark.slow
 def test_costate_jumps_at_friction_events():
     """Coulomb friction: H = 1 + pᵀf is constant (= 0) only with the costate jumps."""
-    from toc_cli.model.flow import ArcOptions, Flow, control_at, integrate_arcs
     from toc_cli.check.necessary import costate_trajectory, multipliers
-    from toc_cli.solve.pipeline import solve_problem
+    from toc_cli.model.flow import ArcOptions, Flow, control_at, integrate_arcs
     from toc_cli.model.problem import build_problem
+    from toc_cli.solve.pipeline import solve_problem
 
     p = build_problem({"name": "friction", "states": ["x", "v"], "controls": ["u"],
                        "dynamics": {"x": "v", "v": "u - 0.3*sign(v)"}, "bounds": {"u": [-1, 1]},
@@ -110,6 +110,7 @@ def test_newton_from_a_far_seed_keeps_full_steps_by_the_second_order_correction(
     seed = BangBang(values=[np.array([4.0, -4.0, 4.0, -4.0]), np.array([4.0, -4.0])],
                     switches=[np.array([1.2151, 1.7298, 2.3372]), np.array([1.6725])], tf=2.39072)
     from dataclasses import replace
+
     from toc_cli.settings import DEFAULT
 
     res = solve_bang_bang(p, seed, tune=replace(DEFAULT.finish, max_newton=DEFAULT.handoff.max_newton),
@@ -122,6 +123,7 @@ def test_costate_sweep_stops_at_its_bound():
     """The sweep of the necessary conditions is bounded (verify.sweep_max_rhs): past it the
     conditions are reported not checked, with the bound named, instead of integrating on."""
     from dataclasses import replace
+
     from toc_cli.check.necessary import safely_checked
     from toc_cli.settings import DEFAULT
 

@@ -7,15 +7,16 @@ import os
 
 import numpy as np
 import pytest
-
 from analytic import friction_optimum
 from cases import friction_problem
+
 from toc_cli.background import Background
-from toc_cli.model.flow import ArcOptions, Flow, integrate_arcs
-from toc_cli.solve.pipeline import solve_problem
 from toc_cli.finish.smoothed import SmoothedComparison
-from toc_cli.model.structure import BangBang, with_bumps
+from toc_cli.model.flow import ArcOptions, Flow, integrate_arcs
 from toc_cli.model.problem import build_problem
+from toc_cli.model.structure import BangBang, with_bumps
+from toc_cli.solve.pipeline import solve_problem
+
 
 @pytest.mark.slow
 def test_true_sign_finish_matches_closed_form():
@@ -154,9 +155,9 @@ def test_fast_loop_runs_on_the_softer_smoothing():
 def test_restoration_steps_keep_the_switches_ordered():
     from dataclasses import replace
 
+    from toc_cli.finish.switching import _Fit, _restore, _to_boundary
     from toc_cli.model.problem import load_problem
     from toc_cli.settings import DEFAULT
-    from toc_cli.finish.switching import _Fit, _restore, _to_boundary
 
     bb = BangBang(values=[np.array([1.0, -1.0, 1.0])], switches=[np.array([1.0, 2.0])], tf=4.0)
     z = bb.z()
@@ -176,14 +177,13 @@ def test_restoration_steps_keep_the_switches_ordered():
 
 
 def test_finish_horizon_refuses_runaway_tf():
+    from dataclasses import replace
     from pathlib import Path
 
-    from dataclasses import replace
-
+    from toc_cli.finish.switching import _Fit, solve_bang_bang
     from toc_cli.model.flow import Diverged
     from toc_cli.model.problem import load_problem
     from toc_cli.settings import DEFAULT
-    from toc_cli.finish.switching import _Fit, solve_bang_bang
 
     p = load_problem(Path(__file__).parent / "data" / "double_integrator.yaml")
     flow = Flow(p)

@@ -7,11 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from toc_cli.settings import SolveOptions
-from toc_cli.model.structure import BangBang
-from toc_cli.solve.choose import choose
 from toc_cli.candidates.multistart import multistart, structure_seeds
 from toc_cli.model.problem import load_problem
+from toc_cli.model.structure import BangBang
+from toc_cli.settings import SolveOptions
+from toc_cli.solve.choose import choose
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 

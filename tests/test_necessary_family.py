@@ -22,12 +22,12 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import PROBLEMS, toc_cmd
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from conftest import PROBLEMS, toc_cmd
-from toc_cli.model.flow import Flow
 from toc_cli.check.necessary import check_necessary
+from toc_cli.model.flow import Flow
 from toc_cli.model.problem import load_problem
 from toc_cli.model.structure import BangBang
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from toc_cli.solve.pipeline import solve_problem
 from toc_cli.model.problem import load_problem
+from toc_cli.solve.pipeline import solve_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 HO = ROOT / "problems" / "harmonic_oscillator.yaml"

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from toc_cli.commands.batch import stored_summary
+from toc_cli.commands.report import _kind, load_summary
+from toc_cli.commands.sweep import read_sweep, run_sweep
 from toc_cli.io.h5meta import HDF5_OWN_ATTRS, as_text, decode_table
 from toc_cli.io.output import read_result, stored_problem, write_result
-from toc_cli.solve.pipeline import solve_problem
-from toc_cli.model.problem import problem_from_text
-from toc_cli.commands.report import _kind, load_summary
-from toc_cli.settings import SolveOptions
 from toc_cli.io.summary import make_summary
-from toc_cli.commands.sweep import read_sweep, run_sweep
 from toc_cli.io.verify_file import verify_file
+from toc_cli.model.problem import problem_from_text
+from toc_cli.settings import SolveOptions
+from toc_cli.solve.pipeline import solve_problem
 
 #: A small problem that writes every group: sign() (smoothed model), bang-bang, candidates,
 #: multistart; the units include non-ASCII text.

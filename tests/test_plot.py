@@ -9,8 +9,8 @@ import h5py
 import numpy as np
 import pytest
 
-from toc_cli.commands.plot import (DEFAULT_DPI, ResultView, draw_figures, key_label, plot_result, sign_held,
-                          sweep_figure, tex, _panels)
+from toc_cli.commands.plot import (DEFAULT_DPI, ResultView, _panels, draw_figures, key_label, plot_result,
+                                   sign_held, sweep_figure, tex)
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 PROBLEMS = __import__("pathlib").Path(__file__).parents[1] / "problems"

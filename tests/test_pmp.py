@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from toc_cli.solve.pipeline import sign_vplus, warm_start
 from toc_cli.model.pmp import derive, linearize
 from toc_cli.model.problem import load_problem
+from toc_cli.solve.pipeline import sign_vplus, warm_start
 
 SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard"]
 

@@ -11,9 +11,9 @@ from dataclasses import replace
 import h5py
 import numpy as np
 
+from toc_cli.check.replay import replay_bang_bang, replay_tabulated
 from toc_cli.model.problem import problem_from_text
 from toc_cli.settings import DEFAULT
-from toc_cli.check.replay import replay_bang_bang, replay_tabulated
 
 #: A block with Coulomb friction 1 pushed by |u| < 1 from rest sticks at v = 0: the
 #: true sign() dynamics chatter on v = 0 for ever (v' = u - sign(v) changes sign there).
@@ -94,12 +94,13 @@ def test_verify_command_stops_at_its_time_limit(tmp_path):
 def test_a_solve_whose_replays_all_stop_goes_on_and_says_which_bound():
     """Every replay of a solve is bounded (the tuning it is given): the solve ends, the
     answer is not verified, and the summary names the bound."""
+    from conftest import ROOT
+
+    from toc_cli.io.summary import make_summary
     from toc_cli.jsonout import dumps
-    from toc_cli.solve.pipeline import solve_problem
     from toc_cli.model.problem import load_problem
     from toc_cli.settings import SolveOptions
-    from toc_cli.io.summary import make_summary
-    from conftest import ROOT
+    from toc_cli.solve.pipeline import solve_problem
 
     p = load_problem(ROOT / "tests" / "data" / "double_integrator.yaml")
     opts = SolveOptions(direct=False, tuning=replace(DEFAULT, verify=replace(DEFAULT.verify, replay_max_rhs=50)))

@@ -8,11 +8,11 @@ tests/data/references.json and, for the harmonic oscillator, analytic.py).
 
 import numpy as np
 import pytest
-
 from cases import BY_NAME, REFERENCES, solved
-from toc_cli.solve.pipeline import loop_control, solve_problem
-from toc_cli.model.problem import load_problem
+
 from toc_cli.check.replay import replay
+from toc_cli.model.problem import load_problem
+from toc_cli.solve.pipeline import loop_control, solve_problem
 
 
 def _paper(p):

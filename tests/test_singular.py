@@ -9,10 +9,10 @@ import json
 import numpy as np
 import pytest
 import sympy as sp
-from scipy.integrate import solve_ivp
-
 from analytic import _dubins_words, dubins_length
 from conftest import PROBLEMS
+from scipy.integrate import solve_ivp
+
 from toc_cli.model.problem import build_problem, load_problem
 from toc_cli.model.singular import NotControlAffine, singular_law, switching_functions
 

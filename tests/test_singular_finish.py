@@ -4,14 +4,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from analytic import dubins_length, dubins_length_exact_heading
-from toc_cli.model.flow import Flow
-from toc_cli.solve.pipeline import solve_problem
-from toc_cli.model.problem import load_problem
-from toc_cli.settings import DEFAULT
-from toc_cli.model.structure import BangBang, from_lists, read_structure, remove_short_arcs
+
 from toc_cli.io.summary import make_summary
+from toc_cli.model.flow import Flow
+from toc_cli.model.problem import load_problem
+from toc_cli.model.structure import BangBang, from_lists, read_structure, remove_short_arcs
+from toc_cli.settings import DEFAULT
+from toc_cli.solve.pipeline import solve_problem
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 

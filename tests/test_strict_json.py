@@ -10,8 +10,8 @@ import sys
 import h5py
 import numpy as np
 import pytest
-
 from conftest import PROBLEMS
+
 from toc_cli.jsonout import dumps, strict
 
 

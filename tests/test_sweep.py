@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from analytic import double_integrator_optimum
-from toc_cli.errors import InputError
+
 from toc_cli.commands.sweep import chunks, parse_grid, read_sweep, snake
+from toc_cli.errors import InputError
 
 DATA = Path(__file__).parent / "data"
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -98,9 +98,9 @@ ASYM = DATA / "double_integrator_asym.yaml"
 def test_neighbour_seeds_put_the_other_bound_on_extra_arcs():
     """With u ∈ [−2, 1] the extra arc of a neighbour seed is at the other bound, never at
     −value (−(−2) = 2 is outside the box; −1 is not a bound)."""
+    from toc_cli.commands.sweep import neighbour_seeds
     from toc_cli.model.problem import load_problem
     from toc_cli.model.structure import BangBang
-    from toc_cli.commands.sweep import neighbour_seeds
 
     p = load_problem(ASYM)
     for first, second in ((-2.0, 1.0), (1.0, -2.0)):
@@ -117,9 +117,9 @@ def test_neighbour_seeds_put_the_other_bound_on_extra_arcs():
 def test_asymmetric_sweep_matches_single_solves(tmp_path):
     """Every point of a sweep with bounds [−2, 1], across the switching curve (the first
     arc changes bound between x = −0.5 and 0 at v = 0.5), agrees with a single solve."""
-    from toc_cli.solve.pipeline import solve_problem
-    from toc_cli.model.problem import load_problem
     from toc_cli.commands.sweep import run_sweep
+    from toc_cli.model.problem import load_problem
+    from toc_cli.solve.pipeline import solve_problem
 
     res = run_sweep(ASYM, ["initial.x=-1:1:5", "initial.v=-1:0.5:2"], tmp_path / "asym.h5", workers=1)
     assert (res.status == "converged").all(), res.message

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 import typer
-
 from conftest import ROOT
+
 from toc_cli.commands.cli import app
 
 #: Files the commands write with their default options, and the README examples' outputs.

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
-
 from analytic import double_integrator_soft_lq
-from toc_cli.solve.pipeline import sign_vplus, warm_start
-from toc_cli.model.problem import load_problem
+
 from toc_cli.loop.warmstart import three_step
+from toc_cli.model.problem import load_problem
+from toc_cli.solve.pipeline import sign_vplus, warm_start
 
 A = np.array([[0.0, 1.0], [0.0, 0.0]])
 B = np.array([[0.0], [1.0]])

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from .collocation import collocation_basis
 from ..model.problem import Problem
 from ..settings import DEFAULT, DirectTuning
+from .collocation import collocation_basis
 
 
 @dataclass(frozen=True)
@@ -145,13 +145,16 @@ class _Transcription:
         xk, xc, uk, hk = ca.SX.sym("x", n), ca.SX.sym("xc", n, d), ca.SX.sym("u", m), ca.SX.sym("h")
         xs = [xk] + [xc[:, j] for j in range(d)]
         res = [sum(C[r, j] * xs[r] for r in range(d + 1)) - hk * f(xs[j], uk) for j in range(1, d + 1)]
-        interval = ca.Function("interval", [xk, xc, uk, hk], [ca.vertcat(*res), sum(D[r] * xs[r] for r in range(d + 1))])
+        interval = ca.Function("interval", [xk, xc, uk, hk], [ca.vertcat(*res),
+                                                              sum(D[r] * xs[r] for r in range(d + 1))])
         T, X = ca.MX.sym("T"), ca.MX.sym("X", n, N + 1)
         Xc, U = ca.MX.sym("Xc", n, N * d), ca.MX.sym("U", m, N)
         coll, ends = interval.map(N)(X[:, :N], Xc, U, ca.repmat(T / N, 1, N))
         self.n_coll = n * d * N                          # the continuity rows follow (costate estimates)
         w = ca.vertcat(T, ca.vec(X), ca.vec(Xc), ca.vec(U))
-        self._solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": T, "g": ca.vertcat(ca.vec(coll), ca.vec(X[:, 1:] - ends))},
+        self._solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": T, "g": ca.vertcat(ca.vec(coll),
+                                                                                     ca.vec(X[:,
+                                                                                              1:] - ends))},
                                  {"print_time": False, "ipopt": {
                                      "print_level": 0, "sb": "yes", "max_iter": tune.max_iter, "tol": tune.tol,
                                      "max_cpu_time": tune.max_seconds}})
@@ -260,7 +263,8 @@ def warm_start_guess(ws, N: int):
     return ws.tf, xg, ug
 
 
-def solve_direct(problem: Problem, kappa: dict, warm=None, tune: DirectTuning = DEFAULT.direct) -> DirectSolution:
+def solve_direct(problem: Problem, kappa: dict, warm=None,
+                 tune: DirectTuning = DEFAULT.direct) -> DirectSolution:
     """The direct candidate: from the warm start (when given), from the straight line and
     from a symmetry-breaking perturbation of it, then from the rollouts (see
     :func:`_rollouts`); the lowest tf that IPOPT solves.  Never raises: a failure is a

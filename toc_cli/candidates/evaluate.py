@@ -27,12 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from ..model.flow import Flow
 from ..check.necessary import NecessaryConditions, safely_checked
-from ..model.problem import Problem
-from ..settings import DEFAULT, Tuning
-from ..model.structure import BangBang
 from ..check.replay import Replay, replay_bang_bang
+from ..model.flow import Flow
+from ..model.problem import Problem
+from ..model.structure import BangBang
+from ..settings import DEFAULT, Tuning
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,8 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
     flow = flow or Flow(problem, tuning.roundoff)
 
     def rejected(reason, structure=None, replay=None, necessary=None):
-        return Candidate(source=source, seed=seed, structure=structure, tf=structure.tf if structure else seed.tf,
+        return Candidate(source=source, seed=seed, structure=structure,
+                         tf=structure.tf if structure else seed.tf,
                          replay=replay, necessary=necessary or NecessaryConditions.unchecked(reason),
                          accepted=False, reason=reason, seconds=time.perf_counter() - t0)
 
@@ -192,8 +193,8 @@ def evaluate_singular(problem: Problem, flow: Flow, read, p0, laws: dict, *, sou
     toc_cli.singular_finish.read_varying), finished by shooting on the state–costate flow
     from the costate ``p0``, replayed and checked, accepted by the same rule as
     :func:`evaluate` (no loop to compare with)."""
-    from ..finish.singular_finish import answer_control, check_singular, solve_singular
     from ..check.replay import replay
+    from ..finish.singular_finish import answer_control, check_singular, solve_singular
 
     t0 = time.perf_counter()
     ans, why = solve_singular(problem, flow, read, p0, laws, tuning.singular)
@@ -241,7 +242,8 @@ def _finish(problem, flow, seed: BangBang, policy: Policy, tuning: Tuning):
 
     from ..finish.switching import feasible_at, solve_bang_bang
 
-    tune = tuning.finish if policy.max_newton is None else replace(tuning.finish, max_newton=policy.max_newton)
+    tune = tuning.finish if policy.max_newton is None else replace(tuning.finish,
+                                                                   max_newton=policy.max_newton)
     if policy.feasible_first:
         seed, miss = feasible_at(problem, flow, seed, tune)
         if not miss < tune.feasible_miss:

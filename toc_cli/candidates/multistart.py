@@ -28,11 +28,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .evaluate import Candidate, Policy, evaluate
 from ..model.flow import Flow
 from ..model.problem import Problem, problem_from_text
-from ..settings import DEFAULT, SolveOptions, Tuning
 from ..model.structure import BangBang, from_lists, opposite
+from ..settings import DEFAULT, SolveOptions, Tuning
+from .evaluate import Candidate, Policy, evaluate
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,8 @@ def _grid(problem: Problem, base: BangBang, tuning: Tuning) -> list:
     st = tuning.search
     per_control = []
     for i, bounds in enumerate(problem.bounds):
-        ks = _k_order(len(base.switches[i]), 2 * problem.n + 1)[: (st.k_single if problem.m == 1 else st.k_multi)]
+        ks = _k_order(len(base.switches[i]),
+                      2 * problem.n + 1)[: (st.k_single if problem.m == 1 else st.k_multi)]
         first0 = base.values[i][0]
         per_control.append([(k, f) for k in ks for f in (first0, opposite(bounds, first0))])
     return [(frac, c) for frac in st.t_fractions for c in itertools.product(*per_control)]

@@ -26,8 +26,8 @@ from scipy.optimize import linprog
 
 from ..model.flow import ArcOptions, Flow, control_at, integrate_arcs
 from ..model.problem import Problem
-from ..settings import DEFAULT, VerifyTuning
 from ..model.structure import BangBang
+from ..settings import DEFAULT, VerifyTuning
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,8 @@ class NecessaryConditions:
         return self.checked and not self.consistent
 
 
-def multipliers(problem: Problem, S: np.ndarray, rcond: float = DEFAULT.verify.multiplier_rcond) -> np.ndarray:
+def multipliers(problem: Problem, S: np.ndarray,
+                rcond: float = DEFAULT.verify.multiplier_rcond) -> np.ndarray:
     """ν from the KKT condition Sᵀν = −e_tf: the minimum-norm least-squares solution, S = ∂x(tf)/∂z
     of the fixed states.
 
@@ -281,7 +282,8 @@ def conditions(problem: Problem, flow: Flow, bb: BangBang, sweep,
     frac_wrong = float(np.mean(wrong & ~near & ~on_arc))
     spread = float(np.max(H) - np.min(H))
     failures = _failures(frac_wrong, spread, sigma_at_switch, sigma_singular, glc, tune)
-    return NecessaryConditions(checked=True, consistent=not failures, failures=failures, hamiltonian_spread=spread,
+    return NecessaryConditions(checked=True, consistent=not failures, failures=failures,
+                               hamiltonian_spread=spread,
                                H_mean=float(np.mean(H)), sigma_at_switch=sigma_at_switch,
                                wrong_minimizer_fraction=frac_wrong, t=t, sigma=sig, H=H, p=p,
                                sigma_on_singular=sigma_singular if on_arc.any() else None,
@@ -404,7 +406,8 @@ def _family_costate(check: _Check, nu, S_fixed) -> NecessaryConditions | None:
     member = _abnormal_member(check.problem, check.flow, fam)
     if member is None:
         return None
-    return judged(member, 0.0, f"abnormal extremal: p₀ = 0 and H = pᵀf ≡ 0 (no normal costate of the KKT family, "
+    return judged(member, 0.0,
+                  f"abnormal extremal: p₀ = 0 and H = pᵀf ≡ 0 (no normal costate of the KKT family, "
                                f"{many}, minimizes H); the costate is scaled to max |σ| = 1")
 
 

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-
 from ..model.pmp import scalar_function, sign_arguments
 from ..model.problem import Problem
 from ..settings import DEFAULT, VerifyTuning
@@ -109,11 +108,14 @@ def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | No
             else:
                 stopped = "" if x is not None else f"the replay blew up in [{a:.6g}, {b:.6g}]"
             if x is None:
-                return Replay(t=np.concatenate(run.path[0]), x=np.hstack(run.path[1]), terminal_miss=float("inf"),
-                              miss_vector=np.full(problem.n, np.inf), stopped=stopped, rhs_evaluations=run.calls)
+                return Replay(t=np.concatenate(run.path[0]), x=np.hstack(run.path[1]),
+                              terminal_miss=float("inf"),
+                              miss_vector=np.full(problem.n,
+                                                  np.inf), stopped=stopped, rhs_evaluations=run.calls)
     fixed = list(problem.fixed)
     miss = x[fixed] - np.array([problem.final[i] for i in fixed])
-    return Replay(t=np.concatenate(run.path[0]), x=np.hstack(run.path[1]), terminal_miss=float(np.linalg.norm(miss)),
+    return Replay(t=np.concatenate(run.path[0]), x=np.hstack(run.path[1]),
+                  terminal_miss=float(np.linalg.norm(miss)),
                   miss_vector=miss, grid_x=run.gx, grid=run.grid, rhs_evaluations=run.calls)
 
 

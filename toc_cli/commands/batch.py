@@ -30,8 +30,8 @@ import h5py
 from .. import __version__
 from ..errors import InputError, TocError
 from ..io.h5meta import attr_text, set_attrs
-from ..jsonout import dumps as strict_json
 from ..io.output import _atomic, atomic_text
+from ..jsonout import dumps as strict_json
 from ..settings import SolveOptions
 
 #: ``toc solve`` processes this process started and has not yet reaped (killed on interrupt).
@@ -190,7 +190,8 @@ def stored_summary(path: Path, digest: str) -> dict | None:
         return None
     try:
         with h5py.File(path, "r") as h5:
-            if attr_text(h5, "content_hash", None) != digest or attr_text(h5, "status", None) == "interrupted":
+            if attr_text(h5, "content_hash", None) != digest or attr_text(h5, "status",
+                                                                          None) == "interrupted":
                 return None
             return json.loads(attr_text(h5, "summary"))
     except (OSError, KeyError, ValueError):

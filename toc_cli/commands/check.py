@@ -11,8 +11,8 @@ from rich.markup import escape
 
 from ..model.pmp import derive, is_affine_in_u, linearize, sign_arguments
 from ..model.problem import Problem
-from ..settings import DEFAULT
 from ..model.singular import NotControlAffine, SingularArc, singular_law
+from ..settings import DEFAULT
 
 #: Largest expression (sympy operations) that ``toc check`` prints in the singular-arc section.
 SHOWN_MAX_OPS = 200

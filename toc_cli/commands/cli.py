@@ -11,26 +11,25 @@ from __future__ import annotations
 import json
 import os
 import signal
-from contextlib import contextmanager
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
-from typer.core import TyperGroup
-
-from rich.console import Console
-from rich.console import Group
+from rich.console import Console, Group
 from rich.live import Live
 from rich.table import Table
 from rich.text import Text
+from typer.core import TyperGroup
 
 from .. import __version__
 from ..errors import InputError, TocError
+from ..io.summary import make_summary
 from ..jsonout import dumps as strict_json
 from ..settings import SolveOptions
-from ..io.summary import make_summary
+
 
 def _no_metavar(option):
     if option is not None:
@@ -54,7 +53,8 @@ class _Group(TyperGroup):
 
 
 
-app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, invoke_without_command=True, cls=_Group,
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, invoke_without_command=True,
+                  cls=_Group,
                   help="Time-optimal control with bounded controls (PMP + minimum-energy continuation).")
 #: Messages on stderr.  No console of the CLI reads rich markup: messages carry user text
 #: (YAML keys, file names, expressions such as ``[-1]``) that markup would swallow; the
@@ -113,7 +113,8 @@ def _print_version(value: bool) -> None:
 
 @app.callback()
 def _main(ctx: typer.Context,
-          version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True, metavar="",
+          version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                                                metavar="",
                                                 help="Print the version and exit.")] = False):
     """Time-optimal control with bounded controls (PMP + minimum-energy continuation)."""
     if ctx.invoked_subcommand is None:            # bare `toc`: the help, exit 0
@@ -211,21 +212,30 @@ def default_output(problem_path: str, name: str) -> Path:
 @app.command()
 def solve(
     problem: Annotated[Path, typer.Argument(help="Problem YAML file.")],
-    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Result HDF5 file (default results/NAME.h5).")] = None,
-    as_json: Annotated[bool, typer.Option("--json", metavar="", help="Print one JSON summary object on stdout (the progress display and the answer line are off).")] = False,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value: KEY=VALUE (dotted key, repeatable).")] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", metavar="", help="No live progress display and no candidate lines; the one-line answer stays.")] = False,
-    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="", help="Stop after the Fig. 1 loop (no exact bang-bang finish).")] = False,
-    multistart: Annotated[int, typer.Option("--multistart", min=1, help="Number of starts of the global search (1 = the loop's only).")] = 1,
+    output: Annotated[Optional[Path], typer.Option("-o", "--output",
+                                                   help="Result HDF5 file (default results/NAME.h5).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", metavar="",
+                                          help="Print one JSON summary object on stdout (the progress display and the answer line are off).")] = False,
+    set_: Annotated[Optional[list[str]], typer.Option("--set",
+                                                      help="Override a YAML value: KEY=VALUE (dotted key, repeatable).")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", metavar="",
+                                        help="No live progress display and no candidate lines; the one-line answer stays.")] = False,
+    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="",
+                                            help="Stop after the Fig. 1 loop (no exact bang-bang finish).")] = False,
+    multistart: Annotated[int, typer.Option("--multistart", min=1,
+                                            help="Number of starts of the global search (1 = the loop's only).")] = 1,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of the multistart.")] = 0,
-    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Processes for the multistart (default: cores).")] = None,
-    strategy: Annotated[str, typer.Option("--strategy", help="fast (step growth + early hand-off to the finish) or paper (the verbatim Fig. 1 loop).")] = "fast",
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, help="Seconds the solve may take (default: solver.time_limit, 600); then status timeout, exit 1, the best result so far written.")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1,
+                                                   help="Processes for the multistart (default: cores).")] = None,
+    strategy: Annotated[str, typer.Option("--strategy",
+                                          help="fast (step growth + early hand-off to the finish) or paper (the verbatim Fig. 1 loop).")] = "fast",
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1,
+                                                        help="Seconds the solve may take (default: solver.time_limit, 600); then status timeout, exit 1, the best result so far written.")] = None,
 ):
     """Solve a time-optimal control problem and write the HDF5 result."""
     from ..io.output import check_writable
-    from ..solve.pipeline import solve_problem
     from ..model.problem import load_problem
+    from ..solve.pipeline import solve_problem
 
     overrides = list(set_ or [])
     try:
@@ -249,7 +259,8 @@ def solve(
         # (after the live display has drawn its last frame: the message is the last line)
         if failure is not None:
             if as_json:                   # a JSON reader still gets one object on stdout
-                sys.stdout.write(strict_json({"problem": prob.name, "status": getattr(failure, "status", "failed"),
+                sys.stdout.write(strict_json({"problem": prob.name, "status": getattr(failure, "status",
+                                                                                      "failed"),
                                              "message": str(failure), "tf": None, "output": None}) + "\n")
             _fail(failure)
         if outcome is None:
@@ -319,13 +330,15 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
         _say("yellow", "unverified", f": tf = {summary['tf']:.10g} → {out}: {outcome.message}")
     elif outcome.final is None and not as_json:           # interrupted: the loop's best so far
         tf = summary.get("tf")
-        _say("yellow", f"{outcome.status}", f": best feasible tf = {tf if tf is None else format(tf, '.10g')} "
+        _say("yellow", f"{outcome.status}",
+             f": best feasible tf = {tf if tf is None else format(tf, '.10g')} "
                                             f"→ {out}: {outcome.message}")
     elif not as_json:
         fin = outcome.final
         finish = f"{fin.finish}: {fin.finish_reason}" if fin.finish_reason else str(fin.finish)
         loop_tf = f"{loop.tf:.8g}" if loop.tf is not None else "none"
-        _say("green", f"{outcome.status}", f": tf = {summary['tf']:.10g} (source {fin.source}; loop {loop_tf}, "
+        _say("green", f"{outcome.status}",
+             f": tf = {summary['tf']:.10g} (source {fin.source}; loop {loop_tf}, "
                                            f"{loop.bvp_solves} BVP solves; finish {finish}; terminal miss "
                                            f"{fin.replay.terminal_miss:.1e}) in {outcome.seconds:.1f} s → {out}")
         for other in outcome.others:                  # another extremal: the user should know
@@ -342,13 +355,15 @@ def _report(outcome, summary: dict, out, quiet: bool, as_json: bool) -> None:
 @app.command()
 def check(
     problem: Annotated[Path, typer.Argument(help="Problem YAML file.")],
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value: KEY=VALUE.")] = None,
-    no_singular: Annotated[bool, typer.Option("--no-singular", metavar="", help="Skip the singular-arc analysis (symbolic; seconds per control on large dynamics).")] = False,
+    set_: Annotated[Optional[list[str]], typer.Option("--set",
+                                                      help="Override a YAML value: KEY=VALUE.")] = None,
+    no_singular: Annotated[bool, typer.Option("--no-singular", metavar="",
+                                              help="Skip the singular-arc analysis (symbolic; seconds per control on large dynamics).")] = False,
 ):
     """Validate a problem; print the Hamiltonian, costate equations and control law, then
     the singular-arc analysis (a status line on the terminal says which control it derives)."""
-    from .check import describe
     from ..model.problem import load_problem
+    from .check import describe
 
     try:
         prob = load_problem(problem, list(set_ or []))
@@ -374,14 +389,17 @@ def table(
 
 @app.command()
 def compare(
-    problems: Annotated[Optional[list[Path]], typer.Argument(help="Problem files (default problems/*.yaml).")] = None,
-    results: Annotated[Path, typer.Option("--results", help="Directory of result files (reused when current).")] = Path("results"),
-    junit: Annotated[Optional[Path], typer.Option("--junit", help="Also write a JUnit XML report (one testcase per problem file) for CI.")] = None,
+    problems: Annotated[Optional[list[Path]],
+                        typer.Argument(help="Problem files (default problems/*.yaml).")] = None,
+    results: Annotated[Path, typer.Option("--results",
+                                          help="Directory of result files (reused when current).")] = Path("results"),
+    junit: Annotated[Optional[Path], typer.Option("--junit",
+                                                  help="Also write a JUnit XML report (one testcase per problem file) for CI.")] = None,
 ):
     """Literature values next to toc's results; writes results/compare.md and compare.json.
     Exit 1 if a problem did not converge or missed its expected value (expect: true)."""
-    from .batch import batch_failed, junit_xml
     from ..io.output import atomic_text, check_writable
+    from .batch import batch_failed, junit_xml
     from .report import (compare_json_rows, compare_markdown, compare_records, compare_rows, compare_table,
                          solve_or_reuse)
 
@@ -412,10 +430,14 @@ def compare(
 @app.command()
 def plot(
     result: Annotated[Path, typer.Argument(help="Result HDF5 file.")],
-    out: Annotated[Optional[Path], typer.Option("-o", "--output", help="Directory for the figures (default: the result's path without .h5).")] = None,
-    fmt: Annotated[str, typer.Option("--format", metavar="png|pdf|svg", help="File format of the figures.")] = "png",
-    dpi: Annotated[Optional[str], typer.Option("--dpi", metavar="N", help="Resolution of PNG figures in dots per inch (default 150).")] = None,
-    normalized: Annotated[bool, typer.Option("--normalized", metavar="", help="Time axis t/tf instead of physical time t.")] = False,
+    out: Annotated[Optional[Path], typer.Option("-o", "--output",
+                                                help="Directory for the figures (default: the result's path without .h5).")] = None,
+    fmt: Annotated[str, typer.Option("--format", metavar="png|pdf|svg",
+                                     help="File format of the figures.")] = "png",
+    dpi: Annotated[Optional[str], typer.Option("--dpi", metavar="N",
+                                               help="Resolution of PNG figures in dots per inch (default 150).")] = None,
+    normalized: Annotated[bool, typer.Option("--normalized", metavar="",
+                                             help="Time axis t/tf instead of physical time t.")] = False,
 ):
     """Write the figures of a result, named after the problem (NAME_states.png, NAME_controls.png, ...),
     or the tf map of a sweep file (NAME_tf_map.png)."""
@@ -432,7 +454,8 @@ def plot(
 @app.command()
 def verify(
     result: Annotated[Path, typer.Argument(help="Result HDF5 file written by toc solve.")],
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, help="Seconds the replay may take (default: verify.replay_max_seconds); past it the control is NOT verified.")] = None,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1,
+                                                        help="Seconds the replay may take (default: verify.replay_max_seconds); past it the control is NOT verified.")] = None,
 ):
     """Replay a result's control through the original dynamics; exit 1 if it misses
     (or the replay reaches its bound of steps or seconds)."""
@@ -452,17 +475,27 @@ def verify(
 @app.command()
 def batch(
     paths: Annotated[list[Path], typer.Argument(help="Problem files or directories of them.")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the result files and summary.json.")] = Path("results"),
-    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Problems solved at once (default: cores).")] = None,
-    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786.")] = None,
-    timeout: Annotated[Optional[float], typer.Option("--timeout", min=0.1, help="Seconds allowed per problem.")] = None,
-    retries: Annotated[int, typer.Option("--retries", min=0, help="Reruns of a problem whose worker died.")] = 1,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value in every problem: KEY=VALUE.")] = None,
-    multistart: Annotated[int, typer.Option("--multistart", min=1, help="Starts of the global search per problem.")] = 1,
-    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="", help="Stop after the Fig. 1 loop.")] = False,
+    output: Annotated[Path, typer.Option("-o", "--output",
+                                         help="Directory for the result files and summary.json.")] = Path("results"),
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1,
+                                                   help="Problems solved at once (default: cores).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler",
+                                                     help="Dask scheduler address, e.g. tcp://127.0.0.1:8786.")] = None,
+    timeout: Annotated[Optional[float], typer.Option("--timeout", min=0.1,
+                                                     help="Seconds allowed per problem.")] = None,
+    retries: Annotated[int, typer.Option("--retries", min=0,
+                                         help="Reruns of a problem whose worker died.")] = 1,
+    set_: Annotated[Optional[list[str]], typer.Option("--set",
+                                                      help="Override a YAML value in every problem: KEY=VALUE.")] = None,
+    multistart: Annotated[int, typer.Option("--multistart", min=1,
+                                            help="Starts of the global search per problem.")] = 1,
+    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="",
+                                            help="Stop after the Fig. 1 loop.")] = False,
     strategy: Annotated[str, typer.Option("--strategy", help="fast or paper.")] = "fast",
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, help="Seconds each solve may take (status timeout; --timeout kills the process instead).")] = None,
-    junit: Annotated[Optional[Path], typer.Option("--junit", help="Also write a JUnit XML report (one testcase per problem file) for CI.")] = None,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1,
+                                                        help="Seconds each solve may take (status timeout; --timeout kills the process instead).")] = None,
+    junit: Annotated[Optional[Path], typer.Option("--junit",
+                                                  help="Also write a JUnit XML report (one testcase per problem file) for CI.")] = None,
 ):
     """Solve many problems; reuse current results; write DIR/summary.json. Exit 1 if any failed
     or missed its expected value (literature entry with expect: true)."""
@@ -518,14 +551,20 @@ def batch_table(records: list[dict], output) -> Table:
 @app.command()
 def sweep(
     problem: Annotated[Path, typer.Argument(help="Problem YAML file.")],
-    grid: Annotated[list[str], typer.Option("--grid", help="KEY=START:STOP:COUNT, e.g. initial.x1=-5:5:21 (repeatable).")],
-    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Sweep HDF5 file (default results/NAME_sweep.h5).")] = None,
-    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Processes (default: cores).")] = None,
+    grid: Annotated[list[str], typer.Option("--grid",
+                                            help="KEY=START:STOP:COUNT, e.g. initial.x1=-5:5:21 (repeatable).")],
+    output: Annotated[Optional[Path], typer.Option("-o", "--output",
+                                                   help="Sweep HDF5 file (default results/NAME_sweep.h5).")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1,
+                                                   help="Processes (default: cores).")] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Dask scheduler address.")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a YAML value at every point: KEY=VALUE.")] = None,
-    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="", help="Stop after the Fig. 1 loop (no neighbour warm starts).")] = False,
+    set_: Annotated[Optional[list[str]], typer.Option("--set",
+                                                      help="Override a YAML value at every point: KEY=VALUE.")] = None,
+    no_finish: Annotated[bool, typer.Option("--no-finish", metavar="",
+                                            help="Stop after the Fig. 1 loop (no neighbour warm starts).")] = False,
     strategy: Annotated[str, typer.Option("--strategy", help="fast or paper.")] = "fast",
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, help="Seconds each point's full solve may take (default: solver.time_limit).")] = None,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1,
+                                                        help="Seconds each point's full solve may take (default: solver.time_limit).")] = None,
 ):
     """Solve a problem over a grid of YAML values; write the map of tf to one HDF5 file."""
     import numpy as np

@@ -169,7 +169,8 @@ def check_options(fmt: str, dpi) -> tuple[str, int]:
     except ValueError:
         d = None
     if d is None or not DPI_RANGE[0] <= d <= DPI_RANGE[1]:
-        raise InputError("--dpi", f"must be a whole number from {DPI_RANGE[0]} to {DPI_RANGE[1]}, got {dpi!r}")
+        raise InputError("--dpi",
+                         f"must be a whole number from {DPI_RANGE[0]} to {DPI_RANGE[1]}, got {dpi!r}")
     return f, d
 
 
@@ -745,7 +746,8 @@ def _map_2d(fig, r, axes, labels) -> None:
         levels = np.arange(np.nanmin(nsw), np.nanmax(nsw)) + 0.5
         sw = ax.contour(X, Y, nsw, levels=levels, colors=SWITCH_COLOUR, linewidths=1.4, linestyles="--")
         ax.clabel(sw, fontsize=7, fmt={lv: f"{lv - 0.5:.0f}|{lv + 0.5:.0f}" for lv in sw.levels})
-        handles.append(Line2D([], [], color=SWITCH_COLOUR, ls="--", lw=1.4, label="boundary of n and n+1 switches (label n|n+1)"))
+        handles.append(Line2D([], [], color=SWITCH_COLOUR, ls="--", lw=1.4,
+                              label="boundary of n and n+1 switches (label n|n+1)"))
     if (~ok).any():
         handles.append(ax.plot(X[~ok], Y[~ok], "x", color="C3", ms=5, label="not converged")[0])
     ax.set_xlabel(labels[0])

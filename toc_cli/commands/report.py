@@ -98,10 +98,10 @@ def solve_or_reuse(problem_path, results_dir, console=None) -> dict:
 
     from .. import __version__
     from ..io.output import write_result
-    from ..solve.pipeline import solve_problem
+    from ..io.summary import make_summary
     from ..model.problem import load_problem
     from ..settings import SolveOptions
-    from ..io.summary import make_summary
+    from ..solve.pipeline import solve_problem
 
     p = load_problem(problem_path)
     out = Path(results_dir) / f"{p.name}.h5"
@@ -168,7 +168,8 @@ def compare_rows(summaries: list[dict]) -> list[dict]:
                      "tf": s.get("tf_loop"), "rel_diff": ((s["tf_loop"] - ref) / ref) if (ref and s.get("tf_loop")) else None,
                      "terminal_miss": None, "bvp_solves": s.get("bvp_solves"), "seconds": s.get("seconds")})
         if s.get("finish") == "ok" or s.get("source", "loop") != "loop":
-            rows.append({"problem": s["problem"], "method": f"toc: {s.get('source', 'finish')}{_arc_remarks(s)}",
+            rows.append({"problem": s["problem"],
+                         "method": f"toc: {s.get('source', 'finish')}{_arc_remarks(s)}",
                          "source": s["output"],
                          "tf": s.get("tf"), "rel_diff": 0.0 if s.get("tf_verified") else None,
                          "terminal_miss": s.get("terminal_miss"), "bvp_solves": s.get("bvp_solves"),
@@ -191,7 +192,8 @@ def compare_rows(summaries: list[dict]) -> list[dict]:
 
 
 def compare_table(rows: list[dict]) -> Table:
-    t = Table(title="toc compare: literature and toc (rel. diff against toc's verified tf)", title_justify="left")
+    t = Table(title="toc compare: literature and toc (rel. diff against toc's verified tf)",
+              title_justify="left")
     for c in ("problem", "method", "tf", "rel. diff", "terminal miss", "BVP solves", "seconds"):
         # the method wraps in its column (a candidate's reason can be long); numbers never do
         t.add_column(c, justify="left" if c in ("problem", "method") else "right", no_wrap=c != "method",

@@ -29,11 +29,11 @@ from itertools import product
 import numpy as np
 
 from .. import __version__
-from ..errors import InputError, TocError
 from ..candidates.evaluate import Policy, evaluate
-from ..solve.result import Status
-from ..settings import DEFAULT, SolveOptions, Tuning
+from ..errors import InputError, TocError
 from ..model.structure import BangBang, with_end_arc
+from ..settings import DEFAULT, SolveOptions, Tuning
+from ..solve.result import Status
 
 #: Largest number of grid points of one sweep (an input limit, not tuning).
 MAX_POINTS = 100_000
@@ -167,7 +167,8 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
                 if key not in flows:
                     flows[key] = Flow(p, opts.tuning.roundoff)
                 flow = flows[key].with_problem(p)
-                got = _from_neighbour(p, flow, prev, opts.tuning) if (prev is not None and opts.finish) else None
+                got = _from_neighbour(p, flow, prev,
+                                      opts.tuning) if (prev is not None and opts.finish) else None
                 got = got or _full(p, opts)
                 prev = got.pop("bb")
                 rec.update(got)
@@ -246,7 +247,8 @@ class SweepResult:
         t = self.problem.time_unit
         return {"tf": ("Minimum time at each grid point (NaN where none was found).", t),
                 "terminal_miss": ("Terminal miss of the replayed answer at each grid point.", None),
-                "bvp_solves": ("BVP solves spent at each grid point (0: from the neighbour; -1: not run).", None),
+                "bvp_solves": ("BVP solves spent at each grid point (0: from the neighbour; -1: not run).",
+                               None),
                 "n_switches": ("Number of switches of the answer at each grid point (-1: none).", None),
                 "seconds": ("Wall seconds spent at each grid point.", "s")}
 

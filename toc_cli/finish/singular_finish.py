@@ -35,12 +35,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
-from ..model.flow import Flow
 from ..check.interior import interior_conditions
 from ..check.necessary import NecessaryConditions, conditions
+from ..model.flow import Flow
 from ..model.problem import Problem
-from ..settings import DEFAULT, SingularTuning, StructureTuning, VerifyTuning
 from ..model.structure import BangBang, merged_runs
+from ..settings import DEFAULT, SingularTuning, StructureTuning, VerifyTuning
+
 
 class _OverBudget(Exception):
     pass
@@ -100,7 +101,8 @@ def read_varying(problem: Problem, t, u, tf: float, singular: set, tune: Structu
     for i, (lo, hi) in enumerate(problem.bounds):
         ui, span = u[i], hi - lo
         if i in singular:
-            cls = np.where(ui >= hi - tune.at_bound * span, 2, np.where(ui <= lo + tune.at_bound * span, 0, 1))
+            cls = np.where(ui >= hi - tune.at_bound * span, 2, np.where(ui <= lo + tune.at_bound * span, 0,
+                                                                        1))
         else:
             cls = np.where(ui > (lo + hi) / 2, 2, 0)
         runs = merged_runs(cls, t, tf, tune.min_singular_run)
@@ -159,7 +161,8 @@ class _Shooting:
                 fv, J = self.flow.f_fx(x, self.controls(st, mid, x, p), ())
                 return np.r_[fv, -J.T @ p]
             rtol = self.tune.shoot_rtol
-            sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=self.tune.shoot_atol_ratio * rtol,
+            sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol,
+                            atol=self.tune.shoot_atol_ratio * rtol,
                             dense_output=dense)
             if not sol.success:
                 raise FloatingPointError(sol.message)
@@ -268,7 +271,8 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True)]
     interior = tuple(i for i, law in laws.items() if getattr(law, "interior", False))
     angles = tuple(i for i in interior if laws[i].angle)
-    return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err, interior=interior, angles=angles), ""
+    return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err, interior=interior,
+                          angles=angles), ""
 
 
 def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer):

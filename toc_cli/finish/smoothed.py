@@ -13,8 +13,8 @@ import sympy as sp
 
 from ..model.pmp import sign_arguments, smooth_sign
 from ..model.problem import Problem
-from ..settings import DEFAULT, Tuning
 from ..model.structure import BangBang
+from ..settings import DEFAULT, Tuning
 
 
 @dataclass(frozen=True)
@@ -60,8 +60,8 @@ def finish_smoothed(problem: Problem, kappa, guess: BangBang, tuning: Tuning = D
 
 def _finish_model(ps: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:
     """Bang-bang finish of ``guess`` on the eq. 32 model ``ps`` (steepness ``kappa``), replayed."""
-    from .switching import solve_bang_bang
     from ..check.replay import replay_bang_bang
+    from .switching import solve_bang_bang
 
     v = tuning.verify
     # a comparison to ~1e-9: the steep atan makes tight integration of this model costly

@@ -23,8 +23,8 @@ import numpy as np
 
 from ..model.flow import ArcOptions, Diverged, Flow, Sticking, integrate_arcs
 from ..model.problem import Problem
-from ..settings import DEFAULT, FinishTuning
 from ..model.structure import BangBang, remove_short_arcs, short_arcs, without_arc
+from ..settings import DEFAULT, FinishTuning
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,8 @@ class _Fit:
         if not bb.tf <= self.horizon:
             raise Diverged(f"tf = {bb.tf:.6g} is beyond {self.horizon:.6g}")
         x, S, _ = integrate_arcs(self.flow, self.x0, bb,
-                                 ArcOptions(sens=sens, rtol=rtol, atol=rtol * self.tune.atol_ratio, x_max=self.x_max,
+                                 ArcOptions(sens=sens, rtol=rtol, atol=rtol * self.tune.atol_ratio,
+                                            x_max=self.x_max,
                                             end_guard=self.guard if guard is None else guard,
                                             max_events=self.tune.max_events))
         return x[self.fixed], (S[self.fixed] if sens else None)
@@ -462,7 +463,7 @@ def _order_rows(bb: BangBang) -> np.ndarray:
 
 def _optimize(fit: _Fit, bb: BangBang) -> NewtonResult:
     """SLSQP on (switch times, tf) with exact constraint Jacobians."""
-    from scipy.optimize import minimize          # (imported here: off the common path)
+    from scipy.optimize import minimize  # (imported here: off the common path)
 
     t = fit.tune
     cache: dict = {}
@@ -507,7 +508,7 @@ def feasible_at(problem: Problem, flow: Flow, bb: BangBang, tune: FinishTuning =
     point before :func:`solve_bang_bang` lowers tf.  A blow-up of the state
     counts as a large residual.  Returns (BangBang, miss).
     """
-    from scipy.optimize import least_squares     # (imported here: off the common path)
+    from scipy.optimize import least_squares  # (imported here: off the common path)
 
     fit = replace(_Fit.of(problem, flow, tune, guard=tune.end_guard),
                   tune=replace(tune, atol_ratio=tune.feasible_atol_ratio))

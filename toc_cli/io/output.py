@@ -32,9 +32,9 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from .h5meta import STR, as_text, attr_text, dataset, decode_table, set_attrs, unit_list
 from ..jsonout import dumps as strict_json
 from ..settings import DEFAULT
+from .h5meta import STR, as_text, attr_text, dataset, decode_table, set_attrs, unit_list
 
 SNAPSHOT_GRID = 201
 
@@ -300,7 +300,8 @@ def _trajectories(h5, outcome, tuning) -> None:
         g = _group(h5.create_group("loop"), "trajectory", arrays, problem,
                    "the loop's last feasible (minimum-energy) solution", loop_grid)
         set_attrs(g, tf=loop.best.tf, R=np.asarray(loop.best.R))
-        if outcome.final is None:               # interrupted before the finish: the loop's solution is the answer
+        # interrupted before the finish: the loop's solution is the answer
+        if outcome.final is None:
             g = _group(h5, "trajectory", arrays, problem, "the answer (the loop's solution: no finish ran)",
                        loop_grid)
             set_attrs(g, tf=loop.best.tf, source="loop")
@@ -381,7 +382,8 @@ def write_verification(h5, outcome) -> None:
     if fin.candidates:
         _candidates_table(h5, fin.candidates)
     if fin.answer.bang_bang is not None:
-        _bang_bang_group(h5, p, fin.answer.bang_bang, fin.necessary.non_unique if fin.necessary.checked else [])
+        _bang_bang_group(h5, p, fin.answer.bang_bang,
+                         fin.necessary.non_unique if fin.necessary.checked else [])
 
 
 def _necessary_datasets(v, p, nec) -> None:
@@ -392,7 +394,8 @@ def _necessary_datasets(v, p, nec) -> None:
         dataset(sa, c, np.asarray(vals, float),
                 f"Switching function of control {c} at each of its switch times, relative to its max |sigma|.",
                 ("switch",))
-    dataset(v, "t_sigma", nec.t, f"Physical time of the costate sweep ({nec.t.size} uniform points on [0, tf]).",
+    dataset(v, "t_sigma", nec.t,
+            f"Physical time of the costate sweep ({nec.t.size} uniform points on [0, tf]).",
             ("sample",), units=t_unit)
     dataset(v, "sigma", nec.sigma.T,
             "Switching functions sigma_i = p.(f(u_i = U+) - f(u_i = U-)) on t_sigma, one column per control.",
@@ -427,7 +430,8 @@ def _candidates_table(h5, rows) -> None:
     """``/candidates``: one row per evaluated candidate answer."""
     dt = np.dtype([("source", STR), ("tf", "f8"), ("verified", "?"), ("terminal_miss", "f8"),
                    ("necessary", STR), ("accepted", "?"), ("reason", STR), ("seconds", "f8")])
-    data = np.array([(r.source, r.tf, r.verified, r.terminal_miss, r.necessary, r.accepted, r.reason, r.seconds)
+    data = np.array([(r.source, r.tf, r.verified, r.terminal_miss, r.necessary, r.accepted, r.reason,
+                      r.seconds)
                      for r in rows], dtype=dt)
     dataset(h5, "candidates", data, "One row per evaluated candidate answer (the lowest accepted tf wins).",
             ("candidate",))

@@ -49,7 +49,8 @@ def _final(outcome, fin) -> dict:
     if arcs is not None:
         controls = outcome.problem.controls
         # a singular arc whose control varies has no value (NaN): null
-        s["arc_values"] = {c: [None if x != x else float(x) for x in v] for c, v in zip(controls, arcs.values)}
+        s["arc_values"] = {c: [None if x != x else float(x) for x in v] for c, v in zip(controls,
+                                                                                        arcs.values)}
         s["arc_kinds"] = dict(zip(controls, fin.answer.arc_kinds(outcome.problem)))
         s["non_unique_controls"] = list(nec.non_unique or []) if nec.checked else []
         if nec.checked and nec.interior_gradient is not None:
@@ -57,7 +58,8 @@ def _final(outcome, fin) -> dict:
             s["legendre_clebsch"] = nec.legendre_clebsch          # least ∂²H/∂u² there
         if nec.checked and nec.sigma_on_singular is not None:
             s["sigma_on_singular"] = dict(zip(controls, nec.sigma_on_singular))
-            s["glc_on_singular"] = {c: (g if g == g else None) for c, g in zip(controls, nec.glc_on_singular or [])}
+            s["glc_on_singular"] = {c: (g if g == g else None) for c, g in zip(controls,
+                                                                               nec.glc_on_singular or [])}
     if fin.candidates:
         s["candidates"] = [asdict(c) for c in fin.candidates]
     if fin.starts:

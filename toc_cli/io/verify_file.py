@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..settings import DEFAULT, VerifyTuning
 from ..check.replay import piecewise_cubic, replay, replay_bang_bang, replay_tabulated
+from ..settings import DEFAULT, VerifyTuning
 
 
 def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFAULT.verify) -> dict:
@@ -15,8 +15,9 @@ def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFA
     ``verify.replay_max_seconds``.  The returned ``stopped`` says why the replay did
     not reach tf ('' when it did).
     """
-    import h5py
     from dataclasses import replace as _replace
+
+    import h5py
 
     from ..errors import InputError
     from .h5meta import attr_text

@@ -27,8 +27,8 @@ from scipy.integrate import solve_bvp
 
 from ..model.pmp import PMPSystem
 from ..model.problem import Problem
-from ..status import Status
 from ..settings import DEFAULT, LoopTuning
+from ..status import Status
 from .warmstart import WarmStart
 
 
@@ -355,7 +355,8 @@ class Fig1Loop:
         best = self._best
         if not self.fast or best is None:
             return self.cfg.max_nodes
-        return int(min(self.cfg.max_nodes, max(self.tune.min_node_cap, self.tune.node_growth * best.eta.size)))
+        return int(min(self.cfg.max_nodes, max(self.tune.min_node_cap,
+                                               self.tune.node_growth * best.eta.size)))
 
     def _attempt(self, system, n, i, tf, delta, R, eta, y):
         t0 = time.perf_counter()

@@ -18,10 +18,9 @@ import numpy as np
 import sympy as sp
 from scipy.integrate import ode, solve_ivp
 
+from ..settings import DEFAULT, RoundOff
 from .pmp import scalar_function, sign_arguments
 from .problem import Problem
-from ..settings import DEFAULT, RoundOff
-
 
 
 class Sticking(RuntimeError):
@@ -141,8 +140,19 @@ def control_at(values, switches, t):
 
 @dataclass(frozen=True)
 class ArcOptions:
-    """How :func:`integrate_arcs` integrates (see its parameters); rtol, atol None: the
-    flow's round-off tuning."""
+    """How :func:`integrate_arcs` integrates.
+
+    ``sens``: also return S = ∂x(tf)/∂z, z = (switch times control by control, tf).
+    ``rtol``, ``atol``: tolerances (None: the flow's round-off tuning).  ``dense``:
+    return the pieces.  ``max_events``: friction events before it counts as
+    chattering.  ``x_max``: the blow-up bound.  ``end_guard``: events of the sign
+    arguments that vanish at the target (``flow.target_zero``, e.g. a final
+    velocity of zero) are not applied in the last ``end_guard·tf``: the sign of
+    the final approach is kept.  Such a velocity reaches zero exactly at tf, so
+    without the guard the map z -> x(tf) has a kink at the solution and Newton's
+    method converges only linearly, or stalls; at a solution the guarded crossing
+    is at tf itself, and the replay, which has no guard, checks that.
+    """
 
     sens: bool = False
     rtol: float | None = None
@@ -154,34 +164,11 @@ class ArcOptions:
 
 
 def integrate_arcs(flow: Flow, x0, control, opts: ArcOptions = ArcOptions()):
-    """Integrate the original dynamics under a bang-bang control.
+    """Integrate the original dynamics under a bang-bang ``control`` (a BangBang, or any
+    object with ``values``: per control the value of each arc, ``switches``: per control
+    the sorted switch times, and ``tf``) from ``x0``, as ``opts`` says (:class:`ArcOptions`).
 
-    Parameters
-    ----------
-    control : BangBang (or any object with ``values``, ``switches``, ``tf``)
-        ``values``: per control, the value on each arc, shape (k_i + 1,);
-        ``switches``: per control, the sorted switch times, shape (k_i,); ``tf``.
-    opts : ArcOptions
-        ``rtol``, ``atol``: integration tolerances; ``dense``: return the pieces;
-        ``max_events``: friction events before it counts as chattering; ``x_max``: the
-        blow-up bound.  With ``sens`` and ``end_guard``:
-    sens : bool
-        Also return S = ∂x(tf)/∂z, z = (switch times control by control, tf).
-    end_guard : float
-        Events of the sign arguments that vanish at the target
-        (``flow.target_zero``, e.g. a final velocity of zero) are not applied
-        in the last ``end_guard·tf``: the sign of the final approach is kept.
-        Such a velocity reaches zero exactly at tf, so without the guard the
-        map z -> x(tf) has a kink at the solution (the crossing falls just
-        before or just after tf) and Newton's method converges only linearly,
-        or stalls.  At a solution the guarded crossing is at tf itself, so the
-        guard does not change it; the replay, which has no guard, checks that.
-
-    Returns
-    -------
-    x_tf : ndarray (n,)
-    S : ndarray (n, nz) or None
-    segments : list of Segment (if dense)
+    Returns (x(tf) shape (n,), S shape (n, nz) or None, the list of Segments if dense).
     """
     values, switches, tf = control.values, control.switches, control.tf
     sens, dense, end_guard = opts.sens, opts.dense, opts.end_guard
@@ -257,7 +244,8 @@ class _Run:
             self.n_events += 1
             if self.n_events > self.max_events:
                 raise Sticking("too many friction events (chattering at a zero velocity)")
-            S, s = _flip(flow, (x, S, u, s), hit, self.sens, stuck=b - t > flow.eps.stick_eps * max(1.0, tf), t=t)
+            S, s = _flip(flow, (x, S, u, s), hit, self.sens, stuck=b - t > flow.eps.stick_eps * max(1.0,
+                                                                                                    tf), t=t)
         return x, S, s
 
     def piece(self, x, S, u, s, span, skip=None):

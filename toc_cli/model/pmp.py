@@ -25,7 +25,6 @@ import sympy as sp
 
 from .problem import Problem
 
-
 # --------------------------------------------------------------------------- lambdify helpers
 
 

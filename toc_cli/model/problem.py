@@ -167,7 +167,8 @@ class Problem:
     @property
     def starts_at_target(self) -> bool:
         """x0 meets every fixed final state (to 1e-12 relative): tf = 0 is the answer."""
-        return all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x)) for x, f in zip(self.initial, self.final))
+        return all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x)) for x, f in zip(self.initial,
+                                                                                       self.final))
 
     @property
     def boundary_max(self) -> float:
@@ -447,7 +448,8 @@ def _declared_names(ctx: _Ctx, data: dict) -> tuple[tuple[str, ...], tuple[str, 
     states = _name_list(ctx, data, "states")
     controls = _name_list(ctx, data, "controls")
     if len(states) > MAX_STATES:
-        raise ctx.err("states", f"{len(states)} states (limit {MAX_STATES}): the TPBVP has 2n = {2 * len(states)} "
+        raise ctx.err("states",
+                      f"{len(states)} states (limit {MAX_STATES}): the TPBVP has 2n = {2 * len(states)} "
                       f"equations with a dense (2n)² Jacobian at every mesh node, and the derivation and "
                       f"the sensitivities grow as n²; see the README's limits")
     if len(controls) > MAX_CONTROLS:

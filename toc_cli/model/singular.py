@@ -46,9 +46,9 @@ import numpy as np
 import sympy as sp
 
 from ..deadline import TimeLimit, time_limit
+from ..settings import DEFAULT
 from .pmp import VecFunc, is_affine_in_u, scalar_function
 from .problem import Problem
-from ..settings import DEFAULT
 
 #: The derivation's bounds (orders, sizes, seconds, sample points): the default tuning's.
 #: A law is derived once per problem and cached (:func:`cached_law`), whatever tuning the
@@ -221,7 +221,8 @@ class _Samples:
             return True
         finite = 0
         for pt in self.points:
-            v = complex(e.evalf(_T.zero_digits, subs={k: sp.Float(val, _T.zero_digits) for k, val in pt.items()}))
+            v = complex(e.evalf(_T.zero_digits, subs={k: sp.Float(val, _T.zero_digits) for k,
+                                                      val in pt.items()}))
             if not np.isfinite(v):
                 continue
             if abs(v) > _T.zero_tol:
@@ -300,7 +301,8 @@ def _sign_values(can: _Canonical) -> list[dict]:
 
 def _bang_combos(can: _Canonical, i: int) -> list[dict]:
     """The other controls at every combination of their bounds (at most _T.max_bang_combos)."""
-    others = [(c, b) for j, (c, b) in enumerate(zip(can.u, can.problem.bounds)) if j != i and c not in can.fixed]
+    others = [(c, b) for j, (c, b) in enumerate(zip(can.u,
+                                                    can.problem.bounds)) if j != i and c not in can.fixed]
     combos = [{}]
     for c, (lo, hi) in others:
         combos = [{**d, c: v} for d in combos for v in (lo, hi)][:_T.max_bang_combos]

@@ -15,10 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .problem import Problem
 from ..settings import DEFAULT, StructureTuning
-
-
+from .problem import Problem
 
 
 @dataclass(frozen=True)
@@ -364,7 +362,8 @@ def with_singular_middles(problem: Problem, bb: BangBang, singular: dict) -> lis
             if kinds[k] != "singular":
                 values = [np.array(x, float) for x in bb.values]
                 values[j][k] = value
-                out.append(BangBang(values=values, switches=[np.array(x, float) for x in bb.switches], tf=bb.tf))
+                out.append(BangBang(values=values, switches=[np.array(x, float) for x in bb.switches],
+                                    tf=bb.tf))
     return out
 
 

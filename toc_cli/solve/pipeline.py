@@ -25,24 +25,24 @@ from functools import partial
 
 import numpy as np
 
-from .choose import Choice, Tier
+from ..candidates.evaluate import Candidate, Policy, evaluate
+from ..check.necessary import NecessaryConditions
+from ..check.replay import replay_bang_bang, replay_tabulated
 from ..deadline import TimeLimit, time_limit
 from ..errors import SolveError
-from ..candidates.evaluate import Candidate, Policy, evaluate
-from ..model.flow import Flow
-from ..loop.fig1 import Accepted, Fig1Loop, LoopResult, handed_off, sampled_control
-from ..check.necessary import NecessaryConditions
-from ..model.pmp import PMPSystem, derive, is_affine_in_u, linearize, sign_arguments
-from ..loop.prepare import (check_initial, check_warm, controllable, direct_warm_start, dynamics_funcs, sign_vplus,
-                      warm_start)
-from ..model.problem import Problem
-from .result import BangBangAnswer, Final, LoopAnswer, SingularArcsAnswer, SolveOutcome
-from ..settings import SolveOptions, Tuning
 from ..finish.smoothed import SmoothedComparison, finish_smoothed
-from ..status import FinishStatus, Status
-from .strategies import Context, Search, answer_source, direct_seeds, search
+from ..loop.fig1 import Accepted, Fig1Loop, LoopResult, handed_off, sampled_control
+from ..loop.prepare import (check_initial, check_warm, controllable, direct_warm_start, dynamics_funcs,
+                            sign_vplus, warm_start)
+from ..model.flow import Flow
+from ..model.pmp import PMPSystem, derive, is_affine_in_u, linearize, sign_arguments
+from ..model.problem import Problem
 from ..model.structure import read_structure, with_bumps
-from ..check.replay import replay_bang_bang, replay_tabulated
+from ..settings import SolveOptions, Tuning
+from ..status import FinishStatus, Status
+from .choose import Choice, Tier
+from .result import BangBangAnswer, Final, LoopAnswer, SingularArcsAnswer, SolveOutcome
+from .strategies import Context, Search, answer_source, direct_seeds, search
 
 __all__ = ["solve_problem", "sign_vplus", "warm_start", "loop_control", "HandOff"]
 
@@ -95,8 +95,8 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
 def _at_target(problem: Problem, opts: SolveOptions, t0: float) -> SolveOutcome:
     """x0 meets the target: tf = 0, no control acts, nothing to derive or solve.  The
     replay is the single point x0 (its miss is measured, not assumed)."""
-    from ..model.structure import BangBang
     from ..check.replay import Replay
+    from ..model.structure import BangBang
 
     x0 = np.asarray(problem.initial, float)
     miss_vec = np.array([x0[i] - problem.final[i] for i in problem.fixed], float)
@@ -106,12 +106,14 @@ def _at_target(problem: Problem, opts: SolveOptions, t0: float) -> SolveOutcome:
     bb = BangBang(values=[np.array([hi], float) for _, hi in problem.bounds],
                   switches=[np.zeros(0) for _ in problem.bounds], tf=0.0)
     m = problem.m
-    nec = NecessaryConditions(checked=True, consistent=True, reason="x0 meets the target: tf = 0, no arc to check",
+    nec = NecessaryConditions(checked=True, consistent=True,
+                              reason="x0 meets the target: tf = 0, no arc to check",
                               hamiltonian_spread=0.0, sigma_at_switch=[[] for _ in range(m)],
                               wrong_minimizer_fraction=0.0, t=np.zeros(1), sigma=np.zeros((m, 1)),
                               H=np.full(1, np.nan), non_unique=[])
     verified = rep.verified(opts.tuning.verify)
-    final = Final(tf=0.0, source="initial state", finish=FinishStatus.OK, finish_reason="", answer=BangBangAnswer(bb),
+    final = Final(tf=0.0, source="initial state", finish=FinishStatus.OK, finish_reason="",
+                  answer=BangBangAnswer(bb),
                   replay=rep,
                   necessary=nec, switch_times={c: [] for c in problem.controls}, verified=verified,
                   proven=verified)
@@ -147,7 +149,8 @@ def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
     if c.is_loop_control:
         rep = c.replay                                      # (replayed by _chosen)
         finish = FinishStatus.FALLBACK if ctx.loop_finished else FinishStatus.OFF
-        return Final(finish=finish, finish_reason=c.reason, answer=LoopAnswer(ctx.system, ctx.loop.best), replay=rep,
+        return Final(finish=finish, finish_reason=c.reason, answer=LoopAnswer(ctx.system, ctx.loop.best),
+                     replay=rep,
                      necessary=NecessaryConditions.unchecked(""), verified=rep.verified(tn.verify),
                      switch_times=loop_switch_times(ctx.problem, ctx.system, ctx.loop, tn), **common)
     rep = c.replay
@@ -158,7 +161,8 @@ def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
     else:
         switch_times = {u: [float(x) for x in sw] for u, sw in zip(p.controls, c.singular.structure.switches)}
     verified = rep.verified(tn.verify)
-    answer = BangBangAnswer(c.structure) if c.structure is not None else SingularArcsAnswer(c.singular, c.control)
+    answer = BangBangAnswer(c.structure) if c.structure is not None else SingularArcsAnswer(c.singular,
+                                                                                            c.control)
     return Final(finish=FinishStatus.OK, finish_reason="", answer=answer, replay=rep, necessary=c.necessary,
                  switch_times=switch_times, verified=verified,
                  proven=verified and c.necessary.checked and c.necessary.consistent, **common)
@@ -323,7 +327,8 @@ def _doubling_loops(problem, ws, lm, setup: _Setup, funcs, notes: tuple) -> Loop
     if earlier:
         loop = replace(loop, attempts=earlier + loop.attempts)
         if loop.best is None and loop.status != Status.INTERRUPTED:
-            loop = replace(loop, message=_unreachable(loop, tf0_given, problem.solver.tf0, tune.max_tf0_doublings))
+            loop = replace(loop, message=_unreachable(loop, tf0_given, problem.solver.tf0,
+                                                      tune.max_tf0_doublings))
     return LoopStage(problem=problem, system=system, warm=ws, linear_model=lm, loop=loop, handed=handed,
                      direct=setup.job, warnings=tuple(growth) + notes + passes)
 
@@ -433,7 +438,8 @@ class HandOff:
             if self.flow is None:
                 self.flow = Flow(p, tn.roundoff)
             h = tn.handoff
-            policy = Policy(slsqp=False, max_newton=h.max_newton, tf_cap=h.tf_cap, restore_miss=h.restore_miss,
+            policy = Policy(slsqp=False, max_newton=h.max_newton, tf_cap=h.tf_cap,
+                            restore_miss=h.restore_miss,
                             loop_tf=best.tf, comparison=self.kappa if self.compare else None)
             cand = evaluate(p, seed, policy, source="loop", flow=self.flow, tuning=tn)
             if cand.accepted:

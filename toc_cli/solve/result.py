@@ -11,14 +11,14 @@ from ..model.flow import control_at
 from ..status import FinishStatus, Status
 
 if TYPE_CHECKING:                       # (types only: no import cycle at run time)
-    from ..loop.fig1 import LoopResult
     from ..check.necessary import NecessaryConditions
+    from ..check.replay import Replay
+    from ..finish.smoothed import SmoothedComparison
+    from ..loop.fig1 import LoopResult
+    from ..loop.warmstart import WarmStart
     from ..model.pmp import PMPSystem
     from ..model.problem import Problem
-    from ..finish.smoothed import SmoothedComparison
     from ..model.structure import BangBang
-    from ..check.replay import Replay
-    from ..loop.warmstart import WarmStart
 
 
 # ---- the answer's control, by kind ------------------------------------------------------------

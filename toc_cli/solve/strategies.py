@@ -38,19 +38,18 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .choose import Choice, choose
 from ..candidates.evaluate import Candidate, Policy, evaluate, evaluate_singular, loop_control
-from ..model.flow import Flow
+from ..finish.smoothed import finish_smoothed
 from ..loop.fig1 import LoopResult, sampled_control
+from ..model.flow import Flow
 from ..model.pmp import PMPSystem
 from ..model.problem import Problem
-from .result import CandidateRow, Status
-from ..settings import SolveOptions, Tuning
 from ..model.singular import cached_law, constant_singular_values
-from ..finish.smoothed import finish_smoothed
 from ..model.structure import (interior_controls, non_unique_seeds, read_structure, with_short_end_arcs,
-                        with_singular_middles)
-
+                               with_singular_middles)
+from ..settings import SolveOptions, Tuning
+from .choose import Choice, choose
+from .result import CandidateRow, Status
 
 # ---- the context ------------------------------------------------------------------------------
 
@@ -221,7 +220,8 @@ def _loop_non_unique(ctx: Context, pool) -> Found:
     if all((law := cached_law(p, i)) is not None and law.exists for i in interior):
         return Found()                     # singular arcs, not a control that does not set tf
     for seed in non_unique_seeds(p, *ctx.samples, b.tf, tn.structure, constant_singular_values(p)):
-        cand = evaluate(p, seed, Policy(without_guard=True, loop_tf=b.tf), source="loop", flow=ctx.flow, tuning=tn)
+        cand = evaluate(p, seed, Policy(without_guard=True, loop_tf=b.tf), source="loop", flow=ctx.flow,
+                        tuning=tn)
         if cand.accepted:
             return Found((cand,))
     return Found()
@@ -339,7 +339,8 @@ def _direct_middles(ctx: Context, pool) -> Found:
     made singular at its control's constant singular value (structure.with_singular_middles)."""
     first = ctx.direct_seeds[0][0]
     inner = [j for j, v in enumerate(first.values) if len(v) > 2]    # controls with inner arcs
-    middles = with_singular_middles(ctx.problem, first, constant_singular_values(ctx.problem, inner)) if inner else []
+    middles = with_singular_middles(ctx.problem, first, constant_singular_values(ctx.problem,
+                                                                                 inner)) if inner else []
     alt = _first_accepted(ctx, middles) if middles else None
     return Found((alt,) if alt is not None and alt.accepted else ())
 
@@ -432,12 +433,14 @@ def _singular(ctx: Context, mesh, tf: float, p0, source: str) -> Found:
             or not all(v is not None and v.exists and not v.constant and v.law_fn is not None for v in laws.values())):
         return Found()
     read = read_varying(p, *mesh, tf, set(laws), tn.structure)
-    return Found((evaluate_singular(p, ctx.flow, read, p0, laws, source=f"{source} (singular arcs)", tuning=tn),))
+    return Found((evaluate_singular(p, ctx.flow, read, p0, laws, source=f"{source} (singular arcs)",
+                                    tuning=tn),))
 
 
 def _same_arcs(a, b) -> bool:
     """The same arc values, control by control."""
-    return len(a) == len(b) and all(len(x) == len(y) and np.all(np.asarray(x) == np.asarray(y)) for x, y in zip(a, b))
+    return len(a) == len(b) and all(len(x) == len(y) and np.all(np.asarray(x) == np.asarray(y)) for x,
+                                    y in zip(a, b))
 
 
 def _same_structure(a, b, tuning: Tuning) -> bool:
