@@ -70,7 +70,7 @@ def test_flow_sensitivities_match_finite_differences(problems_dir):
 @pytest.mark.slow
 def test_costate_jumps_at_friction_events():
     """Coulomb friction: H = 1 + pᵀf is constant (= 0) only with the costate jumps."""
-    from toc_cli.check.necessary import costate_trajectory, multipliers
+    from toc_cli.check.necessary import costate_at_tf, costate_trajectory, multipliers
     from toc_cli.model.flow import ArcOptions, Flow, control_at, integrate_arcs
     from toc_cli.model.problem import build_problem
     from toc_cli.solve.pipeline import solve_problem
@@ -88,7 +88,7 @@ def test_costate_jumps_at_friction_events():
     bb = fin.bb
     _, S, segs = integrate_arcs(flow, p.initial, bb, ArcOptions(sens=True, dense=True))
     nu = multipliers(p, S[list(p.fixed)])
-    t, x, pp, _ = costate_trajectory(p, flow, bb, nu, segs, jumps=False)
+    t, x, pp, _ = costate_trajectory(p, flow, segs, costate_at_tf(p, nu), jumps=False)
     assert np.any(np.diff(np.sign(x[1])) != 0)               # the velocity does cross zero
     U = np.array([control_at(fin.bb.values, fin.bb.switches, tk) for tk in t]).T
     S = np.array([np.sign(flow.g(xk)) for xk in x.T]).T

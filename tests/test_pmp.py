@@ -125,7 +125,7 @@ def test_bvp_attempt_names_the_non_finite_equation():
     eta = np.linspace(0.0, 1.0, 51)
     y = np.zeros((4, eta.size))
     y[0] = np.where(eta > 0.5, -2.5, 0.0)          # x1 < -2 on the second half: log of a negative
-    sol, nodes, resid, msg = TPBVP(p).solve(s, 5.0, [1.0], eta, y, 1e-3, 1000)
+    sol, nodes, resid, msg = TPBVP(p).solve(s, 5.0, [1.0], (eta, y), (1e-3, 1000, None))
     assert sol is None
     assert msg.startswith("non-finite right-hand side of dynamics.x2 at t = ")
     t_bad = float(msg.split("at t = ")[1].split()[0])

@@ -18,7 +18,7 @@ B = np.array([[0.0], [1.0]])
     ((0.5, -0.5), (2.0, 0.0), 1.0, 4.0),
 ])
 def test_double_integrator_closed_form(x0, xf, tf, r):
-    ws = three_step(A, B, [r], x0, xf, tf)
+    ws = three_step((A, B), [r], (x0, xf), tf)
     x, P, u = double_integrator_soft_lq(x0, xf, tf, r, ws.t)
     np.testing.assert_allclose(ws.x, x, atol=1e-8)
     np.testing.assert_allclose(ws.p, 2 * P, atol=1e-8)      # BVP scaling of eq. 11
@@ -28,7 +28,7 @@ def test_double_integrator_closed_form(x0, xf, tf, r):
 
 
 def test_free_final_state_has_zero_costate():
-    ws = three_step(A, B, [1.0], (1.0, 0.0), (0.0, 0.0), 3.0, fixed=[True, False])
+    ws = three_step((A, B), [1.0], ((1.0, 0.0), (0.0, 0.0)), 3.0, fixed=[True, False])
     assert abs(ws.p[1, -1]) < 1e-10
 
 

@@ -187,12 +187,13 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
                      verified=rep.verified(tuning.verify), comparison=job)
 
 
-def evaluate_singular(problem: Problem, flow: Flow, read, p0, laws: dict, *, source: str,
+def evaluate_singular(problem: Problem, flow: Flow, start, laws: dict, *, source: str,
                       tuning: Tuning = DEFAULT) -> Candidate:
-    """A structure with singular arcs whose control varies (``read``: from
-    toc_cli.singular_finish.read_varying), finished by shooting on the state–costate flow
-    from the costate ``p0``, replayed and checked, accepted by the same rule as
-    :func:`evaluate` (no loop to compare with)."""
+    """A structure with singular (or interior) arcs whose control varies, finished by
+    shooting on the state–costate flow from ``start`` = (the structure read, e.g. by
+    toc_cli.finish.singular_finish.read_varying, and the costate p(0)), replayed and
+    checked, accepted by the same rule as :func:`evaluate` (no loop to compare with)."""
+    read, p0 = start
     from ..check.replay import replay
     from ..finish.singular_finish import answer_control, check_singular, solve_singular
 

@@ -116,9 +116,17 @@ def multipliers(problem: Problem, S: np.ndarray,
     return np.linalg.lstsq(S.T, e, rcond=rcond)[0]
 
 
-def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarray | None, segs, *,
-                       jumps: bool = True, tune: VerifyTuning = DEFAULT.verify, p_tf: np.ndarray | None = None):
-    """States, costates and signs on a grid: p(tf) = ν (fixed states), 0 (free); ṗ = −f_xᵀp backward.
+def costate_at_tf(problem: Problem, nu) -> np.ndarray:
+    """p(tf): ν on the fixed final states, 0 on the free ones (transversality)."""
+    p = np.zeros(problem.n)
+    p[list(problem.fixed)] = nu
+    return p
+
+
+def costate_trajectory(problem: Problem, flow: Flow, segs, p_tf: np.ndarray, *, jumps: bool = True,
+                       tune: VerifyTuning = DEFAULT.verify):
+    """States, costates and signs on a grid of [0, tf] from p(tf) = ``p_tf`` (see
+    :func:`costate_at_tf`); ṗ = −f_xᵀp backward.
 
     The sweep goes backward over the pieces ``segs`` of the forward solution
     (those that gave ν) on which both the control and the signs
@@ -134,12 +142,8 @@ def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarra
     (sign(g_j(x)) is ambiguous where g_j = 0).
     """
     n = problem.n
-    if p_tf is not None:                          # (the whole costate at tf given)
-        p = np.array(p_tf, float)
-    else:
-        p = np.zeros(n)
-        p[list(problem.fixed)] = nu
-    t_all = np.linspace(0.0, bb.tf, tune.costate_points)
+    p = np.array(p_tf, float)
+    t_all = np.linspace(0.0, float(segs[-1].t[-1]), tune.costate_points)     # the forward run ends at tf
     Y = np.full((2 * n, t_all.size), np.nan)
     signs = np.zeros((flow.ns, t_all.size))
     for k in range(len(segs) - 1, -1, -1):      # zero-length pieces carry sign changes (an event at tf)
@@ -147,16 +151,17 @@ def costate_trajectory(problem: Problem, flow: Flow, bb: BangBang, nu: np.ndarra
         a, b = float(sg.t[-1]), float(sg.t[0])
         if a > b:
             mask = (t_all <= a) & (t_all >= b) & np.isnan(Y[0])
-            p = _sweep_piece(flow, sg, p, t_all, mask, Y, tune)
+            p = _sweep_piece(flow, sg, p, (t_all, mask, Y), tune)
             signs[:, mask] = sg.s[:, None]
         if k > 0 and flow.ns and jumps:
             p = _jump(flow, segs[k - 1], sg, p)
     return t_all, Y[:n], Y[n:], signs
 
 
-def _sweep_piece(flow: Flow, sg, p, t_all, mask, Y, tune: VerifyTuning) -> np.ndarray:
-    """Integrate [x; p] backward over one piece; fill Y at the masked grid times; p at its start."""
-    n = flow.n
+def _sweep_piece(flow: Flow, sg, p, grid, tune: VerifyTuning) -> np.ndarray:
+    """Integrate [x; p] backward over one piece; fill Y at the masked grid times (``grid`` =
+    (t_all, mask, Y)); p at its start."""
+    (t_all, mask, Y), n = grid, flow.n
 
     calls = [0]
 
@@ -203,7 +208,8 @@ class _Check:
 
     def sweep(self, nu=None, p_tf=None):
         """:func:`costate_trajectory` from ν (fixed states) or from a whole p(tf)."""
-        return costate_trajectory(self.problem, self.flow, self.bb, nu, self.segs, tune=self.tune, p_tf=p_tf)
+        p_tf = p_tf if p_tf is not None else costate_at_tf(self.problem, nu)
+        return costate_trajectory(self.problem, self.flow, self.segs, p_tf, tune=self.tune)
 
     def conditions_from(self, nu=None, p_tf=None, p0: float = 1.0) -> NecessaryConditions:
         """:func:`conditions` on the costate sweep from ν or from a whole p(tf)."""
@@ -324,7 +330,7 @@ def _singular_multipliers(check: _Check, nu, S_fixed) -> np.ndarray:
     null = vt[rank:]
     if not len(null):
         return nu
-    t = np.linspace(0.0, bb.tf, tune.costate_points)          # costate_trajectory's grid
+    t = np.linspace(0.0, float(check.segs[-1].t[-1]), tune.costate_points)   # costate_trajectory's grid
     mask = _on_singular_arcs(problem, bb, t)
     U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
 
@@ -476,22 +482,22 @@ def _family(check: _Check, nu, S_fixed) -> _Family | None:
     return _Family(null=null, G0=G0[live], Gc=Gc[live], E0=E0, Ec=Ec, Pn=Pn, x=x, U=U, Sg=Sg)
 
 
-def _least_violation(fam: _Family, g0, e0, a_eq=None, b_eq=None, least_c: bool = False):
-    """min ε: g0 + Gc c ≥ −ε, |e0 + Ec c| ≤ ε (and a_eq [c, ε] = b_eq); then (``least_c``)
+def _least_violation(fam: _Family, g0, e0, eq=None, least_c: bool = False):
+    """min ε: g0 + Gc c ≥ −ε, |e0 + Ec c| ≤ ε (and ``eq`` = (a_eq, b_eq): a_eq [c, ε] = b_eq); then (``least_c``)
     the least |c|₁ at that ε.  Returns c, or None when the linear program fails."""
     k, Gc, Ec = fam.k, fam.Gc, fam.Ec
     one_g, one_e = np.ones((len(g0), 1)), np.ones((len(e0), 1))
     A = np.vstack([np.hstack([-Gc, -one_g]), np.hstack([Ec, -one_e]), np.hstack([-Ec, -one_e])])
     b = np.concatenate([g0, -e0, e0])
-    x = _linprog_rows(np.r_[np.zeros(k), 1.0], A, b, [(None, None)] * k + [(0, None)], a_eq, b_eq)
+    x = _linprog_rows(np.r_[np.zeros(k), 1.0], A, b, [(None, None)] * k + [(0, None)], eq=eq)
     if x is None or not least_c:
         return None if x is None else x[:k]
     eps = x[-1] * (1 + _LP_REL) + _LP_ABS          # the least violation, up to the LP's round-off
     Ic, zc = np.eye(k), np.zeros((k, 1))
     x2 = _linprog_rows(np.r_[np.zeros(k + 1), np.ones(k)], np.hstack([A, np.zeros((A.shape[0], k))]), b,
                        [(None, None)] * k + [(0, eps)] + [(0, None)] * k,
-                       A_fixed=np.vstack([np.hstack([Ic, zc, -Ic]), np.hstack([-Ic, zc, -Ic])]),
-                       b_fixed=np.zeros(2 * k))                   # w ≥ |c|
+                       fixed=(np.vstack([np.hstack([Ic, zc, -Ic]), np.hstack([-Ic, zc, -Ic])]),
+                              np.zeros(2 * k)))                   # w ≥ |c|
     return x[:k] if x2 is None else x2[:k]
 
 
@@ -501,7 +507,7 @@ def _abnormal_member(problem: Problem, flow: Flow, fam: _Family):
     if not fam.G0.size:
         return None
     c = _least_violation(fam, np.zeros_like(fam.G0), np.zeros_like(fam.E0),
-                         a_eq=np.r_[np.mean(fam.Gc, axis=0), 0.0][None], b_eq=[1.0])
+                         eq=(np.r_[np.mean(fam.Gc, axis=0), 0.0][None], [1.0]))
     if c is None:
         return None
     sigma_dirs = _sigma_directions(problem, flow, fam.x, fam.U, fam.Sg)
@@ -512,13 +518,23 @@ def _abnormal_member(problem: Problem, flow: Flow, fam: _Family):
     return fam.null.T @ c / scale
 
 
-def _linprog_rows(cost, A, b, bounds, A_eq=None, b_eq=None, A_fixed=None, b_fixed=None):
-    """min costᵀx subject to A x ≤ b (and A_eq x = b_eq, A_fixed x ≤ b_fixed), by cutting
-    planes: the costate grid gives tens of thousands of rows in a few unknowns, which
-    HiGHS takes seconds over; a sample of the rows is solved and the most violated of the
-    rest are added until none is violated (the same optimum).  None when an LP fails."""
-    rows = np.unique(np.linspace(0, len(b) - 1, min(len(b), 400)).astype(int)) if len(b) else np.zeros(0, int)
-    tol = 1e-12 * max(1.0, float(np.max(np.abs(b), initial=0.0)), float(np.max(np.abs(A), initial=0.0)))
+#: Cutting planes of :func:`_linprog_rows`: rows of the first sample, least rows added per
+#: round (and a twentieth of all: at most ~20 rounds), and the violation (relative to the
+#: largest coefficient) that counts, the LP solver's round-off.
+_LP_SAMPLE, _LP_ADD, _LP_VIOLATION = 400, 64, 1e-12
+
+
+def _linprog_rows(cost, A, b, bounds, eq=None, fixed=None):
+    """min costᵀx subject to A x ≤ b (and ``eq`` = (A_eq, b_eq): A_eq x = b_eq, ``fixed`` =
+    (A_fixed, b_fixed): A_fixed x ≤ b_fixed, always kept), by cutting planes: the costate
+    grid gives tens of thousands of rows in a few unknowns, which HiGHS takes seconds
+    over; a sample of the rows is solved and the most violated of the rest are added
+    until none is violated (the same optimum).  None when an LP fails."""
+    A_eq, b_eq = eq if eq is not None else (None, None)
+    A_fixed, b_fixed = fixed if fixed is not None else (None, None)
+    rows = (np.unique(np.linspace(0, len(b) - 1, min(len(b), _LP_SAMPLE)).astype(int)) if len(b)
+            else np.zeros(0, int))
+    tol = _LP_VIOLATION * max(1.0, float(np.max(np.abs(b), initial=0.0)), float(np.max(np.abs(A), initial=0.0)))
     while True:
         Au, bu = A[rows], b[rows]
         if A_fixed is not None:
@@ -532,7 +548,7 @@ def _linprog_rows(cost, A, b, bounds, A_eq=None, b_eq=None, A_fixed=None, b_fixe
         bad = np.flatnonzero(viol > tol)
         if not bad.size:
             return lp.x
-        worst = bad[np.argsort(viol[bad])[::-1][:max(64, len(b) // 20)]]     # at most ~20 rounds
+        worst = bad[np.argsort(viol[bad])[::-1][:max(_LP_ADD, len(b) // 20)]]
         rows = np.union1d(rows, worst)
 
 

@@ -248,21 +248,10 @@ def solve(
         _fail(exc)
     old = signal.signal(signal.SIGTERM, _sigterm)
     try:
-        outcome = failure = None
-        with Progress(prob, quiet or as_json) as prog:
-            try:
-                outcome = solve_problem(prob, opts, on_attempt=prog)
-            except KeyboardInterrupt:
-                pass
-            except TocError as exc:
-                failure = exc
+        outcome, failure = _solve_live(solve_problem, prob, opts, quiet or as_json)
         # (after the live display has drawn its last frame: the message is the last line)
         if failure is not None:
-            if as_json:                   # a JSON reader still gets one object on stdout
-                sys.stdout.write(strict_json({"problem": prob.name, "status": getattr(failure, "status",
-                                                                                      "failed"),
-                                             "message": str(failure), "tf": None, "output": None}) + "\n")
-            _fail(failure)
+            _failed(prob, failure, as_json)
         if outcome is None:
             _say("yellow", "interrupted before the first feasible solution; nothing written")
             raise typer.Exit(130)
@@ -274,6 +263,28 @@ def solve(
     _report(outcome, summary, out, quiet, as_json)
     _DONE["quick_exit"] = True           # the result file is written and closed
     raise typer.Exit(outcome.status.exit_code)
+
+
+def _solve_live(solve_problem, prob, opts, quiet: bool):
+    """(SolveOutcome or None, TocError or None): the solve under the live display; None and
+    None when it was interrupted before its first feasible solution."""
+    outcome = failure = None
+    with Progress(prob, quiet) as prog:
+        try:
+            outcome = solve_problem(prob, opts, on_attempt=prog)
+        except KeyboardInterrupt:
+            pass
+        except TocError as exc:
+            failure = exc
+    return outcome, failure
+
+
+def _failed(prob, failure, as_json: bool) -> None:
+    """A solve that ended in a TocError: one JSON object on stdout (``--json``), the error line."""
+    if as_json:                   # a JSON reader still gets one object on stdout
+        sys.stdout.write(strict_json({"problem": prob.name, "status": getattr(failure, "status", "failed"),
+                                      "message": str(failure), "tf": None, "output": None}) + "\n")
+    _fail(failure)
 
 
 def _write(out, outcome, summary: dict, opts) -> None:

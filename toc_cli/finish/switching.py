@@ -382,7 +382,10 @@ class _Newton:
         ms = self._merit(cs, Ss, nut)
         return (zs, nut, cs, Ss, ms) if ms < bound else None
 
-    def take(self, lam, zt, nut, ct, St, mt, merit) -> None:
+    def take(self, step) -> None:
+        """Move to the point of :meth:`line_search`'s ``step`` = (λ, z, ν, c, S, its merit,
+        the merit it was compared with); update the Hessian after a full step."""
+        lam, zt, nut, ct, St, mt, merit = step
         if lam < 1.0:
             self.H = None                 # a damped step: take a fresh Hessian next time
         else:
@@ -424,7 +427,7 @@ def _kkt_newton(fit: _Fit, bb: BangBang) -> NewtonResult:
             stalled = stalled + 1 if step[0] <= t.stall_lambda else 0
             if stalled >= t.stall_steps:
                 raise RuntimeError(f"{stalled} heavily damped steps in a row (stalled)")
-            nw.take(*step)
+            nw.take(step)
             if nw.converged(dz):
                 return NewtonResult(bb.with_z(nw.z), "", it)
         c, g = np.linalg.norm(nw.c), np.linalg.norm(nw.grad())

@@ -21,6 +21,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from scipy.integrate import solve_bvp
@@ -119,6 +120,15 @@ class LoopResult:
         return replace(self, attempts=earlier.attempts + self.attempts)
 
 
+class _At(NamedTuple):
+    """Where in Fig. 1 a BVP attempt is: loop indices n and i, its tf, the step δ."""
+
+    n: int
+    i: int
+    tf: float
+    delta: float
+
+
 class _Diverged(Exception):
     pass
 
@@ -182,14 +192,15 @@ class TPBVP:
         xs = ", ".join(f"{a} = {b:.4g}" for a, b in zip(self.states, y[:n, k]))
         return f"non-finite {what} of {name} at t = {eta[k] * tf:.6g} ({xs})"
 
-    def solve(self, system: PMPSystem, tf: float, R, eta, y, tol: float, max_nodes: int,
-              max_growth: float | None = None):
-        """Solve at fixed tf; return (BVPSolution or None, nodes, residual, message).
+    def solve(self, system: PMPSystem, tf: float, R, guess, limits: tuple):
+        """Solve at fixed tf from ``guess`` = (eta, y) within ``limits`` = (tol, max_nodes,
+        max_growth or None); return (BVPSolution or None, nodes, residual, message).
 
         A Newton iterate whose right-hand side is not finite ends the attempt
         at once (solve_bvp would otherwise refine the mesh up to the node cap
         around the blow-up before giving up); the message names the equation.
         """
+        (eta, y), (tol, max_nodes, max_growth) = guess, limits
         fun0, jac = system.bvp_functions(tf, R)
         grown = np.inf if max_growth is None else max_growth * eta.size
 
@@ -358,13 +369,14 @@ class Fig1Loop:
         return int(min(self.cfg.max_nodes, max(self.tune.min_node_cap,
                                                self.tune.node_growth * best.eta.size)))
 
-    def _attempt(self, system, n, i, tf, delta, R, eta, y):
+    def _attempt(self, system, at: "_At", R, guess):
+        """One BVP solve at ``at`` (loop indices n, i, tf, δ) from ``guess`` = (eta, y)."""
         t0 = time.perf_counter()
         growth = self.tune.refine_growth if self.fast and self._best is not None else None
-        sol, nodes, resid, msg = self.bvp.solve(system, tf, R, eta, y, self.cfg.tol, self._node_cap(), growth)
+        sol, nodes, resid, msg = self.bvp.solve(system, at.tf, R, guess, (self.cfg.tol, self._node_cap(), growth))
         tk = self.target_kappa
         scale = float(system.kappa[0] / tk[0]) if tk.size else 1.0
-        a = Attempt(n=n, i=i, tf=float(tf), delta=float(delta), success=sol is not None,
+        a = Attempt(n=at.n, i=at.i, tf=float(at.tf), delta=float(at.delta), success=sol is not None,
                     nodes=nodes, max_residual=resid, seconds=time.perf_counter() - t0,
                     R=tuple(float(r) for r in R), message=msg, kappa_scale=scale)
         self._attempts.append(a)
@@ -379,10 +391,10 @@ class Fig1Loop:
         self._snapshots.append((sol.tf, sol.eta.copy(), u))
         return Accepted(solution=sol, level=level, delta=delta, system=self.system)
 
-    def _solve_with_homotopy(self, n, i, tf, step, R, eta, y, start):
-        def solve(system, R_, e, y_):
-            return self._attempt(system, n, i, tf, step, R_, e, y_)
-        return kappa_homotopy(self.system, solve, R, eta, y, start=start, tune=self.tune)
+    def _solve_with_homotopy(self, at: "_At", R, guess, start):
+        def solve(system, R_, guess_):
+            return self._attempt(system, at, R_, guess_)
+        return kappa_homotopy(self.system, solve, R, guess, start=start, tune=self.tune)
 
     # ---- the two loops of Fig. 1
 
@@ -392,9 +404,10 @@ class Fig1Loop:
         eta0 = warm.t / warm.tf
         y0 = np.vstack([warm.x, warm.p])
         R = np.array(cfg.R, float)
-        sol = self._attempt(self.system, 0, 0, cfg.tf0, 0.0, R, eta0, y0)
+        at = _At(0, 0, cfg.tf0, 0.0)
+        sol = self._attempt(self.system, at, R, (eta0, y0))
         if sol is None and self.system.kappa.size:
-            sol = self._solve_with_homotopy(0, 0, cfg.tf0, 0.0, R, eta0, y0, self.tune.kappa_start_tf0)
+            sol = self._solve_with_homotopy(at, R, (eta0, y0), self.tune.kappa_start_tf0)
         if sol is None:
             last = self._attempts[-1].message if self._attempts else ""
             why = f" ({last})" if last.startswith("non-finite") else ""
@@ -410,17 +423,18 @@ class Fig1Loop:
         if i > 0 and self.problem.m > 1:
             R_try = update_R(best.R, control_rates(self.system, best, self.tune), self.tune.r_floor)
         eta, y = prune_mesh(best.eta, best.y, self.tune)
-        sol = self._attempt(self.system, n, i, tf, step, R_try, eta, y)
+        at = _At(n, i, tf, step)
+        sol = self._attempt(self.system, at, R_try, (eta, y))
         if sol is None and R_try is not best.R:
             # A new R (eq. 23) that defeats Newton's method says nothing
             # about feasibility: retry this tf with the last feasible R.
             R_try = best.R
-            sol = self._attempt(self.system, n, i, tf, step, R_try, eta, y)
+            sol = self._attempt(self.system, at, R_try, (eta, y))
         if (sol is None and self.homotopy and self.system.kappa.size
                 and interior_fraction(self.system, best, self.tune) > self.tune.homotopy_interior):
             # sticking arcs (controls held inside their bounds) change topology;
             # once the control is mostly saturated a failure is taken at its word
-            sol = self._solve_with_homotopy(n, i, tf, step, R_try, eta, y, self.tune.kappa_start)
+            sol = self._solve_with_homotopy(at, R_try, (eta, y), self.tune.kappa_start)
         return sol
 
     def _iterate(self):
@@ -453,24 +467,24 @@ def handed_off(loop: LoopResult, acc: Accepted) -> LoopResult:
                            f"(level i = {acc.level}, δ = {acc.delta:.3g})")
 
 
-def kappa_homotopy(system: PMPSystem, solve, R, eta, y, start: float = DEFAULT.loop.kappa_start,
+def kappa_homotopy(system: PMPSystem, solve, R, guess, start: float = DEFAULT.loop.kappa_start,
                    tune: LoopTuning = DEFAULT.loop):
     """Reach a solution at the full κ = k·v⁺ (eq. 32) by continuation in κ.
 
     With steep smoothing, a sticking arc (a velocity held at zero by
     friction) appearing or vanishing defeats Newton's method; at a smaller κ
-    the same tf is easy.  ``solve(system, R, eta, y)`` is tried on the system
+    the same tf is easy.  ``solve(system, R, (eta, y))`` is tried on the system
     with κ·start, then at increasing κ with adaptive steps in log10 κ (up to
     ``system``'s own κ).  Returns None when a step below ``tune.kappa_step_min``
     decades fails or ``tune.max_kappa_steps`` are spent.
     """
     target = system.kappa.copy()
     done, step = np.log10(start), tune.kappa_step
-    sol = solve(system.with_kappa(target * 10**done), R, eta, y)
+    sol = solve(system.with_kappa(target * 10**done), R, guess)
     steps = 0
     while sol is not None and done < 0 and steps < tune.max_kappa_steps:
         nxt = min(done + step, 0.0)
-        trial = solve(system.with_kappa(target * 10**nxt), R, sol.eta, sol.y)
+        trial = solve(system.with_kappa(target * 10**nxt), R, (sol.eta, sol.y))
         steps += 1
         if trial is None:
             step /= 3

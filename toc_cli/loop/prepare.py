@@ -24,7 +24,7 @@ def warm_start(problem: Problem, linear_model=None,
     xf = [v if v is not None else 0.0 for v in problem.final]
     fixed = [v is not None for v in problem.final]
     try:
-        ws = three_step(A, B, cfg.R, problem.initial, xf, cfg.tf0, fixed=fixed, rtol=tune.warm_rtol)
+        ws = three_step((A, B), cfg.R, (problem.initial, xf), cfg.tf0, fixed=fixed, rtol=tune.warm_rtol)
     except RuntimeError as exc:
         raise SolveError(f"warm start failed: {exc}; try another solver.tf0") from None
     if not np.all(np.isfinite(ws.x)) or not np.all(np.isfinite(ws.p)):

@@ -54,24 +54,31 @@ class WarmStart:
         return np.max(np.abs(ratio), axis=1)
 
 
-def three_step(A, B, R, x0, xf, tf, fixed=None, num=401, rtol=1e-8, atol=1e-10) -> WarmStart:
+#: Points of the warm start's output grid on [0, tf0].
+WARM_POINTS = 401
+#: Absolute integration tolerance of the Riccati sweeps, as a fraction of the relative one.
+ATOL_RATIO = 1e-2
+
+
+def three_step(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
     """Minimum-energy solution of the linear model by eqs 13–16.
 
     Parameters
     ----------
-    A : array, shape (n, n)
-    B : array, shape (n, m)
+    model : (A, B), arrays of shapes (n, n) and (n, m)
     R : array, shape (m,)
         Diagonal of R.
-    x0 : array, shape (n,)
-    xf : array, shape (n,)
-        Target; entries of free states are ignored.
+    ends : (x0, xf), arrays of shape (n,)
+        The start and the target; entries of free states in xf are ignored.
     tf : float
     fixed : sequence of bool, optional
         Which states are fixed at tf (default: all).
-    num : int
-        Number of output points.
+    rtol : float
+        Integration tolerance (atol = ``ATOL_RATIO`` × rtol); the output has
+        ``WARM_POINTS`` points.
     """
+    (A, B), (x0, xf) = model, ends
+    atol, num = rtol * ATOL_RATIO, WARM_POINTS
     A = np.asarray(A, float)
     B = np.asarray(B, float)
     n = A.shape[0]

@@ -280,10 +280,11 @@ def _resign(flow, x, u, s):
     return flow.initial_signs(x, u)
 
 
-def _piece_fortran(rhs, y0, span, tol, x_max, n, nsteps):
+def _piece_fortran(rhs, y0, span, tol, bound, nsteps):
     """DOP853 from scipy's Fortran ``ode`` interface: the same method as solve_ivp's
-    DOP853 with the stepping loop in compiled code (several times faster)."""
-    (a, b), (rtol, atol) = span, tol
+    DOP853 with the stepping loop in compiled code (several times faster); ``bound`` =
+    (x_max or None, n): the blow-up bound on the first n components."""
+    (a, b), (rtol, atol), (x_max, n) = span, tol, bound
     r = ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol, nsteps=nsteps)
     r.set_initial_value(y0, a)
     with warnings.catch_warnings():
@@ -339,7 +340,7 @@ def _piece(flow, state, span, run: _Run, skip=None):
         y0 = x
     if not watched and not dense:
         try:
-            y = _piece_fortran(rhs, y0, (a, b), (rtol, atol), x_max, n, flow.eps.max_steps)
+            y = _piece_fortran(rhs, y0, (a, b), (rtol, atol), (x_max, n), flow.eps.max_steps)
             return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
         except Diverged:
             pass        # e.g. "step size too small" on a sliver of an arc: solve_ivp below decides

@@ -418,15 +418,18 @@ def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
     samples = _Samples(can)
     try:
         with _time_bound(seconds):
-            derivs, k, a, b, note = _derivatives(can, i, samples, time.monotonic() + seconds)
-            return _result(can, i, control, sigma, derivs, k, a, b, note)
+            return _result(can, i, sigma, _derivatives(can, i, samples, time.monotonic() + seconds))
     except TimeLimit:
         return _no_law(control, i, sigma, (sigma,), f"no singular law (sympy exceeded the time bound of "
                                                     f"{seconds:g} s)", can)
 
 
-def _result(can, i, control, sigma, vs, k, a, b, note) -> SingularArc:
-    """The SingularArc of a finished derivation (see :func:`singular_law`)."""
+def _result(can, i, sigma, derived) -> SingularArc:
+    """The SingularArc of a finished derivation (see :func:`singular_law`); ``derived``:
+    what :func:`_derivatives` returns (the derivatives of σ_i, the order k where u_i
+    appears, its coefficients a + b·u_i, a note)."""
+    vs, k, a, b, note = derived
+    control = can.problem.controls[i]
     r = _ruled_out(can, i, vs)
     derivs = _thaw_all(can, [can.dot_p(v) for v in vs])
     if k is None:

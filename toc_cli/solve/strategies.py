@@ -367,7 +367,7 @@ def _direct_interior(ctx: Context, pool) -> Found:
     d, p, tn = ctx.direct_solution, ctx.problem, ctx.tuning
     read = read_interior(p, *d.piecewise(tn.structure.samples), d.tf, ctx.interior_laws, tn.structure)
     budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
-    return Found((evaluate_singular(p, ctx.flow, read, d.p[:, 0], ctx.interior_laws,
+    return Found((evaluate_singular(p, ctx.flow, (read, d.p[:, 0]), ctx.interior_laws,
                                     source="direct (interior arcs)", tuning=budget),))
 
 
@@ -433,7 +433,7 @@ def _singular(ctx: Context, mesh, tf: float, p0, source: str) -> Found:
             or not all(v is not None and v.exists and not v.constant and v.law_fn is not None for v in laws.values())):
         return Found()
     read = read_varying(p, *mesh, tf, set(laws), tn.structure)
-    return Found((evaluate_singular(p, ctx.flow, read, p0, laws, source=f"{source} (singular arcs)",
+    return Found((evaluate_singular(p, ctx.flow, (read, p0), laws, source=f"{source} (singular arcs)",
                                     tuning=tn),))
 
 
