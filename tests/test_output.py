@@ -10,6 +10,7 @@ import pytest
 
 from toc_cli.commands.batch import stored_summary
 from toc_cli.commands.report import _kind, load_summary
+from toc_cli.commands.batch import Execution
 from toc_cli.commands.sweep import read_sweep, run_sweep
 from toc_cli.io.h5meta import HDF5_OWN_ATTRS, as_text, decode_table
 from toc_cli.io.output import read_result, stored_problem, write_result
@@ -68,7 +69,7 @@ def sweep(tmp_path_factory):
     src = d / "di.yaml"
     src.write_text(TEXT.replace("name: di_friction", "name: di").replace(" - 0.2*sign(v)", ""))
     out = d / "di_sweep.h5"
-    run_sweep(src, ["initial.x=0.5:1:2"], out, workers=1, options=SolveOptions(strategy="paper"))
+    run_sweep(src, ["initial.x=0.5:1:2"], out, run=Execution(workers=1), options=SolveOptions(strategy="paper"))
     return out
 
 

@@ -117,11 +117,12 @@ def test_neighbour_seeds_put_the_other_bound_on_extra_arcs():
 def test_asymmetric_sweep_matches_single_solves(tmp_path):
     """Every point of a sweep with bounds [−2, 1], across the switching curve (the first
     arc changes bound between x = −0.5 and 0 at v = 0.5), agrees with a single solve."""
+    from toc_cli.commands.batch import Execution
     from toc_cli.commands.sweep import run_sweep
     from toc_cli.model.problem import load_problem
     from toc_cli.solve.pipeline import solve_problem
 
-    res = run_sweep(ASYM, ["initial.x=-1:1:5", "initial.v=-1:0.5:2"], tmp_path / "asym.h5", workers=1)
+    res = run_sweep(ASYM, ["initial.x=-1:1:5", "initial.v=-1:0.5:2"], tmp_path / "asym.h5", run=Execution(workers=1))
     assert (res.status == "converged").all(), res.message
     assert any(s.startswith("neighbour") for s in res.source.ravel())      # warm starts were used
     (kx, xs), (kv, vs) = res.axes

@@ -312,12 +312,25 @@ def run_dask(todo: list[Job], options: SolveOptions, scheduler: str, timeout, re
         client.close()
 
 
-def run_batch(paths, out_dir, *, workers: int | None = None, scheduler: str | None = None,
-              timeout: float | None = None, retries: int = 1, options: SolveOptions | None = None,
+@dataclass(frozen=True)
+class Execution:
+    """Where and how the tasks of a batch or a sweep run: ``workers`` local processes (None:
+    the cores) or a Dask ``scheduler`` address; a batch task's ``timeout`` (seconds, None:
+    none) and the ``retries`` of a killed one."""
+
+    workers: int | None = None
+    scheduler: str | None = None
+    timeout: float | None = None
+    retries: int = 1
+
+
+def run_batch(paths, out_dir, *, run: Execution = Execution(), options: SolveOptions | None = None,
               report=None, junit=None) -> list[dict]:
     """Solve every problem file; write ``out_dir/summary.json`` (and a JUnit report to
     ``junit``); return the records."""
     from ..io.output import check_writable
+
+    workers, scheduler, timeout, retries = run.workers, run.scheduler, run.timeout, run.retries
 
     options = options or SolveOptions()
     out_dir = Path(out_dir)

@@ -510,7 +510,7 @@ def batch(
 ):
     """Solve many problems; reuse current results; write DIR/summary.json. Exit 1 if any failed
     or missed its expected value (literature entry with expect: true)."""
-    from .batch import batch_failed, problem_files, run_batch
+    from .batch import Execution, batch_failed, problem_files, run_batch
 
     try:
         options = _options(strategy, finish=not no_finish, multistart=multistart, overrides=tuple(set_ or []),
@@ -533,8 +533,8 @@ def batch(
 
     try:
         with _sigterm_interrupts():
-            records = run_batch(paths, output, workers=workers, scheduler=scheduler, timeout=timeout,
-                                retries=retries, options=options, report=report, junit=junit)
+            records = run_batch(paths, output, run=Execution(workers, scheduler, timeout, retries), options=options,
+                                report=report, junit=junit)
     except KeyboardInterrupt:
         _say("yellow", "interrupted", f": finished results are kept; {output / 'summary.json'} lists them")
         raise typer.Exit(130)
@@ -581,11 +581,12 @@ def sweep(
     import numpy as np
 
     from ..model.problem import load_problem
+    from .batch import Execution
     from .sweep import run_sweep
 
     t0 = time.perf_counter()
     try:
-        opts = _options(strategy, finish=not no_finish, time_limit=time_limit)
+        opts = _options(strategy, finish=not no_finish, time_limit=time_limit, overrides=tuple(set_ or ()))
         name = load_problem(problem, list(set_ or [])).name
     except TocError as exc:
         _fail(exc)
@@ -602,9 +603,7 @@ def sweep(
 
     try:
         with _sigterm_interrupts():
-            res = run_sweep(problem, grid, out, workers=workers, scheduler=scheduler,
-                            base=list(set_ or []), options=opts,
-                            report=report)
+            res = run_sweep(problem, grid, out, run=Execution(workers, scheduler), options=opts, report=report)
     except KeyboardInterrupt:
         _say("yellow", "interrupted", f": the finished points are in {out}")
         raise typer.Exit(130)

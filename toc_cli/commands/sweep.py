@@ -34,6 +34,7 @@ from ..errors import InputError, TocError
 from ..model.structure import BangBang, with_end_arc
 from ..settings import DEFAULT, SolveOptions, Tuning
 from ..solve.result import Status
+from .batch import Execution
 
 #: Largest number of grid points of one sweep (an input limit, not tuning).
 MAX_POINTS = 100_000
@@ -272,15 +273,16 @@ def key_unit(problem, key: str) -> str | None:
     return None
 
 
-def run_sweep(problem_path, grid: list[str], out, *, workers: int | None = None,
-              scheduler: str | None = None, base: list[str] | None = None, options: SolveOptions | None = None,
-              report=None) -> SweepResult:
-    """Solve the grid; write ``out`` after every chunk; return the result."""
+def run_sweep(problem_path, grid: list[str], out, *, run: Execution = Execution(),
+              options: SolveOptions | None = None, report=None) -> SweepResult:
+    """Solve the grid (``options.overrides``: the ``--set`` items every point starts from);
+    write ``out`` after every chunk; return the result."""
     from ..io.output import check_writable
     from ..model.problem import load_problem, read_problem_text
 
-    base = list(base or [])
     options = options or SolveOptions()
+    base = list(options.overrides)
+    workers, scheduler = run.workers, run.scheduler
     axes = parse_grid(grid)
     prob = load_problem(problem_path, base)
     # every grid value must make a valid problem: check the corners before any solving
