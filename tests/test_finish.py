@@ -5,7 +5,7 @@ import pytest
 from analytic import harmonic_oscillator_optimum
 
 from toc_cli.check.replay import replay
-from toc_cli.finish.switching import solve_bang_bang
+from toc_cli.finish.switching import Limits, solve_bang_bang
 from toc_cli.model.flow import Flow, control_at
 from toc_cli.model.problem import load_problem
 from toc_cli.model.structure import BangBang, read_structure
@@ -27,10 +27,10 @@ def test_read_structure():
     p = load_problem(DATA / "double_integrator.yaml")
     t = np.linspace(0, 2, 2001)
     u = np.clip(-50 * (1 - t), -1, 1)[None, :]
-    bb, why = read_structure(p, t, u, 2.0)
+    bb, why = read_structure(p, (t, u), 2.0)
     assert why == "" and list(bb.values[0]) == [-1.0, 1.0]
     np.testing.assert_allclose(bb.switches[0], [1.0], atol=1e-3)
-    bb, why = read_structure(p, t, 0.3 * np.ones((1, t.size)), 2.0)
+    bb, why = read_structure(p, (t, 0.3 * np.ones((1, t.size))), 2.0)
     assert bb is None and "not bang-bang" in why
 
 
@@ -114,7 +114,7 @@ def test_newton_from_a_far_seed_keeps_full_steps_by_the_second_order_correction(
     from toc_cli.settings import DEFAULT
 
     res = solve_bang_bang(p, seed, tune=replace(DEFAULT.finish, max_newton=DEFAULT.handoff.max_newton),
-                          slsqp=False)
+                          limits=Limits(slsqp=False))
     assert res.ok, res.reason
     assert abs(res.bb.tf - ref) / ref < 1e-9, (res.bb.tf, ref)
 

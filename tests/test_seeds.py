@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from cases import BY_NAME, REFERENCES, solved
 
-from toc_cli.check.replay import replay
+from toc_cli.check.replay import Tabulated, replay
 from toc_cli.model.problem import load_problem
 from toc_cli.solve.pipeline import loop_control, solve_problem
 
@@ -30,7 +30,7 @@ def test_seed_form1(name):
     assert abs(out.loop.tf - case.tf) / case.tf < 1e-4, (out.loop.tf, case.tf)
     assert out.loop.tf <= _paper(p) * (1 + 1e-6)
     b = out.loop.best
-    r = replay(p, loop_control(out), b.tf, max_step=b.tf / 4000)
+    r = replay(p, Tabulated(loop_control(out)), b.tf)             # steps of at most tf / 4000
     assert r.terminal_miss < 1e-4          # the loop's control really reaches the target
     if p.m > 1:
         assert len(out.loop.R_history) > 1 and not np.allclose(out.loop.R_history[-1], p.solver.R)

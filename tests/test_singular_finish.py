@@ -107,10 +107,10 @@ def test_read_structure_with_a_constant_singular_arc():
     t = np.linspace(0.0, 5.0, 5001)
     u = np.where(t < 1.0, 1.0, np.where(t < 4.0, 0.0, -1.0))
     u[(t > 0.99) & (t < 1.02)] = 0.5                       # a blurred junction
-    bb, why = read_structure(P, t, u[None, :], 5.0, singular={0: 0.0}, tune=DEFAULT.structure)
+    bb, why = read_structure(P, (t, u[None, :]), 5.0, singular={0: 0.0}, tune=DEFAULT.structure)
     assert why == "" and list(bb.values[0]) == [1.0, 0.0, -1.0]
     assert abs(bb.switches[0][0] - 1.0) < 0.03 and abs(bb.switches[0][1] - 4.0) < 1e-3
-    bb2, why = read_structure(P, t, u[None, :], 5.0, tune=DEFAULT.structure)
+    bb2, why = read_structure(P, (t, u[None, :]), 5.0, tune=DEFAULT.structure)
     assert bb2 is None and "singular arc?" in why           # without a singular law: refused
 
 

@@ -241,7 +241,7 @@ def _finish(problem, flow, seed: BangBang, policy: Policy, tuning: Tuning):
     """(finished BangBang, '') or (None, reason)."""
     from dataclasses import replace
 
-    from ..finish.switching import feasible_at, solve_bang_bang
+    from ..finish.switching import Limits, feasible_at, solve_bang_bang
 
     tune = tuning.finish if policy.max_newton is None else replace(tuning.finish,
                                                                    max_newton=policy.max_newton)
@@ -249,11 +249,10 @@ def _finish(problem, flow, seed: BangBang, policy: Policy, tuning: Tuning):
         seed, miss = feasible_at(problem, flow, seed, tune)
         if not miss < tune.feasible_miss:
             return None, f"no feasible point at T = {seed.tf:.4g} (miss {miss:.1e})"
-    res = solve_bang_bang(problem, seed, flow, tune=tune, slsqp=policy.slsqp,
-                          tf_cap=seed.tf * (1 + policy.tf_cap), restore_miss=policy.restore_miss)
+    limits = Limits(slsqp=policy.slsqp, tf_cap=seed.tf * (1 + policy.tf_cap), restore_miss=policy.restore_miss)
+    res = solve_bang_bang(problem, seed, flow, tune=tune, limits=limits)
     if not res.ok and policy.without_guard and flow.target_zero.any():
-        res = solve_bang_bang(problem, seed, flow, tune=tune, slsqp=policy.slsqp, end_guard=0.0,
-                              tf_cap=seed.tf * (1 + policy.tf_cap), restore_miss=policy.restore_miss)
+        res = solve_bang_bang(problem, seed, flow, tune=tune, end_guard=0.0, limits=limits)
     return (res.bb, "") if res.ok else (None, res.reason)
 
 

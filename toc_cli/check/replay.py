@@ -58,33 +58,48 @@ def replay_bang_bang(problem: Problem, values, switches, tf: float, on_grid: boo
 
     switch_times = [float(t) for sw in switches for t in sw]
     grid = np.union1d(np.linspace(0.0, tf, tune.grid_points), switch_times) if on_grid else None
-    return replay(problem, lambda t: control_at(values, switches, t), tf, breaks=switch_times, grid=grid,
-                  constant_between_breaks=True, tune=tune)
+    return replay(problem, PiecewiseConstant(lambda t: control_at(values, switches, t)), tf, breaks=switch_times,
+                  grid=grid, tune=tune)
 
 
 def replay_tabulated(problem: Problem, control, tf: float, grid=None,
                      tune: VerifyTuning = DEFAULT.verify) -> Replay:
     """Replay a smooth (tabulated or interpolated) control with steps of at most tf / loop_steps."""
-    return replay(problem, control, tf, max_step=tf / tune.loop_steps, grid=grid, tune=tune)
+    return replay(problem, Tabulated(control), tf, grid=grid, tune=tune)
 
 
-def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | None = None, grid=None, *,
-           constant_between_breaks: bool = False, tune: VerifyTuning = DEFAULT.verify) -> Replay:
+class _Control:
+    """u(t) with a kind that tells :func:`replay` how to integrate it."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
+class PiecewiseConstant(_Control):
+    """A control that is constant between the replay's breaks (bang-bang): it is evaluated
+    once per segment, at its midpoint."""
+
+
+class Tabulated(_Control):
+    """A smooth control known on a grid (or interpolated): integrated with steps of at most
+    tf / ``verify.loop_steps``, so that no detail between its samples is stepped over."""
+
+
+def replay(problem: Problem, control, tf: float, breaks=(), grid=None, *,
+           tune: VerifyTuning = DEFAULT.verify) -> Replay:
     """Integrate ẋ = f(x, control(t)) from x0 over [0, tf].
 
     Parameters
     ----------
-    control : callable
-        t (float) -> u, shape (m,).
+    control : callable, PiecewiseConstant or Tabulated
+        t (float) -> u, shape (m,); its kind says how it is integrated (see those classes).
     breaks : sequence of float
         Times where the control is discontinuous (switch times); integration restarts there.
-    max_step : float or None
-        Largest step of the integrator (a tabulated control).
     grid : array or None
         Times on which ``Replay.grid_x`` is filled.
-    constant_between_breaks : bool
-        The control is constant between breaks (bang-bang): it is evaluated
-        once per segment, at its midpoint.
 
     The replay is bounded by ``tune.replay_max_rhs`` right-hand side evaluations and
     ``tune.replay_max_seconds`` seconds (a smoothed control replayed on sign()
@@ -92,7 +107,9 @@ def replay(problem: Problem, control, tf: float, breaks=(), max_step: float | No
     a bound the integration stops there: the replay is not verified and
     ``Replay.stopped`` names the bound.
     """
-    run = _Replayer(problem, control, tf, grid, {"max_step": max_step} if max_step else {}, tune)
+    constant_between_breaks = isinstance(control, PiecewiseConstant)
+    kw = {"max_step": tf / tune.loop_steps} if isinstance(control, Tabulated) else {}
+    run = _Replayer(problem, control, tf, grid, kw, tune)
     x = np.asarray(problem.initial, float)
     edges = [0.0, *sorted(b for b in breaks if 0.0 < b < tf), tf]
     with np.errstate(all="ignore"):

@@ -8,7 +8,6 @@ the pipeline and renders; exit codes come from the result status:
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys

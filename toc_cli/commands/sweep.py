@@ -220,7 +220,7 @@ class SweepResult:
 
     def write(self, path) -> None:
         """Write the sweep file atomically: root attributes, ``/grid`` and the per-point arrays."""
-        from ..io.h5meta import STR, dataset, set_attrs
+        from ..io.h5meta import dataset, set_attrs
         from ..io.output import atomic_h5
 
         keys = [k for k, _ in self.axes]
@@ -234,13 +234,13 @@ class SweepResult:
                       units=json.dumps(self.problem.units, ensure_ascii=False))
             g = h5.create_group("grid")
             for i, (k, v) in enumerate(self.axes):
-                ds = dataset(g, f"axis{i}", v, f"Values of {k} along axis {i} of the grid.", (k,),
+                ds = dataset(g, f"axis{i}", v, (f"Values of {k} along axis {i} of the grid.", (k,)),
                              units=key_unit(self.problem, k))
                 set_attrs(ds, key=k)
             for name, (text, units) in self._columns().items():
-                dataset(h5, name, getattr(self, name), text, keys, units=units)
+                dataset(h5, name, getattr(self, name), (text, keys), units=units)
             for name, text in POINT_TEXT.items():
-                dataset(h5, name, getattr(self, name).astype(str).astype(object), text, keys, dtype=STR)
+                dataset(h5, name, getattr(self, name).astype(str).astype(object), (text, keys))
         atomic_h5(path, fill)
 
     def _columns(self) -> dict:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -93,19 +94,28 @@ class _Fit:
         return c - self.xf, S
 
 
+class Limits(NamedTuple):
+    """How hard :func:`solve_bang_bang` tries: ``slsqp``: fall back to SLSQP (slower, more
+    robust) when Newton stalls; ``tf_cap``: give up at once when the restoration needs a
+    tf above it (the structure is then most likely wrong); ``restore_miss``: likewise when
+    the restoration leaves a scaled terminal miss above it."""
+
+    slsqp: bool = True
+    tf_cap: float = np.inf
+    restore_miss: float = np.inf
+
+
 def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
-                    tune: FinishTuning = DEFAULT.finish, slsqp: bool = True, end_guard: float | None = None,
-                    tf_cap: float = np.inf, restore_miss: float = np.inf) -> SwitchResult:
+                    tune: FinishTuning = DEFAULT.finish, end_guard: float | None = None,
+                    limits: Limits = Limits()) -> SwitchResult:
     """Minimize tf over the switch times of a fixed structure (see the module doc).
 
-    ``slsqp``: fall back to SLSQP (slower, more robust) when Newton stalls.
-    ``end_guard`` (default ``tune.end_guard``): see
-    :func:`toc_cli.flow.integrate_arcs` (only sign arguments that vanish at the
-    target are guarded).  ``tf_cap``: give up at once when the restoration needs
-    a tf above it (the structure is then most likely wrong); ``restore_miss``:
-    likewise when the restoration leaves a scaled terminal miss above it.  An
-    iterate with tf above ``tune.tf_horizon`` times the start's counts as diverged.
+    ``end_guard`` (default ``tune.end_guard``): see :class:`toc_cli.model.flow.ArcOptions`
+    (only sign arguments that vanish at the target are guarded).  ``limits``: see
+    :class:`Limits`.  An iterate with tf above ``tune.tf_horizon`` times the start's
+    counts as diverged.
     """
+    slsqp, tf_cap, restore_miss = limits
     fit = _Fit.of(problem, flow or Flow(problem), tune, horizon=tune.tf_horizon * bb.tf,
                   guard=tune.end_guard if end_guard is None else end_guard)
     rb, rmiss = _restore(fit, bb)

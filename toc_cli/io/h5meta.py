@@ -54,9 +54,10 @@ def set_attrs(obj, **attrs) -> None:
             obj.attrs[key] = value
 
 
-def dataset(group, name: str, data, description: str, dims: Sequence[str], units=None,
-            names: Sequence[str] | None = None, dtype=None):
-    """Create ``group[name]`` with its ``description``, dimension labels, ``units`` and ``names``.
+def dataset(group, name: str, data, doc: tuple[str, Sequence[str]], units=None,
+            names: Sequence[str] | None = None):
+    """Create ``group[name]`` with its ``doc`` = (description, dimension labels), ``units``
+    and ``names``.
 
     Parameters
     ----------
@@ -66,10 +67,9 @@ def dataset(group, name: str, data, description: str, dims: Sequence[str], units
         Dataset name.
     data : array_like
         The values.
-    description : str
-        One short sentence.
-    dims : sequence of str
-        One label per dimension of ``data`` (for example ``("sample", "state")``).
+    doc : (str, sequence of str)
+        The description (one short sentence) and one label per dimension of ``data``
+        (for example ``("sample", "state")``).
     units : str or sequence of str, optional
         One unit (for a one-quantity dataset) or one per column (aligned with
         ``names``, '' where unknown); not written when None.
@@ -82,6 +82,9 @@ def dataset(group, name: str, data, description: str, dims: Sequence[str], units
     -------
     h5py.Dataset
     """
+    description, dims = doc
+    # a string array (dtype object) is written as variable-length UTF-8 (STR)
+    dtype = STR if isinstance(data, np.ndarray) and data.dtype == object else None
     ds = group.create_dataset(name, data=data, dtype=dtype)
     if len(dims) != ds.ndim:
         raise ValueError(f"{ds.name}: {len(dims)} dimension labels for {ds.ndim} dimensions")

@@ -176,14 +176,14 @@ def _group(h5, name: str, arrays, problem, what: str, grid: str):
     t, states, controls, costates = arrays
     g = h5.create_group(name)
     u = problem.units
-    dataset(g, "t", np.asarray(t, float), f"Physical time of {what}: {grid}.", ("sample",),
+    dataset(g, "t", np.asarray(t, float), (f"Physical time of {what}: {grid}.", ("sample",)),
             units=problem.time_unit)
-    dataset(g, "states", np.asarray(states, float).T, f"States of {what}, one column per state.",
-            ("sample", "state"), units=unit_list(u, problem.states), names=problem.states)
-    dataset(g, "controls", np.asarray(controls, float).T, f"Controls of {what}, one column per control.",
-            ("sample", "control"), units=unit_list(u, problem.controls), names=problem.controls)
-    dataset(g, "costates", np.asarray(costates, float).T, f"Costates p of {what}, one column per state.",
-            ("sample", "costate"), names=[f"p_{s}" for s in problem.states])
+    dataset(g, "states", np.asarray(states, float).T, (f"States of {what}, one column per state.",
+            ("sample", "state")), units=unit_list(u, problem.states), names=problem.states)
+    dataset(g, "controls", np.asarray(controls, float).T, (f"Controls of {what}, one column per control.",
+            ("sample", "control")), units=unit_list(u, problem.controls), names=problem.controls)
+    dataset(g, "costates", np.asarray(costates, float).T, (f"Costates p of {what}, one column per state.",
+            ("sample", "costate")), names=[f"p_{s}" for s in problem.states])
     return g
 
 
@@ -336,21 +336,21 @@ def _loop_history(h5, outcome) -> None:
     problem, loop = outcome.problem, outcome.loop
     t_unit = problem.time_unit
     dataset(h5, "iterations", iteration_table(loop.attempts, problem.m),
-            "One row per BVP attempt of the Fig. 1 loop, accepted or not.", ("attempt",))
+            ("One row per BVP attempt of the Fig. 1 loop, accepted or not.", ("attempt",)))
     dataset(h5, "R_history", np.array(loop.R_history, float).reshape(-1, problem.m),
-            "Diagonal of R (eq. 11) of every accepted solve, one row per accepted solve.",
-            ("iteration", "control"), names=problem.controls)
+            ("Diagonal of R (eq. 11) of every accepted solve, one row per accepted solve.",
+            ("iteration", "control")), names=problem.controls)
     if not loop.snapshots:
         return
     grid = np.linspace(0.0, 1.0, SNAPSHOT_GRID)
     g = h5.create_group("snapshots")
-    dataset(g, "tf", np.array([s[0] for s in loop.snapshots]), "Final time tf of every accepted solve.",
-            ("iteration",), units=t_unit)
-    dataset(g, "t_norm", grid, f"Normalized time t/tf of the common grid ({SNAPSHOT_GRID} uniform points).",
-            ("sample",))
+    dataset(g, "tf", np.array([s[0] for s in loop.snapshots]), ("Final time tf of every accepted solve.",
+            ("iteration",)), units=t_unit)
+    dataset(g, "t_norm", grid, (f"Normalized time t/tf of the common grid ({SNAPSHOT_GRID} uniform points).",
+            ("sample",)))
     dataset(g, "controls", np.array([[np.interp(grid, s[1], s[2][j]) for j in range(problem.m)]
                                      for s in loop.snapshots]),
-            "Controls of every accepted solve on the grid t_norm.", ("iteration", "control", "sample"),
+            ("Controls of every accepted solve on the grid t_norm.", ("iteration", "control", "sample")),
             units=unit_list(problem.units, problem.controls), names=problem.controls)
 
 
@@ -367,12 +367,12 @@ def write_verification(h5, outcome) -> None:
               consistent=bool(nec.consistent), necessary_checked=bool(nec.checked), necessary_note=str(nec.reason))
     fixed = [p.states[i] for i in p.fixed]
     dataset(v, "miss_vector", np.asarray(fin.replay.miss_vector, float),
-            "x(tf) - x_f of the replay, one entry per state fixed at tf (names).", ("state",),
+            ("x(tf) - x_f of the replay, one entry per state fixed at tf (names).", ("state",)),
             units=unit_list(p.units, fixed), names=fixed)
     sw = v.create_group("switch_times")
     for c in p.controls:
-        dataset(sw, c, np.asarray(fin.switch_times.get(c, []), float), f"Switch times of control {c}.",
-                ("switch",), units=t_unit)
+        dataset(sw, c, np.asarray(fin.switch_times.get(c, []), float), (f"Switch times of control {c}.",
+                ("switch",)), units=t_unit)
     if nec.checked:
         _necessary_datasets(v, p, nec)
     if fin.smoothed is not None:
@@ -392,16 +392,16 @@ def _necessary_datasets(v, p, nec) -> None:
     sa = v.create_group("sigma_at_switch")
     for c, vals in zip(p.controls, nec.sigma_at_switch):
         dataset(sa, c, np.asarray(vals, float),
-                f"Switching function of control {c} at each of its switch times, relative to its max |sigma|.",
-                ("switch",))
+                (f"Switching function of control {c} at each of its switch times, relative to its max |sigma|.",
+                ("switch",)))
     dataset(v, "t_sigma", nec.t,
-            f"Physical time of the costate sweep ({nec.t.size} uniform points on [0, tf]).",
-            ("sample",), units=t_unit)
+            (f"Physical time of the costate sweep ({nec.t.size} uniform points on [0, tf]).",
+            ("sample",)), units=t_unit)
     dataset(v, "sigma", nec.sigma.T,
-            "Switching functions sigma_i = p.(f(u_i = U+) - f(u_i = U-)) on t_sigma, one column per control.",
-            ("sample", "control"), names=p.controls)
-    dataset(v, "hamiltonian", nec.H, "Hamiltonian H = 1 + p.f on t_sigma (constant on an extremal).",
-            ("sample",))
+            ("Switching functions sigma_i = p.(f(u_i = U+) - f(u_i = U-)) on t_sigma, one column per control.",
+            ("sample", "control")), names=p.controls)
+    dataset(v, "hamiltonian", nec.H, ("Hamiltonian H = 1 + p.f on t_sigma (constant on an extremal).",
+            ("sample",)))
 
 
 def _smoothed_group(v, p, sm_) -> None:
@@ -411,7 +411,7 @@ def _smoothed_group(v, p, sm_) -> None:
               tf=sm_.tf if sm_.tf is not None else np.nan, terminal_miss=sm_.terminal_miss)
     for c, vals in sm_.switch_times.items():
         dataset(sm, f"switch_times_{c}", np.asarray(vals, float),
-                f"Switch times of control {c} of the finish on the eq. 32 smoothed model.", ("switch",),
+                (f"Switch times of control {c} of the finish on the eq. 32 smoothed model.", ("switch",)),
                 units=p.time_unit)
 
 
@@ -422,7 +422,7 @@ def _multistart_table(h5, starts) -> None:
                    ("seconds", "f8")])
     rows = np.array([(st.index, st.origin, st.ok, st.tf, st.terminal_miss, st.consistent,
                       st.n_switches, st.structure, st.reason, st.seconds) for st in starts], dtype=dt)
-    ms = dataset(h5, "multistart", rows, "One row per start of the multistart search.", ("start",))
+    ms = dataset(h5, "multistart", rows, ("One row per start of the multistart search.", ("start",)))
     set_attrs(ms, note="start 0 is the loop + finish result (see /verification)")
 
 
@@ -433,8 +433,8 @@ def _candidates_table(h5, rows) -> None:
     data = np.array([(r.source, r.tf, r.verified, r.terminal_miss, r.necessary, r.accepted, r.reason,
                       r.seconds)
                      for r in rows], dtype=dt)
-    dataset(h5, "candidates", data, "One row per evaluated candidate answer (the lowest accepted tf wins).",
-            ("candidate",))
+    dataset(h5, "candidates", data, ("One row per evaluated candidate answer (the lowest accepted tf wins).",
+            ("candidate",)))
 
 
 def _bang_bang_group(h5, p, bb, non_unique=()) -> None:
@@ -446,10 +446,10 @@ def _bang_bang_group(h5, p, bb, non_unique=()) -> None:
     for c, vals, sws, kinds in zip(p.controls, bb.values, bb.switches, bb.kinds(p)):
         gc = g.create_group(c)
         set_attrs(gc, arc_kinds=json.dumps(kinds), non_unique=bool(c in (non_unique or ())))
-        dataset(gc, "values", np.asarray(vals, float), f"Value of control {c} on each of its arcs.", ("arc",),
+        dataset(gc, "values", np.asarray(vals, float), (f"Value of control {c} on each of its arcs.", ("arc",)),
                 units=p.units.get(c))
-        dataset(gc, "switches", np.asarray(sws, float), f"Times at which control {c} switches between arcs.",
-                ("switch",), units=p.time_unit)
+        dataset(gc, "switches", np.asarray(sws, float), (f"Times at which control {c} switches between arcs.",
+                ("switch",)), units=p.time_unit)
 
 
 def read_result(path) -> dict:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -28,7 +28,7 @@ from scipy.integrate import solve_bvp
 
 from ..model.pmp import PMPSystem
 from ..model.problem import Problem
-from ..settings import DEFAULT, LoopTuning
+from ..settings import DEFAULT, LoopTuning, SolveOptions
 from ..status import Status
 from .warmstart import WarmStart
 
@@ -325,11 +325,13 @@ class Fig1Loop:
     pass takes a failed solve at its word: no κ homotopy after tf0.
     """
 
-    def __init__(self, problem: Problem, system: PMPSystem, warm: WarmStart, *, strategy: str = "paper",
-                 kappa_scale: float = 1.0, on_attempt=None, tune: LoopTuning = DEFAULT.loop):
+    def __init__(self, problem: Problem, system: PMPSystem, warm: WarmStart, *,
+                 opts: SolveOptions = SolveOptions(strategy="paper"), kappa_scale: float = 1.0, on_attempt=None):
+        """``opts``: the solve's options (its ``strategy`` and ``tuning.loop``)."""
+        tune = opts.tuning.loop
         self.problem, self.warm, self.tune = problem, warm, tune
         self.cfg = problem.solver
-        self.fast = strategy == "fast"
+        self.fast = opts.strategy == "fast"
         self.target_kappa = system.kappa.copy()     # eq. 32's κ; Attempt.kappa_scale is relative to it
         self.system = system.with_kappa(self.target_kappa * kappa_scale)
         self.homotopy = kappa_scale >= 1.0

@@ -111,10 +111,10 @@ def _midpoint_crossings(ui, t, mid) -> list[float]:
     return out
 
 
-def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
-                   max_interior: float | None = None, tune: StructureTuning = DEFAULT.structure,
-                   singular: dict | None = None):
-    """Arc values and switch times of a near-bang-bang control sampled on t.
+def read_structure(problem: Problem, samples, tf: float, *, max_interior: float | None = None,
+                   tune: StructureTuning = DEFAULT.structure, singular: dict | None = None):
+    """Arc values and switch times of a near-bang-bang control, ``samples`` = (t, u) with
+    u of shape (m, N) on the times t.
 
     A control counts as bang-bang when it is away from its bounds for at most
     ``max_interior`` of tf (default ``tune.max_interior``).  A control that is
@@ -122,7 +122,7 @@ def read_structure(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
     index: value}, from toc_cli.model.singular), is read with singular arcs at that
     value (:func:`_read_with_singular`).  Returns (BangBang, "") or (None, reason).
     """
-    max_interior = tune.max_interior if max_interior is None else max_interior
+    (t, u), max_interior = samples, tune.max_interior if max_interior is None else max_interior
     values, switches = [], []
     for i, (lo, hi) in enumerate(problem.bounds):
         ui = u[i]
@@ -227,7 +227,7 @@ def non_unique_seeds(problem: Problem, t: np.ndarray, u: np.ndarray, tf: float,
     held = np.array(u, float, copy=True)
     for i in free:
         held[i] = lo_hi[i][1]
-    base, _ = read_structure(problem, t, held, tf, tune=tune, singular=singular)
+    base, _ = read_structure(problem, (t, held), tf, tune=tune, singular=singular)
     if base is None:
         return []
     seeds = []

@@ -40,7 +40,7 @@ from ..model.problem import Problem
 from ..model.structure import read_structure, with_bumps
 from ..settings import SolveOptions, Tuning
 from ..status import FinishStatus, Status
-from .choose import Choice, Tier
+from .choose import Choice
 from .result import BangBangAnswer, Final, LoopAnswer, SingularArcsAnswer, SolveOutcome
 from .strategies import Context, Search, answer_source, direct_seeds, search
 
@@ -393,8 +393,7 @@ def _loops(problem, system, ws, setup: _Setup):
 def _run_loop(problem, system, ws, setup: _Setup, kappa_scale: float):
     """One run of the Fig. 1 loop; returns (LoopResult, the accepted hand-off or None)."""
     opts = setup.opts
-    run = Fig1Loop(problem, system, ws, strategy=opts.strategy, kappa_scale=kappa_scale,
-                   on_attempt=setup.events, tune=opts.tuning.loop)
+    run = Fig1Loop(problem, system, ws, opts=opts, kappa_scale=kappa_scale, on_attempt=setup.events)
     handoff = (HandOff(problem, system, opts.tuning, setup.compare)
                if opts.finish and opts.strategy == "fast" else None)
     try:
@@ -429,7 +428,7 @@ class HandOff:
         """The accepted candidate from this loop solution, or None."""
         p, best, tn = self.problem, acc.solution, self.tuning
         t, u = sampled_control(acc.system, best, tn.structure.samples)
-        guess, _ = read_structure(p, t, u, best.tf, max_interior=tn.handoff.max_interior, tune=tn.structure)
+        guess, _ = read_structure(p, (t, u), best.tf, max_interior=tn.handoff.max_interior, tune=tn.structure)
         if guess is None:
             return None
         for seed, bump in ((guess, False), (with_bumps(p, t, u, guess, tn.structure), True)):

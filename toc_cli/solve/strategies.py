@@ -31,8 +31,7 @@ returns what it found (:class:`Found`); it never edits them.
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Any, Callable
 
@@ -97,11 +96,11 @@ class Context:
         """(structure or None, why not): the loop's control read as bang-bang, else with
         singular arcs at the constant singular values of its interior controls."""
         p, b, st = self.problem, self.loop.best, self.tuning.structure
-        guess, why = read_structure(p, *self.samples, b.tf, tune=st)
+        guess, why = read_structure(p, self.samples, b.tf, tune=st)
         if guess is None:
             singular = constant_singular_values(p, interior_controls(p, *self.samples, b.tf, st))
             if singular:
-                guess, why = read_structure(p, *self.samples, b.tf, tune=st, singular=singular)
+                guess, why = read_structure(p, self.samples, b.tf, tune=st, singular=singular)
         return guess, why
 
     @cached_property
@@ -400,7 +399,7 @@ def direct_seeds(p: Problem, d, tn: Tuning) -> tuple[list, str]:
     non-unique readings.  Returns (seeds, why none)."""
     if not d.ok:
         return [], d.reason
-    seed, why = read_structure(p, *d.sampled(tn.structure.samples, p.bounds), d.tf, tune=tn.structure)
+    seed, why = read_structure(p, d.sampled(tn.structure.samples, p.bounds), d.tf, tune=tn.structure)
     seeds = [seed] if seed is not None else []
     mesh = d.piecewise(tn.structure.samples)
     interior = interior_controls(p, *mesh, d.tf, tn.structure)
@@ -408,7 +407,7 @@ def direct_seeds(p: Problem, d, tn: Tuning) -> tuple[list, str]:
         return seeds, why
     singular = constant_singular_values(p, interior)
     if singular:
-        alt, why_alt = read_structure(p, *mesh, d.tf, tune=tn.structure, singular=singular)
+        alt, why_alt = read_structure(p, mesh, d.tf, tune=tn.structure, singular=singular)
         if alt is not None and alt.has_singular(p):
             seeds.append(alt)
             seeds += with_short_end_arcs(p, alt, tn.structure.short_end_arc * d.tf)
