@@ -100,6 +100,7 @@ def test_unverified_answer_exits_1(tmp_path):
     assert out.exists()
 
 
+@pytest.mark.slow          # its interior-arc shooting spends its 10 s budget (singular.interior_shoot_seconds)
 def test_refuted_but_feasible_finish_beats_the_loops_smooth_control():
     """F-8 from α(0) = 0.3599: the finished bang-bang control replays to the target (miss
     ~1e-12) below the loop's tf, but H, cubic in u, has its minimum inside the bounds on

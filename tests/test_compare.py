@@ -34,6 +34,7 @@ def test_compare_table_and_reuse(tmp_path):
     assert r2.returncode == 0 and "solving" not in r2.stderr      # reused, not solved again
 
 
+@pytest.mark.slow              # five toc compare solves in subprocesses
 def test_compare_junit_and_expected_values(tmp_path):
     """compare fails (exit 1) on a verified tf off its expect: true value and writes a JUnit
     report with one testcase per file; the right value passes."""

@@ -23,9 +23,17 @@ def _problem(dynamics: dict, bounds: dict, states=("x", "y", "v")):
 
 
 def _brute(law, x, p, others=()):
-    grid = np.linspace(*law.bounds, 200001)
+    """The minimum of H over the bounds by brute force: a grid, then a bounded search between
+    the best point's neighbours (independent of the law's closed form)."""
+    from scipy.optimize import minimize_scalar
+
+    grid = np.linspace(*law.bounds, 2001)
     h = np.array([law.H(x, p, g, others) for g in grid])
-    return grid[int(np.argmin(h))], float(np.min(h))
+    k = int(np.argmin(h))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    res = minimize_scalar(lambda v: law.H(x, p, v, others), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-12})
+    return (res.x, float(res.fun)) if res.fun < h[k] else (grid[k], float(h[k]))
 
 
 @pytest.mark.parametrize("name, kind, angle", [("brachistochrone", "trig", True), ("zermelo", "trig", True),

@@ -155,6 +155,7 @@ def _solve(x0, out_file):
     return json.loads(out.stdout)
 
 
+@pytest.mark.slow              # four full solves; the check-level tests above run in test-fast
 @pytest.mark.parametrize("case", list(CURVE.values()), ids=list(CURVE))
 def test_solve_on_the_switching_curve_converges_to_the_closed_form(case, tmp_path):
     x0, _, _, tf = case
