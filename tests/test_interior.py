@@ -137,3 +137,30 @@ def test_interior_answer_is_replayed_and_checked(name, tmp_path):
     v = subprocess.run([sys.executable, "-m", "toc_cli", "verify", str(out)], capture_output=True, text=True,
                        timeout=120)
     assert v.returncode == 0, v.stdout + v.stderr
+
+
+@pytest.mark.slow
+def test_an_interior_control_near_its_bound_is_not_read_as_a_bang_arc():
+    """Particle steering to y = 8, ẋ = 20: the linear tangent law comes within 8% of ±π/2
+    without reaching it.  Read with the 5% bang band, its ends became bang arcs and the
+    shooting failed ('failed'); the answer is the independent shooting's."""
+    from analytic import steering_optimum
+    from toc_cli.solve.pipeline import solve_problem
+
+    tf, _ = steering_optimum(target=(8.0, 20.0, 0.0))
+    out = solve_problem(load_problem(PROBLEMS / "particle_steering.yaml", ["final.y=8", "final.vx=20"]))
+    assert str(out.status) == "converged", out.message
+    assert out.final.tf == pytest.approx(tf, rel=1e-9)
+
+
+@pytest.mark.slow
+def test_a_saturating_interior_control_has_bound_arcs():
+    """|u| <= 0.9 cuts the linear tangent law: the answer rides the bounds at both ends, with
+    junctions where ∂H/∂u = 0 at the bound, and cannot be faster than the unbounded 0.5546."""
+    from toc_cli.solve.pipeline import solve_problem
+
+    out = solve_problem(load_problem(PROBLEMS / "particle_steering.yaml", ["bounds.u=[-0.9, 0.9]"]))
+    assert str(out.status) == "converged", out.message
+    assert out.final.answer.arc_kinds(out.problem) == [["upper", "interior", "lower"]]
+    assert out.final.tf > 0.5545708783346032 and out.final.replay.terminal_miss < 1e-8
+    assert out.final.necessary.interior_gradient < 1e-8

@@ -90,6 +90,11 @@ class StructureTuning:
     #: Shortest run (fraction of tf) of a control at one level when reading singular arcs;
     #: shorter ones are a coarse mesh's blurred junctions and join a neighbour.
     min_singular_run: float = 0.03
+    #: For a control with an interior law (toc_cli.model.interior): within this fraction of
+    #: its range from a bound it is at the bound.  A smooth interior control comes close to a
+    #: bound without reaching it (the linear tangent law), so at_bound's band would read its
+    #: ends as bang arcs; IPOPT puts an active bound within direct.bound_snap of it.
+    interior_at_bound: float = 1e-3
     #: Length (fraction of tf) of the bang arcs that the direct reading's variants add
     #: at the ends of a singular structure (structure.with_short_end_arcs): a third of
     #: min_singular_run, shorter than any run the reading itself keeps.

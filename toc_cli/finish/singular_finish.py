@@ -29,7 +29,7 @@ u minimizing H on bang arcs, Kelley's generalized Legendre–Clebsch quantity
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -115,7 +115,7 @@ def read_interior(problem: Problem, t, u, tf: float, laws: dict, tune: Structure
     """Arcs of a sampled control with interior arcs (``laws``: {index: InteriorLaw}): as
     :func:`read_varying`, except that an angle control is interior on the whole of
     [0, tf] (its minimizer is on the circle: it never rests at a bound)."""
-    st = read_varying(problem, t, u, tf, set(laws), tune)
+    st = read_varying(problem, t, u, tf, set(laws), replace(tune, at_bound=tune.interior_at_bound))
     values, switches = list(st.values), list(st.switches)
     for i, law in laws.items():
         if law.angle:
