@@ -427,6 +427,11 @@ class SingularTuning:
     #: direct candidate: single shooting converges in well under a second on the steering
     #: problems, and where it does not (a stiff F-8 model) more time has not helped.
     interior_shoot_seconds: float = 10.0
+    #: A ``numeric`` interior law (H neither trigonometric nor polynomial in u): the grid of
+    #: values searched before a bounded scalar search (absolute tolerance xatol) refines
+    #: the best one.
+    interior_levels: int = 41
+    interior_xatol: float = 1e-13
 
 
 @dataclass(frozen=True)

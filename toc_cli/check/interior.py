@@ -19,7 +19,7 @@ from ..model.flow import Flow
 from ..model.problem import Problem
 from ..model.structure import BangBang
 from ..settings import DEFAULT, VerifyTuning
-from .necessary import NecessaryConditions, _near_switches, _on_singular_arcs
+from .necessary import (NecessaryConditions, _near_switches, _on_singular_arcs, _switching_functions)
 
 
 def interior_conditions(problem: Problem, flow: Flow, st: BangBang, sweep, laws: dict,
@@ -28,16 +28,9 @@ def interior_conditions(problem: Problem, flow: Flow, st: BangBang, sweep, laws:
     ``laws`` {control index: InteriorLaw}; a control's NaN arcs in ``st`` are its
     interior arcs."""
     t, x, p, U = sweep
-    f = flow.f_vec(x, U, ())
-    H = 1.0 + np.einsum("iN,iN->N", p, f)
+    H = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, U, ()))
     near = _near_switches(st, t, tune)
-    wrong = np.zeros(t.size, bool)
-    for i, (lo, hi) in enumerate(problem.bounds):
-        for v in np.linspace(lo, hi, tune.minimizer_levels):
-            Uv = U.copy()
-            Uv[i] = v
-            Hv = 1.0 + np.einsum("iN,iN->N", p, flow.f_vec(x, Uv, ()))
-            wrong |= Hv < H - tune.minimizer_tol * (1 + np.abs(H))
+    _, wrong = _switching_functions(problem, flow, (x, p, U, ()), H, tune)       # eq. 10 at every level
     interior = _on_singular_arcs(problem, st, t) & ~near
     grad = np.zeros((problem.m, t.size))
     worst_grad, least_curv = 0.0, np.inf

@@ -204,11 +204,7 @@ class _Shooting:
             if kinds[k + 1] == "singular":
                 starts.append((ts, k + 1))
             elif kinds[k] != "singular":
-                x, p = y[:self.n], y[self.n:]
-                u = self.controls(st, ts, x, p)
-                ua, ub = u.copy(), u.copy()
-                ua[i], ub[i] = self.hi[i], self.lo[i]
-                out.append(p @ (self.flow.f(x, ua, ()) - self.flow.f(x, ub, ())) / (self.hi[i] - self.lo[i]))
+                out.append(self._sigma(st, i, ts, y))
         for ts, k in starts:
             y = at[ts]
             law = self.laws[i]
@@ -223,16 +219,22 @@ class _Shooting:
         junction; none at t = 0 or tf)."""
         out, kinds, law = [], self.kinds[i], self.laws[i]
         for k, ts in enumerate(st.switches[i]):
+            if kinds[k] != "singular" and kinds[k + 1] != "singular":     # bound to bound: H equal
+                out.append(self._sigma(st, i, ts, at[ts]))
+                continue
             x, p = at[ts][:self.n], at[ts][self.n:]
             u = self.controls(st, ts, x, p)
-            if kinds[k] != "singular" and kinds[k + 1] != "singular":     # bound to bound: H equal
-                ua, ub = u.copy(), u.copy()
-                ua[i], ub[i] = self.hi[i], self.lo[i]
-                out.append(p @ (self.flow.f(x, ua, ()) - self.flow.f(x, ub, ())) / (self.hi[i] - self.lo[i]))
-                continue
             bound = st.values[i][k] if kinds[k] != "singular" else st.values[i][k + 1]
             out.append(law.derivatives(x, p, bound, u[self.others[i]])[0])
         return out
+
+    def _sigma(self, st: BangBang, i: int, ts: float, y) -> float:
+        """σ_i at a switch between bounds (H equal at both), scaled by the range of u_i."""
+        x, p = y[:self.n], y[self.n:]
+        u = self.controls(st, ts, x, p)
+        ua, ub = u.copy(), u.copy()
+        ua[i], ub[i] = self.hi[i], self.lo[i]
+        return p @ (self.flow.f(x, ua, ()) - self.flow.f(x, ub, ())) / (self.hi[i] - self.lo[i])
 
 
 

@@ -31,11 +31,12 @@ from typing import Callable
 import numpy as np
 import sympy as sp
 
+from ..settings import DEFAULT
 from .pmp import is_affine_in_u, scalar_function
 from .problem import Problem
 
-#: Grid of values of a ``numeric`` law before its local refinement.
-NUMERIC_LEVELS = 41
+#: Slack on "the bounds span 2π" (the problem file's pi and 2*pi in floating point).
+_TURN_SLACK = 1e-12
 
 
 @dataclass(frozen=True)
@@ -73,10 +74,10 @@ class InteriorLaw:
         lo, hi = self.bounds
         if self.kind == "trig":
             B, C = self._coef(*args)
-            u = math.atan2(-C, -B)
+            u = _wrapped(math.atan2(-C, -B), lo, hi)
             if self.angle:
-                return _wrapped(u, lo, hi)
-            cands = [lo, hi] + ([_wrapped(u, lo, hi)] if lo <= _wrapped(u, lo, hi) <= hi else [])
+                return u
+            cands = [lo, hi] + ([u] if lo <= u <= hi else [])
         elif self.kind == "polynomial":
             c = np.asarray(self._coef(*args), float)          # highest power first
             d = np.polyder(c)
@@ -84,7 +85,7 @@ class InteriorLaw:
             cands = [lo, hi] + [float(r.real) for r in roots if abs(r.imag) < 1e-12 and lo <= r.real <= hi]
             return min(cands, key=lambda v: float(np.polyval(c, v)))
         else:
-            grid = np.linspace(lo, hi, NUMERIC_LEVELS)
+            grid = np.linspace(lo, hi, DEFAULT.singular.interior_levels)
             h = [self.H(x, p, g, others) for g in grid]
             k = int(np.nanargmin(h))
             cands = [grid[k], _refine(lambda v: self.H(x, p, v, others), grid, k)]
@@ -107,7 +108,7 @@ def _floats(v) -> list:
 def _wrapped(u: float, lo: float, hi: float) -> float:
     """u moved by a whole turn into [lo, hi] where it can be (an angle: into [lo, lo + 2π));
     else u itself (then outside the bounds)."""
-    if hi - lo >= 2 * math.pi - 1e-12:
+    if hi - lo >= 2 * math.pi - _TURN_SLACK:
         return lo + (u - lo) % (2 * math.pi)
     return next((v for v in (u, u - 2 * math.pi, u + 2 * math.pi) if lo <= v <= hi), u)
 
@@ -117,7 +118,7 @@ def _refine(h, grid, k) -> float:
     from scipy.optimize import minimize_scalar
 
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-    res = minimize_scalar(h, bounds=(a, b), method="bounded", options={"xatol": 1e-13})
+    res = minimize_scalar(h, bounds=(a, b), method="bounded", options={"xatol": DEFAULT.singular.interior_xatol})
     return float(res.x)
 
 
@@ -140,7 +141,7 @@ def interior_law(problem: Problem, i: int) -> InteriorLaw | None:
         coef, kind, text = _polynomial(H, u)
     args = [*x, *p, *others]
     dH = [sp.diff(H, u), sp.diff(H, u, 2)]
-    angle = kind == "trig" and hi - lo >= 2 * math.pi - 1e-12
+    angle = kind == "trig" and hi - lo >= 2 * math.pi - _TURN_SLACK
     return InteriorLaw(index=i, kind=kind or "numeric", angle=angle, bounds=(lo, hi), others=others,
                        expression=text or f"argmin over [{lo:g}, {hi:g}] of pᵀf",
                        _coef=scalar_function(args, coef) if coef is not None else (lambda *a: np.zeros(0)),

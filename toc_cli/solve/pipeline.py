@@ -510,8 +510,11 @@ def loop_control(outcome: SolveOutcome):
 
 
 def _loop_u(system: PMPSystem, b):
+    """u(t) of the loop's solution ``b`` (eq. 19), one time at a time."""
+    answer = LoopAnswer(system, b)
+
     def u(t):
-        return system.control(b.sol(np.array([t / b.tf])), b.R)[0][:, 0]
+        return answer.controls(np.array([t]))[:, 0]
 
     return u
 

@@ -371,9 +371,12 @@ def _direct_interior(ctx: Context, pool) -> Found:
 
 
 def _interior_possible(ctx: Context, pool) -> bool:
-    d = ctx.direct_solution if ctx.direct is not None else None
-    return (d is not None and d.ok and d.p is not None and bool(ctx.interior_laws)
-            and not any(c.accepted for c in _direct_cands(pool)))
+    """A direct solution with costates, nothing accepted from it, and a control f is not
+    affine in (its law is derived only then)."""
+    if ctx.direct is None or any(c.accepted for c in _direct_cands(pool)):
+        return False
+    d = ctx.direct_solution
+    return d.ok and d.p is not None and bool(ctx.interior_laws)
 
 
 def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
