@@ -51,15 +51,17 @@ def test_stiff_system_stops_at_the_time_limit(tmp_path):
 
 @pytest.mark.slow
 def test_timeout_keeps_the_best_feasible_result(tmp_path):
-    """The paper's loop on the spring-mass takes ~15 s; stopped at 4 s, the loop's last
-    feasible solution is written with status timeout (yaml solver.time_limit)."""
+    """The paper's loop on the spring-mass takes 12-37 s on 2 shared cores; stopped at 7 s
+    (its first feasible solution comes after 1.5-5 s there: at 4 s a slow spell of the
+    machine left none), the loop's last feasible solution is written with status timeout
+    (yaml solver.time_limit)."""
     out = tmp_path / "sm.h5"
-    r, wall = _solve([PROBLEMS / "double_spring_mass.yaml", "--strategy", "paper", "--set", "solver.time_limit=4",
+    r, wall = _solve([PROBLEMS / "double_spring_mass.yaml", "--strategy", "paper", "--set", "solver.time_limit=7",
                       "-o", out, "--json"])
     assert r.returncode == 1, r.stderr
     s = json.loads(r.stdout)
-    assert s["status"] == "timeout" and "solver.time_limit: the time limit of 4 s" in s["message"]
+    assert s["status"] == "timeout" and "solver.time_limit: the time limit of 7 s" in s["message"]
     assert s["tf"] is not None and s["bvp_solves"] > 1
     with h5py.File(out) as h5:
         assert h5.attrs["status"] == "timeout" and "trajectory" in h5
-    assert wall < 4 + 10
+    assert wall < 7 + 10
