@@ -7,6 +7,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
+from inproc import toc
 from analytic import double_integrator_optimum, harmonic_oscillator_optimum
 
 from toc_cli.io.output import read_result
@@ -23,8 +24,7 @@ def _di_time(*overrides):
 
 
 def run(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout)
+    return toc(*args, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,7 @@ from types import SimpleNamespace
 import h5py
 import numpy as np
 import pytest
+from inproc import toc
 from analytic import double_integrator_optimum
 from rich.console import Console
 
@@ -26,6 +27,8 @@ BOUNDS_MESSAGE = "must be [lower, upper]"
 
 
 def run(*args, env=None, cwd=None, timeout=300):
+    if env is None and cwd is None:                 # COLUMNS and the working directory: a process
+        return toc(*args, timeout=timeout)
     return subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, **(env or {})}, cwd=cwd)
 

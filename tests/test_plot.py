@@ -8,6 +8,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
+from inproc import toc
 
 from toc_cli.commands.plot import (DEFAULT_DPI, ResultView, _panels, draw_figures, key_label, plot_result,
                                    sign_held, sweep_figure, tex)
@@ -20,8 +21,7 @@ FIGURES = {"states", "controls", "phase_plane", "iterations_controls", "converge
 
 
 def run(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout)
+    return toc(*args, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
+from inproc import toc
 from conftest import PROBLEMS
 
 from toc_cli.jsonout import dumps, strict
@@ -25,8 +26,7 @@ def strict_loads(text):
 
 
 def _toc(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+    return toc(*args, timeout=timeout)
 
 
 def test_strict_replaces_every_non_finite_float_by_null():
