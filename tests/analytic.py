@@ -321,3 +321,37 @@ def steering_optimum(a=100.0, target=(5.0, 45.0, 0.0)):
         if ok and r < 1e-10 and z[3] > 0 and (best is None or z[3] < best[0]):
             best = (float(z[3]), r)
     return best
+
+
+def orbit_raising_optimum(rf=1.5237, thrust=0.1405, mdot=0.0749):
+    """Bryson & Ho §2.5 in least time: ṙ = u, u̇ = v²/r − 1/r² + T sin φ/m, v̇ = −uv/r + T cos φ/m,
+    m = 1 − ṁ t, from (1, 0, 1) to r = rf, u = 0, v = 1/√rf.  H = 1 + p_r u + p_u u̇ + p_v v̇;
+    φ = atan2(−p_u, −p_v); H depends on t, so it is not constant and H(tf) = 0 is the
+    transversality condition.  Returns (tf, residual) from shooting on (p(0), tf)."""
+    def rhs(t, s):
+        r, u, v, pr, pu, pv = s
+        m = 1.0 - mdot * t
+        phi = np.arctan2(-pu, -pv)
+        return [u, v * v / r - 1 / r ** 2 + thrust * np.sin(phi) / m, -u * v / r + thrust * np.cos(phi) / m,
+                -(pu * (-v * v / r ** 2 + 2 / r ** 3) + pv * u * v / r ** 2),
+                -pr + pv * v / r,
+                -2 * pu * v / r + pv * u / r]
+
+    def resid(z, sf):
+        r, u, v, pr, pu, pv = sf
+        m = 1.0 - mdot * z[-1]
+        rho = np.hypot(pu, pv)
+        h = 1 + pr * u + pu * (v * v / r - 1 / r ** 2) + pv * (-u * v / r) - thrust * rho / m
+        return [r - rf, u, v - 1 / np.sqrt(rf), h]
+
+    best = None
+    for a in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+        for pr in (-2.0, -0.5, 0.5):
+            guess = np.array([pr, np.cos(a), np.sin(a), 3.3])
+            try:
+                z, r, ok = _shoot(rhs, lambda z: [1.0, 0.0, 1.0, z[0], z[1], z[2]], resid, guess)
+            except (ValueError, FloatingPointError):
+                continue
+            if ok and r < 1e-10 and z[3] > 0 and (best is None or z[3] < best[0]):
+                best = (float(z[3]), r)
+    return best

@@ -318,6 +318,8 @@ CASES: tuple[Case, ...] = (
     _interior_case("zermelo", "theta", REFERENCES["zermelo"]["tf"], REFERENCES["zermelo"]["source"]),
     _interior_case("particle_steering", "u", REFERENCES["particle_steering"]["tf"],
                    REFERENCES["particle_steering"]["source"]),
+    # time-varying dynamics: t in the mass (the clock state of toc_cli.model.problem)
+    _interior_case("orbit_raising", "phi", REFERENCES["orbit_raising"]["tf"], REFERENCES["orbit_raising"]["source"]),
 )
 
 BY_NAME = {c.name: c for c in CASES}

@@ -112,6 +112,15 @@ def test_zermelo_reference_is_the_shooting_of_the_textbook_conditions():
     np.testing.assert_allclose(end, [0, 0], atol=1e-10)
 
 
+@pytest.mark.slow
+def test_orbit_raising_reference_is_the_shooting_of_the_textbook_conditions():
+    """references.json's orbit-raising tf is the independent shooting's (20 s: a scan of p(0))."""
+    from analytic import orbit_raising_optimum
+
+    tf, resid = orbit_raising_optimum()
+    assert resid < 1e-12 and tf == pytest.approx(_reference("orbit_raising"), rel=1e-12)
+
+
 def test_steering_reference_is_the_shooting_of_the_textbook_conditions():
     tf, resid = steering_optimum()
     assert resid < 1e-12 and tf == pytest.approx(_reference("particle_steering"), rel=1e-12)

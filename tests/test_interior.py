@@ -119,7 +119,7 @@ def test_the_check_refutes_a_costate_off_the_law():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["brachistochrone", "zermelo", "particle_steering"])
+@pytest.mark.parametrize("name", ["brachistochrone", "zermelo", "particle_steering", "orbit_raising"])
 def test_interior_answer_is_replayed_and_checked(name, tmp_path):
     """converged, replayed to 1e-8, ∂H/∂u and the H spread below 1e-8, and ``toc verify``
     of the stored (unwrapped) control agrees."""
@@ -164,3 +164,26 @@ def test_a_saturating_interior_control_has_bound_arcs():
     assert out.final.answer.arc_kinds(out.problem) == [["upper", "interior", "lower"]]
     assert out.final.tf > 0.5545708783346032 and out.final.replay.terminal_miss < 1e-8
     assert out.final.necessary.interior_gradient < 1e-8
+
+
+@pytest.mark.slow
+def test_a_candidate_that_reached_the_target_is_never_dropped(monkeypatch):
+    """With the necessary-conditions check forced to refute every interior answer, the
+    brachistochrone's finished control still replays to the target: the answer is that
+    control, ``unverified`` and named by its source, never ``failed`` (the loop has no
+    solution on this problem)."""
+    from dataclasses import replace
+
+    import toc_cli.finish.singular_finish as sf
+    from toc_cli.solve.pipeline import solve_problem
+
+    real = sf.check_singular
+
+    def refuting(*args, **kw):
+        return replace(real(*args, **kw), consistent=False, failures=("refuted by the test",))
+    monkeypatch.setattr(sf, "check_singular", refuting)
+    out = solve_problem(load_problem(PROBLEMS / "brachistochrone.yaml"))
+    assert str(out.status) == "unverified", (out.status, out.message)
+    assert out.final.source.startswith("direct")
+    assert out.final.replay.terminal_miss < 1e-8
+    assert out.final.tf == pytest.approx(1.8016031224530815, rel=1e-9)

@@ -113,7 +113,7 @@ _DEL = object()
 
 
 @pytest.mark.parametrize("changes, key, match", [
-    ({"dynamics.x2": "-x1 + w"}, "dynamics.x2", r"unknown name 'w' \(states: x1, x2; controls: u; constants: none\)"),
+    ({"dynamics.x2": "-x1 + w"}, "dynamics.x2", r"unknown name 'w' \(states: x1, x2; controls: u; constants: none; time: t\)"),
     ({"dynamics.x2": _DEL}, "dynamics", "state 'x2' has no dynamics"),
     ({"dynamics.x3": "x1"}, "dynamics.x3", "not a state"),
     ({"bounds.u": [1, -1]}, "bounds.u", "must be below"),

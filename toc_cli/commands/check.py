@@ -90,6 +90,11 @@ def describe(problem: Problem, console: Console, singular: bool = True, status=N
     sys_ = derive(problem, vplus={a: 1.0 for a in vplus}, linear_model=(A, B))
     console.print(f"[bold]{escape(problem.name)}[/] — {escape(problem.title)}")
     console.print(escape(f"states   {', '.join(problem.states)}"))
+    if problem.time_varying:
+        console.print(escape("time     t appears in the dynamics: toc adds the clock state t (dt/dt = 1, t(0) = 0, "
+                             "t(tf) free). H depends on t, so it is not constant along the solution; the "
+                             "free clock's p_t(tf) = 0 makes H(tf) = 0 the transversality condition, and the "
+                             "check tests H + p_t ≡ 0"), soft_wrap=True)
     console.print(escape(f"controls {', '.join(f'{c} ∈ [{lo:g}, {hi:g}]' for c, (lo, hi) in zip(problem.controls, problem.bounds))}"))
     console.print(escape(f"x0 = {list(problem.initial)}"))
     console.print(escape(f"xf = {[('free' if v is None else v) for v in problem.final]}"))

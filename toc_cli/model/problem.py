@@ -8,7 +8,7 @@ YAML loader knows it, the line.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -154,6 +154,11 @@ class Problem:
     def expected(self) -> dict | None:
         """The literature entry marked ``expect: true`` (tf, rtol, method), or None."""
         return next((e for e in self.literature if e.get("expect")), None)
+
+    @property
+    def time_varying(self) -> bool:
+        """``t`` appears in the dynamics: the last state is the clock t (t' = 1) added for it."""
+        return bool(self.states) and self.states[-1] == TIME_KEY and TIME_KEY not in (self.data.get("states") or ())
 
     @property
     def time_unit(self) -> str | None:
@@ -406,11 +411,29 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     solver = _solver_settings(ctx, data, len(controls), constants)
     literature = _literature(ctx, data)
     units = _units(ctx, data, states, controls)
-    return Problem(name=name, title=title, states=states, controls=controls, constants=constants,
-                   dynamics=dynamics, bounds=bounds, initial=initial,
-                   final=final, linear_model=linear_model, sign_k=sign_k, solver=solver,
-                   literature=literature, source_text=source_text, path=path, data=data,
-                   definitions=tuple(definitions.items()), units=units)
+    problem = Problem(name=name, title=title, states=states, controls=controls, constants=constants,
+                      dynamics=dynamics, bounds=bounds, initial=initial,
+                      final=final, linear_model=linear_model, sign_k=sign_k, solver=solver,
+                      literature=literature, source_text=source_text, path=path, data=data,
+                      definitions=tuple(definitions.items()), units=units)
+    return _with_clock(problem) if TIME_KEY not in states + controls else problem
+
+
+def _with_clock(p: Problem) -> Problem:
+    """Time-varying dynamics made autonomous: where ``t`` appears in the dynamics, a clock state
+    ``t`` with t' = 1, t(0) = 0 and t(tf) free is appended (the standard reduction of a
+    non-autonomous problem, Bryson & Ho §3.2 / Pontryagin: the augmented H = H + p_t is
+    constant, and 0 for free tf; the free clock gives p_t(tf) = 0, i.e. H(tf) = 0 for the
+    original H, the transversality condition of a time-varying problem)."""
+    t = sp.Symbol(TIME_KEY, real=True)
+    if not any(t in e.free_symbols for e in p.dynamics):
+        return p
+    lm = p.linear_model
+    if lm is not None:
+        A, B = lm
+        lm = (np.pad(A, ((0, 1), (0, 1))), np.pad(B, ((0, 1), (0, 0))))
+    return replace(p, states=p.states + (TIME_KEY,), dynamics=p.dynamics + (sp.Integer(1),),
+                   initial=p.initial + (0.0,), final=p.final + (None,), linear_model=lm)
 
 
 def _check_top_keys(ctx: _Ctx, data: Any) -> None:
@@ -484,6 +507,9 @@ def _expression_parser(ctx: _Ctx, states, controls, constants: dict[str, float],
     base = {**x_syms, **u_syms, **{k: _sym(v) for k, v in constants.items()}}
     def_syms = {d: sp.Symbol(d, real=True) for d in definitions_raw}
     scope = _scope_text(states, controls, list(constants), list(definitions_raw))
+    if TIME_KEY not in base and TIME_KEY not in def_syms:          # the time (see _with_clock)
+        base[TIME_KEY] = sp.Symbol(TIME_KEY, real=True)
+        scope += f"; time: {TIME_KEY}"
 
     def parse(value, key):
         try:

@@ -268,9 +268,10 @@ def _prepare_and_loop(problem: Problem, opts: SolveOptions, on_attempt) -> LoopS
     funcs = dynamics_funcs(problem)
     check_initial(problem, funcs)
     lm = linearize(problem)
-    ok, rank = controllable(*lm, opts.tuning.direct.kalman_rtol)
+    k = problem.n - problem.time_varying              # the clock t (t' = 1) is no control's business
+    ok, rank = controllable(lm[0][:k, :k], lm[1][:k], opts.tuning.direct.kalman_rtol)
     why = "" if ok else (f"the linear model at the midpoint is not controllable (Kalman rank {rank} < "
-                         f"{problem.n})")
+                         f"{k})")
     failure, ws, notes = None, None, []                 # failure: the linear warm start's SolveError
     try:
         ws, lm, notes = warm_start(problem, lm, opts.tuning.loop)
