@@ -38,8 +38,9 @@ def test_table_covers_the_issue():
                  "duplicate_constant_state", "duplicate_definition_control", "definition_self_cycle",
                  "definition_cycle", "not_yaml", "binary_garbage", "empty", "top_level_list",
                  "billion_laughs", "power_tower", "long_expression", "uncontrollable", "definition_explosion",
-                 "state_in_bounds", "expression_in_final", "condition_in_final", "constraints_key",
-                 "final_constraints_key"):
+                 "state_in_bounds", "expression_in_final", "condition_in_final",
+                 "constraint_unknown_name", "constraint_equality_on_path", "constraint_initial_violated",
+                 "constraint_not_a_comparison", "final_constraint_with_control", "constraint_injection"):
         assert must in names
 
 

@@ -128,6 +128,45 @@ def dynamics_function(problem: Problem, kappa: dict):
     return ca.Function("f", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
 
 
+def constraint_function(problem: Problem, constraints):
+    """g(x, u) of ``constraints`` (toc_cli.model.constraints) as one CasADi Function."""
+    import casadi as ca
+
+    fnum = sp.lambdify([*problem.x_syms, *problem.u_syms], [c.g for c in constraints],
+                       modules=[_casadi_functions(), "math"])
+    X = ca.SX.sym("x", problem.n)
+    U = ca.SX.sym("u", problem.m)
+    out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
+    return ca.Function("g", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
+
+
+def _constraint_rows(problem: Problem, X, Xc, U, N: int, d: int):
+    """The path constraints at every mesh and collocation point (the control of its interval)
+    and the terminal constraints at X_N, as (rows, lower, upper): g ≤ 0, ψ ≤ 0 or ψ = 0."""
+    import casadi as ca
+
+    rows, lo, hi = [], [], []
+    if problem.path_constraints:
+        g = constraint_function(problem, problem.path_constraints)
+        k = len(problem.path_constraints)
+        at_nodes = g.map(N)(X[:, :N], U)
+        at_end = g(X[:, N], U[:, N - 1])
+        Uc = ca.horzcat(*[ca.repmat(U[:, i], 1, d) for i in range(N)])
+        at_coll = g.map(N * d)(Xc, Uc)
+        for part, cols in ((at_nodes, N), (at_end, 1), (at_coll, N * d)):
+            rows.append(ca.vec(part))
+            lo.append(np.full(k * cols, -np.inf))
+            hi.append(np.zeros(k * cols))
+    if problem.final_constraints:
+        psi = constraint_function(problem, problem.final_constraints)
+        rows.append(psi(X[:, N], U[:, N - 1]))
+        lo.append(np.array([0.0 if c.equality else -np.inf for c in problem.final_constraints]))
+        hi.append(np.zeros(len(problem.final_constraints)))
+    if not rows:
+        return None, np.zeros(0), np.zeros(0)
+    return ca.vertcat(*rows), np.concatenate(lo), np.concatenate(hi)
+
+
 class _Transcription:
     """The NLP: w = (T, X (n, N+1), collocation states (n, N·d), U (m, N)); collocation and
     continuity constraints; objective T.  SX expressions and ``nlpsol`` (no Opti layer:
@@ -152,9 +191,12 @@ class _Transcription:
         coll, ends = interval.map(N)(X[:, :N], Xc, U, ca.repmat(T / N, 1, N))
         self.n_coll = n * d * N                          # the continuity rows follow (costate estimates)
         w = ca.vertcat(T, ca.vec(X), ca.vec(Xc), ca.vec(U))
-        self._solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": T, "g": ca.vertcat(ca.vec(coll),
-                                                                                     ca.vec(X[:,
-                                                                                              1:] - ends))},
+        extra, self.lbg, self.ubg = _constraint_rows(problem, X, Xc, U, N, d)
+        n_eq = n * d * N + n * N
+        self.lbg = np.r_[np.zeros(n_eq), self.lbg]
+        self.ubg = np.r_[np.zeros(n_eq), self.ubg]
+        rows = [ca.vec(coll), ca.vec(X[:, 1:] - ends)] + ([extra] if extra is not None else [])
+        self._solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": T, "g": ca.vertcat(*rows)},
                                  {"print_time": False, "ipopt": {
                                      "print_level": 0, "sb": "yes", "max_iter": tune.max_iter, "tol": tune.tol,
                                      "max_cpu_time": tune.max_seconds}})
@@ -184,7 +226,7 @@ class _Transcription:
         p, N = self.problem, self.tune.intervals
         n, m, d = p.n, p.m, self.tune.degree
         try:
-            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
+            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         except RuntimeError as exc:
             return DirectSolution.failed(f"IPOPT from the {guess}: {exc}")
         stats = self._solver.stats()
@@ -194,7 +236,7 @@ class _Transcription:
         tf = float(w[0])
         X = w[1: 1 + n * (N + 1)].reshape((n, N + 1), order="F")
         U = w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F")
-        lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:].reshape((n, N), order="F")
+        lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:self.n_coll + n * N].reshape((n, N), order="F")
         return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, N + 1), x=X, u=U,
                               p=_costates(lam, tf), guess=guess, iterations=int(stats.get("iter_count", 0)),
                               seconds=time.perf_counter() - t0)

@@ -373,8 +373,10 @@ def write_verification(h5, outcome) -> None:
     for c in p.controls:
         dataset(sw, c, np.asarray(fin.switch_times.get(c, []), float), (f"Switch times of control {c}.",
                 ("switch",)), units=t_unit)
-    if nec.checked:
+    if nec.checked and nec.t is not None:
         _necessary_datasets(v, p, nec)
+    if fin.constraints:
+        _constraints_table(h5, fin.constraints, t_unit)
     if fin.smoothed is not None:
         _smoothed_group(v, p, fin.smoothed)
     if fin.starts:
@@ -402,6 +404,19 @@ def _necessary_datasets(v, p, nec) -> None:
             ("sample", "control")), names=p.controls)
     dataset(v, "hamiltonian", nec.H, ("Hamiltonian H = 1 + p.f on t_sigma (constant on an extremal).",
             ("sample",)))
+
+
+def _constraints_table(h5, reports, t_unit) -> None:
+    """``/constraints``: one row per constraint link (toc_cli.check.constraints), checked on
+    the whole of [0, tf]; ``active`` as text "t0-t1, ..." (a touch point: t0 = t1)."""
+    dt = np.dtype([("key", STR), ("text", STR), ("final", "?"), ("max_violation", "f8"), ("max_value", "f8"),
+                   ("where", "f8"), ("active", STR), ("multiplier", STR)])
+    rows = np.array([(r.key, r.text, r.final, r.violation, r.max_value, r.where,
+                      ", ".join(f"{a:.12g}-{b:.12g}" for a, b in r.active), r.multiplier) for r in reports], dtype=dt)
+    dataset(h5, "constraints", rows,
+            ("Every path and terminal constraint g <= 0 (or = 0) in the replay: its largest value g/scale "
+             "(max_value; max_violation > 0 means violated), the time of it, the intervals where it is active.",
+             ("constraint",)), units=t_unit)
 
 
 def _smoothed_group(v, p, sm_) -> None:

@@ -44,6 +44,9 @@ def _final(outcome, fin) -> dict:
     }
     if fin.smoothed is not None:
         s["smoothed_model"] = fin.smoothed.as_dict()
+    if fin.constraints:
+        s["constraints"] = [r.as_dict() for r in fin.constraints]
+        s["max_violation"] = max(r.violation for r in fin.constraints)
     s["source"] = fin.source
     arcs = fin.answer.arcs                              # None: the loop's own control
     if arcs is not None:

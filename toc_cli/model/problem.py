@@ -17,6 +17,7 @@ import sympy as sp
 import yaml
 
 from ..errors import InputError, UnsolvableError
+from .constraints import MAX_ITEMS, Constraint, parse_item
 from .expr import RESERVED, _scope_text, _sym, parse_constant, parse_expression
 
 #: Largest problem file accepted, in bytes.
@@ -30,13 +31,12 @@ _IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 TOP_KEYS = {
     "name", "title", "states", "controls", "constants", "definitions", "dynamics",
     "bounds", "initial", "final", "linear_model", "smoothing", "solver", "literature", "units",
+    "constraints", "final_constraints",
 }
-REQUIRED_KEYS = ("name", "states", "controls", "dynamics", "bounds", "initial", "final")
-#: Path and terminal constraints on expressions, in the syntax problem files will use for
-#: them; this version does not solve them, and the messages say so where a user reaches
-#: for one (a state in bounds:, an expression as a key of final:).
+REQUIRED_KEYS = ("name", "states", "controls", "dynamics", "bounds", "initial")
+#: Path and terminal constraints on expressions (toc_cli.model.constraints); the messages
+#: point to them where a user reaches for one (a state in bounds:, an expression in final:).
 PATH_CONSTRAINTS, FINAL_CONSTRAINTS = "constraints", "final_constraints"
-_NOT_SOLVED = "which this version of toc does not solve yet"
 
 
 @dataclass(frozen=True)
@@ -128,6 +128,17 @@ class Problem:
     data: dict = field(default_factory=dict)
     definitions: tuple[tuple[str, sp.Expr], ...] = ()
     units: dict[str, str] = field(default_factory=dict)
+    path_constraints: tuple[Constraint, ...] = ()
+    final_constraints: tuple[Constraint, ...] = ()
+
+    @property
+    def constraints(self) -> tuple[Constraint, ...]:
+        """Path and terminal constraints together."""
+        return self.path_constraints + self.final_constraints
+
+    @property
+    def constrained(self) -> bool:
+        return bool(self.path_constraints or self.final_constraints)
 
     @property
     def n(self) -> int:
@@ -171,7 +182,13 @@ class Problem:
 
     @property
     def starts_at_target(self) -> bool:
-        """x0 meets every fixed final state (to 1e-12 relative): tf = 0 is the answer."""
+        """x0 meets every fixed final state (to 1e-12 relative) and every terminal constraint:
+        tf = 0 is the answer."""
+        subs = dict(zip(self.x_syms, self.initial))
+        for c in self.final_constraints:
+            v = c.g.xreplace(subs)
+            if not v.is_number or (abs(float(v)) if c.equality else float(v)) > 1e-12 * c.scale:
+                return False
         return all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x)) for x, f in zip(self.initial,
                                                                                        self.final))
 
@@ -404,6 +421,7 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     parse, def_syms = _expression_parser(ctx, states, controls, constants, definitions_raw)
     definitions, def_subs = _definitions(ctx, definitions_raw, def_syms, parse)
     dynamics = _dynamics(ctx, data, states, controls, parse, def_subs)
+    path_c, final_c = _constraints(ctx, data, controls, parse, def_subs)
     bounds = _bounds(ctx, data, controls, constants, states)
     initial, final = _initial_final(ctx, data, states, constants)
     linear_model = _linear_model(ctx, data, len(states), len(controls), constants)
@@ -415,8 +433,53 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
                       dynamics=dynamics, bounds=bounds, initial=initial,
                       final=final, linear_model=linear_model, sign_k=sign_k, solver=solver,
                       literature=literature, source_text=source_text, path=path, data=data,
-                      definitions=tuple(definitions.items()), units=units)
-    return _with_clock(problem) if TIME_KEY not in states + controls else problem
+                      definitions=tuple(definitions.items()), units=units, path_constraints=path_c,
+                      final_constraints=final_c)
+    if TIME_KEY not in states + controls:
+        problem = _with_clock(problem)
+    _initial_admissible(ctx, problem)
+    return problem
+
+
+def _constraints(ctx: _Ctx, data: dict, controls, parse, def_subs: dict):
+    """``constraints:`` and ``final_constraints:`` (toc_cli.model.constraints), definitions
+    substituted; a terminal constraint is on the states only."""
+    out = []
+    u_syms = {sp.Symbol(c, real=True) for c in controls}
+    for key, final in ((PATH_CONSTRAINTS, False), (FINAL_CONSTRAINTS, True)):
+        items = data.get(key)
+        if items is None:
+            out.append(())
+            continue
+        if not isinstance(items, list):
+            raise ctx.err(key, 'must be a list of comparisons, e.g. ["-0.5 <= v <= 0.5"]')
+        if len(items) > MAX_ITEMS:
+            raise ctx.err(key, f"{len(items)} items (limit {MAX_ITEMS})")
+        links = []
+        for i, item in enumerate(items):
+            k = f"{key}.{i}"
+            try:
+                got = parse_item(item, k, lambda v, kk: parse(v, kk).xreplace(def_subs), final=final)
+            except InputError as exc:
+                raise ctx.wrap(exc) from None
+            if final and any(c.uses(u_syms) for c in got):
+                raise ctx.err(k, f"{item!r} has a control: a terminal constraint is on the states at tf")
+            links.extend(got)
+        out.append(tuple(links))
+    return out[0], out[1]
+
+
+def _initial_admissible(ctx: _Ctx, p: "Problem") -> None:
+    """Every state constraint holds at x(0) (else no motion can satisfy it)."""
+    subs = dict(zip(p.x_syms, p.initial))
+    u = set(p.u_syms)
+    for c in p.path_constraints:
+        if c.uses(u):
+            continue
+        v = c.g.xreplace(subs)
+        if v.is_number and float(v) > 1e-12 * c.scale:
+            raise ctx.err(c.key, f"the initial state violates {c.text!r} (by {float(v):.3g}): no motion "
+                                 f"from it can satisfy the constraint")
 
 
 def _with_clock(p: Problem) -> Problem:
@@ -426,7 +489,7 @@ def _with_clock(p: Problem) -> Problem:
     constant, and 0 for free tf; the free clock gives p_t(tf) = 0, i.e. H(tf) = 0 for the
     original H, the transversality condition of a time-varying problem)."""
     t = sp.Symbol(TIME_KEY, real=True)
-    if not any(t in e.free_symbols for e in p.dynamics):
+    if not any(t in e.free_symbols for e in p.dynamics + tuple(c.g for c in p.constraints)):
         return p
     lm = p.linear_model
     if lm is not None:
@@ -441,10 +504,6 @@ def _check_top_keys(ctx: _Ctx, data: Any) -> None:
     if not isinstance(data, dict):
         raise InputError("", "top level of a problem file must be a mapping")
     for k in data:
-        if k in (PATH_CONSTRAINTS, FINAL_CONSTRAINTS):
-            what = "path constraints" if k == PATH_CONSTRAINTS else "terminal constraints on expressions"
-            raise ctx.err(k, f"{what}, {_NOT_SOLVED}: the limits it solves with are the controls' "
-                             f"bounds: and the targets are final: values of single states")
         if k not in TOP_KEYS:
             raise ctx.err(k, f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
     for k in REQUIRED_KEYS:
@@ -589,7 +648,7 @@ def _bounds(ctx: _Ctx, data: dict, controls, constants: dict[str, float],
             lo, hi = (_echo(b[0]), _echo(b[1])) if isinstance(b, list) and len(b) == 2 else ("LOWER", "UPPER")
             raise ctx.err(f"bounds.{k}", f"{k!r} is a state, and bounds: limit controls only (controls: "
                                          f"{', '.join(controls)}); a limit on a state is a path constraint, "
-                                         f'written {PATH_CONSTRAINTS}: ["{lo} <= {k} <= {hi}"], {_NOT_SOLVED}')
+                                         f'written {PATH_CONSTRAINTS}: ["{lo} <= {k} <= {hi}"]')
     bounds = []
     for c, b in _named_entries(ctx, data, "bounds", controls, "control", "bounds"):
         if not isinstance(b, list) or len(b) != 2:
@@ -604,24 +663,25 @@ def _bounds(ctx: _Ctx, data: dict, controls, constants: dict[str, float],
 
 def _initial_final(ctx: _Ctx, data: dict, states,
                    constants: dict[str, float]) -> tuple[tuple[float, ...], tuple[float | None, ...]]:
-    """x(0) for every state; x(tf) for at least one (``None`` where free)."""
+    """x(0) for every state; x(tf) for at least one (``None`` where free) unless
+    final_constraints: fix the end (then final: may be empty or left out)."""
     initial_raw = _mapping(ctx, data, "initial", True)
-    final_raw = _mapping(ctx, data, "final", True)
+    final_raw = _mapping(ctx, data, "final", not data.get(FINAL_CONSTRAINTS))
     for k, v in final_raw.items():
         if k not in states and not _IDENT_RE.match(str(k)):          # an expression: a terminal constraint
             cond = str(k) if any(op in str(k) for op in ("==", "<=", ">=")) else f"{k} == {_echo(v)}"
             raise ctx.err(f"final.{k}", f"{str(k)!r} is not a state: final: fixes single states "
                                         f"({', '.join(states)}); a condition on an expression at tf is a "
-                                        f'terminal constraint, written {FINAL_CONSTRAINTS}: ["{cond}"], '
-                                        f"{_NOT_SOLVED}")
+                                        f'terminal constraint, written {FINAL_CONSTRAINTS}: ["{cond}"]')
     for group, raw in (("initial", initial_raw), ("final", final_raw)):
         _only_names(ctx, raw, group, states, "state")
     initial = tuple(_number(ctx, v, f"initial.{s}", constants)
                     for s, v in _each_name(ctx, initial_raw, "initial", states, "state", "initial value"))
     final = tuple(_number(ctx, final_raw[s], f"final.{s}", constants) if s in final_raw else None
                   for s in states)
-    if all(v is None for v in final):
-        raise ctx.err("final", "at least one state must have a target value")
+    if all(v is None for v in final) and not data.get(FINAL_CONSTRAINTS):
+        raise ctx.err("final", "at least one state must have a target value (or final_constraints: "
+                               "must fix the end)")
     return initial, final
 
 

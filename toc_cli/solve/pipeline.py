@@ -65,6 +65,15 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
         return _at_target(problem, opts, t0)
     limit, key = ((opts.time_limit, "--time-limit") if opts.time_limit is not None
                   else (problem.solver.time_limit, "solver.time_limit"))
+    if problem.constrained:
+        from .constrained import solve_constrained
+
+        with time_limit(limit) as deadline:
+            try:
+                return solve_constrained(problem, opts, t0, on_attempt)
+            except TimeLimit:
+                raise SolveError(f"{key}: the time limit of {limit:g} s was reached before the constrained "
+                                 f"finish ended", status="timeout") from None
     with time_limit(limit) as deadline:
         try:
             stage = _prepare_and_loop(problem, opts, on_attempt)

@@ -152,6 +152,7 @@ class Final:
     candidates: tuple = ()
     verified: bool = False
     proven: bool = False
+    constraints: tuple = ()          # ConstraintReport per constraint link (toc_cli.check.constraints)
 
     @property
     def bb(self) -> BangBang | None:

@@ -1,4 +1,4 @@
-# expect: final.v == 1/sqrt(r) | terminal constraint, written final_constraints: \["v == 1/sqrt\(r\)"\], which this version of toc does not solve yet | 2
+# expect: final.v == 1/sqrt(r) | terminal constraint, written final_constraints: \["v == 1/sqrt\(r\)"\] | 2
 name: bad
 states: [r, v]
 controls: [u]

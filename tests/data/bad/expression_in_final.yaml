@@ -1,4 +1,4 @@
-# expect: final.v - 1/sqrt(r) | 'v - 1/sqrt\(r\)' is not a state: final: fixes single states \(r, v\); a condition on an expression at tf is a terminal constraint, written final_constraints: \["v - 1/sqrt\(r\) == 0"\], which this version of toc does not solve yet | 2
+# expect: final.v - 1/sqrt(r) | 'v - 1/sqrt\(r\)' is not a state: final: fixes single states \(r, v\); a condition on an expression at tf is a terminal constraint, written final_constraints: \["v - 1/sqrt\(r\) == 0"\] | 2
 name: bad
 states: [r, v]
 controls: [u]

@@ -1,4 +1,4 @@
-# expect: bounds.x2 | 'x2' is a state, and bounds: limit controls only \(controls: u\); a limit on a state is a path constraint, written constraints: \["-0\.5 <= x2 <= 0\.5"\], which this version of toc does not solve yet | 2
+# expect: bounds.x2 | 'x2' is a state, and bounds: limit controls only \(controls: u\); a limit on a state is a path constraint, written constraints: \["-0\.5 <= x2 <= 0\.5"\] | 2
 name: bad
 states: [x1, x2]
 controls: [u]

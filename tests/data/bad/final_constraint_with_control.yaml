@@ -1,0 +1,13 @@
+# expect: final_constraints.0 | has a control | 2
+name: bad
+states: [x, v]
+controls: [u]
+dynamics:
+  x: v
+  v: u
+bounds:
+  u: [-1, 1]
+initial: {x: -1, v: 0}
+final: {x: 0, v: 0}
+solver: {tf0: 6}
+final_constraints: ["x + u <= 1"]

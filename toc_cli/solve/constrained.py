@@ -1,0 +1,255 @@
+"""The solve of a problem with path or terminal constraints.
+
+The Fig. 1 loop's minimum-energy TPBVP has no constraint handling, so here the stages are:
+the direct candidate with every constraint (toc_cli.candidates.direct), its arcs read
+(:func:`read_arcs`), the junction-time finish on the original dynamics
+(toc_cli.finish.constrained), the replay of the answer's control and the check of every
+constraint on the whole of [0, tf] (toc_cli.check.constraints).  ``converged`` needs all of:
+the replay meets the target (verify.terminal_tol) and every terminal constraint, no path
+constraint is violated by more than 1e-9 of its scale, the junction-time problem's KKT
+conditions hold (stationarity, the sign of every active inequality's multiplier), and the
+finished tf agrees with the direct candidate's to its discretization.  Where the finish
+fails, the direct candidate's own control is the answer, ``unverified``, with the reason.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable
+
+import numpy as np
+
+from ..check.constraints import VIOLATION_TOL, check_constraints, worst_violation
+from ..check.necessary import NecessaryConditions
+from ..check.replay import PiecewiseConstant, replay
+from ..errors import SolveError
+from ..finish.constrained import AT_BOUND, ACTIVE, Arc, Laws, finish_arcs
+from ..loop.fig1 import LoopResult
+from ..model.pmp import sign_arguments
+from ..model.problem import Problem
+from ..model.structure import BangBang
+from ..settings import SolveOptions
+from ..status import FinishStatus, Status
+from .result import CandidateRow, Final, SolveOutcome
+
+#: The direct candidate's mesh on a constrained problem (finer than the unconstrained
+#: default: the boundary arcs and their junctions are read from it).
+INTERVALS = 100
+#: The finished tf must agree with the direct candidate's to this (relative): the
+#: collocation enforces the constraints at its points only, so it can be a little lower.
+AGREE = 1e-2
+
+
+@dataclass(frozen=True)
+class ConstrainedArcsAnswer:
+    """A control of bang arcs and boundary arcs (toc_cli.finish.constrained)."""
+
+    solution: Any
+    arcs: BangBang
+    law: Callable = field(repr=False)
+    kind = "constrained arcs"
+    bang_bang = None
+
+    @property
+    def breaks(self) -> np.ndarray:
+        return np.asarray(self.solution.junctions, float)
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        return np.array([self.law(tk) for tk in t]).T
+
+    def arc_kinds(self, problem: Problem) -> list[list[str]]:
+        out = []
+        for i in range(problem.m):
+            kinds = []
+            for a in self.solution.arcs:
+                v = a.fixed[i]
+                kinds.append("boundary" if v is None else "upper" if v == problem.bounds[i][1] else "lower")
+            out.append(kinds)
+        return out
+
+
+@dataclass(frozen=True)
+class DirectAnswer:
+    """The direct candidate's own control (constant on each mesh interval)."""
+
+    d: Any = field(repr=False)
+    kind = "direct"
+    arcs = None
+    bang_bang = None
+
+    @property
+    def breaks(self) -> np.ndarray:
+        return np.asarray(self.d.t[1:-1], float)
+
+    def arc_kinds(self, problem: Problem):
+        return None
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        k = np.clip(np.searchsorted(self.d.t, np.asarray(t), side="right") - 1, 0, self.d.u.shape[1] - 1)
+        return self.d.u[:, k]
+
+
+def read_arcs(problem: Problem, d) -> tuple[list[Arc], np.ndarray]:
+    """The arc sequence and durations the direct solution ``d`` shows: on each mesh interval
+    every control at a bound (within AT_BOUND of its range) or off it; the constraints
+    active (|g| ≤ ACTIVE·scale at both ends) ride where a control is off its bound.
+    Intervals whose reading is no arc (a junction inside the interval) go to their
+    neighbours; equal neighbours merge."""
+    import sympy as sp
+
+    xu = [*problem.x_syms, *problem.u_syms]
+    gs = [sp.lambdify(xu, c.g, "numpy") for c in problem.path_constraints]
+    reads = []
+    for k in range(d.u.shape[1]):
+        u = d.u[:, k]
+        fixed = []
+        for i, (lo, hi) in enumerate(problem.bounds):
+            tol = AT_BOUND * (hi - lo)
+            fixed.append(lo if abs(u[i] - lo) <= tol else hi if abs(u[i] - hi) <= tol else None)
+        riding = ()
+        if any(v is None for v in fixed):
+            riding = tuple(j for j, (g, c) in enumerate(zip(gs, problem.path_constraints))
+                           if max(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) <= ACTIVE * c.scale)
+        arc = Arc(tuple(fixed), riding)
+        ok = sum(v is None for v in fixed) == len(riding)
+        reads.append((arc if ok else None, float(d.t[k + 1] - d.t[k])))
+    arcs, durs, pending = [], [], 0.0
+    for arc, h in reads:
+        if arc is None:                      # half to each neighbour
+            if durs:
+                durs[-1] += h / 2
+            pending += h / 2 if durs else h
+            continue
+        if arcs and arcs[-1] == arc:
+            durs[-1] += h + pending
+        else:
+            arcs.append(arc)
+            durs.append(h + pending)
+        pending = 0.0
+    if durs:
+        durs[-1] += pending
+    if not arcs:
+        raise SolveError("the direct candidate shows no arc the finish can take")
+    return arcs, np.array(durs, float)
+
+
+def solve_constrained(problem: Problem, opts: SolveOptions, t0: float, on_attempt=None) -> SolveOutcome:
+    """See the module doc."""
+    from ..candidates.direct import solve_direct
+
+    tn = opts.tuning
+    if not (opts.direct and opts.finish and opts.strategy == "fast"):
+        raise SolveError("constraints: a constrained problem is solved by the direct candidate and the "
+                         "junction-time finish, which --strategy paper, --no-finish or --no-direct turn off")
+    kappa = {a: problem.sign_k for a in sign_arguments(problem)}
+    d = solve_direct(problem, kappa, None, replace(tn.direct, intervals=max(tn.direct.intervals, INTERVALS)))
+    if not d.ok:
+        raise SolveError(f"constraints: the direct transcription with the constraints found no solution "
+                         f"({d.reason}); check that the constraints admit a motion from initial to final")
+    rows = [CandidateRow(source="direct", tf=float(d.tf), verified=False, terminal_miss=float("nan"),
+                         necessary="not checked", accepted=False, reason="read for its arcs",
+                         seconds=float(d.seconds))]
+    final = None
+    why = ""
+    try:
+        arcs, durs = read_arcs(problem, d)
+        fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), Laws(problem))
+        why = fin.reason
+    except SolveError as exc:
+        fin, why = None, str(exc)
+    if fin is not None and fin.ok:
+        final = _finished(problem, fin, d, tn, rows)
+    if final is None:
+        final = _direct_final(problem, d, tn, rows, why)
+    status, message = _conclude(final, why)
+    loop = LoopResult(status=Status.FAILED, message="the loop does not run on a constrained problem", best=None)
+    return SolveOutcome(problem=problem, system=None, warm=None, linear_model=None, loop=loop,
+                        seconds=time.perf_counter() - t0, final=final, status=status, message=message,
+                        warm_start_source="none")
+
+
+def _structure(problem: Problem, sol) -> BangBang:
+    """The arcs as per-control values (NaN on a boundary arc) and switch times."""
+    values, switches = [], []
+    junctions = sol.junctions
+    for i in range(problem.m):
+        vals = [np.nan if a.fixed[i] is None else a.fixed[i] for a in sol.arcs]
+        keep, sw = [vals[0]], []
+        for k in range(1, len(vals)):
+            same = (np.isnan(vals[k]) and np.isnan(keep[-1])) or vals[k] == keep[-1]
+            if not same or sol.arcs[k].riding != sol.arcs[k - 1].riding:
+                keep.append(vals[k])
+                sw.append(float(junctions[k - 1]))
+        values.append(np.array(keep, float))
+        switches.append(np.array(sw, float))
+    return BangBang(values=values, switches=switches, tf=sol.tf)
+
+
+def _finished(problem: Problem, fin, d, tn, rows) -> Final:
+    sol = fin.solution
+    tf = sol.tf
+    breaks = [float(x) for x in sol.junctions]
+    grid = np.union1d(np.linspace(0.0, tf, tn.verify.grid_points), breaks)
+    rep = replay(problem, sol.control, tf, breaks=breaks, grid=grid, tune=tn.verify)
+    starts = np.r_[0.0, np.cumsum(sol.durations)]
+    pieces = [(starts[k], starts[k + 1], sol.pieces[k].sol) for k in range(len(sol.arcs))]
+    reports = check_constraints(problem, rep.grid, rep.grid_x, sol.control, tf, pieces)
+    worst = worst_violation(reports)
+    agree = abs(tf - d.tf) <= AGREE * max(tf, d.tf)
+    failures = []
+    if fin.kkt_residual > 1e-6:
+        failures.append(f"the junction-time problem is not stationary (KKT residual {fin.kkt_residual:.1e})")
+    if not fin.multipliers_ok:
+        failures.append("an active inequality's multiplier has the wrong sign")
+    if worst > VIOLATION_TOL:
+        failures.append(f"a constraint is violated by {worst:.1e} (relative) in the replay")
+    if not agree:
+        failures.append(f"the finished tf {tf:.8g} does not agree with the direct candidate's {d.tf:.8g}")
+    nec = NecessaryConditions(
+        checked=True, consistent=not failures,
+        reason=("KKT of the junction-time problem (stationarity, multiplier signs), every constraint on "
+                "[0, tf], agreement with the direct candidate; H and the costates are not checked"),
+        hamiltonian_spread=float("nan"), sigma_at_switch=[[] for _ in range(problem.m)],
+        wrong_minimizer_fraction=0.0, non_unique=[], failures=tuple(failures))
+    verified = rep.verified(tn.verify) and worst <= VIOLATION_TOL and _terminal_ok(reports)
+    st = _structure(problem, sol)
+    rows.append(CandidateRow(source="direct (constrained arcs)", tf=tf, verified=verified,
+                             terminal_miss=float(rep.terminal_miss), necessary=nec.label,
+                             accepted=verified and not failures, reason="; ".join(failures),
+                             seconds=float(fin.seconds)))
+    return Final(tf=tf, source="direct (constrained arcs)", finish=FinishStatus.OK, finish_reason="",
+                 answer=ConstrainedArcsAnswer(sol, st, sol.control), replay=rep, necessary=nec,
+                 switch_times={c: [float(x) for x in s] for c, s in zip(problem.controls, st.switches)},
+                 candidates=tuple(rows), verified=verified, proven=verified and not failures,
+                 seconds=float(fin.seconds), constraints=reports)
+
+
+def _terminal_ok(reports) -> bool:
+    return all(r.violation <= 1e-8 for r in reports if r.final)
+
+
+def _direct_final(problem: Problem, d, tn, rows, why: str) -> Final:
+    ans = DirectAnswer(d)
+    breaks = [float(x) for x in d.t[1:-1]]
+    grid = np.union1d(np.linspace(0.0, d.tf, tn.verify.grid_points), d.t)
+    rep = replay(problem, PiecewiseConstant(lambda t: ans.controls(np.array([t]))[:, 0]), d.tf, breaks=breaks,
+                 grid=grid, tune=tn.verify)
+    reports = check_constraints(problem, rep.grid, rep.grid_x, lambda t: ans.controls(np.array([t]))[:, 0], d.tf)
+    verified = rep.verified(tn.verify) and worst_violation(reports) <= VIOLATION_TOL and _terminal_ok(reports)
+    return Final(tf=float(d.tf), source="direct", finish=FinishStatus.FALLBACK, finish_reason=why, answer=ans,
+                 replay=rep, necessary=NecessaryConditions.unchecked(why or "no finish"),
+                 switch_times={c: [] for c in problem.controls}, candidates=tuple(rows), verified=verified,
+                 proven=False, seconds=float(d.seconds), constraints=reports)
+
+
+def _conclude(fin: Final, why: str) -> tuple[Status, str]:
+    worst = worst_violation(fin.constraints)
+    if fin.proven:
+        return Status.CONVERGED, f"every constraint holds on [0, tf] (worst {worst:.1e} of its scale)"
+    if fin.source == "direct":
+        return Status.UNVERIFIED, (f"unverified: the junction-time finish failed ({why}); the answer is the "
+                                   f"direct candidate's control, which misses the target by "
+                                   f"{fin.replay.miss_text()} and violates a constraint by {worst:.1e} in the replay")
+    return Status.UNVERIFIED, f"unverified: {'; '.join(fin.necessary.failures) or 'the replay misses the target'}"
+
