@@ -435,6 +435,33 @@ class SingularTuning:
 
 
 @dataclass(frozen=True)
+class ConstraintTuning:
+    """Problems with path or terminal constraints (toc_cli.solve.constrained)."""
+
+    #: The direct candidate's mesh and IPOPT iteration limit there (finer than the
+    #: unconstrained default: the boundary arcs and junctions are read from it; a guess
+    #: that runs into a keep-out zone head on can take IPOPT's whole limit).
+    intervals: int = 100
+    max_iter: int = 300
+    #: Reading the direct candidate's arcs: a control within ``at_bound`` of its range is
+    #: at its bound; a constraint with |g| <= ``active`` × its scale is active.
+    at_bound: float = 1e-3
+    active: float = 1e-5
+    #: The junction-time problem: path-constraint samples per arc, DOP853's tolerance, and
+    #: its budget (s).
+    samples: int = 24
+    rtol: float = 1e-12
+    max_seconds: float = 30.0
+    #: The verdict: the largest violation of a path constraint (relative to its scale) and
+    #: the KKT residual an answer may have and be converged; the finished tf must agree
+    #: with the direct candidate's within ``agree`` (relative; collocation enforces the
+    #: constraints at its points only, so its tf may be a little lower).
+    violation_tol: float = 1e-9
+    kkt_tol: float = 1e-6
+    agree: float = 1e-2
+
+
+@dataclass(frozen=True)
 class Tuning:
     """All tuning of one solve."""
 
@@ -447,6 +474,7 @@ class Tuning:
     direct: DirectTuning = field(default_factory=DirectTuning)
     roundoff: RoundOff = field(default_factory=RoundOff)
     singular: SingularTuning = field(default_factory=SingularTuning)
+    constraints: ConstraintTuning = field(default_factory=ConstraintTuning)
 
 
 DEFAULT = Tuning()

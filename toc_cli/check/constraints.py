@@ -16,8 +16,6 @@ import sympy as sp
 
 from ..model.problem import Problem
 
-#: Violation (relative to the constraint's scale) an answer may have and still be converged.
-VIOLATION_TOL = 1e-9
 #: |g| / scale below which a constraint counts as active (on a boundary arc, at a touch point).
 ACTIVE_TOL = 1e-7
 

@@ -30,13 +30,7 @@ import numpy as np
 import sympy as sp
 
 from ..model.problem import Problem
-
-#: The relative size of a control's range within which it counts as at its bound, and the
-#: scaled |g| within which a path constraint counts as active, when the direct
-#: candidate's arcs are read.
-AT_BOUND, ACTIVE = 1e-3, 1e-5
-SAMPLES = 24                       # path-constraint samples per arc in the junction-time problem
-RTOL = 1e-12                       # the arcs' integration (DOP853)
+from ..settings import DEFAULT, ConstraintTuning
 
 
 class NoBoundaryLaw(ValueError):
@@ -158,7 +152,7 @@ class ArcsSolution:
         return self.laws.law(self.arcs[k])(self.pieces[k].sol(t))
 
 
-def integrate(laws: Laws, arcs, durations, x0, samples: int = 0):
+def integrate(laws: Laws, arcs, durations, x0, rtol: float = DEFAULT.constraints.rtol):
     """The arcs one after the other from x0; returns (pieces, x(tf), sample rows)."""
     from scipy.integrate import solve_ivp
 
@@ -168,7 +162,7 @@ def integrate(laws: Laws, arcs, durations, x0, samples: int = 0):
 
         def rhs(_t, y, law=law):
             return np.asarray(laws.f(*y, *law(y)), float)
-        sol = solve_ivp(rhs, (t, t + max(d, 0.0)), x, method="DOP853", rtol=RTOL, atol=RTOL, dense_output=True)
+        sol = solve_ivp(rhs, (t, t + max(d, 0.0)), x, method="DOP853", rtol=rtol, atol=rtol, dense_output=True)
         if sol.status != 0:
             raise FloatingPointError(f"the arc integration failed: {sol.message}")
         pieces.append(sol)
@@ -180,8 +174,8 @@ def integrate(laws: Laws, arcs, durations, x0, samples: int = 0):
 class JunctionProblem:
     """The finite problem of the module doc for one arc sequence."""
 
-    def __init__(self, problem: Problem, arcs, laws: Laws):
-        self.p, self.arcs, self.laws = problem, tuple(arcs), laws
+    def __init__(self, problem: Problem, arcs, laws: Laws, tune: ConstraintTuning = DEFAULT.constraints):
+        self.p, self.arcs, self.laws, self.tune = problem, tuple(arcs), laws, tune
         self.x0 = np.asarray(problem.initial, float)
         self.entries = [(a, j) for a, arc in enumerate(self.arcs) for j in arc.riding
                         if a == 0 or j not in self.arcs[a - 1].riding]
@@ -198,7 +192,7 @@ class JunctionProblem:
         key = d.tobytes()
         if getattr(self, "_key", None) == key:
             return self._val
-        pieces, xf, rows = integrate(self.laws, self.arcs, d, self.x0)
+        pieces, xf, rows = integrate(self.laws, self.arcs, d, self.x0, self.tune.rtol)
         p = self.p
         eq = [xf[i] - p.final[i] for i in p.fixed]
         ineq = []
@@ -213,7 +207,7 @@ class JunctionProblem:
             if d[a] <= 0 or not p.path_constraints:
                 continue
             law = self.laws.law(arc)
-            for s in np.linspace(t0, t0 + d[a], SAMPLES):
+            for s in np.linspace(t0, t0 + d[a], self.tune.samples):
                 x = sol.sol(s)
                 gv = np.atleast_1d(np.asarray(self.laws.g(*x, *law(x)), float))
                 ineq.extend(-gv[k] for k in range(len(gv)) if k not in arc.riding)
@@ -234,7 +228,7 @@ class ArcsFinish:
 
 
 def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
-                max_seconds: float = 20.0) -> ArcsFinish:
+                tune: ConstraintTuning = DEFAULT.constraints) -> ArcsFinish:
     """The junction-time problem of ``arcs`` from ``durations0`` (the direct candidate's)."""
     from scipy.optimize import minimize
 
@@ -245,7 +239,7 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
             laws.law(arc)
     except NoBoundaryLaw as exc:
         return ArcsFinish(False, str(exc))
-    jp = JunctionProblem(problem, arcs, laws)
+    jp = JunctionProblem(problem, arcs, laws, tune)
     K = len(arcs)
     cons = [{"type": "eq", "fun": jp.equalities}]
     if len(jp.inequalities(durations0)):
@@ -254,13 +248,13 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
         r = minimize(lambda d: float(np.sum(d)), np.asarray(durations0, float), jac=lambda d: np.ones(K),
                      method="SLSQP", bounds=[(0.0, None)] * K, constraints=cons,
                      options={"maxiter": 200, "ftol": 1e-14})
-        d = _newton(jp, r.x, t0, max_seconds)
+        d = _newton(jp, r.x, t0, tune.max_seconds)
         eq, ineq, pieces = jp._all(d)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
         return ArcsFinish(False, f"the junction-time problem failed: {exc}", seconds=time.perf_counter() - t0)
     miss = float(np.max(np.abs(eq))) if eq.size else 0.0
     worst = float(-np.min(ineq)) if ineq.size else 0.0
-    if miss > 1e-9 or worst > 1e-9:
+    if miss > tune.violation_tol or worst > tune.violation_tol:
         return ArcsFinish(False, f"the junction-time problem ended {miss:.1e} off its equations and "
                                  f"{max(worst, 0):.1e} outside its constraints ({r.message})",
                           seconds=time.perf_counter() - t0)

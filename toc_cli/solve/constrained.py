@@ -20,11 +20,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..check.constraints import VIOLATION_TOL, check_constraints, worst_violation
+from ..check.constraints import check_constraints, worst_violation
 from ..check.necessary import NecessaryConditions
 from ..check.replay import PiecewiseConstant, replay
 from ..errors import SolveError
-from ..finish.constrained import AT_BOUND, ACTIVE, Arc, Laws, finish_arcs
+from ..finish.constrained import Arc, Laws, finish_arcs
 from ..loop.fig1 import LoopResult
 from ..model.pmp import sign_arguments
 from ..model.problem import Problem
@@ -33,12 +33,6 @@ from ..settings import SolveOptions
 from ..status import FinishStatus, Status
 from .result import CandidateRow, Final, SolveOutcome
 
-#: The direct candidate's mesh on a constrained problem (finer than the unconstrained
-#: default: the boundary arcs and their junctions are read from it).
-INTERVALS = 100
-#: The finished tf must agree with the direct candidate's to this (relative): the
-#: collocation enforces the constraints at its points only, so it can be a little lower.
-AGREE = 1e-2
 
 
 @dataclass(frozen=True)
@@ -90,7 +84,7 @@ class DirectAnswer:
         return self.d.u[:, k]
 
 
-def read_arcs(problem: Problem, d) -> tuple[list[Arc], np.ndarray]:
+def read_arcs(problem: Problem, d, tune=None) -> tuple[list[Arc], np.ndarray]:
     """The arc sequence and durations the direct solution ``d`` shows: on each mesh interval
     every control at a bound (within AT_BOUND of its range) or off it; the constraints
     active (|g| ≤ ACTIVE·scale at both ends) ride where a control is off its bound.
@@ -98,6 +92,9 @@ def read_arcs(problem: Problem, d) -> tuple[list[Arc], np.ndarray]:
     neighbours; equal neighbours merge."""
     import sympy as sp
 
+    from ..settings import DEFAULT
+
+    tune = tune or DEFAULT.constraints
     xu = [*problem.x_syms, *problem.u_syms]
     gs = [sp.lambdify(xu, c.g, "numpy") for c in problem.path_constraints]
     reads = []
@@ -105,12 +102,12 @@ def read_arcs(problem: Problem, d) -> tuple[list[Arc], np.ndarray]:
         u = d.u[:, k]
         fixed = []
         for i, (lo, hi) in enumerate(problem.bounds):
-            tol = AT_BOUND * (hi - lo)
+            tol = tune.at_bound * (hi - lo)
             fixed.append(lo if abs(u[i] - lo) <= tol else hi if abs(u[i] - hi) <= tol else None)
         riding = ()
         if any(v is None for v in fixed):
             riding = tuple(j for j, (g, c) in enumerate(zip(gs, problem.path_constraints))
-                           if max(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) <= ACTIVE * c.scale)
+                           if max(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) <= tune.active * c.scale)
         arc = Arc(tuple(fixed), riding)
         ok = sum(v is None for v in fixed) == len(riding)
         reads.append((arc if ok else None, float(d.t[k + 1] - d.t[k])))
@@ -143,7 +140,9 @@ def solve_constrained(problem: Problem, opts: SolveOptions, t0: float, on_attemp
         raise SolveError("constraints: a constrained problem is solved by the direct candidate and the "
                          "junction-time finish, which --strategy paper, --no-finish or --no-direct turn off")
     kappa = {a: problem.sign_k for a in sign_arguments(problem)}
-    d = solve_direct(problem, kappa, None, replace(tn.direct, intervals=max(tn.direct.intervals, INTERVALS)))
+    ct = tn.constraints
+    d = solve_direct(problem, kappa, None, replace(tn.direct, intervals=max(tn.direct.intervals, ct.intervals),
+                                                   max_iter=min(tn.direct.max_iter, ct.max_iter)))
     if not d.ok:
         raise SolveError(f"constraints: the direct transcription with the constraints found no solution "
                          f"({d.reason}); check that the constraints admit a motion from initial to final")
@@ -153,8 +152,8 @@ def solve_constrained(problem: Problem, opts: SolveOptions, t0: float, on_attemp
     final = None
     why = ""
     try:
-        arcs, durs = read_arcs(problem, d)
-        fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), Laws(problem))
+        arcs, durs = read_arcs(problem, d, ct)
+        fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), Laws(problem), ct)
         why = fin.reason
     except SolveError as exc:
         fin, why = None, str(exc)
@@ -196,13 +195,14 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
     pieces = [(starts[k], starts[k + 1], sol.pieces[k].sol) for k in range(len(sol.arcs))]
     reports = check_constraints(problem, rep.grid, rep.grid_x, sol.control, tf, pieces)
     worst = worst_violation(reports)
-    agree = abs(tf - d.tf) <= AGREE * max(tf, d.tf)
+    ct = tn.constraints
+    agree = abs(tf - d.tf) <= ct.agree * max(tf, d.tf)
     failures = []
-    if fin.kkt_residual > 1e-6:
+    if fin.kkt_residual > ct.kkt_tol:
         failures.append(f"the junction-time problem is not stationary (KKT residual {fin.kkt_residual:.1e})")
     if not fin.multipliers_ok:
         failures.append("an active inequality's multiplier has the wrong sign")
-    if worst > VIOLATION_TOL:
+    if worst > ct.violation_tol:
         failures.append(f"a constraint is violated by {worst:.1e} (relative) in the replay")
     if not agree:
         failures.append(f"the finished tf {tf:.8g} does not agree with the direct candidate's {d.tf:.8g}")
@@ -212,7 +212,7 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
                 "[0, tf], agreement with the direct candidate; H and the costates are not checked"),
         hamiltonian_spread=float("nan"), sigma_at_switch=[[] for _ in range(problem.m)],
         wrong_minimizer_fraction=0.0, non_unique=[], failures=tuple(failures))
-    verified = rep.verified(tn.verify) and worst <= VIOLATION_TOL and _terminal_ok(reports)
+    verified = rep.verified(tn.verify) and worst <= ct.violation_tol and _terminal_ok(reports)
     st = _structure(problem, sol)
     rows.append(CandidateRow(source="direct (constrained arcs)", tf=tf, verified=verified,
                              terminal_miss=float(rep.terminal_miss), necessary=nec.label,
@@ -236,7 +236,8 @@ def _direct_final(problem: Problem, d, tn, rows, why: str) -> Final:
     rep = replay(problem, PiecewiseConstant(lambda t: ans.controls(np.array([t]))[:, 0]), d.tf, breaks=breaks,
                  grid=grid, tune=tn.verify)
     reports = check_constraints(problem, rep.grid, rep.grid_x, lambda t: ans.controls(np.array([t]))[:, 0], d.tf)
-    verified = rep.verified(tn.verify) and worst_violation(reports) <= VIOLATION_TOL and _terminal_ok(reports)
+    verified = (rep.verified(tn.verify) and worst_violation(reports) <= tn.constraints.violation_tol
+                and _terminal_ok(reports))
     return Final(tf=float(d.tf), source="direct", finish=FinishStatus.FALLBACK, finish_reason=why, answer=ans,
                  replay=rep, necessary=NecessaryConditions.unchecked(why or "no finish"),
                  switch_times={c: [] for c in problem.controls}, candidates=tuple(rows), verified=verified,
