@@ -270,6 +270,14 @@ def _interior_case(name, control, tf, source):
                 rtol=CLOSED_FORM_RTOL, rtol_reason=INTERIOR_WHY, strategies=("fast",))
 
 
+def _constrained_case(name, tf, structure, source, alternatives=()):
+    """A problems/ file with path or terminal constraints: the direct candidate and the
+    junction-time finish only (the loop does not run on them), so fast only."""
+    return Case(name=name, path=f"{name}.yaml", tf=tf, structure=structure, source=source,
+                rtol=CLOSED_FORM_RTOL, rtol_reason=CLOSED_FORM_WHY, strategies=("fast",),
+                alternatives=alternatives)
+
+
 def _robot_arm():
     tf = REFERENCES["robot_arm"]["tf"]
     # references.json: the independent shooting found u1's switches at tf/4 and 3tf/4
@@ -318,6 +326,19 @@ CASES: tuple[Case, ...] = (
     _interior_case("zermelo", "theta", REFERENCES["zermelo"]["tf"], REFERENCES["zermelo"]["source"]),
     _interior_case("particle_steering", "u", REFERENCES["particle_steering"]["tf"],
                    REFERENCES["particle_steering"]["source"]),
+    # path and terminal constraints (toc_cli.solve.constrained): boundary arcs, a touch point,
+    # a terminal inequality
+    _constrained_case("double_integrator_speed_limit", 2.5, (Arcs("u", 1.0, 2),),
+                      "closed form: accelerate to v = 0.5, cruise, brake (tf = D/V + V/A)"),
+    _constrained_case("jerk_limited_move", 6.5, (Arcs("j", 2.0, 6),),
+                      "closed form: the seven-segment profile, tf = D/V + V/A + A/J"),
+    _constrained_case("keep_out", 4.0, (Arcs("ux", 1.0, 1), Arcs("uy", 1.0, 2)),
+                      "closed form: the x axis alone needs 4, and uy = +1, -1, +1 (switches 1, 3) "
+                      "reaches (0, 1) at t = 2 on the disk and stays outside it",
+                      alternatives=((Arcs("ux", 1.0, 1), Arcs("uy", -1.0, 2)),)),
+    replace(_constrained_case("mountain_car", 102.37, (Arcs("u", 1.0, 2),),
+                              "the issue's collocation at N = 400 (102.37)"),
+            rtol=2e-4, rtol_reason="the reference is a collocation's, to its 5 digits"),
     # time-varying dynamics: t in the mass (the clock state of toc_cli.model.problem)
     _interior_case("orbit_raising", "phi", REFERENCES["orbit_raising"]["tf"], REFERENCES["orbit_raising"]["source"]),
 )

@@ -100,6 +100,8 @@ def describe(problem: Problem, console: Console, singular: bool = True, status=N
     console.print(escape(f"xf = {[('free' if v is None else v) for v in problem.final]}"))
     console.print(escape(f"tf0 = {problem.solver.tf0:g}, α = {problem.solver.alpha:g}, δ0 = {problem.solver.delta:g}, "
                          f"β = {problem.solver.beta:g}, R0 = {list(problem.solver.R)}"))
+    if problem.constrained:
+        describe_constraints(problem, console)
     console.print("\n[bold]dynamics[/] (BVP model)")
     for s, e in zip(problem.states, sys_.f_sym):
         expr(f"  d{s}/dt = ", e)
@@ -132,6 +134,30 @@ def describe(problem: Problem, console: Console, singular: bool = True, status=N
         describe_singular(problem, console, width, status)
     else:
         console.print("\n[bold]singular arcs[/] not analysed (--no-singular)")
+
+
+def describe_constraints(problem: Problem, console: Console) -> None:
+    """Each constraint link in its normal form g ≤ 0 with its order, and which stages apply."""
+    from ..finish.constrained import NoBoundaryLaw, time_derivatives
+
+    console.print("\n[bold]constraints[/] (g <= 0, or = 0; checked on the whole of [0, tf])")
+    u = set(problem.u_syms)
+    for c in problem.path_constraints:
+        if c.uses(u):
+            what = "mixed (order 0): on its boundary arc the control keeps g(x, u) = 0"
+        else:
+            try:
+                k = len(time_derivatives(problem, c.g)) - 1
+                what = (f"state constraint of order {k}: on its boundary arc the control keeps d^{k}g/dt^{k} = 0;"
+                        f" entry needs {', '.join('g' + chr(39) * i for i in range(k))} = 0")
+            except NoBoundaryLaw as exc:
+                what = f"state constraint: {exc}"
+        console.print(escape(f"  {c.key}: {c.text}  ->  {c.g} <= 0; {what}"), highlight=False, soft_wrap=True)
+    for c in problem.final_constraints:
+        console.print(escape(f"  {c.key}: {c.text}  ->  {c.g} {'=' if c.equality else '<='} 0 at tf"),
+                      highlight=False, soft_wrap=True)
+    console.print("  stages: the direct candidate with every constraint, then the junction-time finish; the "
+                  "Fig. 1 loop below does not run on a constrained problem", highlight=False, soft_wrap=True)
 
 
 def describe_interior(problem: Problem, console: Console, expr) -> None:

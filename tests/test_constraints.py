@@ -1,0 +1,140 @@
+"""Path and terminal constraints: the syntax, the junction-time finish, the check on [0, tf]."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from toc_cli.errors import InputError
+from toc_cli.model.constraints import parse_item, split_chain
+from toc_cli.model.problem import load_problem, problem_from_text
+
+PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
+V = sp.Symbol("v", real=True)
+
+
+def _parse(text, key):
+    return sp.sympify(text, locals={"v": V})          # test-only: the operands of trusted test strings
+
+
+def test_a_chain_splits_at_depth_zero_only():
+    parts, ops = split_chain("-0.5 <= (v) <= max(0.5, 1)", "k")
+    assert ops == ["<=", "<="] and [p.strip() for p in parts] == ["-0.5", "(v)", "max(0.5, 1)"]
+
+
+def test_every_link_in_normal_form_with_its_scale():
+    lo, hi = parse_item("-0.07 <= v <= 0.07", "constraints.0", _parse, final=False)
+    assert sp.simplify(lo.g - (-0.07 - V)) == 0 and sp.simplify(hi.g - (V - 0.07)) == 0
+    assert lo.scale == hi.scale == 1.0
+    (big,) = parse_item("v >= 20", "constraints.1", _parse, final=False)
+    assert sp.simplify(big.g - (20 - V)) == 0 and big.scale == 20.0
+    (eq,) = parse_item("v == 3", "final_constraints.0", _parse, final=True)
+    assert eq.equality and sp.simplify(eq.g - (V - 3)) == 0
+
+
+@pytest.mark.parametrize("text, final, msg", [
+    ("v == 1", False, "holds only at tf"), ("v = 1", False, "single '='"), ("v != 1", False, "'!='"),
+    ("v", False, "not a comparison"), ("1 <= v >= 0", False, "one way"), ("1 <= 2", False, "no state"),
+    ("0 == v == 1", True, "cannot be chained"),
+])
+def test_malformed_items_name_the_item(text, final, msg):
+    with pytest.raises(InputError) as e:
+        parse_item(text, "constraints.3", _parse, final=final)
+    assert e.value.key == "constraints.3" and msg in str(e.value)
+
+
+def test_the_time_in_a_constraint_adds_the_clock():
+    text = (PROBLEMS / "double_integrator_speed_limit.yaml").read_text().replace('"-0.5 <= v <= 0.5"',
+                                                                               '"v <= 0.5 + t"')
+    assert problem_from_text(text).time_varying
+
+
+def test_final_may_be_left_out_when_final_constraints_fix_the_end():
+    p = load_problem(PROBLEMS / "mountain_car.yaml")
+    assert p.final == (None, None) and len(p.final_constraints) == 2 and not p.starts_at_target
+
+
+def test_a_start_on_the_terminal_surface_is_tf_zero():
+    p = load_problem(PROBLEMS / "mountain_car.yaml", ["initial.x=0.6"])
+    assert p.starts_at_target
+
+
+def test_boundary_law_of_an_order_two_constraint():
+    """|v| <= 1 on x''' = j is of order 2 (v'' = j): the law on its arc is j = 0, and entry
+    needs v = 1 and a = 0."""
+    from toc_cli.finish.constrained import Arc, Laws, time_derivatives
+
+    p = load_problem(PROBLEMS / "jerk_limited_move.yaml")
+    v_hi = next(k for k, c in enumerate(p.path_constraints) if c.text == "-1 <= v <= 1" and c.g.has(
+        sp.Symbol("v", real=True)) and c.g.coeff(sp.Symbol("v", real=True)) == 1)
+    d = time_derivatives(p, p.path_constraints[v_hi].g)
+    assert len(d) == 3 and d[-1] == sp.Symbol("j", real=True)
+    law = Laws(p).law(Arc((None,), (v_hi,)))
+    assert law(np.array([1.0, 1.0, 0.0])) == pytest.approx([0.0])
+
+
+def test_the_check_finds_a_violation_between_grid_points():
+    """A path that crosses the limit between two grid samples only: the grid misses it, the
+    search on the trajectory finds it, at the right time."""
+    from toc_cli.check.constraints import check_constraints
+
+    p = load_problem(PROBLEMS / "double_integrator_speed_limit.yaml")
+    grid = np.linspace(0.0, 1.0, 11)
+
+    def state(t):                                 # v peaks at 0.5 + 1e-3 at t = 0.55
+        return np.array([0.0, 0.5 + 1e-3 - 0.5 * (t - 0.55) ** 2])
+    x = np.array([state(t) for t in grid]).T
+    on_grid = check_constraints(p, grid, x, lambda t: np.zeros(1), 1.0)
+    assert max(r.violation for r in on_grid) < 1e-3 - 1e-4
+    dense = check_constraints(p, grid, x, lambda t: np.zeros(1), 1.0, pieces=[(0.0, 1.0, state)])
+    worst = max(dense, key=lambda r: r.violation)
+    assert worst.violation == pytest.approx(1e-3, rel=1e-6) and worst.where == pytest.approx(0.55, abs=1e-6)
+
+
+def _solved(name, *overrides):
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    return make_summary(solve_problem(load_problem(PROBLEMS / f"{name}.yaml", list(overrides))), "")
+
+
+def _converged(s, tf, rtol=1e-9):
+    assert s["status"] == "converged", s["message"]
+    assert s["tf"] == pytest.approx(tf, rel=rtol)
+    assert s["terminal_miss"] <= 1e-8 and s["max_violation"] <= 1e-9
+
+
+def test_speed_limit_closed_form():
+    """accelerate to the limit V, cruise, brake: tf = D/V + V/A, junctions at V/A and tf − V/A."""
+    s = _solved("double_integrator_speed_limit")
+    _converged(s, 2.5)
+    assert s["arc_kinds"]["u"] == ["upper", "boundary", "lower"]
+    np.testing.assert_allclose(s["switch_times"]["u"], [0.5, 2.0], atol=1e-9)
+    s = _solved("double_integrator_speed_limit", "initial.x=-3")
+    _converged(s, 3 / 0.5 + 0.5)
+
+
+@pytest.mark.slow
+def test_jerk_limited_move_seven_segments():
+    s = _solved("jerk_limited_move")
+    _converged(s, 5 / 1 + 1 / 1 + 1 / 2)
+    assert len(s["arc_kinds"]["j"]) == 7
+    np.testing.assert_allclose(s["switch_times"]["j"], [0.5, 1.0, 1.5, 5.0, 5.5, 6.0], atol=1e-9)
+
+
+@pytest.mark.slow
+def test_keep_out_zone_needs_no_extra_time():
+    """The x axis alone needs tf = 4 (bang-bang over 4 with |ux| <= 1); a bang-bang-bang uy
+    lifts the path to (0, 1) at t = 2, on the disk, outside it elsewhere: tf = 4 exactly."""
+    s = _solved("keep_out")
+    _converged(s, 4.0)
+
+
+@pytest.mark.slow
+def test_mountain_car_terminal_inequality_active():
+    s = _solved("mountain_car")
+    assert s["status"] == "converged", s["message"]
+    assert s["tf"] == pytest.approx(102.37, rel=2e-4)      # the issue's collocation at N = 400
+    fin = {r["text"]: r for r in s["constraints"] if r["final"]}
+    assert fin["x >= 0.5"]["active"] and abs(fin["x >= 0.5"]["max_value"]) < 1e-9
