@@ -339,6 +339,9 @@ CASES: tuple[Case, ...] = (
     replace(_constrained_case("mountain_car", 102.37, (Arcs("u", 1.0, 2),),
                               "the issue's collocation at N = 400 (102.37)"),
             rtol=2e-4, rtol_reason="the reference is a collocation's, to its 5 digits"),
+    # interior arcs with terminal constraints (p(tf) = Σ ν ∇ψ): the inequality r >= 1.5237 is active
+    replace(_interior_case("orbit_raising_circular", "phi", REFERENCES["orbit_raising"]["tf"],
+                           REFERENCES["orbit_raising"]["source"] + " (to r = 1.5237: the inequality is active)")),
     # time-varying dynamics: t in the mass (the clock state of toc_cli.model.problem)
     _interior_case("orbit_raising", "phi", REFERENCES["orbit_raising"]["tf"], REFERENCES["orbit_raising"]["source"]),
 )

@@ -138,3 +138,18 @@ def test_mountain_car_terminal_inequality_active():
     assert s["tf"] == pytest.approx(102.37, rel=2e-4)      # the issue's collocation at N = 400
     fin = {r["text"]: r for r in s["constraints"] if r["final"]}
     assert fin["x >= 0.5"]["active"] and abs(fin["x >= 0.5"]["max_value"]) < 1e-9
+
+
+@pytest.mark.slow
+def test_orbit_raising_to_a_circular_orbit_with_an_active_inequality():
+    """v == 1/sqrt(r), r >= 1.5237, u(tf) = 0: the same tf as to r = 1.5237 (the independent
+    shooting's), with r >= 1.5237 active and its multiplier >= 0."""
+    import json
+
+    ref = json.loads((Path(__file__).parent / "data" / "references.json").read_text())["orbit_raising"]["tf"]
+    s = _solved("orbit_raising_circular")
+    assert s["status"] == "converged", s["message"]
+    assert s["tf"] == pytest.approx(ref, rel=1e-9) and s["interior_gradient"] < 1e-8
+    fin = {r["text"]: r for r in s["constraints"]}
+    assert fin["r >= 1.5237"]["active"] and fin["r >= 1.5237"]["multiplier"].endswith(">= 0")
+    assert fin["v == 1/sqrt(r)"]["max_violation"] < 1e-9

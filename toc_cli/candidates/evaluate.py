@@ -188,7 +188,7 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
 
 
 def evaluate_singular(problem: Problem, flow: Flow, start, laws: dict, *, source: str,
-                      tuning: Tuning = DEFAULT) -> Candidate:
+                      tuning: Tuning = DEFAULT, terminal=(), nu_guess=()) -> Candidate:
     """A structure with singular (or interior) arcs whose control varies, finished by
     shooting on the state–costate flow from ``start`` = (the structure read, e.g. by
     toc_cli.finish.singular_finish.read_varying, and the costate p(0)), replayed and
@@ -198,7 +198,7 @@ def evaluate_singular(problem: Problem, flow: Flow, start, laws: dict, *, source
     from ..finish.singular_finish import answer_control, check_singular, solve_singular
 
     t0 = time.perf_counter()
-    ans, why = solve_singular(problem, flow, read, p0, laws, tuning.singular)
+    ans, why = solve_singular(problem, flow, read, p0, laws, tuning.singular, terminal, nu_guess)
     if ans is None:
         return Candidate(source=source, seed=None, structure=None, tf=float(read.tf), replay=None,
                          necessary=NecessaryConditions.unchecked(why), accepted=False, reason=why,

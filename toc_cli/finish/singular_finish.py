@@ -80,6 +80,8 @@ class SingularAnswer:
     #: not singular ones, and those of them that are angles (stored unwrapped).
     interior: tuple = ()
     angles: tuple = ()
+    #: The multipliers of the active terminal constraints (p(tf) = Σ ν_j ∇ψ_j).
+    nu: tuple = ()
 
     def state_costate(self, t: float) -> np.ndarray:
         for a, b, sol in self.pieces:
@@ -127,9 +129,14 @@ class _Shooting:
     """The residual of the shooting system (see the module doc)."""
 
     def __init__(self, problem: Problem, flow: Flow, laws: dict, st: BangBang,
-                 tune: SingularTuning = DEFAULT.singular):
+                 tune: SingularTuning = DEFAULT.singular, terminal=()):
         self.problem, self.flow, self.laws, self.st, self.tune = problem, flow, laws, st, tune
         self.n = problem.n
+        # active terminal constraints ψ_j(x(tf)) = 0 (toc_cli.model.constraints): their
+        # multipliers ν_j follow p(0) in the unknowns, and p(tf) = Σ ν_j ∇ψ_j on the states
+        # not fixed at tf (Bryson & Ho eq. 2.7.12)
+        self.terminal = tuple(terminal)
+        self.k = len(self.terminal)
         self.size = 0                     # residual length, fixed by the first evaluation
         self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
         self.lo = np.array([b[0] for b in problem.bounds], float)
@@ -171,7 +178,7 @@ class _Shooting:
         return out
 
     def residual(self, z) -> np.ndarray:
-        p0, st = z[:self.n], _with_z(self.st, z[self.n:])
+        p0, nu, st = z[:self.n], z[self.n:self.n + self.k], _with_z(self.st, z[self.n + self.k:])
         try:
             segs = self.pieces(st, p0)
         except (FloatingPointError, ValueError, OverflowError):
@@ -182,7 +189,11 @@ class _Shooting:
         at[st.tf] = segs[-1][3]
         yf = segs[-1][3]
         r = [yf[i] - v for i, v in enumerate(self.problem.final) if v is not None]
-        r += [yf[self.n + i] for i, v in enumerate(self.problem.final) if v is None]
+        pf = np.zeros(self.n)
+        for (psi, grad), nj in zip(self.terminal, nu):
+            pf += nj * np.asarray(grad(*yf[:self.n]), float).ravel()
+            r.append(float(psi(*yf[:self.n])))
+        r += [yf[self.n + i] - pf[i] for i, v in enumerate(self.problem.final) if v is None]
         x0 = np.asarray(self.problem.initial, float)
         r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * _edges(st)[1], x0, p0), ()))
         at[0.0] = np.r_[x0, p0]
@@ -247,11 +258,13 @@ _LSQ_FLOOR = 1e-15
 
 
 def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: dict,
-                   tune: SingularTuning = DEFAULT.singular):
+                   tune: SingularTuning = DEFAULT.singular, terminal=(), nu_guess=()):
     """(SingularAnswer, '') or (None, reason): the shooting of the module doc, bounded by
-    ``tune.shoot_max_eval`` residuals and ``tune.shoot_max_seconds``."""
-    sh = _Shooting(problem, flow, laws, st, tune)
-    z0 = np.r_[np.asarray(p0_guess, float), st.z()]
+    ``tune.shoot_max_eval`` residuals and ``tune.shoot_max_seconds``.  ``terminal``: the
+    active terminal constraints as (ψ(x), ∇ψ(x)) functions, with the guesses of their
+    multipliers ``nu_guess``."""
+    sh = _Shooting(problem, flow, laws, st, tune, terminal)
+    z0 = np.r_[np.asarray(p0_guess, float), np.asarray(nu_guess, float).ravel(), st.z()]
     sh.deadline = time.perf_counter() + tune.shoot_max_seconds
     try:
         r0 = sh.residual(z0)
@@ -268,13 +281,13 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
     if not err < tune.shoot_tol:
         return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
-    p0, out = res.x[:problem.n], _with_z(st, res.x[problem.n:])
+    p0, out = res.x[:problem.n], _with_z(st, res.x[problem.n + sh.k:])
     sh.deadline = None
     pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True)]
     interior = tuple(i for i, law in laws.items() if getattr(law, "interior", False))
     angles = tuple(i for i in interior if laws[i].angle)
     return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err, interior=interior,
-                          angles=angles), ""
+                          angles=angles, nu=tuple(float(v) for v in res.x[problem.n:problem.n + sh.k])), ""
 
 
 def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer):

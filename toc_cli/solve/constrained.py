@@ -149,16 +149,16 @@ def solve_constrained(problem: Problem, opts: SolveOptions, t0: float, on_attemp
     rows = [CandidateRow(source="direct", tf=float(d.tf), verified=False, terminal_miss=float("nan"),
                          necessary="not checked", accepted=False, reason="read for its arcs",
                          seconds=float(d.seconds))]
-    final = None
-    why = ""
-    try:
-        arcs, durs = read_arcs(problem, d, ct)
-        fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), Laws(problem), ct)
-        why = fin.reason
-    except SolveError as exc:
-        fin, why = None, str(exc)
-    if fin is not None and fin.ok:
-        final = _finished(problem, fin, d, tn, rows)
+    final, why = _interior(problem, d, tn, rows)
+    if final is None:
+        try:
+            arcs, durs = read_arcs(problem, d, ct)
+            fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), Laws(problem), ct)
+            why = "; ".join(w for w in (why, fin.reason) if w)
+        except SolveError as exc:
+            fin, why = None, "; ".join(w for w in (why, str(exc)) if w)
+        if fin is not None and fin.ok:
+            final = _finished(problem, fin, d, tn, rows)
     if final is None:
         final = _direct_final(problem, d, tn, rows, why)
     status, message = _conclude(final, why)
@@ -223,6 +223,74 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
                  switch_times={c: [float(x) for x in s] for c, s in zip(problem.controls, st.switches)},
                  candidates=tuple(rows), verified=verified, proven=verified and not failures,
                  seconds=float(fin.seconds), constraints=reports)
+
+
+def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
+    """Interior arcs (toc_cli.model.interior) with terminal constraints, on a problem without
+    path constraints: the shooting of toc_cli.finish.singular_finish with the active
+    terminal constraints' multipliers ν among its unknowns and p(tf) = Σ ν_j ∇ψ_j on the
+    states not fixed at tf (Bryson & Ho eq. 2.7.12); an active inequality ψ ≤ 0 needs
+    ν ≥ 0.  (None, why) where it does not apply or fails."""
+    import sympy as sp
+
+    from ..candidates.evaluate import evaluate_singular
+    from ..finish.singular_finish import read_interior
+    from ..model.flow import Flow
+    from ..model.interior import interior_laws
+    from ..model.pmp import is_affine_in_u
+
+    if problem.path_constraints or is_affine_in_u(problem) or d.p is None:
+        return None, ""
+    laws = interior_laws(problem)
+    if not laws:
+        return None, ""
+    xs = list(problem.x_syms)
+    xf = d.x[:, -1]
+    active, terminal = [], []
+    for c in problem.final_constraints:
+        psi = sp.lambdify(xs, c.g, "numpy")
+        if c.equality or abs(float(psi(*xf))) <= tn.constraints.active * 10 * c.scale:
+            active.append(c)
+            terminal.append((psi, sp.lambdify(xs, [sp.diff(c.g, x) for x in xs], "numpy")))
+    free = [i for i, v in enumerate(problem.final) if v is None]
+    G = np.array([np.asarray(g(*xf), float).ravel()[free] for _, g in terminal]).T.reshape(len(free), -1)
+    nu0 = np.linalg.lstsq(G, d.p[free, -1], rcond=None)[0] if terminal else np.zeros(0)
+    flow = Flow(problem, tn.roundoff)
+    read = read_interior(problem, *d.piecewise(tn.structure.samples), d.tf, laws, tn.structure)
+    budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
+    cand = evaluate_singular(problem, flow, (read, d.p[:, 0]), laws, source="direct (interior arcs)",
+                             tuning=budget, terminal=terminal, nu_guess=nu0)
+    rows.append(CandidateRow.of(cand))
+    if cand.singular is None:
+        return None, cand.reason
+    from .result import SingularArcsAnswer
+
+    rep = cand.replay
+    ans = SingularArcsAnswer(cand.singular, cand.control)
+    reports = check_constraints(problem, rep.grid, rep.grid_x, cand.control, cand.tf)
+    nu = cand.singular.nu
+    wrong = [c.text for c, v in zip(active, nu) if not c.equality and v < -1e-9]
+    reports = tuple(replace(r, multiplier=_sign_text(r, active, nu)) for r in reports)
+    failures = list(cand.necessary.failures) + [f"the multiplier of {w!r} is negative" for w in wrong]
+    verified = rep.verified(tn.verify) and _terminal_ok(reports)
+    nec = replace(cand.necessary, consistent=cand.necessary.consistent and not wrong, failures=tuple(failures),
+                  reason=(cand.necessary.reason + "; " if cand.necessary.reason else "")
+                  + "terminal constraints: p(tf) = Σ ν ∇ψ, ν ≥ 0 on the active inequalities")
+    st = cand.singular.structure
+    final = Final(tf=float(cand.tf), source=cand.source, finish=FinishStatus.OK, finish_reason="", answer=ans,
+                  replay=rep, necessary=nec,
+                  switch_times={u: [float(x) for x in sw] for u, sw in zip(problem.controls, st.switches)},
+                  candidates=tuple(rows), verified=verified,
+                  proven=verified and nec.checked and nec.consistent, seconds=float(cand.seconds),
+                  constraints=reports)
+    return final, ""
+
+
+def _sign_text(report, active, nu) -> str:
+    for c, v in zip(active, nu):
+        if c.key == report.key and c.text == report.text and report.final:
+            return f"nu = {v:.6g}" + ("" if c.equality else (" >= 0" if v >= -1e-9 else " < 0 (wrong sign)"))
+    return report.multiplier
 
 
 def _terminal_ok(reports) -> bool:
