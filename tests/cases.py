@@ -339,6 +339,10 @@ CASES: tuple[Case, ...] = (
     replace(_constrained_case("mountain_car", 102.37, (Arcs("u", 1.0, 2),),
                               "the issue's collocation at N = 400 (102.37)"),
             rtol=2e-4, rtol_reason="the reference is a collocation's, to its 5 digits"),
+    # a thrust-norm bound, solved in polar form: the magnitude bang, the angle interior
+    replace(_interior_case("thrust_norm", "ux_uy_angle", 2 * 2 ** 0.25, "closed form: thrust along the diagonal, "
+                           "then against it (tf = 2 sqrt(sqrt(2)))"),
+            structure=(Arcs("ux_uy_norm", 1.0, 0), Arcs("ux_uy_angle", None, 0))),
     # interior arcs with terminal constraints (p(tf) = Σ ν ∇ψ): the inequality r >= 1.5237 is active
     replace(_interior_case("orbit_raising_circular", "phi", REFERENCES["orbit_raising"]["tf"],
                            REFERENCES["orbit_raising"]["source"] + " (to r = 1.5237: the inequality is active)")),

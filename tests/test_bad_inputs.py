@@ -40,7 +40,8 @@ def test_table_covers_the_issue():
                  "billion_laughs", "power_tower", "long_expression", "uncontrollable", "definition_explosion",
                  "state_in_bounds", "expression_in_final", "condition_in_final",
                  "constraint_unknown_name", "constraint_equality_on_path", "constraint_initial_violated",
-                 "constraint_not_a_comparison", "final_constraint_with_control", "constraint_injection"):
+                 "constraint_not_a_comparison", "final_constraint_with_control", "constraint_injection",
+                 "control_without_bound"):
         assert must in names
 
 

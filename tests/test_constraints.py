@@ -153,3 +153,22 @@ def test_orbit_raising_to_a_circular_orbit_with_an_active_inequality():
     fin = {r["text"]: r for r in s["constraints"]}
     assert fin["r >= 1.5237"]["active"] and fin["r >= 1.5237"]["multiplier"].endswith(">= 0")
     assert fin["v == 1/sqrt(r)"]["max_violation"] < 1e-9
+
+
+def test_a_norm_bound_without_boxes_is_solved_in_polar_form():
+    p = load_problem(PROBLEMS / "thrust_norm.yaml")
+    assert p.controls == ("ux_uy_norm", "ux_uy_angle") and p.bounds[0] == (0.0, 1.0)
+    assert p.bounds[1] == pytest.approx((-np.pi, np.pi)) and not p.path_constraints
+    r, th = sp.symbols("ux_uy_norm ux_uy_angle", real=True)
+    assert sp.simplify(p.dynamics[2] - r * sp.cos(th)) == 0 and sp.simplify(p.dynamics[3] - r * sp.sin(th)) == 0
+
+
+def test_a_norm_bound_beside_boxes_stays_a_constraint():
+    text = (PROBLEMS / "thrust_norm.yaml").read_text().replace("bounds: {}", "bounds: {ux: [-1, 1], uy: [-1, 1]}")
+    p = problem_from_text(text)
+    assert p.controls == ("ux", "uy") and len(p.path_constraints) == 1
+
+
+def test_the_radius_is_read_from_the_constraint():
+    text = (PROBLEMS / "thrust_norm.yaml").read_text().replace("ux**2 + uy**2 <= 1", "4*ux**2 + 4*uy**2 <= 9")
+    assert problem_from_text(text).bounds[0] == pytest.approx((0.0, 1.5))

@@ -130,6 +130,8 @@ class Problem:
     units: dict[str, str] = field(default_factory=dict)
     path_constraints: tuple[Constraint, ...] = ()
     final_constraints: tuple[Constraint, ...] = ()
+    #: Norm bounds solved in polar form: (u_a, u_b, norm control, angle control, radius).
+    polar: tuple = ()
 
     @property
     def constraints(self) -> tuple[Constraint, ...]:
@@ -422,7 +424,8 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     definitions, def_subs = _definitions(ctx, definitions_raw, def_syms, parse)
     dynamics = _dynamics(ctx, data, states, controls, parse, def_subs)
     path_c, final_c = _constraints(ctx, data, controls, parse, def_subs)
-    bounds = _bounds(ctx, data, controls, constants, states)
+    norms = _norm_bounds(path_c, controls, data)
+    bounds = _bounds(ctx, data, controls, constants, states, {c: r for pair, r, _ in norms for c in pair})
     initial, final = _initial_final(ctx, data, states, constants)
     linear_model = _linear_model(ctx, data, len(states), len(controls), constants)
     sign_k = _sign_k(ctx, data, constants)
@@ -435,6 +438,8 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
                       literature=literature, source_text=source_text, path=path, data=data,
                       definitions=tuple(definitions.items()), units=units, path_constraints=path_c,
                       final_constraints=final_c)
+    if norms:
+        problem = _polar(problem, norms)
     if TIME_KEY not in states + controls:
         problem = _with_clock(problem)
     _initial_admissible(ctx, problem)
@@ -480,6 +485,50 @@ def _initial_admissible(ctx: _Ctx, p: "Problem") -> None:
         if v.is_number and float(v) > 1e-12 * c.scale:
             raise ctx.err(c.key, f"the initial state violates {c.text!r} (by {float(v):.3g}): no motion "
                                  f"from it can satisfy the constraint")
+
+
+def _norm_bounds(path_c, controls, data: dict) -> list:
+    """The path constraints u_a² + u_b² ≤ ρ² on two controls neither of which has a box in
+    bounds: [((u_a, u_b), ρ, constraint)]: solved in polar form (:func:`_polar`)."""
+    raw = data.get("bounds") if isinstance(data.get("bounds"), dict) else {}
+    u = {c: sp.Symbol(c, real=True) for c in controls}
+    out = []
+    for c in path_c:
+        names = sorted(str(s) for s in c.g.free_symbols)
+        if len(names) != 2 or not set(names) <= set(controls) or any(n in raw for n in names):
+            continue
+        a, b = u[names[0]], u[names[1]]
+        poly = sp.Poly(sp.expand(c.g), a, b) if c.g.is_polynomial(a, b) else None
+        if poly is None or poly.total_degree() != 2:
+            continue
+        k = poly.coeff_monomial(a ** 2)
+        rest = sp.expand(c.g - k * (a ** 2 + b ** 2))
+        if k.is_number and float(k) > 0 and rest.is_number and float(rest) < 0:
+            out.append(((names[0], names[1]), float(sp.sqrt(-rest / k)), c))
+    return out
+
+
+def _polar(p: Problem, norms) -> Problem:
+    """A norm bound u_a² + u_b² ≤ ρ² in polar form: the controls u_a = r·cos(θ), u_b = r·sin(θ)
+    with r ∈ [0, ρ] and the angle θ ∈ [-π, π] (named ``u_a_u_b_norm`` and ``u_a_u_b_angle``);
+    the norm constraint becomes the box of r.  In time-optimal problems affine in u the
+    magnitude is bang (r = ρ) and the angle an interior law (the primer vector's direction,
+    θ = atan2(−p·b, −p·a))."""
+    controls, bounds = list(p.controls), list(p.bounds)
+    subs, dropped = {}, set()
+    for (a, b), rho, c in norms:
+        ia, ib = controls.index(a), controls.index(b)
+        r, th = sp.Symbol(f"{a}_{b}_norm", real=True), sp.Symbol(f"{a}_{b}_angle", real=True)
+        subs[sp.Symbol(a, real=True)] = r * sp.cos(th)
+        subs[sp.Symbol(b, real=True)] = r * sp.sin(th)
+        controls[ia], bounds[ia] = str(r), (0.0, rho)
+        controls[ib], bounds[ib] = str(th), (-float(sp.pi), float(sp.pi))
+        dropped.add(id(c))
+    path = tuple(replace(c, g=c.g.xreplace(subs)) for c in p.path_constraints if id(c) not in dropped)
+    polar = tuple((a, b, f"{a}_{b}_norm", f"{a}_{b}_angle", rho) for (a, b), rho, _ in norms)
+    return replace(p, controls=tuple(controls), bounds=tuple(bounds), path_constraints=path,
+                   dynamics=tuple(e.xreplace(subs) for e in p.dynamics), polar=polar,
+                   linear_model=None)
 
 
 def _with_clock(p: Problem) -> Problem:
@@ -641,8 +690,17 @@ def _dynamics(ctx: _Ctx, data: dict, states, controls, parse, def_subs: dict) ->
 
 
 def _bounds(ctx: _Ctx, data: dict, controls, constants: dict[str, float],
-            states=()) -> tuple[tuple[float, float], ...]:
-    """``[lower, upper]`` per control, lower < upper (a state there: the path-constraint hint)."""
+            states=(), normed=None) -> tuple[tuple[float, float], ...]:
+    """``[lower, upper]`` per control, lower < upper (a state there: the path-constraint hint);
+    a control of a norm bound (``normed``: {control: radius}) may have none: [-radius, radius]."""
+    normed = normed or {}
+    raw = _mapping(ctx, data, "bounds", True)
+    for c in controls:
+        if c not in raw and c not in normed:
+            raise ctx.err(f"bounds.{c}", f"control {c!r} needs a box [lower, upper] in bounds: or a norm bound "
+                                         f'in {PATH_CONSTRAINTS}: (e.g. "{c}**2 + other**2 <= 1")')
+    if normed:
+        data = {**data, "bounds": {**raw, **{c: [-r, r] for c, r in normed.items() if c not in raw}}}
     for k, b in _mapping(ctx, data, "bounds", True).items():
         if k in states:
             lo, hi = (_echo(b[0]), _echo(b[1])) if isinstance(b, list) and len(b) == 2 else ("LOWER", "UPPER")
