@@ -57,14 +57,26 @@ def export(problem, dyn=None) -> tuple[dict, "ca.Function"]:
     meta = {"problem": p.name, "n": p.n, "m": p.m, "initial": [float(v) for v in p.initial],
             "final": [None if v is None else float(v) for v in p.final],
             "bounds": [[float(lo), float(hi)] for lo, hi in p.bounds], "tf0": float(p.solver.tf0),
-            "model": "eq. 32 smoothed" if smoothed else "original"}
+            "model": "eq. 32 smoothed" if smoothed else "original",
+            "path_scales": [c.scale for c in p.path_constraints],
+            "final_equality": [c.equality for c in p.final_constraints]}
     return meta, f
 
 
-def transcribe(meta: dict, f: "ca.Function", N: int, degree: int):
+def constraint_functions(p):
+    """g(x, u) of the path constraints and ψ(x, u) of the terminal ones as CasADi Functions
+    (None where there are none): a CasADi user writes them by hand like f."""
+    from toc_cli.candidates.direct import constraint_function
+
+    return (constraint_function(p, p.path_constraints) if p.path_constraints else None,
+            constraint_function(p, p.final_constraints) if p.final_constraints else None)
+
+
+def transcribe(meta: dict, f: "ca.Function", N: int, degree: int, g=None, psi=None):
     """The NLP of the time-optimal problem: Legendre collocation of f(x, u) on N
-    intervals, piecewise-constant controls in their bounds, free T, minimize T.
-    Returns (opti, T, X, U, Xc, tau)."""
+    intervals, piecewise-constant controls in their bounds, free T, minimize T; the path
+    constraints g ≤ 0 at the mesh points (as peers impose them) and the terminal ones at
+    tf.  Returns (opti, T, X, U, Xc, tau)."""
     tau, C, D = collocation_basis(degree)
     n, m = meta["n"], meta["m"]
     opti = ca.Opti()
@@ -85,6 +97,14 @@ def transcribe(meta: dict, f: "ca.Function", N: int, degree: int):
     for i, v in enumerate(meta["final"]):
         if v is not None:
             opti.subject_to(Xk[i, N] == v)
+    if g is not None:
+        for k in range(N):
+            opti.subject_to(g(Xk[:, k], Uk[:, k]) <= 0)
+        opti.subject_to(g(Xk[:, N], Uk[:, N - 1]) <= 0)
+    if psi is not None:
+        val = psi(Xk[:, N], Uk[:, N - 1])
+        for j, eq in enumerate(meta.get("final_equality", [])):
+            opti.subject_to(val[j] == 0 if eq else val[j] <= 0)
     opti.minimize(T)
     return opti, T, Xk, Uk, Xc, tau
 
@@ -132,10 +152,12 @@ def rollout(opti, meta: dict, f: "ca.Function", T, Xk, Uk, Xc, tau, substeps: in
 def solve(base: str, N: int = 400, degree: int = 3) -> dict:
     meta = json.loads(open(base + ".json").read())
     f = ca.Function.load(base + ".casadi")
+    g = ca.Function.load(base + ".g.casadi") if meta.get("path_scales") else None
+    psi = ca.Function.load(base + ".psi.casadi") if meta.get("final_equality") else None
     failed_seconds, status, guess = 0.0, "ok", "straight line"
     for guess in ("straight line", "rollout"):
         t0 = time.perf_counter()
-        opti, T, Xk, Uk, Xc, tau = transcribe(meta, f, N, degree)
+        opti, T, Xk, Uk, Xc, tau = transcribe(meta, f, N, degree, g, psi)
         if guess == "straight line":
             straight_line(opti, meta, T, Xk, Uk, Xc, tau)
         else:
@@ -147,6 +169,7 @@ def solve(base: str, N: int = 400, degree: int = 3) -> dict:
             sol = opti.solve()
             tf = float(sol.value(T))
             iters = int(sol.stats()["iter_count"])
+            between = _between(meta, g, sol, Xk, Uk, Xc, tau) if g is not None else None
             break
         except RuntimeError as exc:
             status = f"failed: {str(exc).splitlines()[-1][:80]}"
@@ -155,16 +178,45 @@ def solve(base: str, N: int = 400, degree: int = 3) -> dict:
             failed_seconds += time.perf_counter() - t0
     # failed_seconds: what a user who knows the working guess does not pay (bench/run.py
     # subtracts it from the peer's wall time)
-    return {"problem": meta["problem"], "tf": tf, "status": status, "iterations": iters, "N": N,
-            "degree": degree, "model": meta["model"], "guess": guess,
-            "failed_seconds": failed_seconds if status == "ok" else 0.0}
+    out = {"problem": meta["problem"], "tf": tf, "status": status, "iterations": iters, "N": N,
+           "degree": degree, "model": meta["model"], "guess": guess,
+           "failed_seconds": failed_seconds if status == "ok" else 0.0}
+    if g is not None and status == "ok":
+        out["max_violation"] = between
+    return out
+
+
+def _between(meta: dict, g, sol, Xk, Uk, Xc, tau, points: int = 20) -> float:
+    """The largest g/scale on the peer's own collocation polynomials between its mesh
+    points (``points`` per interval): what a user of its answer meets."""
+    X, U = np.asarray(sol.value(Xk)).reshape(meta["n"], -1), np.asarray(sol.value(Uk)).reshape(meta["m"], -1)
+    scales = np.asarray(meta["path_scales"], float)
+    s = np.linspace(0.0, 1.0, points + 1)[1:-1]
+    taus = np.asarray(tau, float)
+    basis = np.array([np.prod([(s - taus[q]) / (taus[r] - taus[q]) for q in range(taus.size) if q != r], axis=0)
+                      for r in range(taus.size)])                 # Lagrange basis on [0, tau_1..tau_d]
+    worst = -np.inf
+    for k in range(U.shape[1]):
+        pts = np.hstack([X[:, [k]], np.asarray(sol.value(Xc[k])).reshape(meta["n"], -1)])
+        xs = pts @ basis
+        vals = np.asarray(g(xs, np.repeat(U[:, [k]], xs.shape[1], axis=1))).reshape(scales.size, -1)
+        worst = max(worst, float(np.max(vals / scales[:, None])))
+    return max(worst, 0.0)
 
 
 def _export_files(path: str, base: str) -> None:
     from toc_cli.model.problem import load_problem
 
-    meta, f = export(load_problem(path))
+    p = load_problem(path)
+    if p.polar:             # the user's own formulation: u_a, u_b with the norm as a constraint
+        p = load_problem(path, [f"bounds.{c}=[{-r!r}, {r!r}]" for a, b, _, _, r in p.polar for c in (a, b)])
+    meta, f = export(p)
     f.save(base + ".casadi")
+    g, psi = constraint_functions(p)
+    if g is not None:
+        g.save(base + ".g.casadi")
+    if psi is not None:
+        psi.save(base + ".psi.casadi")
     with open(base + ".json", "w") as fh:
         json.dump(meta, fh)
 

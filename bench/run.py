@@ -30,7 +30,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard",
          "spacecraft_slew", "two_link_arm", "dubins_car", "dubins_car_ccc", "two_axis",
-         "brachistochrone", "zermelo", "particle_steering"]
+         "brachistochrone", "zermelo", "particle_steering", "orbit_raising",
+         "double_integrator_speed_limit", "jerk_limited_move", "thrust_norm", "orbit_raising_circular",
+         "mountain_car", "keep_out"]
 
 
 def references(strategy: str) -> dict:
@@ -75,8 +77,9 @@ def _timed_once(cmd: list[str], timeout: float) -> tuple[dict | None, float, str
 
 def markdown(rows: list, strategy: str, N: int) -> str:
     """bench.md: one table row per problem (the peer's tf marked when it is a local optimum)."""
-    md = ["| problem | toc tf | rel. error | BVP solves | toc wall s | peer tf | peer rel. error | peer wall s | toc/peer |",
-          "|---|---|---|---|---|---|---|---|---|"]
+    md = ["| problem | toc tf | rel. error | BVP solves | toc wall s | peer tf | peer rel. error | peer wall s | toc/peer "
+          "| toc max violation | peer max violation between mesh points |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         def f(k, fmt):
             v = r.get(k)
@@ -84,7 +87,8 @@ def markdown(rows: list, strategy: str, N: int) -> str:
         note = f" ({r['peer_note']})" if r.get("peer_note") else ""
         md.append(f"| {r['problem']} | {f('toc_tf', '.10g')} | {f('toc_rel_error', '.1e')} | {f('bvp_solves', 'd')} | "
                   f"{f('toc_wall_s', '.2f')} | {f('peer_tf', '.8g')}{note} | {f('peer_rel_error', '.1e')} | "
-                  f"{f('peer_wall_s', '.2f')} | {f('ratio_toc_over_peer', '.2f')} |")
+                  f"{f('peer_wall_s', '.2f')} | {f('ratio_toc_over_peer', '.2f')} | {f('toc_max_violation', '.1e')} | "
+                  f"{f('peer_max_violation', '.1e')} |")
     return f"# toc benchmark (strategy {strategy}, peer N = {N})\n\n" + "\n".join(md) + "\n"
 
 
@@ -126,7 +130,8 @@ def main() -> int:
             if s:
                 row.update({"toc_tf": s["tf"], "toc_tf_loop": s["tf_loop"], "bvp_solves": s["bvp_solves"],
                             "terminal_miss": s.get("terminal_miss"), "finish": s.get("finish"),
-                            "status": s.get("status"), "source": s.get("source")})
+                            "status": s.get("status"), "source": s.get("source"),
+                            "toc_max_violation": s.get("max_violation")})
                 if ref.get("tf"):
                     row["toc_rel_error"] = abs(s["tf"] - ref["tf"]) / ref["tf"]
             if peer_cmd:
@@ -134,7 +139,8 @@ def main() -> int:
                 row.update({"peer_wall_s": round(pwall, 3), "peer_error": perr})
                 if ps:
                     row.update({"peer_tf": ps["tf"], "peer_status": ps["status"], "peer_model": ps["model"],
-                                "peer_guess": ps.get("guess", "straight line")})
+                                "peer_guess": ps.get("guess", "straight line"),
+                                "peer_max_violation": ps.get("max_violation")})
                     pref = ref.get("smoothed_tf") if ps["model"] != "original" else ref.get("tf")
                     # the peer is measured against the optimum it converged near (local or global)
                     if ref.get("local_tf") and ps["model"] == "original" and \

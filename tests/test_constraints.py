@@ -172,3 +172,23 @@ def test_a_norm_bound_beside_boxes_stays_a_constraint():
 def test_the_radius_is_read_from_the_constraint():
     text = (PROBLEMS / "thrust_norm.yaml").read_text().replace("ux**2 + uy**2 <= 1", "4*ux**2 + 4*uy**2 <= 9")
     assert problem_from_text(text).bounds[0] == pytest.approx((0.0, 1.5))
+
+
+def test_result_file_and_figure_of_a_constrained_answer(tmp_path):
+    """``/constraints`` holds every link with its violation and active intervals, toc verify
+    replays the stored control, and toc plot draws the constrained quantity."""
+    import h5py
+    from inproc import toc
+
+    out = tmp_path / "r.h5"
+    r = toc("solve", PROBLEMS / "double_integrator_speed_limit.yaml", "-o", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    with h5py.File(out) as h5:
+        rows = h5["constraints"][()]
+    assert len(rows) == 2 and max(float(x) for x in rows["max_violation"]) <= 1e-9
+    upper = next(row for row in rows if float(row["max_value"]) > -1e-6)     # v <= 0.5 rides [0.5, 2]
+    a, b = (float(v) for v in upper["active"].decode().split("-"))
+    assert a == pytest.approx(0.5, abs=1e-3) and b == pytest.approx(2.0, abs=1e-3)
+    assert toc("verify", out).returncode == 0
+    figs = toc("plot", out, "-o", tmp_path / "figs")
+    assert figs.returncode == 0 and (tmp_path / "figs" / "double_integrator_speed_limit_constraints.png").exists()

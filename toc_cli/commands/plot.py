@@ -303,7 +303,7 @@ def draw_figures(view: ResultView) -> dict:
                           ("phase_plane", _phase_plane_figure), ("iterations_controls", _iterations_figure),
                           ("convergence", _convergence_figure), ("R_history", _R_history_figure),
                           ("switching_functions", _switching_figure), ("friction_force", _friction_figure),
-                          ("arcs", _arcs_figure)):
+                          ("arcs", _arcs_figure), ("constraints", _constraints_figure)):
             fig = draw(view)
             if fig is not None:
                 figs[key] = fig
@@ -640,6 +640,60 @@ def _friction_figure(view: ResultView):
     hs = handles + styles
     _legend_below(fig, hs, [h.get_label() for h in hs], ncols=2)
     return fig
+
+
+def _constraints_figure(view: ResultView):
+    """Each constraint item's constrained quantity along the answer, with its limits as
+    dashed lines and the intervals where it is active (boundary arcs, touch points)
+    shaded, from ``/constraints`` (toc_cli.check.constraints)."""
+    import sympy as sp
+
+    from ..model.constraints import split_chain
+
+    p, h5 = view.problem, view.h5
+    if p is None or not p.path_constraints or "constraints" not in h5 or "trajectory" not in h5:
+        return None
+    rows = h5["constraints"][()]
+    items = {}
+    for r in rows:
+        if not bool(r["final"]):
+            items.setdefault(_text(r["key"]), (_text(r["text"]), []))[1].append(_text(r["active"]))
+    t, X, U, _, _ = view.trajectory()
+    names = {**{s: sp.Symbol(s, real=True) for s in p.states}, **{c: sp.Symbol(c, real=True) for c in p.controls}}
+    fig, axes = _panels(len(items))
+    for ax, (key, (text, active)) in zip(axes, items.items()):
+        parts, _ = split_chain(text, key)
+        sides = [_side(part, names, p) for part in parts]
+        for side, e in zip(parts, sides):
+            if e.is_number:
+                ax.axhline(float(e), color="C3", ls="--", lw=1.0)
+            else:
+                fn = sp.lambdify([*names.values()], e, "numpy")
+                y = np.broadcast_to(np.asarray(fn(*X.T, *U.T), float), t.shape)
+                ax.plot(view.time(t, view.tf), y, "-", color="C0", lw=1.4)
+        for spans in active:
+            for span in filter(None, (s.strip() for s in spans.split(","))):
+                a, _, b = span.partition("-")
+                a, b = float(a), float(b or a)
+                if b - a > 1e-9 * max(view.tf, 1.0):
+                    ax.axvspan(view.time(a, view.tf), view.time(b, view.tf), color="C1", alpha=0.18, lw=0)
+                else:
+                    ax.axvline(view.time(a, view.tf), color="C1", alpha=0.6, lw=1.0)
+        ax.set_title(text, fontsize="small")
+        ax.grid(alpha=GRID_ALPHA)
+    _finish_panels(fig, axes, view, "path constraints (limits dashed, active intervals shaded)")
+    return fig
+
+
+def _side(text: str, names: dict, p):
+    """One operand of a constraint's text, parsed as the problem parses it (constants and
+    definitions substituted)."""
+    import sympy as sp
+
+    from ..model.expr import parse_expression
+
+    base = {**names, **{k: sp.Float(v) for k, v in p.constants.items()}, **dict(p.definitions)}
+    return parse_expression(text, "constraints", base)
 
 
 def _friction_terms(p, sign_args):
