@@ -154,7 +154,7 @@ def test_varying_singular_arc_matches_a_fine_direct_solve(tmp_path):
     assert r.returncode == 0, r.stderr
     v = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "verify", str(h5)], capture_output=True, text=True,
                        timeout=300)
-    assert v.returncode == 0 and "singular arcs" in v.stdout and "(verified)" in v.stdout, v.stdout + v.stderr
+    assert v.returncode == 0 and "piecewise smooth" in v.stdout and "(verified)" in v.stdout, v.stdout + v.stderr
 
 
 @pytest.mark.slow

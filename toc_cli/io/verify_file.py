@@ -39,7 +39,7 @@ def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFA
                 u = h5["trajectory"]["controls"][()]
                 tf = float(t[-1])
                 breaks = h5["trajectory"].attrs.get("breaks")
-                kind = "tabulated" if breaks is None else "singular arcs"
+                kind = "tabulated" if breaks is None else "piecewise smooth"
             else:
                 raise InputError("", f"{path}: the result has no control to replay")
     except (OSError, KeyError) as exc:
@@ -47,14 +47,39 @@ def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFA
     if time_limit is not None and time_limit > 0:
         tune = _replace(tune, replay_max_seconds=float(time_limit))
     if kind == "bang-bang":
-        rep = replay_bang_bang(problem, values, switches, tf, on_grid=False, tune=tune)
-    elif kind == "singular arcs":
-        rep = replay(problem, piecewise_cubic(t, u, breaks), tf, breaks=list(breaks), tune=tune)
+        from ..model.flow import control_at
+
+        def control(tt):
+            return np.asarray(control_at(values, switches, tt), float)
+        rep = replay_bang_bang(problem, values, switches, tf, on_grid=problem.constrained, tune=tune)
+    elif kind == "piecewise smooth":
+        control = piecewise_cubic(t, u, breaks)
+        rep = replay(problem, control, tf, breaks=list(breaks), grid=_grid(t, tune) if problem.constrained else None,
+                     tune=tune)
     else:
-        rep = replay_tabulated(problem, lambda tt: np.array([np.interp(tt, t, u[:, i])
-                                                             for i in range(problem.m)]), tf, tune=tune)
+        def control(tt):
+            return np.array([np.interp(tt, t, u[:, i]) for i in range(problem.m)])
+        rep = replay_tabulated(problem, control, tf, grid=_grid(t, tune) if problem.constrained else None, tune=tune)
     stopped = rep.stopped
     if time_limit is not None and time_limit > 0:
         stopped = stopped.replace("(verify.replay_max_seconds)", "(--time-limit)")
-    return {"problem": problem.name, "tf": tf, "control": kind, "terminal_miss": rep.terminal_miss,
-            "verified": rep.verified(tune), "stopped": stopped}
+    out = {"problem": problem.name, "tf": tf, "control": kind, "terminal_miss": rep.terminal_miss,
+           "verified": rep.verified(tune), "stopped": stopped}
+    if problem.constrained and not stopped:
+        out.update(_constraints(problem, rep, control, tf, tune))
+    return out
+
+
+def _grid(t, tune: VerifyTuning):
+    """The replay grid of a constrained answer: the stored samples and the verify grid."""
+    return np.union1d(np.asarray(t, float), np.linspace(0.0, float(t[-1]), tune.grid_points))
+
+
+def _constraints(problem, rep, control, tf: float, tune: VerifyTuning) -> dict:
+    """Every constraint on the replay's grid; verified only with every one met to
+    ``constraints.violation_tol`` (toc_cli.check.constraints)."""
+    from ..check.constraints import check_constraints, worst_violation
+
+    worst = worst_violation(check_constraints(problem, np.asarray(rep.grid), np.asarray(rep.grid_x), control, tf))
+    return {"max_violation": worst,
+            "verified": bool(worst <= DEFAULT.constraints.violation_tol and rep.verified(tune))}
