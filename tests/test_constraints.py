@@ -192,3 +192,65 @@ def test_result_file_and_figure_of_a_constrained_answer(tmp_path):
     assert toc("verify", out).returncode == 0
     figs = toc("plot", out, "-o", tmp_path / "figs")
     assert figs.returncode == 0 and (tmp_path / "figs" / "double_integrator_speed_limit_constraints.png").exists()
+
+
+class _Toy:
+    """A junction-time problem by hand: minimize d1 + d2 with one inequality c(d) >= 0."""
+
+    def __init__(self, c):
+        self.c = c
+
+    def _all(self, d):
+        return np.zeros(0), np.array([self.c(d)]), None
+
+    def equalities(self, d):
+        return np.zeros(0)
+
+    def inequalities(self, d):
+        return np.array([self.c(d)])
+
+
+def test_kkt_accepts_a_minimum_and_refutes_a_wrong_sign():
+    """At d = (1, 0): with d1 >= 1 active, ∇tf = (1, 1) = 1·∇c + 1·e2 (signs right); with
+    d1 <= 1 active, the multiplier of c would be −1: not a minimum (d1 can shrink)."""
+    from toc_cli.finish.constrained import _kkt
+
+    d = np.array([1.0, 0.0])
+    res, ok = _kkt(_Toy(lambda z: z[0] - 1.0), d)
+    assert res < 1e-8 and ok
+    res, ok = _kkt(_Toy(lambda z: 1.0 - z[0]), d)
+    assert res < 1e-8 and not ok
+
+
+POWER = """name: power
+states: [x, v]
+controls: [u]
+dynamics: {x: v, v: u}
+bounds: {u: [-1, 1]}
+constraints: ["u*v <= P"]
+constants: {P: 0.5}
+initial: {x: -2, v: 0}
+final: {x: 0, v: 0}
+solver: {tf0: 5}
+"""
+
+
+@pytest.mark.slow
+def test_power_limit_mixed_boundary_arc():
+    """u v <= P (an engine's power): u = 1 until v = P, then u = P/v on the boundary arc (v v' =
+    P), then u = −1 from the speed V down to rest; V from the distance (below), and
+    tf = P + (V² − P²)/(2P) + V."""
+    from scipy.optimize import brentq
+
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    P, D = 0.5, 2.0
+
+    def dist(V):                    # x' = v, v v' = P on the boundary arc: dx = v² dv / P
+        return P ** 2 / 2 + (V ** 3 - P ** 3) / (3 * P) + V ** 2 / 2
+    V = brentq(lambda V: dist(V) - D, P, 10)
+    tf = P + (V ** 2 - P ** 2) / (2 * P) + V
+    s = make_summary(solve_problem(problem_from_text(POWER)), "")
+    _converged(s, tf)
+    assert s["arc_kinds"]["u"] == ["upper", "boundary", "lower"]

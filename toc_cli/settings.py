@@ -444,9 +444,11 @@ class ConstraintTuning:
     intervals: int = 100
     max_iter: int = 300
     #: Reading the direct candidate's arcs: a control within ``at_bound`` of its range is
-    #: at its bound; a constraint with |g| <= ``active`` × its scale is active.
+    #: at its bound; on an interval where controls are off their bounds, as many of the
+    #: constraints nearest to active ride, those with |g| <= ``active`` × their scale at an
+    #: end of the interval (the finish makes them exact, or fails).
     at_bound: float = 1e-3
-    active: float = 1e-5
+    active: float = 1e-3
     #: The junction-time problem: path-constraint samples per arc, DOP853's tolerance, and
     #: its budget (s).
     samples: int = 24

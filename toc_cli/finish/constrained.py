@@ -114,12 +114,21 @@ class Laws:
             exprs = [sol[0][u] for u in unknowns]
         fn = sp.lambdify(list(p.x_syms), exprs or [0], "numpy")
         base = np.array([0.0 if v is None else v for v in arc.fixed], float)
+        lo = np.array([p.bounds[i][0] for i in free], float)
+        hi = np.array([p.bounds[i][1] for i in free], float)
+
+        def raw(x):
+            with np.errstate(all="ignore"):
+                return np.asarray(fn(*x), float).ravel()
 
         def u_of(x):
+            # held in the bounds, so that a trial of the durations integrates; the junction-time
+            # problem requires the law itself inside them (JunctionProblem)
             u = base.copy()
             if free:
-                u[free] = np.asarray(fn(*x), float).ravel()
+                u[free] = np.clip(np.nan_to_num(raw(x), nan=0.0), lo, hi)
             return u
+        u_of.raw, u_of.lo, u_of.hi = raw, lo, hi
         return u_of
 
 
@@ -211,6 +220,9 @@ class JunctionProblem:
                 x = sol.sol(s)
                 gv = np.atleast_1d(np.asarray(self.laws.g(*x, *law(x)), float))
                 ineq.extend(-gv[k] for k in range(len(gv)) if k not in arc.riding)
+                if arc.riding:                   # the boundary control inside the bounds
+                    r = law.raw(x)
+                    ineq.extend(np.nan_to_num(np.r_[r - law.lo, law.hi - r], nan=-1.0))
         self._key, self._val = key, (np.array(eq, float), np.array(ineq, float), pieces)
         return self._val
 
@@ -300,9 +312,14 @@ def _newton(jp: JunctionProblem, d, t0: float, max_seconds: float):
 
 
 def _kkt(jp: JunctionProblem, d) -> tuple[float, bool]:
-    """Stationarity of tf = Σ d on the active constraints: 1 + Jᵀλ − μ_bounds = 0 by least
-    squares (durations at 0 are bounds); the residual relative to |∇tf|, and whether every
-    active inequality's multiplier has the sign of a minimum."""
+    """Stationarity of tf = Σ d on the active constraints: ∇tf = Jᵀλ with λ free on the
+    equalities and λ ≥ 0 on the active inequalities and the durations at 0 (bounds).  The
+    multipliers are found by a bounded least squares (several active inequalities at one
+    junction are linearly dependent, so only their existence with the right sign is
+    asked); returns the residual relative to |∇tf| and whether it is that of the signed
+    solution as well as of the free one (no sign had to be forced)."""
+    from scipy.optimize import lsq_linear
+
     eq, ineq, _ = jp._all(d)
     act = np.flatnonzero(np.abs(ineq) < 1e-7) if ineq.size else np.zeros(0, int)
     K = d.size
@@ -316,8 +333,9 @@ def _kkt(jp: JunctionProblem, d) -> tuple[float, bool]:
     grad = np.ones(K)
     if J.shape[0] == 0:
         return float(np.linalg.norm(grad)), False
-    lam, *_ = np.linalg.lstsq(J.T, grad, rcond=None)
-    res = float(np.linalg.norm(J.T @ lam - grad) / np.linalg.norm(grad))
-    n_eq = eq.size
-    ok = bool(np.all(lam[n_eq:] >= -1e-8))              # ∇tf = Σ λ ∇c, λ ≥ 0 for c ≥ 0 active
-    return res, ok
+    lo = np.r_[np.full(eq.size, -np.inf), np.zeros(J.shape[0] - eq.size)]
+    signed = lsq_linear(J.T, grad, bounds=(lo, np.full(J.shape[0], np.inf)))
+    free, *_ = np.linalg.lstsq(J.T, grad, rcond=None)
+    res_signed = float(np.linalg.norm(J.T @ signed.x - grad) / np.linalg.norm(grad))
+    res_free = float(np.linalg.norm(J.T @ free - grad) / np.linalg.norm(grad))
+    return res_free, bool(res_signed <= max(10 * res_free, 1e-6))

@@ -317,8 +317,9 @@ def _trajectories(h5, outcome, tuning) -> None:
         if fin.answer.breaks is not None:
             # the junctions of varying singular arcs: toc verify interpolates the control
             # between them (it is smooth there)
+            kinds = fin.answer.arc_kinds(problem)
             set_attrs(g, breaks=fin.answer.breaks,
-                      arc_kinds=json.dumps(dict(zip(problem.controls, fin.answer.arc_kinds(problem)))))
+                      arc_kinds=json.dumps(dict(zip(problem.controls, kinds)) if kinds is not None else {}))
         set_attrs(g["costates"], source=src)
         write_verification(h5, outcome)
     w = outcome.warm

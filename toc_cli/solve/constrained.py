@@ -105,9 +105,13 @@ def read_arcs(problem: Problem, d, tune=None) -> tuple[list[Arc], np.ndarray]:
             tol = tune.at_bound * (hi - lo)
             fixed.append(lo if abs(u[i] - lo) <= tol else hi if abs(u[i] - hi) <= tol else None)
         riding = ()
-        if any(v is None for v in fixed):
-            riding = tuple(j for j, (g, c) in enumerate(zip(gs, problem.path_constraints))
-                           if max(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) <= tune.active * c.scale)
+        free = sum(v is None for v in fixed)
+        if free:
+            # the constraints nearest to active ride (as many as controls are off their
+            # bounds): a mixed one meets g = 0 only at a point of an interval of constant u
+            near = sorted((min(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) / c.scale, j)
+                          for j, (g, c) in enumerate(zip(gs, problem.path_constraints)))
+            riding = tuple(sorted(j for v, j in near[:free] if v <= tune.active))
         arc = Arc(tuple(fixed), riding)
         ok = sum(v is None for v in fixed) == len(riding)
         reads.append((arc if ok else None, float(d.t[k + 1] - d.t[k])))
