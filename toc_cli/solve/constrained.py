@@ -84,12 +84,14 @@ class DirectAnswer:
         return self.d.u[:, k]
 
 
-def read_arcs(problem: Problem, d, tune=None) -> tuple[list[Arc], np.ndarray]:
+def read_arcs(problem: Problem, d, tune=None, snap: bool = False) -> tuple[list[Arc], np.ndarray]:
     """The arc sequence and durations the direct solution ``d`` shows: on each mesh interval
-    every control at a bound (within AT_BOUND of its range) or off it; the constraints
-    active (|g| ≤ ACTIVE·scale at both ends) ride where a control is off its bound.
+    every control at a bound (within ``constraints.at_bound`` of its range) or off it; where
+    controls are off their bounds, as many of the nearest-to-active constraints ride.
     Intervals whose reading is no arc (a junction inside the interval) go to their
-    neighbours; equal neighbours merge."""
+    neighbours; equal neighbours merge.  ``snap``: a control off its bounds with no
+    constraint to ride is taken at its nearer bound (a non-unique control, whose direct
+    values are arbitrary, or a junction blurred over several intervals)."""
     import sympy as sp
 
     from ..settings import DEFAULT
@@ -112,6 +114,10 @@ def read_arcs(problem: Problem, d, tune=None) -> tuple[list[Arc], np.ndarray]:
             near = sorted((min(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) / c.scale, j)
                           for j, (g, c) in enumerate(zip(gs, problem.path_constraints)))
             riding = tuple(sorted(j for v, j in near[:free] if v <= tune.active))
+        if snap and free != len(riding):
+            fixed = [v if v is not None else (hi if u[i] > (lo + hi) / 2 else lo)
+                     for i, (v, (lo, hi)) in enumerate(zip(fixed, problem.bounds))]
+            riding = ()
         arc = Arc(tuple(fixed), riding)
         ok = sum(v is None for v in fixed) == len(riding)
         reads.append((arc if ok else None, float(d.t[k + 1] - d.t[k])))
@@ -154,14 +160,17 @@ def solve_constrained(problem: Problem, opts: SolveOptions, t0: float, on_attemp
                          necessary="not checked", accepted=False, reason="read for its arcs",
                          seconds=float(d.seconds))]
     final, why = _interior(problem, d, tn, rows)
-    if final is None:
+    laws = Laws(problem)
+    for snap in (False, True):                   # the arcs as read, then with free controls snapped
+        if final is not None and final.proven:
+            break
         try:
-            arcs, durs = read_arcs(problem, d, ct)
-            fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), Laws(problem), ct)
+            arcs, durs = read_arcs(problem, d, ct, snap=snap)
+            fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), laws, ct)
             why = "; ".join(w for w in (why, fin.reason) if w)
         except SolveError as exc:
             fin, why = None, "; ".join(w for w in (why, str(exc)) if w)
-        if fin is not None and fin.ok:
+        if fin is not None and fin.ok and (final is None or fin.solution.tf < final.tf * (1 - 1e-9)):
             final = _finished(problem, fin, d, tn, rows)
     if final is None:
         final = _direct_final(problem, d, tn, rows, why)
