@@ -254,3 +254,18 @@ def test_power_limit_mixed_boundary_arc():
     s = make_summary(solve_problem(problem_from_text(POWER)), "")
     _converged(s, tf)
     assert s["arc_kinds"]["u"] == ["upper", "boundary", "lower"]
+
+
+def test_the_junction_time_problem_stops_at_its_budget():
+    from dataclasses import replace
+
+    from toc_cli.finish.constrained import Arc, Laws, finish_arcs
+    from toc_cli.settings import DEFAULT
+
+    p = load_problem(PROBLEMS / "double_integrator_speed_limit.yaml")
+    hi = next(j for j, c in enumerate(p.path_constraints) if c.g.coeff(sp.Symbol("v", real=True)) == 1)
+    arcs = [Arc((1.0,)), Arc((None,), (hi,)), Arc((-1.0,))]
+    ok = finish_arcs(p, arcs, np.array([0.4, 1.6, 0.4]), Laws(p))
+    assert ok.ok and ok.solution.tf == pytest.approx(2.5, rel=1e-12)
+    out = finish_arcs(p, arcs, np.array([0.4, 1.6, 0.4]), Laws(p), replace(DEFAULT.constraints, max_seconds=0.0))
+    assert not out.ok and "constraints.max_seconds" in out.reason

@@ -33,6 +33,10 @@ from ..model.problem import Problem
 from ..settings import DEFAULT, ConstraintTuning
 
 
+class OverBudget(Exception):
+    """The junction-time problem reached ``constraints.max_seconds``."""
+
+
 class NoBoundaryLaw(ValueError):
     """A boundary arc whose control cannot be solved from its constraints."""
 
@@ -185,6 +189,7 @@ class JunctionProblem:
 
     def __init__(self, problem: Problem, arcs, laws: Laws, tune: ConstraintTuning = DEFAULT.constraints):
         self.p, self.arcs, self.laws, self.tune = problem, tuple(arcs), laws, tune
+        self.deadline = time.perf_counter() + tune.max_seconds
         self.x0 = np.asarray(problem.initial, float)
         self.entries = [(a, j) for a, arc in enumerate(self.arcs) for j in arc.riding
                         if a == 0 or j not in self.arcs[a - 1].riding]
@@ -201,6 +206,8 @@ class JunctionProblem:
         key = d.tobytes()
         if getattr(self, "_key", None) == key:
             return self._val
+        if time.perf_counter() > self.deadline:
+            raise OverBudget
         pieces, xf, rows = integrate(self.laws, self.arcs, d, self.x0, self.tune.rtol)
         p = self.p
         eq = [xf[i] - p.final[i] for i in p.fixed]
@@ -264,6 +271,9 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
         eq, ineq, pieces = jp._all(d)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
         return ArcsFinish(False, f"the junction-time problem failed: {exc}", seconds=time.perf_counter() - t0)
+    except OverBudget:
+        return ArcsFinish(False, f"the junction-time problem reached its time budget of {tune.max_seconds:g} s "
+                                 f"(constraints.max_seconds)", seconds=time.perf_counter() - t0)
     miss = float(np.max(np.abs(eq))) if eq.size else 0.0
     worst = float(-np.min(ineq)) if ineq.size else 0.0
     if miss > tune.violation_tol or worst > tune.violation_tol:
@@ -271,6 +281,7 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
                                  f"{max(worst, 0):.1e} outside its constraints ({r.message})",
                           seconds=time.perf_counter() - t0)
     sol = ArcsSolution(arcs=tuple(arcs), durations=d, pieces=tuple(pieces), laws=laws)
+    jp.deadline = float("inf")                   # the KKT test: 2K more integrations, bounded
     res, mult_ok = _kkt(jp, d)
     return ArcsFinish(True, "", sol, kkt_residual=res, multipliers_ok=mult_ok, seconds=time.perf_counter() - t0)
 
