@@ -261,9 +261,9 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
     jp = JunctionProblem(problem, arcs, laws, tune)
     K = len(arcs)
     cons = [{"type": "eq", "fun": jp.equalities}]
-    if len(jp.inequalities(durations0)):
-        cons.append({"type": "ineq", "fun": jp.inequalities})
     try:
+        if len(jp.inequalities(durations0)):
+            cons.append({"type": "ineq", "fun": jp.inequalities})
         r = minimize(lambda d: float(np.sum(d)), np.asarray(durations0, float), jac=lambda d: np.ones(K),
                      method="SLSQP", bounds=[(0.0, None)] * K, constraints=cons,
                      options={"maxiter": 200, "ftol": 1e-14})
