@@ -122,6 +122,21 @@ def _refine(h, grid, k) -> float:
     return float(res.x)
 
 
+def angle_controls(problem: Problem) -> tuple[int, ...]:
+    """The controls that are angles: bounds spanning 2π, and in the dynamics only inside
+    sin() and cos() of the control itself (a cheap test, no law derived)."""
+    out = []
+    for i, u in enumerate(problem.u_syms):
+        lo, hi = problem.bounds[i]
+        if hi - lo < 2 * math.pi - _TURN_SLACK:
+            continue
+        c, s = sp.Dummy("c"), sp.Dummy("s")
+        rest = [e.subs({sp.cos(u): c, sp.sin(u): s}) for e in problem.dynamics]
+        if any(e.has(c) or e.has(s) for e in rest) and not any(u in e.free_symbols for e in rest):
+            out.append(i)
+    return tuple(out)
+
+
 def costate_symbols(problem: Problem) -> tuple:
     return tuple(sp.Symbol(f"p_{s}", real=True) for s in problem.states)
 

@@ -141,27 +141,51 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False) -> tuple[list[
     return arcs, np.array(durs, float)
 
 
-def solve_constrained(problem: Problem, opts: SolveOptions, t0: float, on_attempt=None) -> SolveOutcome:
-    """See the module doc."""
+def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attempt=None) -> SolveOutcome | None:
+    """The solve that starts from the direct candidate (see the module doc): always for a
+    constrained problem; for an unconstrained one with an angle control (whose law the
+    loop's linear-model control law cannot represent, §2.3) only where its interior-arc
+    answer is proven, else None and the loop-first solve runs."""
     from ..candidates.direct import solve_direct
 
-    tn = opts.tuning
+    tn, required = opts.tuning, problem.constrained
     if not (opts.direct and opts.finish and opts.strategy == "fast"):
+        if not required:
+            return None
         raise SolveError("constraints: a constrained problem is solved by the direct candidate and the "
                          "junction-time finish, which --strategy paper, --no-finish or --no-direct turn off")
     kappa = {a: problem.sign_k for a in sign_arguments(problem)}
     ct = tn.constraints
-    d = solve_direct(problem, kappa, None, replace(tn.direct, intervals=max(tn.direct.intervals, ct.intervals),
-                                                   max_iter=min(tn.direct.max_iter, ct.max_iter)))
+    tune = (replace(tn.direct, intervals=max(tn.direct.intervals, ct.intervals), max_iter=min(tn.direct.max_iter,
+                                                                                              ct.max_iter))
+            if required else tn.direct)
+    d = solve_direct(problem, kappa, None, tune)
     if not d.ok:
+        if not required:
+            return None
         raise SolveError(f"constraints: the direct transcription with the constraints found no solution "
                          f"({d.reason}); check that the constraints admit a motion from initial to final")
     rows = [CandidateRow(source="direct", tf=float(d.tf), verified=False, terminal_miss=float("nan"),
                          necessary="not checked", accepted=False, reason="read for its arcs",
                          seconds=float(d.seconds))]
     final, why = _interior(problem, d, tn, rows)
+    if not required:
+        if final is None or not final.proven:
+            return None
+        return _outcome(problem, final, "", t0, "the loop did not run: the direct candidate's interior arcs are "
+                                               "proven (an angle control, which the loop's linear-model control "
+                                               "law cannot represent)")
+    final, why = _arcs(problem, d, tn, rows, final, why)
+    if final is None:
+        final = _direct_final(problem, d, tn, rows, why)
+    return _outcome(problem, final, why, t0, "the loop does not run on a constrained problem")
+
+
+def _arcs(problem: Problem, d, tn, rows, final, why):
+    """The junction-time finish of the arcs as read, then with free controls snapped."""
+    ct = tn.constraints
     laws = Laws(problem)
-    for snap in (False, True):                   # the arcs as read, then with free controls snapped
+    for snap in (False, True):
         if final is not None and final.proven:
             break
         try:
@@ -172,10 +196,12 @@ def solve_constrained(problem: Problem, opts: SolveOptions, t0: float, on_attemp
             fin, why = None, "; ".join(w for w in (why, str(exc)) if w)
         if fin is not None and fin.ok and (final is None or fin.solution.tf < final.tf * (1 - 1e-9)):
             final = _finished(problem, fin, d, tn, rows)
-    if final is None:
-        final = _direct_final(problem, d, tn, rows, why)
+    return final, why
+
+
+def _outcome(problem: Problem, final: Final, why: str, t0: float, loop_note: str) -> SolveOutcome:
     status, message = _conclude(final, why)
-    loop = LoopResult(status=Status.FAILED, message="the loop does not run on a constrained problem", best=None)
+    loop = LoopResult(status=Status.FAILED, message=loop_note, best=None)
     return SolveOutcome(problem=problem, system=None, warm=None, linear_model=None, loop=loop,
                         seconds=time.perf_counter() - t0, final=final, status=status, message=message,
                         warm_start_source="none")
@@ -266,8 +292,10 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
             active.append(c)
             terminal.append((psi, sp.lambdify(xs, [sp.diff(c.g, x) for x in xs], "numpy")))
     free = [i for i, v in enumerate(problem.final) if v is None]
-    G = np.array([np.asarray(g(*xf), float).ravel()[free] for _, g in terminal]).T.reshape(len(free), -1)
-    nu0 = np.linalg.lstsq(G, d.p[free, -1], rcond=None)[0] if terminal else np.zeros(0)
+    nu0 = np.zeros(0)
+    if terminal:                                  # p(tf) ≈ Σ ν ∇ψ on the free states, from the direct costate
+        G = np.array([np.asarray(g(*xf), float).ravel()[free] for _, g in terminal]).T
+        nu0 = np.linalg.lstsq(G, d.p[free, -1], rcond=None)[0]
     flow = Flow(problem, tn.roundoff)
     read = read_interior(problem, *d.piecewise(tn.structure.samples), d.tf, laws, tn.structure)
     budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
@@ -328,7 +356,8 @@ def _direct_final(problem: Problem, d, tn, rows, why: str) -> Final:
 def _conclude(fin: Final, why: str) -> tuple[Status, str]:
     worst = worst_violation(fin.constraints)
     if fin.proven:
-        return Status.CONVERGED, f"every constraint holds on [0, tf] (worst {worst:.1e} of its scale)"
+        return Status.CONVERGED, (f"every constraint holds on [0, tf] (worst {worst:.1e} of its scale)"
+                                  if fin.constraints else "")
     if fin.source == "direct":
         return Status.UNVERIFIED, (f"unverified: the junction-time finish failed ({why}); the answer is the "
                                    f"direct candidate's control, which misses the target by "

@@ -35,6 +35,7 @@ from ..loop.fig1 import Accepted, Fig1Loop, LoopResult, handed_off, sampled_cont
 from ..loop.prepare import (check_initial, check_warm, controllable, direct_warm_start, dynamics_funcs,
                             sign_vplus, warm_start)
 from ..model.flow import Flow
+from ..model.interior import angle_controls
 from ..model.pmp import PMPSystem, derive, is_affine_in_u, linearize, sign_arguments
 from ..model.problem import Problem
 from ..model.structure import read_structure, with_bumps
@@ -65,15 +66,17 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
         return _at_target(problem, opts, t0)
     limit, key = ((opts.time_limit, "--time-limit") if opts.time_limit is not None
                   else (problem.solver.time_limit, "solver.time_limit"))
-    if problem.constrained:
-        from .constrained import solve_constrained
+    if problem.constrained or angle_controls(problem):
+        from .constrained import solve_direct_first
 
-        with time_limit(limit) as deadline:
+        with time_limit(limit):
             try:
-                return solve_constrained(problem, opts, t0, on_attempt)
+                first = solve_direct_first(problem, opts, t0, on_attempt)
             except TimeLimit:
-                raise SolveError(f"{key}: the time limit of {limit:g} s was reached before the constrained "
-                                 f"finish ended", status="timeout") from None
+                raise SolveError(f"{key}: the time limit of {limit:g} s was reached before the "
+                                 f"direct-first solve ended", status="timeout") from None
+        if first is not None:
+            return first
     with time_limit(limit) as deadline:
         try:
             stage = _prepare_and_loop(problem, opts, on_attempt)
