@@ -18,4 +18,5 @@ final_constraints:
 solver:
   tf0: 120
 literature:
-  - {method: "Collocation, N = 400 (the issue's figure)", tf: 102.37, source: "Dymos' documentation reports 102.479 for its discretization"}
+  - {method: "Independent shooting", tf: 102.36753587857791, source: "tests/analytic.py mountain_car_optimum: the minimum principle with u = +1, -1, +1", expect: true}
+  - {method: "Collocation, N = 400", tf: 102.37, source: "Dymos' documentation reports 102.479 for its discretization"}

@@ -355,3 +355,33 @@ def orbit_raising_optimum(rf=1.5237, thrust=0.1405, mdot=0.0749):
             if ok and r < 1e-10 and z[3] > 0 and (best is None or z[3] < best[0]):
                 best = (float(z[3]), r)
     return best
+
+
+def mountain_car_optimum(guess=(14.6, 52.4, 102.4)):
+    """The mountain car (v' = 0.001u − 0.0025 cos 3x, |u| <= 1) from (−0.5, 0) to x >= 0.5,
+    v >= 0: u = +1, −1, +1 (no path constraint active; x(tf) = 0.5 active, v(tf) > 0 free).
+    H = 1 + p_x v + p_v v': ṗ_x = −0.0075 p_v sin 3x, ṗ_v = −p_x; at tf p = (ν, 0) with
+    H(tf) = 0, so ν = −1/v(tf).  Shooting on (t1, t2, tf): x(tf) = 0.5 and the switching
+    function p_v = 0 at both switches, the costate integrated back from tf.
+    Returns (tf, t1, t2, residual)."""
+    from scipy.integrate import solve_ivp
+
+    def f(t, y, u):
+        x, v, px, pv = y
+        return [v, 0.001 * u - 0.0025 * np.cos(3 * x), -0.0075 * pv * np.sin(3 * x), -px]
+
+    def run(z):
+        t1, t2, tf = z
+        y = np.array([-0.5, 0.0, 0.0, 0.0])
+        for a, b, u in ((0.0, t1, 1.0), (t1, t2, -1.0), (t2, tf, 1.0)):
+            y = solve_ivp(f, (a, b), y, args=(u,), method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+        xf, vf = y[0], y[1]
+        back = np.array([xf, vf, -1.0 / vf, 0.0])
+        pv = []
+        for a, b, u in ((tf, t2, 1.0), (t2, t1, -1.0)):
+            back = solve_ivp(f, (a, b), back, args=(u,), method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+            pv.append(back[3] / 1e3)            # p_v is about 1e3 elsewhere
+        return np.array([xf - 0.5, *pv])
+
+    z, info, ok, msg = fsolve(run, np.array(guess, float), xtol=1e-14, full_output=True)
+    return float(z[2]), float(z[0]), float(z[1]), float(np.max(np.abs(run(z))))

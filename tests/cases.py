@@ -336,9 +336,8 @@ CASES: tuple[Case, ...] = (
                       "closed form: the x axis alone needs 4, and uy = +1, -1, +1 (switches 1, 3) "
                       "reaches (0, 1) at t = 2 on the disk and stays outside it",
                       alternatives=((Arcs("ux", 1.0, 1), Arcs("uy", -1.0, 2)),)),
-    replace(_constrained_case("mountain_car", 102.37, (Arcs("u", 1.0, 2),),
-                              "the issue's collocation at N = 400 (102.37)"),
-            rtol=2e-4, rtol_reason="the reference is a collocation's, to its 5 digits"),
+    _constrained_case("mountain_car", REFERENCES["mountain_car"]["tf"], (Arcs("u", 1.0, 2),),
+                      REFERENCES["mountain_car"]["source"]),
     # a thrust-norm bound, solved in polar form: the magnitude bang, the angle interior
     replace(_interior_case("thrust_norm", "ux_uy_angle", 2 * 2 ** 0.25, "closed form: thrust along the diagonal, "
                            "then against it (tf = 2 sqrt(sqrt(2)))"),

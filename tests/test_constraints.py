@@ -133,9 +133,13 @@ def test_keep_out_zone_needs_no_extra_time():
 
 @pytest.mark.slow
 def test_mountain_car_terminal_inequality_active():
+    from analytic import mountain_car_optimum
+
+    tf, t1, t2, resid = mountain_car_optimum()
+    assert resid < 1e-12
     s = _solved("mountain_car")
-    assert s["status"] == "converged", s["message"]
-    assert s["tf"] == pytest.approx(102.37, rel=2e-4)      # the collocation at N = 400
+    _converged(s, tf)
+    np.testing.assert_allclose(s["switch_times"]["u"], [t1, t2], atol=1e-8)   # polished on eq. 10
     fin = {r["text"]: r for r in s["constraints"] if r["final"]}
     assert fin["x >= 0.5"]["active"] and abs(fin["x >= 0.5"]["max_value"]) < 1e-9
 

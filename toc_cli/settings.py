@@ -461,6 +461,10 @@ class ConstraintTuning:
     violation_tol: float = 1e-9
     kkt_tol: float = 1e-6
     agree: float = 1e-2
+    #: The polish of a bang-arc answer on Pontryagin's conditions (H(tf) = 0, σ = 0 at the
+    #: switches): Gauss–Newton iterations and the residual it stops at.
+    polish_iterations: int = 15
+    polish_tol: float = 1e-12
 
 
 @dataclass(frozen=True)

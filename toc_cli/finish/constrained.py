@@ -79,6 +79,9 @@ class Laws:
         p = self.problem
         xu = [*p.x_syms, *p.u_syms]
         self.f = sp.lambdify(xu, list(p.dynamics), "numpy")
+        self.fx = sp.lambdify(xu, sp.Matrix(p.dynamics).jacobian(list(p.x_syms)), "numpy")
+        self.psi_grad = [sp.lambdify(list(p.x_syms), [sp.diff(c.g, x) for x in p.x_syms], "numpy")
+                         for c in p.final_constraints]
         self.g = sp.lambdify(xu, [c.g for c in p.path_constraints] or [0], "numpy")
         self.psi = sp.lambdify(list(p.x_syms), [c.g for c in p.final_constraints] or [0], "numpy")
         for c in p.path_constraints:
@@ -244,6 +247,12 @@ class ArcsFinish:
     kkt_residual: float = float("nan")
     multipliers_ok: bool = False
     seconds: float = 0.0
+    #: Where every arc is a bang arc and no path constraint is active, the durations are
+    #: polished on Pontryagin's conditions (:func:`_pmp_polish`): the residual of H(tf) = 0
+    #: and σ = 0 at the switches, and whether the bounds minimize H on every arc (eq. 10)
+    #: with the costate p(tf) = Σ ν ∇ψ (None: not polished).
+    pmp_residual: float | None = None
+    minimizer_ok: bool | None = None
 
 
 def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
@@ -280,10 +289,16 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
         return ArcsFinish(False, f"the junction-time problem ended {miss:.1e} off its equations and "
                                  f"{max(worst, 0):.1e} outside its constraints ({r.message})",
                           seconds=time.perf_counter() - t0)
+    jp.deadline = float("inf")                   # the KKT test and the polish: bounded iterations
+    pol = _pmp_polish(jp, d, tune)
+    if pol is not None:
+        d, pieces = pol.durations, jp._all(pol.durations)[2]
     sol = ArcsSolution(arcs=tuple(arcs), durations=d, pieces=tuple(pieces), laws=laws)
-    jp.deadline = float("inf")                   # the KKT test: 2K more integrations, bounded
     res, mult_ok = _kkt(jp, d)
-    return ArcsFinish(True, "", sol, kkt_residual=res, multipliers_ok=mult_ok, seconds=time.perf_counter() - t0)
+    if pol is not None:
+        mult_ok = mult_ok and pol.signs_ok
+    return ArcsFinish(True, "", sol, kkt_residual=res, multipliers_ok=mult_ok, seconds=time.perf_counter() - t0,
+                      pmp_residual=pol.residual if pol else None, minimizer_ok=pol.minimizer_ok if pol else None)
 
 
 def _jacobian(fun, d, h=1e-7):
@@ -350,3 +365,119 @@ def _kkt(jp: JunctionProblem, d) -> tuple[float, bool]:
     res_signed = float(np.linalg.norm(J.T @ signed.x - grad) / np.linalg.norm(grad))
     res_free = float(np.linalg.norm(J.T @ free - grad) / np.linalg.norm(grad))
     return res_free, bool(res_signed <= max(10 * res_free, 1e-6))
+
+
+@dataclass(frozen=True)
+class _Polished:
+    durations: np.ndarray
+    residual: float
+    minimizer_ok: bool
+    signs_ok: bool
+
+
+def _pmp_rows(jp: JunctionProblem, xf, ineq_active):
+    """The terminal conditions active at tf as (value, gradient) functions of x(tf): the
+    fixed states, the terminal equalities, the active terminal inequalities (with whether
+    each is an inequality, whose ν must be ≥ 0)."""
+    p, laws = jp.p, jp.laws
+    rows = [(lambda x, i=i, v=v: x[i] - v, lambda x, i=i: np.eye(p.n)[i], False) for i, v in
+            enumerate(p.final) if v is not None]
+    psi = np.atleast_1d(np.asarray(laws.psi(*xf), float)) if p.final_constraints else []
+    for j, c in enumerate(p.final_constraints):
+        if c.equality or abs(psi[j]) <= ineq_active * c.scale:
+            rows.append((lambda x, j=j: float(np.atleast_1d(laws.psi(*x))[j]),
+                         lambda x, j=j: np.asarray(laws.psi_grad[j](*x), float).ravel(), not c.equality))
+    return rows
+
+
+def _pmp_residual(jp: JunctionProblem, z, rows, K: int):
+    """Terminal rows, H(tf) = 0 and σ_i = 0 at every junction where control i changes, for
+    z = (durations, ν); the costate integrated back from p(tf) = Σ ν_j ∇row_j."""
+    from scipy.integrate import solve_ivp
+
+    laws, arcs = jp.laws, jp.arcs
+    d, nu = z[:K], z[K:]
+    _, xf, _ = integrate(laws, arcs, d, jp.x0, jp.tune.rtol)
+    r = [row(xf) for row, _, _ in rows]
+    pf = sum((nj * grad(xf) for (_, grad, _), nj in zip(rows, nu)), np.zeros(jp.p.n))
+    u_last = np.array(arcs[-1].fixed, float)
+    r.append(1.0 + pf @ np.asarray(laws.f(*xf, *u_last), float))
+    n, y, t = jp.p.n, np.r_[xf, pf], float(np.sum(d))
+    samples = []
+    for a in range(K - 1, 0, -1):
+        u = np.array(arcs[a].fixed, float)
+
+        def rhs(_t, yy, u=u):
+            x, q = yy[:n], yy[n:]
+            return np.r_[np.asarray(laws.f(*x, *u), float), -np.asarray(laws.fx(*x, *u), float).T @ q]
+        sol = solve_ivp(rhs, (t, t - d[a]), y, method="DOP853", rtol=jp.tune.rtol, atol=jp.tune.rtol,
+                        dense_output=True)
+        samples.append((sol, t - d[a], t, u))
+        y, t = sol.y[:, -1], t - d[a]
+        x, q = y[:n], y[n:]
+        prev = np.array(arcs[a - 1].fixed, float)
+        for i in np.flatnonzero(prev != u):
+            w = u.copy()
+            w[i] = prev[i]
+            span = abs(u[i] - prev[i])
+            r.append(q @ (np.asarray(laws.f(*x, *u), float) - np.asarray(laws.f(*x, *w), float)) / span)
+    return np.array(r, float), samples
+
+
+def _pmp_polish(jp: JunctionProblem, d, tune: ConstraintTuning):
+    """Newton (Gauss–Newton) on Pontryagin's conditions for a sequence of bang arcs with no
+    path constraint active: unknowns the durations and the multipliers ν of the active
+    terminal conditions; conditions the terminal rows, H(tf) = 0 and σ_i = 0 at every
+    switch of control i (Bryson & Ho §3.8; the junction-time problem's own stationarity
+    is flat in the switch times, so this fixes them to the integration's accuracy).  Then
+    the minimizer test (eq. 10) on every arc.  None where it does not apply or does not
+    converge (the junction-time answer stands)."""
+    arcs, K = jp.arcs, len(jp.arcs)
+    eq, ineq, _ = jp._all(d)
+    path = ineq[sum(not c.equality for c in jp.p.final_constraints):]     # (the terminal ones come first)
+    if any(a.riding for a in arcs) or np.any(d <= 1e-9) or (path.size and np.min(path) < 1e-6):
+        return None
+    _, xf, _ = integrate(jp.laws, arcs, d, jp.x0, tune.rtol)
+    rows = _pmp_rows(jp, xf, 1e-7)
+    M = len(rows)
+    try:
+        base, _ = _pmp_residual(jp, np.r_[d, np.zeros(M)], rows, K)
+        A = np.array([_pmp_residual(jp, np.r_[d, np.eye(M)[j]], rows, K)[0] - base for j in range(M)]).T
+        nu = np.linalg.lstsq(A[M:], -base[M:], rcond=None)[0]          # the residual is affine in ν
+        z = np.r_[d, nu]
+        for _ in range(tune.polish_iterations):
+            r, _ = _pmp_residual(jp, z, rows, K)
+            if np.max(np.abs(r)) < tune.polish_tol:
+                break
+            J = _jacobian(lambda zz: _pmp_residual(jp, zz, rows, K)[0], z, h=1e-8)
+            z = z - np.linalg.lstsq(J, r, rcond=None)[0]
+        r, samples = _pmp_residual(jp, z, rows, K)
+    except (FloatingPointError, ValueError, np.linalg.LinAlgError):
+        return None
+    d_new = z[:K]
+    eq2, ineq2, _ = jp._all(d_new)
+    res = float(np.max(np.abs(r)))
+    if (res > tune.polish_tol * 100 or np.any(d_new <= 0) or (eq2.size and np.max(np.abs(eq2)) > tune.violation_tol)
+            or (ineq2.size and np.min(ineq2) < -tune.violation_tol)
+            or abs(np.sum(d_new) - np.sum(d)) > 1e-6 * np.sum(d)):
+        return None
+    signs = all(nj >= -1e-9 for (_, _, ineq_row), nj in zip(rows, z[K:]) if ineq_row)
+    return _Polished(d_new, res, _minimizer(jp, samples), signs)
+
+
+def _minimizer(jp: JunctionProblem, samples, points: int = 50) -> bool:
+    """Eq. 10 on the arcs the costate was integrated over: no bound of a control lowers
+    pᵀf below the arc's value (the first arc is judged by its switch)."""
+    laws, n = jp.laws, jp.p.n
+    for sol, a, b, u in samples:
+        for t in np.linspace(a, b, points):
+            y = sol.sol(t)
+            x, q = y[:n], y[n:]
+            h = q @ np.asarray(laws.f(*x, *u), float)
+            for i, (lo, hi) in enumerate(jp.p.bounds):
+                for v in (lo, hi):
+                    w = u.copy()
+                    w[i] = v
+                    if q @ np.asarray(laws.f(*x, *w), float) < h - 1e-8 * max(1.0, abs(h)):
+                        return False
+    return True

@@ -241,6 +241,8 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
         failures.append(f"the junction-time problem is not stationary (KKT residual {fin.kkt_residual:.1e})")
     if not fin.multipliers_ok:
         failures.append("an active inequality's multiplier has the wrong sign")
+    if fin.minimizer_ok is False:
+        failures.append("a bound lowers H on an arc of the polished costate (eq. 10)")
     if worst > ct.violation_tol:
         failures.append(f"a constraint is violated by {worst:.1e} (relative) in the replay")
     if not agree:
@@ -248,7 +250,10 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
     nec = NecessaryConditions(
         checked=True, consistent=not failures,
         reason=("KKT of the junction-time problem (stationarity, multiplier signs), every constraint on "
-                "[0, tf], agreement with the direct candidate; H and the costates are not checked"),
+                "[0, tf], agreement with the direct candidate"
+                + ("; polished on Pontryagin's conditions: H(tf) = 0, σ = 0 at the switches, the minimizer on "
+                   f"every arc (residual {fin.pmp_residual:.1e})" if fin.pmp_residual is not None else
+                   "; H and the costates along boundary arcs are not checked")),
         hamiltonian_spread=float("nan"), sigma_at_switch=[[] for _ in range(problem.m)],
         wrong_minimizer_fraction=0.0, non_unique=[], failures=tuple(failures))
     verified = rep.verified(tn.verify) and worst <= ct.violation_tol and _terminal_ok(reports)
