@@ -188,17 +188,18 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
 
 
 def evaluate_singular(problem: Problem, flow: Flow, start, laws: dict, *, source: str,
-                      tuning: Tuning = DEFAULT, terminal=(), nu_guess=()) -> Candidate:
+                      tuning: Tuning = DEFAULT) -> Candidate:
     """A structure with singular (or interior) arcs whose control varies, finished by
     shooting on the state–costate flow from ``start`` = (the structure read, e.g. by
-    toc_cli.finish.singular_finish.read_varying, and the costate p(0)), replayed and
-    checked, accepted by the same rule as :func:`evaluate` (no loop to compare with)."""
-    read, p0 = start
+    toc_cli.finish.singular_finish.read_varying, the costate p(0), and optionally the
+    active terminal constraints as a singular_finish.Terminal), replayed and checked,
+    accepted by the same rule as :func:`evaluate` (no loop to compare with)."""
+    read, p0 = start[0], (start[1] if len(start) == 2 else (start[1], start[2]))
     from ..check.replay import replay
     from ..finish.singular_finish import answer_control, check_singular, solve_singular
 
     t0 = time.perf_counter()
-    ans, why = solve_singular(problem, flow, read, p0, laws, tuning.singular, terminal, nu_guess)
+    ans, why = solve_singular(problem, flow, read, p0, laws, tuning.singular)
     if ans is None:
         return Candidate(source=source, seed=None, structure=None, tf=float(read.tf), replay=None,
                          necessary=NecessaryConditions.unchecked(why), accepted=False, reason=why,

@@ -88,20 +88,7 @@ def describe(problem: Problem, console: Console, singular: bool = True, status=N
     A, B = linearize(problem)
     vplus = {a: sp.Symbol(f"v+[{a}]") for a in sign_arguments(problem)}
     sys_ = derive(problem, vplus={a: 1.0 for a in vplus}, linear_model=(A, B))
-    console.print(f"[bold]{escape(problem.name)}[/] — {escape(problem.title)}")
-    console.print(escape(f"states   {', '.join(problem.states)}"))
-    if problem.time_varying:
-        console.print(escape("time     t appears in the dynamics: toc adds the clock state t (dt/dt = 1, t(0) = 0, "
-                             "t(tf) free). H depends on t, so it is not constant along the solution; the "
-                             "free clock's p_t(tf) = 0 makes H(tf) = 0 the transversality condition, and the "
-                             "check tests H + p_t ≡ 0"), soft_wrap=True)
-    console.print(escape(f"controls {', '.join(f'{c} ∈ [{lo:g}, {hi:g}]' for c, (lo, hi) in zip(problem.controls, problem.bounds))}"))
-    console.print(escape(f"x0 = {list(problem.initial)}"))
-    console.print(escape(f"xf = {[('free' if v is None else v) for v in problem.final]}"))
-    console.print(escape(f"tf0 = {problem.solver.tf0:g}, α = {problem.solver.alpha:g}, δ0 = {problem.solver.delta:g}, "
-                         f"β = {problem.solver.beta:g}, R0 = {list(problem.solver.R)}"))
-    if problem.constrained:
-        describe_constraints(problem, console)
+    _header(problem, console)
     console.print("\n[bold]dynamics[/] (BVP model)")
     for s, e in zip(problem.states, sys_.f_sym):
         expr(f"  d{s}/dt = ", e)
@@ -134,6 +121,24 @@ def describe(problem: Problem, console: Console, singular: bool = True, status=N
         describe_singular(problem, console, width, status)
     else:
         console.print("\n[bold]singular arcs[/] not analysed (--no-singular)")
+
+
+def _header(problem: Problem, console: Console) -> None:
+    """Name, states (and the clock where t appears), controls, ends, loop settings, constraints."""
+    console.print(f"[bold]{escape(problem.name)}[/] — {escape(problem.title)}")
+    console.print(escape(f"states   {', '.join(problem.states)}"))
+    if problem.time_varying:
+        console.print(escape("time     t appears in the dynamics: toc adds the clock state t (dt/dt = 1, t(0) = 0, "
+                             "t(tf) free). H depends on t, so it is not constant along the solution; the "
+                             "free clock's p_t(tf) = 0 makes H(tf) = 0 the transversality condition, and the "
+                             "check tests H + p_t ≡ 0"), soft_wrap=True)
+    console.print(escape(f"controls {', '.join(f'{c} ∈ [{lo:g}, {hi:g}]' for c, (lo, hi) in zip(problem.controls, problem.bounds))}"))
+    console.print(escape(f"x0 = {list(problem.initial)}"))
+    console.print(escape(f"xf = {[('free' if v is None else v) for v in problem.final]}"))
+    console.print(escape(f"tf0 = {problem.solver.tf0:g}, α = {problem.solver.alpha:g}, δ0 = {problem.solver.delta:g}, "
+                         f"β = {problem.solver.beta:g}, R0 = {list(problem.solver.R)}"))
+    if problem.constrained:
+        describe_constraints(problem, console)
 
 
 def describe_constraints(problem: Problem, console: Console) -> None:

@@ -47,6 +47,15 @@ class _OverBudget(Exception):
     pass
 
 
+@dataclass(frozen=True)
+class Terminal:
+    """The active terminal constraints ψ_j(x(tf)) = 0 of a shooting, as (ψ(x), ∇ψ(x))
+    functions, with the guesses ``nu0`` of their multipliers."""
+
+    rows: tuple = ()
+    nu0: tuple = ()
+
+
 def _edges(st: BangBang) -> np.ndarray:
     """0, every junction of every control, tf: the intervals of constant arc kinds."""
     return np.unique(np.r_[0.0, np.concatenate(st.switches), st.tf])
@@ -258,13 +267,14 @@ _LSQ_FLOOR = 1e-15
 
 
 def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: dict,
-                   tune: SingularTuning = DEFAULT.singular, terminal=(), nu_guess=()):
+                   tune: SingularTuning = DEFAULT.singular):
     """(SingularAnswer, '') or (None, reason): the shooting of the module doc, bounded by
-    ``tune.shoot_max_eval`` residuals and ``tune.shoot_max_seconds``.  ``terminal``: the
-    active terminal constraints as (ψ(x), ∇ψ(x)) functions, with the guesses of their
-    multipliers ``nu_guess``."""
-    sh = _Shooting(problem, flow, laws, st, tune, terminal)
-    z0 = np.r_[np.asarray(p0_guess, float), np.asarray(nu_guess, float).ravel(), st.z()]
+    ``tune.shoot_max_eval`` residuals and ``tune.shoot_max_seconds``.  ``p0_guess``: p(0),
+    or (p(0), :class:`Terminal`) with the active terminal constraints and their
+    multipliers' guesses."""
+    p0_guess, terminal = p0_guess if isinstance(p0_guess, tuple) else (p0_guess, Terminal())
+    sh = _Shooting(problem, flow, laws, st, tune, terminal.rows)
+    z0 = np.r_[np.asarray(p0_guess, float), np.asarray(terminal.nu0, float).ravel(), st.z()]
     sh.deadline = time.perf_counter() + tune.shoot_max_seconds
     try:
         r0 = sh.residual(z0)

@@ -275,8 +275,6 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
     terminal constraints' multipliers ν among its unknowns and p(tf) = Σ ν_j ∇ψ_j on the
     states not fixed at tf (Bryson & Ho eq. 2.7.12); an active inequality ψ ≤ 0 needs
     ν ≥ 0.  (None, why) where it does not apply or fails."""
-    import sympy as sp
-
     from ..candidates.evaluate import evaluate_singular
     from ..finish.singular_finish import read_interior
     from ..model.flow import Flow
@@ -288,33 +286,48 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
     laws = interior_laws(problem)
     if not laws:
         return None, ""
-    xs = list(problem.x_syms)
-    xf = d.x[:, -1]
-    active, terminal = [], []
+    active, terminal = _active_terminal(problem, d, tn)
+    flow = Flow(problem, tn.roundoff)
+    read = read_interior(problem, *d.piecewise(tn.structure.samples), d.tf, laws, tn.structure)
+    budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
+    cand = evaluate_singular(problem, flow, (read, d.p[:, 0], terminal), laws, source="direct (interior arcs)",
+                             tuning=budget)
+    rows.append(CandidateRow.of(cand))
+    if cand.singular is None:
+        return None, cand.reason
+    return _interior_final(problem, cand, active, tn, rows), ""
+
+
+def _active_terminal(problem: Problem, d, tn):
+    """The terminal constraints active at the direct candidate's end (every equality), and
+    their (ψ, ∇ψ) functions with the multipliers' least-squares guess from the direct
+    costate (p(tf) ≈ Σ ν ∇ψ on the states not fixed at tf)."""
+    import sympy as sp
+
+    from ..finish.singular_finish import Terminal
+
+    xs, xf = list(problem.x_syms), d.x[:, -1]
+    active, fns = [], []
     for c in problem.final_constraints:
         psi = sp.lambdify(xs, c.g, "numpy")
         if c.equality or abs(float(psi(*xf))) <= tn.constraints.active * 10 * c.scale:
             active.append(c)
-            terminal.append((psi, sp.lambdify(xs, [sp.diff(c.g, x) for x in xs], "numpy")))
+            fns.append((psi, sp.lambdify(xs, [sp.diff(c.g, x) for x in xs], "numpy")))
     free = [i for i, v in enumerate(problem.final) if v is None]
     nu0 = np.zeros(0)
-    if terminal:                                  # p(tf) ≈ Σ ν ∇ψ on the free states, from the direct costate
-        G = np.array([np.asarray(g(*xf), float).ravel()[free] for _, g in terminal]).T
+    if fns:
+        G = np.array([np.asarray(g(*xf), float).ravel()[free] for _, g in fns]).T
         nu0 = np.linalg.lstsq(G, d.p[free, -1], rcond=None)[0]
-    flow = Flow(problem, tn.roundoff)
-    read = read_interior(problem, *d.piecewise(tn.structure.samples), d.tf, laws, tn.structure)
-    budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
-    cand = evaluate_singular(problem, flow, (read, d.p[:, 0]), laws, source="direct (interior arcs)",
-                             tuning=budget, terminal=terminal, nu_guess=nu0)
-    rows.append(CandidateRow.of(cand))
-    if cand.singular is None:
-        return None, cand.reason
+    return active, Terminal(tuple(fns), tuple(float(v) for v in nu0))
+
+
+def _interior_final(problem: Problem, cand, active, tn, rows) -> Final:
+    """The shooting's answer as the Final: the constraints on its replay, the sign of each
+    active inequality's ν."""
     from .result import SingularArcsAnswer
 
-    rep = cand.replay
-    ans = SingularArcsAnswer(cand.singular, cand.control)
+    rep, nu = cand.replay, cand.singular.nu
     reports = check_constraints(problem, rep.grid, rep.grid_x, cand.control, cand.tf)
-    nu = cand.singular.nu
     wrong = [c.text for c, v in zip(active, nu) if not c.equality and v < -1e-9]
     reports = tuple(replace(r, multiplier=_sign_text(r, active, nu)) for r in reports)
     failures = list(cand.necessary.failures) + [f"the multiplier of {w!r} is negative" for w in wrong]
@@ -323,13 +336,11 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
                   reason=(cand.necessary.reason + "; " if cand.necessary.reason else "")
                   + "terminal constraints: p(tf) = Σ ν ∇ψ, ν ≥ 0 on the active inequalities")
     st = cand.singular.structure
-    final = Final(tf=float(cand.tf), source=cand.source, finish=FinishStatus.OK, finish_reason="", answer=ans,
-                  replay=rep, necessary=nec,
-                  switch_times={u: [float(x) for x in sw] for u, sw in zip(problem.controls, st.switches)},
-                  candidates=tuple(rows), verified=verified,
-                  proven=verified and nec.checked and nec.consistent, seconds=float(cand.seconds),
-                  constraints=reports)
-    return final, ""
+    return Final(tf=float(cand.tf), source=cand.source, finish=FinishStatus.OK, finish_reason="",
+                 answer=SingularArcsAnswer(cand.singular, cand.control), replay=rep, necessary=nec,
+                 switch_times={u: [float(x) for x in sw] for u, sw in zip(problem.controls, st.switches)},
+                 candidates=tuple(rows), verified=verified, proven=verified and nec.checked and nec.consistent,
+                 seconds=float(cand.seconds), constraints=reports)
 
 
 def _sign_text(report, active, nu) -> str:
