@@ -273,3 +273,23 @@ def test_the_junction_time_problem_stops_at_its_budget():
     assert ok.ok and ok.solution.tf == pytest.approx(2.5, rel=1e-12)
     out = finish_arcs(p, arcs, np.array([0.4, 1.6, 0.4]), Laws(p), replace(DEFAULT.constraints, max_seconds=0.0))
     assert not out.ok and "constraints.max_seconds" in out.reason
+
+
+@pytest.mark.slow
+def test_brachistochrone_to_a_vertical_line():
+    """From rest to the line x = L (y free, a terminal equality): the cycloid that meets the
+    line horizontally, tf = sqrt(pi L / g)."""
+    import math
+
+    text = (PROBLEMS / "brachistochrone.yaml").read_text()
+    p = load_problem(PROBLEMS / "brachistochrone.yaml")
+    L = 10.0
+    start = text.index("final:")
+    end = text.index("\n", start)
+    text = text[:start] + f'final: {{}}\nfinal_constraints: ["x == {L}"]' + text[end:]
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    s = make_summary(solve_problem(problem_from_text(text)), "")
+    assert s["status"] == "converged", s["message"]
+    assert s["tf"] == pytest.approx(math.sqrt(math.pi * L / p.constants["g"]), rel=1e-9)

@@ -156,9 +156,11 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
                          "junction-time finish, which --strategy paper, --no-finish or --no-direct turn off")
     kappa = {a: problem.sign_k for a in sign_arguments(problem)}
     ct = tn.constraints
-    tune = (replace(tn.direct, intervals=max(tn.direct.intervals, ct.intervals), max_iter=min(tn.direct.max_iter,
-                                                                                              ct.max_iter))
-            if required else tn.direct)
+    # the finer mesh where boundary arcs are read from it; terminal constraints alone do with
+    # the default mesh (their answer is finished by shooting or from bang arcs)
+    tune = replace(tn.direct, max_iter=min(tn.direct.max_iter, ct.max_iter)) if required else tn.direct
+    if problem.path_constraints:
+        tune = replace(tune, intervals=max(tn.direct.intervals, ct.intervals))
     d = solve_direct(problem, kappa, None, tune)
     if not d.ok:
         if not required:
