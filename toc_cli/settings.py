@@ -449,11 +449,17 @@ class ConstraintTuning:
     #: end of the interval (the finish makes them exact, or fails).
     at_bound: float = 1e-3
     active: float = 1e-3
+    #: A state constraint with |g| <= ``held`` × its scale at both ends of ``held_run`` or
+    #: more consecutive mesh intervals is ridden there (a boundary arc).
+    held: float = 1e-6
+    held_run: int = 3
     #: The junction-time problem: path-constraint samples per arc, DOP853's tolerance, and
     #: its budget (s).
     samples: int = 24
     rtol: float = 1e-12
     max_seconds: float = 30.0
+    #: The restoration onto the constraints before SLSQP: residual evaluations at most.
+    restore_evaluations: int = 60
     #: The verdict: the largest violation of a path constraint (relative to its scale) and
     #: the KKT residual an answer may have and be converged; the finished tf must agree
     #: with the direct candidate's within ``agree`` (relative; collocation enforces the

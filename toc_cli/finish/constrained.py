@@ -211,7 +211,15 @@ class JunctionProblem:
             return self._val
         if time.perf_counter() > self.deadline:
             raise OverBudget
-        pieces, xf, rows = integrate(self.laws, self.arcs, d, self.x0, self.tune.rtol)
+        try:
+            pieces, xf, rows = integrate(self.laws, self.arcs, d, self.x0, self.tune.rtol)
+        except FloatingPointError:
+            if getattr(self, "_sizes", None) is None:
+                raise
+            # a trial of the durations the arcs cannot be integrated over: far off every
+            # equation and outside every inequality, so the optimizer backs off
+            self._key, self._val = key, (np.full(self._sizes[0], 1e3), np.full(self._sizes[1], -1e3), ())
+            return self._val
         p = self.p
         eq = [xf[i] - p.final[i] for i in p.fixed]
         ineq = []
@@ -223,10 +231,12 @@ class JunctionProblem:
             x_in = pieces[a].sol(starts[a]) if d[a] > 0 else pieces[a].y[:, 0]
             eq.extend(np.atleast_1d(np.asarray(self.laws.tangency[j](*x_in), float))[:len(self.laws.derivs[j]) - 1])
         for a, (arc, t0, _, sol) in enumerate(rows):
-            if d[a] <= 0 or not p.path_constraints:
+            if not p.path_constraints:
                 continue
             law = self.laws.law(arc)
-            for s in np.linspace(t0, t0 + d[a], self.tune.samples):
+            # the same number of rows whatever the durations (SLSQP's constraint vector has a
+            # fixed size): an arc of length 0 is sampled at its one point
+            for s in np.linspace(t0, t0 + max(d[a], 0.0), self.tune.samples):
                 x = sol.sol(s)
                 gv = np.atleast_1d(np.asarray(self.laws.g(*x, *law(x)), float))
                 ineq.extend(-gv[k] for k in range(len(gv)) if k not in arc.riding)
@@ -234,6 +244,7 @@ class JunctionProblem:
                     r = law.raw(x)
                     ineq.extend(np.nan_to_num(np.r_[r - law.lo, law.hi - r], nan=-1.0))
         self._key, self._val = key, (np.array(eq, float), np.array(ineq, float), pieces)
+        self._sizes = (len(eq), len(ineq))
         return self._val
 
 
@@ -273,7 +284,8 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
     try:
         if len(jp.inequalities(durations0)):
             cons.append({"type": "ineq", "fun": jp.inequalities})
-        r = minimize(lambda d: float(np.sum(d)), np.asarray(durations0, float), jac=lambda d: np.ones(K),
+        start = _restore(jp, np.asarray(durations0, float), tune)
+        r = minimize(lambda d: float(np.sum(d)), start, jac=lambda d: np.ones(K),
                      method="SLSQP", bounds=[(0.0, None)] * K, constraints=cons,
                      options={"maxiter": 200, "ftol": 1e-14})
         d = _newton(jp, r.x, t0, tune.max_seconds)
@@ -299,6 +311,24 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
         mult_ok = mult_ok and pol.signs_ok
     return ArcsFinish(True, "", sol, kkt_residual=res, multipliers_ok=mult_ok, seconds=time.perf_counter() - t0,
                       pmp_residual=pol.residual if pol else None, minimizer_ok=pol.minimizer_ok if pol else None)
+
+
+def _restore(jp: JunctionProblem, d0, tune: ConstraintTuning):
+    """Durations near ``d0`` that meet the equations and inequalities (bounded least squares
+    on [equations, min(inequality, 0)], at most ``tune.restore_evaluations`` evaluations):
+    the arcs read from a coarse mesh can start far enough off that SLSQP's linearized
+    constraints are incompatible.  ``d0`` itself where it is already feasible."""
+    from scipy.optimize import least_squares
+
+    def resid(d):
+        eq, ineq, _ = jp._all(d)
+        return np.r_[eq, np.minimum(ineq, 0.0)]
+    r0 = resid(d0)
+    if not r0.size or np.max(np.abs(r0)) <= tune.violation_tol:
+        return d0
+    res = least_squares(resid, d0, bounds=(0.0, np.inf), max_nfev=tune.restore_evaluations, xtol=1e-15,
+                        ftol=1e-15, gtol=1e-15)
+    return res.x if np.max(np.abs(res.fun)) < np.max(np.abs(r0)) else d0
 
 
 def _jacobian(fun, d, h=1e-7):

@@ -87,7 +87,10 @@ class DirectAnswer:
 def read_arcs(problem: Problem, d, tune=None, snap: bool = False) -> tuple[list[Arc], np.ndarray]:
     """The arc sequence and durations the direct solution ``d`` shows: on each mesh interval
     every control at a bound (within ``constraints.at_bound`` of its range) or off it; where
-    controls are off their bounds, as many of the nearest-to-active constraints ride.
+    controls are off their bounds, as many of the nearest-to-active constraints ride.  A
+    state constraint held over ``constraints.held_run`` intervals or more rides there
+    whatever the control looks like (a collocation may chatter between the bounds on a
+    boundary arc): the control its boundary law gives is off its bound.
     Intervals whose reading is no arc (a junction inside the interval) go to their
     neighbours; equal neighbours merge.  ``snap``: a control off its bounds with no
     constraint to ride is taken at its nearer bound (a non-unique control, whose direct
@@ -99,28 +102,9 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False) -> tuple[list[
     tune = tune or DEFAULT.constraints
     xu = [*problem.x_syms, *problem.u_syms]
     gs = [sp.lambdify(xu, c.g, "numpy") for c in problem.path_constraints]
-    reads = []
-    for k in range(d.u.shape[1]):
-        u = d.u[:, k]
-        fixed = []
-        for i, (lo, hi) in enumerate(problem.bounds):
-            tol = tune.at_bound * (hi - lo)
-            fixed.append(lo if abs(u[i] - lo) <= tol else hi if abs(u[i] - hi) <= tol else None)
-        riding = ()
-        free = sum(v is None for v in fixed)
-        if free:
-            # the constraints nearest to active ride (as many as controls are off their
-            # bounds): a mixed one meets g = 0 only at a point of an interval of constant u
-            near = sorted((min(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) / c.scale, j)
-                          for j, (g, c) in enumerate(zip(gs, problem.path_constraints)))
-            riding = tuple(sorted(j for v, j in near[:free] if v <= tune.active))
-        if snap and free != len(riding):
-            fixed = [v if v is not None else (hi if u[i] > (lo + hi) / 2 else lo)
-                     for i, (v, (lo, hi)) in enumerate(zip(fixed, problem.bounds))]
-            riding = ()
-        arc = Arc(tuple(fixed), riding)
-        ok = sum(v is None for v in fixed) == len(riding)
-        reads.append((arc if ok else None, float(d.t[k + 1] - d.t[k])))
+    held = _held(problem, d, gs, tune)
+    reads = [(_interval_arc(problem, d, k, gs, held[k], tune, snap), float(d.t[k + 1] - d.t[k]))
+             for k in range(d.u.shape[1])]
     arcs, durs, pending = [], [], 0.0
     for arc, h in reads:
         if arc is None:                      # half to each neighbour
@@ -207,6 +191,63 @@ def _outcome(problem: Problem, final: Final, why: str, t0: float, loop_note: str
     return SolveOutcome(problem=problem, system=None, warm=None, linear_model=None, loop=loop,
                         seconds=time.perf_counter() - t0, final=final, status=status, message=message,
                         warm_start_source="none")
+
+
+def _held(problem: Problem, d, gs, tune) -> list[dict]:
+    """Per mesh interval {constraint: the one control its boundary law gives} of the state
+    constraints with |g| <= ``tune.held`` × scale at both ends of ``tune.held_run`` or more
+    consecutive intervals."""
+    from ..finish.constrained import NoBoundaryLaw, time_derivatives
+
+    N = d.u.shape[1]
+    out = [dict() for _ in range(N)]
+    u_syms = set(problem.u_syms)
+    for j, (g, c) in enumerate(zip(gs, problem.path_constraints)):
+        if c.uses(u_syms):
+            continue
+        try:
+            law_controls = [i for i, u in enumerate(problem.u_syms) if u in time_derivatives(problem, c.g)[-1].free_symbols]
+        except NoBoundaryLaw:
+            continue
+        if len(law_controls) != 1:
+            continue
+        on = [max(abs(g(*d.x[:, k], *d.u[:, k])), abs(g(*d.x[:, k + 1], *d.u[:, k]))) <= tune.held * c.scale
+              for k in range(N)]
+        k = 0
+        while k < N:
+            run = k
+            while run < N and on[run]:
+                run += 1
+            if run - k >= tune.held_run:
+                for q in range(k, run):
+                    out[q][j] = law_controls[0]
+            k = max(run, k + 1)
+    return out
+
+
+def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool):
+    """The arc mesh interval k shows (None: no arc, see :func:`read_arcs`)."""
+    u = d.u[:, k]
+    fixed = []
+    for i, (lo, hi) in enumerate(problem.bounds):
+        tol = tune.at_bound * (hi - lo)
+        fixed.append(lo if abs(u[i] - lo) <= tol else hi if abs(u[i] - hi) <= tol else None)
+    for i in held.values():
+        fixed[i] = None
+    free = sum(v is None for v in fixed)
+    riding = tuple(sorted(held))
+    if free > len(riding):
+        # the constraints nearest to active ride (as many as controls are off their
+        # bounds): a mixed one meets g = 0 only at a point of an interval of constant u
+        near = sorted((min(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) / c.scale, j)
+                      for j, (g, c) in enumerate(zip(gs, problem.path_constraints)) if j not in held)
+        riding = tuple(sorted(set(riding) | {j for v, j in near[:free - len(riding)] if v <= tune.active}))
+    if snap and free != len(riding):
+        fixed = [v if v is not None or i in held.values() else (hi if u[i] > (lo + hi) / 2 else lo)
+                 for i, (v, (lo, hi)) in enumerate(zip(fixed, problem.bounds))]
+        riding = tuple(sorted(held))
+    ok = sum(v is None for v in fixed) == len(riding)
+    return Arc(tuple(fixed), riding) if ok else None
 
 
 def _structure(problem: Problem, sol) -> BangBang:
