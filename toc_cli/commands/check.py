@@ -9,6 +9,7 @@ import sympy as sp
 from rich.console import Console
 from rich.markup import escape
 
+from ..model.interior import angle_controls
 from ..model.pmp import derive, is_affine_in_u, linearize, sign_arguments
 from ..model.problem import Problem
 from ..model.singular import NotControlAffine, SingularArc, singular_law
@@ -139,6 +140,12 @@ def _header(problem: Problem, console: Console) -> None:
                          f"β = {problem.solver.beta:g}, R0 = {list(problem.solver.R)}"))
     if problem.constrained:
         describe_constraints(problem, console)
+    elif angle_controls(problem):
+        names = ", ".join(problem.controls[i] for i in angle_controls(problem))
+        console.print(escape(f"\nstages: {names} is an angle (bounds spanning 2π, only in sin and cos), which the "
+                             f"loop's linear-model control law cannot represent: the solve starts from the direct "
+                             f"candidate and its interior-arc shooting, and runs the Fig. 1 loop only when that "
+                             f"answer is not proven"), soft_wrap=True)
 
 
 def describe_constraints(problem: Problem, console: Console) -> None:
@@ -161,8 +168,10 @@ def describe_constraints(problem: Problem, console: Console) -> None:
     for c in problem.final_constraints:
         console.print(escape(f"  {c.key}: {c.text}  ->  {c.g} {'=' if c.equality else '<='} 0 at tf"),
                       highlight=False, soft_wrap=True)
-    console.print("  stages: the direct candidate with every constraint, then the junction-time finish; the "
-                  "Fig. 1 loop below does not run on a constrained problem", highlight=False, soft_wrap=True)
+    console.print("  stages: the direct candidate with every constraint, then the interior-arc shooting with "
+                  "the terminal multipliers (a control f is not affine in, no path constraint) and the "
+                  "junction-time finish; the Fig. 1 loop below does not run on a constrained problem",
+                  highlight=False, soft_wrap=True)
 
 
 def describe_interior(problem: Problem, console: Console, expr) -> None:
