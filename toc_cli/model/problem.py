@@ -697,6 +697,12 @@ def _bounds(ctx: _Ctx, data: dict, controls, constants: dict[str, float],
     raw = _mapping(ctx, data, "bounds", True)
     for c in controls:
         if c not in raw and c not in normed:
+            other = next((i for i, item in enumerate(data.get(PATH_CONSTRAINTS) or [])
+                          if isinstance(item, str) and re.search(rf"\b{re.escape(c)}\b", item)), None)
+            if other is not None:
+                raise ctx.err(f"bounds.{c}", f"control {c!r} has no box in bounds:, and {PATH_CONSTRAINTS}.{other} is "
+                                             f"not a norm bound this version solves (u_a**2 + u_b**2 <= r**2 on "
+                                             f"two controls without boxes): give {c!r} a box [lower, upper]")
             raise ctx.err(f"bounds.{c}", f"control {c!r} needs a box [lower, upper] in bounds: or a norm bound "
                                          f'in {PATH_CONSTRAINTS}: (e.g. "{c}**2 + other**2 <= 1")')
     if normed:
