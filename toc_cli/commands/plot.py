@@ -355,7 +355,9 @@ def _states_figure(view: ResultView):
         return None
     t, X, _, (sn, _), (su, _) = view.trajectory()
     x0, xf = view.ends(X)
-    fig, axes = _panels(len(sn))
+    # the clock state of a time-varying problem (t' = 1) is the time axis itself
+    shown = len(sn) - (view.problem is not None and view.problem.time_varying and len(sn) == view.problem.n)
+    fig, axes = _panels(shown)
     T = view.time(t)
     for i, ax in enumerate(axes):
         ax.plot(T, X[:, i], color="C0", label="state")
