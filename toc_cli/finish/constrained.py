@@ -269,8 +269,6 @@ class ArcsFinish:
 def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
                 tune: ConstraintTuning = DEFAULT.constraints) -> ArcsFinish:
     """The junction-time problem of ``arcs`` from ``durations0`` (the direct candidate's)."""
-    from scipy.optimize import minimize
-
     t0 = time.perf_counter()
     laws = laws or Laws(problem)
     try:
@@ -284,12 +282,11 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
     try:
         if len(jp.inequalities(durations0)):
             cons.append({"type": "ineq", "fun": jp.inequalities})
-        start = _restore(jp, np.asarray(durations0, float), tune)
-        r = minimize(lambda d: float(np.sum(d)), start, jac=lambda d: np.ones(K),
-                     method="SLSQP", bounds=[(0.0, None)] * K, constraints=cons,
-                     options={"maxiter": 200, "ftol": 1e-14})
-        d = _newton(jp, r.x, t0, tune.max_seconds)
+        d = _slsqp(jp, np.asarray(durations0, float), cons, t0, tune)
         eq, ineq, pieces = jp._all(d)
+        if _off(eq, ineq) > tune.violation_tol:          # from a restoration onto the constraints
+            d = _slsqp(jp, _restore(jp, np.asarray(durations0, float), tune), cons, t0, tune)
+            eq, ineq, pieces = jp._all(d)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
         return ArcsFinish(False, f"the junction-time problem failed: {exc}", seconds=time.perf_counter() - t0)
     except OverBudget:
@@ -311,6 +308,21 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
         mult_ok = mult_ok and pol.signs_ok
     return ArcsFinish(True, "", sol, kkt_residual=res, multipliers_ok=mult_ok, seconds=time.perf_counter() - t0,
                       pmp_residual=pol.residual if pol else None, minimizer_ok=pol.minimizer_ok if pol else None)
+
+
+def _slsqp(jp: JunctionProblem, d0, cons, t0: float, tune: ConstraintTuning):
+    """min Σ d by SLSQP from ``d0``, then Newton on the active set where it is square."""
+    from scipy.optimize import minimize
+
+    K = d0.size
+    r = minimize(lambda d: float(np.sum(d)), d0, jac=lambda d: np.ones(K), method="SLSQP",
+                 bounds=[(0.0, None)] * K, constraints=cons, options={"maxiter": 200, "ftol": 1e-14})
+    return _newton(jp, r.x, t0, tune.max_seconds)
+
+
+def _off(eq, ineq) -> float:
+    """How far durations are off the equations and outside the inequalities."""
+    return max(float(np.max(np.abs(eq))) if eq.size else 0.0, float(-np.min(ineq)) if ineq.size else 0.0)
 
 
 def _restore(jp: JunctionProblem, d0, tune: ConstraintTuning):
