@@ -156,11 +156,20 @@ class _Shooting:
 
     def controls(self, st: BangBang, t_mid: float, x, p) -> np.ndarray:
         """u on the interval containing t_mid at the point (x, p)."""
+        return self._at(*self._interval(st, t_mid), x, p)
+
+    def _interval(self, st: BangBang, t_mid: float):
+        """(the arc values, the controls given by their law) on the interval containing t_mid:
+        fixed along an interval, so found once per interval, not at every right-hand side."""
         arcs = [_arc_at(st, i, t_mid) for i in range(self.problem.m)]
-        u = np.array([st.values[i][k] for i, k in enumerate(arcs)], float)
-        for i, k in enumerate(arcs):
-            if self.kinds[i][k] == "singular":
-                u[i] = float(self.laws[i].law_fn(x, p, u[self.others[i]]))
+        base = np.array([st.values[i][k] for i, k in enumerate(arcs)], float)
+        return base, [(i, self.laws[i], self.others[i]) for i, k in enumerate(arcs) if self.kinds[i][k] == "singular"]
+
+    @staticmethod
+    def _at(base, varying, x, p) -> np.ndarray:
+        u = base.copy()
+        for i, law, others in varying:                  # in index order: a law may use an earlier one
+            u[i] = float(law.law_fn(x, p, u[others]))
         return u
 
     def pieces(self, st: BangBang, p0, dense=False):
@@ -168,14 +177,14 @@ class _Shooting:
         y = np.r_[np.asarray(self.problem.initial, float), p0]
         out, edges = [], _edges(st)
         for a, b in zip(edges[:-1], edges[1:]):
-            mid = (a + b) / 2
+            here = self._interval(st, (a + b) / 2)
 
-            def rhs(t, yy, mid=mid):
+            def rhs(t, yy, here=here):
                 if self.deadline is not None and time.perf_counter() > self.deadline:
                     raise _OverBudget
                 x, p = yy[:self.n], yy[self.n:]
-                fv, J = self.flow.f_fx(x, self.controls(st, mid, x, p), ())
-                return np.r_[fv, -J.T @ p]
+                fv, J = self.flow.f_fx(x, self._at(*here, x, p), ())
+                return np.concatenate((fv, -J.T @ p))
             rtol = self.tune.shoot_rtol
             sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol,
                             atol=self.tune.shoot_atol_ratio * rtol,

@@ -102,7 +102,7 @@ class InteriorLaw:
 
 
 def _floats(v) -> list:
-    return [float(a) for a in np.atleast_1d(v)]
+    return np.asarray(v, float).ravel().tolist()
 
 
 def _wrapped(u: float, lo: float, hi: float) -> float:
