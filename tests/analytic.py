@@ -345,8 +345,10 @@ def orbit_raising_optimum(rf=1.5237, thrust=0.1405, mdot=0.0749):
         return [r - rf, u, v - 1 / np.sqrt(rf), h]
 
     best = None
-    for a in np.linspace(-np.pi, np.pi, 8, endpoint=False):
-        for pr in (-2.0, -0.5, 0.5):
+    # a scan of directions of (p_u, p_v)(0) (a scan of 8 directions × p_r in {−2, −0.5, 0.5}
+    # finds no other extremal with tf > 0: every converged start ends at the same tf)
+    for a in np.linspace(-np.pi, np.pi, 4, endpoint=False):
+        for pr in (-0.5,):
             guess = np.array([pr, np.cos(a), np.sin(a), 3.3])
             try:
                 z, r, ok = _shoot(rhs, lambda z: [1.0, 0.0, 1.0, z[0], z[1], z[2]], resid, guess)

@@ -114,7 +114,7 @@ def test_zermelo_reference_is_the_shooting_of_the_textbook_conditions():
 
 @pytest.mark.slow
 def test_orbit_raising_reference_is_the_shooting_of_the_textbook_conditions():
-    """references.json's orbit-raising tf is the independent shooting's (20 s: a scan of p(0))."""
+    """references.json's orbit-raising tf is the independent shooting's (5 s: a scan of p(0))."""
     from analytic import orbit_raising_optimum
 
     tf, resid = orbit_raising_optimum()

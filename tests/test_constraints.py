@@ -93,9 +93,15 @@ def test_the_check_finds_a_violation_between_grid_points():
 
 
 def _solved(name, *overrides):
+    """The summary of a problems/ file's solve; without overrides the known-answer library's
+    solve of it (once per session: test_cases.py checks the same solve)."""
+    from cases import BY_NAME, solved
+
     from toc_cli.io.summary import make_summary
     from toc_cli.solve.pipeline import solve_problem
 
+    if not overrides and name in BY_NAME:
+        return make_summary(solved(BY_NAME[name], "fast"), "")
     return make_summary(solve_problem(load_problem(PROBLEMS / f"{name}.yaml", list(overrides))), "")
 
 
