@@ -339,7 +339,8 @@ class DirectTuning:
     #: Horizons of the rollout guesses as fractions of solver.tf0, shortest first: the
     #: first horizon from which IPOPT solves ends the stage.  After a straight-line or
     #: warm-start solution, the rollouts run at the one horizon ``rollout_after`` only
-    #: (the other side of a symmetric problem; they run on the core beside the loop).
+    #: (the other side of a symmetric problem; they run on the core beside the loop);
+    #: 0: not after a solution (the direct-first solve, where nothing runs beside them).
     rollout_horizons: tuple = (0.25, 0.5, 1.0)
     rollout_after: float = 0.5
     #: Smallest admissible tf (keeps h = T/N positive).

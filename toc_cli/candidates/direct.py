@@ -326,7 +326,7 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
         guesses = [("straight-line guess", straight_line_guess(problem, tf0, N)),
                    ("perturbed straight-line guess", perturbed_guess(problem, tf0, N, tune))]
     best, why = _best_of(tr, guesses, t0, tune)
-    if time.perf_counter() - t0 < tune.max_seconds:
+    if time.perf_counter() - t0 < tune.max_seconds and (best is None or tune.rollout_after > 0):
         rolled, more = _rollouts(problem, tr, t0, tune,
                                  tune.rollout_horizons if best is None else (tune.rollout_after,))
         if rolled is not None and (best is None or rolled.tf < best.tf):

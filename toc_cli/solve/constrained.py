@@ -142,7 +142,10 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
     ct = tn.constraints
     # the finer mesh where boundary arcs are read from it; terminal constraints alone do with
     # the default mesh (their answer is finished by shooting or from bang arcs)
-    tune = replace(tn.direct, max_iter=min(tn.direct.max_iter, ct.max_iter)) if required else tn.direct
+    # no rollouts once a guess has solved: here they would run on the solve's own core
+    tune = replace(tn.direct, rollout_after=0.0)
+    if required:
+        tune = replace(tune, max_iter=min(tn.direct.max_iter, ct.max_iter))
     if problem.path_constraints:
         tune = replace(tune, intervals=max(tn.direct.intervals, ct.intervals))
     d = solve_direct(problem, kappa, None, tune)
