@@ -32,12 +32,11 @@ class ConstraintReport:
     where: float
     active: tuple = ()
     multiplier: str = "not checked"
+    equality: bool = False
 
     @property
     def violation(self) -> float:
         return abs(self.max_value) if self.final and self.equality else max(self.max_value, 0.0)
-
-    equality: bool = False
 
     def as_dict(self) -> dict:
         return {"key": self.key, "text": self.text, "final": self.final, "max_violation": self.violation,

@@ -84,7 +84,8 @@ class DirectAnswer:
         return self.d.u[:, k]
 
 
-def read_arcs(problem: Problem, d, tune=None, snap: bool = False) -> tuple[list[Arc], np.ndarray]:
+def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | None = None
+              ) -> tuple[list[Arc], np.ndarray]:
     """The arc sequence and durations the direct solution ``d`` shows: on each mesh interval
     every control at a bound (within ``constraints.at_bound`` of its range) or off it; where
     controls are off their bounds, as many of the nearest-to-active constraints ride.  A
@@ -94,15 +95,14 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False) -> tuple[list[
     Intervals whose reading is no arc (a junction inside the interval) go to their
     neighbours; equal neighbours merge.  ``snap``: a control off its bounds with no
     constraint to ride is taken at its nearer bound (a non-unique control, whose direct
-    values are arbitrary, or a junction blurred over several intervals)."""
-    import sympy as sp
-
+    values are arbitrary, or a junction blurred over several intervals).  ``laws``: the
+    problem's toc_cli.finish.constrained.Laws (derived once per solve; built when not given)."""
     from ..settings import DEFAULT
 
     tune = tune or DEFAULT.constraints
-    xu = [*problem.x_syms, *problem.u_syms]
-    gs = [sp.lambdify(xu, c.g, "numpy") for c in problem.path_constraints]
-    held = _held(problem, d, gs, tune)
+    laws = laws or Laws(problem)
+    gs = [lambda *xu, j=j: float(np.atleast_1d(laws.g(*xu))[j]) for j in range(len(problem.path_constraints))]
+    held = _held(problem, d, gs, laws, tune)
     reads = [(_interval_arc(problem, d, k, gs, held[k], tune, snap), float(d.t[k + 1] - d.t[k]))
              for k in range(d.u.shape[1])]
     arcs, durs, pending = [], [], 0.0
@@ -178,7 +178,7 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
         if final is not None and final.proven:
             break
         try:
-            arcs, durs = read_arcs(problem, d, ct, snap=snap)
+            arcs, durs = read_arcs(problem, d, ct, snap=snap, laws=laws)
             fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), laws, ct)
             why = "; ".join(w for w in (why, fin.reason) if w)
         except SolveError as exc:
@@ -196,22 +196,18 @@ def _outcome(problem: Problem, final: Final, why: str, t0: float, loop_note: str
                         warm_start_source="none")
 
 
-def _held(problem: Problem, d, gs, tune) -> list[dict]:
+def _held(problem: Problem, d, gs, laws: Laws, tune) -> list[dict]:
     """Per mesh interval {constraint: the one control its boundary law gives} of the state
     constraints with |g| <= ``tune.held`` × scale at both ends of ``tune.held_run`` or more
-    consecutive intervals."""
-    from ..finish.constrained import NoBoundaryLaw, time_derivatives
-
+    consecutive intervals (the derivatives from ``laws``, derived once)."""
     N = d.u.shape[1]
     out = [dict() for _ in range(N)]
     u_syms = set(problem.u_syms)
     for j, (g, c) in enumerate(zip(gs, problem.path_constraints)):
-        if c.uses(u_syms):
+        derivs = laws.derivs[j]
+        if c.uses(u_syms) or derivs is None:
             continue
-        try:
-            law_controls = [i for i, u in enumerate(problem.u_syms) if u in time_derivatives(problem, c.g)[-1].free_symbols]
-        except NoBoundaryLaw:
-            continue
+        law_controls = [i for i, u in enumerate(problem.u_syms) if u in derivs[-1].free_symbols]
         if len(law_controls) != 1:
             continue
         on = [max(abs(g(*d.x[:, k], *d.u[:, k])), abs(g(*d.x[:, k + 1], *d.u[:, k]))) <= tune.held * c.scale
