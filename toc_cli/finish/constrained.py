@@ -311,10 +311,18 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
 
 
 def _slsqp(jp: JunctionProblem, d0, cons, t0: float, tune: ConstraintTuning):
-    """min Σ d by SLSQP from ``d0``, then Newton on the active set where it is square."""
+    """min Σ d by SLSQP from ``d0``, then Newton on the active set where it is square.  Where
+    the equations alone fix the durations (as many as there are arcs), Newton first: the
+    feasible set is a point, and SLSQP, which cannot move along it, wanders until its
+    iteration limit (a speed-limited cart: 128 iterations, 26 s)."""
     from scipy.optimize import minimize
 
     K = d0.size
+    if jp._all(d0)[0].size >= K:
+        d = _newton(jp, d0, t0, tune.max_seconds)
+        eq, ineq, _ = jp._all(d)
+        if np.all(d >= 0) and _off(eq, ineq) <= tune.violation_tol:
+            return d
     r = minimize(lambda d: float(np.sum(d)), d0, jac=lambda d: np.ones(K), method="SLSQP",
                  bounds=[(0.0, None)] * K, constraints=cons, options={"maxiter": 200, "ftol": 1e-14})
     return _newton(jp, r.x, t0, tune.max_seconds)
