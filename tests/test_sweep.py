@@ -106,11 +106,36 @@ def test_neighbour_seeds_put_the_other_bound_on_extra_arcs():
     for first, second in ((-2.0, 1.0), (1.0, -2.0)):
         prev = BangBang(values=[np.array([first, second])], switches=[np.array([1.0])], tf=2.0)
         seeds = list(neighbour_seeds(p, prev))
-        assert [o for o, _ in seeds] == ["neighbour", "neighbour + first arc", "neighbour + last arc"]
+        assert [o for o, _ in seeds] == ["neighbour", "neighbour + first arc", "neighbour + last arc",
+                                         "neighbour - first arc", "neighbour - last arc",
+                                         "neighbour - first + last arc", "neighbour - last + first arc"]
         for origin, bb in seeds:
             assert set(bb.values[0]) <= {-2.0, 1.0}, (origin, bb.values[0])
             assert all(a != b for a, b in zip(bb.values[0][:-1], bb.values[0][1:]))   # arcs alternate
-        assert seeds[1][1].values[0][0] == second and seeds[2][1].values[0][-1] == first
+            assert len(bb.switches[0]) == len(bb.values[0]) - 1
+        s = dict(seeds)
+        assert s["neighbour + first arc"].values[0][0] == second and s["neighbour + last arc"].values[0][-1] == first
+        # a dropped end arc takes its time with it: the rest keeps its length
+        assert list(s["neighbour - first arc"].values[0]) == [second] and s["neighbour - first arc"].tf == 1.0
+        assert list(s["neighbour - last arc"].values[0]) == [first] and s["neighbour - last arc"].tf == 1.0
+        assert list(s["neighbour - first + last arc"].values[0]) == [second, first]
+
+
+def test_a_dropped_first_arc_moves_the_other_controls_switches():
+    """Shrinking control 0's first arc to nothing shifts every switch by its length; a switch
+    of another control that falls before the new start goes, with the arc before it."""
+    from toc_cli.model.structure import BangBang, without_end_arc
+
+    bb = BangBang(values=[np.array([1.0, -1.0, 1.0]), np.array([-1.0, 1.0, -1.0])],
+                  switches=[np.array([0.5, 2.0]), np.array([0.3, 1.5])], tf=3.0)
+    got = without_end_arc(bb, 0, True)
+    assert got.tf == 2.5
+    assert np.allclose(got.switches[0], [1.5]) and list(got.values[0]) == [-1.0, 1.0]
+    assert np.allclose(got.switches[1], [1.0]) and list(got.values[1]) == [1.0, -1.0]
+    end = without_end_arc(bb, 1, False)
+    assert end.tf == 1.5 and list(end.values[1]) == [-1.0, 1.0]
+    assert np.allclose(end.switches[0], [0.5]) and list(end.values[0]) == [1.0, -1.0]
+    assert without_end_arc(BangBang(values=[np.array([1.0])], switches=[np.array([])], tf=1.0), 0, True) is None
 
 
 @pytest.mark.slow

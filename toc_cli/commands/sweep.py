@@ -31,7 +31,7 @@ import numpy as np
 from .. import __version__
 from ..candidates.evaluate import Policy, evaluate
 from ..errors import InputError, TocError
-from ..model.structure import BangBang, with_end_arc
+from ..model.structure import BangBang, with_end_arc, without_end_arc
 from ..settings import DEFAULT, SolveOptions, Tuning
 from ..solve.result import Status
 from .batch import Execution
@@ -85,9 +85,12 @@ def snake(shape: tuple[int, ...]) -> list[tuple[int, ...]]:
 
 
 def chunks(order: list, workers: int, line: int) -> list[list]:
-    """Contiguous pieces of the snake: whole lines when there are enough of them."""
+    """Contiguous pieces of the snake, about four per worker: whole lines when there are
+    enough of them (each piece starts with one full solve; the rest follow neighbours)."""
     n = len(order)
-    size = line if n // max(line, 1) >= 2 * workers else max(1, math.ceil(n / (2 * workers)))
+    pieces = 4 * max(workers, 1)
+    lines = n // max(line, 1)
+    size = line * max(1, lines // pieces) if lines >= 2 * workers else max(1, math.ceil(n / (2 * workers)))
     return [order[i:i + size] for i in range(0, n, size)]
 
 
@@ -99,34 +102,65 @@ def _override(key: str, value: float) -> str:
 
 
 def neighbour_seeds(problem, prev: BangBang, tuning: Tuning = DEFAULT):
-    """The neighbour's structure, then the same with one short extra arc at either end.
+    """The neighbour's structure, then the same with one end of one control edited.
 
-    Across a switching surface of the map the optimal structure gains an arc
-    at the start or the end; the extra seeds let the finish find it.  The extra
-    arc is at the other bound (:func:`toc_cli.structure.opposite`).
+    Across a switching surface of the map an end arc of the optimal structure
+    appears (an arc at the other bound, :func:`toc_cli.structure.opposite`) or
+    shrinks to nothing; across a curve where both happen at once (the
+    harmonic oscillator's switching curve: + − on one side, − + on the other)
+    one end loses its arc and the other gains one.  The seeds come in that
+    order: no edit, one edit, an edit at each end.
     """
     yield "neighbour", prev
     eps = tuning.search.extra_arc * prev.tf
     for j, (vals, sws) in enumerate(zip(prev.values, prev.switches)):
-        if len(vals) == 0 or (len(sws) and (sws[0] <= eps or sws[-1] >= prev.tf - eps)):
+        if len(vals) == 0:
             continue
-        yield "neighbour + first arc", with_end_arc(problem, prev, j, True, eps)
-        yield "neighbour + last arc", with_end_arc(problem, prev, j, False, eps)
+        short = len(sws) and (sws[0] <= eps or sws[-1] >= prev.tf - eps)
+        add = {} if short else {True: with_end_arc(problem, prev, j, True, eps),
+                                False: with_end_arc(problem, prev, j, False, eps)}
+        drop = {True: without_end_arc(prev, j, True), False: without_end_arc(prev, j, False)}
+        for at_start, name in ((True, "first"), (False, "last")):
+            if at_start in add:
+                yield f"neighbour + {name} arc", add[at_start]
+        for at_start, name in ((True, "first"), (False, "last")):
+            if drop[at_start] is not None:
+                yield f"neighbour - {name} arc", drop[at_start]
+        for at_start, (name, other) in ((True, ("first", "last")), (False, ("last", "first"))):
+            d = drop[at_start]
+            if d is not None and not short and len(d.values[j]):
+                yield f"neighbour - {name} + {other} arc", with_end_arc(problem, d, j, not at_start, eps)
 
 
 #: A neighbour's structure is close to a solution: no feasibility stage, no SLSQP.
 NEIGHBOUR_POLICY = Policy(slsqp=False, replay_grid=False)
 
 
-def _from_neighbour(p, flow, prev: BangBang, tuning: Tuning) -> dict | None:
-    """Finish a point from its neighbour's bang-bang solution; None when none is accepted."""
-    for origin, seed in neighbour_seeds(p, prev, tuning):
+def _from_neighbour(p, flow, neighbours: list[BangBang], tuning: Tuning) -> dict | None:
+    """Finish a point from its solved neighbours' bang-bang solutions (the previous point of
+    the walk first): each one's own structure, then the edited ones; None when none is
+    accepted."""
+    seeds = [list(neighbour_seeds(p, bb, tuning)) for bb in neighbours]
+    ordered = [s[0] for s in seeds] + [e for s in seeds for e in s[1:]]
+    for origin, seed in ordered:
         cand = evaluate(p, seed, NEIGHBOUR_POLICY, source=origin, flow=flow, tuning=tuning)
         if cand.accepted:
             bb = cand.structure
             return {"tf": bb.tf, "terminal_miss": cand.replay.terminal_miss, "n_switches": bb.n_switches,
                     "bvp_solves": 0, "source": origin, "status": str(Status.CONVERGED), "message": "", "bb": bb}
     return None
+
+
+def grid_neighbours(index: tuple, previous: tuple | None, solved: dict) -> list[BangBang]:
+    """Solutions of the solved points next to ``index`` on the grid: the walk's previous
+    point first, then those one step away along any axis."""
+    out = [solved[previous]] if previous in solved else []
+    for axis in range(len(index)):
+        for step in (-1, 1):
+            k = (*index[:axis], index[axis] + step, *index[axis + 1:])
+            if k != previous and k in solved:
+                out.append(solved[k])
+    return out
 
 
 def _full(p, opts: SolveOptions) -> dict:
@@ -146,14 +180,16 @@ def _full(p, opts: SolveOptions) -> dict:
 
 def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str]]],
                 opts: SolveOptions) -> list[dict]:
-    """Solve the points of one chunk in order, each warm started from the previous one."""
+    """Solve the points of one chunk in order, each warm started from its solved neighbours."""
     from ..model.flow import Flow
     from ..model.problem import problem_from_text
 
     flows: dict = {}
-    prev = None
+    solved: dict = {}                 # index -> bang-bang solution of a converged point
+    previous = None
     out = []
     for index, extra in points:
+        index = tuple(index)
         t0 = time.perf_counter()
         rec = {"index": list(index), "tf": float("nan"), "terminal_miss": float("nan"), "bvp_solves": -1,
                "n_switches": -1, "source": "", "status": "error", "message": ""}
@@ -162,23 +198,22 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
             if p.starts_at_target:
                 rec.update(tf=0.0, terminal_miss=0.0, n_switches=0, bvp_solves=0, source="trivial",
                            status="converged", message="initial state meets the target")
-                prev = None
             else:
                 key = (tuple(map(str, p.dynamics)), tuple(map(tuple, p.bounds)))
                 if key not in flows:
                     flows[key] = Flow(p, opts.tuning.roundoff)
                 flow = flows[key].with_problem(p)
-                got = _from_neighbour(p, flow, prev,
-                                      opts.tuning) if (prev is not None and opts.finish) else None
-                got = got or _full(p, opts)
-                prev = got.pop("bb")
+                near = grid_neighbours(index, previous, solved) if opts.finish else []
+                got = (_from_neighbour(p, flow, near, opts.tuning) if near else None) or _full(p, opts)
+                bb = got.pop("bb")
+                if bb is not None:
+                    solved[index] = bb
                 rec.update(got)
         except TocError as exc:
             rec.update(status="input error" if exc.exit_code == 2 else "failed", message=str(exc))
-            prev = None
         except Exception as exc:                      # one bad point never stops the sweep
             rec.update(status="error", message=f"{type(exc).__name__}: {exc}"[:300])
-            prev = None
+        previous = index
         rec["seconds"] = time.perf_counter() - t0
         out.append(rec)
     return out

@@ -382,3 +382,36 @@ def with_end_arc(problem: Problem, bb: BangBang, j: int, at_start: bool, length:
         values[j] = np.r_[v, opposite(problem.bounds[j], v[-1]) if value is None else value]
         switches[j] = np.r_[s, bb.tf - length]
     return BangBang(values=values, switches=switches, tf=bb.tf)
+
+
+def without_end_arc(bb: BangBang, j: int, at_start: bool) -> BangBang | None:
+    """``bb`` with the first or last arc of control j shrunk to nothing, tf shortened by its
+    length (the other controls' switches move with it); None when control j has a single
+    arc.  Across a switching surface an end arc shrinks to nothing: this is the structure
+    on the other side."""
+    sw = np.asarray(bb.switches[j], float)
+    if len(sw) == 0:
+        return None
+    cut = float(sw[0]) if at_start else bb.tf - float(sw[-1])
+    tf = bb.tf - cut
+    values, switches = [], []
+    for k, (v, s) in enumerate(zip(bb.values, bb.switches)):
+        v, s = np.array(v, float), np.array(s, float)
+        if k == j:
+            v, s = (v[1:], s[1:]) if at_start else (v[:-1], s[:-1])
+        if at_start:
+            s = s - cut
+        keep = (s > 0) & (s < tf)
+        switches.append(s[keep])
+        values.append(v if keep.all() else _values_after_cut(v, s, keep))
+    return BangBang(values=values, switches=switches, tf=tf)
+
+
+def _values_after_cut(v, s, keep):
+    """Arc values of a control whose switches outside (0, tf) were cut: the arcs
+    between kept switches, with the first and last kept arcs."""
+    idx = np.flatnonzero(keep)
+    if len(idx) == 0:
+        inside = np.flatnonzero(s <= 0)
+        return v[[inside[-1] + 1 if len(inside) else 0]]
+    return v[idx[0]:idx[-1] + 2]
