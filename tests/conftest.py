@@ -27,3 +27,9 @@ def toc_cmd():
 
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The derivation cache of the suite's runs (subprocesses included) lives in one directory of
+# this run, never in the user's cache: the suite starts cold and leaves nothing behind.
+if "TOC_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    os.environ["TOC_CACHE_DIR"] = tempfile.mkdtemp(prefix="toc-test-cache-")

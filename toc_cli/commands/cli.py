@@ -636,6 +636,37 @@ def init(
     out_lines.print(f"wrote {path}: try `toc check {path}` and `toc solve {path}`")
 
 
+cache_app = typer.Typer(help="The derivation cache: generated numeric functions kept between runs "
+                             "(location: TOC_CACHE_DIR or the platform's user cache; TOC_CACHE=off turns it off).",
+                        no_args_is_help=True)
+app.add_typer(cache_app, name="cache")
+
+
+@cache_app.command("info")
+def cache_info(
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+):
+    """Where the cache is, whether it is on, its entries and size."""
+    from .. import cache
+
+    got = cache.info()
+    if as_json:
+        typer.echo(strict_json(got))
+        return
+    state = "on" if got["enabled"] else "off (TOC_CACHE)"
+    typer.echo(f"{got['location']}: {state}; {got['entries']} entries, {got['bytes'] / 2**20:.2f} MiB "
+               f"(bound {got['max_bytes'] / 2**20:.0f} MiB)")
+
+
+@cache_app.command("clear")
+def cache_clear():
+    """Remove every entry (the next solve of each problem derives again)."""
+    from .. import cache
+
+    n = cache.clear()
+    typer.echo(f"removed {n} entries from {cache.location()}")
+
+
 @app.command()
 def version():
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
+from ..cache import compiled
 from ..errors import SolveError
 from ..model.pmp import linearize, sign_arguments
 from ..model.problem import Problem
@@ -42,7 +43,7 @@ def warm_start(problem: Problem, linear_model=None,
 def dynamics_funcs(problem: Problem) -> list:
     """One compiled function f_i(x, u) per dynamics expression (for :func:`check_finite`)."""
     args = [*problem.x_syms, *problem.u_syms]
-    return [sp.lambdify(args, e, modules="numpy") for e in problem.dynamics]
+    return [compiled(args, e, modules="numpy", cse=False) for e in problem.dynamics]
 
 
 def check_finite(problem: Problem, t, X, U, where: str, funcs=None) -> None:
@@ -95,7 +96,7 @@ def sign_vplus(problem: Problem, ws: WarmStart) -> dict:
     """v⁺ = max_t |v(t)| over the warm start for every sign(v) (eq. 32)."""
     out = {}
     for a in sign_arguments(problem):
-        f = sp.lambdify(problem.x_syms, a, modules="numpy")
+        f = compiled(problem.x_syms, a, modules="numpy", cse=False)
         v = np.broadcast_to(np.asarray(f(*ws.x), float), ws.t.shape)
         vp = float(np.max(np.abs(v)))
         out[a] = vp if vp > 0 else 1.0

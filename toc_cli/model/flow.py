@@ -19,7 +19,8 @@ import sympy as sp
 from scipy.integrate import ode, solve_ivp
 
 from ..settings import DEFAULT, RoundOff
-from .pmp import scalar_function, sign_arguments
+from ..cache import compiled_set
+from .pmp import scalar_from, scalar_item, sign_arguments
 from .problem import Problem
 
 
@@ -45,24 +46,36 @@ class Flow:
     def __init__(self, problem: Problem, roundoff: RoundOff = DEFAULT.roundoff):
         self.problem, self.eps = problem, roundoff
         self.n, self.m = problem.n, problem.m
-        x, u = problem.x_syms, problem.u_syms
         self.sign_args = sign_arguments(problem)
-        s = sp.symbols(f"s_0:{len(self.sign_args)}", real=True) if self.sign_args else ()
+        self.ns = len(self.sign_args)
+        self._key = [sp.srepr(list(problem.dynamics)), repr(problem.states), repr(problem.controls)]
+        funcs = compiled_set(["flow", *self._key], self._build)
+        self._f = funcs["f_vec"][1]                                            # on arrays (f_vec)
+        self._fs = scalar_from(funcs["f"])
+        self._ffx = scalar_from(funcs["ffx"])                  # f and f_x in one call (the costate sweep)
+        self._g = [scalar_from(funcs[f"g{j}"]) for j in range(self.ns)]
+        self._dg = [scalar_from(funcs[f"dg{j}"]) for j in range(self.ns)]
+        self._sens: dict = {}
+        self.target_zero = _target_zero(problem, self.sign_args, self.eps)
+
+    def _symbolic(self):
+        """f with s_j for sign(g_j(x)), f_x, and the arguments [x, u, s]."""
+        x, u = self.problem.x_syms, self.problem.u_syms
+        s = sp.symbols(f"s_0:{self.ns}", real=True) if self.ns else ()
         rep = {a: si for a, si in zip(self.sign_args, s)}
         f = sp.Matrix([e.replace(sp.sign, lambda a: rep[a]) if e.has(sp.sign) else e
-                       for e in problem.dynamics])
-        args = [*x, *u, *s]
-        fx = f.jacobian(x)
-        self._f = sp.lambdify(args, list(f), modules="numpy", cse=True)        # on arrays (f_vec)
-        self._fs = scalar_function(args, list(f))
-        # f and f_x in one call (the costate sweep needs both)
-        self._ffx = scalar_function(args, [*f, *fx])
-        self._f_sym, self._fx_sym, self._args = f, fx, args
-        self._sens: dict = {}
-        self._g = [scalar_function(x, [g]) for g in self.sign_args]
-        self._dg = [scalar_function(x, [sp.diff(g, xi) for xi in x]) for g in self.sign_args]
-        self.ns = len(self.sign_args)
-        self.target_zero = _target_zero(problem, self.sign_args, self.eps)
+                       for e in self.problem.dynamics])
+        return f, f.jacobian(x), [*x, *u, *s]
+
+    def _build(self) -> dict:
+        f, fx, args = self._symbolic()
+        x = self.problem.x_syms
+        out = {"f_vec": (args, list(f), "numpy", True, {}), "f": scalar_item(args, list(f)),
+               "ffx": scalar_item(args, [*f, *fx])}
+        for j, g in enumerate(self.sign_args):
+            out[f"g{j}"] = scalar_item(x, [g])
+            out[f"dg{j}"] = scalar_item(x, [sp.diff(g, xi) for xi in x])
+        return out
 
     def with_problem(self, problem: Problem) -> "Flow":
         """This flow (same dynamics and bounds, compiled once) for another x0 or x_f."""
@@ -91,9 +104,11 @@ class Flow:
         (about twice faster than f_fx plus a matrix product); one per nz.
         """
         if nz not in self._sens:
-            S = sp.Matrix(self.n, nz, sp.symbols(f"S_0:{self.n * nz}", real=True))
-            out = [*self._f_sym, *(self._fx_sym * S)]
-            self._sens[nz] = scalar_function([*self._args[: self.n], *S, *self._args[self.n:]], out)
+            def build():
+                f, fx, args = self._symbolic()
+                S = sp.Matrix(self.n, nz, sp.symbols(f"S_0:{self.n * nz}", real=True))
+                return {"sens": scalar_item([*args[: self.n], *S, *args[self.n:]], [*f, *(fx * S)])}
+            self._sens[nz] = scalar_from(compiled_set(["sens", str(nz), *self._key], build)["sens"])
         return self._sens[nz]
 
     def g(self, x):

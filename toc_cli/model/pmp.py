@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import sympy as sp
 
+from ..cache import compiled, compiled_set
 from .problem import Problem
 
 # --------------------------------------------------------------------------- lambdify helpers
@@ -43,12 +44,20 @@ class VecFunc:
         self._exprs, self._sym_args = [flat[i] for i in self.nz], args
         self._f = None
 
+    @classmethod
+    def ready(cls, shape, nz, fn) -> "VecFunc":
+        """A VecFunc of a function already compiled (from the derivation cache)."""
+        self = cls.__new__(cls)
+        self.shape, self.nz, self._f = tuple(shape), list(nz), fn
+        self._exprs, self._sym_args = [None] * len(nz), None
+        return self
+
     def __call__(self, *args):
         N = np.shape(args[0])[-1] if np.ndim(args[0]) else 1
         out = np.zeros((int(np.prod(self.shape)) if self.shape else 1, N))
         if self._exprs:
             if self._f is None:
-                self._f = sp.lambdify(self._sym_args, self._exprs, modules="numpy", cse=True)
+                self._f = compiled(self._sym_args, self._exprs, modules="numpy", cse=True)
             vals = self._f(*args)
             for i, v in zip(self.nz, vals):
                 out[i] = v
@@ -58,6 +67,38 @@ class VecFunc:
 #: Functions that sympy prints for the math module with the same meaning as for numpy.
 _MATH_SAFE = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.sinh, sp.cosh, sp.tanh,
               sp.exp, sp.log, sp.Abs, sp.sign, sp.Min, sp.Max)
+
+
+def scalar_modules(exprs) -> str:
+    """``math`` where every function in ``exprs`` has a math counterpart, else ``numpy``."""
+    funcs = set().union(*(sp.sympify(e).atoms(sp.Function) for e in exprs)) if exprs else set()
+    return "math" if all(isinstance(f, _MATH_SAFE) for f in funcs) else "numpy"
+
+
+def scalar_wrap(fn, modules: str, k: int):
+    """A compiled scalar function returning a float array (NaNs on a math domain error)."""
+    if modules != "math":
+        return lambda *a: np.array(fn(*a), dtype=float)
+
+    def call(*a):
+        try:
+            return np.array(fn(*a), dtype=float)
+        except (ArithmeticError, ValueError, TypeError):     # math.sqrt(-1), exp overflow, complex powers
+            return np.full(k, math.nan)
+    return call
+
+
+def scalar_item(args, exprs) -> tuple:
+    """A :func:`toc_cli.cache.compiled_set` item of :func:`scalar_function`."""
+    exprs = list(exprs)
+    modules = scalar_modules(exprs)
+    return (args, exprs, modules, True, {"modules": modules, "k": len(exprs)})
+
+
+def scalar_from(item) -> callable:
+    """The function of a :func:`scalar_item` returned by compiled_set: (meta, fn)."""
+    meta, fn = item
+    return scalar_wrap(fn, meta["modules"], meta["k"])
 
 
 def scalar_function(args, exprs):
@@ -70,19 +111,8 @@ def scalar_function(args, exprs):
     gives NaNs, as numpy would (the integration then fails where it does today).
     """
     exprs = list(exprs)
-    k = len(exprs)
-    funcs = set().union(*(sp.sympify(e).atoms(sp.Function) for e in exprs)) if exprs else set()
-    safe = all(isinstance(f, _MATH_SAFE) for f in funcs)
-    fn = sp.lambdify(args, exprs, modules="math" if safe else "numpy", cse=True)
-    if not safe:
-        return lambda *a: np.array(fn(*a), dtype=float)
-
-    def call(*a):
-        try:
-            return np.array(fn(*a), dtype=float)
-        except (ArithmeticError, ValueError, TypeError):     # math.sqrt(-1), exp overflow, complex powers
-            return np.full(k, math.nan)
-    return call
+    modules = scalar_modules(exprs)
+    return scalar_wrap(compiled(args, exprs, modules=modules, cse=True), modules, len(exprs))
 
 
 def smooth_sign(expr: sp.Expr, kappa: dict[sp.Expr, sp.Expr]) -> sp.Expr:
@@ -181,11 +211,6 @@ class PMPSystem:
     p: tuple
     u: tuple
     r: tuple
-    f_sym: sp.Matrix
-    pdot_sym: sp.Matrix
-    H_sym: sp.Expr
-    uinf_sym: sp.Matrix
-    Bctl_sym: sp.Matrix
     affine: bool
     vplus: dict
     kappa: np.ndarray
@@ -197,6 +222,26 @@ class PMPSystem:
     _Ju: VecFunc = field(repr=False, default=None)
     _duinf: VecFunc = field(repr=False, default=None)
     _H: VecFunc = field(repr=False, default=None)
+    _symbolic: dict = field(repr=False, default=None)
+    _linear_model: tuple = field(repr=False, default=None)
+
+    # ---- the symbolic system (derived on demand: a cached solve never needs it)
+
+    def symbolic(self) -> dict:
+        """f, pdot, H, uinf, Bctl as sympy objects (see :func:`derive`)."""
+        if self._symbolic is None:
+            self._symbolic = _symbolic_system(self.problem, self.x, self.p, self.u, self.r,
+                                              self._ksyms(), self.affine, self._linear_model)
+        return self._symbolic
+
+    def _ksyms(self) -> dict:
+        return {a: sp.Symbol(f"kappa_{j}", positive=True) for j, a in enumerate(sign_arguments(self.problem))}
+
+    f_sym = property(lambda self: self.symbolic()["f"])
+    pdot_sym = property(lambda self: self.symbolic()["pdot"])
+    H_sym = property(lambda self: self.symbolic()["H"])
+    uinf_sym = property(lambda self: self.symbolic()["uinf"])
+    Bctl_sym = property(lambda self: self.symbolic()["Bctl"])
 
     # ---- numeric evaluation; y has shape (2n, N)
 
@@ -249,9 +294,31 @@ class PMPSystem:
         return fun, fun_jac
 
 
+def _symbolic_system(problem: Problem, x, p, u, r, ksyms: dict, affine: bool, linear_model) -> dict:
+    """The sympy objects of the system: f (sign smoothed, eq. 32), pdot (eq. 9), H (eqs 7,
+    11), the control matrix of eq. 18 and u∞ (eq. 18)."""
+    m = len(u)
+    f = sp.Matrix([smooth_sign(e, ksyms) if e.has(sp.sign) else e for e in problem.dynamics])
+    P = sp.Matrix(p)
+    H = sum(ri * ui**2 for ri, ui in zip(r, u)) + (P.T * f)[0, 0]
+    pdot = -(f.jacobian(x).T * P)
+    if affine:
+        Bctl = f.jacobian(u)
+    elif problem.solver.control_law == "secant":
+        Bctl = secant_B(problem, f)
+    else:
+        Bctl = sp.Matrix(linear_model[1].tolist())
+    uinf = sp.Matrix([-(Bctl[:, i].T * P)[0, 0] / (2 * r[i]) for i in range(m)])
+    return {"f": f, "pdot": pdot, "H": H, "Bctl": Bctl, "uinf": uinf}
+
+
 def derive(problem: Problem, vplus: dict | None = None,
            linear_model: tuple[np.ndarray, np.ndarray] | None = None) -> PMPSystem:
     """Derive and lambdify the PMP system of a problem.
+
+    The numeric functions come from the derivation cache (:mod:`toc_cli.cache`) when it
+    holds them for the same dynamics, bounds and control law: the symbolic system is
+    then derived only if something asks for it (``toc check``).
 
     Parameters
     ----------
@@ -269,36 +336,34 @@ def derive(problem: Problem, vplus: dict | None = None,
     vplus = {a: float((vplus or {}).get(a, 1.0)) for a in sargs}
     ksyms = {a: sp.Symbol(f"kappa_{j}", positive=True) for j, a in enumerate(sargs)}
     kappa = np.array([problem.sign_k * vplus[a] for a in sargs], dtype=float)
-    f = sp.Matrix([smooth_sign(e, ksyms) if e.has(sp.sign) else e for e in problem.dynamics])
-    P = sp.Matrix(p)
-    U = sp.Matrix(u)
-    H = sum(ri * ui**2 for ri, ui in zip(r, u)) + (P.T * f)[0, 0]
-    fx = f.jacobian(x)
-    pdot = -(fx.T * P)
     affine = is_affine_in_u(problem)
-    if affine:
-        Bctl = f.jacobian(u)
-    elif problem.solver.control_law == "secant":
-        Bctl = secant_B(problem, f)
-    else:
-        if linear_model is None:
-            linear_model = linearize(problem)
-        Bctl = sp.Matrix(linear_model[1].tolist())
-    uinf = sp.Matrix([-(Bctl[:, i].T * P)[0, 0] / (2 * r[i]) for i in range(m)])
-    rhs = sp.Matrix.vstack(f, pdot)
-    Y = sp.Matrix([*x, *p])
-    J = rhs.jacobian(Y)
-    Ju = rhs.jacobian(U)
-    dU = uinf.jacobian(Y)
-    args = [*x, *p, *u, *r, *ksyms.values()]
+    if not affine and problem.solver.control_law != "secant" and linear_model is None:
+        linear_model = linearize(problem)
+    uses_B = not affine and problem.solver.control_law != "secant"
     lo = np.array([b[0] for b in problem.bounds], dtype=float)
     hi = np.array([b[1] for b in problem.bounds], dtype=float)
-    sys_ = PMPSystem(problem=problem, n=n, m=m, x=x, p=p, u=u, r=r, f_sym=f, pdot_sym=pdot,
-                     H_sym=H, uinf_sym=uinf, Bctl_sym=Bctl, affine=affine, vplus=vplus, kappa=kappa, lo=lo, hi=hi)
-    sys_._f = VecFunc(rhs, args, (2 * n, 1))
-    sys_._uinf = VecFunc(uinf, args, (m, 1))
-    sys_._J = VecFunc(J, args, (2 * n, 2 * n))
-    sys_._Ju = VecFunc(Ju, args, (2 * n, m))
-    sys_._duinf = VecFunc(dU, args, (m, 2 * n))
-    sys_._H = VecFunc(sp.Matrix([H]), args, (1, 1))
+    sys_ = PMPSystem(problem=problem, n=n, m=m, x=x, p=p, u=u, r=r, affine=affine, vplus=vplus,
+                     kappa=kappa, lo=lo, hi=hi, _linear_model=linear_model)
+    args = [*x, *p, *u, *r, *ksyms.values()]
+
+    def build():
+        sym = sys_.symbolic()
+        f, uinf, H = sym["f"], sym["uinf"], sym["H"]
+        rhs = sp.Matrix.vstack(f, sym["pdot"])
+        Y = sp.Matrix([*x, *p])
+        mats = {"f": (rhs, (2 * n, 1)), "uinf": (uinf, (m, 1)), "J": (rhs.jacobian(Y), (2 * n, 2 * n)),
+                "Ju": (rhs.jacobian(sp.Matrix(u)), (2 * n, m)), "duinf": (uinf.jacobian(Y), (m, 2 * n)),
+                "H": (sp.Matrix([H]), (1, 1))}
+        out = {}
+        for name, (mat, shape) in mats.items():
+            vf = VecFunc(mat, args, shape)
+            out[name] = (args, vf._exprs, "numpy", True, {"shape": list(shape), "nz": vf.nz})
+        return out
+
+    parts = ["pmp", sp.srepr(list(problem.dynamics)), repr(problem.states), repr(problem.controls),
+             repr([tuple(map(float, b)) for b in problem.bounds]), problem.solver.control_law,
+             repr(np.asarray(linear_model[1], float).tolist()) if uses_B else "", sp.srepr(sargs)]
+    funcs = compiled_set(parts, build)
+    for name, (meta, fn) in funcs.items():
+        setattr(sys_, f"_{name}", VecFunc.ready(meta["shape"], meta["nz"], fn))
     return sys_
