@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast fuzz bench examples clean
+.PHONY: run test test-fast fuzz bench bench-scale bench-imports examples clean
 
 BENCH_STAMP := $(VENV)/.installed-bench
 
@@ -13,6 +13,13 @@ $(BENCH_STAMP): $(STAMP)
 
 bench: $(BENCH_STAMP)
 	$(BIN)/python bench/run.py
+
+# second solve cold/warm cache, chains of 12-40 integrators, the README sweep cold/warm
+bench-scale: $(STAMP)
+	$(BIN)/python bench/scale.py
+
+bench-imports: $(STAMP)
+	$(BIN)/python bench/imports.py
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)

@@ -1,0 +1,112 @@
+"""``make bench-scale``: repeated solves, chains of integrators and the README's sweep.
+
+Usage: python bench/scale.py [--chains 12,18,24,40] [--chain-limit S] [--no-sweep] [--out DIR]
+
+* Second solve: every seed problem solved twice in a fresh derivation cache (cold, then
+  warm); whole-process wall times and their ratio.
+* Chains of n integrators, rest to rest (x1 from 1 to 0, every other state 0 at both
+  ends, |u| <= 1, tf0 = 30), each with ``--time-limit`` (default 300 s): status, tf, BVP
+  solves, wall time and the message of a run that did not converge.  The optimum has
+  n - 1 switches.
+* The 21 x 21 harmonic-oscillator sweep of the README with a cold and a warm cache.
+
+Writes OUT/scale.md and OUT/scale.json (default results/) and prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard"]
+
+
+def chain_yaml(n: int) -> str:
+    states = [f"x{i}" for i in range(1, n + 1)]
+    dyn = "\n".join(f"  {s}: {states[i + 1] if i + 1 < n else 'u'}" for i, s in enumerate(states))
+    init = "\n".join(f"  {s}: {1 if i == 0 else 0}" for i, s in enumerate(states))
+    fin = "\n".join(f"  {s}: 0" for s in states)
+    return (f"name: chain{n}\nstates: [{', '.join(states)}]\ncontrols: [u]\ndynamics:\n{dyn}\n"
+            f"bounds:\n  u: [-1, 1]\ninitial:\n{init}\nfinal:\n{fin}\nsolver:\n  tf0: 30\n")
+
+
+def run(cmd: list[str], env: dict, timeout: float) -> tuple[dict | None, float]:
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None, time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
+    return (json.loads(lines[-1]) if lines else None), wall
+
+
+def toc(*args) -> list[str]:
+    return [sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--chains", default="12,18,24,40")
+    ap.add_argument("--chain-limit", type=float, default=300.0)
+    ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument("--out", default=str(ROOT / "results"))
+    a = ap.parse_args()
+    report: dict = {"second_solve": [], "chains": [], "sweep": []}
+    md = ["# toc at scale", "", "## Second solve of the same file (fresh derivation cache, then warm)", "",
+          "| problem | tf | cold wall s | warm wall s | cold/warm |", "|---|---|---|---|---|"]
+    with tempfile.TemporaryDirectory() as d:
+        env = {**os.environ, "TOC_CACHE_DIR": str(Path(d) / "cache"), "TOC_CACHE": "on"}
+        for name in SEEDS:
+            path = ROOT / "problems" / f"{name}.yaml"
+            cold, tc = run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), env, 600)
+            warm, tw = run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), env, 600)
+            row = {"problem": name, "tf": (warm or {}).get("tf"), "cold": tc, "warm": tw,
+                   "same_tf": (cold or {}).get("tf") == (warm or {}).get("tf")}
+            report["second_solve"].append(row)
+            md.append(f"| {name} | {row['tf']} | {tc:.2f} | {tw:.2f} | {tc / tw:.2f} |")
+        md += ["", f"## Chains of n integrators, rest to rest (tf0 = 30, --time-limit {a.chain_limit:g})", "",
+               "| n | status | tf | BVP solves | wall s | message |", "|---|---|---|---|---|---|"]
+        for n in [int(k) for k in a.chains.split(",") if k.strip()]:
+            f = Path(d) / f"chain{n}.yaml"
+            f.write_text(chain_yaml(n))
+            s, wall = run(toc("solve", f, "--json", "-o", Path(d) / "c.h5", "--time-limit", a.chain_limit),
+                          env, a.chain_limit + 120)
+            s = s or {"status": "no output", "message": "the process gave no summary"}
+            row = {"n": n, "status": s.get("status"), "tf": s.get("tf"), "bvp_solves": s.get("bvp_solves"),
+                   "wall": wall, "message": (s.get("message") or "")[:160]}
+            report["chains"].append(row)
+            md.append(f"| {n} | {row['status']} | {row['tf']} | {row['bvp_solves']} | {wall:.1f} | "
+                      f"{row['message'].replace('|', '/')} |")
+        if not a.no_sweep:
+            md += ["", "## README sweep: harmonic oscillator, 21 x 21 initial states, 2 workers", "",
+                   "| cache | wall s | converged |", "|---|---|---|"]
+            env_s = {**env, "TOC_CACHE_DIR": str(Path(d) / "sweep-cache")}
+            for label in ("cold", "warm"):
+                t0 = time.perf_counter()
+                r = subprocess.run(toc("sweep", ROOT / "problems" / "harmonic_oscillator.yaml",
+                                       "--grid", "initial.x1=-5:5:21", "--grid", "initial.x2=-5:5:21",
+                                       "-o", Path(d) / "sweep.h5", "--workers", 2),
+                                   capture_output=True, text=True, cwd=ROOT, env=env_s)
+                wall = time.perf_counter() - t0
+                last = (r.stdout.strip().splitlines() or [""])[-1]
+                report["sweep"].append({"cache": label, "wall": wall, "line": last})
+                md.append(f"| {label} | {wall:.1f} | {last.split(';')[0].split(':', 1)[-1].strip()} |")
+    text = "\n".join(md) + "\n"
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scale.md").write_text(text)
+    (out / "scale.json").write_text(json.dumps(report, indent=1))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
