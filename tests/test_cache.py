@@ -159,3 +159,43 @@ def test_cache_commands(cold):
     r = toc("cache", "clear")
     assert r.returncode == 0 and "removed 1 entries" in r.stdout
     assert json.loads(toc("cache", "info", "--json").stdout)["entries"] == 0
+
+
+def test_expression_entries_are_read_by_a_whitelist_never_by_eval():
+    from toc_cli.cache import expr_from_text, expr_text
+
+    e = sp.Piecewise((sp.sin(x) * y / 3, x < 1), (sp.atan2(x, y) + sp.pi * sp.Float(0.05236), True)) \
+        + sp.sign(x) * sp.sqrt(x**2 + 1) + sp.Max(x, 2) + sp.exp(-x) + sp.Abs(z) + sp.Heaviside(x)
+    for v in (e, (e, x, y), None, sp.Rational(-1, 2), x**-2, sp.Symbol("q", positive=True)):
+        assert expr_from_text(expr_text(v)) == v
+    for bad in ("__import__('os').system('true')", "Symbol('x').__class__", "Add(*[1])", "eval('1')",
+                "Symbol(**{'real': True})", "Symbol('x').subs(1, 2)", "(lambda: 1)()", "Function('f')(x)"):
+        with pytest.raises((ValueError, SyntaxError)):
+            expr_from_text(bad)
+
+
+def test_a_singular_law_from_the_cache_is_the_derived_one(cold):
+    """The Dubins car's law u = 0 and the robot arm's first law (none) come back the same
+    from disk, and a tampered entry is derived again instead of read."""
+    from toc_cli.model.problem import load_problem
+    from toc_cli.model.singular import _law_entry, singular_law
+    from conftest import PROBLEMS
+
+    p = load_problem(PROBLEMS / "dubins_car.yaml")
+    i = p.controls.index("u") if "u" in p.controls else 0
+    first = singular_law(p, i)
+    before = dict(cache.stats)
+    second = singular_law(p, i)
+    assert cache.stats["disk"] == before["disk"] + 1
+    assert second == first and second.constant == first.constant
+    if first.law is not None:
+        pts = np.random.default_rng(2).uniform(-1, 1, size=(2 * p.n, 5))
+        w = np.zeros((len(first.others), 5))
+        assert np.array_equal(first.law_fn(pts[: p.n], pts[p.n:], w), second.law_fn(pts[: p.n], pts[p.n:], w))
+    path, _, _ = _law_entry(p, i, None)
+    entry = json.loads(path.read_text())
+    entry["payload"]["law"] = "__import__('os').system('false')"
+    entry["checksum"] = cache._checksum(json.dumps(entry["payload"], sort_keys=True), {}, "data")
+    path.write_text(json.dumps(entry))
+    third = singular_law(p, i)                       # refused by the reader: derived again
+    assert third == first

@@ -282,3 +282,81 @@ def _bound(root: Path) -> None:
         total -= size
         if total <= 0.8 * MAX_BYTES:
             break
+
+
+# ---- expressions as data: srepr text read back by a whitelist, never by eval ----------------
+
+#: sympy names an srepr of a derived expression may call or name (anything else: not read).
+_SREPR_CALLS = ("Symbol", "Integer", "Rational", "Float", "Add", "Mul", "Pow", "Abs", "sign", "sin", "cos",
+                "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log", "Max", "Min",
+                "Heaviside", "DiracDelta", "Piecewise", "ExprCondPair", "StrictLessThan", "LessThan",
+                "StrictGreaterThan", "GreaterThan", "Equality", "Unequality", "And", "Or", "Not", "Tuple")
+_SREPR_NAMES = ("pi", "E", "oo", "nan", "zoo", "true", "false", "I")
+
+
+def expr_text(expr) -> str:
+    """An expression (or a tuple of them, or None) as text for :func:`expr_from_text`."""
+    import sympy as sp
+
+    return sp.srepr(expr)
+
+
+def expr_from_text(text: str):
+    """The expression of :func:`expr_text`: the text is parsed (``ast``), and only the
+    sympy constructors of :data:`_SREPR_CALLS` with literal arguments are applied."""
+    import ast
+
+    import sympy as sp
+
+    def build(node):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool)) or (
+                isinstance(node, ast.Constant) and node.value is None):
+            return node.value
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) and isinstance(node.operand, ast.Constant):
+            return -build(node.operand)
+        if isinstance(node, (ast.Tuple, ast.List)):
+            return tuple(build(e) for e in node.elts)
+        if isinstance(node, ast.Name) and node.id in _SREPR_NAMES:
+            return {"true": sp.true, "false": sp.false}.get(node.id) or getattr(sp, node.id)
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in _SREPR_CALLS:
+            args = [build(a) for a in node.args]
+            kwargs = {k.arg: build(k.value) for k in node.keywords if k.arg is not None}
+            if len(kwargs) != len(node.keywords):
+                raise ValueError("** in an expression entry")
+            make = (lambda e, c: (e, c)) if node.func.id == "ExprCondPair" else getattr(sp, node.func.id)
+            return make(*args, **kwargs)
+        raise ValueError(f"not an expression entry: {ast.dump(node)[:60]}")
+
+    return build(ast.parse(text, mode="eval").body)
+
+
+def data_entry(parts: list[str]):
+    """A JSON entry of data (not code) under ``parts``: (path, read, write); ``read()`` is
+    the stored payload or None (absent, corrupt, foreign), ``write(payload)`` stores it
+    atomically.  Off when the cache is off (read gives None, write does nothing)."""
+    import sympy as sp
+
+    key = hashlib.sha256("|".join([str(FORMAT), __version__, sp.__version__, "data", *parts]).encode()).hexdigest()
+    path = location() / f"{key}.json"
+
+    def read():
+        if not enabled():
+            return None
+        try:
+            entry = json.loads(path.read_text())
+            body = entry["payload"]
+            if (entry.get("format") != FORMAT or entry.get("key") != key or entry.get("toc") != __version__
+                    or entry.get("checksum") != _checksum(json.dumps(body, sort_keys=True), {}, "data")):
+                return None
+            stats["disk"] += 1
+            return body
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+
+    def write(payload):
+        if enabled():
+            stats["rebuilt" if path.exists() else "built"] += 1
+            _store(path, {"format": FORMAT, "toc": __version__, "key": key, "payload": payload,
+                          "checksum": _checksum(json.dumps(payload, sort_keys=True), {}, "data")})
+
+    return path, read, write

@@ -141,7 +141,9 @@ def _from_neighbour(p, flow, neighbours: list[BangBang], tuning: Tuning) -> dict
     the walk first): each one's own structure, then the edited ones; None when none is
     accepted."""
     seeds = [list(neighbour_seeds(p, bb, tuning)) for bb in neighbours]
-    ordered = [s[0] for s in seeds] + [e for s in seeds for e in s[1:]]
+    # every neighbour's own structure, then the edits of the two nearest (each failed
+    # edit costs a Newton solve; a point that needs more gets the full pipeline)
+    ordered = [s[0] for s in seeds] + [e for s in seeds[:2] for e in s[1:]]
     for origin, seed in ordered:
         cand = evaluate(p, seed, NEIGHBOUR_POLICY, source=origin, flow=flow, tuning=tuning)
         if cand.accepted:

@@ -414,14 +414,54 @@ def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
     if bad:
         raise ValueError(f"fixed: {', '.join(sorted(bad))} is not another control of the problem")
     can = _Canonical(problem, fixed)
+    _, read, write = _law_entry(problem, i, fixed)
+    stored = read()
+    if stored is not None:
+        try:
+            return _compiled(_law_from_data(stored))
+        except (ValueError, TypeError, KeyError, AttributeError):
+            pass                                             # not readable: derive it again
     sigma = can.sigma(i).xreplace(can.thaw)
     samples = _Samples(can)
     try:
         with _time_bound(seconds):
-            return _result(can, i, sigma, _derivatives(can, i, samples, time.monotonic() + seconds))
+            law = _result(can, i, sigma, _derivatives(can, i, samples, time.monotonic() + seconds))
     except TimeLimit:
         return _no_law(control, i, sigma, (sigma,), f"no singular law (sympy exceeded the time bound of "
                                                     f"{seconds:g} s)", can)
+    write(_law_data(law))
+    return law
+
+
+#: SingularArc fields kept in the derivation cache as expressions (srepr text).
+_EXPR_FIELDS = ("switching", "derivatives", "law", "glc", "x", "p", "others")
+_PLAIN_FIELDS = ("control", "index", "exists", "reason", "order", "constant", "constant_value")
+
+
+def _law_entry(problem: Problem, i: int, fixed: dict | None):
+    """The derivation cache's entry of a law: everything the derivation reads (the
+    dynamics, names, the sample segment x0–x_f, the control, the fixed values and the
+    tuning of the derivation; not its time bound: a law that ran out of time is not kept)."""
+    from ..cache import data_entry
+
+    return data_entry(["singular", sp.srepr(list(problem.dynamics)), repr(problem.states),
+                       repr(problem.controls), repr(problem.initial), repr(problem.final), str(i),
+                       repr(sorted((fixed or {}).items())), repr(_T)])
+
+
+def _law_data(law: SingularArc) -> dict:
+    from ..cache import expr_text
+
+    return {**{k: getattr(law, k) for k in _PLAIN_FIELDS}, **{k: expr_text(getattr(law, k)) for k in _EXPR_FIELDS}}
+
+
+def _law_from_data(data: dict) -> SingularArc:
+    from ..cache import expr_from_text
+
+    exprs = {k: expr_from_text(data[k]) for k in _EXPR_FIELDS}
+    for k in ("derivatives", "x", "p", "others"):
+        exprs[k] = tuple(exprs[k])
+    return SingularArc(**{k: data[k] for k in _PLAIN_FIELDS}, **exprs)
 
 
 def _result(can, i, sigma, derived) -> SingularArc:
