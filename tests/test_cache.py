@@ -199,3 +199,24 @@ def test_a_singular_law_from_the_cache_is_the_derived_one(cold):
     path.write_text(json.dumps(entry))
     third = singular_law(p, i)                       # refused by the reader: derived again
     assert third == first
+
+
+def test_constraint_derivatives_from_the_cache_are_the_derived_ones(cold):
+    from toc_cli.finish.constrained import NoBoundaryLaw, time_derivatives
+    from toc_cli.model.problem import load_problem
+    from conftest import PROBLEMS
+
+    p = load_problem(PROBLEMS / "jerk_limited_move.yaml")
+    for c in p.path_constraints:
+        try:
+            first = time_derivatives(p, c.g)
+        except NoBoundaryLaw as exc:
+            before = dict(cache.stats)
+            with pytest.raises(NoBoundaryLaw, match=str(exc)[:20]):
+                time_derivatives(p, c.g)
+            assert cache.stats["disk"] == before["disk"] + 1
+            continue
+        before = dict(cache.stats)
+        assert time_derivatives(p, c.g) == first
+        assert cache.stats["disk"] == before["disk"] + 1
+        assert len(first) >= 2 and first[-1].free_symbols & set(p.u_syms)

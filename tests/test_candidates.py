@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from analytic import quadratic_gain_optimum
 from cases import BY_NAME, REFERENCES, solved
@@ -27,6 +28,44 @@ def test_kalman_rank():
     assert not ok and rank == 0                          # B = 0 at the midpoint x = 0
     ok, rank = controllable(*linearize(load_problem(DATA / "double_integrator.yaml")))
     assert ok and rank == 2
+
+
+def _chain(n):
+    A, B = np.diag(np.ones(n - 1), 1), np.zeros((n, 1))
+    B[-1] = 1.0
+    return A, B
+
+
+def _springs(N):
+    """N unit masses, unit springs, a wall on the left, the force on the last mass."""
+    K = -2 * np.eye(N) + np.diag(np.ones(N - 1), 1) + np.diag(np.ones(N - 1), -1)
+    K[-1, -1] = -1.0
+    A = np.block([[np.zeros((N, N)), np.eye(N)], [K, np.zeros((N, N))]])
+    B = np.zeros((2 * N, 1))
+    B[-1] = 1.0
+    return A, B
+
+
+def _with_free_block(A, B, F):
+    """(A, B) and a decoupled block F that no control reaches: uncontrollable."""
+    n, k = A.shape[0], F.shape[0]
+    A2 = np.zeros((n + k, n + k))
+    A2[:n, :n], A2[n:, n:] = A, F
+    return A2, np.vstack([B, np.zeros((k, B.shape[1]))])
+
+
+def test_controllability_of_large_models_is_not_lost_to_the_kalman_matrix_conditioning():
+    """The Kalman matrix of a 40-state chain is numerically rank deficient (its columns grow
+    like ‖A‖^k); the PBH test shows these models controllable, and still finds the
+    uncontrollable mode of each model with a decoupled block, a repeated eigenvalue
+    included (a free double integrator beside the chain: both at λ = 0)."""
+    for A, B in (_chain(24), _chain(40), _springs(10), _springs(20)):
+        assert controllable(A, B) == (True, A.shape[0])
+    osc = np.array([[0.0, 1.0], [-1.0, 0.0]])          # the same frequency as one spring mode or not
+    for A, B, F in ((*_springs(20), osc), (*_chain(40), np.array([[0.0, 1.0], [0.0, 0.0]])),
+                    (*_chain(30), np.array([[-0.5]])), (*_springs(3), np.zeros((1, 1)))):
+        ok, rank = controllable(*_with_free_block(A, B, F))
+        assert not ok and rank < A.shape[0] + F.shape[0]
 
 
 @pytest.mark.slow

@@ -53,13 +53,30 @@ class Arc:
 def time_derivatives(problem: Problem, g: sp.Expr) -> list[sp.Expr]:
     """[g, g', …, g⁽ᵏ⁾] along f, up to the first that contains a control (k: the order).
     Raises NoBoundaryLaw when no derivative up to the n-th has a control."""
+    from ..cache import data_entry, expr_from_text, expr_text
+
+    _, read, write = data_entry(["time derivatives", sp.srepr(list(problem.dynamics)), repr(problem.states),
+                                 repr(problem.controls), sp.srepr(g)])
+    stored = read()
+    if stored is not None:
+        try:
+            if stored.get("none"):
+                raise NoBoundaryLaw(stored["none"])
+            got = [expr_from_text(t) for t in stored["derivatives"]]
+            if got and got[0] == g:
+                return got
+        except (ValueError, TypeError, KeyError, AttributeError, SyntaxError):
+            pass                                     # not readable: derive again
     u = set(problem.u_syms)
     out = [g]
     while not (out[-1].free_symbols & u):
         if len(out) > problem.n:
-            raise NoBoundaryLaw(f"no time derivative of {g} up to order {problem.n} contains a control")
+            msg = f"no time derivative of {g} up to order {problem.n} contains a control"
+            write({"none": msg})
+            raise NoBoundaryLaw(msg)
         e = out[-1]
         out.append(sp.simplify(sum(sp.diff(e, x) * f for x, f in zip(problem.x_syms, problem.dynamics))))
+    write({"derivatives": [expr_text(e) for e in out]})
     return out
 
 

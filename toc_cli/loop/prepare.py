@@ -104,10 +104,13 @@ def sign_vplus(problem: Problem, ws: WarmStart) -> dict:
 
 
 def controllable(A: np.ndarray, B: np.ndarray, rtol: float = DEFAULT.direct.kalman_rtol) -> tuple[bool, int]:
-    """Kalman's rank test of the linear model: rank [B, AB, …, Aⁿ⁻¹B] = n.
+    """Controllability of the linear model: Kalman's rank test, rank [B, AB, …, Aⁿ⁻¹B] = n,
+    then, where that matrix is too ill-conditioned to show its rank (its columns grow like
+    ‖A‖ᵏ: a chain of 40 states), the Popov–Belevitch–Hautus test, rank [A − λI, B] = n at
+    every eigenvalue λ of A, on the balanced A.
 
-    Singular values below ``rtol`` × the largest count as zero.  Returns
-    (controllable, rank).
+    Singular values below ``rtol`` × the largest count as zero.  Returns (controllable,
+    rank): the Kalman rank, or n when the PBH test shows what Kalman's could not.
     """
     A, B = np.asarray(A, float), np.asarray(B, float)
     n = A.shape[0]
@@ -117,7 +120,37 @@ def controllable(A: np.ndarray, B: np.ndarray, rtol: float = DEFAULT.direct.kalm
         blocks.append(M)
     sv = np.linalg.svd(np.hstack(blocks), compute_uv=False)
     rank = int(np.sum(sv > rtol * (sv[0] if sv.size and sv[0] > 0 else 1.0))) if sv.size else 0
-    return rank == n, rank
+    if rank == n or not np.isfinite(A).all() or not np.isfinite(B).all() or not B.any():
+        return rank == n, rank
+    return (True, n) if _pbh(A, B, rtol) else (False, rank)
+
+
+def _pbh(A: np.ndarray, B: np.ndarray, rtol: float) -> bool:
+    """rank [A − λI, B] = n at every eigenvalue λ of A (on the balanced A, scaled by
+    ‖[A, B]‖).
+
+    A controllable pair has full rank at every λ, so testing extra points never makes it
+    look uncontrollable.  The test points are every computed eigenvalue and the mean of
+    each cluster of them: a repeated eigenvalue of a Jordan block (a chain of integrators)
+    is computed only to about ε^(1/k), and its cluster's mean is close to it."""
+    from scipy.linalg import matrix_balance
+
+    n = A.shape[0]
+    Ab, T = matrix_balance(A, permute=False)
+    Bb = np.linalg.solve(T, B)
+    scale = max(np.linalg.norm(Ab, 2), np.linalg.norm(Bb, 2), 1e-300)
+    lam = list(np.linalg.eigvals(Ab))
+    radius = 4 * np.finfo(float).eps ** (1.0 / n) * scale
+    points, left = list(lam), list(lam)
+    while left:
+        c = left.pop(0)
+        group = [c] + [z for z in left if abs(z - c) <= radius]
+        left = [z for z in left if abs(z - c) > radius]
+        if len(group) > 1:
+            points.append(np.mean(group))
+    Bc = Bb.astype(complex)
+    return all(np.linalg.svd(np.hstack([Ab - c * np.eye(n), Bc]), compute_uv=False)[-1] > rtol * scale
+               for c in points)
 
 
 def direct_warm_start(problem: Problem, system, d, tune=DEFAULT.direct) -> WarmStart:
