@@ -46,3 +46,37 @@ def test_bound_warning(problems_dir):
     p = load_problem(problems_dir / "harmonic_oscillator.yaml", ["solver.tf0=2"])
     _, _, notes = warm_start(p)
     assert notes and "raise solver.tf0" in notes[0]
+
+
+def test_the_hamiltonian_solution_is_the_riccati_one():
+    """eqs 13–16 two ways: the Riccati sweep and the linear Hamiltonian system (the fallback
+    where the sweep fails) agree on the oscillator and on chains, free final states included."""
+    from toc_cli.loop.warmstart import linear_hamiltonian
+
+    def chain(n):
+        A, B = np.diag(np.ones(n - 1), 1), np.zeros((n, 1))
+        B[-1] = 1.0
+        return A, B
+
+    cases = [((np.array([[0.0, 1.0], [-1.0, 0.0]]), np.array([[0.0], [1.0]])), [3.0, 2.0], [0.0, 0.0], None, 5.0),
+             (chain(6), [1.0, 0, 0, 0, 0, 0], [0.0] * 6, None, 10.0),
+             (chain(4), [1.0, 0.5, 0, 0], [0.0] * 4, [True, True, False, True], 6.0)]
+    for model, x0, xf, fixed, tf in cases:
+        R = np.ones(model[1].shape[1])
+        a = three_step(model, R, (x0, xf), tf, fixed=fixed, rtol=1e-11)
+        b = linear_hamiltonian(model, R, (x0, xf), tf, fixed=fixed)
+        for got, ref in ((b.x, a.x), (b.p, a.p), (b.u, a.u)):
+            assert np.max(np.abs(got - ref)) <= 1e-7 * np.max(np.abs(ref))
+
+
+def test_a_chain_of_40_integrators_gets_a_warm_start():
+    """The Riccati sweep of a 40-state chain fails (its step size underflows); the warm start
+    comes from the Hamiltonian system instead, finite and near the target."""
+    n = 40
+    A, B = np.diag(np.ones(n - 1), 1), np.zeros((n, 1))
+    B[-1] = 1.0
+    x0 = np.zeros(n)
+    x0[0] = 1.0
+    ws = three_step((A, B), [1.0], (x0, np.zeros(n)), 30.0, rtol=1e-8)
+    assert np.isfinite(ws.x).all() and np.isfinite(ws.u).all()
+    assert np.max(np.abs(ws.x[:, -1])) < 0.2 and np.max(np.abs(ws.u)) < 1.0

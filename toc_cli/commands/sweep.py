@@ -2,7 +2,8 @@
 
 The grid is walked in snake order (the last key fastest, every other line
 reversed), so consecutive points are neighbours, and cut into contiguous
-chunks; a chunk is one task on the local process pool or a Dask worker.
+lanes of chunks; a chunk is one task on the local process pool or a Dask
+worker, and a lane's next chunk starts from the solutions of the one before.
 Inside a chunk each point is first tried from its neighbour's bang-bang
 solution: the switch times are made feasible for the new point, the finish
 lowers tf, and the answer is kept only when the replay verifies it and the
@@ -84,14 +85,34 @@ def snake(shape: tuple[int, ...]) -> list[tuple[int, ...]]:
     return out
 
 
-def chunks(order: list, workers: int, line: int) -> list[list]:
-    """Contiguous pieces of the snake, about four per worker: whole lines when there are
-    enough of them (each piece starts with one full solve; the rest follow neighbours)."""
+def lanes(order: list, workers: int, line: int) -> list[list[list]]:
+    """The snake cut into ``2 × workers`` contiguous lanes, each cut into chunks (about
+    four chunks per worker in all), at line boundaries when there are enough lines.
+
+    A lane's chunks run one after the other, each seeded with the solutions of the one
+    before it, which ends next to where it starts: only a lane's first chunk starts
+    without solved neighbours.  Lanes run in parallel."""
     n = len(order)
-    pieces = 4 * max(workers, 1)
-    lines = n // max(line, 1)
-    size = line * max(1, lines // pieces) if lines >= 2 * workers else max(1, math.ceil(n / (2 * workers)))
-    return [order[i:i + size] for i in range(0, n, size)]
+    if n == 0:
+        return []
+    line = max(line, 1)
+    n_lanes = max(1, min(2 * max(workers, 1), n))
+    per_lane = 2                                         # chunks per lane: ~4 per worker in all
+    unit = line if n // line >= n_lanes * per_lane else 1   # cut at whole lines when possible
+    units = [order[i:i + unit] for i in range(0, n, unit)]
+    bounds = np.linspace(0, len(units), n_lanes + 1).round().astype(int)
+    out = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if b <= a:
+            continue
+        cuts = np.linspace(a, b, min(per_lane, b - a) + 1).round().astype(int)
+        out.append([[pt for u in units[c:d] for pt in u] for c, d in zip(cuts[:-1], cuts[1:]) if d > c])
+    return out
+
+
+def chunks(order: list, workers: int, line: int) -> list[list]:
+    """Every chunk of :func:`lanes`, in lane order."""
+    return [c for lane in lanes(order, workers, line) for c in lane]
 
 
 def _override(key: str, value: float) -> str:
@@ -181,13 +202,16 @@ def _full(p, opts: SolveOptions) -> dict:
 
 
 def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str]]],
-                opts: SolveOptions) -> list[dict]:
-    """Solve the points of one chunk in order, each warm started from its solved neighbours."""
+                opts: SolveOptions, seeds: dict | None = None) -> list[dict]:
+    """Solve the points of one chunk in order, each warm started from its solved neighbours
+    (``seeds``: index -> bang-bang solution of points solved before, e.g. by the lane's
+    previous chunk).  Each converged bang-bang record carries its solution as ``bb`` (the
+    next chunk's seeds; not stored in the sweep file)."""
     from ..model.flow import Flow
     from ..model.problem import problem_from_text
 
     flows: dict = {}
-    solved: dict = {}                 # index -> bang-bang solution of a converged point
+    solved: dict = dict(seeds or {})  # index -> bang-bang solution of a converged point
     previous = None
     out = []
     for index, extra in points:
@@ -210,6 +234,7 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
                 bb = got.pop("bb")
                 if bb is not None:
                     solved[index] = bb
+                    rec["bb"] = bb
                 rec.update(got)
         except TocError as exc:
             rec.update(status="input error" if exc.exit_code == 2 else "failed", message=str(exc))
@@ -330,9 +355,8 @@ def run_sweep(problem_path, grid: list[str], out, *, run: Execution = Execution(
     res = SweepResult(prob, axes, base)
     workers = workers or os.cpu_count() or 1
     order = snake(res.shape)
-    pieces = chunks(order, workers, res.shape[-1])
-    tasks = [[(idx, [_override(k, v[i]) for (k, v), i in zip(axes, idx)]) for idx in piece]
-             for piece in pieces]
+    tasks = [[[(idx, [_override(k, v[i]) for (k, v), i in zip(axes, idx)]) for idx in chunk]
+              for chunk in lane] for lane in lanes(order, workers, res.shape[-1])]
     report = report or (lambda res, recs: None)
     t0 = time.perf_counter()
     res.backend = scheduler or f"local:{workers}"
@@ -354,18 +378,55 @@ def run_sweep(problem_path, grid: list[str], out, *, run: Execution = Execution(
     return res
 
 
-def _run_local(workers, source, base, tasks, options, take):
+def _seeds(records) -> dict:
+    """The solutions a chunk hands to the next chunk of its lane."""
+    return {tuple(r["index"]): r["bb"] for r in records if r.get("bb") is not None}
+
+
+def _failed_chunk(chunk, exc) -> list[dict]:
+    return [{"index": list(idx), "tf": float("nan"), "terminal_miss": float("nan"), "bvp_solves": -1,
+             "n_switches": -1, "source": "", "status": "error",
+             "message": f"{type(exc).__name__}: {exc}"[:300], "seconds": float("nan")} for idx, _ in chunk]
+
+
+def _run_lanes(lanes_, submit, first_done, take):
+    """Run the lanes' chunks: every lane's first chunk at once, each next chunk when the one
+    before it in its lane is done, seeded with its solutions.  ``submit(chunk, seeds)`` ->
+    a future; ``first_done(futures)`` -> the futures that are done (at least one)."""
+    running = {}
+    for li, lane in enumerate(lanes_):
+        if lane:
+            running[submit(lane[0], {})] = (li, 0)
+    while running:
+        for fut in first_done(list(running)):
+            li, ci = running.pop(fut)
+            try:
+                recs = fut.result()
+            except Exception as exc:                 # a chunk whose worker kept dying
+                recs = _failed_chunk(lanes_[li][ci], exc)
+            take(recs)
+            if ci + 1 < len(lanes_[li]):
+                running[submit(lanes_[li][ci + 1], _seeds(recs))] = (li, ci + 1)
+
+
+def _run_local(workers, source, base, lanes_, options, take):
     if workers == 1:
-        for t in tasks:
-            take(sweep_chunk(source, base, t, options))
+        for lane in lanes_:
+            seeds: dict = {}
+            for chunk in lane:
+                recs = sweep_chunk(source, base, chunk, options, seeds)
+                take(recs)
+                seeds = _seeds(recs)
         return
     pool = ProcessPoolExecutor(max_workers=workers)
+
+    def first_done(futs):
+        done, _ = wait(futs, return_when=FIRST_COMPLETED)
+        return done
+
     try:
-        running = {pool.submit(sweep_chunk, source, base, t, options) for t in tasks}
-        while running:
-            done, running = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                take(fut.result())
+        _run_lanes(lanes_, lambda chunk, seeds: pool.submit(sweep_chunk, source, base, chunk, options, seeds),
+                   first_done, take)
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         for proc in list(getattr(pool, "_processes", {}).values()):
@@ -374,21 +435,19 @@ def _run_local(workers, source, base, tasks, options, take):
     pool.shutdown()
 
 
-def _run_dask(scheduler, source, base, tasks, options, take):
+def _run_dask(scheduler, source, base, lanes_, options, take):
     from .batch import dask_client
 
-    client, as_completed = dask_client(scheduler)
+    client, _ = dask_client(scheduler)
+    from distributed import wait as dask_wait
+
+    def first_done(futs):
+        return dask_wait(futs, return_when="FIRST_COMPLETED").done
+
     try:
-        futs = [client.submit(sweep_chunk, source, base, t, options, pure=False, retries=1) for t in tasks]
-        for fut in as_completed(futs):
-            try:
-                take(fut.result())
-            except Exception as exc:                 # a chunk whose worker kept dying
-                i = futs.index(fut)
-                take([{"index": list(idx), "tf": float("nan"), "terminal_miss": float("nan"),
-                       "bvp_solves": -1, "n_switches": -1, "source": "", "status": "error",
-                       "message": f"{type(exc).__name__}: {exc}"[:300], "seconds": float("nan")}
-                      for idx, _ in tasks[i]])
+        _run_lanes(lanes_, lambda chunk, seeds: client.submit(sweep_chunk, source, base, chunk, options, seeds,
+                                                              pure=False, retries=1),
+                   first_done, take)
     finally:
         client.close()
 

@@ -98,7 +98,11 @@ def three_step(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
     back = solve_ivp(riccati, (tf, 0.0), np.concatenate([Yf.ravel(), Zf]), method="DOP853",
                      rtol=rtol, atol=atol, dense_output=True)
     if not back.success:
-        raise RuntimeError(f"Riccati integration failed: {back.message}")
+        try:
+            return linear_hamiltonian((A, B), R, ends, tf, fixed=fixed)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise RuntimeError(f"Riccati integration failed ({back.message}), and so did the "
+                               f"Hamiltonian solution ({exc})") from None
 
     def YZ(t):
         w = back.sol(t)
@@ -117,5 +121,53 @@ def three_step(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
     W = back.sol(t)                                       # Y and Z on the grid at once
     Yg = W[: n * n].reshape(n, n, -1)
     P = np.einsum("ijk,jk->ik", Yg, X) - W[n * n:]
+    u = -Rinv @ B.T @ P
+    return WarmStart(t=t, x=X, p=2.0 * P, u=u, tf=float(tf))
+
+
+def linear_hamiltonian(model, R, ends, tf, fixed=None) -> WarmStart:
+    """The same minimum-energy solution as :func:`three_step`, from the linear Hamiltonian
+    system instead of the Riccati equation (for models where integrating eq. 14 fails: a
+    chain of 40 integrators, whose Riccati solution varies over many orders of magnitude).
+
+    With S = B̄R⁻¹B̄ᵀ the optimality system of eqs 13–16 is linear,
+
+        Ẋ = ĀX − S P,   Ṗ = −ĀᵀP,   P(tf) = F (X(tf) − X_f),   F = diag(fixed),
+
+    so P(t) = e^{Āᵀ(tf−t)} P(tf), X(tf) = e^{Ā tf}X₀ − G P(tf) with the controllability
+    Gramian G = ∫₀^tf e^{Ās} S e^{Āᵀs} ds (Van Loan's block exponential), and
+
+        (I + F G) P(tf) = F (e^{Ā tf} X₀ − X_f).
+
+    [X; P] on the grid then follows from the exponential of the Hamiltonian matrix
+    [[Ā, −S], [0, −Āᵀ]] over one grid step, applied step by step.
+    """
+    from scipy.linalg import expm
+
+    (A, B), (x0, xf) = model, ends
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    n = A.shape[0]
+    Rinv = np.diag(1.0 / np.asarray(R, float))
+    S = B @ Rinv @ B.T
+    fixed = np.ones(n, bool) if fixed is None else np.asarray(fixed, bool)
+    F = np.diag(fixed.astype(float))
+    xf = np.where(fixed, np.nan_to_num(np.asarray(xf, float)), 0.0)
+    x0 = np.asarray(x0, float)
+    # Van Loan: expm([[-A, S], [0, A^T]] tf) = [[., e^{-A tf} G], [0, e^{A^T tf}]]
+    V = expm(np.block([[-A, S], [np.zeros((n, n)), A.T]]) * tf)
+    eAt = V[n:, n:].T
+    G = eAt @ V[:n, n:]
+    Pf = np.linalg.solve(np.eye(n) + F @ G, F @ (eAt @ x0 - xf))
+    t = np.linspace(0.0, tf, WARM_POINTS)
+    Hm = np.block([[A, -S], [np.zeros((n, n)), -A.T]])
+    step = expm(Hm * (t[1] - t[0]))
+    z = np.concatenate([x0, expm(A.T * tf) @ Pf])
+    Z = np.empty((2 * n, t.size))
+    for k in range(t.size):
+        Z[:, k] = z
+        z = step @ z
+    X, P = Z[:n], Z[n:]
+    if not (np.isfinite(X).all() and np.isfinite(P).all()):
+        raise ValueError("the Hamiltonian solution is not finite")
     u = -Rinv @ B.T @ P
     return WarmStart(t=t, x=X, p=2.0 * P, u=u, tf=float(tf))
