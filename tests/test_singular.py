@@ -177,9 +177,15 @@ def test_harmonic_oscillator_no_singular_arc():
     assert not arc.exists and "no singular arc possible" in arc.reason and arc.law is None
 
 
-def test_time_bound_gives_a_result_not_a_hang():
+def test_time_bound_gives_a_result_not_a_hang(monkeypatch):
+    """The bound is on the sympy work: with the derivation cache off the derivation runs and
+    hits it; a law already in the cache needs no sympy work and comes back whatever the bound."""
+    monkeypatch.setenv("TOC_CACHE", "off")
     arc = singular_law(load_problem(PROBLEMS / "dubins_car.yaml"), 0, seconds=1e-6)
     assert not arc.exists and arc.reason.startswith("no singular law (sympy exceeded the time bound")
+    monkeypatch.setenv("TOC_CACHE", "on")
+    derived = singular_law(load_problem(PROBLEMS / "dubins_car.yaml"), 0)
+    assert singular_law(load_problem(PROBLEMS / "dubins_car.yaml"), 0, seconds=1e-6) == derived
 
 
 def test_not_control_affine_is_refused():
