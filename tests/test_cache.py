@@ -220,3 +220,17 @@ def test_constraint_derivatives_from_the_cache_are_the_derived_ones(cold):
         assert time_derivatives(p, c.g) == first
         assert cache.stats["disk"] == before["disk"] + 1
         assert len(first) >= 2 and first[-1].free_symbols & set(p.u_syms)
+
+
+def test_the_linear_model_from_the_cache_is_the_derived_one(cold):
+    from toc_cli.model.pmp import linearize
+    from toc_cli.model.problem import load_problem
+    from conftest import PROBLEMS
+
+    for name in ("robot_arm", "double_spring_mass", "two_link_arm"):     # no linear_model: key in the file
+        p = load_problem(PROBLEMS / f"{name}.yaml")
+        A, B = linearize(p)
+        before = dict(cache.stats)
+        A2, B2 = linearize(p)
+        assert cache.stats["disk"] == before["disk"] + 1
+        assert np.array_equal(A, A2) and np.array_equal(B, B2)

@@ -166,8 +166,26 @@ def linearize(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     """
     if problem.linear_model is not None:
         return problem.linear_model
+    from ..cache import data_entry
+
     x, u = problem.x_syms, problem.u_syms
     xbar = [(a + (b if b is not None else a)) / 2 for a, b in zip(problem.initial, problem.final)]
+    _, read, write = data_entry(["linearize", sp.srepr(list(problem.dynamics)), repr(problem.states),
+                                 repr(problem.controls), repr([float(v) for v in xbar])])
+    stored = read()
+    if stored is not None:
+        try:
+            A, B = np.array(stored["A"], dtype=float), np.array(stored["B"], dtype=float)
+            if A.shape == (problem.n, problem.n) and B.shape == (problem.n, problem.m):
+                return A, B
+        except (KeyError, TypeError, ValueError):
+            pass
+    A, B = _linearize_at(problem, x, u, xbar)
+    write({"A": A.tolist(), "B": B.tolist()})
+    return A, B
+
+
+def _linearize_at(problem: Problem, x, u, xbar) -> tuple[np.ndarray, np.ndarray]:
     point = {**dict(zip(x, xbar)), **{c: 0.0 for c in u}}
     signs = sorted({s for e in problem.dynamics for s in e.atoms(sp.sign)}, key=sp.default_sort_key)
     dummies = {s: sp.Dummy("s") for s in signs}
