@@ -132,3 +132,26 @@ def test_costate_sweep_stops_at_its_bound():
     assert safely_checked(p, Flow(p), bb).consistent
     nec = safely_checked(p, Flow(p), bb, replace(DEFAULT.verify, sweep_max_rhs=10))
     assert not nec.checked and "verify.sweep_max_rhs" in nec.reason
+
+
+def test_an_slsqp_finish_cut_by_its_iteration_limit_says_so():
+    """SLSQP at its iteration limit while tf still moves: the finish notes it (tf is not
+    refined to round-off); converged at the limit (tf no longer moving): no note."""
+    from dataclasses import replace
+
+    from toc_cli.finish import switching as SW
+    from toc_cli.settings import DEFAULT
+
+    p = load_problem(DATA.parent.parent / "problems" / "harmonic_oscillator.yaml")
+    bb = BangBang(values=[np.array([-1.0, 1, -1, 1])], switches=[np.array([2.3, 5.4, 8.6])], tf=10.7)
+    flow = Flow(p)
+
+    def run(maxiter):
+        fit = SW._Fit.of(p, flow, replace(DEFAULT.finish, slsqp_maxiter=maxiter), horizon=10 * bb.tf,
+                         guard=DEFAULT.finish.end_guard)
+        return SW._optimize(fit, bb)
+
+    cut = run(3)
+    assert cut.bb is not None and "iteration limit (finish.slsqp_maxiter = 3)" in cut.note
+    full = run(30)                            # converged by then: tf stays put to round-off
+    assert full.note == "" and abs(full.bb.tf - float(harmonic_oscillator_optimum()[0])) < 1e-10

@@ -125,6 +125,8 @@ class Candidate:
     control: Any = field(default=None, compare=False, repr=False)
     listed: bool = True
     start: int = 0
+    #: What limited an accepted finish (see toc_cli.finish.switching.SwitchResult.note), or ''.
+    note: str = ""
 
     @property
     def is_loop_control(self) -> bool:
@@ -168,7 +170,7 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
                          replay=replay, necessary=necessary or NecessaryConditions.unchecked(reason),
                          accepted=False, reason=reason, seconds=time.perf_counter() - t0)
 
-    bb, why = _finish(problem, flow, seed, policy, tuning)
+    bb, why, note = _finish(problem, flow, seed, policy, tuning)
     if bb is None:
         return rejected(why)
     if worse_than_loop(problem, bb.tf, policy.loop_tf, None, tuning):
@@ -184,7 +186,7 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
         job = None
     return Candidate(source=source, seed=seed, structure=bb, tf=bb.tf, replay=rep, necessary=nec,
                      accepted=not reason, reason=reason, seconds=time.perf_counter() - t0,
-                     verified=rep.verified(tuning.verify), comparison=job)
+                     verified=rep.verified(tuning.verify), comparison=job, note=note)
 
 
 def evaluate_singular(problem: Problem, flow: Flow, start, laws: dict, *, source: str,
@@ -239,7 +241,7 @@ def _slower(tf, loop_tf) -> str:
 
 
 def _finish(problem, flow, seed: BangBang, policy: Policy, tuning: Tuning):
-    """(finished BangBang, '') or (None, reason)."""
+    """(finished BangBang, '', note) or (None, reason, '')."""
     from dataclasses import replace
 
     from ..finish.switching import Limits, feasible_at, solve_bang_bang
@@ -249,12 +251,12 @@ def _finish(problem, flow, seed: BangBang, policy: Policy, tuning: Tuning):
     if policy.feasible_first:
         seed, miss = feasible_at(problem, flow, seed, tune)
         if not miss < tune.feasible_miss:
-            return None, f"no feasible point at T = {seed.tf:.4g} (miss {miss:.1e})"
+            return None, f"no feasible point at T = {seed.tf:.4g} (miss {miss:.1e})", ""
     limits = Limits(slsqp=policy.slsqp, tf_cap=seed.tf * (1 + policy.tf_cap), restore_miss=policy.restore_miss)
     res = solve_bang_bang(problem, seed, flow, tune=tune, limits=limits)
     if not res.ok and policy.without_guard and flow.target_zero.any():
         res = solve_bang_bang(problem, seed, flow, tune=tune, end_guard=0.0, limits=limits)
-    return (res.bb, "") if res.ok else (None, res.reason)
+    return (res.bb, "", res.note) if res.ok else (None, res.reason, "")
 
 
 def _start_comparison(problem: Problem, policy: Policy, bb: BangBang, tuning: Tuning):

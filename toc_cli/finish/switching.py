@@ -17,6 +17,7 @@ the end guard are fields of the :class:`_Fit` that every stage receives.
 from __future__ import annotations
 
 import warnings
+from collections import deque
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -38,6 +39,8 @@ class SwitchResult:
     terminal_miss: float = float("nan")
     iterations: int = 0
     removed_arcs: int = 0
+    #: What limited an ``ok`` finish (e.g. SLSQP stopped at its iteration limit), or ''.
+    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,7 @@ class NewtonResult:
     reason: str
     iterations: int
     near: BangBang | None = None
+    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -137,13 +141,15 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
         return SwitchResult(ok=False, reason=f"terminal condition not met (miss {miss:.1e})",
                             bb=bb, terminal_miss=miss, iterations=iterations, removed_arcs=removed)
     bb, miss, it2, r2 = _drop_degenerate_arcs(fit, bb, miss)
-    return _final_checks(fit, bb, miss, iterations + it2, removed + r2)
+    out = _final_checks(fit, bb, miss, iterations + it2, removed + r2)
+    return replace(out, note=got.note) if out.ok else out
 
 
 def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
     """KKT Newton (a fresh start from a close iterate, then SLSQP), refitted after
     arcs that shrank to nothing are merged."""
     removed = total = 0
+    note = ""
     for _ in range(fit.tune.max_refits):
         res = _kkt_newton(fit, bb)
         if res.bb is None and res.near is not None:
@@ -159,11 +165,12 @@ def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
         total += res.iterations
         if res.bb is None:
             return SwitchResult(ok=False, reason=res.reason, iterations=total, removed_arcs=removed)
+        note = res.note
         bb, r = remove_short_arcs(res.bb, fit.tune.merge_arc * res.bb.tf)
         if r == 0:
             break
         removed += r
-    return SwitchResult(ok=True, reason="", bb=bb, iterations=total, removed_arcs=removed)
+    return SwitchResult(ok=True, reason="", bb=bb, iterations=total, removed_arcs=removed, note=note)
 
 
 def _drop_degenerate_arcs(fit: _Fit, bb: BangBang, miss: float):
@@ -493,6 +500,7 @@ def _optimize(fit: _Fit, bb: BangBang) -> NewtonResult:
         return cache[key]
 
     G = _order_rows(bb)
+    last: deque = deque(maxlen=2)                        # tf of the last two iterates
     cons = [{"type": "eq", "fun": lambda z: evaluate(z)[0], "jac": lambda z: evaluate(z)[1]},
             {"type": "ineq", "fun": lambda z: G @ z, "jac": lambda z: G}]
     obj_grad = np.zeros(bb.n_switches + 1)
@@ -501,14 +509,23 @@ def _optimize(fit: _Fit, bb: BangBang) -> NewtonResult:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")
             res = minimize(lambda z: z[-1], bb.z(), jac=lambda z: obj_grad, method="SLSQP",
-                           constraints=cons, options={"maxiter": t.slsqp_maxiter, "ftol": t.slsqp_ftol})
+                           constraints=cons, options={"maxiter": t.slsqp_maxiter, "ftol": t.slsqp_ftol},
+                           callback=lambda z: last.append(float(z[-1])))
     except _Abort as exc:
         return NewtonResult(None, str(exc), 0)
     except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
         return NewtonResult(None, f"finish failed: {exc}", 0)
     if not np.all(np.isfinite(res.x)) or res.x[-1] <= 0:
         return NewtonResult(None, f"finish diverged ({res.message})", int(res.nit))
-    return NewtonResult(bb.with_z(res.x), "", int(res.nit))
+    note = ""
+    # the iteration limit with tf still moving (far above round-off: 1e-12·tf; an iterate
+    # that has converged stays put and only ftol = 1e-15 is unmet)
+    if res.status == 9 and len(last) == 2 and abs(last[1] - last[0]) > 1e-12 * abs(last[1]):
+        note = (f"SLSQP stopped at its iteration limit (finish.slsqp_maxiter = {t.slsqp_maxiter}) "
+                f"with tf still moving by {abs(last[1] - last[0]):.1e} per iteration: tf is not refined "
+                f"to round-off (slow convergence, e.g. a terminal condition whose gradient vanishes "
+                f"at the target)")
+    return NewtonResult(bb.with_z(res.x), "", int(res.nit), note=note)
 
 
 # ---- feasibility at a fixed tf (multistart seeds) -----------------------------------------

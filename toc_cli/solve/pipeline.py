@@ -175,7 +175,7 @@ def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
     verified = rep.verified(tn.verify)
     answer = BangBangAnswer(c.structure) if c.structure is not None else SingularArcsAnswer(c.singular,
                                                                                             c.control)
-    return Final(finish=FinishStatus.OK, finish_reason="", answer=answer, replay=rep, necessary=c.necessary,
+    return Final(finish=FinishStatus.OK, finish_reason=c.note, answer=answer, replay=rep, necessary=c.necessary,
                  switch_times=switch_times, verified=verified,
                  proven=verified and c.necessary.checked and c.necessary.consistent, **common)
 
