@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from ..cache import compiled
 from ..model.problem import Problem
 
 #: |g| / scale below which a constraint counts as active (on a boundary arc, at a touch point).
@@ -53,7 +54,7 @@ def check_constraints(problem: Problem, grid: np.ndarray, x: np.ndarray, control
     out = []
     U = np.array([control(t) for t in grid]).T if problem.path_constraints else None
     for c in problem.path_constraints:
-        g = sp.lambdify(xu, c.g, "numpy")
+        g = compiled(xu, c.g, "numpy", cse=False)
         vals = np.array([float(g(*x[:, k], *U[:, k])) for k in range(grid.size)]) / c.scale
         k = int(np.argmax(vals))
         best, where = float(vals[k]), float(grid[k])
@@ -65,7 +66,7 @@ def check_constraints(problem: Problem, grid: np.ndarray, x: np.ndarray, control
         out.append(ConstraintReport(c.key, c.text, False, best, where, _active(grid, vals)))
     xf = x[:, -1]
     for c in problem.final_constraints:
-        v = float(sp.lambdify(list(problem.x_syms), c.g, "numpy")(*xf)) / c.scale
+        v = float(compiled(list(problem.x_syms), c.g, "numpy", cse=False)(*xf)) / c.scale
         act = ((tf, tf),) if abs(v) < ACTIVE_TOL else ()
         out.append(ConstraintReport(c.key, c.text, True, v, tf, act, equality=c.equality))
     return tuple(out)

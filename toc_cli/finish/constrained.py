@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy as sp
 
+from ..cache import compiled
 from ..model.problem import Problem
 from ..settings import DEFAULT, ConstraintTuning
 
@@ -95,19 +96,19 @@ class Laws:
     def __post_init__(self):
         p = self.problem
         xu = [*p.x_syms, *p.u_syms]
-        self.f = sp.lambdify(xu, list(p.dynamics), "numpy")
-        self.fx = sp.lambdify(xu, sp.Matrix(p.dynamics).jacobian(list(p.x_syms)), "numpy")
-        self.psi_grad = [sp.lambdify(list(p.x_syms), [sp.diff(c.g, x) for x in p.x_syms], "numpy")
+        self.f = compiled(xu, list(p.dynamics), "numpy", cse=False)
+        self.fx = compiled(xu, sp.Matrix(p.dynamics).jacobian(list(p.x_syms)), "numpy", cse=False)
+        self.psi_grad = [compiled(list(p.x_syms), [sp.diff(c.g, x) for x in p.x_syms], "numpy", cse=False)
                          for c in p.final_constraints]
-        self.g = sp.lambdify(xu, [c.g for c in p.path_constraints] or [0], "numpy")
-        self.psi = sp.lambdify(list(p.x_syms), [c.g for c in p.final_constraints] or [0], "numpy")
+        self.g = compiled(xu, [c.g for c in p.path_constraints] or [0], "numpy", cse=False)
+        self.psi = compiled(list(p.x_syms), [c.g for c in p.final_constraints] or [0], "numpy", cse=False)
         for c in p.path_constraints:
             try:
                 d = time_derivatives(p, c.g)
             except NoBoundaryLaw:
                 d = None
             self.derivs.append(d)
-            self.tangency.append(sp.lambdify(list(p.x_syms), d[:-1] or [0], "numpy") if d else None)
+            self.tangency.append(compiled(list(p.x_syms), d[:-1] or [0], "numpy", cse=False) if d else None)
 
     def law(self, arc: Arc):
         """u(x) on ``arc``: the fixed values and the boundary law of its riding constraints."""
@@ -136,7 +137,7 @@ class Laws:
                 raise NoBoundaryLaw(f"the boundary control of {[p.path_constraints[j].text for j in arc.riding]} "
                                     f"is not unique in closed form ({len(sol)} solutions)")
             exprs = [sol[0][u] for u in unknowns]
-        fn = sp.lambdify(list(p.x_syms), exprs or [0], "numpy")
+        fn = compiled(list(p.x_syms), exprs or [0], "numpy", cse=False)
         base = np.array([0.0 if v is None else v for v in arc.fixed], float)
         lo = np.array([p.bounds[i][0] for i in free], float)
         hi = np.array([p.bounds[i][1] for i in free], float)

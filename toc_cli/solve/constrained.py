@@ -346,15 +346,16 @@ def _active_terminal(problem: Problem, d, tn):
     costate (p(tf) ≈ Σ ν ∇ψ on the states not fixed at tf)."""
     import sympy as sp
 
+    from ..cache import compiled
     from ..finish.singular_finish import Terminal
 
     xs, xf = list(problem.x_syms), d.x[:, -1]
     active, fns = [], []
     for c in problem.final_constraints:
-        psi = sp.lambdify(xs, c.g, "numpy")
+        psi = compiled(xs, c.g, "numpy", cse=False)
         if c.equality or abs(float(psi(*xf))) <= tn.constraints.active * 10 * c.scale:
             active.append(c)
-            fns.append((psi, sp.lambdify(xs, [sp.diff(c.g, x) for x in xs], "numpy")))
+            fns.append((psi, compiled(xs, [sp.diff(c.g, x) for x in xs], "numpy", cse=False)))
     free = [i for i, v in enumerate(problem.final) if v is None]
     nu0 = np.zeros(0)
     if fns:
