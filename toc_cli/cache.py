@@ -104,25 +104,7 @@ def compiled(args, exprs, modules: str = "numpy", cse: bool = True):
     if modules not in ("numpy", "math"):
         raise ValueError(f"the derivation cache generates code for numpy or math, not {modules!r}")
     key = key_of(args, exprs, modules, cse)
-    fn = _memory.get(key)
-    if fn is not None:
-        stats["memory"] += 1
-        return fn
-    path = location() / f"{key}.json" if enabled() else None
-    if path is not None:
-        fn = _load(path, key)
-        if fn is not None:
-            stats["disk"] += 1
-            _memory[key] = fn
-            return fn
-    fn, entry = _build(args, exprs, modules, cse, key)
-    if entry is None:
-        stats["uncachable"] += 1
-    elif path is not None:
-        stats["rebuilt" if path.exists() else "built"] += 1
-        _store(path, entry)
-    _memory[key] = fn
-    return fn
+    return _cached(key, _load, lambda: _build(args, exprs, modules, cse, key))
 
 
 def compiled_set(parts: list[str], build):
@@ -135,38 +117,61 @@ def compiled_set(parts: list[str], build):
     import sympy as sp
 
     key = hashlib.sha256("|".join([str(FORMAT), __version__, sp.__version__, "set", *parts]).encode()).hexdigest()
+
+    def build_set():
+        out, items = {}, {}
+        for name, (args, exprs, modules, cse, meta) in build().items():
+            fn, entry = _build(args, exprs, modules, cse, key)
+            out[name] = (meta, fn)
+            items[name] = None if entry is None else {**{f: entry[f] for f in ("name", "source", "globals")},
+                                                      "meta": meta}
+        if any(e is None for e in items.values()):
+            return out, None
+        return out, {"format": FORMAT, "toc": __version__, "key": key, "items": items,
+                     "checksum": _checksum(json.dumps(items, sort_keys=True), {}, "set")}
+
+    return _cached(key, _load_set, build_set)
+
+
+def _cached(key: str, load, build):
+    """The value under ``key``: from memory, else ``load(path, key)`` from disk, else
+    ``build()`` -> (value, entry or None: not cachable), the entry written."""
     got = _memory.get(key)
     if got is not None:
         stats["memory"] += 1
         return got
     path = location() / f"{key}.json" if enabled() else None
     if path is not None:
-        got = _load_set(path, key)
+        got = load(path, key)
         if got is not None:
             stats["disk"] += 1
             _memory[key] = got
             return got
-    out, items = {}, {}
-    for name, (args, exprs, modules, cse, meta) in build().items():
-        fn, entry = _build(args, exprs, modules, cse, key)
-        out[name] = (meta, fn)
-        items[name] = None if entry is None else {**entry, "meta": meta}
-    if any(e is None for e in items.values()):
+    got, entry = build()
+    if entry is None:
         stats["uncachable"] += 1
     elif path is not None:
         stats["rebuilt" if path.exists() else "built"] += 1
-        body = {k: {f: e[f] for f in ("name", "source", "globals", "meta")} for k, e in items.items()}
-        _store(path, {"format": FORMAT, "toc": __version__, "key": key, "items": body,
-                      "checksum": _checksum(json.dumps(body, sort_keys=True), {}, "set")})
-    _memory[key] = out
-    return out
+        _store(path, entry)
+    _memory[key] = got
+    return got
+
+
+def _read(path: Path, key: str) -> dict | None:
+    """A stored entry whose format, key and toc version are this one's; None otherwise (or
+    unreadable).  Its checksum is the caller's to check."""
+    try:
+        entry = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    ok = isinstance(entry, dict) and (entry.get("format"), entry.get("key"), entry.get("toc")) == (
+        FORMAT, key, __version__)
+    return entry if ok else None
 
 
 def _load_set(path: Path, key: str):
+    entry = _read(path, key)
     try:
-        entry = json.loads(path.read_text())
-        if entry.get("format") != FORMAT or entry.get("key") != key or entry.get("toc") != __version__:
-            return None
         body = entry["items"]
         if entry.get("checksum") != _checksum(json.dumps(body, sort_keys=True), {}, "set"):
             return None
@@ -177,7 +182,7 @@ def _load_set(path: Path, key: str):
                 return None
             out[name] = (item["meta"], fn)
         return out
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (KeyError, TypeError, AttributeError):
         return None
 
 
@@ -231,15 +236,13 @@ def _origin(obj, name: str):
 
 def _load(path: Path, key: str):
     """The function of a valid entry; None (to rebuild) when it is absent or not valid."""
+    entry = _read(path, key)
     try:
-        entry = json.loads(path.read_text())
-        if entry.get("format") != FORMAT or entry.get("key") != key or entry.get("toc") != __version__:
-            return None
         source, names, name = entry["source"], entry["globals"], entry["name"]
         if entry.get("checksum") != _checksum(source, names, name):
             return None
         return _function(source, names, name, key)
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (KeyError, TypeError):
         return None
 
 
@@ -309,8 +312,7 @@ def expr_from_text(text: str):
     import sympy as sp
 
     def build(node):
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool)) or (
-                isinstance(node, ast.Constant) and node.value is None):
+        if isinstance(node, ast.Constant) and (node.value is None or isinstance(node.value, (int, float, str))):
             return node.value
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) and isinstance(node.operand, ast.Constant):
             return -build(node.operand)
@@ -342,16 +344,15 @@ def data_entry(parts: list[str]):
     def read():
         if not enabled():
             return None
+        entry = _read(path, key)
         try:
-            entry = json.loads(path.read_text())
             body = entry["payload"]
-            if (entry.get("format") != FORMAT or entry.get("key") != key or entry.get("toc") != __version__
-                    or entry.get("checksum") != _checksum(json.dumps(body, sort_keys=True), {}, "data")):
+            if entry.get("checksum") != _checksum(json.dumps(body, sort_keys=True), {}, "data"):
                 return None
-            stats["disk"] += 1
-            return body
-        except (OSError, ValueError, KeyError, TypeError):
+        except (KeyError, TypeError):
             return None
+        stats["disk"] += 1
+        return body
 
     def write(payload):
         if enabled():

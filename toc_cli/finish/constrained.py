@@ -56,8 +56,7 @@ def time_derivatives(problem: Problem, g: sp.Expr) -> list[sp.Expr]:
     Raises NoBoundaryLaw when no derivative up to the n-th has a control."""
     from ..cache import data_entry, expr_from_text, expr_text
 
-    _, read, write = data_entry(["time derivatives", sp.srepr(list(problem.dynamics)), repr(problem.states),
-                                 repr(problem.controls), sp.srepr(g)])
+    _, read, write = data_entry(["time derivatives", *problem.cache_key, sp.srepr(g)])
     stored = read()
     if stored is not None:
         try:

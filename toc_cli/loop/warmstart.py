@@ -60,6 +60,17 @@ WARM_POINTS = 401
 ATOL_RATIO = 1e-2
 
 
+def _linear_data(model, R, ends, fixed):
+    """A, B, R⁻¹, S = B̄R⁻¹B̄ᵀ, the fixed-state mask, x₀ and X_f with 0 on the free states
+    (eqs 14–15), as float arrays."""
+    (A, B), (x0, xf) = model, ends
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    Rinv = np.diag(1.0 / np.asarray(R, float))
+    fixed = np.ones(A.shape[0], bool) if fixed is None else np.asarray(fixed, bool)
+    xf = np.where(fixed, np.nan_to_num(np.asarray(xf, float)), 0.0)
+    return A, B, Rinv, B @ Rinv @ B.T, fixed, np.asarray(x0, float), xf
+
+
 def three_step(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
     """Minimum-energy solution of the linear model by eqs 13–16.
 
@@ -77,16 +88,9 @@ def three_step(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
         Integration tolerance (atol = ``ATOL_RATIO`` × rtol); the output has
         ``WARM_POINTS`` points.
     """
-    (A, B), (x0, xf) = model, ends
-    atol, num = rtol * ATOL_RATIO, WARM_POINTS
-    A = np.asarray(A, float)
-    B = np.asarray(B, float)
-    n = A.shape[0]
-    Rinv = np.diag(1.0 / np.asarray(R, float))
-    S = B @ Rinv @ B.T
-    fixed = np.ones(n, bool) if fixed is None else np.asarray(fixed, bool)
+    A, B, Rinv, S, fixed, x0, Zf = _linear_data(model, R, ends, fixed)
+    atol, num, n = rtol * ATOL_RATIO, WARM_POINTS, A.shape[0]
     Yf = np.diag(fixed.astype(float))
-    Zf = np.where(fixed, np.nan_to_num(np.asarray(xf, float)), 0.0)
 
     def riccati(t, w):  # eq. 14
         Y = w[: n * n].reshape(n, n)
@@ -144,15 +148,9 @@ def linear_hamiltonian(model, R, ends, tf, fixed=None) -> WarmStart:
     """
     from scipy.linalg import expm
 
-    (A, B), (x0, xf) = model, ends
-    A, B = np.asarray(A, float), np.asarray(B, float)
+    A, B, Rinv, S, fixed, x0, xf = _linear_data(model, R, ends, fixed)
     n = A.shape[0]
-    Rinv = np.diag(1.0 / np.asarray(R, float))
-    S = B @ Rinv @ B.T
-    fixed = np.ones(n, bool) if fixed is None else np.asarray(fixed, bool)
     F = np.diag(fixed.astype(float))
-    xf = np.where(fixed, np.nan_to_num(np.asarray(xf, float)), 0.0)
-    x0 = np.asarray(x0, float)
     # Van Loan: expm([[-A, S], [0, A^T]] tf) = [[., e^{-A tf} G], [0, e^{A^T tf}]]
     V = expm(np.block([[-A, S], [np.zeros((n, n)), A.T]]) * tf)
     eAt = V[n:, n:].T

@@ -48,7 +48,8 @@ class Flow:
         self.n, self.m = problem.n, problem.m
         self.sign_args = sign_arguments(problem)
         self.ns = len(self.sign_args)
-        self._key = [sp.srepr(list(problem.dynamics)), repr(problem.states), repr(problem.controls)]
+        self._key = list(problem.cache_key)
+        self._sym = None
         funcs = compiled_set(["flow", *self._key], self._build)
         self._f = funcs["f_vec"][1]                                            # on arrays (f_vec)
         self._fs = scalar_from(funcs["f"])
@@ -59,13 +60,16 @@ class Flow:
         self.target_zero = _target_zero(problem, self.sign_args, self.eps)
 
     def _symbolic(self):
-        """f with s_j for sign(g_j(x)), f_x, and the arguments [x, u, s]."""
-        x, u = self.problem.x_syms, self.problem.u_syms
-        s = sp.symbols(f"s_0:{self.ns}", real=True) if self.ns else ()
-        rep = {a: si for a, si in zip(self.sign_args, s)}
-        f = sp.Matrix([e.replace(sp.sign, lambda a: rep[a]) if e.has(sp.sign) else e
-                       for e in self.problem.dynamics])
-        return f, f.jacobian(x), [*x, *u, *s]
+        """f with s_j for sign(g_j(x)), f_x, and the arguments [x, u, s] (derived once, and
+        only when the cache misses)."""
+        if self._sym is None:
+            x, u = self.problem.x_syms, self.problem.u_syms
+            s = sp.symbols(f"s_0:{self.ns}", real=True) if self.ns else ()
+            rep = {a: si for a, si in zip(self.sign_args, s)}
+            f = sp.Matrix([e.replace(sp.sign, lambda a: rep[a]) if e.has(sp.sign) else e
+                           for e in self.problem.dynamics])
+            self._sym = (f, f.jacobian(x), [*x, *u, *s])
+        return self._sym
 
     def _build(self) -> dict:
         f, fx, args = self._symbolic()

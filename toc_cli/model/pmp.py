@@ -170,8 +170,7 @@ def linearize(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
 
     x, u = problem.x_syms, problem.u_syms
     xbar = [(a + (b if b is not None else a)) / 2 for a, b in zip(problem.initial, problem.final)]
-    _, read, write = data_entry(["linearize", sp.srepr(list(problem.dynamics)), repr(problem.states),
-                                 repr(problem.controls), repr([float(v) for v in xbar])])
+    _, read, write = data_entry(["linearize", *problem.cache_key, repr([float(v) for v in xbar])])
     stored = read()
     if stored is not None:
         try:
@@ -352,7 +351,6 @@ def derive(problem: Problem, vplus: dict | None = None,
     r = tuple(sp.Symbol(f"r_{c}", positive=True) for c in problem.controls)
     sargs = sign_arguments(problem)
     vplus = {a: float((vplus or {}).get(a, 1.0)) for a in sargs}
-    ksyms = {a: sp.Symbol(f"kappa_{j}", positive=True) for j, a in enumerate(sargs)}
     kappa = np.array([problem.sign_k * vplus[a] for a in sargs], dtype=float)
     affine = is_affine_in_u(problem)
     if not affine and problem.solver.control_law != "secant" and linear_model is None:
@@ -362,7 +360,7 @@ def derive(problem: Problem, vplus: dict | None = None,
     hi = np.array([b[1] for b in problem.bounds], dtype=float)
     sys_ = PMPSystem(problem=problem, n=n, m=m, x=x, p=p, u=u, r=r, affine=affine, vplus=vplus,
                      kappa=kappa, lo=lo, hi=hi, _linear_model=linear_model)
-    args = [*x, *p, *u, *r, *ksyms.values()]
+    args = [*x, *p, *u, *r, *sys_._ksyms().values()]
 
     def build():
         sym = sys_.symbolic()
@@ -378,7 +376,7 @@ def derive(problem: Problem, vplus: dict | None = None,
             out[name] = (args, vf._exprs, "numpy", True, {"shape": list(shape), "nz": vf.nz})
         return out
 
-    parts = ["pmp", sp.srepr(list(problem.dynamics)), repr(problem.states), repr(problem.controls),
+    parts = ["pmp", *problem.cache_key,
              repr([tuple(map(float, b)) for b in problem.bounds]), problem.solver.control_law,
              repr(np.asarray(linear_model[1], float).tolist()) if uses_B else "", sp.srepr(sargs)]
     funcs = compiled_set(parts, build)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -177,6 +178,12 @@ class Problem:
     def time_unit(self) -> str | None:
         """The unit of time from ``units.t``, or None."""
         return self.units.get(TIME_KEY)
+
+    @cached_property
+    def cache_key(self) -> tuple[str, str, str]:
+        """What fixes every derivation from the dynamics (the derivation cache's key): the
+        dynamics' ``srepr``, the state and control names; computed once per problem."""
+        return sp.srepr(list(self.dynamics)), repr(self.states), repr(self.controls)
 
     @property
     def uses_sign(self) -> bool:

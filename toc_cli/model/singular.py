@@ -413,14 +413,14 @@ def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
     bad = set(fixed or {}) - (set(problem.controls) - {control})
     if bad:
         raise ValueError(f"fixed: {', '.join(sorted(bad))} is not another control of the problem")
-    can = _Canonical(problem, fixed)
     _, read, write = _law_entry(problem, i, fixed)
-    stored = read()
+    stored = read()            # kept only for a control-affine problem: NotControlAffine below
     if stored is not None:
         try:
             return _compiled(_law_from_data(stored))
         except (ValueError, TypeError, KeyError, AttributeError):
             pass                                             # not readable: derive it again
+    can = _Canonical(problem, fixed)
     sigma = can.sigma(i).xreplace(can.thaw)
     samples = _Samples(can)
     try:
@@ -444,8 +444,7 @@ def _law_entry(problem: Problem, i: int, fixed: dict | None):
     tuning of the derivation; not its time bound: a law that ran out of time is not kept)."""
     from ..cache import data_entry
 
-    return data_entry(["singular", sp.srepr(list(problem.dynamics)), repr(problem.states),
-                       repr(problem.controls), repr(problem.initial), repr(problem.final), str(i),
+    return data_entry(["singular", *problem.cache_key, repr(problem.initial), repr(problem.final), str(i),
                        repr(sorted((fixed or {}).items())), repr(_T)])
 
 
