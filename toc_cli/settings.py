@@ -190,6 +190,17 @@ class FinishTuning:
     feasible_miss: float = 1e-6
     #: Most friction events in one integration (chattering at a zero velocity).
     max_events: int = 200
+    #: Abnormal extremals (p₀ = 0, toc_cli.finish.switching._abnormal): tried from an
+    #: iterate whose S has a singular value ratio below abnormal_trigger; Gauss-Newton
+    #: iterations; converged when |F| < tol × stop_c; kept only where the solution is
+    #: isolated (condition number of its Jacobian below abnormal_cond) and, after a
+    #: normal fit, within abnormal_gap (relative) of its tf.
+    abnormal_trigger: float = 1e-3
+    #: An SLSQP iterate tries it when also its miss is below this (× 1 + max |boundary value|).
+    abnormal_near: float = 1e-4
+    abnormal_iters: int = 12
+    abnormal_cond: float = 1e8
+    abnormal_gap: float = 1e-4
 
 
 @dataclass(frozen=True)

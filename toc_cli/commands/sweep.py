@@ -153,20 +153,28 @@ def neighbour_seeds(problem, prev: BangBang, tuning: Tuning = DEFAULT):
                 yield f"neighbour - {name} + {other} arc", with_end_arc(problem, d, j, not at_start, eps)
 
 
-#: A neighbour's structure is close to a solution: no feasibility stage, no SLSQP.
+#: A neighbour's structure is close to a solution: no feasibility stage, no SLSQP ...
 NEIGHBOUR_POLICY = Policy(slsqp=False, replay_grid=False)
+#: ... except for the last try, the nearest neighbour's own structure with the SLSQP
+#: fallback: the KKT Newton cannot converge where the answer is an abnormal extremal
+#: (p₀ = 0, e.g. on the harmonic oscillator's switching curves), and SLSQP goes near enough
+#: for the finish's abnormal system (toc_cli.finish.switching) to end it.
+NEIGHBOUR_LAST = Policy(slsqp=True, replay_grid=False)
 
 
-def _from_neighbour(p, flow, neighbours: list[BangBang], tuning: Tuning) -> dict | None:
+def _from_neighbour(p, flow, neighbours: list[BangBang], tuning: Tuning, slsqp: bool = True) -> dict | None:
     """Finish a point from its solved neighbours' bang-bang solutions (the previous point of
-    the walk first): each one's own structure, then the edited ones; None when none is
-    accepted."""
+    the walk first): each one's own structure, then the edited ones, then (``slsqp``) the
+    first one's with SLSQP; None when none is accepted."""
     seeds = [list(neighbour_seeds(p, bb, tuning)) for bb in neighbours]
     # every neighbour's own structure, then the edits of the two nearest (each failed
     # edit costs a Newton solve; a point that needs more gets the full pipeline)
-    ordered = [s[0] for s in seeds] + [e for s in seeds[:2] for e in s[1:]]
-    for origin, seed in ordered:
-        cand = evaluate(p, seed, NEIGHBOUR_POLICY, source=origin, flow=flow, tuning=tuning)
+    ordered = [(*s[0], NEIGHBOUR_POLICY) for s in seeds] + [(*e, NEIGHBOUR_POLICY) for s in seeds[:2]
+                                                            for e in s[1:]]
+    if slsqp:
+        ordered.append((f"{seeds[0][0][0]} (SLSQP)", seeds[0][0][1], NEIGHBOUR_LAST))
+    for origin, seed, policy in ordered:
+        cand = evaluate(p, seed, policy, source=origin, flow=flow, tuning=tuning)
         if cand.accepted:
             bb = cand.structure
             return {"tf": bb.tf, "terminal_miss": cand.replay.terminal_miss, "n_switches": bb.n_switches,
@@ -205,45 +213,77 @@ def sweep_chunk(source: str, base: list[str], points: list[tuple[tuple, list[str
                 opts: SolveOptions, seeds: dict | None = None) -> list[dict]:
     """Solve the points of one chunk in order, each warm started from its solved neighbours
     (``seeds``: index -> bang-bang solution of points solved before, e.g. by the lane's
-    previous chunk).  Each converged bang-bang record carries its solution as ``bb`` (the
-    next chunk's seeds; not stored in the sweep file)."""
-    from ..model.flow import Flow
-    from ..model.problem import problem_from_text
-
-    flows: dict = {}
-    solved: dict = dict(seeds or {})  # index -> bang-bang solution of a converged point
+    previous chunk).  A point that no neighbour's structure reaches by the KKT Newton waits
+    for the end of the chunk: by then more of its neighbours are solved (the walk met it
+    from a side where the structure changes, e.g. where an arc grows to π on the harmonic
+    oscillator and the next one appears); it is tried again from all of them, then with
+    SLSQP, then by the full pipeline.  Each converged bang-bang record carries its solution
+    as ``bb`` (the next chunk's seeds; not stored in the sweep file)."""
+    state = _ChunkState(source, base, opts, dict(seeds or {}))
+    out: dict = {}
+    waiting = []
     previous = None
-    out = []
     for index, extra in points:
         index = tuple(index)
-        t0 = time.perf_counter()
+        rec = state.point(index, extra, previous, last=False)
+        if rec is None:
+            waiting.append((index, extra))
+        else:
+            out[index] = rec
+        previous = index
+    for index, extra in waiting:
+        out[index] = state.point(index, extra, None, last=True)
+    return [out[tuple(index)] for index, _ in points]
+
+
+class _ChunkState:
+    """What the points of one chunk share: the flows by dynamics, the solved points' bang-bang
+    solutions by index, and the time each point has taken so far."""
+
+    def __init__(self, source, base, opts: SolveOptions, solved: dict):
+        self.source, self.base, self.opts, self.solved = source, base, opts, solved
+        self.flows: dict = {}
+        self.spent: dict = {}
+
+    def _flow(self, p):
+        from ..model.flow import Flow
+
+        key = (tuple(map(str, p.dynamics)), tuple(map(tuple, p.bounds)))
+        if key not in self.flows:
+            self.flows[key] = Flow(p, self.opts.tuning.roundoff)
+        return self.flows[key].with_problem(p)
+
+    def point(self, index: tuple, extra: list[str], previous, last: bool) -> dict | None:
+        """The record of one point; None when it should wait (not ``last``, neighbours tried
+        and none accepted)."""
+        from ..model.problem import problem_from_text
+
+        opts, t0 = self.opts, time.perf_counter()
         rec = {"index": list(index), "tf": float("nan"), "terminal_miss": float("nan"), "bvp_solves": -1,
                "n_switches": -1, "source": "", "status": "error", "message": ""}
         try:
-            p = problem_from_text(source, [*base, *extra])
+            p = problem_from_text(self.source, [*self.base, *extra])
             if p.starts_at_target:
                 rec.update(tf=0.0, terminal_miss=0.0, n_switches=0, bvp_solves=0, source="trivial",
                            status="converged", message="initial state meets the target")
             else:
-                key = (tuple(map(str, p.dynamics)), tuple(map(tuple, p.bounds)))
-                if key not in flows:
-                    flows[key] = Flow(p, opts.tuning.roundoff)
-                flow = flows[key].with_problem(p)
-                near = grid_neighbours(index, previous, solved) if opts.finish else []
-                got = (_from_neighbour(p, flow, near, opts.tuning) if near else None) or _full(p, opts)
+                near = grid_neighbours(index, previous, self.solved) if opts.finish else []
+                got = _from_neighbour(p, self._flow(p), near, opts.tuning, slsqp=last) if near else None
+                if got is None and near and not last:
+                    self.spent[index] = time.perf_counter() - t0
+                    return None
+                got = got or _full(p, opts)
                 bb = got.pop("bb")
                 if bb is not None:
-                    solved[index] = bb
+                    self.solved[index] = bb
                     rec["bb"] = bb
                 rec.update(got)
         except TocError as exc:
             rec.update(status="input error" if exc.exit_code == 2 else "failed", message=str(exc))
         except Exception as exc:                      # one bad point never stops the sweep
             rec.update(status="error", message=f"{type(exc).__name__}: {exc}"[:300])
-        previous = index
-        rec["seconds"] = time.perf_counter() - t0
-        out.append(rec)
-    return out
+        rec["seconds"] = time.perf_counter() - t0 + self.spent.pop(index, 0.0)
+        return rec
 
 
 # ---- client side ---------------------------------------------------------------------------

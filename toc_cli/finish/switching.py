@@ -52,6 +52,8 @@ class NewtonResult:
     iterations: int
     near: BangBang | None = None
     note: str = ""
+    #: The last iterate of a run that failed (where an abnormal fit may start), or None.
+    last: BangBang | None = None
 
 
 @dataclass(frozen=True)
@@ -134,9 +136,15 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
         bb = rb
     got = _fit_and_refit(fit, bb, slsqp)
     if not got.ok:
-        return got
+        ab = _abnormal(fit, got.bb) if got.bb is not None else None
+        if ab is None:
+            return got
+        return _final_checks(fit, ab[0], ab[1], got.iterations + ab[2], got.removed_arcs)
     bb, iterations, removed = got.bb, got.iterations, got.removed_arcs
     bb, miss = _polish(fit, bb)
+    ab = _abnormal(fit, bb) if np.isfinite(miss) else None
+    if ab is not None and abs(ab[0].tf - bb.tf) <= tune.abnormal_gap * bb.tf:
+        return _final_checks(fit, ab[0], ab[1], iterations + ab[2], removed)
     if not np.isfinite(miss) or miss > tune.accept_miss:
         return SwitchResult(ok=False, reason=f"terminal condition not met (miss {miss:.1e})",
                             bb=bb, terminal_miss=miss, iterations=iterations, removed_arcs=removed)
@@ -164,7 +172,8 @@ def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
             res = _optimize(fit, bb)
         total += res.iterations
         if res.bb is None:
-            return SwitchResult(ok=False, reason=res.reason, iterations=total, removed_arcs=removed)
+            return SwitchResult(ok=False, reason=res.reason, bb=res.last, iterations=total,
+                                removed_arcs=removed)
         note = res.note
         bb, r = remove_short_arcs(res.bb, fit.tune.merge_arc * res.bb.tf)
         if r == 0:
@@ -433,6 +442,7 @@ def _kkt_newton(fit: _Fit, bb: BangBang) -> NewtonResult:
     ``rtol_far`` to ``rtol`` as it converges.
     """
     t = fit.tune
+    nw = None
     try:
         nw = _Newton(fit, bb)
         stalled = 0
@@ -452,9 +462,91 @@ def _kkt_newton(fit: _Fit, bb: BangBang) -> NewtonResult:
             return NewtonResult(bb.with_z(nw.z), "", t.max_newton)   # the polish tightens x(tf) = x_f
         near = bb.with_z(nw.z) if (c < t.near_c and g < t.near_g) else None
         return NewtonResult(None, f"KKT Newton did not converge (|c| = {c:.1e}, |g| = {g:.1e})",
-                            t.max_newton, near)
+                            t.max_newton, near, last=bb.with_z(nw.z))
     except (Sticking, RuntimeError, np.linalg.LinAlgError) as exc:
-        return NewtonResult(None, f"KKT Newton failed: {exc}", 0)
+        return NewtonResult(None, f"KKT Newton failed: {exc}", 0,
+                            last=bb.with_z(nw.z) if nw is not None else None)
+
+
+# ---- abnormal extremals --------------------------------------------------------------------
+
+
+def _abnormal(fit: _Fit, bb: BangBang):
+    """The abnormal extremal (p₀ = 0) near ``bb``: (BangBang, miss, iterations), or None.
+
+    Where the minimum time is reached with p₀ = 0 in H = p₀ + pᵀf (Pontryagin et al.
+    1962, ch. 1; the harmonic oscillator from a point whose last arc lasts exactly π),
+    the multipliers of min tf s.t. x(tf; z) = x_f satisfy the Fritz John conditions
+    with p₀ = 0: Sᵀν = 0, ν ≠ 0.  No KKT point exists (e_tf is not in the row space of
+    S), so the KKT Newton stalls and SLSQP creeps: both stop some √eps away, with ν
+    growing like 1/|z − z*| and its sign left to round-off.  The point itself solves
+
+        x(tf; z) − x_f = 0,   S(z)ᵀν = 0,   νᵀν = 1,
+
+    nc + nz + 1 equations in nz + nc unknowns, which Gauss-Newton solves to round-off
+    where the solution is isolated (the Jacobian, with the Hessian of νᵀx(tf; z) by
+    forward differences of S, has full column rank).  Tried only from an iterate whose
+    S is close to rank-deficient (singular value ratio below ``abnormal_trigger``);
+    kept only when it converges and its Jacobian's condition number is below
+    ``abnormal_cond`` (a terminal condition whose gradient vanishes on the whole target,
+    q3(tf) = 1 on |q| = 1, has a manifold of such points, not an isolated one).
+    Whether ν or −ν gives a costate that minimizes H is for the necessary conditions
+    (toc_cli.check.necessary) to say.  An arc shorter than ``degenerate_arc``·tf is
+    first tried removed: at the harmonic oscillator's (∓4, 0) the first arc has length
+    0 and the nearby solution of the system above gives it a negative one.
+    """
+    short, removed = remove_short_arcs(bb, fit.tune.degenerate_arc * bb.tf)
+    for start in ([short] if removed else []) + [bb]:
+        got = _abnormal_from(fit, start)
+        if got is not None:
+            return got
+    return None
+
+
+def _abnormal_from(fit: _Fit, bb: BangBang):
+    """:func:`_abnormal` from one structure."""
+    tune, nz = fit.tune, bb.n_switches + 1
+    try:
+        c, S = fit.miss(bb, tune.rtol)
+    except (Sticking, RuntimeError):
+        return None
+    nc = len(c)
+    if not 0 < nc <= nz or not np.all(np.isfinite(S)):
+        return None
+    U, sv, _ = np.linalg.svd(S)
+    if not sv[-1] < tune.abnormal_trigger * sv[0]:
+        return None
+    z, nu = bb.z(), U[:, -1]
+    h = max(tune.hess_min, np.sqrt(tune.rtol) * tune.hess_sqrt) * max(1.0, bb.tf)
+    for it in range(1, tune.abnormal_iters + 1):
+        try:
+            H = np.zeros((nz, nz))
+            for k in range(nz):
+                zk = z.copy()
+                zk[k] += h
+                H[:, k] = (fit.miss(bb.with_z(zk), tune.rtol)[1] - S).T @ nu / h
+        except (Sticking, RuntimeError):
+            return None
+        H = (H + H.T) / 2
+        F = np.concatenate([c, S.T @ nu, [nu @ nu - 1.0]])
+        J = np.block([[S, np.zeros((nc, nc))], [H, S.T], [np.zeros((1, nz)), 2.0 * nu[None, :]]])
+        if np.linalg.norm(F) < tune.tol * tune.stop_c:
+            if not np.linalg.cond(J) < tune.abnormal_cond:
+                return None
+            out, _ = remove_short_arcs(bb.with_z(z), tune.merge_arc * z[-1])
+            return out, float(np.linalg.norm(c)), it
+        d = np.linalg.lstsq(J, -F, rcond=None)[0]
+        lam = 1.0
+        while not _ordered(bb, z + lam * d[:nz]):
+            lam /= 2
+            if lam < tune.lambda_fail:
+                return None
+        z, nu = z + lam * d[:nz], nu + lam * d[nz:]
+        try:
+            c, S = fit.miss(bb.with_z(z), tune.rtol)
+        except (Sticking, RuntimeError):
+            return None
+    return None
 
 
 # ---- SLSQP fallback -----------------------------------------------------------------------
@@ -462,6 +554,14 @@ def _kkt_newton(fit: _Fit, bb: BangBang) -> NewtonResult:
 
 class _Abort(Exception):
     pass
+
+
+class _Found(Exception):
+    """An abnormal extremal found from an SLSQP iterate (see :func:`_optimize`)."""
+
+    def __init__(self, bb: BangBang):
+        super().__init__("abnormal extremal")
+        self.bb = bb
 
 
 def _order_rows(bb: BangBang) -> np.ndarray:
@@ -501,6 +601,21 @@ def _optimize(fit: _Fit, bb: BangBang) -> NewtonResult:
 
     G = _order_rows(bb)
     last: deque = deque(maxlen=2)                        # tf of the last two iterates
+    tried, count = [t.abnormal_trigger], [0]
+
+    def callback(z):
+        last.append(float(z[-1]))
+        count[0] += 1
+        # SLSQP creeps towards an abnormal extremal (no KKT point: ν grows without bound);
+        # close to one, its own system finishes it (each time S is 10× closer to rank-deficient)
+        c, S = evaluate(z)
+        sv = np.linalg.svd(S, compute_uv=False)
+        ratio = sv[-1] / sv[0] if sv.size and sv[0] > 0 else 1.0
+        if ratio < tried[0] and np.linalg.norm(c) < t.abnormal_near * fit.x_scale:
+            tried[0] = ratio / 10
+            got = _abnormal(fit, bb.with_z(z))
+            if got is not None:
+                raise _Found(got[0])
     cons = [{"type": "eq", "fun": lambda z: evaluate(z)[0], "jac": lambda z: evaluate(z)[1]},
             {"type": "ineq", "fun": lambda z: G @ z, "jac": lambda z: G}]
     obj_grad = np.zeros(bb.n_switches + 1)
@@ -510,7 +625,9 @@ def _optimize(fit: _Fit, bb: BangBang) -> NewtonResult:
             warnings.simplefilter("ignore")
             res = minimize(lambda z: z[-1], bb.z(), jac=lambda z: obj_grad, method="SLSQP",
                            constraints=cons, options={"maxiter": t.slsqp_maxiter, "ftol": t.slsqp_ftol},
-                           callback=lambda z: last.append(float(z[-1])))
+                           callback=callback)
+    except _Found as found:
+        return NewtonResult(found.bb, "", count[0])
     except _Abort as exc:
         return NewtonResult(None, str(exc), 0)
     except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
