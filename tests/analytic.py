@@ -13,7 +13,10 @@ def harmonic_oscillator_optimum(x0=(-5.0, 5.0), max_arcs=8):
     (s, 0): z(t) = z(0) e^{-it}.  The costate p2 is a sinusoid of period 2π,
     so interior arcs last exactly π (the switching curve of unit semicircles).
     Unknowns: the first and last arc lengths in (0, π], for each first sign
-    and number of interior arcs; the root equations use the exact flow.
+    and number of interior arcs; the root equations use the exact flow.  Where
+    an end arc lasts exactly π (x0 on a switching curve: an abnormal extremal)
+    the root is double and fsolve stops some 1e-9 away; that length is then
+    pinned to π and the other one solved alone.
     Returns (tf, switch_times, first_sign).
     """
     z0 = complex(*x0)
@@ -37,6 +40,7 @@ def harmonic_oscillator_optimum(x0=(-5.0, 5.0), max_arcs=8):
                     v, _, ier, _ = fsolve(F, [g1, g2], full_output=True, xtol=1e-14)
                     if ier != 1 or np.max(np.abs(F(v))) > 1e-12:
                         continue
+                    v = _pinned_at_pi(F, v)
                     if not (0 < v[0] <= np.pi + 1e-12 and 0 < v[1] <= np.pi + 1e-12):
                         continue
                     tf = v[0] + k * np.pi + v[1]
@@ -44,6 +48,21 @@ def harmonic_oscillator_optimum(x0=(-5.0, 5.0), max_arcs=8):
                         switches = [v[0] + j * np.pi for j in range(k + 1)]
                         best = (tf, switches, s1)
     return best
+
+
+def _pinned_at_pi(F, v):
+    """``v`` with an end arc length within 1e-6 of π set to π and the other re-solved
+    (least squares on the two residuals), when that meets F = 0 to 1e-13."""
+    from scipy.optimize import least_squares
+
+    for k in (0, 1):
+        if abs(v[k] - np.pi) < 1e-6:
+            def G(w, k=k):
+                return F([np.pi, w[0]] if k == 0 else [w[0], np.pi])
+            r = least_squares(G, [v[1 - k]], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            if np.max(np.abs(r.fun)) < 1e-13:
+                return np.array([np.pi, r.x[0]] if k == 0 else [r.x[0], np.pi])
+    return v
 
 
 def double_integrator_soft_lq(x0, xf, tf, r, t):

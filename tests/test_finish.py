@@ -155,3 +155,42 @@ def test_an_slsqp_finish_cut_by_its_iteration_limit_says_so():
     assert cut.bb is not None and "iteration limit (finish.slsqp_maxiter = 3)" in cut.note
     full = run(30)                            # converged by then: tf stays put to round-off
     assert full.note == "" and abs(full.bb.tf - float(harmonic_oscillator_optimum()[0])) < 1e-10
+
+
+@pytest.mark.parametrize("x0, exact, seed", [
+    # an arc of exactly π into the target: p2(tf) = 0, so H(tf) = p0 and p0 = 0
+    ((-4.0, 0.0), 2 * np.pi, ([-1.0, 1.0], [2.9], 6.4)),        # about (-1, 0) to (2, 0), then about (1, 0)
+    ((2.0, 0.0), np.pi, ([1.0], [], 3.3)),                      # one half turn about (1, 0)
+    ((-1.0, 3.0), 1.5 * np.pi, ([-1.0, 1.0], [1.7], 4.9)),      # a quarter turn to (2, 0), then a half turn
+])
+def test_abnormal_extremals_are_finished_to_round_off(problems_dir, x0, exact, seed):
+    """Harmonic oscillator from points whose optimal last arc lasts exactly π: abnormal
+    extremals (p₀ = 0), where no KKT point exists.  The KKT Newton cannot converge and SLSQP
+    alone stops some 1e-7 away (its ν grows without bound); the abnormal system
+    (x(tf) = x_f, Sᵀν = 0, |ν| = 1) ends the finish at the closed-form tf, and the necessary
+    conditions hold with p₀ = 0."""
+    from toc_cli.check.necessary import check_necessary
+    from toc_cli.model.problem import problem_from_text
+
+    p = problem_from_text((problems_dir / "harmonic_oscillator.yaml").read_text(),
+                          [f"initial.x1={x0[0]}", f"initial.x2={x0[1]}"])
+    vals, sws, tf = seed
+    res = solve_bang_bang(p, BangBang(values=[np.array(vals)], switches=[np.array(sws)], tf=tf))
+    assert res.ok, res.reason
+    assert abs(res.bb.tf - exact) < 1e-11 * exact, (res.bb.tf, exact)
+    nec = check_necessary(p, Flow(p), res.bb)
+    assert nec.consistent and nec.p0 == 0.0, nec.failures
+
+
+def test_abnormal_system_needs_a_near_rank_deficient_s(problems_dir):
+    """A normal optimum (the oscillator from (-5, 5): S has full rank) is not handed to the
+    abnormal system; the finish's tf is the closed form's."""
+    from toc_cli.finish import switching as SW
+    from toc_cli.settings import DEFAULT
+
+    p = load_problem(problems_dir / "harmonic_oscillator.yaml")
+    tf, switches, s1 = harmonic_oscillator_optimum()
+    bb = BangBang(values=[np.array([s1 * (-1) ** k for k in range(len(switches) + 1)])],
+                  switches=[np.array(switches)], tf=tf)
+    fit = SW._Fit.of(p, Flow(p), DEFAULT.finish)
+    assert SW._abnormal(fit, bb) is None

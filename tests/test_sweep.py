@@ -157,3 +157,25 @@ def test_asymmetric_sweep_matches_single_solves(tmp_path):
             assert single.final.verified
             assert abs(res.tf[i, j] - single.tf) <= 1e-7 * single.tf, (x, v, res.tf[i, j], single.tf)
             assert res.terminal_miss[i, j] < 1e-8
+
+
+def test_sweep_through_abnormal_points_of_the_oscillator(problems_dir):
+    """A grid of the harmonic oscillator around (2, 0), one half turn about (1, 0) into the
+    target (tf = π): its only arc lasts exactly π, an abnormal extremal (p₀ = 0).  Every
+    point matches the closed form, and (2, 0) is finished from its neighbours' structures
+    (the abnormal system of the finish), not by the full pipeline."""
+    from analytic import harmonic_oscillator_optimum
+
+    from toc_cli.commands.sweep import sweep_chunk
+    from toc_cli.settings import SolveOptions
+
+    xs, vs = [1.5, 2.0, 2.5], [-0.5, 0.0, 0.5]
+    points = [(idx, [f"initial.x1={xs[idx[0]]}", f"initial.x2={vs[idx[1]]}"]) for idx in snake((3, 3))]
+    recs = {tuple(r["index"]): r for r in sweep_chunk((problems_dir / "harmonic_oscillator.yaml").read_text(),
+                                                      [], points, SolveOptions())}
+    for (i, j), r in recs.items():
+        exact = harmonic_oscillator_optimum((xs[i], vs[j]))[0]
+        assert r["status"] == "converged", r
+        assert abs(r["tf"] - exact) < 1e-9 * exact, ((xs[i], vs[j]), r["tf"], exact)
+    assert abs(recs[(1, 1)]["tf"] - np.pi) < 1e-11 * np.pi
+    assert recs[(1, 1)]["source"].startswith("neighbour"), recs[(1, 1)]
