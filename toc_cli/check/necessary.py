@@ -18,13 +18,14 @@ searches that family, by linear programming, for a member that meets eq. 10.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import odeint
 from scipy.optimize import linprog
 
-from ..model.flow import ArcOptions, Flow, control_at, integrate_arcs
+from ..model.flow import ArcOptions, Flow, controls_on, integrate_arcs
 from ..model.problem import Problem
 from ..model.structure import BangBang
 from ..settings import DEFAULT, VerifyTuning
@@ -160,7 +161,11 @@ def costate_trajectory(problem: Problem, flow: Flow, segs, p_tf: np.ndarray, *, 
 
 def _sweep_piece(flow: Flow, sg, p, grid, tune: VerifyTuning) -> np.ndarray:
     """Integrate [x; p] backward over one piece; fill Y at the masked grid times (``grid`` =
-    (t_all, mask, Y)); p at its start."""
+    (t_all, mask, Y)); p at its start.
+
+    LSODA (scipy's odeint) steps in compiled code and interpolates to the grid times itself;
+    the costate only needs to be accurate to the conditions' tolerances (H constant to
+    ``hamiltonian_spread``, σ = 0 at the switches to ``sigma_at_switch``), far above its rtol."""
     (t_all, mask, Y), n = grid, flow.n
 
     calls = [0]
@@ -174,14 +179,30 @@ def _sweep_piece(flow: Flow, sg, p, grid, tune: VerifyTuning) -> np.ndarray:
         return np.concatenate([fv, -J.T @ y[n:]])
 
     a, b = float(sg.t[-1]), float(sg.t[0])
-    te = t_all[mask][::-1]
+    te = t_all[mask][::-1]                        # descending, within [b, a]
     idx = np.flatnonzero(mask)[::-1]
     y = np.concatenate([sg.x[:, -1], p])          # the forward x at the piece's end
-    sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=tune.necessary_rtol, atol=tune.necessary_atol,
-                    t_eval=np.r_[te, b] if (te.size == 0 or te[-1] != b) else te)
+    if not a > b:                                  # a zero-length piece (an event at tf)
+        Y[:, idx] = y[:, None]
+        return p
+    # LSODA refuses output times within round-off of each other: such times share a row
+    tol = 1e-12 * max(1.0, abs(a))
+    ts, at = [a], np.zeros(te.size, int)
+    for k, tk in enumerate(te):
+        if ts[-1] - tk > tol:
+            ts.append(tk)
+        at[k] = len(ts) - 1
+    if ts[-1] - b > tol:
+        ts.append(b)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")            # the outcome is checked below
+        sol, info = odeint(rhs, y, np.array(ts), tfirst=True, rtol=tune.necessary_rtol,
+                           atol=tune.necessary_atol, mxstep=tune.sweep_max_rhs, full_output=True)
+    if info["message"] != "Integration successful." or not np.all(np.isfinite(sol)):
+        raise RuntimeError(f"the costate sweep failed ({info['message']})")
     if te.size:
-        Y[:, idx] = sol.y[:, : te.size]
-    return sol.y[n:, -1]
+        Y[:, idx] = sol[at].T
+    return sol[-1, n:]
 
 
 def _jump(flow: Flow, prev, nxt, p) -> np.ndarray:
@@ -215,7 +236,7 @@ class _Check:
         """:func:`conditions` on the costate sweep from ν or from a whole p(tf)."""
         t, x, p, Sg = self.sweep(nu, p_tf)
         bb = self.bb
-        U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T      # (m, N)
+        U = controls_on(bb.values, bb.switches, t)      # (m, N)
         return conditions(self.problem, self.flow, bb, (t, x, p, U, Sg), self.tune, p0=p0)
 
 
@@ -332,7 +353,7 @@ def _singular_multipliers(check: _Check, nu, S_fixed) -> np.ndarray:
         return nu
     t = np.linspace(0.0, float(check.segs[-1].t[-1]), tune.costate_points)   # costate_trajectory's grid
     mask = _on_singular_arcs(problem, bb, t)
-    U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
+    U = controls_on(bb.values, bb.switches, t)
 
     def sigma(v):
         _, x, p, Sg = check.sweep(v)
@@ -459,7 +480,7 @@ def _family(check: _Check, nu, S_fixed) -> _Family | None:
     Pn = [check.sweep(v)[2] for v in null]
     if not (np.all(np.isfinite(P0)) and all(np.all(np.isfinite(P)) for P in Pn)):
         return None
-    U = np.array([control_at(bb.values, bb.switches, tk) for tk in t]).T
+    U = controls_on(bb.values, bb.switches, t)
     near, singular = _near_switches(bb, t, tune), _on_singular_arcs(problem, bb, t)
     keep = ~near & ~singular.any(axis=0)
     f_u = flow.f_vec(x, U, Sg)

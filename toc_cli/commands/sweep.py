@@ -182,16 +182,22 @@ def _from_neighbour(p, flow, neighbours: list[BangBang], tuning: Tuning, slsqp: 
     return None
 
 
-def grid_neighbours(index: tuple, previous: tuple | None, solved: dict) -> list[BangBang]:
+def grid_neighbours(index: tuple, previous: tuple | None, solved: dict, reach: int = 2) -> list[BangBang]:
     """Solutions of the solved points next to ``index`` on the grid: the walk's previous
-    point first, then those one step away along any axis."""
+    point first, then those one step away along any axis, then (where the point one step
+    away is not solved: a trivial point at the target, or one still waiting) those up to
+    ``reach`` steps away."""
     out = [solved[previous]] if previous in solved else []
+    farther = []
     for axis in range(len(index)):
         for step in (-1, 1):
-            k = (*index[:axis], index[axis] + step, *index[axis + 1:])
-            if k != previous and k in solved:
-                out.append(solved[k])
-    return out
+            for k in range(1, reach + 1):
+                j = (*index[:axis], index[axis] + k * step, *index[axis + 1:])
+                if j in solved:
+                    if j != previous:
+                        (out if k == 1 else farther).append(solved[j])
+                    break
+    return out + farther
 
 
 def _full(p, opts: SolveOptions) -> dict:

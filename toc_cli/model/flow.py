@@ -157,6 +157,12 @@ def control_at(values, switches, t):
     return np.array([v[int(np.searchsorted(sw, t, side="right"))] for v, sw in zip(values, switches)])
 
 
+def controls_on(values, switches, t) -> np.ndarray:
+    """:func:`control_at` at every time of the array ``t``: shape (m, N)."""
+    t = np.asarray(t, float)
+    return np.array([np.asarray(v)[np.searchsorted(sw, t, side="right")] for v, sw in zip(values, switches)])
+
+
 @dataclass(frozen=True)
 class ArcOptions:
     """How :func:`integrate_arcs` integrates.

@@ -7,6 +7,8 @@ YAML loader knows it, the line.
 
 from __future__ import annotations
 
+import copy
+import functools
 import re
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -252,7 +254,16 @@ def _to_python(loader, node, path: str, lines: dict[str, int]):
 
 
 def load_yaml_text(text: str) -> tuple[Any, dict[str, int]]:
-    """Parse YAML text without aliases; return (data, {dotted key: line})."""
+    """Parse YAML text without aliases; return (data, {dotted key: line}).
+
+    The last texts' parses are kept (a sweep parses the same file and the same override
+    values at every point); each call gets its own copy."""
+    data, lines = _parsed(text)
+    return copy.deepcopy(data), dict(lines)
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(text: str) -> tuple[Any, dict[str, int]]:
     lines: dict[str, int] = {}
     loader = _NoAliasLoader(text)
     try:

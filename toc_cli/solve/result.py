@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from ..model.flow import control_at
+from ..model.flow import controls_on
 from ..status import FinishStatus, Status
 
 if TYPE_CHECKING:                       # (types only: no import cycle at run time)
@@ -44,7 +44,7 @@ class BangBangAnswer:
 
     def controls(self, t: np.ndarray) -> np.ndarray:
         """u at the times ``t``, shape (m, N); right-continuous at a switch."""
-        return np.array([control_at(self.structure.values, self.structure.switches, tk) for tk in t]).T
+        return controls_on(self.structure.values, self.structure.switches, t)
 
     def arc_kinds(self, problem: Problem) -> list[list[str]]:
         """Per control, ``lower``, ``upper`` or ``singular`` for each arc."""
