@@ -50,6 +50,7 @@ class Flow:
         self.ns = len(self.sign_args)
         self._key = list(problem.cache_key)
         self._sym = None
+        self._odes: dict = {}             # Fortran DOP853 integrators by function and options
         funcs = compiled_set(["flow", *self._key], self._build)
         self._f = funcs["f_vec"][1]                                            # on arrays (f_vec)
         self._fs = scalar_from(funcs["f"])
@@ -305,13 +306,23 @@ def _resign(flow, x, u, s):
     return flow.initial_signs(x, u)
 
 
-def _piece_fortran(rhs, y0, span, tol, bound, nsteps):
+def _piece_fortran(flow, fn, us, y0, span, tol, bound):
     """DOP853 from scipy's Fortran ``ode`` interface: the same method as solve_ivp's
-    DOP853 with the stepping loop in compiled code (several times faster); ``bound`` =
-    (x_max or None, n): the blow-up bound on the first n components."""
+    DOP853 with the stepping loop in compiled code (several times faster) on ẏ = fn(*y, *us);
+    ``bound`` = (x_max or None, n): the blow-up bound on the first n components.  One
+    integrator per function and tolerances is kept on the flow (setting one up costs about
+    as much as a short arc)."""
     (a, b), (rtol, atol), (x_max, n) = span, tol, bound
-    r = ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol, nsteps=nsteps)
+    key = (id(fn), rtol, atol)
+    got = flow._odes.get(key)
+    if got is None or got[0] is not fn:
+        def rhs(t, y, *args):
+            return fn(*y.tolist(), *args)
+        got = flow._odes[key] = (fn, ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol,
+                                                             nsteps=flow.eps.max_steps))
+    r = got[1]
     r.set_initial_value(y0, a)
+    r.set_f_params(*us)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
         y = r.integrate(b)
@@ -348,24 +359,16 @@ def _piece(flow, state, span, run: _Run, skip=None):
     n = flow.n
     watched = [j for j in range(flow.ns) if skip is None or not skip[j]]
 
-    if sens:
-        fn = flow.sens_rhs(S.shape[1])
-        us = (*_floats(u), *_floats(s))
+    fn = flow.sens_rhs(S.shape[1]) if sens else flow._fs
+    us = (*_floats(u), *_floats(s))
 
-        def rhs(t, y):
-            return fn(*y.tolist(), *us)
+    def rhs(t, y):
+        return fn(*y.tolist(), *us)
 
-        y0 = np.concatenate([x, S.ravel()])
-    else:
-        fs, us = flow._fs, (*_floats(u), *_floats(s))
-
-        def rhs(t, y):
-            return fs(*y.tolist(), *us)
-
-        y0 = x
+    y0 = np.concatenate([x, S.ravel()]) if sens else x
     if not watched and not dense:
         try:
-            y = _piece_fortran(rhs, y0, (a, b), (rtol, atol), (x_max, n), flow.eps.max_steps)
+            y = _piece_fortran(flow, fn, us, y0, (a, b), (rtol, atol), (x_max, n))
             return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
         except Diverged:
             pass        # e.g. "step size too small" on a sliver of an arc: solve_ivp below decides
