@@ -194,3 +194,34 @@ def test_abnormal_system_needs_a_near_rank_deficient_s(problems_dir):
                   switches=[np.array(switches)], tf=tf)
     fit = SW._Fit.of(p, Flow(p), DEFAULT.finish)
     assert SW._abnormal(fit, bb) is None
+
+
+def test_restoration_holds_an_arc_the_plain_step_would_shrink_away():
+    """The minimum-norm restoration step with the arcs it would cut held at their length:
+    the linearized terminal condition is still met and the held arc keeps its length."""
+    from toc_cli.finish.switching import _held_step
+
+    bb = BangBang(values=[np.array([1.0, -1.0])], switches=[np.array([1.0])], tf=1.1)
+    z, S, c = bb.z(), np.array([[1.0, 0.0]]), np.array([-0.5])
+    plain = np.linalg.lstsq(S, -c, rcond=None)[0]
+    assert plain[1] - plain[0] < -0.9 * 0.1                 # it would take 90 % of the last arc
+    dz = _held_step(bb, z, S, c, 0.9)
+    np.testing.assert_allclose(S @ dz, -c, atol=1e-14)
+    assert abs(dz[1] - dz[0]) < 1e-14                        # the last arc keeps its length
+
+
+def test_newton_from_a_neighbours_structure_whose_last_arc_must_grow(problems_dir):
+    """The oscillator from (2, -5), seeded with the exact solution of (1.5, -5) (same four
+    arcs): the plain restoration step shrank the short last arc to the ordering bound and
+    stopped with a miss of 0.18, so the KKT Newton failed; holding that arc, the finish
+    (Newton only, no SLSQP) reaches the closed form."""
+    from toc_cli.model.problem import problem_from_text
+
+    src = (problems_dir / "harmonic_oscillator.yaml").read_text()
+    p = problem_from_text(src, ["initial.x1=2.0", "initial.x2=-5.0"])
+    tf, sw, s1 = harmonic_oscillator_optimum((1.5, -5.0))
+    seed = BangBang(values=[np.array([s1 * (-1) ** k for k in range(len(sw) + 1)])], switches=[np.array(sw)], tf=tf)
+    res = solve_bang_bang(p, seed, limits=Limits(slsqp=False))
+    exact = harmonic_oscillator_optimum((2.0, -5.0))[0]
+    assert res.ok, res.reason
+    assert abs(res.bb.tf - exact) < 1e-10 * exact

@@ -250,7 +250,7 @@ def _restore(fit: _Fit, bb: BangBang):
     for _ in range(tune.restore_iters):
         if miss < tune.restore_done:
             break
-        dz = np.linalg.lstsq(S, -c, rcond=None)[0]
+        dz = _held_step(bb, z, S, c, tune.restore_frac)
         big = np.max(np.abs(dz)) / (tune.restore_step * z[-1])
         dz = dz / big if big > 1 else dz
         zt = z + _to_boundary(bb, z, dz, tune.restore_frac) * dz
@@ -262,6 +262,41 @@ def _restore(fit: _Fit, bb: BangBang):
             break
         z, c, S, miss = zt, ct, St, float(np.linalg.norm(ct))
     return bb.with_z(z), miss
+
+
+def _arc_rows(bb: BangBang) -> list:
+    """Per arc (control by control): the row r with r·z = the arc's length."""
+    nz, rows, k = bb.n_switches + 1, [], 0
+    for sw in bb.switches:
+        idx = [*range(k, k + len(sw)), nz - 1]
+        prev = None
+        for j in idx:
+            r = np.zeros(nz)
+            r[j] = 1.0
+            if prev is not None:
+                r[prev] = -1.0
+            rows.append(r)
+            prev = j
+        k += len(sw)
+    return rows
+
+
+def _held_step(bb: BangBang, z, S, c, frac: float) -> np.ndarray:
+    """The minimum-norm step onto x(tf; z) = x_f with the arcs it would shrink by more than
+    ``frac`` of their length held at their length (an active set, grown until no other arc
+    is cut or no freedom is left): where the plain step runs into the ordering, cutting it
+    short leaves the miss; holding the arc lets the other times take up the change."""
+    rows = _arc_rows(bb)
+    held: list = []
+    dz = np.linalg.lstsq(S, -c, rcond=None)[0]
+    while len(held) + len(c) < len(z):
+        cut = [i for i, r in enumerate(rows) if i not in held and r @ dz < 0 and -(r @ dz) > frac * (r @ z)]
+        if not cut:
+            break
+        held += cut
+        A = np.vstack([S, *[rows[i] for i in held]])
+        dz = np.linalg.lstsq(A, np.concatenate([-c, np.zeros(len(held))]), rcond=None)[0]
+    return dz
 
 
 def _to_boundary(bb: BangBang, z, dz, frac: float) -> float:
