@@ -264,29 +264,12 @@ def _restore(fit: _Fit, bb: BangBang):
     return bb.with_z(z), miss
 
 
-def _arc_rows(bb: BangBang) -> list:
-    """Per arc (control by control): the row r with r·z = the arc's length."""
-    nz, rows, k = bb.n_switches + 1, [], 0
-    for sw in bb.switches:
-        idx = [*range(k, k + len(sw)), nz - 1]
-        prev = None
-        for j in idx:
-            r = np.zeros(nz)
-            r[j] = 1.0
-            if prev is not None:
-                r[prev] = -1.0
-            rows.append(r)
-            prev = j
-        k += len(sw)
-    return rows
-
-
 def _held_step(bb: BangBang, z, S, c, frac: float) -> np.ndarray:
     """The minimum-norm step onto x(tf; z) = x_f with the arcs it would shrink by more than
     ``frac`` of their length held at their length (an active set, grown until no other arc
     is cut or no freedom is left): where the plain step runs into the ordering, cutting it
     short leaves the miss; holding the arc lets the other times take up the change."""
-    rows = _arc_rows(bb)
+    rows = _order_rows(bb)             # row i · z = the length of arc i
     held: list = []
     dz = np.linalg.lstsq(S, -c, rcond=None)[0]
     while len(held) + len(c) < len(z):
