@@ -164,15 +164,17 @@ NEIGHBOUR_LAST = Policy(slsqp=True, replay_grid=False)
 
 def _from_neighbour(p, flow, neighbours: list[BangBang], tuning: Tuning, slsqp: bool = True) -> dict | None:
     """Finish a point from its solved neighbours' bang-bang solutions (the previous point of
-    the walk first): each one's own structure, then the edited ones, then (``slsqp``) the
-    first one's with SLSQP; None when none is accepted."""
+    the walk first): each one's own structure, then (``slsqp``) the first one's with SLSQP,
+    then the edited ones; None when none is accepted."""
     seeds = [list(neighbour_seeds(p, bb, tuning)) for bb in neighbours]
     # every neighbour's own structure, then the edits of the two nearest (each failed
     # edit costs a Newton solve; a point that needs more gets the full pipeline)
-    ordered = [(*s[0], NEIGHBOUR_POLICY) for s in seeds] + [(*e, NEIGHBOUR_POLICY) for s in seeds[:2]
-                                                            for e in s[1:]]
-    if slsqp:
-        ordered.append((f"{seeds[0][0][0]} (SLSQP)", seeds[0][0][1], NEIGHBOUR_LAST))
+    plain = [(*s[0], NEIGHBOUR_POLICY) for s in seeds]
+    edits = [(*e, NEIGHBOUR_POLICY) for s in seeds[:2] for e in s[1:]]
+    # a point that waited has had its edits tried once: SLSQP before them (the points
+    # that wait are mostly abnormal extremals, which no Newton from any seed finishes)
+    last = [(f"{seeds[0][0][0]} (SLSQP)", seeds[0][0][1], NEIGHBOUR_LAST)] if slsqp else []
+    ordered = plain + last + edits
     for origin, seed, policy in ordered:
         cand = evaluate(p, seed, policy, source=origin, flow=flow, tuning=tuning)
         if cand.accepted:
