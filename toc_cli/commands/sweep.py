@@ -7,8 +7,10 @@ worker, and a lane's next chunk starts from the solutions of the one before.
 Inside a chunk each point is first tried from its neighbour's bang-bang
 solution: the switch times are made feasible for the new point, the finish
 lowers tf, and the answer is kept only when the replay verifies it and the
-necessary conditions of the minimum principle hold.  Otherwise the point
-gets the full pipeline (warm start, Fig. 1 loop, finish).
+necessary conditions of the minimum principle hold.  A point none of them
+reaches waits for the end of its chunk (more of its neighbours are solved by
+then) and is tried again, with SLSQP as well; only then does it get the full
+pipeline (warm start, Fig. 1 loop, finish).
 
 The result is one HDF5 file (``kind = "sweep"``) holding the grid axes and,
 per point, tf, status, terminal miss, BVP solves, switch count and source.
@@ -155,8 +157,8 @@ def neighbour_seeds(problem, prev: BangBang, tuning: Tuning = DEFAULT):
 
 #: A neighbour's structure is close to a solution: no feasibility stage, no SLSQP ...
 NEIGHBOUR_POLICY = Policy(slsqp=False, replay_grid=False)
-#: ... except for the last try, the nearest neighbour's own structure with the SLSQP
-#: fallback: the KKT Newton cannot converge where the answer is an abnormal extremal
+#: ... except, for a point that waited, the nearest neighbour's own structure with the
+#: SLSQP fallback: the KKT Newton cannot converge where the answer is an abnormal extremal
 #: (p₀ = 0, e.g. on the harmonic oscillator's switching curves), and SLSQP goes near enough
 #: for the finish's abnormal system (toc_cli.finish.switching) to end it.
 NEIGHBOUR_LAST = Policy(slsqp=True, replay_grid=False)

@@ -506,9 +506,11 @@ def _abnormal(fit: _Fit, bb: BangBang):
     forward differences of S, has full column rank).  Tried only from an iterate whose
     S is close to rank-deficient (singular value ratio below ``abnormal_trigger``);
     kept only when it converges and its Jacobian's condition number is below
-    ``abnormal_cond`` (a terminal condition whose gradient vanishes on the whole target,
-    q3(tf) = 1 on |q| = 1, has a manifold of such points, not an isolated one).
-    Whether ν or −ν gives a costate that minimizes H is for the necessary conditions
+    ``abnormal_cond`` (a manifold of solutions says nothing about where tf is least).
+    A terminal condition whose gradient vanishes at the target (the 180° slew's
+    q3(tf) = 1 on |q| = 1) makes S rank-deficient there too; its solution of the system
+    is isolated and is the optimum (it agrees with the regular form q4(tf) = 0 to
+    2e-14).  Whether ν or −ν gives a costate that minimizes H is for the necessary conditions
     (toc_cli.check.necessary) to say.  An arc shorter than ``degenerate_arc``·tf is
     first tried removed: at the harmonic oscillator's (∓4, 0) the first arc has length
     0 and the nearby solution of the system above gives it a negative one.
