@@ -634,7 +634,7 @@ def _optimize(fit: _Fit, bb: BangBang) -> NewtonResult:
         if ratio < tried[0] and np.linalg.norm(c) < t.abnormal_near * fit.x_scale:
             tried[0] = ratio / 10
             got = _abnormal(fit, bb.with_z(z))
-            if got is not None:
+            if got is not None and got[0].tf <= z[-1] * (1 + t.abnormal_gap):   # not behind SLSQP
                 raise _Found(got[0])
     cons = [{"type": "eq", "fun": lambda z: evaluate(z)[0], "jac": lambda z: evaluate(z)[1]},
             {"type": "ineq", "fun": lambda z: G @ z, "jac": lambda z: G}]
