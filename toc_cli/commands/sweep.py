@@ -170,7 +170,7 @@ def _from_neighbour(p, flow, neighbours: list[BangBang], tuning: Tuning, slsqp: 
     then the edited ones; None when none is accepted."""
     seeds = [list(neighbour_seeds(p, bb, tuning)) for bb in neighbours]
     # every neighbour's own structure, then the edits of the two nearest (each failed
-    # edit costs a Newton solve; a point that needs more gets the full pipeline)
+    # edit costs a Newton solve; a point that needs more waits, see sweep_chunk)
     plain = [(*s[0], NEIGHBOUR_POLICY) for s in seeds]
     edits = [(*e, NEIGHBOUR_POLICY) for s in seeds[:2] for e in s[1:]]
     # a point that waited has had its edits tried once: SLSQP before them (the points

@@ -364,15 +364,7 @@ class _Newton:
         """Hessian of νᵀx(tf; z) by forward differences of S."""
         if self.H is not None:
             return
-        t = self.tune
-        h = max(t.hess_min, np.sqrt(self.rt) * t.hess_sqrt) * max(1.0, self.bb.tf)
-        H = np.zeros((self.nz, self.nz))
-        for k in range(self.nz):
-            zk = self.z.copy()
-            zk[k] += h
-            _, Sk = self.eval(zk)
-            H[:, k] = (Sk - self.S).T @ self.nu / h
-        self.H = (H + H.T) / 2
+        self.H = _hessian(self.fit, self.bb, self.z, self.S, self.nu, self.rt)
 
     def direction(self):
         nc = len(self.c)
@@ -446,6 +438,19 @@ class _Newton:
         return (self.rt <= t.rtol and np.linalg.norm(self.c) < t.tol * t.stop_c
                 and np.linalg.norm(self.grad()) < t.tol * t.stop_g
                 and np.max(np.abs(dz)) < t.tol * t.stop_dz * max(1.0, self.z[-1]))
+
+
+def _hessian(fit: _Fit, bb: BangBang, z, S, nu, rtol: float) -> np.ndarray:
+    """The Hessian of νᵀx(tf; z) at z (S there), symmetrized, by forward differences of S
+    with the step max(hess_min, √rtol·hess_sqrt)·max(1, tf)."""
+    t, nz = fit.tune, len(z)
+    h = max(t.hess_min, np.sqrt(rtol) * t.hess_sqrt) * max(1.0, bb.tf)
+    H = np.zeros((nz, nz))
+    for k in range(nz):
+        zk = np.array(z, float)
+        zk[k] += h
+        H[:, k] = (fit.miss(bb.with_z(zk), rtol)[1] - S).T @ nu / h
+    return (H + H.T) / 2
 
 
 def _kkt_newton(fit: _Fit, bb: BangBang) -> NewtonResult:
@@ -537,17 +542,11 @@ def _abnormal_from(fit: _Fit, bb: BangBang):
     if not sv[-1] < tune.abnormal_trigger * sv[0]:
         return None
     z, nu = bb.z(), U[:, -1]
-    h = max(tune.hess_min, np.sqrt(tune.rtol) * tune.hess_sqrt) * max(1.0, bb.tf)
     for it in range(1, tune.abnormal_iters + 1):
         try:
-            H = np.zeros((nz, nz))
-            for k in range(nz):
-                zk = z.copy()
-                zk[k] += h
-                H[:, k] = (fit.miss(bb.with_z(zk), tune.rtol)[1] - S).T @ nu / h
+            H = _hessian(fit, bb, z, S, nu, tune.rtol)
         except (Sticking, RuntimeError):
             return None
-        H = (H + H.T) / 2
         F = np.concatenate([c, S.T @ nu, [nu @ nu - 1.0]])
         J = np.block([[S, np.zeros((nc, nc))], [H, S.T], [np.zeros((1, nz)), 2.0 * nu[None, :]]])
         if np.linalg.norm(F) < tune.tol * tune.stop_c:
