@@ -6,11 +6,14 @@ Writes OUT/bench.json and OUT/bench.md (``--out``, default results/, which git i
 the committed copy the README shows is docs/examples/, see ``make examples``) and
 prints the ratio table.
 
-Usage: python bench/run.py [--no-peer] [--strategy fast|paper] [--repeat R] [--out DIR] [PROBLEM ...]
+Usage: python bench/run.py [--no-peer] [--strategy fast|paper] [--repeat R] [--peer-limit S]
+                           [--out DIR] [PROBLEM ...]
 
 Each command runs ``--repeat`` times (default 3), toc and the peer alternating, and the
 fastest run counts: the machine is shared, and the minimum is the least disturbed
-measurement.
+measurement.  A peer run is stopped after ``--peer-limit`` seconds (default 120) and not
+repeated; its row then gives the limit as the peer's time and the ratio as an upper
+bound (``< r``).
 """
 
 from __future__ import annotations
@@ -85,9 +88,13 @@ def markdown(rows: list, strategy: str, N: int) -> str:
             v = r.get(k)
             return format(v, fmt) if isinstance(v, (int, float)) and v is not None else (r.get(k) or "—")
         note = f" ({r['peer_note']})" if r.get("peer_note") else ""
+        ratio = f('ratio_toc_over_peer', '.2f')
+        peer_s = f('peer_wall_s', '.2f')
+        if r.get("ratio_is_upper_bound"):
+            ratio, peer_s = f"< {ratio}", f"> {peer_s} (stopped)"
         md.append(f"| {r['problem']} | {f('toc_tf', '.10g')} | {f('toc_rel_error', '.1e')} | {f('bvp_solves', 'd')} | "
                   f"{f('toc_wall_s', '.2f')} | {f('peer_tf', '.8g')}{note} | {f('peer_rel_error', '.1e')} | "
-                  f"{f('peer_wall_s', '.2f')} | {f('ratio_toc_over_peer', '.2f')} | {f('toc_max_violation', '.1e')} | "
+                  f"{peer_s} | {ratio} | {f('toc_max_violation', '.1e')} | "
                   f"{f('peer_max_violation', '.1e')} |")
     return f"# toc benchmark (strategy {strategy}, peer N = {N})\n\n" + "\n".join(md) + "\n"
 
@@ -99,6 +106,8 @@ def main() -> int:
     ap.add_argument("--strategy", default="fast")
     ap.add_argument("--N", type=int, default=400)
     ap.add_argument("--repeat", type=int, default=3, help="runs of each command; the fastest counts")
+    ap.add_argument("--peer-limit", type=float, default=120.0,
+                    help="seconds after which a peer run is stopped (and not repeated)")
     ap.add_argument("--out", type=Path, default=ROOT / "results",
                     help="folder of bench.json and bench.md (default results/, not tracked)")
     args = ap.parse_args()
@@ -119,11 +128,14 @@ def main() -> int:
                                cwd=ROOT)
                 peer_cmd = [sys.executable, peer_py, f"{tmp}/{name}", str(args.N)]
             best_toc = best_peer = None
+            peer_timed_out = False
             for _ in range(args.repeat):
                 # toc and the peer alternate, so that both see the same spells of machine load
                 best_toc = _better(best_toc, _timed_once(toc_cmd, 900))
-                if peer_cmd:
-                    best_peer = _better(best_peer, _peer_wall(_timed_once(peer_cmd, 900)))
+                if peer_cmd and not peer_timed_out:
+                    got = _timed_once(peer_cmd, args.peer_limit)
+                    peer_timed_out = got[2] == "timeout"
+                    best_peer = _better(best_peer, _peer_wall(got))
             s, wall, err = best_toc
             row = {"problem": name, "reference_tf": ref.get("tf"), "toc_wall_s": round(wall, 3),
                    "toc_error": err}
@@ -136,6 +148,9 @@ def main() -> int:
                     row["toc_rel_error"] = abs(s["tf"] - ref["tf"]) / ref["tf"]
             if peer_cmd:
                 ps, pwall, perr = best_peer
+                if perr == "timeout":
+                    pwall, perr = args.peer_limit, f"stopped at --peer-limit {args.peer_limit:g} s"
+                    row["ratio_is_upper_bound"] = True
                 row.update({"peer_wall_s": round(pwall, 3), "peer_error": perr})
                 if ps:
                     row.update({"peer_tf": ps["tf"], "peer_status": ps["status"], "peer_model": ps["model"],

@@ -24,6 +24,10 @@ from rich.text import Text
 from typer.core import TyperGroup
 
 from .. import __version__
+from ..scipy_import import install as _lighter_scipy_import
+
+_lighter_scipy_import()                 # before anything imports scipy (toc_cli.scipy_import)
+
 from ..errors import InputError, TocError
 from ..io.summary import make_summary
 from ..jsonout import dumps as strict_json

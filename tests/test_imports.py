@@ -1,0 +1,59 @@
+"""The lighter scipy import (toc_cli.scipy_import) and what each command leaves unimported."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(code: str) -> dict:
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_scipy_docstrings_are_kept_without_the_capability_note():
+    """With the finder installed, scipy's decorated functions keep their own docstrings
+    (compared with a plain import in another interpreter), only the backend note is gone,
+    and the numerics are scipy's."""
+    probe = ("import json, scipy.special, scipy.integrate, scipy.optimize; "
+             "from scipy.integrate import solve_ivp; "
+             "d = scipy.special.erf.__doc__ or ''; "
+             "y = float(solve_ivp(lambda t, y: -y, (0, 1), [1.0], rtol=1e-10, atol=1e-12).y[0, -1]); "
+             "print(json.dumps({'has_doc': 'error function' in d, 'note': 'Array API' in d, 'y': y, "
+             "'doc_head': d.split('Parameters')[0][-200:]}))")
+    plain = _run(probe)
+    hooked = _run("from toc_cli.scipy_import import install; install(); " + probe)
+    assert hooked["has_doc"] and plain["has_doc"]
+    if not plain["note"]:
+        pytest.skip("this scipy writes no array-API note: the finder has nothing to save")
+    assert not hooked["note"]
+    assert hooked["y"] == plain["y"] and abs(hooked["y"] - 0.36787944117144233) < 1e-9
+
+
+def test_other_uses_of_the_doc_class_get_the_real_parse():
+    """Anything but the decorator's two uses builds scipy's own FunctionDoc."""
+    out = _run("import json; from toc_cli.scipy_import import install; install(); "
+               "import scipy.special; import scipy._lib._array_api as aa; "
+               "from scipy._lib._docscrape import FunctionDoc; "
+               "d = aa.FunctionDoc(scipy.special.erf); "
+               "print(json.dumps({'stub': aa.FunctionDoc is not FunctionDoc, "
+               "'params': [p.name for p in d['Parameters']], "
+               "'same': d['Parameters'] == FunctionDoc(scipy.special.erf)['Parameters']}))")
+    assert out["stub"] and out["same"] and out["params"]
+
+
+def test_help_imports_no_scipy_sympy_matplotlib_or_casadi():
+    code = ("import json, sys; sys.argv = ['toc', '--help']; from toc_cli.commands import cli; "
+            "import contextlib, io\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try:\n        cli.app()\n    except SystemExit:\n        pass\n"
+            "print(json.dumps({m: m in sys.modules for m in ('scipy', 'sympy', 'matplotlib', 'casadi')}))")
+    out = _run(code)
+    assert out == {"scipy": False, "sympy": False, "matplotlib": False, "casadi": False}
