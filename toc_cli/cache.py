@@ -26,6 +26,7 @@ bounded (:data:`MAX_BYTES`): past it, the oldest entries go.
 from __future__ import annotations
 
 import builtins
+import functools
 import hashlib
 import importlib
 import json
@@ -89,6 +90,19 @@ def clear() -> int:
     return n
 
 
+@functools.cache
+def sympy_version() -> str:
+    """sympy's version from its installed metadata (a cache key must not import sympy)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("sympy")
+    except PackageNotFoundError:              # pragma: no cover - a declared dependency
+        import sympy
+
+        return sympy.__version__
+
+
 def key_of(args, exprs, modules: str, cse: bool) -> str:
     """SHA-256 of everything the generated code depends on."""
     import sympy as sp
@@ -114,9 +128,7 @@ def compiled_set(parts: list[str], build):
     ``parts`` are strings that fix the derivation's result (e.g. the dynamics' ``srepr``):
     with them the whole derivation is skipped on a hit, not only the code generation.
     ``meta`` is JSON data kept beside each function (e.g. its shape)."""
-    import sympy as sp
-
-    key = hashlib.sha256("|".join([str(FORMAT), __version__, sp.__version__, "set", *parts]).encode()).hexdigest()
+    key = hashlib.sha256("|".join([str(FORMAT), __version__, sympy_version(), "set", *parts]).encode()).hexdigest()
 
     def build_set():
         out, items = {}, {}
@@ -336,9 +348,7 @@ def data_entry(parts: list[str]):
     """A JSON entry of data (not code) under ``parts``: (path, read, write); ``read()`` is
     the stored payload or None (absent, corrupt, foreign), ``write(payload)`` stores it
     atomically.  Off when the cache is off (read gives None, write does nothing)."""
-    import sympy as sp
-
-    key = hashlib.sha256("|".join([str(FORMAT), __version__, sp.__version__, "data", *parts]).encode()).hexdigest()
+    key = hashlib.sha256("|".join([str(FORMAT), __version__, sympy_version(), "data", *parts]).encode()).hexdigest()
     path = location() / f"{key}.json"
 
     def read():

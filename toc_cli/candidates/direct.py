@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..model.problem import Problem
 from ..settings import DEFAULT, DirectTuning

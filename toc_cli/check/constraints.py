@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..cache import compiled
 from ..model.problem import Problem

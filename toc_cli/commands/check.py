@@ -5,7 +5,7 @@ from __future__ import annotations
 from contextlib import nullcontext
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 from rich.console import Console
 from rich.markup import escape
 

@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..cache import compiled
 from ..model.problem import Problem

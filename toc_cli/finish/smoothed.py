@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..model.pmp import sign_arguments, smooth_sign
 from ..model.problem import Problem

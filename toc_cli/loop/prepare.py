@@ -4,7 +4,7 @@ the finiteness checks of the dynamics where the solve will evaluate them."""
 from __future__ import annotations
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..cache import compiled
 from ..errors import SolveError

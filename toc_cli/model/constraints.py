@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..errors import InputError
 

@@ -14,7 +14,7 @@ import ast
 import math
 from collections.abc import Mapping
 
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..errors import InputError
 
@@ -30,25 +30,30 @@ def _sign(x):
     return sp.sign(x)
 
 
+def _sympy(name: str):
+    """The sympy function ``name``, looked up when a call is built (sympy loads on first use)."""
+    return lambda *args: getattr(sp, name)(*args)
+
+
 #: name -> (arity, builder)
 FUNCTIONS: dict[str, tuple[int, object]] = {
-    "sin": (1, sp.sin),
-    "cos": (1, sp.cos),
-    "tan": (1, sp.tan),
-    "asin": (1, sp.asin),
-    "acos": (1, sp.acos),
-    "atan": (1, sp.atan),
-    "atan2": (2, sp.atan2),
-    "sinh": (1, sp.sinh),
-    "cosh": (1, sp.cosh),
-    "tanh": (1, sp.tanh),
-    "exp": (1, sp.exp),
-    "log": (1, sp.log),
-    "sqrt": (1, sp.sqrt),
-    "abs": (1, sp.Abs),
+    "sin": (1, _sympy("sin")),
+    "cos": (1, _sympy("cos")),
+    "tan": (1, _sympy("tan")),
+    "asin": (1, _sympy("asin")),
+    "acos": (1, _sympy("acos")),
+    "atan": (1, _sympy("atan")),
+    "atan2": (2, _sympy("atan2")),
+    "sinh": (1, _sympy("sinh")),
+    "cosh": (1, _sympy("cosh")),
+    "tanh": (1, _sympy("tanh")),
+    "exp": (1, _sympy("exp")),
+    "log": (1, _sympy("log")),
+    "sqrt": (1, _sympy("sqrt")),
+    "abs": (1, _sympy("Abs")),
     "sign": (1, _sign),
-    "min": (2, sp.Min),
-    "max": (2, sp.Max),
+    "min": (2, _sympy("Min")),
+    "max": (2, _sympy("Max")),
 }
 
 #: Numeric versions of the functions, for folding constant sub-expressions.

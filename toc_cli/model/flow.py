@@ -15,7 +15,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 from scipy.integrate import ode, solve_ivp
 
 from ..settings import DEFAULT, RoundOff

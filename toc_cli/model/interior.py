@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..settings import DEFAULT
 from .pmp import is_affine_in_u, scalar_function

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..cache import compiled, compiled_set
 from .problem import Problem
@@ -64,15 +64,16 @@ class VecFunc:
         return out.reshape(self.shape + (N,))
 
 
-#: Functions that sympy prints for the math module with the same meaning as for numpy.
-_MATH_SAFE = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.sinh, sp.cosh, sp.tanh,
-              sp.exp, sp.log, sp.Abs, sp.sign, sp.Min, sp.Max)
+#: Names of the sympy functions that sympy prints for the math module with the same meaning as for numpy.
+_MATH_SAFE = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
+              "exp", "log", "Abs", "sign", "Min", "Max")
 
 
 def scalar_modules(exprs) -> str:
     """``math`` where every function in ``exprs`` has a math counterpart, else ``numpy``."""
     funcs = set().union(*(sp.sympify(e).atoms(sp.Function) for e in exprs)) if exprs else set()
-    return "math" if all(isinstance(f, _MATH_SAFE) for f in funcs) else "numpy"
+    safe = tuple(getattr(sp, n) for n in _MATH_SAFE)
+    return "math" if all(isinstance(f, safe) for f in funcs) else "numpy"
 
 
 def scalar_wrap(fn, modules: str, k: int):

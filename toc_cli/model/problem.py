@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 import yaml
 
 from ..errors import InputError, UnsolvableError

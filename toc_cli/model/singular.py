@@ -43,7 +43,7 @@ from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
-import sympy as sp
+from ..lazy import sympy as sp
 
 from ..deadline import TimeLimit, time_limit
 from ..settings import DEFAULT
