@@ -41,6 +41,11 @@ from . import __version__
 FORMAT = 1
 #: Modules whose attributes a cached function may bind.
 ALLOWED_MODULES = ("numpy", "numpy.linalg", "math", "functools", "builtins")
+#: CasADi functions that generated code for the direct candidate may call: sympy's printed
+#: name -> casadi's attribute (only these; casadi is imported where the candidate runs).
+CASADI_FUNCTIONS = {"sin": "sin", "cos": "cos", "tan": "tan", "asin": "asin", "acos": "acos", "atan": "atan",
+                    "atan2": "atan2", "sinh": "sinh", "cosh": "cosh", "tanh": "tanh", "exp": "exp",
+                    "log": "log", "sqrt": "sqrt", "Abs": "fabs", "Min": "fmin", "Max": "fmax"}
 #: Size bound of the cache directory; past it the oldest entries are removed down to 80 %.
 MAX_BYTES = 64 * 2**20
 
@@ -115,8 +120,8 @@ def key_of(args, exprs, modules: str, cse: bool) -> str:
 def compiled(args, exprs, modules: str = "numpy", cse: bool = True):
     """``sympy.lambdify(args, exprs, modules=modules, cse=cse)``, from the cache when it
     holds the same generated code (see the module docstring)."""
-    if modules not in ("numpy", "math"):
-        raise ValueError(f"the derivation cache generates code for numpy or math, not {modules!r}")
+    if modules not in ("numpy", "math", "casadi"):
+        raise ValueError(f"the derivation cache generates code for numpy, math or casadi, not {modules!r}")
     key = key_of(args, exprs, modules, cse)
     return _cached(key, _load, lambda: _build(args, exprs, modules, cse, key))
 
@@ -209,7 +214,7 @@ def _build(args, exprs, modules, cse, key):
 
     import sympy as sp
 
-    fn = sp.lambdify(args, exprs, modules=modules, cse=cse)
+    fn = sp.lambdify(args, exprs, modules=_lambdify_modules(modules), cse=cse)
     try:
         source = inspect.getsource(fn)
     except (OSError, TypeError):
@@ -227,6 +232,18 @@ def _build(args, exprs, modules, cse, key):
     return fn, entry
 
 
+def casadi_namespace() -> dict:
+    """sympy's printed names of :data:`CASADI_FUNCTIONS` bound to casadi's functions."""
+    import casadi
+
+    return {name: getattr(casadi, attr) for name, attr in CASADI_FUNCTIONS.items()}
+
+
+def _lambdify_modules(modules: str):
+    """lambdify's ``modules`` for a target: numpy, math, or casadi (math for the rest)."""
+    return [casadi_namespace(), "math"] if modules == "casadi" else modules
+
+
 def _global_names(code: types.CodeType) -> set[str]:
     out = set(code.co_names)
     for c in code.co_consts:
@@ -241,6 +258,9 @@ def _origin(obj, name: str):
         mod = importlib.import_module(mod_name)
         if getattr(mod, name, None) is obj:
             return [mod_name, name]
+    if name in CASADI_FUNCTIONS and "casadi" in __import__("sys").modules:
+        if getattr(importlib.import_module("casadi"), CASADI_FUNCTIONS[name], None) is obj:
+            return ["casadi", CASADI_FUNCTIONS[name]]
     if isinstance(obj, types.ModuleType) and obj.__name__ in ALLOWED_MODULES:
         return [obj.__name__, ""]
     return None
@@ -263,6 +283,9 @@ def _function(source: str, names: dict, name: str, key: str):
     try:
         namespace = {"builtins": builtins, "range": range}
         for gname, (mod_name, attr) in names.items():
+            if mod_name == "casadi" and attr in CASADI_FUNCTIONS.values():
+                namespace[gname] = getattr(importlib.import_module("casadi"), attr)
+                continue
             if mod_name not in ALLOWED_MODULES:
                 return None
             mod = importlib.import_module(mod_name)

@@ -116,12 +116,25 @@ def _casadi_functions():
 
 
 def dynamics_function(problem: Problem, kappa: dict):
-    """f(x, u) as a CasADi Function; sign(v) → (2/π)·atan(κ·v) (eq. 32), κ per sign argument."""
+    """f(x, u) as a CasADi Function; sign(v) → (2/π)·atan(κ·v) (eq. 32), κ per sign argument.
+
+    The generated code comes from the derivation cache (keyed on the problem's key and κ's
+    values, in the order of the sign arguments)."""
     import casadi as ca
 
-    dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(kappa[a] * a)) if e.has(sp.sign) else e
-           for e in problem.dynamics]
-    fnum = sp.lambdify([*problem.x_syms, *problem.u_syms], dyn, modules=[_casadi_functions(), "math"])
+    from ..cache import compiled_set
+    from ..model.pmp import sign_arguments
+
+    sargs = sign_arguments(problem)
+    kvals = [float(kappa[a]) for a in sargs]
+
+    def build():
+        ks = dict(zip(sargs, kvals))
+        dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(ks[a] * a)) if e.has(sp.sign) else e
+               for e in problem.dynamics]
+        return {"f": ([*problem.x_syms, *problem.u_syms], dyn, "casadi", False, {})}
+
+    fnum = compiled_set(["casadi f", *problem.cache_key, repr(kvals)], build)["f"][1]
     X = ca.SX.sym("x", problem.n)
     U = ca.SX.sym("u", problem.m)
     out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..model.pmp import scalar_function, sign_arguments
+from ..model.pmp import original_dynamics, scalar_function, sign_arguments
 from ..model.problem import Problem
 from ..settings import DEFAULT, VerifyTuning
 
@@ -141,7 +141,7 @@ class _Replayer:
 
     def __init__(self, problem: Problem, control, tf: float, grid, kw: dict, tune: VerifyTuning):
         # scalar (not vectorized) original dynamics: one call per right-hand side evaluation
-        self.f = scalar_function([*problem.x_syms, *problem.u_syms], list(problem.dynamics))
+        self.f = original_dynamics(problem)
         self.control, self.tf, self.kw, self.tune = control, tf, kw, tune
         self.seg_u = None                  # the segment's constant control, or None
         self.calls = 0

@@ -244,7 +244,7 @@ def solve(
     try:
         opts = _options(strategy, finish=not no_finish, multistart=multistart, seed=seed, workers=workers,
                         overrides=tuple(overrides), time_limit=time_limit)
-        prob = load_problem(problem, overrides)
+        prob = load_problem(problem, overrides, snapshot=True)
         out = output or default_output(str(problem), prob.name)
         check_writable(out)
     except TocError as exc:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from ..lazy import sympy as sp
 
-from ..cache import compiled
+from ..cache import compiled, compiled_set
 from ..errors import SolveError
 from ..model.pmp import linearize, sign_arguments
 from ..model.problem import Problem
@@ -42,8 +42,12 @@ def warm_start(problem: Problem, linear_model=None,
 
 def dynamics_funcs(problem: Problem) -> list:
     """One compiled function f_i(x, u) per dynamics expression (for :func:`check_finite`)."""
-    args = [*problem.x_syms, *problem.u_syms]
-    return [compiled(args, e, modules="numpy", cse=False) for e in problem.dynamics]
+    def build():
+        args = [*problem.x_syms, *problem.u_syms]
+        return {str(i): (args, e, "numpy", False, {}) for i, e in enumerate(problem.dynamics)}
+
+    funcs = compiled_set(["dynamics", *problem.cache_key], build)
+    return [funcs[str(i)][1] for i in range(problem.n)]
 
 
 def check_finite(problem: Problem, t, X, U, where: str, funcs=None) -> None:
@@ -56,7 +60,7 @@ def check_finite(problem: Problem, t, X, U, where: str, funcs=None) -> None:
     t = np.atleast_1d(np.asarray(t, float))
     X = np.asarray(X, float).reshape(problem.n, -1)
     U = np.asarray(U, float).reshape(problem.m, -1)
-    for name, e, f in zip(problem.states, problem.dynamics, funcs or dynamics_funcs(problem)):
+    for i, (name, f) in enumerate(zip(problem.states, funcs or dynamics_funcs(problem))):
         with np.errstate(all="ignore"):
             try:
                 v = np.broadcast_to(np.asarray(f(*X, *U), dtype=complex), t.shape)
@@ -68,7 +72,7 @@ def check_finite(problem: Problem, t, X, U, where: str, funcs=None) -> None:
             k = int(np.argmax(bad))
             xs = ", ".join(f"{a} = {b:.6g}" for a, b in zip(problem.states, X[:, k]))
             us = ", ".join(f"{a} = {b:.6g}" for a, b in zip(problem.controls, U[:, k]))
-            raise SolveError(f"dynamics.{name} = {sp.sstr(e)} is not a finite real number {where}, "
+            raise SolveError(f"dynamics.{name} = {sp.sstr(problem.dynamics[i])} is not a finite real number {where}, "
                              f"t = {t[k]:.6g} ({xs}; {us}): the dynamics are singular there; "
                              f"move the initial state or regularize the expression")
 

@@ -147,6 +147,8 @@ def _floats(v) -> list:
 def _target_zero(problem: Problem, sign_args, eps: RoundOff) -> np.ndarray:
     """Which sign arguments the target puts exactly on their zero (e.g. a final
     velocity of 0): the state reaches g_j = 0 at tf itself."""
+    if not sign_args:
+        return np.zeros(0, bool)
     x = problem.x_syms
     fixed = {x[i]: problem.final[i] for i in problem.fixed}
     return np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < eps.target_eps for g in sign_args],

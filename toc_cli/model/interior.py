@@ -125,11 +125,14 @@ def _refine(h, grid, k) -> float:
 def angle_controls(problem: Problem) -> tuple[int, ...]:
     """The controls that are angles: bounds spanning 2π, and in the dynamics only inside
     sin() and cos() of the control itself (a cheap test, no law derived)."""
+    known = problem.known("angle_controls")
+    if known is not None:
+        return tuple(known)
     out = []
-    for i, u in enumerate(problem.u_syms):
-        lo, hi = problem.bounds[i]
+    for i, (lo, hi) in enumerate(problem.bounds):
         if hi - lo < 2 * math.pi - _TURN_SLACK:
             continue
+        u = problem.u_syms[i]
         c, s = sp.Dummy("c"), sp.Dummy("s")
         rest = [e.subs({sp.cos(u): c, sp.sin(u): s}) for e in problem.dynamics]
         if any(e.has(c) or e.has(s) for e in rest) and not any(u in e.free_symbols for e in rest):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 from ..lazy import sympy as sp
@@ -116,6 +117,15 @@ def scalar_function(args, exprs):
     return scalar_wrap(compiled(args, exprs, modules=modules, cse=True), modules, len(exprs))
 
 
+def original_dynamics(problem: Problem):
+    """f(x, u) of the original dynamics (sign() kept) as a :func:`scalar_function`, keyed on
+    the problem's derivation-cache key (a cached replay never reads the expressions)."""
+    def build():
+        return {"f": scalar_item([*problem.x_syms, *problem.u_syms], list(problem.dynamics))}
+
+    return scalar_from(compiled_set(["original f", *problem.cache_key], build)["f"])
+
+
 def smooth_sign(expr: sp.Expr, kappa: dict[sp.Expr, sp.Expr]) -> sp.Expr:
     """Replace every sign(v) by (2/π)·atan(κ·v) (eq. 32, with κ = k·v⁺)."""
     return expr.replace(sp.sign, lambda arg: 2 / sp.pi * sp.atan(kappa[arg] * arg))
@@ -123,6 +133,8 @@ def smooth_sign(expr: sp.Expr, kappa: dict[sp.Expr, sp.Expr]) -> sp.Expr:
 
 def sign_arguments(problem: Problem) -> list[sp.Expr]:
     """The distinct arguments v of sign(v) in the dynamics, in a stable order."""
+    if problem.known("sign_count") == 0:
+        return []
     args: list[sp.Expr] = []
     for e in problem.dynamics:
         for s in sorted(e.atoms(sp.sign), key=sp.default_sort_key):
@@ -132,6 +144,9 @@ def sign_arguments(problem: Problem) -> list[sp.Expr]:
 
 
 def is_affine_in_u(problem: Problem) -> bool:
+    known = problem.known("affine")
+    if known is not None:
+        return known
     u = problem.u_syms
     for e in problem.dynamics:
         for a in u:
@@ -169,7 +184,6 @@ def linearize(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
         return problem.linear_model
     from ..cache import data_entry
 
-    x, u = problem.x_syms, problem.u_syms
     xbar = [(a + (b if b is not None else a)) / 2 for a, b in zip(problem.initial, problem.final)]
     _, read, write = data_entry(["linearize", *problem.cache_key, repr([float(v) for v in xbar])])
     stored = read()
@@ -180,7 +194,7 @@ def linearize(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
                 return A, B
         except (KeyError, TypeError, ValueError):
             pass
-    A, B = _linearize_at(problem, x, u, xbar)
+    A, B = _linearize_at(problem, problem.x_syms, problem.u_syms, xbar)
     write({"A": A.tolist(), "B": B.tolist()})
     return A, B
 
@@ -225,10 +239,6 @@ class PMPSystem:
     problem: Problem
     n: int
     m: int
-    x: tuple
-    p: tuple
-    u: tuple
-    r: tuple
     affine: bool
     vplus: dict
     kappa: np.ndarray
@@ -244,6 +254,22 @@ class PMPSystem:
     _linear_model: tuple = field(repr=False, default=None)
 
     # ---- the symbolic system (derived on demand: a cached solve never needs it)
+
+    @cached_property
+    def x(self) -> tuple:
+        return self.problem.x_syms
+
+    @cached_property
+    def u(self) -> tuple:
+        return self.problem.u_syms
+
+    @cached_property
+    def p(self) -> tuple:
+        return tuple(sp.Symbol(f"p_{s}", real=True) for s in self.problem.states)
+
+    @cached_property
+    def r(self) -> tuple:
+        return tuple(sp.Symbol(f"r_{c}", positive=True) for c in self.problem.controls)
 
     def symbolic(self) -> dict:
         """f, pdot, H, uinf, Bctl as sympy objects (see :func:`derive`)."""
@@ -346,10 +372,6 @@ def derive(problem: Problem, vplus: dict | None = None,
         Linear model; its B is used in eq. 18 when f is not affine in u.
     """
     n, m = problem.n, problem.m
-    x = problem.x_syms
-    u = problem.u_syms
-    p = tuple(sp.Symbol(f"p_{s}", real=True) for s in problem.states)
-    r = tuple(sp.Symbol(f"r_{c}", positive=True) for c in problem.controls)
     sargs = sign_arguments(problem)
     vplus = {a: float((vplus or {}).get(a, 1.0)) for a in sargs}
     kappa = np.array([problem.sign_k * vplus[a] for a in sargs], dtype=float)
@@ -359,11 +381,12 @@ def derive(problem: Problem, vplus: dict | None = None,
     uses_B = not affine and problem.solver.control_law != "secant"
     lo = np.array([b[0] for b in problem.bounds], dtype=float)
     hi = np.array([b[1] for b in problem.bounds], dtype=float)
-    sys_ = PMPSystem(problem=problem, n=n, m=m, x=x, p=p, u=u, r=r, affine=affine, vplus=vplus,
+    sys_ = PMPSystem(problem=problem, n=n, m=m, affine=affine, vplus=vplus,
                      kappa=kappa, lo=lo, hi=hi, _linear_model=linear_model)
-    args = [*x, *p, *u, *r, *sys_._ksyms().values()]
 
     def build():
+        x, p, u = sys_.x, sys_.p, sys_.u
+        args = [*x, *p, *u, *sys_.r, *sys_._ksyms().values()]
         sym = sys_.symbolic()
         f, uinf, H = sym["f"], sym["uinf"], sym["H"]
         rhs = sp.Matrix.vstack(f, sym["pdot"])
@@ -379,7 +402,7 @@ def derive(problem: Problem, vplus: dict | None = None,
 
     parts = ["pmp", *problem.cache_key,
              repr([tuple(map(float, b)) for b in problem.bounds]), problem.solver.control_law,
-             repr(np.asarray(linear_model[1], float).tolist()) if uses_B else "", sp.srepr(sargs)]
+             repr(np.asarray(linear_model[1], float).tolist()) if uses_B else "", sp.srepr(sargs) if sargs else "[]"]
     funcs = compiled_set(parts, build)
     for name, (meta, fn) in funcs.items():
         setattr(sys_, f"_{name}", VecFunc.ready(meta["shape"], meta["nz"], fn))

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import copy
 import functools
+import json
 import re
-from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -184,18 +186,28 @@ class Problem:
     @cached_property
     def cache_key(self) -> tuple[str, str, str]:
         """What fixes every derivation from the dynamics (the derivation cache's key): the
-        dynamics' ``srepr``, the state and control names; computed once per problem."""
+        dynamics' ``srepr``, the state and control names; computed once per problem (read
+        from the parse snapshot when the dynamics are deferred)."""
+        if isinstance(self.dynamics, Deferred):
+            return self.dynamics.key
         return sp.srepr(list(self.dynamics)), repr(self.states), repr(self.controls)
 
     @property
     def uses_sign(self) -> bool:
+        if isinstance(self.dynamics, Deferred):
+            return self.dynamics.meta["uses_sign"]
         return any(e.has(sp.sign) for e in self.dynamics)
+
+    def known(self, name: str):
+        """A fact about the dynamics that the parse snapshot recorded (``affine``: f is affine
+        in u; ``sign_count``: the distinct sign() arguments), or None where it must be derived."""
+        return self.dynamics.meta.get(name) if isinstance(self.dynamics, Deferred) else None
 
     @property
     def starts_at_target(self) -> bool:
         """x0 meets every fixed final state (to 1e-12 relative) and every terminal constraint:
         tf = 0 is the answer."""
-        subs = dict(zip(self.x_syms, self.initial))
+        subs = dict(zip(self.x_syms, self.initial)) if self.final_constraints else {}
         for c in self.final_constraints:
             v = c.g.xreplace(subs)
             if not v.is_number or (abs(float(v)) if c.equality else float(v)) > 1e-12 * c.scale:
@@ -911,7 +923,129 @@ def problem_from_text(text: str, overrides: list[str] | None = None, path: str =
     return build_problem(data, lines, source_text=text, path=path)
 
 
-def load_problem(path: str | Path, overrides: list[str] | None = None) -> Problem:
-    """Read, parse, override and validate a problem file."""
-    return problem_from_text(read_problem_text(path), overrides, path=str(path))
+def load_problem(path: str | Path, overrides: list[str] | None = None, snapshot: bool = False) -> Problem:
+    """Read, parse, override and validate a problem file.
+
+    ``snapshot``: read the problem from its parse snapshot in the derivation cache when
+    the same text with the same overrides was parsed before (see :class:`Deferred`), and
+    write the snapshot otherwise."""
+    text = read_problem_text(path)
+    if not snapshot:
+        return problem_from_text(text, overrides, path=str(path))
+    return _from_snapshot(text, list(overrides or []), str(path))
+
+
+# --------------------------------------------------------------------------- parse snapshot
+
+#: Bumped when the snapshot's layout changes.
+SNAPSHOT_FORMAT = 1
+
+
+class Deferred(Sequence):
+    """A sympy-valued field of a problem read from its parse snapshot.
+
+    A problem file that parsed once is kept in the derivation cache (toc_cli.cache) as
+    plain data: every number, name and setting, the derivation cache's key of its dynamics
+    (``key``) and facts derived from them (``meta``).  Read back, the problem's
+    ``dynamics`` and ``definitions`` are this stand-in: its length is known, and the
+    expressions themselves are parsed from the text (importing sympy) only when something
+    reads an entry.  A solve whose derivations all come from the cache never does: it
+    needs the key and the facts only.  A problem with constraints or norm bounds is not
+    snapshotted (its constraints are expressions too)."""
+
+    def __init__(self, full, field_name: str, size: int, key: tuple, meta: dict):
+        self._full, self._field, self._size = full, field_name, size
+        self.key, self.meta = key, meta
+
+    def _value(self) -> tuple:
+        return tuple(getattr(self._full(), self._field))
+
+    def __len__(self) -> int:
+        return self._size
+
+    def __getitem__(self, i):
+        return self._value()[i]
+
+    def __iter__(self):
+        return iter(self._value())
+
+    def __add__(self, other):
+        return self._value() + tuple(other)
+
+    def __eq__(self, other):
+        return isinstance(other, (tuple, Deferred)) and self._value() == tuple(other)
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        return f"Deferred({self._field}, {self._size} entries)"
+
+
+def _snapshot_entry(text: str, overrides: list[str]):
+    from ..cache import data_entry
+
+    return data_entry(["problem", str(SNAPSHOT_FORMAT), text, json.dumps(overrides)])
+
+
+def _from_snapshot(text: str, overrides: list[str], path: str) -> Problem:
+    """The problem of ``text`` with ``overrides``: from its snapshot, else parsed (and its
+    snapshot written when it can be)."""
+    _, read, write = _snapshot_entry(text, overrides)
+    stored = read()
+    if stored is not None:
+        try:
+            return _problem_of(stored, text, overrides, path)
+        except (KeyError, TypeError, ValueError):
+            pass                                    # a stale layout: parsed and rewritten below
+    problem = problem_from_text(text, overrides, path=path)
+    payload = _snapshot_of(problem)
+    if payload is not None:
+        write(payload)
+    return problem
+
+
+def _snapshot_of(p: Problem) -> dict | None:
+    """The plain data of ``p`` (None when it cannot be a snapshot: constraints, norm
+    bounds, or data that JSON does not carry unchanged)."""
+    if p.constrained or p.polar:
+        return None
+    from .interior import angle_controls
+    from .pmp import is_affine_in_u, sign_arguments
+
+    payload = {
+        "name": p.name, "title": p.title, "states": list(p.states), "controls": list(p.controls),
+        "constants": dict(p.constants), "bounds": [list(map(float, b)) for b in p.bounds],
+        "initial": [float(v) for v in p.initial],
+        "final": [None if v is None else float(v) for v in p.final],
+        "linear_model": None if p.linear_model is None else [np.asarray(a, float).tolist() for a in p.linear_model],
+        "sign_k": float(p.sign_k), "solver": {**asdict(p.solver), "R": list(p.solver.R)},
+        "literature": [dict(e) for e in p.literature], "data": p.data, "units": dict(p.units),
+        "n_definitions": len(p.definitions), "key": list(p.cache_key),
+        "meta": {"uses_sign": p.uses_sign, "affine": is_affine_in_u(p), "sign_count": len(sign_arguments(p)),
+                 "angle_controls": list(angle_controls(p))},
+    }
+    try:
+        if json.loads(json.dumps(payload)) != payload:
+            return None
+    except (TypeError, ValueError):
+        return None
+    return payload
+
+
+def _problem_of(d: dict, text: str, overrides: list[str], path: str) -> Problem:
+    @functools.cache
+    def full() -> Problem:
+        return problem_from_text(text, overrides, path=path)
+
+    key, meta = tuple(d["key"]), dict(d["meta"])
+    solver = SolverSettings(**{**d["solver"], "R": tuple(d["solver"]["R"])})
+    lm = d["linear_model"]
+    return Problem(
+        name=d["name"], title=d["title"], states=tuple(d["states"]), controls=tuple(d["controls"]),
+        constants=dict(d["constants"]), dynamics=Deferred(full, "dynamics", len(d["states"]), key, meta),
+        bounds=tuple(tuple(b) for b in d["bounds"]), initial=tuple(d["initial"]), final=tuple(d["final"]),
+        linear_model=None if lm is None else (np.array(lm[0], float), np.array(lm[1], float)),
+        sign_k=float(d["sign_k"]), solver=solver, literature=tuple(d["literature"]), source_text=text,
+        path=path, data=d["data"], definitions=Deferred(full, "definitions", d["n_definitions"], key, meta),
+        units=dict(d["units"]))
 
