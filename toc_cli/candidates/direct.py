@@ -123,13 +123,13 @@ def dynamics_function(problem: Problem, kappa: dict):
     import casadi as ca
 
     from ..cache import compiled_set
-    from ..model.pmp import sign_arguments
+    from ..model.pmp import sign_arguments, sign_expressions
 
     sargs = sign_arguments(problem)
     kvals = [float(kappa[a]) for a in sargs]
 
     def build():
-        ks = dict(zip(sargs, kvals))
+        ks = dict(zip(sign_expressions(problem), kvals))
         dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(ks[a] * a)) if e.has(sp.sign) else e
                for e in problem.dynamics]
         return {"f": ([*problem.x_syms, *problem.u_syms], dyn, "casadi", False, {})}

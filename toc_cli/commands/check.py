@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from ..model.interior import angle_controls
-from ..model.pmp import derive, is_affine_in_u, linearize, sign_arguments
+from ..model.pmp import derive, is_affine_in_u, linearize, sign_expressions
 from ..model.problem import Problem
 from ..model.singular import NotControlAffine, SingularArc, singular_law
 from ..settings import DEFAULT
@@ -87,7 +87,7 @@ def describe(problem: Problem, console: Console, singular: bool = True, status=N
             console.print(ln, markup=False, highlight=False, soft_wrap=True)
 
     A, B = linearize(problem)
-    vplus = {a: sp.Symbol(f"v+[{a}]") for a in sign_arguments(problem)}
+    vplus = {a: sp.Symbol(f"v+[{a}]") for a in sign_expressions(problem)}
     sys_ = derive(problem, vplus={a: 1.0 for a in vplus}, linear_model=(A, B))
     _header(problem, console)
     console.print("\n[bold]dynamics[/] (BVP model)")

@@ -613,7 +613,7 @@ def _friction_figure(view: ResultView):
     and the loop's (eq. 32 smoothing (2/π)·atan(k·v⁺·v)) (Fig. 10)."""
     from matplotlib.lines import Line2D
 
-    from ..model.pmp import sign_arguments
+    from ..model.pmp import sign_arguments, sign_expressions
     from ..model.problem import DEFAULT_SIGN_K
 
     p, h5 = view.problem, view.h5
@@ -625,7 +625,7 @@ def _friction_figure(view: ResultView):
     fig = _figure((FIG_WIDTH, FIG_HEIGHT + 0.4))
     ax = fig.subplots()
     handles = []
-    for n, (g, c_f, v_f, label) in enumerate(_friction_terms(p, sign_arguments(p))):
+    for n, (g, c_f, v_f, label) in enumerate(_friction_terms(p, sign_expressions(p))):
         col = f"C{n % 10}"
         t, y = _friction_curve(h5["trajectory"], c_f, v_f)
         handles.append(ax.plot(view.time(t), y, "-", color=col, label=label)[0])

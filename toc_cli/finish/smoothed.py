@@ -7,12 +7,13 @@ true sign().  Both optima are reported; this module computes the first.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 
 from ..lazy import sympy as sp
 
-from ..model.pmp import sign_arguments, smooth_sign
-from ..model.problem import Problem
+from ..model.pmp import sign_arguments, sign_expressions, smooth_sign
+from ..model.problem import Deferred, Problem
 from ..model.structure import BangBang
 from ..settings import DEFAULT, Tuning
 
@@ -45,11 +46,24 @@ class SmoothedComparison:
 
 def eq32_problem(problem: Problem, kappa) -> Problem:
     """The problem with sign(v) replaced by eq. 32's (2/π)·atan(κ_v·v); ``kappa``: sign
-    argument -> κ, or the κ values in the order of :func:`~toc_cli.pmp.sign_arguments`."""
-    if not isinstance(kappa, dict):
-        kappa = dict(zip(sign_arguments(problem), (float(k) for k in kappa)))
-    return replace(problem, dynamics=tuple(smooth_sign(e, kappa) if e.has(sp.sign) else e
-                                           for e in problem.dynamics))
+    argument -> κ, or the κ values in the order of :func:`~toc_cli.pmp.sign_arguments`.
+
+    Its dynamics are :class:`~toc_cli.model.problem.Deferred`, keyed on the problem's key
+    and the κ values: the smoothed expressions are built only when a derivation misses the
+    cache."""
+    sargs = sign_arguments(problem)
+    kvals = [float(kappa[a]) for a in sargs] if isinstance(kappa, dict) else [float(k) for k in kappa]
+
+    @functools.cache
+    def full() -> Problem:
+        ks = dict(zip(sign_expressions(problem), kvals))
+        return replace(problem, dynamics=tuple(smooth_sign(e, ks) if e.has(sp.sign) else e
+                                               for e in problem.dynamics))
+
+    k0, states, controls = problem.cache_key
+    key = (f"eq32 {kvals!r} {k0}", states, controls)
+    meta = {"uses_sign": False, "sign_count": 0, "sign_args": []}
+    return replace(problem, dynamics=Deferred(full, "dynamics", problem.n, key, meta))
 
 
 def finish_smoothed(problem: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:

@@ -20,7 +20,7 @@ from scipy.integrate import ode, solve_ivp
 
 from ..settings import DEFAULT, RoundOff
 from ..cache import compiled_set
-from .pmp import scalar_from, scalar_item, sign_arguments
+from .pmp import scalar_from, scalar_item, sign_arguments, sign_expressions
 from .problem import Problem
 
 
@@ -58,7 +58,7 @@ class Flow:
         self._g = [scalar_from(funcs[f"g{j}"]) for j in range(self.ns)]
         self._dg = [scalar_from(funcs[f"dg{j}"]) for j in range(self.ns)]
         self._sens: dict = {}
-        self.target_zero = _target_zero(problem, self.sign_args, self.eps)
+        self.target_zero = _target_zero(problem, self.sign_args, self.eps, self._g)
 
     def _symbolic(self):
         """f with s_j for sign(g_j(x)), f_x, and the arguments [x, u, s] (derived once, and
@@ -66,7 +66,7 @@ class Flow:
         if self._sym is None:
             x, u = self.problem.x_syms, self.problem.u_syms
             s = sp.symbols(f"s_0:{self.ns}", real=True) if self.ns else ()
-            rep = {a: si for a, si in zip(self.sign_args, s)}
+            rep = {a: si for a, si in zip(sign_expressions(self.problem), s)}
             f = sp.Matrix([e.replace(sp.sign, lambda a: rep[a]) if e.has(sp.sign) else e
                            for e in self.problem.dynamics])
             self._sym = (f, f.jacobian(x), [*x, *u, *s])
@@ -77,7 +77,7 @@ class Flow:
         x = self.problem.x_syms
         out = {"f_vec": (args, list(f), "numpy", True, {}), "f": scalar_item(args, list(f)),
                "ffx": scalar_item(args, [*f, *fx])}
-        for j, g in enumerate(self.sign_args):
+        for j, g in enumerate(sign_expressions(self.problem) if self.ns else ()):
             out[f"g{j}"] = scalar_item(x, [g])
             out[f"dg{j}"] = scalar_item(x, [sp.diff(g, xi) for xi in x])
         return out
@@ -86,7 +86,7 @@ class Flow:
         """This flow (same dynamics and bounds, compiled once) for another x0 or x_f."""
         out = copy.copy(self)
         out.problem = problem
-        out.target_zero = _target_zero(problem, self.sign_args, self.eps)
+        out.target_zero = _target_zero(problem, self.sign_args, self.eps, self._g)
         return out
 
     def f(self, x, u, s):
@@ -144,11 +144,18 @@ def _floats(v) -> list:
     return np.asarray(v, dtype=float).tolist()
 
 
-def _target_zero(problem: Problem, sign_args, eps: RoundOff) -> np.ndarray:
+def _target_zero(problem: Problem, sign_args, eps: RoundOff, g_funcs=()) -> np.ndarray:
     """Which sign arguments the target puts exactly on their zero (e.g. a final
-    velocity of 0): the state reaches g_j = 0 at tf itself."""
+    velocity of 0): the state reaches g_j = 0 at tf itself.  For a problem read from its
+    parse snapshot, from the recorded free symbols and the compiled g_j (``g_funcs``)."""
     if not sign_args:
         return np.zeros(0, bool)
+    free = problem.known("sign_free")
+    if free is not None and len(g_funcs) == len(sign_args):
+        fixed_names = {problem.states[i] for i in problem.fixed}
+        xf = [problem.final[i] if problem.final[i] is not None else 0.0 for i in range(problem.n)]
+        return np.array([set(names) <= fixed_names and abs(float(g(*xf)[0])) < eps.target_eps
+                         for names, g in zip(free, g_funcs)], bool)
     x = problem.x_syms
     fixed = {x[i]: problem.final[i] for i in problem.fixed}
     return np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < eps.target_eps for g in sign_args],

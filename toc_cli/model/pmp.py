@@ -126,15 +126,46 @@ def original_dynamics(problem: Problem):
     return scalar_from(compiled_set(["original f", *problem.cache_key], build)["f"])
 
 
+def srepr_of(sign_args: list) -> str:
+    """``sympy.srepr`` of a list of sign arguments (expressions or :class:`SignArgument`)."""
+    return "[" + ", ".join(a.srepr if isinstance(a, SignArgument) else sp.srepr(a) for a in sign_args) + "]"
+
+
 def smooth_sign(expr: sp.Expr, kappa: dict[sp.Expr, sp.Expr]) -> sp.Expr:
     """Replace every sign(v) by (2/π)·atan(κ·v) (eq. 32, with κ = k·v⁺)."""
     return expr.replace(sp.sign, lambda arg: 2 / sp.pi * sp.atan(kappa[arg] * arg))
 
 
-def sign_arguments(problem: Problem) -> list[sp.Expr]:
-    """The distinct arguments v of sign(v) in the dynamics, in a stable order."""
+@dataclass(frozen=True)
+class SignArgument:
+    """The ``index``-th sign() argument of a problem read from its parse snapshot: its text
+    (``str`` of the expression) and ``srepr`` stand for it as a dict key, in messages and
+    in cache keys, without sympy.  Code that needs the expression itself calls
+    :func:`sign_expressions`."""
+
+    index: int
+    text: str
+    srepr: str
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def sign_arguments(problem: Problem) -> list:
+    """The distinct arguments v of sign(v) in the dynamics, in a stable order: sympy
+    expressions, or :class:`SignArgument` stand-ins for a problem read from its parse
+    snapshot (toc_cli.model.problem.Deferred)."""
     if problem.known("sign_count") == 0:
         return []
+    stored = problem.known("sign_args")
+    if stored is not None:
+        return [SignArgument(j, text, rep) for j, (text, rep) in enumerate(stored)]
+    return sign_expressions(problem)
+
+
+def sign_expressions(problem: Problem) -> list[sp.Expr]:
+    """The sign() arguments of :func:`sign_arguments` as sympy expressions (parsing a
+    snapshot problem's dynamics)."""
     args: list[sp.Expr] = []
     for e in problem.dynamics:
         for s in sorted(e.atoms(sp.sign), key=sp.default_sort_key):
@@ -279,7 +310,7 @@ class PMPSystem:
         return self._symbolic
 
     def _ksyms(self) -> dict:
-        return {a: sp.Symbol(f"kappa_{j}", positive=True) for j, a in enumerate(sign_arguments(self.problem))}
+        return {a: sp.Symbol(f"kappa_{j}", positive=True) for j, a in enumerate(sign_expressions(self.problem))}
 
     f_sym = property(lambda self: self.symbolic()["f"])
     pdot_sym = property(lambda self: self.symbolic()["pdot"])
@@ -402,7 +433,7 @@ def derive(problem: Problem, vplus: dict | None = None,
 
     parts = ["pmp", *problem.cache_key,
              repr([tuple(map(float, b)) for b in problem.bounds]), problem.solver.control_law,
-             repr(np.asarray(linear_model[1], float).tolist()) if uses_B else "", sp.srepr(sargs) if sargs else "[]"]
+             repr(np.asarray(linear_model[1], float).tolist()) if uses_B else "", srepr_of(sargs)]
     funcs = compiled_set(parts, build)
     for name, (meta, fn) in funcs.items():
         setattr(sys_, f"_{name}", VecFunc.ready(meta["shape"], meta["nz"], fn))
