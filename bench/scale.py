@@ -24,6 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
+ROOT_ = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT_ / "tests"))
+from analytic import chain_of_integrators_optimum  # noqa: E402  (the closed form of the chains)
+
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard"]
 
@@ -73,17 +77,21 @@ def main() -> int:
             report["second_solve"].append(row)
             md.append(f"| {name} | {row['tf']} | {tc:.2f} | {tw:.2f} | {tc / tw:.2f} |")
         md += ["", f"## Chains of n integrators, rest to rest (tf0 = 30, --time-limit {a.chain_limit:g})", "",
-               "| n | status | tf | BVP solves | wall s | message |", "|---|---|---|---|---|---|"]
+               "| n | status | tf | exact tf | rel. error | BVP solves | wall s | message |",
+               "|---|---|---|---|---|---|---|---|"]
         for n in [int(k) for k in a.chains.split(",") if k.strip()]:
             f = Path(d) / f"chain{n}.yaml"
             f.write_text(chain_yaml(n))
             s, wall = run(toc("solve", f, "--json", "-o", Path(d) / "c.h5", "--time-limit", a.chain_limit),
                           env, a.chain_limit + 120)
             s = s or {"status": "no output", "message": "the process gave no summary"}
-            row = {"n": n, "status": s.get("status"), "tf": s.get("tf"), "bvp_solves": s.get("bvp_solves"),
-                   "wall": wall, "message": (s.get("message") or "")[:160]}
+            exact = chain_of_integrators_optimum(n)[0]
+            err = abs(s["tf"] - exact) / exact if s.get("tf") else None
+            row = {"n": n, "status": s.get("status"), "tf": s.get("tf"), "exact_tf": exact, "rel_error": err,
+                   "bvp_solves": s.get("bvp_solves"), "wall": wall, "message": (s.get("message") or "")[:160]}
             report["chains"].append(row)
-            md.append(f"| {n} | {row['status']} | {row['tf']} | {row['bvp_solves']} | {wall:.1f} | "
+            md.append(f"| {n} | {row['status']} | {row['tf']} | {exact!r} | "
+                      f"{'' if err is None else format(err, '.1e')} | {row['bvp_solves']} | {wall:.1f} | "
                       f"{row['message'].replace('|', '/')} |")
         if not a.no_sweep:
             md += ["", "## README sweep: harmonic oscillator, 21 x 21 initial states, 2 workers", "",

@@ -406,3 +406,26 @@ def mountain_car_optimum(guess=(14.6, 52.4, 102.4)):
 
     z, info, ok, msg = fsolve(run, np.array(guess, float), xtol=1e-14, full_output=True)
     return float(z[2]), float(z[0]), float(z[1]), float(np.max(np.abs(run(z))))
+
+
+def chain_of_integrators_optimum(n: int, d: float = 1.0, digits: int = 50):
+    """Exact minimum time of the chain x⁽ⁿ⁾ = u, |u| <= 1, from x = d (all derivatives 0)
+    to rest at 0.
+
+    With τ = tf − t, x(tf) = 0 and its n − 1 derivatives = 0 ask that the moments
+    ∫₀^tf τᵏ u dτ vanish for k = 0..n−2 and that ∫₀^tf τⁿ⁻¹ u dτ = −(n − 1)!·d.  A
+    bang-bang u has at most n − 1 switches (the costate's switching function is a
+    polynomial of degree n − 1), and sign(U_{n−1}(y)), U the Chebyshev polynomial of the
+    second kind, is orthogonal on [−1, 1] to every polynomial of degree n − 2 or less, so
+    with y = 1 − 2τ/tf the switches sit at σ_j = τ_j/tf = (1 − cos(jπ/n))/2, j = 1..n−1
+    (a set symmetric about 1/2, so the same σ_j give the switch times t_j = tf·σ_j), and
+    the last moment fixes tf = ((n − 1)!·|d| / |I_n|)^(1/n), I_n = ∫₀¹ σⁿ⁻¹ s(σ) dσ.
+    Evaluated in ``digits``-digit arithmetic (I_n cancels to about 1e-24 at n = 40).
+    Returns (tf, switch times, first u)."""
+    import mpmath as mp
+
+    with mp.workdps(digits):
+        sig = [(1 - mp.cos(j * mp.pi / n)) / 2 for j in range(n + 1)]
+        moment = sum((-1) ** j * (sig[j + 1] ** n - sig[j] ** n) / n for j in range(n))
+        tf = (mp.factorial(n - 1) * abs(mp.mpf(d)) / abs(moment)) ** (mp.mpf(1) / n)
+        return float(tf), [float(tf * s) for s in sig[1:n]], -float(np.sign(d))

@@ -9,6 +9,7 @@ switch at most is all PMP allows).
 
 import numpy as np
 import pytest
+import analytic
 from analytic import (brachistochrone_time, double_integrator_optimum, friction_optimum, steering_optimum,
                       zermelo_optimum)
 from scipy.integrate import solve_ivp
@@ -124,3 +125,39 @@ def test_orbit_raising_reference_is_the_shooting_of_the_textbook_conditions():
 def test_steering_reference_is_the_shooting_of_the_textbook_conditions():
     tf, resid = steering_optimum()
     assert resid < 1e-12 and tf == pytest.approx(_reference("particle_steering"), rel=1e-12)
+
+
+def _chain_final_state(n, tf, switches, u0, d=1.0, digits=60):
+    """x(tf) and its n − 1 derivatives of x⁽ⁿ⁾ = u from (d, 0, ..., 0), exactly (piecewise
+    polynomial, in ``digits``-digit arithmetic), for the float switch times given."""
+    import mpmath as mp
+
+    with mp.workdps(digits):
+        pts = [mp.mpf(0)] + [mp.mpf(s) for s in switches] + [mp.mpf(tf)]
+        T = mp.mpf(tf)
+        out = []
+        for k in range(1, n + 1):            # the k-th integral of u, at tf
+            acc, u = mp.mpf(0), mp.mpf(u0)
+            for a, b in zip(pts[:-1], pts[1:]):
+                acc += u * ((T - a) ** k - (T - b) ** k) / mp.factorial(k)
+                u = -u
+            out.append(acc)
+        out[-1] += d
+        return [float(v) for v in out]
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 8, 12])
+def test_chain_of_integrators_closed_form_reaches_rest(n):
+    """The Chebyshev switch times bring the chain to rest: an exact polynomial replay of the
+    float answer misses by no more than the rounding of those floats allows."""
+    tf, sw, u0 = analytic.chain_of_integrators_optimum(n)
+    assert len(sw) == n - 1 and all(0 < a < b < tf for a, b in zip(sw, sw[1:]))
+    assert max(abs(v) for v in _chain_final_state(n, tf, sw, u0)) < 1e-10
+    # a shorter horizon with the same shape does not reach rest
+    assert max(abs(v) for v in _chain_final_state(n, tf * (1 - 1e-6), [s * (1 - 1e-6) for s in sw], u0)) > 1e-9
+
+
+def test_chain_of_integrators_known_cases():
+    assert analytic.chain_of_integrators_optimum(2)[0] == pytest.approx(2.0, rel=1e-15)
+    assert analytic.chain_of_integrators_optimum(3)[0] == pytest.approx(32 ** (1 / 3), rel=1e-15)
+    assert analytic.chain_of_integrators_optimum(1)[0] == pytest.approx(1.0, rel=1e-15)
