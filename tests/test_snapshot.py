@@ -124,3 +124,53 @@ def test_a_cached_solve_imports_no_sympy(cold):
     assert second["status"] == "converged" and second["tf"] == first["tf"]
     # x1' = x2, x2' = -x1 + u at (0.5, -0.25), u = 1
     assert second["casadi_f"] == first["casadi_f"] == [-0.25, 0.5]
+
+
+@pytest.mark.parametrize("dynamics,states,controls,i", [
+    ({"x": "cos(theta) + y", "y": "sin(theta)", "theta": "u"}, ["x", "y", "theta"], ["u"], 0),
+    ({"x1": "u1 + u2*x2", "x2": "x1**2/2 + x2"}, ["x1", "x2"], ["u1", "u2"], 0),
+])
+def test_a_singular_law_read_without_sympy_evaluates_as_the_derived_one(cold, dynamics, states, controls, i):
+    """The law, its derivatives and Kelley's GLC from the cache's texts (compiled from them)
+    equal the derived law's functions at one point and on arrays of points."""
+    from toc_cli.model import singular
+    from toc_cli.model.problem import build_problem
+
+    pr = build_problem({"name": "t", "states": states, "controls": controls, "dynamics": dynamics,
+                        "bounds": {c: [-1, 1] for c in controls}, "initial": {s: 0.1 for s in states},
+                        "final": {s: 1 for s in states}, "solver": {"tf0": 5}})
+    derived = singular.singular_law(pr, i, seconds=60)          # writes the entry
+    stored = singular._stored_law(pr, i)
+    assert isinstance(stored.law, singular._StoredExpr) and str(stored.law) == str(derived.law)
+    for f in singular._PLAIN_FIELDS:
+        assert getattr(stored, f) == getattr(derived, f), f
+    assert [str(o) for o in stored.others] == [str(o) for o in derived.others]
+    rng = np.random.default_rng(3)
+    n, k = len(states), len(derived.others)
+    X, P, W = rng.uniform(-1, 1, (n, 7)), rng.uniform(0.5, 1.5, (n, 7)), rng.uniform(-1, 1, (k, 7))
+    for name in ("law_fn", "derivatives_fn", "glc_fn"):
+        a, b = getattr(derived, name), getattr(stored, name)
+        np.testing.assert_allclose(b(X, P, W), a(X, P, W), rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(b(X[:, 0], P[:, 0], W[:, 0]), a(X[:, 0], P[:, 0], W[:, 0]), rtol=1e-13,
+                                   atol=1e-14)
+    singular._LAWS.clear()
+    assert isinstance(singular.cached_law(pr, i).law, singular._StoredExpr)
+
+
+def test_a_cached_solve_with_a_singular_arc_imports_no_sympy(cold):
+    """The Dubins car's straight segment is a singular arc (u = 0): its law comes from the
+    cache on the second solve, which imports no sympy and gives the same answer."""
+    path = str(ROOT / "problems" / "dubins_car.yaml")
+    env = {**__import__("os").environ, "TOC_CACHE_DIR": str(cold)}
+    code = ("import json, sys; from toc_cli.model.problem import load_problem; "
+            "from toc_cli.solve.pipeline import solve_problem; "
+            "o = solve_problem(load_problem(sys.argv[1], snapshot=True)); "
+            "print(json.dumps({'tf': o.tf, 'status': o.status.value, 'sympy': 'sympy' in sys.modules}))")
+    got = []
+    for _ in range(2):
+        r = subprocess.run([sys.executable, "-c", code, path], capture_output=True, text=True, env=env, cwd=ROOT,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        got.append(json.loads(r.stdout.strip().splitlines()[-1]))
+    assert got[0]["sympy"] and not got[1]["sympy"]
+    assert got[1]["status"] == "converged" and got[1]["tf"] == got[0]["tf"]

@@ -36,6 +36,8 @@ valid away from v = 0.
 from __future__ import annotations
 
 import itertools
+import json
+import re
 import signal
 import threading
 import time
@@ -47,7 +49,7 @@ from ..lazy import sympy as sp
 
 from ..deadline import TimeLimit, time_limit
 from ..settings import DEFAULT
-from .pmp import VecFunc, is_affine_in_u, scalar_function
+from .pmp import VecFunc, is_affine_in_u, scalar_from, scalar_function, scalar_item
 from .problem import Problem
 
 #: The derivation's bounds (orders, sizes, seconds, sample points): the default tuning's.
@@ -438,14 +440,139 @@ _EXPR_FIELDS = ("switching", "derivatives", "law", "glc", "x", "p", "others")
 _PLAIN_FIELDS = ("control", "index", "exists", "reason", "order", "constant", "constant_value")
 
 
+def _law_parts(problem: Problem, i: int, fixed: dict | None) -> list[str]:
+    """What a law's derivation reads (the dynamics, names, the sample segment x0–x_f, the
+    control, the fixed values and the tuning of the derivation; not its time bound: a law
+    that ran out of time is not kept)."""
+    return ["singular", *problem.cache_key, repr(problem.initial), repr(problem.final), str(i),
+            repr(sorted((fixed or {}).items())), repr(_T)]
+
+
 def _law_entry(problem: Problem, i: int, fixed: dict | None):
-    """The derivation cache's entry of a law: everything the derivation reads (the
-    dynamics, names, the sample segment x0–x_f, the control, the fixed values and the
-    tuning of the derivation; not its time bound: a law that ran out of time is not kept)."""
+    """The derivation cache's entry of a law (see :func:`_law_parts`)."""
     from ..cache import data_entry
 
-    return data_entry(["singular", *problem.cache_key, repr(problem.initial), repr(problem.final), str(i),
-                       repr(sorted((fixed or {}).items())), repr(_T)])
+    return data_entry(_law_parts(problem, i, fixed))
+
+
+class _StoredExpr:
+    """An expression of a law read from the cache, kept as its srepr text; sympy parses it
+    (:func:`toc_cli.cache.expr_from_text`) only when it is shown."""
+
+    def __init__(self, text: str):
+        self.text = text
+
+    def __str__(self) -> str:
+        from ..cache import expr_from_text
+
+        return str(expr_from_text(self.text))
+
+
+class _StoredPointFunc:
+    """:class:`_PointFunc` of stored expressions: both of its functions come from the
+    derivation cache under ``parts`` (the texts are parsed only on a miss)."""
+
+    def __init__(self, parts: list[str], texts: list[str], names: tuple[list, list, list], scalar: bool):
+        self.parts, self.texts, self.names, self.scalar = parts, texts, names, scalar
+        self.n, self.k = len(names[0]), len(names[2])
+        self._vec = self._point = None
+
+    def _load(self):
+        from ..cache import compiled_set, expr_from_text
+
+        def build():
+            exprs = [expr_from_text(t) for t in self.texts]
+            args = [sp.Symbol(v, real=True) for v in (*self.names[0], *self.names[1], *self.names[2])]
+            vf = VecFunc(sp.Matrix(exprs), args, (len(exprs), 1))
+            return {"vec": (args, vf._exprs, "numpy", True, {"shape": [len(exprs), 1], "nz": vf.nz}),
+                    "point": scalar_item(args, exprs)}
+
+        funcs = compiled_set([*self.parts, "functions", json.dumps(self.texts)], build)
+        meta, fn = funcs["vec"]
+        self._vec = VecFunc.ready(meta["shape"], meta["nz"], fn)
+        self._point = scalar_from(funcs["point"])
+
+    def __call__(self, x, p, w=()):
+        if self._vec is None:
+            self._load()
+        x, p = np.asarray(x, dtype=float), np.asarray(p, dtype=float)
+        if x.ndim == 1:
+            out = self._point(*x.tolist(), *p.tolist(), *np.asarray(w, dtype=float).ravel().tolist())
+            return out[0] if self.scalar else out
+        N = x.shape[1]
+        w = np.asarray(w, dtype=float)
+        w = np.broadcast_to(w.reshape(self.k, -1) if self.k else np.zeros((0, 1)), (self.k, N))
+        out = self._vec(*x, *p, *w)[:, 0, :]
+        return out[0] if self.scalar else out
+
+
+def _stored_law(problem: Problem, i: int) -> SingularArc | None:
+    """The law of control i from the derivation cache, without sympy: plain fields, the
+    expressions as :class:`_StoredExpr`, the functions as :class:`_StoredPointFunc`; None
+    when the cache does not hold it (or holds it in another layout)."""
+    _, read, _ = _law_entry(problem, i, None)
+    d = read()
+    if d is None:
+        return None
+    try:
+        plain = {k: d[k] for k in _PLAIN_FIELDS}
+        names = [_symbol_names(d[k]) for k in ("x", "p", "others")]
+        if any(v is None for v in names):
+            return None
+        derivs = _tuple_texts(d["derivatives"])
+        if derivs is None:
+            return None
+    except (KeyError, TypeError):
+        return None
+    parts = _law_parts(problem, i, None)
+    arc = SingularArc(**plain, switching=_StoredExpr(d["switching"]), derivatives=tuple(map(_StoredExpr, derivs)),
+                      law=None if d["law"] == "None" else _StoredExpr(d["law"]),
+                      glc=None if d["glc"] == "None" else _StoredExpr(d["glc"]),
+                      x=tuple(names[0]), p=tuple(names[1]), others=tuple(names[2]))
+    if arc.law is None:
+        return arc
+    return replace(arc, law_fn=_StoredPointFunc(parts, [d["law"]], names, scalar=True),
+                   derivatives_fn=_StoredPointFunc(parts, derivs, names, scalar=False),
+                   glc_fn=_StoredPointFunc(parts, [d["glc"]], names, scalar=True))
+
+
+_SYMBOL_TEXT = re.compile(r"Symbol\('([A-Za-z_][A-Za-z0-9_]*)', real=True\)")
+
+
+def _symbol_names(text: str) -> list | None:
+    """The names of a stored tuple of real symbols (``(Symbol('x', real=True), ...)``), or None."""
+    body = text.strip()
+    if not (body.startswith("(") and body.endswith(")")):
+        return None
+    items = [t.strip() for t in body[1:-1].split(",") if t.strip()]
+    names = []
+    for k in range(0, len(items), 2):
+        m = _SYMBOL_TEXT.fullmatch(", ".join(items[k:k + 2]))
+        if m is None:
+            return None
+        names.append(m.group(1))
+    return names
+
+
+def _tuple_texts(text: str) -> list | None:
+    """The srepr texts of the items of a stored tuple of expressions (split at the top-level
+    commas), or None when it is not one."""
+    body = text.strip()
+    if not (body.startswith("(") and body.endswith(")")):
+        return None
+    out, depth, start = [], 0, 1
+    for k, ch in enumerate(body[1:-1], start=1):
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append(body[start:k].strip())
+            start = k + 1
+    last = body[start:-1].strip()
+    if last:
+        out.append(last)
+    return out
 
 
 def _law_data(law: SingularArc) -> dict:
@@ -533,10 +660,16 @@ def cached_law(problem: Problem, i: int) -> SingularArc | None:
     """
     from ..background import Background
 
-    key = (tuple(sp.srepr(e) for e in problem.dynamics), tuple(map(tuple, problem.bounds)), i)
+    key = (problem.cache_key, tuple(map(tuple, problem.bounds)), i)
     if key not in _LAWS:
-        job = Background(_derived, problem, i, failed=lambda reason: None, timeout=_T.solve_seconds + 1.0)
-        _LAWS[key] = _compiled(job.result())
+        stored = _stored_law(problem, i) if is_affine_in_u(problem) else None
+        if stored is None:
+            job = Background(_derived, problem, i, failed=lambda reason: None, timeout=_T.solve_seconds + 1.0)
+            derived = job.result()
+            # the child wrote the law's entry: its functions are then compiled from the stored
+            # texts, as the next solve's will be (the same functions, cold or warm)
+            stored = (_stored_law(problem, i) if derived is not None else None) or _compiled(derived)
+        _LAWS[key] = stored
     return _LAWS[key]
 
 
