@@ -157,10 +157,13 @@ def test_a_singular_law_read_without_sympy_evaluates_as_the_derived_one(cold, dy
     assert isinstance(singular.cached_law(pr, i).law, singular._StoredExpr)
 
 
-def test_a_cached_solve_with_a_singular_arc_imports_no_sympy(cold):
-    """The Dubins car's straight segment is a singular arc (u = 0): its law comes from the
-    cache on the second solve, which imports no sympy and gives the same answer."""
-    path = str(ROOT / "problems" / "dubins_car.yaml")
+@pytest.mark.parametrize("name", ["dubins_car", "zermelo", "double_spring_mass"])
+def test_a_cached_solve_with_laws_or_friction_imports_no_sympy(cold, name):
+    """The Dubins car's straight segment is a singular arc (u = 0), Zermelo's heading an
+    interior law, the spring-mass system has sign() friction (and its eq. 32 comparison):
+    their laws, sign arguments and smoothed model come from the cache on the second solve,
+    which imports no sympy and gives the same answer."""
+    path = str(ROOT / "problems" / f"{name}.yaml")
     env = {**__import__("os").environ, "TOC_CACHE_DIR": str(cold)}
     code = ("import json, sys; from toc_cli.model.problem import load_problem; "
             "from toc_cli.solve.pipeline import solve_problem; "

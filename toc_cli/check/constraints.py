@@ -50,6 +50,8 @@ def check_constraints(problem: Problem, grid: np.ndarray, x: np.ndarray, control
     """The reports of every constraint of ``problem`` on the trajectory ``x`` at the times
     ``grid`` (the replay's), with u = control(t); ``pieces``: [(t0, t1, state(t))] per arc for
     the search between grid points (None: the grid only)."""
+    if not problem.constrained:
+        return ()
     xu = [*problem.x_syms, *problem.u_syms]
     out = []
     U = np.array([control(t) for t in grid]).T if problem.path_constraints else None

@@ -32,7 +32,8 @@ import numpy as np
 from ..lazy import sympy as sp
 
 from ..settings import DEFAULT
-from .pmp import is_affine_in_u, scalar_function
+from ..cache import compiled_set
+from .pmp import is_affine_in_u, scalar_from, scalar_item
 from .problem import Problem
 
 #: Slack on "the bounds span 2π" (the problem file's pi and 2*pi in floating point).
@@ -51,8 +52,9 @@ class InteriorLaw:
     angle : bool
         The bounds span 2π and u_i enters through sin and cos only: the minimizer is
         taken on the circle, and crossing a bound is no discontinuity of the motion.
-    others : tuple of sympy.Symbol
-        The other controls the law depends on (their values are passed in that order).
+    others : tuple of str
+        The names of the other controls the law depends on (their values are passed in
+        that order).
     expression : str
         The law as text (``toc check``).
     """
@@ -144,12 +146,13 @@ def costate_symbols(problem: Problem) -> tuple:
     return tuple(sp.Symbol(f"p_{s}", real=True) for s in problem.states)
 
 
-def interior_law(problem: Problem, i: int) -> InteriorLaw | None:
-    """The law of control i, or None where f is affine in u_i (bang or singular arcs)."""
+def _interior_items(problem: Problem, i: int) -> dict:
+    """The law of control i as derivation-cache items (see :func:`interior_laws`): {} where
+    f is affine in u_i (bang or singular arcs)."""
     u = problem.u_syms[i]
     f = list(problem.dynamics)
     if all(sp.Poly(sp.expand(e), u).degree() <= 1 if e.is_polynomial(u) else False for e in f):
-        return None
+        return {}
     x, p = problem.x_syms, costate_symbols(problem)
     H = sp.expand(sum(pk * fk for pk, fk in zip(p, f)))
     others = tuple(sorted((H.free_symbols & set(problem.u_syms)) - {u}, key=str))
@@ -157,14 +160,22 @@ def interior_law(problem: Problem, i: int) -> InteriorLaw | None:
     coef, kind, text = _trig(H, u)
     if coef is None:
         coef, kind, text = _polynomial(H, u)
-    args = [*x, *p, *others]
     dH = [sp.diff(H, u), sp.diff(H, u, 2)]
     angle = kind == "trig" and hi - lo >= 2 * math.pi - _TURN_SLACK
-    return InteriorLaw(index=i, kind=kind or "numeric", angle=angle, bounds=(lo, hi), others=others,
-                       expression=text or f"argmin over [{lo:g}, {hi:g}] of pᵀf",
-                       _coef=scalar_function(args, coef) if coef is not None else (lambda *a: np.zeros(0)),
-                       _H=scalar_function([*x, *p, u, *others], [H]),
-                       _dH=scalar_function([*x, *p, u, *others], dH))
+    meta = {"index": i, "kind": kind or "numeric", "angle": angle, "bounds": [lo, hi],
+            "others": [str(o) for o in others], "expression": text or f"argmin over [{lo:g}, {hi:g}] of pᵀf",
+            "coef": coef is not None}
+    h_item = scalar_item([*x, *p, u, *others], [H])
+    out = {f"H{i}": (*h_item[:4], {**h_item[4], "law": meta}),         # the law's facts ride on H
+           f"dH{i}": scalar_item([*x, *p, u, *others], dH)}
+    if coef is not None:
+        out[f"coef{i}"] = scalar_item([*x, *p, *others], coef)
+    return out
+
+
+def interior_law(problem: Problem, i: int) -> InteriorLaw | None:
+    """The law of control i, or None where f is affine in u_i (bang or singular arcs)."""
+    return interior_laws(problem, (i,)).get(i)
 
 
 def _trig(H, u):
@@ -188,13 +199,29 @@ def _polynomial(H, u):
     return coeffs, "polynomial", f"{u} = argmin over the bounds of {sp.sstr(sp.Poly(H, u).as_expr())}"
 
 
-def interior_laws(problem: Problem) -> dict[int, InteriorLaw]:
-    """{control index: law} of every control f is not affine in."""
+def interior_laws(problem: Problem, controls=None) -> dict[int, InteriorLaw]:
+    """{control index: law} of every control f is not affine in (of ``controls``, all by
+    default).  The laws' functions and facts come from the derivation cache, keyed on the
+    problem's key and bounds: a cached solve derives nothing and imports no sympy."""
     if is_affine_in_u(problem):
         return {}
-    out = {}
-    for i in range(problem.m):
-        law = interior_law(problem, i)
-        if law is not None:
-            out[i] = law
-    return out
+    wanted = tuple(range(problem.m)) if controls is None else tuple(int(i) for i in controls)
+
+    def build():
+        out = {}
+        for i in wanted:
+            out.update(_interior_items(problem, i))
+        return out
+
+    funcs = compiled_set(["interior", *problem.cache_key, repr([tuple(map(float, b)) for b in problem.bounds]),
+                          repr(wanted)], build)
+    laws = {}
+    for i in wanted:
+        if f"H{i}" not in funcs:
+            continue
+        meta = funcs[f"H{i}"][0]["law"]
+        laws[i] = InteriorLaw(index=i, kind=meta["kind"], angle=meta["angle"], bounds=tuple(meta["bounds"]),
+                              others=tuple(meta["others"]), expression=meta["expression"],
+                              _coef=scalar_from(funcs[f"coef{i}"]) if meta["coef"] else (lambda *a: np.zeros(0)),
+                              _H=scalar_from(funcs[f"H{i}"]), _dH=scalar_from(funcs[f"dH{i}"]))
+    return laws

@@ -344,12 +344,12 @@ def _active_terminal(problem: Problem, d, tn):
     """The terminal constraints active at the direct candidate's end (every equality), and
     their (ψ, ∇ψ) functions with the multipliers' least-squares guess from the direct
     costate (p(tf) ≈ Σ ν ∇ψ on the states not fixed at tf)."""
-    import sympy as sp
-
     from ..cache import compiled
+    from ..lazy import sympy as sp
     from ..finish.singular_finish import Terminal
 
-    xs, xf = list(problem.x_syms), d.x[:, -1]
+    xf = d.x[:, -1]
+    xs = list(problem.x_syms) if problem.final_constraints else []
     active, fns = [], []
     for c in problem.final_constraints:
         psi = compiled(xs, c.g, "numpy", cse=False)
