@@ -177,3 +177,15 @@ def test_a_cached_solve_with_laws_or_friction_imports_no_sympy(cold, name):
         got.append(json.loads(r.stdout.strip().splitlines()[-1]))
     assert got[0]["sympy"] and not got[1]["sympy"]
     assert got[1]["status"] == "converged" and got[1]["tf"] == got[0]["tf"]
+
+
+def test_a_snapshot_problem_crosses_a_process_boundary_as_the_parsed_one(cold):
+    import pickle
+
+    path = ROOT / "problems" / "double_spring_mass.yaml"
+    load_problem(path, snapshot=True)
+    p = load_problem(path, snapshot=True)
+    q = pickle.loads(pickle.dumps(p))
+    parsed = problem_from_text(read_problem_text(path), path=str(path))
+    assert isinstance(p.dynamics, Deferred) and q.dynamics == parsed.dynamics
+    assert q.cache_key == parsed.cache_key and q.uses_sign

@@ -977,6 +977,10 @@ class Deferred(Sequence):
 
     __hash__ = None
 
+    def __reduce__(self):
+        # across a process boundary (pickle) it travels as the parsed expressions
+        return tuple, (self._value(),)
+
     def __repr__(self) -> str:
         return f"Deferred({self._field}, {self._size} entries)"
 
