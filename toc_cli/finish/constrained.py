@@ -96,7 +96,7 @@ class Laws:
         p = self.problem
         xu = [*p.x_syms, *p.u_syms]
         self.f = compiled(xu, list(p.dynamics), "numpy", cse=False)
-        self.fx = compiled(xu, sp.Matrix(p.dynamics).jacobian(list(p.x_syms)), "numpy", cse=False)
+        self.fx = compiled(xu, sp.Matrix(list(p.dynamics)).jacobian(list(p.x_syms)), "numpy", cse=False)
         self.psi_grad = [compiled(list(p.x_syms), [sp.diff(c.g, x) for x in p.x_syms], "numpy", cse=False)
                          for c in p.final_constraints]
         self.g = compiled(xu, [c.g for c in p.path_constraints] or [0], "numpy", cse=False)
