@@ -648,7 +648,7 @@ def _constraints_figure(view: ResultView):
     """Each constraint item's constrained quantity along the answer, with its limits as
     dashed lines and the intervals where it is active (boundary arcs, touch points)
     shaded, from ``/constraints`` (toc_cli.check.constraints)."""
-    import sympy as sp
+    from ..lazy import sympy as sp
 
     from ..model.constraints import split_chain
 

@@ -236,11 +236,12 @@ def iteration_table(attempts, m):
 
 def stored_problem(h5):
     """(Problem, settings) of an open result file: its stored YAML text with the
-    stored ``--set`` overrides applied, as it was solved (old files and new)."""
-    from ..model.problem import problem_from_text
+    stored ``--set`` overrides applied, as it was solved (old files and new); through the
+    parse snapshot, so that a file whose problem was solved here needs no sympy."""
+    from ..model.problem import snapshot_problem
 
     settings = json.loads(attr_text(h5, "settings", "{}"))
-    return problem_from_text(attr_text(h5, "problem_yaml"), settings.get("overrides") or []), settings
+    return snapshot_problem(attr_text(h5, "problem_yaml"), settings.get("overrides") or []), settings
 
 
 def settings_dict(outcome, options) -> dict:

@@ -991,6 +991,11 @@ def _snapshot_entry(text: str, overrides: list[str]):
     return data_entry(["problem", str(SNAPSHOT_FORMAT), text, json.dumps(overrides)])
 
 
+def snapshot_problem(text: str, overrides: list[str] | None = None, path: str = "") -> Problem:
+    """:func:`problem_from_text` through the parse snapshot (see :func:`load_problem`)."""
+    return _from_snapshot(text, list(overrides or []), path)
+
+
 def _from_snapshot(text: str, overrides: list[str], path: str) -> Problem:
     """The problem of ``text`` with ``overrides``: from its snapshot, else parsed (and its
     snapshot written when it can be)."""
