@@ -30,6 +30,7 @@ import numpy as np
 from ..lazy import sympy as sp
 
 from ..cache import compiled
+from ..model.pmp import scalar_function
 from ..model.problem import Problem
 from ..settings import DEFAULT, ConstraintTuning
 
@@ -95,7 +96,9 @@ class Laws:
     def __post_init__(self):
         p = self.problem
         xu = [*p.x_syms, *p.u_syms]
-        self.f = compiled(xu, list(p.dynamics), "numpy", cse=False)
+        # f and the boundary laws are called at one point at a time (every right-hand side of
+        # the arcs' integration): the math-module functions of scalar_function
+        self.f = scalar_function(xu, list(p.dynamics))
         self.fx = compiled(xu, sp.Matrix(list(p.dynamics)).jacobian(list(p.x_syms)), "numpy", cse=False)
         self.psi_grad = [compiled(list(p.x_syms), [sp.diff(c.g, x) for x in p.x_syms], "numpy", cse=False)
                          for c in p.final_constraints]
@@ -136,14 +139,14 @@ class Laws:
                 raise NoBoundaryLaw(f"the boundary control of {[p.path_constraints[j].text for j in arc.riding]} "
                                     f"is not unique in closed form ({len(sol)} solutions)")
             exprs = [sol[0][u] for u in unknowns]
-        fn = compiled(list(p.x_syms), exprs or [0], "numpy", cse=False)
+        fn = scalar_function(list(p.x_syms), exprs or [0])
         base = np.array([0.0 if v is None else v for v in arc.fixed], float)
         lo = np.array([p.bounds[i][0] for i in free], float)
         hi = np.array([p.bounds[i][1] for i in free], float)
 
         def raw(x):
             with np.errstate(all="ignore"):
-                return np.asarray(fn(*x), float).ravel()
+                return np.asarray(fn(*np.asarray(x, float).tolist()), float).ravel()
 
         def u_of(x):
             # held in the bounds, so that a trial of the durations integrates; the junction-time
@@ -194,7 +197,7 @@ def integrate(laws: Laws, arcs, durations, x0, rtol: float = DEFAULT.constraints
         law = laws.law(arc)
 
         def rhs(_t, y, law=law):
-            return np.asarray(laws.f(*y, *law(y)), float)
+            return laws.f(*y.tolist(), *law(y).tolist())
         sol = solve_ivp(rhs, (t, t + max(d, 0.0)), x, method="DOP853", rtol=rtol, atol=rtol, dense_output=True)
         if sol.status != 0:
             raise FloatingPointError(f"the arc integration failed: {sol.message}")
