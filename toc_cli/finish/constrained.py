@@ -371,13 +371,18 @@ def _restore(jp: JunctionProblem, d0, tune: ConstraintTuning):
     return res.x if np.max(np.abs(res.fun)) < np.max(np.abs(r0)) else d0
 
 
-def _jacobian(fun, d, h=1e-7):
+def _jacobian(fun, d, h=1e-7, central: bool = False):
+    """Finite-difference Jacobian of ``fun`` at d (steps h·max(1, |dᵢ|)).  Forward
+    differences by default: each column costs one integration of the arcs instead of two,
+    and at the arcs' tolerance (``constraints.rtol`` = 1e-12) the integration's noise over
+    the step, about 1e-5 relative, outweighs the O(h) truncation of the forward quotient."""
     d = np.asarray(d, float)
+    f0 = None if central else np.asarray(fun(d), float)
     cols = []
     for i in range(d.size):
         e = np.zeros_like(d)
         e[i] = h * max(1.0, abs(d[i]))
-        cols.append((fun(d + e) - fun(d - e)) / (2 * e[i]))
+        cols.append((fun(d + e) - fun(d - e)) / (2 * e[i]) if central else (fun(d + e) - f0) / e[i])
     return np.array(cols).T
 
 
@@ -519,7 +524,7 @@ def _pmp_polish(jp: JunctionProblem, d, tune: ConstraintTuning):
             r, _ = _pmp_residual(jp, z, rows, K)
             if np.max(np.abs(r)) < tune.polish_tol:
                 break
-            J = _jacobian(lambda zz: _pmp_residual(jp, zz, rows, K)[0], z, h=1e-8)
+            J = _jacobian(lambda zz: _pmp_residual(jp, zz, rows, K)[0], z, h=1e-8, central=True)
             z = z - np.linalg.lstsq(J, r, rcond=None)[0]
         r, samples = _pmp_residual(jp, z, rows, K)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError):
