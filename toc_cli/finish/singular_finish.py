@@ -182,9 +182,10 @@ class _Shooting:
             def rhs(t, yy, here=here):
                 if self.deadline is not None and time.perf_counter() > self.deadline:
                     raise _OverBudget
-                x, p = yy[:self.n], yy[self.n:]
-                fv, J = self.flow.f_fx(x, self._at(*here, x, p), ())
-                return np.concatenate((fv, -J.T @ p))
+                yl = yy.tolist()                  # Python floats once, for every compiled call
+                x, p = yl[:self.n], yl[self.n:]
+                fv, J = self.flow.f_fx(x, self._at(*here, x, p).tolist(), ())
+                return np.concatenate((fv, -J.T @ yy[self.n:]))
             rtol = self.tune.shoot_rtol
             sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol,
                             atol=self.tune.shoot_atol_ratio * rtol,

@@ -140,7 +140,9 @@ class Flow:
 
 
 def _floats(v) -> list:
-    """Python floats (the math module's fast path) of a vector."""
+    """Python floats (the math module's fast path) of a vector; a list is passed through."""
+    if type(v) is list:
+        return v
     return np.asarray(v, dtype=float).tolist()
 
 

@@ -104,6 +104,10 @@ class InteriorLaw:
 
 
 def _floats(v) -> list:
+    """Python floats of a vector (a list of floats is passed through: the shooting's
+    right-hand side converts its state once)."""
+    if type(v) is list:
+        return v
     return np.asarray(v, float).ravel().tolist()
 
 
