@@ -18,8 +18,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from ..lazy import sympy as sp
 
+from ..lazy import sympy as sp
 from ..model.problem import Problem
 from ..settings import DEFAULT, DirectTuning
 from .collocation import collocation_basis

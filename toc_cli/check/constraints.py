@@ -12,9 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ..lazy import sympy as sp
 
 from ..cache import compiled
+from ..lazy import sympy as sp
 from ..model.problem import Problem
 
 #: |g| / scale below which a constraint counts as active (on a boundary arc, at a touch point).

@@ -5,10 +5,10 @@ from __future__ import annotations
 from contextlib import nullcontext
 
 import numpy as np
-from ..lazy import sympy as sp
 from rich.console import Console
 from rich.markup import escape
 
+from ..lazy import sympy as sp
 from ..model.interior import angle_controls
 from ..model.pmp import derive, is_affine_in_u, linearize, sign_expressions
 from ..model.problem import Problem

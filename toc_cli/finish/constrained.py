@@ -27,9 +27,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from ..lazy import sympy as sp
 
 from ..cache import compiled
+from ..lazy import sympy as sp
 from ..model.pmp import scalar_function
 from ..model.problem import Problem
 from ..settings import DEFAULT, ConstraintTuning

@@ -11,7 +11,6 @@ import functools
 from dataclasses import dataclass, field, replace
 
 from ..lazy import sympy as sp
-
 from ..model.pmp import sign_arguments, sign_expressions, smooth_sign
 from ..model.problem import Deferred, Problem
 from ..model.structure import BangBang

@@ -4,10 +4,10 @@ the finiteness checks of the dynamics where the solve will evaluate them."""
 from __future__ import annotations
 
 import numpy as np
-from ..lazy import sympy as sp
 
 from ..cache import compiled_set
 from ..errors import SolveError
+from ..lazy import sympy as sp
 from ..model.pmp import linearize, sign_arguments, sign_expressions
 from ..model.problem import Problem
 from ..settings import DEFAULT, LoopTuning

@@ -17,9 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..lazy import sympy as sp
-
 from ..errors import InputError
+from ..lazy import sympy as sp
 
 #: Items of one constraints list (each a chain of at most MAX_LINKS comparisons).
 MAX_ITEMS, MAX_LINKS = 64, 4

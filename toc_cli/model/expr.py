@@ -14,9 +14,8 @@ import ast
 import math
 from collections.abc import Mapping
 
-from ..lazy import sympy as sp
-
 from ..errors import InputError
+from ..lazy import sympy as sp
 
 #: Longest expression text accepted, in characters.
 MAX_EXPR_CHARS = 4000

@@ -15,9 +15,9 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from ..lazy import sympy as sp
 from scipy.integrate import ode, solve_ivp
 
+from ..lazy import sympy as sp
 from ..settings import DEFAULT, RoundOff
 from ..cache import compiled_set
 from .pmp import scalar_from, scalar_item, sign_arguments, sign_expressions

@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from ..lazy import sympy as sp
 
+from ..lazy import sympy as sp
 from ..settings import DEFAULT
 from ..cache import compiled_set
 from .pmp import is_affine_in_u, scalar_from, scalar_item

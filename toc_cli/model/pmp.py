@@ -22,9 +22,9 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
-from ..lazy import sympy as sp
 
 from ..cache import compiled, compiled_set
+from ..lazy import sympy as sp
 from .problem import Problem
 
 # --------------------------------------------------------------------------- lambdify helpers

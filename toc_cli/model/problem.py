@@ -18,10 +18,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ..lazy import sympy as sp
 import yaml
 
 from ..errors import InputError, UnsolvableError
+from ..lazy import sympy as sp
 from .constraints import MAX_ITEMS, Constraint, parse_item
 from .expr import RESERVED, _scope_text, _sym, parse_constant, parse_expression
 

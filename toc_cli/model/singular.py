@@ -45,9 +45,9 @@ from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
-from ..lazy import sympy as sp
 
 from ..deadline import TimeLimit, time_limit
+from ..lazy import sympy as sp
 from ..settings import DEFAULT
 from .pmp import VecFunc, is_affine_in_u, scalar_from, scalar_function, scalar_item
 from .problem import Problem
