@@ -141,12 +141,20 @@ def dynamics_function(problem: Problem, kappa: dict):
     return ca.Function("f", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
 
 
-def constraint_function(problem: Problem, constraints):
-    """g(x, u) of ``constraints`` (toc_cli.model.constraints) as one CasADi Function."""
+def constraint_function(problem: Problem, part: str):
+    """g(x, u) of the ``part`` (``path`` or ``final``) constraints (toc_cli.model.constraints)
+    as one CasADi Function; the generated code comes from the derivation cache, keyed on
+    the problem's key and the constraints' srepr."""
     import casadi as ca
 
-    fnum = sp.lambdify([*problem.x_syms, *problem.u_syms], [c.g for c in constraints],
-                       modules=[_casadi_functions(), "math"])
+    from ..cache import compiled_set
+
+    cs = problem.path_constraints if part == "path" else problem.final_constraints
+
+    def build():
+        return {"g": ([*problem.x_syms, *problem.u_syms], [c.g for c in cs], "casadi", False, {})}
+
+    fnum = compiled_set(["casadi g", *problem.cache_key, part, *[sp.srepr(c.g) for c in cs]], build)["g"][1]
     X = ca.SX.sym("x", problem.n)
     U = ca.SX.sym("u", problem.m)
     out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
@@ -160,7 +168,7 @@ def _constraint_rows(problem: Problem, X, Xc, U, N: int, d: int):
 
     rows, lo, hi = [], [], []
     if problem.path_constraints:
-        g = constraint_function(problem, problem.path_constraints)
+        g = constraint_function(problem, "path")
         k = len(problem.path_constraints)
         at_nodes = g.map(N)(X[:, :N], U)
         at_end = g(X[:, N], U[:, N - 1])
@@ -171,7 +179,7 @@ def _constraint_rows(problem: Problem, X, Xc, U, N: int, d: int):
             lo.append(np.full(k * cols, -np.inf))
             hi.append(np.zeros(k * cols))
     if problem.final_constraints:
-        psi = constraint_function(problem, problem.final_constraints)
+        psi = constraint_function(problem, "final")
         rows.append(psi(X[:, N], U[:, N - 1]))
         lo.append(np.array([0.0 if c.equality else -np.inf for c in problem.final_constraints]))
         hi.append(np.zeros(len(problem.final_constraints)))

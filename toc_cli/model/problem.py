@@ -958,6 +958,8 @@ class Deferred(Sequence):
         self.key, self.meta = key, meta
 
     def _value(self) -> tuple:
+        if not self._size:
+            return ()
         return tuple(getattr(self._full(), self._field))
 
     def __len__(self) -> int:
