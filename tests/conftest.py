@@ -21,6 +21,18 @@ def problems_dir():
     return PROBLEMS
 
 
+@pytest.fixture
+def cold(tmp_path, monkeypatch):
+    """An empty derivation cache directory and no in-process entries."""
+    from toc_cli import cache
+
+    monkeypatch.setenv("TOC_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("TOC_CACHE", raising=False)
+    cache._memory.clear()
+    yield tmp_path / "cache"
+    cache._memory.clear()
+
+
 def toc_cmd():
     """Command that runs the installed CLI with this interpreter."""
     return [sys.executable, "-m", "toc_cli.commands.cli"]

@@ -16,16 +16,6 @@ EXPRS = [sp.sin(x) * sp.exp(-y) + sp.atan2(y, x), sp.sqrt(x**2 + 1) * sp.cos(z) 
          sp.Heaviside(x) * z]
 
 
-@pytest.fixture
-def cold(tmp_path, monkeypatch):
-    """An empty cache directory and no in-process entries."""
-    monkeypatch.setenv("TOC_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.delenv("TOC_CACHE", raising=False)
-    cache._memory.clear()
-    yield tmp_path / "cache"
-    cache._memory.clear()
-
-
 def _points(k=20, seed=0):
     return np.random.default_rng(seed).uniform(-2, 2, size=(3, k))
 

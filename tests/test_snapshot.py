@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,15 +19,6 @@ from toc_cli.model.problem import Deferred, _snapshot_entry, load_problem, probl
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = sorted((ROOT / "problems").glob("*.yaml"))
-
-
-@pytest.fixture
-def cold(tmp_path, monkeypatch):
-    monkeypatch.setenv("TOC_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.delenv("TOC_CACHE", raising=False)
-    cache._memory.clear()
-    yield tmp_path / "cache"
-    cache._memory.clear()
 
 
 def _same(a, b) -> bool:
@@ -111,7 +103,7 @@ def test_a_cached_solve_imports_no_sympy(cold):
     """The second solve of a file reads its problem and every derivation from the cache:
     its process never imports sympy, and its answer is the first one's to the bit."""
     path = str(ROOT / "problems" / "harmonic_oscillator.yaml")
-    env = {**__import__("os").environ, "TOC_CACHE_DIR": str(cold)}
+    env = {**os.environ, "TOC_CACHE_DIR": str(cold)}
 
     def run():
         r = subprocess.run([sys.executable, "-c", _WARM, path], capture_output=True, text=True, env=env,
@@ -164,7 +156,7 @@ def test_a_cached_solve_with_laws_or_friction_imports_no_sympy(cold, name):
     their laws, sign arguments and smoothed model come from the cache on the second solve,
     which imports no sympy and gives the same answer."""
     path = str(ROOT / "problems" / f"{name}.yaml")
-    env = {**__import__("os").environ, "TOC_CACHE_DIR": str(cold)}
+    env = {**os.environ, "TOC_CACHE_DIR": str(cold)}
     code = ("import json, sys; from toc_cli.model.problem import load_problem; "
             "from toc_cli.solve.pipeline import solve_problem; "
             "o = solve_problem(load_problem(sys.argv[1], snapshot=True)); "

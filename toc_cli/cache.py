@@ -31,6 +31,7 @@ import hashlib
 import importlib
 import json
 import os
+import sys
 import tempfile
 import types
 from pathlib import Path
@@ -232,7 +233,7 @@ def _build(args, exprs, modules, cse, key):
     return fn, entry
 
 
-def casadi_namespace() -> dict:
+def _casadi_namespace() -> dict:
     """sympy's printed names of :data:`CASADI_FUNCTIONS` bound to casadi's functions."""
     import casadi
 
@@ -241,7 +242,7 @@ def casadi_namespace() -> dict:
 
 def _lambdify_modules(modules: str):
     """lambdify's ``modules`` for a target: numpy, math, or casadi (math for the rest)."""
-    return [casadi_namespace(), "math"] if modules == "casadi" else modules
+    return [_casadi_namespace(), "math"] if modules == "casadi" else modules
 
 
 def _global_names(code: types.CodeType) -> set[str]:
@@ -258,7 +259,7 @@ def _origin(obj, name: str):
         mod = importlib.import_module(mod_name)
         if getattr(mod, name, None) is obj:
             return [mod_name, name]
-    if name in CASADI_FUNCTIONS and "casadi" in __import__("sys").modules:
+    if name in CASADI_FUNCTIONS and "casadi" in sys.modules:
         if getattr(importlib.import_module("casadi"), CASADI_FUNCTIONS[name], None) is obj:
             return ["casadi", CASADI_FUNCTIONS[name]]
     if isinstance(obj, types.ModuleType) and obj.__name__ in ALLOWED_MODULES:

@@ -106,15 +106,6 @@ def _split_interior(ui: np.ndarray, k: np.ndarray, frac: np.ndarray, lo: float, 
     return out
 
 
-def _casadi_functions():
-    import casadi as ca
-
-    return {"sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "asin": ca.asin, "acos": ca.acos,
-            "atan": ca.atan, "atan2": ca.atan2, "sinh": ca.sinh, "cosh": ca.cosh, "tanh": ca.tanh,
-            "exp": ca.exp, "log": ca.log, "sqrt": ca.sqrt, "Abs": ca.fabs, "Min": ca.fmin,
-            "Max": ca.fmax, "pi": np.pi}
-
-
 def dynamics_function(problem: Problem, kappa: dict):
     """f(x, u) as a CasADi Function; sign(v) → (2/π)·atan(κ·v) (eq. 32), κ per sign argument.
 

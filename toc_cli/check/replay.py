@@ -13,8 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..cache import compiled_set
-from ..model.pmp import original_dynamics, scalar_from, scalar_item, sign_arguments, sign_expressions
+from ..model.pmp import original_dynamics, sign_functions
 from ..model.problem import Problem
 from ..settings import DEFAULT, VerifyTuning
 
@@ -208,14 +207,7 @@ def _sign_events(problem: Problem) -> list:
     one crosses zero, so that the discontinuity of the friction force lies on a
     segment boundary."""
     events = []
-    sargs = sign_arguments(problem)
-    if not sargs:
-        return events
-    funcs = compiled_set(["sign arguments scalar", *problem.cache_key],
-                         lambda: {str(j): scalar_item(problem.x_syms, [a])
-                                  for j, a in enumerate(sign_expressions(problem))})
-    for j in range(len(sargs)):
-        g = scalar_from(funcs[str(j)])
+    for g in sign_functions(problem)["point"]:
 
         def ev(t, xs, g=g):
             return g(*xs.tolist())[0]

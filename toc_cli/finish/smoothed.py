@@ -61,7 +61,7 @@ def eq32_problem(problem: Problem, kappa) -> Problem:
 
     k0, states, controls = problem.cache_key
     key = (f"eq32 {kvals!r} {k0}", states, controls)
-    meta = {"uses_sign": False, "sign_count": 0, "sign_args": []}
+    meta = {"sign_count": 0, "sign_args": []}
     return replace(problem, dynamics=Deferred(full, "dynamics", problem.n, key, meta))
 
 

@@ -8,7 +8,7 @@ import numpy as np
 from ..cache import compiled_set
 from ..errors import SolveError
 from ..lazy import sympy as sp
-from ..model.pmp import linearize, sign_arguments, sign_expressions
+from ..model.pmp import linearize, sign_arguments, sign_functions
 from ..model.problem import Problem
 from ..settings import DEFAULT, LoopTuning
 from .warmstart import WarmStart, three_step
@@ -96,22 +96,11 @@ def _bounds(problem: Problem):
     return (np.array([b[0] for b in problem.bounds]), np.array([b[1] for b in problem.bounds]))
 
 
-def sign_functions(problem: Problem) -> dict:
-    """{str(j): (meta, g_j(x))}: the sign() arguments as vectorized numpy functions, keyed
-    on the problem's derivation-cache key."""
-    def build():
-        return {str(j): (problem.x_syms, a, "numpy", False, {}) for j, a in enumerate(sign_expressions(problem))}
-
-    return compiled_set(["sign arguments", *problem.cache_key], build)
-
-
 def sign_vplus(problem: Problem, ws: WarmStart) -> dict:
     """v⁺ = max_t |v(t)| over the warm start for every sign(v) (eq. 32)."""
     out = {}
-    sargs = sign_arguments(problem)
-    funcs = sign_functions(problem) if sargs else {}
-    for j, a in enumerate(sargs):
-        v = np.broadcast_to(np.asarray(funcs[str(j)][1](*ws.x), float), ws.t.shape)
+    for a, g in zip(sign_arguments(problem), sign_functions(problem)["vec"]):
+        v = np.broadcast_to(np.asarray(g(*ws.x), float), ws.t.shape)
         vp = float(np.max(np.abs(v)))
         out[a] = vp if vp > 0 else 1.0
     return out

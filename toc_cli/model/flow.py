@@ -20,7 +20,7 @@ from scipy.integrate import ode, solve_ivp
 from ..lazy import sympy as sp
 from ..settings import DEFAULT, RoundOff
 from ..cache import compiled_set
-from .pmp import scalar_from, scalar_item, sign_arguments, sign_expressions
+from .pmp import scalar_from, scalar_item, sign_arguments, sign_expressions, sign_functions
 from .problem import Problem
 
 
@@ -55,7 +55,7 @@ class Flow:
         self._f = funcs["f_vec"][1]                                            # on arrays (f_vec)
         self._fs = scalar_from(funcs["f"])
         self._ffx = scalar_from(funcs["ffx"])                  # f and f_x in one call (the costate sweep)
-        self._g = [scalar_from(funcs[f"g{j}"]) for j in range(self.ns)]
+        self._g = sign_functions(problem)["point"]
         self._dg = [scalar_from(funcs[f"dg{j}"]) for j in range(self.ns)]
         self._sens: dict = {}
         self.target_zero = _target_zero(problem, self.sign_args, self.eps, self._g)
@@ -78,7 +78,6 @@ class Flow:
         out = {"f_vec": (args, list(f), "numpy", True, {}), "f": scalar_item(args, list(f)),
                "ffx": scalar_item(args, [*f, *fx])}
         for j, g in enumerate(sign_expressions(self.problem) if self.ns else ()):
-            out[f"g{j}"] = scalar_item(x, [g])
             out[f"dg{j}"] = scalar_item(x, [sp.diff(g, xi) for xi in x])
         return out
 
@@ -146,22 +145,20 @@ def _floats(v) -> list:
     return np.asarray(v, dtype=float).tolist()
 
 
-def _target_zero(problem: Problem, sign_args, eps: RoundOff, g_funcs=()) -> np.ndarray:
+def _target_zero(problem: Problem, sign_args, eps: RoundOff, g_funcs) -> np.ndarray:
     """Which sign arguments the target puts exactly on their zero (e.g. a final
-    velocity of 0): the state reaches g_j = 0 at tf itself.  For a problem read from its
-    parse snapshot, from the recorded free symbols and the compiled g_j (``g_funcs``)."""
+    velocity of 0): the state reaches g_j = 0 at tf itself.  g_j's free symbols (recorded
+    in a parse snapshot, else read from the expressions) must all be fixed states, and the
+    compiled g_j (``g_funcs``) must vanish at the target."""
     if not sign_args:
         return np.zeros(0, bool)
     free = problem.known("sign_free")
-    if free is not None and len(g_funcs) == len(sign_args):
-        fixed_names = {problem.states[i] for i in problem.fixed}
-        xf = [problem.final[i] if problem.final[i] is not None else 0.0 for i in range(problem.n)]
-        return np.array([set(names) <= fixed_names and abs(float(g(*xf)[0])) < eps.target_eps
-                         for names, g in zip(free, g_funcs)], bool)
-    x = problem.x_syms
-    fixed = {x[i]: problem.final[i] for i in problem.fixed}
-    return np.array([g.free_symbols <= set(fixed) and abs(float(g.subs(fixed))) < eps.target_eps for g in sign_args],
-                    bool)
+    if free is None:
+        free = [sorted(str(v) for v in a.free_symbols) for a in sign_args]
+    fixed_names = {problem.states[i] for i in problem.fixed}
+    xf = [problem.final[i] if problem.final[i] is not None else 0.0 for i in range(problem.n)]
+    return np.array([set(names) <= fixed_names and abs(float(g(*xf)[0])) < eps.target_eps
+                     for names, g in zip(free, g_funcs)], bool)
 
 
 def control_at(values, switches, t):

@@ -126,6 +126,25 @@ def original_dynamics(problem: Problem):
     return scalar_from(compiled_set(["original f", *problem.cache_key], build)["f"])
 
 
+def sign_functions(problem: Problem) -> dict:
+    """The sign() arguments g_j(x) as compiled functions, keyed on the problem's key:
+    ``{"vec": [g_j on arrays (numpy)], "point": [g_j at one point (scalar_function)]}``
+    (v⁺ over the warm start, the flow's and the replay's events)."""
+    def build():
+        x = problem.x_syms
+        out = {}
+        for j, a in enumerate(sign_expressions(problem)):
+            out[f"vec{j}"] = (x, a, "numpy", False, {})
+            out[f"point{j}"] = scalar_item(x, [a])
+        return out
+
+    k = len(sign_arguments(problem))
+    if not k:
+        return {"vec": [], "point": []}
+    funcs = compiled_set(["sign arguments", *problem.cache_key], build)
+    return {"vec": [funcs[f"vec{j}"][1] for j in range(k)], "point": [scalar_from(funcs[f"point{j}"]) for j in range(k)]}
+
+
 def srepr_of(sign_args: list) -> str:
     """``sympy.srepr`` of a list of sign arguments (expressions or :class:`SignArgument`)."""
     return "[" + ", ".join(a.srepr if isinstance(a, SignArgument) else sp.srepr(a) for a in sign_args) + "]"

@@ -195,7 +195,7 @@ class Problem:
     @property
     def uses_sign(self) -> bool:
         if isinstance(self.dynamics, Deferred):
-            return self.dynamics.meta["uses_sign"]
+            return self.dynamics.meta["sign_count"] > 0
         return any(e.has(sp.sign) for e in self.dynamics)
 
     def known(self, name: str):
@@ -1022,6 +1022,7 @@ def _snapshot_of(p: Problem) -> dict | None:
         return None
     from .interior import angle_controls
     from .pmp import is_affine_in_u, sign_arguments
+
     sargs = sign_arguments(p)
 
     payload = {
@@ -1033,7 +1034,7 @@ def _snapshot_of(p: Problem) -> dict | None:
         "sign_k": float(p.sign_k), "solver": {**asdict(p.solver), "R": list(p.solver.R)},
         "literature": [dict(e) for e in p.literature], "data": p.data, "units": dict(p.units),
         "n_definitions": len(p.definitions), "key": list(p.cache_key),
-        "meta": {"uses_sign": p.uses_sign, "affine": is_affine_in_u(p), "sign_count": len(sargs),
+        "meta": {"affine": is_affine_in_u(p), "sign_count": len(sargs),
                  "sign_args": [[str(a), sp.srepr(a)] for a in sargs],
                  "sign_free": [sorted(str(v) for v in a.free_symbols) for a in sargs],
                  "angle_controls": list(angle_controls(p))},

@@ -35,9 +35,9 @@ valid away from v = 0.
 
 from __future__ import annotations
 
+import ast
 import itertools
 import json
-import re
 import signal
 import threading
 import time
@@ -335,23 +335,25 @@ class _PointFunc:
         self._f = VecFunc(sp.Matrix(exprs), [*x, *p, *others], (len(exprs), 1))
         self._exprs, self._args, self._point = exprs, [*x, *p, *others], None
 
+    def _point_fn(self):
+        """The math-module function, for one point (the shooting's right-hand side)."""
+        if self._point is None:
+            self._point = scalar_function(self._args, self._exprs)
+        return self._point
+
+    def _vec_fn(self):
+        return self._f
+
     def __call__(self, x, p, w=()):
         x, p = np.asarray(x, dtype=float), np.asarray(p, dtype=float)
-        one = x.ndim == 1
-        if one:
-            # one point (the shooting's right-hand side): the math-module function
-            if self._point is None:
-                self._point = scalar_function(self._args, self._exprs)
-            out = self._point(*x.tolist(), *p.tolist(), *np.asarray(w, dtype=float).ravel().tolist())
+        if x.ndim == 1:
+            out = self._point_fn()(*x.tolist(), *p.tolist(), *np.asarray(w, dtype=float).ravel().tolist())
             return out[0] if self.scalar else out
-        x, p = np.atleast_2d(x.T).T if one else x, np.atleast_2d(p.T).T if one else p
         N = x.shape[1]
         w = np.asarray(w, dtype=float)
         w = np.broadcast_to(w.reshape(self.k, -1) if self.k else np.zeros((0, 1)), (self.k, N))
-        out = self._f(*x, *p, *w)[:, 0, :]
-        if self.scalar:
-            out = out[0]
-        return out[..., 0] if one else out
+        out = self._vec_fn()(*x, *p, *w)[:, 0, :]
+        return out[0] if self.scalar else out
 
 
 def _thaw_all(can: _Canonical, exprs):
@@ -468,14 +470,15 @@ class _StoredExpr:
         return str(expr_from_text(self.text))
 
 
-class _StoredPointFunc:
-    """:class:`_PointFunc` of stored expressions: both of its functions come from the
-    derivation cache under ``parts`` (the texts are parsed only on a miss)."""
+class _StoredPointFunc(_PointFunc):
+    """:class:`_PointFunc` of stored expressions (srepr ``texts``, symbols by ``names``):
+    both of its functions come from the derivation cache under ``parts``, and the texts are
+    parsed only on a miss."""
 
     def __init__(self, parts: list[str], texts: list[str], names: tuple[list, list, list], scalar: bool):
         self.parts, self.texts, self.names, self.scalar = parts, texts, names, scalar
         self.n, self.k = len(names[0]), len(names[2])
-        self._vec = self._point = None
+        self._f = self._point = None
 
     def _load(self):
         from ..cache import compiled_set, expr_from_text
@@ -489,21 +492,18 @@ class _StoredPointFunc:
 
         funcs = compiled_set([*self.parts, "functions", json.dumps(self.texts)], build)
         meta, fn = funcs["vec"]
-        self._vec = VecFunc.ready(meta["shape"], meta["nz"], fn)
+        self._f = VecFunc.ready(meta["shape"], meta["nz"], fn)
         self._point = scalar_from(funcs["point"])
 
-    def __call__(self, x, p, w=()):
-        if self._vec is None:
+    def _point_fn(self):
+        if self._point is None:
             self._load()
-        x, p = np.asarray(x, dtype=float), np.asarray(p, dtype=float)
-        if x.ndim == 1:
-            out = self._point(*x.tolist(), *p.tolist(), *np.asarray(w, dtype=float).ravel().tolist())
-            return out[0] if self.scalar else out
-        N = x.shape[1]
-        w = np.asarray(w, dtype=float)
-        w = np.broadcast_to(w.reshape(self.k, -1) if self.k else np.zeros((0, 1)), (self.k, N))
-        out = self._vec(*x, *p, *w)[:, 0, :]
-        return out[0] if self.scalar else out
+        return self._point
+
+    def _vec_fn(self):
+        if self._f is None:
+            self._load()
+        return self._f
 
 
 def _stored_law(problem: Problem, i: int) -> SingularArc | None:
@@ -536,43 +536,36 @@ def _stored_law(problem: Problem, i: int) -> SingularArc | None:
                    glc_fn=_StoredPointFunc(parts, [d["glc"]], names, scalar=True))
 
 
-_SYMBOL_TEXT = re.compile(r"Symbol\('([A-Za-z_][A-Za-z0-9_]*)', real=True\)")
+def _tuple_items(text: str) -> list[ast.expr] | None:
+    """The item nodes of a stored srepr tuple (``(Add(...), Symbol('x', real=True))``), or
+    None when the text is not a tuple (the text is only parsed, never evaluated)."""
+    try:
+        node = ast.parse(text, mode="eval").body
+    except SyntaxError:
+        return None
+    return list(node.elts) if isinstance(node, ast.Tuple) else None
 
 
 def _symbol_names(text: str) -> list | None:
     """The names of a stored tuple of real symbols (``(Symbol('x', real=True), ...)``), or None."""
-    body = text.strip()
-    if not (body.startswith("(") and body.endswith(")")):
+    items = _tuple_items(text)
+    if items is None:
         return None
-    items = [t.strip() for t in body[1:-1].split(",") if t.strip()]
     names = []
-    for k in range(0, len(items), 2):
-        m = _SYMBOL_TEXT.fullmatch(", ".join(items[k:k + 2]))
-        if m is None:
+    for it in items:
+        ok = (isinstance(it, ast.Call) and isinstance(it.func, ast.Name) and it.func.id == "Symbol"
+              and len(it.args) == 1 and isinstance(it.args[0], ast.Constant) and isinstance(it.args[0].value, str)
+              and [(k.arg, getattr(k.value, "value", None)) for k in it.keywords] == [("real", True)])
+        if not ok:
             return None
-        names.append(m.group(1))
+        names.append(it.args[0].value)
     return names
 
 
 def _tuple_texts(text: str) -> list | None:
-    """The srepr texts of the items of a stored tuple of expressions (split at the top-level
-    commas), or None when it is not one."""
-    body = text.strip()
-    if not (body.startswith("(") and body.endswith(")")):
-        return None
-    out, depth, start = [], 0, 1
-    for k, ch in enumerate(body[1:-1], start=1):
-        if ch in "([":
-            depth += 1
-        elif ch in ")]":
-            depth -= 1
-        elif ch == "," and depth == 0:
-            out.append(body[start:k].strip())
-            start = k + 1
-    last = body[start:-1].strip()
-    if last:
-        out.append(last)
-    return out
+    """The srepr texts of the items of a stored tuple of expressions, or None."""
+    items = _tuple_items(text)
+    return None if items is None else [ast.get_source_segment(text, it) for it in items]
 
 
 def _law_data(law: SingularArc) -> dict:
