@@ -141,8 +141,8 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
             return got
         return _final_checks(fit, ab[0], ab[1], got.iterations + ab[2], got.removed_arcs)
     bb, iterations, removed = got.bb, got.iterations, got.removed_arcs
-    bb, miss = _polish(fit, bb)
-    ab = _abnormal(fit, bb) if np.isfinite(miss) else None
+    bb, miss, at_end = _polish(fit, bb)
+    ab = _abnormal(fit, bb, at_end) if np.isfinite(miss) else None
     if ab is not None and abs(ab[0].tf - bb.tf) <= tune.abnormal_gap * bb.tf:
         return _final_checks(fit, ab[0], ab[1], iterations + ab[2], removed)
     if not np.isfinite(miss) or miss > tune.accept_miss:
@@ -197,7 +197,7 @@ def _drop_degenerate_arcs(fit: _Fit, bb: BangBang, miss: float):
             iterations += res.iterations
             if res.bb is None:
                 continue
-            cb, cmiss = _polish(fit, res.bb)
+            cb, cmiss, _ = _polish(fit, res.bb)
             if np.isfinite(cmiss) and cmiss <= tune.accept_miss and cb.tf <= bb.tf * (1 + tune.degenerate_slack):
                 bb, miss, removed, improved = cb, cmiss, removed + 1, True
                 break
@@ -298,20 +298,22 @@ def _to_boundary(bb: BangBang, z, dz, frac: float) -> float:
 
 
 def _polish(fit: _Fit, bb: BangBang):
-    """Minimum-norm Newton steps on x(tf; z) = x_f at the final integration tolerance."""
+    """Minimum-norm Newton steps on x(tf; z) = x_f at the final integration tolerance.
+    Returns (BangBang, miss, (c, S) at it, or None when the last step was not integrated)."""
     tune = fit.tune
     z = bb.z()
-    miss = np.inf
+    miss, at_end = np.inf, None
     for _ in range(tune.polish_iters):
         try:
             c, S = fit.miss(bb.with_z(z), tune.rtol)
         except (Sticking, RuntimeError):
-            return bb.with_z(z), np.inf
+            return bb.with_z(z), np.inf, None
         miss = float(np.linalg.norm(c))
         if miss < tune.tol * tune.stop_c:
+            at_end = (c, S)
             break
         z = z + np.linalg.lstsq(S, -c, rcond=None)[0]
-    return bb.with_z(z), miss
+    return bb.with_z(z), miss, at_end
 
 
 def _ordered(bb: BangBang, z) -> bool:
@@ -494,7 +496,7 @@ def _kkt_newton(fit: _Fit, bb: BangBang) -> NewtonResult:
 # ---- abnormal extremals --------------------------------------------------------------------
 
 
-def _abnormal(fit: _Fit, bb: BangBang):
+def _abnormal(fit: _Fit, bb: BangBang, at_bb=None):
     """The abnormal extremal (p₀ = 0) near ``bb``: (BangBang, miss, iterations), or None.
 
     Where the minimum time is reached with p₀ = 0 in H = p₀ + pᵀf (Pontryagin et al.
@@ -518,21 +520,24 @@ def _abnormal(fit: _Fit, bb: BangBang):
     2e-14).  Whether ν or −ν gives a costate that minimizes H is for the necessary conditions
     (toc_cli.check.necessary) to say.  An arc shorter than ``degenerate_arc``·tf is
     first tried removed: at the harmonic oscillator's (∓4, 0) the first arc has length
-    0 and the nearby solution of the system above gives it a negative one.
+    0 and the nearby solution of the system above gives it a negative one.  ``at_bb``:
+    (x(tf) − x_f, S) at ``bb`` when the caller has them (the polish), so that they are
+    not integrated again.
     """
     short, removed = remove_short_arcs(bb, fit.tune.degenerate_arc * bb.tf)
-    for start in ([short] if removed else []) + [bb]:
-        got = _abnormal_from(fit, start)
+    for start, known in ([(short, None)] if removed else []) + [(bb, at_bb)]:
+        got = _abnormal_from(fit, start, known)
         if got is not None:
             return got
     return None
 
 
-def _abnormal_from(fit: _Fit, bb: BangBang):
-    """:func:`_abnormal` from one structure."""
+def _abnormal_from(fit: _Fit, bb: BangBang, known=None):
+    """:func:`_abnormal` from one structure; ``known``: (x(tf) − x_f, S) at ``bb`` when the
+    caller has them at the final tolerance (the polish)."""
     tune, nz = fit.tune, bb.n_switches + 1
     try:
-        c, S = fit.miss(bb, tune.rtol)
+        c, S = known if known is not None else fit.miss(bb, tune.rtol)
     except (Sticking, RuntimeError):
         return None
     nc = len(c)
