@@ -127,19 +127,38 @@ def compiled(args, exprs, modules: str = "numpy", cse: bool = True):
     return _cached(key, _load, lambda: _build(args, exprs, modules, cse, key))
 
 
-def compiled_set(parts: list[str], build):
+def compiled_set(parts: list[str], build, bind: dict[str, float] | None = None):
     """Several functions under one key: ``build()`` returns {name: (args, exprs, modules, cse,
     meta)} (the derivation, run only on a miss); the result is {name: (meta, function)}.
 
     ``parts`` are strings that fix the derivation's result (e.g. the dynamics' ``srepr``):
     with them the whole derivation is skipped on a hit, not only the code generation.
-    ``meta`` is JSON data kept beside each function (e.g. its shape)."""
+    ``meta`` is JSON data kept beside each function (e.g. its shape).
+
+    ``bind`` gives values to symbols that the expressions hold but the arguments do not
+    (the constants of :class:`~toc_cli.model.problem.Parametric` dynamics): the generated
+    code names them as globals, and each returned function sees these values.  They are not
+    part of the key, so one entry serves every value."""
+    got = _compiled_set(parts, build, tuple(sorted(bind or ())))
+    if not bind:
+        return got
+    return {name: (meta, _with_values(fn, bind)) for name, (meta, fn) in got.items()}
+
+
+def _with_values(fn, values: dict[str, float]):
+    """``fn`` with the global names of ``values`` bound to them (a new function object on the
+    same code; the cached one is left as it is)."""
+    glob = {**fn.__globals__, **{k: float(v) for k, v in values.items()}}
+    return types.FunctionType(fn.__code__, glob, fn.__name__, fn.__defaults__, fn.__closure__)
+
+
+def _compiled_set(parts: list[str], build, free: tuple[str, ...]):
     key = hashlib.sha256("|".join([str(FORMAT), __version__, sympy_version(), "set", *parts]).encode()).hexdigest()
 
     def build_set():
         out, items = {}, {}
         for name, (args, exprs, modules, cse, meta) in build().items():
-            fn, entry = _build(args, exprs, modules, cse, key)
+            fn, entry = _build(args, exprs, modules, cse, key, free)
             out[name] = (meta, fn)
             items[name] = None if entry is None else {**{f: entry[f] for f in ("name", "source", "globals")},
                                                       "meta": meta}
@@ -208,9 +227,10 @@ def _checksum(source: str, names: dict, name: str) -> str:
     return hashlib.sha256(json.dumps([source, names, name], sort_keys=True).encode()).hexdigest()
 
 
-def _build(args, exprs, modules, cse, key):
+def _build(args, exprs, modules, cse, key, free: tuple[str, ...] = ()):
     """lambdify, then the entry describing its code (None when a global is not a plain
-    attribute of an allowed module, e.g. a complex constant)."""
+    attribute of an allowed module, e.g. a complex constant).  The names in ``free`` are
+    symbols the caller binds (:func:`compiled_set`'s ``bind``): left out of the entry."""
     import inspect
 
     import sympy as sp
@@ -222,7 +242,7 @@ def _build(args, exprs, modules, cse, key):
         return fn, None
     names = {}
     for name in _global_names(fn.__code__):
-        if name not in fn.__globals__:          # an attribute name or a builtin
+        if name not in fn.__globals__ or name in free:     # an attribute name, a builtin or bound
             continue
         bound = _origin(fn.__globals__[name], name)
         if bound is None:

@@ -119,13 +119,15 @@ def dynamics_function(problem: Problem, kappa: dict):
     sargs = sign_arguments(problem)
     kvals = [float(kappa[a]) for a in sargs]
 
+    key, dynamics, values = problem.derivation
+
     def build():
         ks = dict(zip(sign_expressions(problem), kvals))
         dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(ks[a] * a)) if e.has(sp.sign) else e
-               for e in problem.dynamics]
+               for e in dynamics]
         return {"f": ([*problem.x_syms, *problem.u_syms], dyn, "casadi", False, {})}
 
-    fnum = compiled_set(["casadi f", *problem.cache_key, repr(kvals)], build)["f"][1]
+    fnum = compiled_set(["casadi f", *key, repr(kvals)], build, bind=values)["f"][1]
     X = ca.SX.sym("x", problem.n)
     U = ca.SX.sym("u", problem.m)
     out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 
 from ..lazy import sympy as sp
 from ..model.pmp import sign_arguments, sign_expressions, smooth_sign
-from ..model.problem import Deferred, Problem
+from ..model.problem import KAPPA_PREFIX, Deferred, Parametric, Problem
 from ..model.structure import BangBang
 from ..settings import DEFAULT, Tuning
 
@@ -62,7 +62,27 @@ def eq32_problem(problem: Problem, kappa) -> Problem:
     k0, states, controls = problem.cache_key
     key = (f"eq32 {kvals!r} {k0}", states, controls)
     meta = {"sign_count": 0, "sign_args": []}
-    return replace(problem, dynamics=Deferred(full, "dynamics", problem.n, key, meta))
+    return replace(problem, dynamics=Deferred(full, "dynamics", problem.n, key, meta),
+                   parametric=_eq32_parametric(problem, kvals, key[0], meta))
+
+
+def _eq32_parametric(problem: Problem, kvals: list[float], of: str, meta: dict) -> Parametric | None:
+    """The eq. 32 model's :class:`~toc_cli.model.problem.Parametric` dynamics: the problem's
+    with each κ_j a symbol too (``PARAM_PREFIX`` ``kappa_j``), so that its derivations are
+    cached once for every κ (v⁺ follows the warm start, hence the constants)."""
+    par = problem.params
+    if par is None:
+        return None
+    names = [f"{KAPPA_PREFIX}{j}" for j in range(len(kvals))]
+
+    @functools.cache
+    def full() -> Parametric:
+        ks = {a: sp.Symbol(nm, positive=True) for a, nm in zip(sign_expressions(problem), names)}
+        return replace(par, dynamics=tuple(smooth_sign(e, ks) if e.has(sp.sign) else e for e in par.dynamics))
+
+    pkey = (f"eq32 {len(kvals)} {par.key[0]}", par.key[1], par.key[2])
+    return Parametric(dynamics=Deferred(full, "dynamics", problem.n, pkey, meta), key=pkey,
+                      values={**par.values, **dict(zip(names, map(float, kvals)))}, of=of)
 
 
 def finish_smoothed(problem: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT) -> SmoothedComparison:

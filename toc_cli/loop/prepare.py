@@ -42,11 +42,13 @@ def warm_start(problem: Problem, linear_model=None,
 
 def dynamics_funcs(problem: Problem) -> list:
     """One compiled function f_i(x, u) per dynamics expression (for :func:`check_finite`)."""
+    key, dyn, values = problem.derivation
+
     def build():
         args = [*problem.x_syms, *problem.u_syms]
-        return {str(i): (args, e, "numpy", False, {}) for i, e in enumerate(problem.dynamics)}
+        return {str(i): (args, e, "numpy", False, {}) for i, e in enumerate(dyn)}
 
-    funcs = compiled_set(["dynamics", *problem.cache_key], build)
+    funcs = compiled_set(["dynamics", *key], build, bind=values)
     return [funcs[str(i)][1] for i in range(problem.n)]
 
 

@@ -277,6 +277,11 @@ def parse_expression(text, key: str, names: Mapping[str, sp.Expr], scope: str = 
 
 def parse_constant(text, key: str, constants: Mapping[str, float] | None = None) -> float:
     """Parse a constant expression (numbers, ``pi``, constants) to a float."""
+    if isinstance(text, (int, float)) and not isinstance(text, bool):
+        v = float(text)                     # a YAML number: what parse_expression gives, without sympy
+        if not math.isfinite(v):
+            raise InputError(key, "number is not finite")
+        return v
     names = {k: sp.Float(v) for k, v in (constants or {}).items()}
     e = parse_expression(text, key, names, scope=_scope_text(constants=list(names)))
     try:

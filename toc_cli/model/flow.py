@@ -48,10 +48,11 @@ class Flow:
         self.n, self.m = problem.n, problem.m
         self.sign_args = sign_arguments(problem)
         self.ns = len(self.sign_args)
-        self._key = list(problem.cache_key)
+        key, self._dyn, self._values = problem.derivation    # the constants bound, not keyed
+        self._key = list(key)
         self._sym = None
         self._odes: dict = {}             # Fortran DOP853 integrators by function and options
-        funcs = compiled_set(["flow", *self._key], self._build)
+        funcs = compiled_set(["flow", *self._key], self._build, bind=self._values)
         self._f = funcs["f_vec"][1]                                            # on arrays (f_vec)
         self._fs = scalar_from(funcs["f"])
         self._ffx = scalar_from(funcs["ffx"])                  # f and f_x in one call (the costate sweep)
@@ -68,7 +69,7 @@ class Flow:
             s = sp.symbols(f"s_0:{self.ns}", real=True) if self.ns else ()
             rep = {a: si for a, si in zip(sign_expressions(self.problem), s)}
             f = sp.Matrix([e.replace(sp.sign, lambda a: rep[a]) if e.has(sp.sign) else e
-                           for e in self.problem.dynamics])
+                           for e in self._dyn])
             self._sym = (f, f.jacobian(x), [*x, *u, *s])
         return self._sym
 
@@ -112,7 +113,7 @@ class Flow:
                 f, fx, args = self._symbolic()
                 S = sp.Matrix(self.n, nz, sp.symbols(f"S_0:{self.n * nz}", real=True))
                 return {"sens": scalar_item([*args[: self.n], *S, *args[self.n:]], [*f, *(fx * S)])}
-            self._sens[nz] = scalar_from(compiled_set(["sens", str(nz), *self._key], build)["sens"])
+            self._sens[nz] = scalar_from(compiled_set(["sens", str(nz), *self._key], build, bind=self._values)["sens"])
         return self._sens[nz]
 
     def g(self, x):

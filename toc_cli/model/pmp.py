@@ -120,10 +120,12 @@ def scalar_function(args, exprs):
 def original_dynamics(problem: Problem):
     """f(x, u) of the original dynamics (sign() kept) as a :func:`scalar_function`, keyed on
     the problem's derivation-cache key (a cached replay never reads the expressions)."""
-    def build():
-        return {"f": scalar_item([*problem.x_syms, *problem.u_syms], list(problem.dynamics))}
+    key, dyn, values = problem.derivation
 
-    return scalar_from(compiled_set(["original f", *problem.cache_key], build)["f"])
+    def build():
+        return {"f": scalar_item([*problem.x_syms, *problem.u_syms], list(dyn))}
+
+    return scalar_from(compiled_set(["original f", *key], build, bind=values)["f"])
 
 
 def sign_functions(problem: Problem) -> dict:
@@ -141,7 +143,8 @@ def sign_functions(problem: Problem) -> dict:
     k = len(sign_arguments(problem))
     if not k:
         return {"vec": [], "point": []}
-    funcs = compiled_set(["sign arguments", *problem.cache_key], build)
+    # a Parametric problem's sign() arguments hold no constant: they are its key's
+    funcs = compiled_set(["sign arguments", *problem.derivation[0]], build)
     return {"vec": [funcs[f"vec{j}"][1] for j in range(k)], "point": [scalar_from(funcs[f"point{j}"]) for j in range(k)]}
 
 
@@ -388,11 +391,14 @@ class PMPSystem:
         return fun, fun_jac
 
 
-def _symbolic_system(problem: Problem, x, p, u, r, ksyms: dict, affine: bool, linear_model) -> dict:
+def _symbolic_system(problem: Problem, x, p, u, r, ksyms: dict, affine: bool, linear_model,
+                     dynamics=None) -> dict:
     """The sympy objects of the system: f (sign smoothed, eq. 32), pdot (eq. 9), H (eqs 7,
-    11), the control matrix of eq. 18 and u∞ (eq. 18)."""
+    11), the control matrix of eq. 18 and u∞ (eq. 18); of ``dynamics`` (default the
+    problem's; the :class:`~toc_cli.model.problem.Parametric` ones for the cache)."""
     m = len(u)
-    f = sp.Matrix([smooth_sign(e, ksyms) if e.has(sp.sign) else e for e in problem.dynamics])
+    f = sp.Matrix([smooth_sign(e, ksyms) if e.has(sp.sign) else e
+                   for e in (problem.dynamics if dynamics is None else dynamics)])
     P = sp.Matrix(p)
     H = sum(ri * ui**2 for ri, ui in zip(r, u)) + (P.T * f)[0, 0]
     pdot = -(f.jacobian(x).T * P)
@@ -434,10 +440,13 @@ def derive(problem: Problem, vplus: dict | None = None,
     sys_ = PMPSystem(problem=problem, n=n, m=m, affine=affine, vplus=vplus,
                      kappa=kappa, lo=lo, hi=hi, _linear_model=linear_model)
 
+    dkey, dyn, values = problem.derivation
+
     def build():
         x, p, u = sys_.x, sys_.p, sys_.u
         args = [*x, *p, *u, *sys_.r, *sys_._ksyms().values()]
-        sym = sys_.symbolic()
+        sym = sys_.symbolic() if not values else _symbolic_system(
+            problem, x, p, u, sys_.r, sys_._ksyms(), affine, linear_model, dynamics=dyn)
         f, uinf, H = sym["f"], sym["uinf"], sym["H"]
         rhs = sp.Matrix.vstack(f, sym["pdot"])
         Y = sp.Matrix([*x, *p])
@@ -450,10 +459,12 @@ def derive(problem: Problem, vplus: dict | None = None,
             out[name] = (args, vf._exprs, "numpy", True, {"shape": list(shape), "nz": vf.nz})
         return out
 
-    parts = ["pmp", *problem.cache_key,
-             repr([tuple(map(float, b)) for b in problem.bounds]), problem.solver.control_law,
+    # the bounds enter the symbolic system only through the secant control matrix
+    secant = not affine and problem.solver.control_law == "secant"
+    parts = ["pmp", *dkey,
+             repr([tuple(map(float, b)) for b in problem.bounds]) if secant else "", problem.solver.control_law,
              repr(np.asarray(linear_model[1], float).tolist()) if uses_B else "", srepr_of(sargs)]
-    funcs = compiled_set(parts, build)
+    funcs = compiled_set(parts, build, bind=values)
     for name, (meta, fn) in funcs.items():
         setattr(sys_, f"_{name}", VecFunc.ready(meta["shape"], meta["nz"], fn))
     return sys_

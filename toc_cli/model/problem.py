@@ -137,6 +137,8 @@ class Problem:
     final_constraints: tuple[Constraint, ...] = ()
     #: Norm bounds solved in polar form: (u_a, u_b, norm control, angle control, radius).
     polar: tuple = ()
+    #: The dynamics with the constants kept as symbols (:class:`Parametric`), or None.
+    parametric: "Parametric | None" = None
 
     @property
     def constraints(self) -> tuple[Constraint, ...]:
@@ -193,6 +195,21 @@ class Problem:
         return sp.srepr(list(self.dynamics)), repr(self.states), repr(self.controls)
 
     @property
+    def params(self) -> "Parametric | None":
+        """:attr:`parametric` when it is this problem's own (the dynamics were not replaced
+        since the parse, e.g. by eq. 32's smoothing), else None."""
+        p = self.parametric
+        return p if p is not None and p.of == self.cache_key[0] else None
+
+    @property
+    def derivation(self) -> tuple[tuple[str, ...], Sequence, dict[str, float]]:
+        """What a derivation that only differentiates and compiles f reads, as (key,
+        dynamics, values to bind): :attr:`params`' where there are (one cache entry for
+        every value of the constants), else (:attr:`cache_key`, :attr:`dynamics`, {})."""
+        p = self.params
+        return (self.cache_key, self.dynamics, {}) if p is None else (p.key, p.dynamics, p.values)
+
+    @property
     def uses_sign(self) -> bool:
         if isinstance(self.dynamics, Deferred):
             return self.dynamics.meta["sign_count"] > 0
@@ -219,6 +236,81 @@ class Problem:
     def boundary_max(self) -> float:
         """max(|x0|, |x_f|) over all initial and fixed final values: the state scale."""
         return max([abs(v) for v in self.initial] + [abs(v) for v in self.final if v is not None])
+
+
+#: Prefix of the symbols that stand for the constants in :class:`Parametric` dynamics.
+PARAM_PREFIX = "_toc_c_"
+#: Prefix of the symbols of eq. 32's steepness κ_j in the smoothed model's Parametric dynamics.
+KAPPA_PREFIX = "_toc_k_"
+
+
+@dataclass(frozen=True)
+class Parametric:
+    """The dynamics with the constants kept as symbols, so that the derivations that only
+    differentiate and compile them (the PMP system of eqs 7-11 and 18, the flow, the
+    replay, the direct candidate's f) are cached once for every value of the constants: a
+    ``--set`` of a constant, a sweep over one or a batch of variants reuses them.
+
+    ``dynamics`` are the expressions in the state, control and constant symbols
+    (``PARAM_PREFIX`` + name); ``key`` is what fixes them (their ``srepr``, the state and
+    control names); ``values`` maps each constant symbol's name to its value, bound into
+    the compiled functions (never part of a key); ``of`` is the numeric dynamics' key, so
+    a problem whose dynamics were replaced does not use it (:attr:`Problem.params`).
+
+    Made only where nothing the solver branches on depends on the values: the constants'
+    values substituted give the parsed dynamics exactly, each expression keeps its free
+    symbols, f stays affine in u or not, and no sign() argument holds a constant (a
+    constant of 0 that removes a term, or a u² term, keeps the numeric derivation)."""
+
+    dynamics: tuple
+    key: tuple[str, str, str]
+    values: dict[str, float]
+    of: str
+
+
+def _parametric(ctx: "_Ctx", problem: Problem, constants: dict[str, float], definitions_raw: dict,
+                clock: bool) -> Parametric | None:
+    """:class:`Parametric` of a parsed problem, or None (no constant in the dynamics, or a
+    value the structure depends on; see its docstring)."""
+    if problem.constrained or problem.polar or not constants:
+        return None
+    csyms = {k: sp.Symbol(PARAM_PREFIX + k, real=True) for k in constants}
+    declared = set(problem.states) | set(problem.controls) | set(constants) | set(definitions_raw)
+    if any(d.startswith("_toc_") for d in declared):           # the prefixes of the parameters
+        return None
+    parse, def_syms = _expression_parser(ctx, problem.states[: len(problem.states) - clock], problem.controls,
+                                         constants, definitions_raw, symbols=csyms)
+    _, def_subs = _definitions(ctx, definitions_raw, def_syms, parse)
+    dyn = _dynamics(ctx, problem.data, problem.states[: len(problem.states) - clock], problem.controls,
+                    parse, def_subs)
+    if clock:
+        dyn = dyn + (sp.Integer(1),)
+    used = set().union(*(e.free_symbols for e in dyn)) & set(csyms.values())
+    if not used:
+        return None
+    numbers = {csyms[k]: _sym(v) for k, v in constants.items()}
+    for e, num in zip(dyn, problem.dynamics):
+        if e.xreplace(numbers) != num or (e.free_symbols - used) != num.free_symbols:
+            return None
+        if any(a.free_symbols & used for a in e.atoms(sp.sign)) or e.atoms(sp.sign) != num.atoms(sp.sign):
+            return None
+    if not _affine(dyn, problem.u_syms) and _affine(problem.dynamics, problem.u_syms):
+        return None          # affine only at these values (the template's ∂f/∂u has u; theirs has not)
+    values = {str(s): float(constants[k]) for k, s in csyms.items() if s in used}
+    return Parametric(dynamics=dyn, key=(_srepr(dyn), repr(problem.states), repr(problem.controls)),
+                      values=values, of=problem.cache_key[0])
+
+
+def _affine(dynamics, u_syms) -> bool:
+    u = set(u_syms)
+    return not any(u & sp.diff(e, c).free_symbols for e in dynamics for c in u_syms)
+
+
+@functools.lru_cache(maxsize=64)
+def _srepr(dynamics: tuple) -> str:
+    """``srepr`` of a tuple of expressions, once per process (the Parametric dynamics of every
+    point of a sweep over the constants are the same expressions)."""
+    return sp.srepr(list(dynamics))
 
 
 # --------------------------------------------------------------------------- YAML
@@ -473,7 +565,13 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     if TIME_KEY not in states + controls:
         problem = _with_clock(problem)
     _initial_admissible(ctx, problem)
-    return problem
+    clock = len(problem.states) - len(states)
+    par = _parametric(ctx, problem, constants, definitions_raw, bool(clock))
+    if par is None:
+        return problem
+    out = replace(problem, parametric=par)
+    out.__dict__["cache_key"] = problem.cache_key           # the same dynamics (a cached_property)
+    return out
 
 
 def _constraints(ctx: _Ctx, data: dict, controls, parse, def_subs: dict):
@@ -637,12 +735,14 @@ def _constants(ctx: _Ctx, constants_raw: dict) -> dict[str, float]:
     return constants
 
 
-def _expression_parser(ctx: _Ctx, states, controls, constants: dict[str, float], definitions_raw: dict):
+def _expression_parser(ctx: _Ctx, states, controls, constants: dict[str, float], definitions_raw: dict,
+                       symbols: dict | None = None):
     """``parse(value, key)``: an expression in the states, controls, constants
-    (substituted) and definition names (kept as the symbols ``def_syms``, also returned)."""
+    (substituted, or the ``symbols`` given for them) and definition names (kept as the
+    symbols ``def_syms``, also returned)."""
     x_syms = {s: sp.Symbol(s, real=True) for s in states}
     u_syms = {c: sp.Symbol(c, real=True) for c in controls}
-    base = {**x_syms, **u_syms, **{k: _sym(v) for k, v in constants.items()}}
+    base = {**x_syms, **u_syms, **(symbols or {k: _sym(v) for k, v in constants.items()})}
     def_syms = {d: sp.Symbol(d, real=True) for d in definitions_raw}
     scope = _scope_text(states, controls, list(constants), list(definitions_raw))
     if TIME_KEY not in base and TIME_KEY not in def_syms:          # the time (see _with_clock)
@@ -938,7 +1038,7 @@ def load_problem(path: str | Path, overrides: list[str] | None = None, snapshot:
 # --------------------------------------------------------------------------- parse snapshot
 
 #: Bumped when the snapshot's layout changes.
-SNAPSHOT_FORMAT = 1
+SNAPSHOT_FORMAT = 2
 
 
 class Deferred(Sequence):
@@ -1034,6 +1134,7 @@ def _snapshot_of(p: Problem) -> dict | None:
         "sign_k": float(p.sign_k), "solver": {**asdict(p.solver), "R": list(p.solver.R)},
         "literature": [dict(e) for e in p.literature], "data": p.data, "units": dict(p.units),
         "n_definitions": len(p.definitions), "key": list(p.cache_key),
+        "parametric": None if p.params is None else {"key": list(p.params.key), "values": p.params.values},
         "meta": {"affine": is_affine_in_u(p), "sign_count": len(sargs),
                  "sign_args": [[str(a), sp.srepr(a)] for a in sargs],
                  "sign_free": [sorted(str(v) for v in a.free_symbols) for a in sargs],
@@ -1062,5 +1163,14 @@ def _problem_of(d: dict, text: str, overrides: list[str], path: str) -> Problem:
         linear_model=None if lm is None else (np.array(lm[0], float), np.array(lm[1], float)),
         sign_k=float(d["sign_k"]), solver=solver, literature=tuple(d["literature"]), source_text=text,
         path=path, data=d["data"], definitions=Deferred(full, "definitions", d["n_definitions"], key, meta),
-        units=dict(d["units"]))
+        units=dict(d["units"]), parametric=_parametric_of(d["parametric"], full, len(d["states"]), key, meta))
+
+
+def _parametric_of(d: dict | None, full, n: int, key: tuple, meta: dict) -> Parametric | None:
+    """The snapshot's :class:`Parametric` (its dynamics deferred like the problem's)."""
+    if d is None:
+        return None
+    pkey = tuple(d["key"])
+    return Parametric(dynamics=Deferred(lambda: full().parametric, "dynamics", n, pkey, meta), key=pkey,
+                      values={str(k): float(v) for k, v in d["values"].items()}, of=key[0])
 
