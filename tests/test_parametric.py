@@ -80,6 +80,15 @@ def test_a_value_that_changes_the_structure_keeps_the_numeric_derivation():
     assert problem_from_text(_text("u - b*x + a", a=1.5)).params is not None
 
 
+def test_a_value_that_makes_f_affine_in_one_control_keeps_the_numeric_derivation():
+    # f stays nonlinear in u1 either way; a = 0 makes it affine in u2 (bang or singular arcs of
+    # u2 instead of an interior law)
+    text = _text("u1**2 + u2 + a*u2**2 - b*x").replace("controls: [u]", "controls: [u1, u2]").replace(
+        "bounds: {u: [-1, 1]}", "bounds: {u1: [-1, 1], u2: [-1, 1]}")
+    assert problem_from_text(text).params is not None
+    assert problem_from_text(text.replace("a: 2.0", "a: 0")).params is None
+
+
 def _points(problem: Problem, k: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     return rng.uniform(-1.5, 1.5, (k, problem.n)), rng.uniform(-1, 1, (k, problem.m))

@@ -294,16 +294,18 @@ def _parametric(ctx: "_Ctx", problem: Problem, constants: dict[str, float], defi
             return None
         if any(a.free_symbols & used for a in e.atoms(sp.sign)) or e.atoms(sp.sign) != num.atoms(sp.sign):
             return None
-    if not _affine(dyn, problem.u_syms) and _affine(problem.dynamics, problem.u_syms):
-        return None          # affine only at these values (the template's ∂f/∂u has u; theirs has not)
+    for c in problem.u_syms:          # affine in each control at these values only (a u² term of 0)
+        if not _affine(dyn, (c,), problem.u_syms) and _affine(problem.dynamics, (c,), problem.u_syms):
+            return None
     values = {str(s): float(constants[k]) for k, s in csyms.items() if s in used}
     return Parametric(dynamics=dyn, key=(_srepr(dyn), repr(problem.states), repr(problem.controls)),
                       values=values, of=problem.cache_key[0])
 
 
-def _affine(dynamics, u_syms) -> bool:
+def _affine(dynamics, controls, u_syms) -> bool:
+    """No ∂f/∂c (c in ``controls``) holds a control of ``u_syms``."""
     u = set(u_syms)
-    return not any(u & sp.diff(e, c).free_symbols for e in dynamics for c in u_syms)
+    return not any(u & sp.diff(e, c).free_symbols for e in dynamics for c in controls)
 
 
 @functools.lru_cache(maxsize=64)
