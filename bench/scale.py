@@ -1,9 +1,11 @@
 """``make bench-scale``: repeated solves, chains of integrators and the README's sweep.
 
-Usage: python bench/scale.py [--chains 12,18,24,40] [--chain-limit S] [--no-sweep] [--out DIR]
+Usage: python bench/scale.py [--chains 12,18,24,40] [--chain-limit S] [--no-sweep] [--repeat R] [--out DIR]
 
 * Second solve: every seed problem solved twice in a fresh derivation cache (cold, then
   warm); whole-process wall times and their ratio.
+* A variant: a seed file solved with ``--set`` of a constant, in a fresh cache and after the
+  file itself was solved (its constants-symbolic derivations then come from the cache).
 * Chains of n integrators, rest to rest (x1 from 1 to 0, every other state 0 at both
   ends, |u| <= 1, tf0 = 30), each with ``--time-limit`` (default 300 s): status, tf, BVP
   solves, wall time and the message of a run that did not converge.  The optimum has
@@ -30,6 +32,9 @@ from analytic import chain_of_integrators_optimum  # noqa: E402  (the closed for
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard"]
+#: A constant of each seed file changed by ``--set`` (the variant rows).
+VARIANTS = {"robot_arm": "constants.L=5.5", "double_spring_mass": "constants.mu=0.8",
+            "f8_aircraft": "constants.c13=0.01", "f8_aircraft_garrard": "constants.c13=0.1"}
 
 
 def chain_yaml(n: int) -> str:
@@ -61,9 +66,10 @@ def main() -> int:
     ap.add_argument("--chains", default="12,18,24,40")
     ap.add_argument("--chain-limit", type=float, default=300.0)
     ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each variant command; the fastest counts")
     ap.add_argument("--out", default=str(ROOT / "results"))
     a = ap.parse_args()
-    report: dict = {"second_solve": [], "chains": [], "sweep": []}
+    report: dict = {"second_solve": [], "variant": [], "chains": [], "sweep": []}
     md = ["# toc at scale", "", "## Second solve of the same file (fresh derivation cache, then warm)", "",
           "| problem | tf | cold wall s | warm wall s | cold/warm |", "|---|---|---|---|---|"]
     with tempfile.TemporaryDirectory() as d:
@@ -76,6 +82,24 @@ def main() -> int:
                    "same_tf": (cold or {}).get("tf") == (warm or {}).get("tf")}
             report["second_solve"].append(row)
             md.append(f"| {name} | {row['tf']} | {tc:.2f} | {tw:.2f} | {tc / tw:.2f} |")
+        md += ["", "## A variant: `--set` of a constant after a solve of the file (its derivations reused), "
+               "against the same variant in a fresh cache", "",
+               "| problem | --set | tf | fresh cache s | after the file s | ratio | same tf |", "|---|---|---|---|---|---|---|"]
+        for name, setting in VARIANTS.items():
+            path = ROOT / "problems" / f"{name}.yaml"
+            cmd = toc("solve", path, "--json", "-o", Path(d) / "r.h5", "--set", setting)
+            tf_ = ta = float("inf")
+            for k in range(a.repeat):           # alternating; the fastest of each counts (a shared machine)
+                first, t = run(cmd, {**env, "TOC_CACHE_DIR": str(Path(d) / f"fresh-{name}-{k}")}, 600)
+                tf_ = min(tf_, t)
+                after = {**env, "TOC_CACHE_DIR": str(Path(d) / f"after-{name}-{k}")}
+                run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), after, 600)     # the file, untimed
+                again, t = run(cmd, after, 600)
+                ta = min(ta, t)
+            row = {"problem": name, "set": setting, "tf": (again or {}).get("tf"), "fresh": tf_, "after_file": ta,
+                   "same_tf": (first or {}).get("tf") == (again or {}).get("tf")}
+            report["variant"].append(row)
+            md.append(f"| {name} | {setting} | {row['tf']} | {tf_:.2f} | {ta:.2f} | {tf_ / ta:.2f} | {row['same_tf']} |")
         md += ["", f"## Chains of n integrators, rest to rest (tf0 = 30, --time-limit {a.chain_limit:g})", "",
                "| n | status | tf | exact tf | rel. error | BVP solves | wall s | message |",
                "|---|---|---|---|---|---|---|---|"]
