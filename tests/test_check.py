@@ -41,3 +41,28 @@ def test_check_in_a_pipe_reads_well():
     assert dyn["dw1/dt"].split(" + ")[0] in ham                       # the same text in f and H
     matrix = [ln for ln in body if ln.startswith("    [") or ln.startswith("     [")]
     assert matrix and len({len(ln) - len(ln.lstrip()) for ln in matrix}) <= 2   # '[[' row, then ' [' rows
+
+
+def test_laws_derived_ahead_in_children_print_as_derived_here(cold):
+    """describe_singular derives the controls' laws in forked children, several at once: its
+    lines are, in order, the lines of each control's law derived in this process."""
+    import io
+
+    from rich.console import Console
+
+    from toc_cli import cache
+    from toc_cli.commands.check import _singular_lines, describe_singular
+    from toc_cli.model.problem import load_problem
+    from toc_cli.model.singular import singular_law
+
+    problem = load_problem(PROBLEMS / "two_axis.yaml")
+    out = io.StringIO()
+    describe_singular(problem, Console(file=out, width=200), width=200)
+    got = [ln for ln in out.getvalue().splitlines()[2:] if ln.strip()]
+    cache._memory.clear()
+    for f in cold.glob("*.json"):
+        f.unlink()                              # derived here again, not read back from the children's
+    want = []
+    for i in range(problem.m):
+        want += [head + text for head, text in _singular_lines(singular_law(problem, i))]
+    assert got == want and len(want) >= 2 * problem.m

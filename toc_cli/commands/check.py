@@ -12,7 +12,7 @@ from ..lazy import sympy as sp
 from ..model.interior import angle_controls
 from ..model.pmp import derive, is_affine_in_u, linearize, sign_expressions
 from ..model.problem import Problem
-from ..model.singular import NotControlAffine, SingularArc, singular_law
+from ..model.singular import SingularArc, _compiled, singular_law
 from ..settings import DEFAULT
 
 #: Largest expression (sympy operations) that ``toc check`` prints in the singular-arc section.
@@ -192,24 +192,57 @@ def describe_singular(problem: Problem, console: Console, width: int = PIPE_WIDT
     """Print each control's switching function σ_i = pᵀg_i and its singular law, order and the
     generalized Legendre–Clebsch quantity (toc_cli.model.singular), or why there is none.
 
-    Each control's lines are printed as soon as its law is derived (the derivation is
-    bounded by ``singular.check_seconds`` seconds per control); ``status(text)``
-    (a context manager) is entered around each derivation, saying which control it is."""
+    The controls' laws are derived in child processes, as many at once as there are cores
+    (each bounded by ``singular.check_seconds`` seconds); each control's lines are printed,
+    in order, as soon as its law is in; ``status(text)`` (a context manager) is entered
+    around each wait, saying which control it is."""
     console.print("\n[bold]singular arcs[/] (time-optimal H = 1 + pᵀf, σ_i = ∂H/∂u_i, other controls "
                   "held constant)")
+    if not is_affine_in_u(problem):
+        console.print("  not analysed: f is not affine in u, so σ_i = ∂H/∂u_i depends on u")
+        return
+    laws = _LawsAhead(problem)
     for i, c in enumerate(problem.controls):
         what = (f"deriving the singular-arc law of {c} ({i + 1} of {problem.m}; symbolic, "
                 f"at most {DEFAULT.singular.check_seconds:g} s)")
         with (status(what) if status is not None else nullcontext()):
-            try:
-                arc = singular_law(problem, i)
-            except NotControlAffine:
-                console.print("  not analysed: f is not affine in u, so σ_i = ∂H/∂u_i depends on u")
-                return
+            arc = laws.get(i)
         for head, text in _singular_lines(arc):
             for ln in (wrap_expression(head, text, width) if text else [head]):
                 console.print(ln, markup=False, highlight=False, soft_wrap=True)
 
+
+class _LawsAhead:
+    """The singular laws of a problem's controls derived ahead in forked children (one per
+    core at a time, toc_cli.background); a law whose child fails is derived here."""
+
+    def __init__(self, problem: Problem):
+        import os
+
+        self.problem, self.jobs = problem, {}
+        self.ahead = max(1, min(os.cpu_count() or 1, 4))
+        for i in range(min(self.ahead, problem.m)):
+            self._start(i)
+
+    def _start(self, i: int) -> None:
+        from ..background import Background
+
+        if i < self.problem.m and i not in self.jobs:
+            self.jobs[i] = Background(_law_for_check, self.problem, i, failed=lambda reason: None,
+                                      timeout=DEFAULT.singular.check_seconds + 30.0)
+
+    def get(self, i: int) -> SingularArc:
+        self._start(i)
+        got = self.jobs.pop(i).result()
+        self._start(i + self.ahead)
+        return _compiled(got) if got is not None else singular_law(self.problem, i)
+
+
+def _law_for_check(problem: Problem, i: int) -> SingularArc:
+    """:func:`singular_law` without its compiled functions (it crosses a process boundary)."""
+    from dataclasses import replace
+
+    return replace(singular_law(problem, i), law_fn=None, derivatives_fn=None, glc_fn=None)
 
 
 def _shown(e: sp.Expr) -> str:
