@@ -183,7 +183,7 @@ class _Replayer:
             if seg.status == 1 and t_new - t < tune.start_event_eps * scale:
                 # the event fired at the start (we sit on the surface): step past it
                 seg = solve_ivp(self.rhs, (t, min(b, t + tune.step_past * scale)), x, method="DOP853",
-                                rtol=tune.rtol, atol=tune.atol)
+                                rtol=tune.rtol, atol=tune.atol, dense_output=grid is not None)
                 t_new = seg.t[-1]
             restarts += 1
             if grid is not None and seg.sol is not None:
@@ -194,6 +194,11 @@ class _Replayer:
             self.path[0].append(seg.t[1:])
             self.path[1].append(seg.y[:, 1:])
             t = t_new
+        if grid is not None and t < b:
+            # the loop stops within segment_eps of b (e.g. a sign() event that fires just
+            # before tf, where a target velocity of 0 is reached): grid times in (t, b] take x(t)
+            rest = (grid > t) & (grid <= b) & np.isnan(self.gx[0])
+            self.gx[:, rest] = x[:, None]
         return x
 
 
