@@ -97,12 +97,13 @@ def _points(problem: Problem, k: int, seed: int = 0):
 @pytest.mark.parametrize("name, sets", [
     ("robot_arm", [[], ["constants.L=5.5"], ["constants.L=6.25"]]),
     ("double_spring_mass", [[], ["constants.mu=0.4", "constants.k1=1.3"]]),
-    ("f8_aircraft", [[], ["constants.c13=0.05"]]),
+    ("f8_aircraft", [[], ["constants.c13=0.05"], ["initial.x1=0.3"]]),
 ])
-def test_one_entry_serves_every_value_and_evaluates_as_the_numeric_derivation(cold, name, sets):
+def test_one_entry_serves_every_value_and_evaluates_as_the_numeric_derivation(cold, monkeypatch, name, sets):
     """The PMP system, the flow, the replay's f and the finite check of each variant: after the
     first variant nothing more is built, and every function equals the one derived from that
-    variant's numeric dynamics (with the cache off for it)."""
+    variant's numeric dynamics and numeric B of eq. 18 (with the cache off for it).  The F-8 is
+    not affine in u, so its control law uses the linear model's B, which follows x̄ = (x0+x_f)/2."""
     text = read_problem_text(ROOT / "problems" / f"{name}.yaml")
     built = None
     for overrides in sets:
@@ -115,13 +116,11 @@ def test_one_entry_serves_every_value_and_evaluates_as_the_numeric_derivation(co
             assert cache.stats["built"] == built, overrides
         q = _numeric(p)
         cache._memory.clear()
-        import os
-        os.environ["TOC_CACHE"] = "off"
-        try:
+        with monkeypatch.context() as mp:
+            mp.setenv("TOC_CACHE", "off")
+            mp.setattr(pmp, "_symbolic_B", lambda problem, lm: (repr(np.asarray(lm[1]).tolist()), {}))
             sys_n, flow_n, orig_n, dyn_n = pmp.derive(q), Flow(q), pmp.original_dynamics(q), dynamics_funcs(q)
-        finally:
-            del os.environ["TOC_CACHE"]
-            cache._memory.clear()
+        cache._memory.clear()
         X, U = _points(p, 5)
         R = tuple(float(r) for r in p.solver.R)
         for x, u in zip(X, U):

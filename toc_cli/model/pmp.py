@@ -412,6 +412,30 @@ def _symbolic_system(problem: Problem, x, p, u, r, ksyms: dict, affine: bool, li
     return {"f": f, "pdot": pdot, "H": H, "Bctl": Bctl, "uinf": uinf}
 
 
+#: Prefix of the symbols of the linear model's B in the cached PMP system (eq. 18).
+B_PREFIX = "_toc_b_"
+
+
+def _symbolic_B(problem: Problem, linear_model) -> tuple[str, dict[str, float]]:
+    """The linear model's B (used in eq. 18 where f is not affine in u) as bound values: its
+    nonzero pattern (part of the PMP entry's key) and {symbol name: value} of the nonzero
+    entries.  B follows x̄ = (x0+x_f)/2 and the constants, so a sweep point or a ``--set``
+    reuses the entry.  The numbers themselves where a declared name could clash."""
+    B = np.asarray(linear_model[1], float)
+    names = (*problem.states, *problem.controls, *problem.constants)
+    if any(str(n).startswith("_toc_") for n in names):
+        return repr(B.tolist()), {}
+    nz = [(i, j) for i in range(B.shape[0]) for j in range(B.shape[1]) if B[i, j] != 0.0]
+    return (f"B pattern {B.shape} {nz!r}",
+            {f"{B_PREFIX}{i}_{j}": float(B[i, j]) for i, j in nz})
+
+
+def _B_matrix(problem: Problem, bvalues: dict) -> sp.Matrix:
+    """B with a symbol for each entry of ``bvalues`` (:func:`_symbolic_B`) and 0 elsewhere."""
+    return sp.Matrix(problem.n, problem.m, lambda i, j: sp.Symbol(f"{B_PREFIX}{i}_{j}", real=True)
+                     if f"{B_PREFIX}{i}_{j}" in bvalues else sp.S.Zero)
+
+
 def derive(problem: Problem, vplus: dict | None = None,
            linear_model: tuple[np.ndarray, np.ndarray] | None = None) -> PMPSystem:
     """Derive and lambdify the PMP system of a problem.
@@ -441,12 +465,15 @@ def derive(problem: Problem, vplus: dict | None = None,
                      kappa=kappa, lo=lo, hi=hi, _linear_model=linear_model)
 
     dkey, dyn, values = problem.derivation
+    bpattern, bvalues = _symbolic_B(problem, linear_model) if uses_B else ("", {})
+    values = {**values, **bvalues}
 
     def build():
         x, p, u = sys_.x, sys_.p, sys_.u
         args = [*x, *p, *u, *sys_.r, *sys_._ksyms().values()]
+        lm = linear_model if not bvalues else (None, _B_matrix(problem, bvalues))
         sym = sys_.symbolic() if not values else _symbolic_system(
-            problem, x, p, u, sys_.r, sys_._ksyms(), affine, linear_model, dynamics=dyn)
+            problem, x, p, u, sys_.r, sys_._ksyms(), affine, lm, dynamics=dyn)
         f, uinf, H = sym["f"], sym["uinf"], sym["H"]
         rhs = sp.Matrix.vstack(f, sym["pdot"])
         Y = sp.Matrix([*x, *p])
@@ -463,7 +490,7 @@ def derive(problem: Problem, vplus: dict | None = None,
     secant = not affine and problem.solver.control_law == "secant"
     parts = ["pmp", *dkey,
              repr([tuple(map(float, b)) for b in problem.bounds]) if secant else "", problem.solver.control_law,
-             repr(np.asarray(linear_model[1], float).tolist()) if uses_B else "", srepr_of(sargs)]
+             bpattern, srepr_of(sargs)]
     funcs = compiled_set(parts, build, bind=values)
     for name, (meta, fn) in funcs.items():
         setattr(sys_, f"_{name}", VecFunc.ready(meta["shape"], meta["nz"], fn))
