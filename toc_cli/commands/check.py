@@ -12,7 +12,7 @@ from ..lazy import sympy as sp
 from ..model.interior import angle_controls
 from ..model.pmp import derive, is_affine_in_u, linearize, sign_expressions
 from ..model.problem import Problem
-from ..model.singular import SingularArc, _compiled, singular_law
+from ..model.singular import SingularArc, attach_functions, portable_law, singular_law
 from ..settings import DEFAULT
 
 #: Largest expression (sympy operations) that ``toc check`` prints in the singular-arc section.
@@ -228,21 +228,14 @@ class _LawsAhead:
         from ..background import Background
 
         if i < self.problem.m and i not in self.jobs:
-            self.jobs[i] = Background(_law_for_check, self.problem, i, failed=lambda reason: None,
+            self.jobs[i] = Background(portable_law, self.problem, i, failed=lambda reason: None,
                                       timeout=DEFAULT.singular.check_seconds + 30.0)
 
     def get(self, i: int) -> SingularArc:
         self._start(i)
         got = self.jobs.pop(i).result()
         self._start(i + self.ahead)
-        return _compiled(got) if got is not None else singular_law(self.problem, i)
-
-
-def _law_for_check(problem: Problem, i: int) -> SingularArc:
-    """:func:`singular_law` without its compiled functions (it crosses a process boundary)."""
-    from dataclasses import replace
-
-    return replace(singular_law(problem, i), law_fn=None, derivatives_fn=None, glc_fn=None)
+        return attach_functions(got) if got is not None else singular_law(self.problem, i)
 
 
 def _shown(e: sp.Expr) -> str:

@@ -68,7 +68,7 @@ def eq32_problem(problem: Problem, kappa) -> Problem:
 
 def _eq32_parametric(problem: Problem, kvals: list[float], of: str, meta: dict) -> Parametric | None:
     """The eq. 32 model's :class:`~toc_cli.model.problem.Parametric` dynamics: the problem's
-    with each κ_j a symbol too (``PARAM_PREFIX`` ``kappa_j``), so that its derivations are
+    with each κ_j a symbol too (``KAPPA_PREFIX`` + j), so that its derivations are
     cached once for every κ (v⁺ follows the warm start, hence the constants)."""
     par = problem.params
     if par is None:

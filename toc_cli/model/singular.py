@@ -624,14 +624,24 @@ def singular_laws(problem: Problem, seconds: float = _T.check_seconds) -> tuple[
 _LAWS: dict = {}
 
 
+def portable_law(problem: Problem, i: int, seconds: float = _T.check_seconds) -> SingularArc:
+    """:func:`singular_law` without its compiled functions, so that it can cross a process
+    boundary (a forked child derives it); :func:`attach_functions` gives them back."""
+    return replace(singular_law(problem, i, seconds=seconds), law_fn=None, derivatives_fn=None, glc_fn=None)
+
+
+def attach_functions(arc: SingularArc | None) -> SingularArc | None:
+    """A :func:`portable_law` with its numpy functions again."""
+    return _compiled(arc)
+
+
 def _derived(problem: Problem, i: int) -> SingularArc | None:
-    """:func:`singular_law` without its compiled functions (it crosses a process boundary),
-    or None when f is not affine in u."""
+    """:func:`portable_law` for the solve's pipeline (``singular.solve_seconds``), or None
+    when f is not affine in u."""
     try:
-        law = singular_law(problem, i, seconds=_T.solve_seconds)
+        return portable_law(problem, i, seconds=_T.solve_seconds)
     except NotControlAffine:
         return None
-    return replace(law, law_fn=None, derivatives_fn=None, glc_fn=None)
 
 
 def _compiled(arc: SingularArc | None) -> SingularArc | None:
