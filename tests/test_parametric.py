@@ -78,6 +78,28 @@ def test_a_value_that_changes_the_structure_keeps_the_numeric_derivation():
     assert problem_from_text(_text("u + a*u**2 - b*x", a=0)).params is None
     assert problem_from_text(_text("u + a*u**2 - b*x", b=0)).params is None
     assert problem_from_text(_text("u - b*x + a", a=1.5)).params is not None
+    # a = 0 removes the drag term but not v: the template's second derivative of v*|v| has a
+    # DiracDelta the numeric dynamics do not
+    assert problem_from_text(_text("u - b*v - a*v*abs(v)", a=0)).params is None
+    assert problem_from_text(_text("u - b*v - a*v*abs(v)", a=0.3)).params is not None
+    # a constant exponent of a state: d/dv v**a is a*v**a/v in sympy, 0/0 at v = 0
+    assert problem_from_text(_text("u - b*x + v**a", a=2)).params is None
+    assert problem_from_text(_text("u - b*x + v**a", a=1)).params is None
+
+
+def test_a_constant_exponent_solves_as_the_number(cold, tmp_path):
+    """x' = v**p with p = 1 is the double integrator (tf = 2 from x = -1 at rest): it must not
+    be solved through the template, whose Jacobian is 0/0 at the initial v = 0."""
+    text = _text("u", a=1).replace("  x: v\n", "  x: v**a\n").replace("initial: {x: 1, v: 0}",
+                                                                       "initial: {x: -1, v: 0}")
+    assert "v**a" in text and problem_from_text(text).params is None
+    f = tmp_path / "p.yaml"
+    f.write_text(text)
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", str(f), "--json", "--quiet",
+                        "-o", str(tmp_path / "r.h5"), "--time-limit", "60"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300, env={**__import__("os").environ, "TOC_CACHE_DIR": str(cold)})
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["status"] == "converged" and abs(got["tf"] - 2.0) < 1e-9
 
 
 def test_a_value_that_makes_f_affine_in_one_control_keeps_the_numeric_derivation():

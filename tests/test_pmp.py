@@ -150,3 +150,60 @@ def test_scalar_function_matches_numpy_and_gives_nan_on_domain_errors():
     g = scalar_function([x], [sp.sqrt(x), sp.exp(x)])
     assert np.all(np.isnan(g(-1.0))) and np.all(np.isnan(g(1e4)))
     assert np.allclose(g(4.0), [2.0, np.exp(4.0)])
+
+
+DRAG = """
+name: drag
+states: [x, v]
+controls: [u]
+constants: {k: 0.1, cd: 0.3}
+dynamics:
+  x: v
+  v: "u - k*v - cd*v*abs(v)"
+bounds: {u: [-1, 1]}
+initial: {x: -1, v: 0}
+final: {x: 0, v: 0}
+solver: {tf0: 3}
+"""
+
+
+def _drag_shooting():
+    """tf of the one-switch bang-bang move under linear and quadratic drag, by shooting on
+    the switch and final times with scipy (independent of toc)."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import fsolve
+
+    def f(t, y, u):
+        return [y[1], u - 0.1 * y[1] - 0.3 * y[1] * abs(y[1])]
+
+    def miss(z):
+        a = solve_ivp(f, (0, z[0]), [-1, 0], args=(1,), rtol=1e-12, atol=1e-13).y[:, -1]
+        return solve_ivp(f, (z[0], z[1]), a, args=(-1,), rtol=1e-12, atol=1e-13).y[:, -1]
+
+    return fsolve(miss, [1.0, 2.0], xtol=1e-13)[1]
+
+
+def test_abs_of_a_state_solves_to_the_shooting_answer(tmp_path, monkeypatch):
+    """|v| in f puts sign(v) in f_x and DiracDelta(v) in the PMP Jacobian, which the
+    compiled Jacobian takes as 0 (it raised NameError before); the answer is the one of an
+    independent shooting."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from toc_cli.model.problem import problem_from_text
+
+    s = derive(problem_from_text(DRAG))
+    y = np.array([[-0.5], [0.0], [0.3], [-0.7]])
+    assert np.all(np.isfinite(s.jac(y, [1.0])))
+    f = tmp_path / "drag.yaml"
+    f.write_text(DRAG)
+    monkeypatch.setenv("TOC_CACHE_DIR", str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", str(f), "--json", "--quiet",
+                        "-o", str(tmp_path / "r.h5"), "--time-limit", "60"], capture_output=True, text=True,
+                       timeout=300, cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["status"] == "converged"
+    assert abs(got["tf"] - _drag_shooting()) < 1e-8

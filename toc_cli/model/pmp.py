@@ -482,6 +482,9 @@ def derive(problem: Problem, vplus: dict | None = None,
                 "H": (sp.Matrix([H]), (1, 1))}
         out = {}
         for name, (mat, shape) in mats.items():
+            # the derivative of sign() (from |v| in f, say) is 0 wherever it is defined: the
+            # Jacobians take it so, as the flow's do (numpy has no DiracDelta)
+            mat = mat.replace(sp.DiracDelta, lambda *a: sp.S.Zero)
             vf = VecFunc(mat, args, shape)
             out[name] = (args, vf._exprs, "numpy", True, {"shape": list(shape), "nz": vf.nz})
         return out

@@ -292,6 +292,8 @@ def _parametric(ctx: "_Ctx", problem: Problem, constants: dict[str, float], defi
     for e, num in zip(dyn, problem.dynamics):
         if e.xreplace(numbers) != num or (e.free_symbols - used) != num.free_symbols:
             return None
+        if not _same_atoms(e, num, used, numbers):
+            return None
         if any(a.free_symbols & used for a in e.atoms(sp.sign)) or e.atoms(sp.sign) != num.atoms(sp.sign):
             return None
     for c in problem.u_syms:          # affine in each control at these values only (a u² term of 0)
@@ -300,6 +302,21 @@ def _parametric(ctx: "_Ctx", problem: Problem, constants: dict[str, float], defi
     values = {str(s): float(constants[k]) for k, s in csyms.items() if s in used}
     return Parametric(dynamics=dyn, key=(_srepr(dyn), repr(problem.states), repr(problem.controls)),
                       values=values, of=problem.cache_key[0])
+
+
+def _same_atoms(e, num, consts: set, numbers: dict) -> bool:
+    """The template ``e`` and the parsed ``num`` have the same powers and functions of the
+    states and controls once the values are in (a value that simplifies one away, e.g.
+    ``v**p`` with p = 1 or ``c*v*abs(v)`` with c = 0, would leave the template with
+    derivatives the numeric dynamics do not have: 0/0 at v = 0, DiracDelta), and no constant
+    is an exponent of a state or control (sympy differentiates x**k as k*x**k/x, 0/0 at x = 0)."""
+    def varying(expr):
+        return {a for a in expr.atoms(sp.Pow, sp.Function) if a.free_symbols - consts}
+
+    atoms = varying(e)
+    if any(isinstance(a, sp.Pow) and a.exp.free_symbols & consts for a in atoms):
+        return False
+    return {a.xreplace(numbers) for a in atoms} == varying(num)
 
 
 def _affine(dynamics, controls, u_syms) -> bool:
