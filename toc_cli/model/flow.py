@@ -20,7 +20,7 @@ from scipy.integrate import ode, solve_ivp
 from ..lazy import sympy as sp
 from ..settings import DEFAULT, RoundOff
 from ..cache import compiled_set
-from .pmp import scalar_from, scalar_item, sign_arguments, sign_expressions, sign_functions
+from .pmp import floats, scalar_from, scalar_item, sign_arguments, sign_expressions, sign_functions
 from .problem import Problem
 
 
@@ -90,7 +90,7 @@ class Flow:
         return out
 
     def f(self, x, u, s):
-        return self._fs(*_floats(x), *_floats(u), *_floats(s))
+        return self._fs(*floats(x), *floats(u), *floats(s))
 
     def f_vec(self, X, U, S=()):
         """f on many points: X (n, N), U (m, N), S (ns, N) -> (n, N)."""
@@ -99,7 +99,7 @@ class Flow:
         return np.array([np.broadcast_to(np.asarray(v, float), (N,)) for v in vals])
 
     def f_fx(self, x, u, s):
-        v = self._ffx(*_floats(x), *_floats(u), *_floats(s))
+        v = self._ffx(*floats(x), *floats(u), *floats(s))
         return v[: self.n], v[self.n:].reshape(self.n, self.n)
 
     def sens_rhs(self, nz: int):
@@ -117,11 +117,11 @@ class Flow:
         return self._sens[nz]
 
     def g(self, x):
-        xs = _floats(x)
+        xs = floats(x)
         return np.array([gj(*xs)[0] for gj in self._g], dtype=float)
 
     def dg(self, j, x):
-        return self._dg[j](*_floats(x))
+        return self._dg[j](*floats(x))
 
     def initial_signs(self, x, u):
         """sign(g_j) at x; where g_j = 0, the sign the flow moves g_j to."""
@@ -137,13 +137,6 @@ class Flow:
             else:
                 raise Sticking(f"{self.sign_args[j]} = 0 at the start of an arc and friction holds it")
         return s
-
-
-def _floats(v) -> list:
-    """Python floats (the math module's fast path) of a vector; a list is passed through."""
-    if type(v) is list:
-        return v
-    return np.asarray(v, dtype=float).tolist()
 
 
 def _target_zero(problem: Problem, sign_args, eps: RoundOff, g_funcs) -> np.ndarray:
@@ -369,7 +362,7 @@ def _piece(flow, state, span, run: _Run, skip=None):
     watched = [j for j in range(flow.ns) if skip is None or not skip[j]]
 
     fn = flow.sens_rhs(S.shape[1]) if sens else flow._fs
-    us = (*_floats(u), *_floats(s))
+    us = (*floats(u), *floats(s))
 
     def rhs(t, y):
         return fn(*y.tolist(), *us)

@@ -33,7 +33,7 @@ import numpy as np
 from ..lazy import sympy as sp
 from ..settings import DEFAULT
 from ..cache import compiled_set
-from .pmp import is_affine_in_u, scalar_from, scalar_item
+from .pmp import floats, is_affine_in_u, scalar_from, scalar_item
 from .problem import Problem
 
 #: Slack on "the bounds span 2π" (the problem file's pi and 2*pi in floating point).
@@ -72,7 +72,7 @@ class InteriorLaw:
 
     def law_fn(self, x, p, others=()) -> float:
         """u_i* at one point (the shooting's right-hand side calls it)."""
-        args = (*_floats(x), *_floats(p), *_floats(others))
+        args = (*floats(x), *floats(p), *floats(others))
         lo, hi = self.bounds
         if self.kind == "trig":
             B, C = self._coef(*args)
@@ -95,20 +95,12 @@ class InteriorLaw:
 
     def H(self, x, p, u, others=()) -> float:
         """H − 1 = pᵀf at u_i = u (the terms that depend on u_i)."""
-        return float(self._H(*_floats(x), *_floats(p), float(u), *_floats(others))[0])
+        return float(self._H(*floats(x), *floats(p), float(u), *floats(others))[0])
 
     def derivatives(self, x, p, u, others=()) -> tuple[float, float]:
         """(∂H/∂u_i, ∂²H/∂u_i²) at u_i = u."""
-        d = self._dH(*_floats(x), *_floats(p), float(u), *_floats(others))
+        d = self._dH(*floats(x), *floats(p), float(u), *floats(others))
         return float(d[0]), float(d[1])
-
-
-def _floats(v) -> list:
-    """Python floats of a vector (a list of floats is passed through: the shooting's
-    right-hand side converts its state once)."""
-    if type(v) is list:
-        return v
-    return np.asarray(v, float).ravel().tolist()
 
 
 def _wrapped(u: float, lo: float, hi: float) -> float:

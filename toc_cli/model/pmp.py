@@ -25,7 +25,7 @@ import numpy as np
 
 from ..cache import compiled, compiled_set
 from ..lazy import sympy as sp
-from .problem import Problem
+from .problem import INTERNAL_PREFIX, Problem, declares_internal_names
 
 # --------------------------------------------------------------------------- lambdify helpers
 
@@ -101,6 +101,14 @@ def scalar_from(item) -> callable:
     """The function of a :func:`scalar_item` returned by compiled_set: (meta, fn)."""
     meta, fn = item
     return scalar_wrap(fn, meta["modules"], meta["k"])
+
+
+def floats(v) -> list:
+    """Python floats of a vector, for the math-module functions of :func:`scalar_function`
+    (a list is passed through: a right-hand side that converts its state once)."""
+    if type(v) is list:
+        return v
+    return np.asarray(v, dtype=float).ravel().tolist()
 
 
 def scalar_function(args, exprs):
@@ -413,7 +421,7 @@ def _symbolic_system(problem: Problem, x, p, u, r, ksyms: dict, affine: bool, li
 
 
 #: Prefix of the symbols of the linear model's B in the cached PMP system (eq. 18).
-B_PREFIX = "_toc_b_"
+B_PREFIX = INTERNAL_PREFIX + "b_"
 
 
 def _symbolic_B(problem: Problem, linear_model) -> tuple[str, dict[str, float]]:
@@ -422,8 +430,7 @@ def _symbolic_B(problem: Problem, linear_model) -> tuple[str, dict[str, float]]:
     entries.  B follows x̄ = (x0+x_f)/2 and the constants, so a sweep point or a ``--set``
     reuses the entry.  The numbers themselves where a declared name could clash."""
     B = np.asarray(linear_model[1], float)
-    names = (*problem.states, *problem.controls, *problem.constants)
-    if any(str(n).startswith("_toc_") for n in names):
+    if declares_internal_names(problem):
         return repr(B.tolist()), {}
     nz = [(i, j) for i in range(B.shape[0]) for j in range(B.shape[1]) if B[i, j] != 0.0]
     return (f"B pattern {B.shape} {nz!r}",

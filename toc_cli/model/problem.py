@@ -238,10 +238,20 @@ class Problem:
         return max([abs(v) for v in self.initial] + [abs(v) for v in self.final if v is not None])
 
 
+#: Prefix of the symbols toc adds to cached derivations (a declared name with it turns them off).
+INTERNAL_PREFIX = "_toc_"
 #: Prefix of the symbols that stand for the constants in :class:`Parametric` dynamics.
-PARAM_PREFIX = "_toc_c_"
+PARAM_PREFIX = INTERNAL_PREFIX + "c_"
 #: Prefix of the symbols of eq. 32's steepness κ_j in the smoothed model's Parametric dynamics.
-KAPPA_PREFIX = "_toc_k_"
+KAPPA_PREFIX = INTERNAL_PREFIX + "k_"
+
+
+def declares_internal_names(problem: "Problem") -> bool:
+    """Some declared name (state, control, constant, definition) starts with
+    :data:`INTERNAL_PREFIX`, so toc's own symbols could clash with it."""
+    defs = problem.data.get("definitions") if isinstance(problem.data, dict) else None
+    names = (*problem.states, *problem.controls, *problem.constants, *(defs if isinstance(defs, dict) else ()))
+    return any(str(n).startswith(INTERNAL_PREFIX) for n in names)
 
 
 @dataclass(frozen=True)
@@ -275,8 +285,7 @@ def _parametric(ctx: "_Ctx", problem: Problem, constants: dict[str, float], defi
     if problem.constrained or problem.polar or not constants:
         return None
     csyms = {k: sp.Symbol(PARAM_PREFIX + k, real=True) for k in constants}
-    declared = set(problem.states) | set(problem.controls) | set(constants) | set(definitions_raw)
-    if any(d.startswith("_toc_") for d in declared):           # the prefixes of the parameters
+    if declares_internal_names(problem):
         return None
     parse, def_syms = _expression_parser(ctx, problem.states[: len(problem.states) - clock], problem.controls,
                                          constants, definitions_raw, symbols=csyms)

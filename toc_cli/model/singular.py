@@ -421,7 +421,7 @@ def singular_law(problem: Problem, i: int | str, fixed: dict | None = None,
     stored = read()            # kept only for a control-affine problem: NotControlAffine below
     if stored is not None:
         try:
-            return _compiled(_law_from_data(stored))
+            return attach_functions(_law_from_data(stored))
         except (ValueError, TypeError, KeyError, AttributeError):
             pass                                             # not readable: derive it again
     can = _Canonical(problem, fixed)
@@ -630,11 +630,6 @@ def portable_law(problem: Problem, i: int, seconds: float = _T.check_seconds) ->
     return replace(singular_law(problem, i, seconds=seconds), law_fn=None, derivatives_fn=None, glc_fn=None)
 
 
-def attach_functions(arc: SingularArc | None) -> SingularArc | None:
-    """A :func:`portable_law` with its numpy functions again."""
-    return _compiled(arc)
-
-
 def _derived(problem: Problem, i: int) -> SingularArc | None:
     """:func:`portable_law` for the solve's pipeline (``singular.solve_seconds``), or None
     when f is not affine in u."""
@@ -644,8 +639,9 @@ def _derived(problem: Problem, i: int) -> SingularArc | None:
         return None
 
 
-def _compiled(arc: SingularArc | None) -> SingularArc | None:
-    """``arc`` with its numpy functions (see :class:`SingularArc`)."""
+def attach_functions(arc: SingularArc | None) -> SingularArc | None:
+    """``arc`` (a :func:`portable_law`, or a law read from the cache) with its numpy
+    functions (see :class:`SingularArc`)."""
     if arc is None or arc.law is None:
         return arc
     return replace(arc, law_fn=_PointFunc([arc.law], arc.x, arc.p, arc.others, scalar=True),
@@ -671,7 +667,7 @@ def cached_law(problem: Problem, i: int) -> SingularArc | None:
             derived = job.result()
             # the child wrote the law's entry: its functions are then compiled from the stored
             # texts, as the next solve's will be (the same functions, cold or warm)
-            stored = (_stored_law(problem, i) if derived is not None else None) or _compiled(derived)
+            stored = (_stored_law(problem, i) if derived is not None else None) or attach_functions(derived)
         _LAWS[key] = stored
     return _LAWS[key]
 
