@@ -7,24 +7,33 @@ STAMP := $(VENV)/.installed
 
 BENCH_STAMP := $(VENV)/.installed-bench
 
+# byte-compile toc's modules: an editable install leaves that to the first import, which
+# never writes it where PYTHONDONTWRITEBYTECODE is set (then every run compiles toc from
+# source, about 0.2 s); a stale .pyc is ignored by Python, so this is safe to repeat
+COMPILE = $(BIN)/python -m compileall -q toc_cli
+
 $(BENCH_STAMP): $(STAMP)
 	$(BIN)/pip install -q -e '.[bench]'
 	touch $(BENCH_STAMP)
 
 bench: $(BENCH_STAMP)
+	$(COMPILE)
 	$(BIN)/python bench/run.py
 
 # second solve cold/warm cache, chains of 12-40 integrators, the README sweep cold/warm
 bench-scale: $(STAMP)
+	$(COMPILE)
 	$(BIN)/python bench/scale.py
 
 bench-imports: $(STAMP)
+	$(COMPILE)
 	$(BIN)/python bench/imports.py
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test,dask]'
+	$(COMPILE)
 	touch $(STAMP)
 
 SEEDS := harmonic_oscillator robot_arm double_spring_mass f8_aircraft f8_aircraft_garrard
@@ -32,6 +41,7 @@ SEEDS := harmonic_oscillator robot_arm double_spring_mass f8_aircraft f8_aircraf
 # run and bench write under results/ (ignored by git); `make examples` copies their tables
 # to the committed docs/examples/ that the README shows (a maintainer's step, on purpose)
 run: $(STAMP)
+	@$(COMPILE)
 	@for p in $(SEEDS); do echo "toc solve problems/$$p.yaml"; $(BIN)/toc solve problems/$$p.yaml --quiet || exit $$?; done
 	$(BIN)/toc compare $(foreach p,$(SEEDS),problems/$(p).yaml)
 

@@ -57,3 +57,22 @@ def test_help_imports_no_scipy_sympy_matplotlib_or_casadi():
             "print(json.dumps({m: m in sys.modules for m in ('scipy', 'sympy', 'matplotlib', 'casadi')}))")
     out = _run(code)
     assert out == {"scipy": False, "sympy": False, "matplotlib": False, "casadi": False}
+
+
+def test_the_numpy_namespace_copy_defers_unused_submodules():
+    """scipy's copy of the numpy namespace no longer imports numpy.f2py and numpy.testing
+    when scipy.integrate is imported, yet the copy still has them (fetched on first use,
+    the same objects as numpy's), and its other names are those of a plain import."""
+    probe = ("import json, sys, scipy.integrate; import scipy._lib.array_api_compat.numpy as x; "
+             "before = {m: m in sys.modules for m in ('numpy.f2py', 'numpy.testing')}; "
+             "import numpy; t = x.testing is numpy.testing; "
+             "print(json.dumps({'before': before, 'same': t, 'names': sorted(dir(x)), "
+             "'all': sorted(x.__all__), 'sum': float(x.sum(x.asarray([1.0, 2.0])))}))")
+    plain = _run(probe)
+    hooked = _run("from toc_cli.scipy_import import install; install(); " + probe)
+    assert hooked["same"] and plain["same"]
+    assert hooked["names"] == plain["names"] and hooked["all"] == plain["all"]
+    assert hooked["sum"] == plain["sum"] == 3.0
+    if not any(plain["before"].values()):
+        pytest.skip("this scipy imports neither submodule: nothing to defer")
+    assert hooked["before"] == {"numpy.f2py": False, "numpy.testing": False}

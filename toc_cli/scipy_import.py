@@ -11,7 +11,13 @@ docstring.
 is first imported, replaces that module's ``FunctionDoc`` by :class:`_KeptDoc`: the
 function keeps its own docstring, without the note.  Anything else asked of it builds
 the real ``FunctionDoc``, so a scipy that uses the class differently loses nothing but
-the saving.  Nothing is imported until scipy is.
+the saving.
+
+The same finder defers three numpy submodules that scipy's copy of the numpy namespace
+(``scipy._lib.array_api_compat.numpy``, also imported by ``scipy.special``) imports only
+to copy them: ``numpy.f2py``, ``numpy.testing`` and ``numpy.ma``, about 0.1 s.  numpy
+imports each on first access; the copy keeps them as names that do the same (only
+scipy's own test helpers use ``xp.testing``).  Nothing is imported until scipy is.
 """
 
 from __future__ import annotations
@@ -20,7 +26,11 @@ import importlib.abc
 import importlib.machinery
 import sys
 
-_TARGET = "scipy._lib._array_api"
+_DOC_TARGET = "scipy._lib._array_api"
+_CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
+_TARGETS = (_DOC_TARGET, _CLONE_TARGET)
+#: numpy's lazily imported submodules that the namespace copy need not import
+_DEFERRED = ("f2py", "testing", "ma")
 
 
 class _KeptDoc:
@@ -56,13 +66,16 @@ _REAL: dict = {}
 
 
 class _Loader(importlib.abc.Loader):
-    def __init__(self, inner):
-        self._inner = inner
+    def __init__(self, inner, name):
+        self._inner, self._name = inner, name
 
     def create_module(self, spec):
         return self._inner.create_module(spec)
 
     def exec_module(self, module):
+        if self._name == _CLONE_TARGET:
+            _exec_clone(self._inner, module)
+            return
         self._inner.exec_module(module)
         real = getattr(module, "FunctionDoc", None)
         if real is not None and "FunctionDoc" not in _REAL:
@@ -70,20 +83,60 @@ class _Loader(importlib.abc.Loader):
             module.FunctionDoc = _KeptDoc
 
 
+def _exec_clone(inner, module) -> None:
+    """Run the namespace copy with :data:`_DEFERRED` hidden from numpy's ``__all__`` and
+    ``dir()``, then give the copy a module ``__getattr__`` (PEP 562) that fetches them from
+    numpy on first use.  A numpy without those hooks, or with the submodules already
+    imported, is copied as scipy does it."""
+    import numpy
+
+    ns = vars(numpy)
+    real_all, real_dir = ns.get("__all__"), ns.get("__dir__")
+    skip = tuple(n for n in _DEFERRED if n not in ns and f"numpy.{n}" not in sys.modules)
+    if not skip or not isinstance(real_all, list) or not callable(real_dir):
+        inner.exec_module(module)
+        return
+    numpy.__all__ = [n for n in real_all if n not in skip]
+    numpy.__dir__ = lambda: [n for n in real_dir() if n not in skip]
+    try:
+        inner.exec_module(module)
+    finally:
+        numpy.__all__, numpy.__dir__ = real_all, real_dir
+    own = vars(module).get("__getattr__")
+
+    def __getattr__(name):
+        if name in skip:
+            value = getattr(numpy, name)
+            setattr(module, name, value)
+            return value
+        if own is not None:
+            return own(name)
+        raise AttributeError(f"module {module.__name__!r} has no attribute {name!r}")
+
+    module.__getattr__ = __getattr__
+    if isinstance(vars(module).get("__all__"), list):
+        module.__all__ = sorted(set(module.__all__) | set(skip))
+
+
 class _Finder(importlib.abc.MetaPathFinder):
+    def __init__(self):
+        self._left = set(_TARGETS)
+
     def find_spec(self, fullname, path, target=None):
-        if fullname != _TARGET:
+        if fullname not in self._left:
             return None
-        sys.meta_path.remove(self)              # once: find the real spec, then wrap its loader
+        self._left.discard(fullname)
+        if not self._left:
+            sys.meta_path.remove(self)          # each target once: find its real spec, wrap its loader
         spec = importlib.machinery.PathFinder.find_spec(fullname, path)
         if spec is None or spec.loader is None:
             return None
-        spec.loader = _Loader(spec.loader)
+        spec.loader = _Loader(spec.loader, fullname)
         return spec
 
 
 def install() -> None:
     """Put the finder in place unless scipy's module is already imported (idempotent)."""
-    if _TARGET in sys.modules or any(isinstance(f, _Finder) for f in sys.meta_path):
+    if all(t in sys.modules for t in _TARGETS) or any(isinstance(f, _Finder) for f in sys.meta_path):
         return
     sys.meta_path.insert(0, _Finder())
