@@ -167,3 +167,40 @@ def test_slew_in_the_regular_form_is_not_answered_by_a_winding_extremal():
     out = solve_problem(load_problem(DATA / "spacecraft_slew_q4.yaml"))
     assert out.status.value == "converged", out.message
     assert abs(out.final.tf - ref) / ref < 1e-9, (out.final.tf, ref)
+
+
+@pytest.mark.parametrize("child_fails", [False, True])
+def test_the_direct_candidate_evaluated_in_its_child_equals_the_parents_evaluation(monkeypatch, child_fails):
+    """F-8: the direct candidate is the answer.  Its readings are evaluated in the direct
+    job's child after the solve, and the parent takes that candidate instead of evaluating
+    them itself; it equals the parent's own evaluation of the same readings.  When the
+    child's evaluation fails, the parent evaluates them (the same answer)."""
+    from toc_cli.solve import pipeline, strategies
+
+    parent_calls, ahead = [], []
+    real_first, real_ahead = strategies._first_accepted, strategies.Context.direct_ahead
+    monkeypatch.setattr(strategies, "_first_accepted",
+                        lambda ctx, seeds: parent_calls.append(len(seeds)) or real_first(ctx, seeds))
+
+    def recorded(ctx):
+        cand = real_ahead(ctx)
+        ahead.append((ctx, cand))
+        return cand
+
+    monkeypatch.setattr(strategies.Context, "direct_ahead", recorded)
+    if child_fails:
+        def broken(*args):
+            raise RuntimeError("the child's evaluation broke")
+        monkeypatch.setattr(pipeline, "_direct_evaluation", broken)
+    out = solve_problem(load_problem(PROBLEMS / "f8_aircraft.yaml"))
+    assert out.status == "converged" and out.final.source == "direct"
+    (ctx, cand), = ahead
+    if child_fails:
+        assert cand is None and parent_calls == [len(ctx.direct_seeds[0])]
+        return
+    assert parent_calls == [] and cand.accepted and cand.source == "direct"
+    own = strategies.first_accepted(ctx.problem, ctx.direct_seeds[0], ctx.flow, ctx.tuning)
+    assert own.accepted and own.tf == cand.tf == out.tf
+    for a, b in zip(own.structure.switches, cand.structure.switches):
+        np.testing.assert_array_equal(a, b)
+    assert own.replay.terminal_miss == cand.replay.terminal_miss

@@ -17,14 +17,15 @@ class Background:
     writes nothing: its stdout and stderr go to /dev/null (a lock that another
     thread of the parent held at the fork, e.g. the live display's, is never taken).
 
-    ``then``: a second function of the first value, run in the same child after the
-    first value is sent; ``follow_up()`` waits for its value (``then_failed(reason)``
-    when it raises, dies or takes more than ``timeout`` seconds after the first).
+    ``then``: a function of the first value, or a sequence of them, run in order in the
+    same child after the first value is sent; ``follow_up(k)`` waits for the value of the
+    k-th (``then_failed(reason)``, or the k-th of a sequence of them, when it raises, dies
+    or takes more than ``timeout`` seconds after the value before it).
     """
 
     def __init__(self, fn: Callable, *args, failed: Callable[[str], Any] = lambda reason: None,
-                 timeout: float = DEFAULT.verify.background_timeout, then: Callable | None = None,
-                 then_failed: Callable[[str], Any] = lambda reason: None):
+                 timeout: float = DEFAULT.verify.background_timeout, then=None,
+                 then_failed=lambda reason: None):
         import multiprocessing as mp
         import warnings
 
@@ -32,15 +33,18 @@ class Background:
         self._value = None
         self._failed = failed
         self._timeout = timeout
-        self._then, self._then_failed = then, then_failed
+        self._then = () if then is None else (tuple(then) if isinstance(then, (tuple, list)) else (then,))
+        failed_then = tuple(then_failed) if isinstance(then_failed, (tuple, list)) else (then_failed,)
+        self._then_failed = failed_then if len(failed_then) == len(self._then) else failed_then * len(self._then)
         self._state = "waiting"          # -> "first" (first value in), "done" (all in, child joined)
-        self._second = None
+        self._seconds: list = []         # the follow-up values received (or computed) so far
         if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
             self._value, self._state = fn(*args), "sync"
             return
         ctx = mp.get_context("fork")
         self._recv, send = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_child, args=(send, fn, args, failed, then, then_failed), daemon=True)
+        self._proc = ctx.Process(target=_child, args=(send, fn, args, failed, self._then, self._then_failed),
+                                 daemon=True)
         with warnings.catch_warnings():
             # Python >= 3.12 warns about fork() in a process with threads; see above
             warnings.simplefilter("ignore", DeprecationWarning)
@@ -51,23 +55,40 @@ class Background:
         if self._state == "waiting":
             value, ok = self._receive(self._failed)
             self._value, self._state = value, "first"
-            if not ok or self._then is None:
+            if not ok:
+                self._no_follow_ups("no follow-up value")      # nothing follows a failed first value
+            elif not self._then:
                 self._finish()
         return self._value
 
-    def follow_up(self):
-        """The value of ``then`` (see the class doc); waits for :meth:`result`'s first."""
+    def follow_up(self, k: int = 0):
+        """The value of the k-th ``then`` (see the class doc); waits for :meth:`result`'s
+        first and for the follow-ups before it."""
         self.result()
-        if self._state == "sync":
-            try:
-                self._second = self._then(self._value)
-            except Exception as exc:
-                self._second = self._then_failed(f"{type(exc).__name__}: {exc}")
-            self._state = "done"
-        elif self._state == "first":
-            self._second, _ = self._receive(self._then_failed)
-            self._finish()
-        return self._second if self._second is not None else self._then_failed("no follow-up value")
+        if not 0 <= k < len(self._then):
+            raise IndexError(f"no follow-up {k}: the job has {len(self._then)}")
+        while len(self._seconds) <= k:
+            i = len(self._seconds)
+            if self._state == "sync":
+                try:
+                    self._seconds.append(self._then[i](self._value))
+                except Exception as exc:
+                    self._seconds.append(self._then_failed[i](f"{type(exc).__name__}: {exc}"))
+            elif self._state == "first":
+                value, ok = self._receive(self._then_failed[i])
+                self._seconds.append(value)
+                if not ok:
+                    self._no_follow_ups("no follow-up value")
+                elif len(self._seconds) == len(self._then):
+                    self._finish()
+            else:                               # cancelled, or the child stopped
+                self._seconds.append(self._then_failed[i]("no follow-up value"))
+        return self._seconds[k]
+
+    def _no_follow_ups(self, reason: str) -> None:
+        """The follow-ups not received will not come: each gets its ``then_failed``."""
+        self._finish()
+        self._seconds += [self._then_failed[i](reason) for i in range(len(self._seconds), len(self._then))]
 
     def cancel(self) -> None:
         if self._proc is not None:
@@ -98,7 +119,7 @@ class Background:
             raise
 
 
-def _child(send, fn, args, failed, then=None, then_failed=None) -> None:
+def _child(send, fn, args, failed, then=(), then_failed=()) -> None:
     import os
     import sys
     import warnings
@@ -114,11 +135,11 @@ def _child(send, fn, args, failed, then=None, then_failed=None) -> None:
         value = failed(f"{type(exc).__name__}: {exc}")
     try:
         send.send(value)
-        if then is not None:
+        for then_k, failed_k in zip(then, then_failed):
             try:
-                second = then(value)
+                second = then_k(value)
             except Exception as exc:
-                second = then_failed(f"{type(exc).__name__}: {exc}")
+                second = failed_k(f"{type(exc).__name__}: {exc}")
             send.send(second)
     finally:
         os._exit(0)                      # no atexit handlers, no flush of inherited buffers

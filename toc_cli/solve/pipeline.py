@@ -43,7 +43,7 @@ from ..settings import SolveOptions, Tuning
 from ..status import FinishStatus, Status
 from .choose import Choice
 from .result import BangBangAnswer, Final, LoopAnswer, SingularArcsAnswer, SolveOutcome
-from .strategies import Context, Search, answer_source, direct_seeds, search
+from .strategies import Context, Search, answer_source, direct_seeds, first_accepted, search
 
 __all__ = ["solve_problem", "sign_vplus", "warm_start", "loop_control", "HandOff"]
 
@@ -493,13 +493,30 @@ def _start_direct(problem: Problem, vplus: dict, ws, opts: SolveOptions):
     soft = opts.tuning.loop.fast_kappa_scale
     kappa = {a: soft * problem.sign_k * vplus[a] for a in sign_arguments(problem)}
     tn = opts.tuning
-    then = None
+    # the child's follow-ups (strategies.COMPARISON_AHEAD, EVALUATION_AHEAD): the eq. 32
+    # comparison (sign() problems only), then the evaluation of the direct candidate's readings
+    compare = _no_comparison
     if problem.uses_sign:
         full = [problem.sign_k * vplus[a] for a in sign_arguments(problem)]
-        then = partial(_direct_comparison, problem, full, tn)
+        compare = partial(_direct_comparison, problem, full, tn)
     return Background(solve_direct, problem, kappa, ws, tn.direct, failed=DirectSolution.failed,
-                      timeout=tn.direct.max_seconds + tn.direct.follow_up_seconds, then=then,
-                      then_failed=lambda reason: (SmoothedComparison.failed(reason), ()))
+                      timeout=tn.direct.max_seconds + tn.direct.follow_up_seconds,
+                      then=(compare, partial(_direct_evaluation, problem, tn)),
+                      then_failed=(lambda reason: (SmoothedComparison.failed(reason), ()), lambda reason: None))
+
+
+def _no_comparison(d):
+    return SmoothedComparison.failed("no sign() in the dynamics"), ()
+
+
+def _direct_evaluation(problem: Problem, tn: Tuning, d) -> Candidate | None:
+    """(In the direct job's child, after the comparison.)  The direct candidate's readings
+    evaluated as the 'direct candidate' strategy evaluates them (strategies.first_accepted),
+    so that the parent finds the candidate done when it gets there; None without a reading."""
+    seeds, _ = direct_seeds(problem, d, tn)
+    if not seeds:
+        return None
+    return first_accepted(problem, seeds, Flow(problem, tn.roundoff), tn)
 
 
 def _direct_comparison(problem: Problem, kappa: list, tn: Tuning, d):

@@ -52,6 +52,10 @@ from .result import CandidateRow, Status
 
 # ---- the context ------------------------------------------------------------------------------
 
+#: The direct job's follow-ups, run in its child after the solve (pipeline._start_direct):
+#: the eq. 32 comparison from its first structure, then its readings evaluated.
+COMPARISON_AHEAD, EVALUATION_AHEAD = 0, 1
+
 
 @dataclass(frozen=True)
 class Context:
@@ -114,6 +118,12 @@ class Context:
     def direct_solution(self):
         """The direct candidate (waits for the other core)."""
         return self.direct.result()
+
+    def direct_ahead(self) -> Candidate | None:
+        """The direct candidate's readings as the direct job's child evaluated them
+        (:func:`first_accepted`, on the other core while the loop ran), or None when it
+        evaluated nothing or did not finish."""
+        return self.direct.follow_up(EVALUATION_AHEAD)
 
     @cached_property
     def direct_seeds(self) -> tuple[list, str]:
@@ -262,7 +272,7 @@ def _comparison(ctx: Context, pool) -> Found:
     else from the candidate's own job; else finished here from its control (or seed)."""
     cand = _from_loop(pool)[-1]
     if ctx.direct is not None and cand.structure is not None:
-        sm, values = ctx.direct.follow_up()
+        sm, values = ctx.direct.follow_up(COMPARISON_AHEAD)
         if (sm is not None and sm.finish == "ok" and np.array_equal(sm.kappa, ctx.system.kappa)
                 and _same_arcs(values, cand.structure.values)):
             if cand.comparison is not None:
@@ -323,7 +333,9 @@ def _direct(ctx: Context, pool) -> Found:
         ans = ctx.answer(pool)
         return Found((CandidateRow.not_evaluated(
             "direct", d.tf, d.seconds, f"same structure as the answer ({answer_source(ans)}); not finished again"),))
-    cand = _first_accepted(ctx, ctx.direct_seeds[0])
+    cand = ctx.direct_ahead()
+    if cand is None:
+        cand = _first_accepted(ctx, ctx.direct_seeds[0])
     return Found((cand,) if cand is not None else ())
 
 
@@ -380,15 +392,20 @@ def _interior_possible(ctx: Context, pool) -> bool:
 
 
 def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
+    """:func:`first_accepted` with the solve's flow and tuning."""
+    return first_accepted(ctx.problem, seeds, ctx.flow, ctx.tuning)
+
+
+def first_accepted(p: Problem, seeds: list, flow: Flow, tn: Tuning) -> Candidate | None:
     """The first seed whose evaluation is accepted, else the last seed's evaluation (None
     without seeds).  The first seed is tried a second time feasible first: a coarse mesh's
     switch times may put a sensitive system off the shooting map's domain."""
-    p, tn, cand = ctx.problem, ctx.tuning, None
+    cand = None
     for k, seed in enumerate(seeds):
-        cand = evaluate(p, seed, Policy(without_guard=True), source="direct", flow=ctx.flow, tuning=tn)
+        cand = evaluate(p, seed, Policy(without_guard=True), source="direct", flow=flow, tuning=tn)
         if not cand.accepted and k == 0:
             second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source="direct",
-                              flow=ctx.flow, tuning=tn)
+                              flow=flow, tuning=tn)
             cand = second if second.accepted else cand
         if cand.accepted:
             break
