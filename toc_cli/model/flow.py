@@ -318,8 +318,10 @@ def _piece_fortran(flow, fn, us, y0, span, tol, bound):
     key = (id(fn), rtol, atol)
     got = flow._odes.get(key)
     if got is None or got[0] is not fn:
+        values = getattr(fn, "values", None) or fn       # a list is converted by the integrator itself
+
         def rhs(t, y, *args):
-            return fn(*y.tolist(), *args)
+            return values(*y.tolist(), *args)
         got = flow._odes[key] = (fn, ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol,
                                                              nsteps=flow.eps.max_steps))
     r = got[1]
