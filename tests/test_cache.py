@@ -224,3 +224,10 @@ def test_the_linear_model_from_the_cache_is_the_derived_one(cold):
         A2, B2 = linearize(p)
         assert cache.stats["disk"] == before["disk"] + 1
         assert np.array_equal(A, A2) and np.array_equal(B, B2)
+
+
+def test_sympy_version_without_importlib_metadata_is_the_installed_one():
+    from importlib.metadata import version
+
+    cache.sympy_version.cache_clear()
+    assert cache.sympy_version() == version("sympy")

@@ -1,6 +1,7 @@
 """PMP derivation: hand-derived equations and finite-difference Jacobians."""
 
 import math
+
 import numpy as np
 import pytest
 import sympy as sp

@@ -154,20 +154,23 @@ def test_a_cached_solve_with_laws_or_friction_imports_no_sympy(cold, name):
     """The Dubins car's straight segment is a singular arc (u = 0), Zermelo's heading an
     interior law, the spring-mass system has sign() friction (and its eq. 32 comparison):
     their laws, sign arguments and smoothed model come from the cache on the second solve,
-    which imports no sympy and gives the same answer."""
+    which imports no sympy and gives the same answer.  Nor does it import importlib.metadata
+    (the cache key's sympy version is read from the installed package's name)."""
     path = str(ROOT / "problems" / f"{name}.yaml")
     env = {**os.environ, "TOC_CACHE_DIR": str(cold)}
-    code = ("import json, sys; from toc_cli.model.problem import load_problem; "
+    code = ("import json, sys; from toc_cli.scipy_import import install; install(); "    # as `toc` does
+            "from toc_cli.model.problem import load_problem; "
             "from toc_cli.solve.pipeline import solve_problem; "
             "o = solve_problem(load_problem(sys.argv[1], snapshot=True)); "
-            "print(json.dumps({'tf': o.tf, 'status': o.status.value, 'sympy': 'sympy' in sys.modules}))")
+            "print(json.dumps({'tf': o.tf, 'status': o.status.value, 'sympy': 'sympy' in sys.modules, "
+            "'unused': [m for m in ('importlib.metadata',) if m in sys.modules]}))")
     got = []
     for _ in range(2):
         r = subprocess.run([sys.executable, "-c", code, path], capture_output=True, text=True, env=env, cwd=ROOT,
                            timeout=300)
         assert r.returncode == 0, r.stderr
         got.append(json.loads(r.stdout.strip().splitlines()[-1]))
-    assert got[0]["sympy"] and not got[1]["sympy"]
+    assert got[0]["sympy"] and not got[1]["sympy"] and got[1]["unused"] == []
     assert got[1]["status"] == "converged" and got[1]["tf"] == got[0]["tf"]
 
 

@@ -98,7 +98,16 @@ def clear() -> int:
 
 @functools.cache
 def sympy_version() -> str:
-    """sympy's version from its installed metadata (a cache key must not import sympy)."""
+    """sympy's version from its installed metadata (a cache key must not import sympy):
+    the name of the one ``sympy-<version>.dist-info`` beside the package, else
+    ``importlib.metadata`` (which costs about 15 ms of importing to find the same)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("sympy")
+    if spec is not None and spec.origin:
+        found = list(Path(spec.origin).parent.parent.glob("sympy-*.dist-info"))
+        if len(found) == 1:
+            return found[0].name[len("sympy-"):-len(".dist-info")]
     from importlib.metadata import PackageNotFoundError, version
 
     try:

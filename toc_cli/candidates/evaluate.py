@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ..arrays import sorted_union
 from ..check.necessary import NecessaryConditions, safely_checked
 from ..check.replay import Replay, replay_bang_bang
 from ..model.flow import Flow
@@ -209,7 +210,7 @@ def evaluate_singular(problem: Problem, flow: Flow, start, laws: dict, *, source
     st, control = ans.structure, answer_control(problem, flow, laws, ans)
     breaks = sorted(float(x) for sw in st.switches for x in sw)
     rep = replay(problem, control, st.tf, breaks=breaks, tune=tuning.verify,
-                 grid=np.union1d(np.linspace(0.0, st.tf, tuning.verify.grid_points), breaks))
+                 grid=sorted_union(np.linspace(0.0, st.tf, tuning.verify.grid_points), breaks))
     nec = check_singular(problem, flow, laws, ans, tuning.verify)
     reason = _verdict(problem, st.tf, rep, nec, None, tuning)
     return Candidate(source=source, seed=None, structure=None, tf=float(st.tf), replay=rep, necessary=nec,

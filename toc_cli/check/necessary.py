@@ -25,6 +25,7 @@ import numpy as np
 from scipy.integrate import odeint
 from scipy.optimize import linprog
 
+from ..arrays import sorted_union
 from ..model.flow import ArcOptions, Flow, controls_on, integrate_arcs
 from ..model.problem import Problem
 from ..model.structure import BangBang
@@ -553,7 +554,7 @@ def _linprog_rows(cost, A, b, bounds, eq=None, fixed=None):
     until none is violated (the same optimum).  None when an LP fails."""
     A_eq, b_eq = eq if eq is not None else (None, None)
     A_fixed, b_fixed = fixed if fixed is not None else (None, None)
-    rows = (np.unique(np.linspace(0, len(b) - 1, min(len(b), _LP_SAMPLE)).astype(int)) if len(b)
+    rows = (sorted_union(np.linspace(0, len(b) - 1, min(len(b), _LP_SAMPLE)).astype(int)) if len(b)
             else np.zeros(0, int))
     tol = _LP_VIOLATION * max(1.0, float(np.max(np.abs(b), initial=0.0)), float(np.max(np.abs(A), initial=0.0)))
     while True:
@@ -570,7 +571,7 @@ def _linprog_rows(cost, A, b, bounds, eq=None, fixed=None):
         if not bad.size:
             return lp.x
         worst = bad[np.argsort(viol[bad])[::-1][:max(_LP_ADD, len(b) // 20)]]
-        rows = np.union1d(rows, worst)
+        rows = sorted_union(rows, worst)
 
 
 def _sigma_directions(problem, flow, x, U, Sg) -> list:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ..arrays import sorted_union
 from ..model.pmp import original_dynamics, sign_functions
 from ..model.problem import Problem
 from ..settings import DEFAULT, VerifyTuning
@@ -57,7 +58,7 @@ def replay_bang_bang(problem: Problem, values, switches, tf: float, on_grid: boo
     from ..model.flow import control_at
 
     switch_times = [float(t) for sw in switches for t in sw]
-    grid = np.union1d(np.linspace(0.0, tf, tune.grid_points), switch_times) if on_grid else None
+    grid = sorted_union(np.linspace(0.0, tf, tune.grid_points), switch_times) if on_grid else None
     return replay(problem, PiecewiseConstant(lambda t: control_at(values, switches, t)), tf, breaks=switch_times,
                   grid=grid, tune=tune)
 

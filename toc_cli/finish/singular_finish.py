@@ -35,6 +35,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
+from ..arrays import sorted_union
 from ..check.interior import interior_conditions
 from ..check.necessary import NecessaryConditions, conditions
 from ..model.flow import Flow
@@ -58,7 +59,7 @@ class Terminal:
 
 def _edges(st: BangBang) -> np.ndarray:
     """0, every junction of every control, tf: the intervals of constant arc kinds."""
-    return np.unique(np.r_[0.0, np.concatenate(st.switches), st.tf])
+    return sorted_union([0.0], *st.switches, [st.tf])
 
 
 def _arc_at(st: BangBang, i: int, t: float) -> int:

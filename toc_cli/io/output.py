@@ -31,6 +31,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
+from ..arrays import sorted_union
 from ..errors import InputError
 from ..jsonout import dumps as strict_json
 from ..settings import DEFAULT
@@ -190,7 +191,7 @@ def _group(h5, name: str, arrays, problem, what: str, grid: str):
 def loop_trajectory_arrays(outcome):
     """The loop's best solution on its mesh plus a uniform grid (physical time)."""
     b = outcome.loop.best
-    eta = np.union1d(b.eta, np.linspace(0.0, 1.0, LOOP_UNIFORM_POINTS))
+    eta = sorted_union(b.eta, np.linspace(0.0, 1.0, LOOP_UNIFORM_POINTS))
     y = b.sol(eta)
     u, _ = outcome.system.control(y, b.R)
     n = outcome.problem.n

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..arrays import sorted_union
 from ..check.replay import piecewise_cubic, replay, replay_bang_bang, replay_tabulated
 from ..settings import DEFAULT, VerifyTuning
 
@@ -72,7 +73,7 @@ def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFA
 
 def _grid(t, tune: VerifyTuning):
     """The replay grid of a constrained answer: the stored samples and the verify grid."""
-    return np.union1d(np.asarray(t, float), np.linspace(0.0, float(t[-1]), tune.grid_points))
+    return sorted_union(np.asarray(t, float), np.linspace(0.0, float(t[-1]), tune.grid_points))
 
 
 def _constraints(problem, rep, control, tf: float, tune: VerifyTuning) -> dict:

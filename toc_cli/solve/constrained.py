@@ -20,6 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..arrays import sorted_union
 from ..check.constraints import check_constraints, worst_violation
 from ..check.necessary import NecessaryConditions
 from ..check.replay import PiecewiseConstant, replay
@@ -270,7 +271,7 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
     sol = fin.solution
     tf = sol.tf
     breaks = [float(x) for x in sol.junctions]
-    grid = np.union1d(np.linspace(0.0, tf, tn.verify.grid_points), breaks)
+    grid = sorted_union(np.linspace(0.0, tf, tn.verify.grid_points), breaks)
     rep = replay(problem, sol.control, tf, breaks=breaks, grid=grid, tune=tn.verify)
     starts = np.r_[0.0, np.cumsum(sol.durations)]
     pieces = [(starts[k], starts[k + 1], sol.pieces[k].sol) for k in range(len(sol.arcs))]
@@ -400,7 +401,7 @@ def _terminal_ok(reports) -> bool:
 def _direct_final(problem: Problem, d, tn, rows, why: str) -> Final:
     ans = DirectAnswer(d)
     breaks = [float(x) for x in d.t[1:-1]]
-    grid = np.union1d(np.linspace(0.0, d.tf, tn.verify.grid_points), d.t)
+    grid = sorted_union(np.linspace(0.0, d.tf, tn.verify.grid_points), d.t)
     rep = replay(problem, PiecewiseConstant(lambda t: ans.controls(np.array([t]))[:, 0]), d.tf, breaks=breaks,
                  grid=grid, tune=tn.verify)
     reports = check_constraints(problem, rep.grid, rep.grid_x, lambda t: ans.controls(np.array([t]))[:, 0], d.tf)

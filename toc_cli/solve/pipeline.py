@@ -25,6 +25,7 @@ from functools import partial
 
 import numpy as np
 
+from ..arrays import sorted_union
 from ..candidates.evaluate import Candidate, Policy, evaluate
 from ..check.necessary import NecessaryConditions
 from ..check.replay import replay_bang_bang, replay_tabulated
@@ -552,7 +553,7 @@ def _loop_u(system: PMPSystem, b):
 def _loop_replay(ctx: Context, tuning: Tuning):
     """The replay of the loop's control on the original dynamics, on the verify grid and its mesh."""
     b = ctx.loop.best
-    grid = np.union1d(np.linspace(0.0, b.tf, tuning.verify.grid_points), b.t)
+    grid = sorted_union(np.linspace(0.0, b.tf, tuning.verify.grid_points), b.t)
     return replay_tabulated(ctx.problem, _loop_u(ctx.system, b), b.tf, grid=grid, tune=tuning.verify)
 
 
