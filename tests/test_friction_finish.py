@@ -245,3 +245,25 @@ def test_necessary_conditions_when_the_final_friction_event_lands_at_tf(problems
     nec = check_necessary(p, flow, bb)
     assert nec.checked and nec.consistent
     assert nec.hamiltonian_spread < 1e-9 and abs(nec.H_mean) < 1e-9
+
+
+def test_an_arc_that_blows_up_stops_at_the_bound_in_either_integrator():
+    """x' = x² + u from x = 1 with u = 0 escapes at t = 1; x passes x_max = 1e3 at
+    t = 1 − 1e-3.  The Fortran integrator stops at the first step beyond the bound
+    (BlownUp, a Diverged) instead of integrating on into the singularity, and solve_ivp's
+    blow-up event (the path with sign() arguments) stops at the bound too."""
+    from toc_cli.model.flow import ArcOptions, BlownUp, Diverged, integrate_arcs
+    from toc_cli.model.problem import problem_from_text
+
+    text = ("name: escape\nstates: [x, y]\ncontrols: [u]\ndynamics:\n  x: x**2 + u\n  y: {y}\n"
+            "bounds:\n  u: [-1, 0]\ninitial: {{x: 1, y: 1}}\nfinal: {{x: 0, y: 1}}\nsolver:\n  tf0: 3\n")
+    bb = BangBang(values=[np.array([0.0])], switches=[np.array([])], tf=2.0)
+    calls = []
+    for rhs_y in ("0", "-0.001*sign(y)"):                  # no sign() argument, then one that stays > 0
+        flow = Flow(problem_from_text(text.format(y=rhs_y)))
+        with pytest.raises(Diverged) as got:
+            integrate_arcs(flow, [1.0, 1.0], bb, ArcOptions(sens=True, x_max=1e3))
+        t_stop = float(str(got.value).rsplit("t = ", 1)[1])
+        assert 1 - 1.5e-3 < t_stop < 1.0, got.value       # at the bound, short of the escape time
+        calls.append(type(got.value))
+    assert calls[0] is BlownUp

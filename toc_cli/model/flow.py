@@ -311,30 +311,61 @@ def _resign(flow, x, u, s):
 def _piece_fortran(flow, fn, us, y0, span, tol, bound):
     """DOP853 from scipy's Fortran ``ode`` interface: the same method as solve_ivp's
     DOP853 with the stepping loop in compiled code (several times faster) on ẏ = fn(*y, *us);
-    ``bound`` = (x_max or None, n): the blow-up bound on the first n components.  One
-    integrator per function and tolerances is kept on the flow (setting one up costs about
-    as much as a short arc)."""
+    ``bound`` = (x_max or None, n): the blow-up bound on the first n components, tested
+    after every step (:class:`BlownUp` at the first step that ends beyond it, as
+    solve_ivp's blow-up event stops there; integrating on into the singularity costs
+    many times the arc).  One integrator per function and tolerances is kept on the flow
+    (setting one up costs about as much as a short arc)."""
     (a, b), (rtol, atol), (x_max, n) = span, tol, bound
     key = (id(fn), rtol, atol)
     got = flow._odes.get(key)
     if got is None or got[0] is not fn:
         values = getattr(fn, "values", None) or fn       # a list is converted by the integrator itself
+        # the parameters are the watch's, not f_params: scipy would pass those to the solout too
+        watch = _StepWatch()
 
-        def rhs(t, y, *args):
-            return values(*y.tolist(), *args)
-        got = flow._odes[key] = (fn, ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol,
-                                                             nsteps=flow.eps.max_steps))
-    r = got[1]
+        def rhs(t, y):
+            return values(*y.tolist(), *watch.us)
+        r = ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol, nsteps=flow.eps.max_steps)
+        r.set_solout(watch.step)
+        got = flow._odes[key] = (fn, r, watch)
+    r, watch = got[1], got[2]
+    watch.start(us, x_max, n)
     r.set_initial_value(y0, a)
-    r.set_f_params(*us)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
         y = r.integrate(b)
+    if watch.blown is not None:
+        raise BlownUp(f"|x| exceeded {x_max:g} at t = {watch.blown:.4g}")
     if not r.successful() or not np.all(np.isfinite(y)):
         raise Diverged(f"integration failed (dop853 code {r.get_return_code()})")
     if x_max is not None and np.max(np.abs(y[:n])) > x_max:
-        raise Diverged(f"|x| exceeded {x_max:g} by t = {b:.4g}")
+        raise BlownUp(f"|x| exceeded {x_max:g} by t = {b:.4g}")
     return y
+
+
+class BlownUp(Diverged):
+    """|x| passed x_max: the piece ends there whichever integrator runs it."""
+
+
+class _StepWatch:
+    """The per-piece parameters of a cached Fortran integrator: the right-hand side's
+    control and sign values, and the blow-up bound its solout tests after every step."""
+
+    def __init__(self):
+        self.us: tuple = ()
+        self.x_max: float | None = None
+        self.n = 0
+        self.blown: float | None = None      # the time of the first step past x_max
+
+    def start(self, us, x_max, n) -> None:
+        self.us, self.x_max, self.n, self.blown = us, x_max, n, None
+
+    def step(self, t, y) -> int:
+        if self.x_max is not None and max(map(abs, y[:self.n].tolist())) > self.x_max:
+            self.blown = t
+            return -1                        # stop the integration here
+        return 0
 
 
 def _piece_events(flow, watched, s, x_max) -> list:
@@ -374,6 +405,8 @@ def _piece(flow, state, span, run: _Run, skip=None):
         try:
             y = _piece_fortran(flow, fn, us, y0, (a, b), (rtol, atol), (x_max, n))
             return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
+        except BlownUp:
+            raise
         except Diverged:
             pass        # e.g. "step size too small" on a sliver of an arc: solve_ivp below decides
     evs = _piece_events(flow, watched, s, x_max)
