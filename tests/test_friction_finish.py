@@ -267,3 +267,22 @@ def test_an_arc_that_blows_up_stops_at_the_bound_in_either_integrator():
         assert 1 - 1.5e-3 < t_stop < 1.0, got.value       # at the bound, short of the escape time
         calls.append(type(got.value))
     assert calls[0] is BlownUp
+
+
+def test_a_non_real_right_hand_side_is_a_failed_integration_not_a_crash():
+    """x**1.5 of a negative x is complex in the math module (no exception): the compiled
+    right-hand side gives NaNs for it, the arc integration fails with Diverged, and a whole
+    solve ends with its status (a complex value handed to the Fortran integrator itself
+    aborted its callback and left the cached integrator broken: minutes per solve)."""
+    from toc_cli.model.flow import ArcOptions, Diverged, integrate_arcs
+    from toc_cli.model.problem import problem_from_text
+    from toc_cli.solve.pipeline import solve_problem
+
+    text = ("name: cpow\nstates: [x, v]\ncontrols: [u]\ndynamics:\n  x: v\n  v: u - 0.05*x**1.5\n"
+            "bounds:\n  u: [-1, 1]\ninitial: {x: 1, v: 0}\nfinal: {x: 0, v: 0}\nsolver:\n  tf0: 3\n")
+    p = problem_from_text(text)
+    bb = BangBang(values=[np.array([-1.0])], switches=[np.array([])], tf=3.0)   # x < 0 from t = 1.4 on
+    with pytest.raises(Diverged):
+        integrate_arcs(Flow(p), [1.0, 0.0], bb, ArcOptions(sens=True))
+    out = solve_problem(p, time_limit=60)
+    assert out.status.value in ("converged", "unverified", "failed", "timeout")

@@ -1,7 +1,5 @@
 """PMP derivation: hand-derived equations and finite-difference Jacobians."""
 
-import math
-
 import numpy as np
 import pytest
 import sympy as sp
@@ -209,17 +207,3 @@ def test_abs_of_a_state_solves_to_the_shooting_answer(tmp_path, monkeypatch):
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["status"] == "converged"
     assert abs(got["tf"] - _drag_shooting()) < 1e-8
-
-
-def test_scalar_function_values_are_its_floats_as_a_list_with_nans_on_a_domain_error():
-    """The list form the Fortran integrator's right-hand side takes: the same values as the
-    array form, and NaNs where math raises (math module) or numpy gives them (numpy module)."""
-    from toc_cli.model.pmp import scalar_function
-
-    x, y = sp.symbols("x y")
-    for exprs in ([sp.sqrt(x) * y, sp.exp(y) - x], [sp.Heaviside(x) * y, x + y]):    # math, numpy
-        fn = scalar_function([x, y], exprs)
-        for point in ((4.0, 0.5), (0.3, -2.0)):
-            assert [float(v) for v in fn.values(*point)] == fn(*point).tolist()
-    root = scalar_function([x, y], [sp.sqrt(x) * y, y])
-    assert all(math.isnan(v) for v in root.values(-1.0, 2.0)) and np.isnan(root(-1.0, 2.0)).all()

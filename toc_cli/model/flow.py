@@ -320,12 +320,11 @@ def _piece_fortran(flow, fn, us, y0, span, tol, bound):
     key = (id(fn), rtol, atol)
     got = flow._odes.get(key)
     if got is None or got[0] is not fn:
-        values = getattr(fn, "values", None) or fn       # a list is converted by the integrator itself
         # the parameters are the watch's, not f_params: scipy would pass those to the solout too
         watch = _StepWatch()
 
         def rhs(t, y):
-            return values(*y.tolist(), *watch.us)
+            return fn(*y.tolist(), *watch.us)
         r = ode(rhs).set_integrator("dop853", rtol=rtol, atol=atol, nsteps=flow.eps.max_steps)
         r.set_solout(watch.step)
         got = flow._odes[key] = (fn, r, watch)

@@ -78,29 +78,16 @@ def scalar_modules(exprs) -> str:
 
 
 def scalar_wrap(fn, modules: str, k: int):
-    """A compiled scalar function returning a float array (NaNs on a math domain error).
-    Its ``values`` attribute returns the k values as a list instead (no array made): for
-    a caller that converts them itself, e.g. the Fortran integrator's right-hand side."""
+    """A compiled scalar function returning a float array (NaNs on a math domain error,
+    and for a complex value, e.g. (-x)**1.5 in the math module: the array refuses it)."""
     if modules != "math":
-        def call(*a):
-            return np.array(fn(*a), dtype=float)
-        call.values = fn
-        return call
-
-    nans = [math.nan] * k
+        return lambda *a: np.array(fn(*a), dtype=float)
 
     def call(*a):
         try:
             return np.array(fn(*a), dtype=float)
         except (ArithmeticError, ValueError, TypeError):     # math.sqrt(-1), exp overflow, complex powers
             return np.full(k, math.nan)
-
-    def values(*a):
-        try:
-            return fn(*a)
-        except (ArithmeticError, ValueError, TypeError):
-            return nans
-    call.values = values
     return call
 
 
