@@ -43,3 +43,36 @@ def test_a_job_without_follow_up_is_joined_after_its_value():
     job = Background(_pid_and, 5)
     assert job.result()[1] == 5
     assert job._proc is None
+
+
+def _triple(v):
+    return os.getpid(), 3 * v[1]
+
+
+def test_a_sequence_of_follow_ups_runs_in_order_in_the_same_child():
+    job = Background(_pid_and, 2, then=(_double, _boom, _triple),
+                     then_failed=(lambda r: ("a", r), lambda r: ("b", r), lambda r: ("c", r)))
+    pid, _ = job.result()
+    assert job.in_child and not job.received(0)
+    assert job.follow_up(2) == (pid, 6)                  # waits for the two before it
+    assert job.received(0) and job.received(1) and job.received(2)
+    assert job.follow_up(0) == (pid, 4)
+    assert job.follow_up(1) == ("b", "ValueError: no")   # its own handler
+    assert job._proc is None                             # all in: the child was joined
+
+
+def test_follow_ups_not_received_after_a_cancel_get_their_own_handlers():
+    job = Background(_pid_and, 1, then=(_double, _triple),
+                     then_failed=(lambda r: ("first", r), lambda r: ("second", r)))
+    job.result()
+    job.cancel()
+    assert job.follow_up(1)[0] == "second" and job.follow_up(0)[0] == "first"
+
+
+def test_handlers_must_match_the_follow_ups():
+    import pytest
+
+    with pytest.raises(ValueError, match="then_failed"):
+        Background(_pid_and, 1, then=(_double, _triple), then_failed=(lambda r: r,))
+    one = Background(_pid_and, 1, then=(_boom, _boom), then_failed=lambda r: ("any", r))
+    assert one.follow_up(1) == ("any", "ValueError: no")      # one handler serves both

@@ -204,3 +204,23 @@ def test_the_direct_candidate_evaluated_in_its_child_equals_the_parents_evaluati
     for a, b in zip(own.structure.switches, cand.structure.switches):
         np.testing.assert_array_equal(a, b)
     assert own.replay.terminal_miss == cand.replay.terminal_miss
+
+
+def test_the_direct_evaluation_ahead_is_taken_only_where_waiting_for_it_costs_nothing():
+    """With sign() the child runs the eq. 32 comparison before the evaluation: the parent
+    takes the evaluation only once the comparison is in (else it evaluates itself); without
+    sign() it takes it at once."""
+    from toc_cli.background import Background
+    from toc_cli.settings import SolveOptions
+    from toc_cli.solve.strategies import Context
+
+    for name, sign in (("double_spring_mass", True), ("harmonic_oscillator", False)):
+        job = Background(int, 1, then=(str, float), then_failed=lambda r: None)
+        ctx = Context(problem=load_problem(PROBLEMS / f"{name}.yaml"), system=None, opts=SolveOptions(),
+                      loop=None, direct=job)
+        assert ctx.problem.uses_sign == sign
+        if sign:
+            assert ctx.direct_ahead() is None
+            assert job.follow_up(0) == "1"
+        assert ctx.direct_ahead() == 1.0
+        job.cancel()

@@ -286,3 +286,17 @@ def test_a_non_real_right_hand_side_is_a_failed_integration_not_a_crash():
         integrate_arcs(Flow(p), [1.0, 0.0], bb, ArcOptions(sens=True))
     out = solve_problem(p, time_limit=60)
     assert out.status.value in ("converged", "unverified", "failed", "timeout")
+
+
+def test_a_complex_value_of_a_numpy_compiled_right_hand_side_is_a_failed_integration():
+    """max() makes the sensitivity right-hand side numpy-compiled (its derivative has a
+    Heaviside); y**1.5 of a negative y is still complex there (Python floats): NaNs, then
+    Diverged, not a TypeError out of the integrator."""
+    from toc_cli.model.flow import ArcOptions, Diverged, integrate_arcs
+    from toc_cli.model.problem import problem_from_text
+
+    text = ("name: cpow_max\nstates: [x, y]\ncontrols: [u]\ndynamics:\n  x: y**1.5 + u + 0.001*max(x, 5)\n"
+            "  y: -1\nbounds:\n  u: [-1, 1]\ninitial: {x: 0, y: 1}\nfinal: {x: 0, y: -1}\nsolver:\n  tf0: 3\n")
+    bb = BangBang(values=[np.array([1.0])], switches=[np.array([])], tf=2.0)
+    with pytest.raises(Diverged):
+        integrate_arcs(Flow(problem_from_text(text)), [0.0, 1.0], bb, ArcOptions(sens=True))

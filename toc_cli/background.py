@@ -34,8 +34,12 @@ class Background:
         self._failed = failed
         self._timeout = timeout
         self._then = () if then is None else (tuple(then) if isinstance(then, (tuple, list)) else (then,))
-        failed_then = tuple(then_failed) if isinstance(then_failed, (tuple, list)) else (then_failed,)
-        self._then_failed = failed_then if len(failed_then) == len(self._then) else failed_then * len(self._then)
+        if isinstance(then_failed, (tuple, list)):
+            if len(then_failed) != len(self._then):
+                raise ValueError(f"then_failed: {len(then_failed)} handlers for {len(self._then)} follow-ups")
+            self._then_failed = tuple(then_failed)
+        else:                                       # one handler for every follow-up
+            self._then_failed = (then_failed,) * len(self._then)
         self._state = "waiting"          # -> "first" (first value in), "done" (all in, child joined)
         self._seconds: list = []         # the follow-up values received (or computed) so far
         if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
@@ -84,6 +88,15 @@ class Background:
             else:                               # cancelled, or the child stopped
                 self._seconds.append(self._then_failed[i]("no follow-up value"))
         return self._seconds[k]
+
+    @property
+    def in_child(self) -> bool:
+        """The job runs in a child process (not synchronously, at its first use)."""
+        return self._state != "sync"
+
+    def received(self, k: int) -> bool:
+        """The k-th follow-up's value is in (a later ``follow_up(k)`` does not wait)."""
+        return len(self._seconds) > k
 
     def _no_follow_ups(self, reason: str) -> None:
         """The follow-ups not received will not come: each gets its ``then_failed``."""

@@ -81,7 +81,12 @@ def scalar_wrap(fn, modules: str, k: int):
     """A compiled scalar function returning a float array (NaNs on a math domain error,
     and for a complex value, e.g. (-x)**1.5 in the math module: the array refuses it)."""
     if modules != "math":
-        return lambda *a: np.array(fn(*a), dtype=float)
+        def call_numpy(*a):
+            try:
+                return np.array(fn(*a), dtype=float)
+            except TypeError:                                  # a complex value
+                return np.full(k, math.nan)
+        return call_numpy
 
     def call(*a):
         try:

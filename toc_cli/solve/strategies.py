@@ -122,8 +122,14 @@ class Context:
     def direct_ahead(self) -> Candidate | None:
         """The direct candidate's readings as the direct job's child evaluated them
         (:func:`first_accepted`, on the other core while the loop ran), or None when it
-        evaluated nothing or did not finish."""
-        return self.direct.follow_up(EVALUATION_AHEAD)
+        evaluated nothing or did not finish.  Also None, without waiting, where the
+        job runs synchronously (the evaluation here is the same) and where its eq. 32
+        comparison, which the child runs first, was not asked for: waiting for it would
+        cost what evaluating here saves."""
+        job = self.direct
+        if not job.in_child or (self.problem.uses_sign and not job.received(COMPARISON_AHEAD)):
+            return None
+        return job.follow_up(EVALUATION_AHEAD)
 
     @cached_property
     def direct_seeds(self) -> tuple[list, str]:
