@@ -338,9 +338,7 @@ def _piece_fortran(flow, fn, us, y0, span, tol, bound):
         raise BlownUp(f"|x| exceeded {x_max:g} at t = {watch.blown:.4g}")
     if not r.successful() or not np.all(np.isfinite(y)):
         raise Diverged(f"integration failed (dop853 code {r.get_return_code()})")
-    if x_max is not None and np.max(np.abs(y[:n])) > x_max:
-        raise BlownUp(f"|x| exceeded {x_max:g} by t = {b:.4g}")
-    return y
+    return y                                    # (the watch saw the last step's end too)
 
 
 class BlownUp(Diverged):

@@ -78,20 +78,15 @@ def scalar_modules(exprs) -> str:
 
 
 def scalar_wrap(fn, modules: str, k: int):
-    """A compiled scalar function returning a float array (NaNs on a math domain error,
-    and for a complex value, e.g. (-x)**1.5 in the math module: the array refuses it)."""
-    if modules != "math":
-        def call_numpy(*a):
-            try:
-                return np.array(fn(*a), dtype=float)
-            except TypeError:                                  # a complex value
-                return np.full(k, math.nan)
-        return call_numpy
+    """A compiled scalar function returning a float array: NaNs for a value the array
+    refuses (a complex one, e.g. (-x)**1.5 of Python floats) and, in the math module,
+    on a domain or overflow error (math.sqrt(-1), exp overflow), as numpy would give."""
+    errors = (ArithmeticError, ValueError, TypeError) if modules == "math" else (TypeError,)
 
     def call(*a):
         try:
             return np.array(fn(*a), dtype=float)
-        except (ArithmeticError, ValueError, TypeError):     # math.sqrt(-1), exp overflow, complex powers
+        except errors:
             return np.full(k, math.nan)
     return call
 
