@@ -156,6 +156,43 @@ def test_refuted_but_feasible_finish_beats_the_loops_smooth_control():
     assert "another control value gives a lower H" in out.message and "nonlinear in u" in out.message
 
 
+@pytest.mark.slow          # 28 BVP solves, and the interior-arc shooting spends its 10 s budget
+def test_the_direct_candidates_own_control_is_the_feasible_answer_where_no_reading_comes_near_it():
+    """F-8 (Garrard's model) to a 0.1 rad pitch angle with a 4 deg tail bound: the direct
+    candidate rides a long stretch at u ≈ −0.055, where H, cubic in u, is nearly flat (an
+    inflection), and no law describes it: its bang-bang reading finishes far slower, and the
+    interior-arc shooting does not converge.  The answer must be the direct candidate's own
+    control moved onto the target: it replays to the target, lies within the direct
+    discretization of the direct tf, and beats every bang-bang candidate; unverified."""
+    out = solve_problem(load_problem(DATA / "f8_pitch_capture.yaml"))
+    fin = out.final
+    rows = {r.source: r for r in fin.candidates}
+    assert out.status.value == "unverified"
+    assert fin.source == "direct" and "direct (own control)" in rows
+    assert fin.verified and fin.replay.terminal_miss < 1e-8
+    direct_tf = rows["direct (interior arcs)"].tf            # the direct candidate's own tf
+    assert abs(fin.tf - direct_tf) < 1e-3 * direct_tf
+    assert fin.tf < rows["direct"].tf                          # the finished bang-bang reading
+    assert fin.necessary.checked and not fin.necessary.consistent
+
+
+def test_the_direct_candidates_own_control_as_arcs():
+    """DirectSolution.own_control: one arc per run of equal interval values, values within
+    direct.bound_snap of a bound at it, values past a bound clipped, interior values kept."""
+    from toc_cli.candidates.direct import DirectSolution
+
+    t = np.linspace(0.0, 2.0, 9)
+    u = np.array([[1.0000001, 1.0, 0.9995, 0.3, 0.3, -0.2, -1.0, -1.0]])
+    d = DirectSolution(ok=True, reason="", tf=2.0, t=t, x=np.zeros((2, 9)), u=u, p=np.zeros((2, 9)))
+    bb = d.own_control([(-1.0, 1.0)])
+    assert list(bb.values[0]) == [1.0, 0.3, -0.2, -1.0] and bb.tf == 2.0
+    np.testing.assert_array_equal(bb.switches[0], t[[3, 5, 6]])
+    assert d.off_bounds([(-1.0, 1.0)])
+    bang = DirectSolution(ok=True, reason="", tf=2.0, t=t, x=np.zeros((2, 9)), u=np.sign(u - 0.5),
+                          p=np.zeros((2, 9)))
+    assert not bang.off_bounds([(-1.0, 1.0)])
+
+
 @pytest.mark.slow
 def test_slew_in_the_regular_form_is_not_answered_by_a_winding_extremal():
     """The same 180-degree slew with q4(tf) = 0 fixed and q3 free: only the rollout guesses

@@ -5,7 +5,7 @@ import pytest
 from analytic import harmonic_oscillator_optimum
 
 from toc_cli.check.replay import replay
-from toc_cli.finish.switching import Limits, solve_bang_bang
+from toc_cli.finish.switching import Limits, feasible_near, solve_bang_bang
 from toc_cli.model.flow import Flow, control_at
 from toc_cli.model.problem import load_problem
 from toc_cli.model.structure import BangBang, read_structure
@@ -21,6 +21,40 @@ def test_finish_from_rough_guess_removes_spurious_arc():
     assert res.ok, res.reason
     assert abs(res.bb.tf - 2.0) < 1e-9
     assert len(res.bb.switches[0]) == 1 and abs(res.bb.switches[0][0] - 1.0) < 1e-8
+
+
+def _double_integrator_end(bb):
+    """x(tf) of x'' = u from (x, v) = (1, 0) under piecewise-constant u, in closed form."""
+    x, v = 1.0, 0.0
+    edges = np.r_[0.0, bb.switches[0], bb.tf]
+    for u, h in zip(bb.values[0], np.diff(edges)):
+        x, v = x + v * h + 0.5 * u * h * h, v + u * h
+    return np.array([x, v])
+
+
+def test_a_feasible_point_near_a_seed_reaches_the_target_without_lowering_tf():
+    """feasible_near moves the switch times and tf of a seed with an interior arc value the
+    least that reaches the target (closed-form end state), and does not minimize tf: the
+    result is nearer to the seed than the minimum-time point of this structure (the middle
+    arc of zero length at t = 1, tf = 2) is, and above its tf."""
+    p = load_problem(DATA / "double_integrator.yaml")
+    seed = BangBang(values=[np.array([-1.0, -0.4, 1.0])], switches=[np.array([0.8, 1.3])], tf=2.25)
+    assert np.linalg.norm(_double_integrator_end(seed)) > 1e-2          # the seed misses
+    res = feasible_near(p, seed)
+    assert res.ok, res.reason
+    assert np.linalg.norm(_double_integrator_end(res.bb)) < 1e-9
+    assert list(res.bb.values[0]) == [-1.0, -0.4, 1.0]
+    assert res.bb.tf > 2.0 + 1e-3
+    optimum = np.array([1.0, 1.0, 2.0])
+    assert np.linalg.norm(res.bb.z() - seed.z()) < np.linalg.norm(optimum - seed.z())
+
+
+def test_no_feasible_point_near_a_seed_that_cannot_reach_the_target():
+    """All arcs at u = +1 from rest at x = 1 never come back to the origin: a failure, with
+    the miss in the reason."""
+    p = load_problem(DATA / "double_integrator.yaml")
+    res = feasible_near(p, BangBang(values=[np.array([1.0, 0.5])], switches=[np.array([1.0])], tf=2.0))
+    assert not res.ok and "no feasible point" in res.reason
 
 
 def test_read_structure():

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toc_cli.model.interior import _wrapped, interior_law, interior_laws
+from toc_cli.model.interior import _horner, _stationary, _wrapped, interior_law, interior_laws
 from toc_cli.model.problem import build_problem, load_problem
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
@@ -71,6 +71,42 @@ def test_polynomial_law_is_the_minimizer_of_H(seed):
     u = law.law_fn(x, q)
     _, hmin = _brute(law, x, q)
     assert law.H(x, q, u) <= hmin + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_quartic_law_is_the_minimizer_of_H(seed):
+    """A derivative of degree 3 takes numpy's companion-matrix roots (past the closed form)."""
+    rng = np.random.default_rng(seed)
+    p = _problem({"x": "v + u**4 - 0.3*u**2", "y": "u**3 - x", "v": "-x + u"}, {"u": [-0.9, 0.7]})
+    law = interior_law(p, 0)
+    x, q = rng.normal(size=3), rng.normal(size=3)
+    _, hmin = _brute(law, x, q)
+    assert law.H(x, q, law.law_fn(x, q)) <= hmin + 1e-9
+
+
+def _numpy_stationary(c):
+    d = np.polyder(np.asarray(c, float))
+    roots = np.roots(d) if np.any(d != 0) else np.zeros(0)
+    return sorted(float(r.real) for r in roots if abs(r.imag) < 1e-12)
+
+
+@pytest.mark.parametrize("c", [
+    [2.0, -3.0, 0.5, 1.0],                # two real stationary points
+    [1.0, 0.0, 1.0, 0.0],                 # none (u**3 + u)
+    [0.313, 0.159, 0.0269, 0.0],          # nearly a double root (b² − 3ac ≈ 1e-4 of b²)
+    [1.0, -3e-9, 3e-18, 0.0],             # the same near zero
+    [1e-3, 1e8, -1.0, 0.0],               # widely spread roots (the cancellation-free formula)
+    [0.0, 2.0, -1.0, 4.0],                # a leading zero: a quadratic
+    [0.0, 0.0, 3.0, 1.0],                 # affine: no stationary point
+    [5.0, 1.0],                           # linear
+    [1.0, -2.0, 0.3, 0.4, -0.1],          # quartic: numpy's roots
+])
+def test_stationary_points_match_numpy_roots(c):
+    got, want = sorted(_stationary(list(c))), _numpy_stationary(c)
+    assert len(got) == len(want), (got, want)
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-12 * max(1.0, *np.abs(want)) if want else 0.0)
+    v = 0.37
+    assert _horner(list(c), v) == pytest.approx(float(np.polyval(c, v)), rel=1e-14)
 
 
 def test_derivatives_against_finite_differences():

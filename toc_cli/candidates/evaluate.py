@@ -61,6 +61,9 @@ class Policy:
     comparison : ndarray (eq. 32's κ per sign argument) or None
         Start the eq. 32 comparison finish (toc_cli.finish.smoothed) from the finished
         control on another core, while this one replays and checks.
+    minimize : bool
+        Lower tf (the finish); False: only move the switch times and tf the least that
+        makes the seed reach the target (toc_cli.finish.switching.feasible_near).
     """
 
     feasible_first: bool = False
@@ -72,6 +75,7 @@ class Policy:
     loop_tf: float | None = None
     replay_grid: bool = True
     comparison: Any = None
+    minimize: bool = True
 
 
 @dataclass(frozen=True)
@@ -245,10 +249,13 @@ def _finish(problem, flow, seed: BangBang, policy: Policy, tuning: Tuning):
     """(finished BangBang, '', note) or (None, reason, '')."""
     from dataclasses import replace
 
-    from ..finish.switching import Limits, feasible_at, solve_bang_bang
+    from ..finish.switching import Limits, feasible_at, feasible_near, solve_bang_bang
 
     tune = tuning.finish if policy.max_newton is None else replace(tuning.finish,
                                                                    max_newton=policy.max_newton)
+    if not policy.minimize:
+        res = feasible_near(problem, seed, flow, tune)
+        return (res.bb, "", "") if res.ok else (None, res.reason, "")
     if policy.feasible_first:
         seed, miss = feasible_at(problem, flow, seed, tune)
         if not miss < tune.feasible_miss:

@@ -193,7 +193,8 @@ class Progress:
         # each line whole, wrapped at the terminal's width
         lines = [Text.assemble(("✓", "green") if c.accepted else ("✗", "red"),
                                f" candidate {c.source}: tf = {c.tf:.10g}, {c.necessary}"
-                               + (f" ({c.reason})" if c.reason else ""), style="dim")
+                               + (f" ({c.reason})" if c.reason and c.reason not in c.necessary else ""),
+                               style="dim")
                  for c in self.candidates]
         for ln in lines:                   # (the console's soft wrap would let the live display crop them)
             ln.no_wrap, ln.overflow = False, "fold"

@@ -282,7 +282,8 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     """(SingularAnswer, '') or (None, reason): the shooting of the module doc, bounded by
     ``tune.shoot_max_eval`` residuals and ``tune.shoot_max_seconds``.  ``p0_guess``: p(0),
     or (p(0), :class:`Terminal`) with the active terminal constraints and their
-    multipliers' guesses."""
+    multipliers' guesses.  The interior-arc shooting's callers give it the budget
+    ``singular.interior_shoot_seconds`` (the message names the setting)."""
     p0_guess, terminal = p0_guess if isinstance(p0_guess, tuple) else (p0_guess, Terminal())
     sh = _Shooting(problem, flow, laws, st, tune, terminal.rows)
     z0 = np.r_[np.asarray(p0_guess, float), np.asarray(terminal.nu0, float).ravel(), st.z()]
@@ -298,7 +299,7 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
         return None, f"the singular-arc shooting failed ({exc})"
     except _OverBudget:
         return None, (f"the singular-arc shooting reached its time budget of {tune.shoot_max_seconds:g} s "
-                      f"(singular.shoot_max_seconds)")
+                      f"({_budget_key(laws)})")
     err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
     if not err < tune.shoot_tol:
         return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
@@ -309,6 +310,11 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     angles = tuple(i for i in interior if laws[i].angle)
     return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err, interior=interior,
                           angles=angles, nu=tuple(float(v) for v in res.x[problem.n:problem.n + sh.k])), ""
+
+
+def _budget_key(laws: dict) -> str:
+    interior = any(getattr(law, "interior", False) for law in laws.values())
+    return "singular.interior_shoot_seconds" if interior else "singular.shoot_max_seconds"
 
 
 def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer):

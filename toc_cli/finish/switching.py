@@ -316,6 +316,24 @@ def _polish(fit: _Fit, bb: BangBang):
     return bb.with_z(z), miss, at_end
 
 
+def feasible_near(problem: Problem, bb: BangBang, flow: Flow | None = None,
+                  tune: FinishTuning = DEFAULT.finish) -> SwitchResult:
+    """The nearest switch times and tf (minimum-norm change) at which the fixed arc values
+    of ``bb`` reach x_f: the restoration (loose integration), then the polish at the
+    final tolerance; tf is not minimized.  For a control read from a discretized solution
+    (the direct candidate's mesh values) that is already near its discretization's
+    optimum: a feasible upper bound on the minimum time, where no extremal is found."""
+    fit = _Fit.of(problem, flow or Flow(problem), tune, horizon=tune.tf_horizon * bb.tf, guard=tune.end_guard)
+    rb, _ = _restore(fit, bb)
+    if rb is None:
+        return SwitchResult(ok=False, reason="the control cannot be integrated", bb=bb)
+    out, miss, _ = _polish(fit, rb)
+    if not (np.isfinite(miss) and miss <= tune.accept_miss and _ordered(out, out.z())):
+        return SwitchResult(ok=False, reason=f"no feasible point near tf = {bb.tf:.6g} (miss {miss:.1e})",
+                            bb=out, terminal_miss=miss)
+    return SwitchResult(ok=True, reason="", bb=out, terminal_miss=miss)
+
+
 def _ordered(bb: BangBang, z) -> bool:
     k = 0
     for sw in bb.switches:

@@ -81,11 +81,9 @@ class InteriorLaw:
                 return u
             cands = [lo, hi] + ([u] if lo <= u <= hi else [])
         elif self.kind == "polynomial":
-            c = np.asarray(self._coef(*args), float)          # highest power first
-            d = np.polyder(c)
-            roots = np.roots(d) if np.any(d != 0) else np.zeros(0)
-            cands = [lo, hi] + [float(r.real) for r in roots if abs(r.imag) < 1e-12 and lo <= r.real <= hi]
-            return min(cands, key=lambda v: float(np.polyval(c, v)))
+            c = [float(v) for v in self._coef(*args)]         # highest power first
+            cands = [lo, hi] + [r for r in _stationary(c) if lo <= r <= hi]
+            return min(cands, key=lambda v: _horner(c, v))
         else:
             grid = np.linspace(lo, hi, DEFAULT.singular.interior_levels)
             h = [self.H(x, p, g, others) for g in grid]
@@ -101,6 +99,42 @@ class InteriorLaw:
         """(∂H/∂u_i, ∂²H/∂u_i²) at u_i = u."""
         d = self._dH(*floats(x), *floats(p), float(u), *floats(others))
         return float(d[0]), float(d[1])
+
+
+#: A root of ∂H/∂u_i whose imaginary part is below this is real (a double root that
+#: round-off split into a complex pair).
+_REAL_ROOT = 1e-12
+
+
+def _horner(c: list, v: float) -> float:
+    """The polynomial with coefficients ``c`` (highest power first) at v."""
+    out = 0.0
+    for a in c:
+        out = out * v + a
+    return out
+
+
+def _stationary(c: list) -> list:
+    """The real roots of the derivative of the polynomial ``c`` (highest power first):
+    closed form up to a quadratic derivative (a cubic control effectiveness; the
+    cancellation-free quadratic formula), numpy's companion matrix beyond.  Called at every
+    right-hand side evaluation of an interior arc's shooting."""
+    deg = len(c) - 1
+    d = [a * (deg - k) for k, a in enumerate(c[:-1])]
+    while d and d[0] == 0.0:
+        d = d[1:]
+    if len(d) <= 1:
+        return []
+    if len(d) == 2:
+        return [-d[1] / d[0]]
+    if len(d) == 3:
+        a, b, q = d
+        disc = b * b - 4.0 * a * q
+        if disc < 0.0:
+            return [-b / (2.0 * a)] if math.sqrt(-disc) / (2.0 * abs(a)) < _REAL_ROOT else []
+        s = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+        return [s / a, q / s] if s != 0.0 else [0.0, 0.0]
+    return [float(r.real) for r in np.roots(d) if abs(r.imag) < _REAL_ROOT]
 
 
 def _wrapped(u: float, lo: float, hi: float) -> float:

@@ -397,6 +397,27 @@ def _interior_possible(ctx: Context, pool) -> bool:
     return d.ok and d.p is not None and bool(ctx.interior_laws)
 
 
+def _direct_own(ctx: Context, pool) -> Found:
+    """The direct candidate's own control (constant on each mesh interval, interior values
+    kept), with its interval times and tf moved the least that makes it reach the target on
+    the original dynamics (Policy(minimize=False)).  No extremal: a feasible upper bound on
+    the minimum time, reported ``unverified``, for when no law describes the arcs the
+    direct candidate found (a control that enters nonlinearly with a degenerate minimum of
+    H, where the readings finish at a far worse bang-bang time)."""
+    d = ctx.direct_solution
+    return Found((evaluate(ctx.problem, d.own_control(ctx.problem.bounds), Policy(minimize=False),
+                           source="direct (own control)", flow=ctx.flow, tuning=ctx.tuning),))
+
+
+def _direct_own_possible(ctx: Context, pool) -> bool:
+    """Nothing accepted, and a direct solution with values inside the bounds (else its
+    readings are its own control already)."""
+    if ctx.direct is None or any(c.accepted for c in pool):
+        return False
+    d = ctx.direct_solution
+    return d.ok and d.off_bounds(ctx.problem.bounds)
+
+
 def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
     """:func:`first_accepted` with the solve's flow and tuning."""
     return first_accepted(ctx.problem, seeds, ctx.flow, ctx.tuning)
@@ -490,7 +511,7 @@ def answer_source(c: Candidate) -> str:
         return "loop"
     if c.start:
         return f"multistart start {c.start} ({c.source})"
-    base = c.source.removesuffix(" (singular arcs)").removesuffix(" (interior arcs)")
+    base = c.source.removesuffix(" (singular arcs)").removesuffix(" (interior arcs)").removesuffix(" (own control)")
     return "finish" if base == "loop" else base
 
 
@@ -559,6 +580,10 @@ STRATEGIES: tuple[Strategy, ...] = (
              applies=lambda ctx, pool: ctx.direct is not None and _no_loop_structure(ctx, pool),
              run=_deferred_loop_singular, yields="as 'loop singular arcs', when nothing proven is known",
              budget="singular.shoot_max_seconds"),
+    Strategy("direct own control",
+             applies=_direct_own_possible,
+             run=_direct_own, yields="the direct candidate's own control, moved the least that reaches the target",
+             budget="finish.restore_iters, finish.polish_iters"),
     Strategy("multistart",
              applies=_answer_is_bang_bang,
              run=_multistart, yields="K - 1 seeded structures, finished on every core",
