@@ -157,22 +157,22 @@ def test_refuted_but_feasible_finish_beats_the_loops_smooth_control():
 
 
 @pytest.mark.slow          # 28 BVP solves, and the interior-arc shooting spends its 10 s budget
-def test_the_direct_candidates_own_control_is_the_feasible_answer_where_no_reading_comes_near_it():
-    """F-8 (Garrard's model) to a 0.1 rad pitch angle with a 4 deg tail bound: the direct
-    candidate rides a long stretch at u ≈ −0.055, where H, cubic in u, is nearly flat (an
-    inflection), and no law describes it: its bang-bang reading finishes far slower, and the
-    interior-arc shooting does not converge.  The answer must be the direct candidate's own
-    control moved onto the target: it replays to the target, lies within the direct
-    discretization of the direct tf, and beats every bang-bang candidate; unverified."""
+def test_the_own_controls_are_the_feasible_answer_where_no_reading_comes_near_them():
+    """F-8 (Garrard's model) to a 0.1 rad pitch angle with a 4 deg tail bound: the loop and
+    the direct candidate ride a long stretch at u ≈ −0.055, where H, cubic in u, is nearly
+    flat (an inflection), and no law describes it: the bang-bang reading finishes far
+    slower, and the interior-arc shooting does not converge.  The answer must be the best
+    of the own controls moved onto the target: it replays to the target, beats the
+    bang-bang candidate and the direct candidate's own control, and lies within the
+    piecewise-constant copy's error of the loop's last feasible tf; unverified."""
     out = solve_problem(load_problem(DATA / "f8_pitch_capture.yaml"))
     fin = out.final
     rows = {r.source: r for r in fin.candidates}
     assert out.status.value == "unverified"
-    assert fin.source == "direct" and "direct (own control)" in rows
+    assert fin.source == "loop (own control)" and "direct (own control)" in rows
     assert fin.verified and fin.replay.terminal_miss < 1e-8
-    direct_tf = rows["direct (interior arcs)"].tf            # the direct candidate's own tf
-    assert abs(fin.tf - direct_tf) < 1e-3 * direct_tf
-    assert fin.tf < rows["direct"].tf                          # the finished bang-bang reading
+    assert fin.tf < rows["direct"].tf and fin.tf < rows["direct (own control)"].tf
+    assert abs(fin.tf - out.loop.tf) < 1e-4 * out.loop.tf
     assert fin.necessary.checked and not fin.necessary.consistent
 
 
@@ -191,6 +191,19 @@ def test_the_direct_candidates_own_control_as_arcs():
     bang = DirectSolution(ok=True, reason="", tf=2.0, t=t, x=np.zeros((2, 9)), u=np.sign(u - 0.5),
                           p=np.zeros((2, 9)))
     assert not bang.off_bounds([(-1.0, 1.0)])
+
+
+def test_interval_means_of_a_sampled_control():
+    """The mean of the samples in each interval (by hand), and an interval without a sample
+    takes the first sample at or after its middle."""
+    from toc_cli.model.structure import interval_means
+
+    t = np.array([0.0, 0.1, 0.2, 0.3, 0.9, 1.0])
+    u = np.array([[1.0, 3.0, 5.0, 7.0, -2.0, -4.0]])
+    edges, m = interval_means(t, u, 1.0, 4)
+    np.testing.assert_allclose(edges, [0.0, 0.25, 0.5, 0.75, 1.0])
+    # [0, .25): 1, 3, 5; [.25, .5): 7; [.5, .75): none (the first at or after .625: t = .9); [.75, 1]: -2, -4
+    np.testing.assert_allclose(m[0], [3.0, 7.0, -2.0, -3.0])
 
 
 @pytest.mark.slow

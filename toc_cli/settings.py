@@ -101,6 +101,11 @@ class StructureTuning:
     short_end_arc: float = 0.01
     #: Uniform points on which a loop solution's control is sampled to read it.
     samples: int = 20001
+    #: Intervals of the piecewise-constant copy of the loop's own control (each at the
+    #: mean of its samples) that the "own controls" entry moves onto the target: on the
+    #: F-8 to a pitch angle, 100 / 200 / 400 put tf 1.0e-4 / 3.0e-5 / 1.2e-5 (relative)
+    #: above the loop's, in 0.7 / 1.0 / 2.8 s.
+    own_control_intervals: int = 200
 
 
 @dataclass(frozen=True)

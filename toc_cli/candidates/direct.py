@@ -21,7 +21,7 @@ import numpy as np
 
 from ..lazy import sympy as sp
 from ..model.problem import Problem
-from ..model.structure import BangBang
+from ..model.structure import BangBang, own_control_off_bounds, piecewise_constant
 from ..settings import DEFAULT, DirectTuning
 from .collocation import collocation_basis
 
@@ -81,31 +81,15 @@ class DirectSolution:
         return t, u
 
 
-    def snapped(self, bounds) -> np.ndarray:
-        """The interval values, clipped to the bounds, those within ``direct.bound_snap`` of
-        the range from a bound at it (IPOPT meets a bound to its tolerance)."""
-        u = np.array(self.u, float)
-        for i, (lo, hi) in enumerate(bounds):
-            snap = DEFAULT.direct.bound_snap * (hi - lo)
-            ui = np.clip(u[i], lo, hi)
-            u[i] = np.where(ui >= hi - snap, hi, np.where(ui <= lo + snap, lo, ui))
-        return u
-
     def off_bounds(self, bounds) -> bool:
-        """Some interval value of some control is inside its bounds (after :meth:`snapped`)."""
-        u = self.snapped(bounds)
-        return any(np.any((u[i] > lo) & (u[i] < hi)) for i, (lo, hi) in enumerate(bounds))
+        """Some interval value of some control is inside its bounds, farther than
+        ``direct.bound_snap`` of the range from both."""
+        return own_control_off_bounds(self.own_control(bounds), bounds)
 
     def own_control(self, bounds) -> BangBang:
-        """The control as it is, constant on each mesh interval: per control, one arc per run
-        of equal (:meth:`snapped`) interval values, interior values kept."""
-        u, inner = self.snapped(bounds), np.asarray(self.t[1:-1], float)
-        values, switches = [], []
-        for ui in u:
-            new = np.r_[True, ui[1:] != ui[:-1]]
-            values.append(ui[new])
-            switches.append(inner[new[1:]])
-        return BangBang(values=values, switches=switches, tf=float(self.tf))
+        """The control as it is, constant on each mesh interval, as arcs (values within
+        ``direct.bound_snap`` of a bound at it: IPOPT meets a bound to its tolerance)."""
+        return piecewise_constant(self.t, self.u, bounds, DEFAULT.direct.bound_snap)
 
 
 def _split_interior(ui: np.ndarray, k: np.ndarray, frac: np.ndarray, lo: float, hi: float) -> np.ndarray:

@@ -84,6 +84,43 @@ def from_lists(values, switches, tf) -> BangBang:
                     switches=[np.array(s, float) for s in switches], tf=float(tf))
 
 
+def piecewise_constant(edges, u, bounds, snap: float) -> BangBang:
+    """The control that is ``u[i, k]`` on [edges[k], edges[k + 1]] as arcs: values clipped
+    to the bounds, those within ``snap`` × the range of a bound at it, one arc per run of
+    equal values (interior values kept)."""
+    edges = np.asarray(edges, float)
+    values, switches = [], []
+    for ui, (lo, hi) in zip(np.asarray(u, float), bounds):
+        band = snap * (hi - lo)
+        ui = np.clip(ui, lo, hi)
+        ui = np.where(ui >= hi - band, hi, np.where(ui <= lo + band, lo, ui))
+        new = np.r_[True, ui[1:] != ui[:-1]]
+        values.append(ui[new])
+        switches.append(edges[1:-1][new[1:]])
+    return BangBang(values=values, switches=switches, tf=float(edges[-1]))
+
+
+def own_control_off_bounds(bb: BangBang, bounds) -> bool:
+    """Some arc value of ``bb`` is inside its control's bounds."""
+    return any(np.any((v > lo) & (v < hi)) for v, (lo, hi) in zip(bb.values, bounds))
+
+
+def interval_means(t, u, tf: float, intervals: int):
+    """(edges, means): ``intervals`` equal intervals of [0, tf] and the mean of the samples
+    (t, u) in each (an interval without a sample takes the first one at or after its middle)."""
+    t, u = np.asarray(t, float), np.atleast_2d(np.asarray(u, float))
+    edges = np.linspace(0.0, tf, intervals + 1)
+    k = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, intervals - 1)
+    count = np.bincount(k, minlength=intervals)
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    near = np.clip(np.searchsorted(t, mid), 0, t.size - 1)
+    means = np.empty((u.shape[0], intervals))
+    for i, ui in enumerate(u):
+        s = np.bincount(k, weights=ui, minlength=intervals)
+        means[i] = np.where(count > 0, s / np.maximum(count, 1), ui[near])
+    return edges, means
+
+
 def opposite(bounds: tuple[float, float], value: float) -> float:
     """The other bound of a control whose arc is at ``value`` (the upper one after a
     singular arc's interior value)."""

@@ -44,8 +44,8 @@ from ..model.flow import Flow
 from ..model.pmp import PMPSystem
 from ..model.problem import Problem
 from ..model.singular import cached_law, constant_singular_values
-from ..model.structure import (interior_controls, non_unique_seeds, read_structure, with_short_end_arcs,
-                               with_singular_middles)
+from ..model.structure import (interior_controls, interval_means, non_unique_seeds, own_control_off_bounds,
+                               piecewise_constant, read_structure, with_short_end_arcs, with_singular_middles)
 from ..settings import SolveOptions, Tuning
 from .choose import Choice, choose
 from .result import CandidateRow, Status
@@ -397,25 +397,34 @@ def _interior_possible(ctx: Context, pool) -> bool:
     return d.ok and d.p is not None and bool(ctx.interior_laws)
 
 
-def _direct_own(ctx: Context, pool) -> Found:
-    """The direct candidate's own control (constant on each mesh interval, interior values
-    kept), with its interval times and tf moved the least that makes it reach the target on
-    the original dynamics (Policy(minimize=False)).  No extremal: a feasible upper bound on
-    the minimum time, reported ``unverified``, for when no law describes the arcs the
-    direct candidate found (a control that enters nonlinearly with a degenerate minimum of
-    H, where the readings finish at a far worse bang-bang time)."""
-    d = ctx.direct_solution
-    return Found((evaluate(ctx.problem, d.own_control(ctx.problem.bounds), Policy(minimize=False),
-                           source="direct (own control)", flow=ctx.flow, tuning=ctx.tuning),))
+def _own_controls(ctx: Context, pool) -> Found:
+    """The loop's and the direct candidate's own controls, piecewise constant with their
+    interior values kept (the loop's: the means of its samples on
+    ``structure.own_control_intervals`` equal intervals; the direct candidate's: its mesh
+    values), each with its switch times and tf moved the least that makes it reach the
+    target on the original dynamics (Policy(minimize=False)).  No extremal: feasible
+    upper bounds on the minimum time, reported ``unverified``, for when no law describes
+    the arcs these controls ride (a control that enters nonlinearly with a degenerate
+    minimum of H, where the bang-bang readings finish far slower or not at all)."""
+    return Found(tuple(evaluate(ctx.problem, seed, Policy(minimize=False), source=f"{name} (own control)",
+                                flow=ctx.flow, tuning=ctx.tuning) for name, seed in _own_seeds(ctx)))
 
 
-def _direct_own_possible(ctx: Context, pool) -> bool:
-    """Nothing accepted, and a direct solution with values inside the bounds (else its
-    readings are its own control already)."""
-    if ctx.direct is None or any(c.accepted for c in pool):
-        return False
-    d = ctx.direct_solution
-    return d.ok and d.off_bounds(ctx.problem.bounds)
+def _own_seeds(ctx: Context) -> list:
+    """[(source, piecewise-constant control)] of the loop and the direct candidate, those
+    with values inside the bounds (else their readings are their own controls already)."""
+    p, tn, out = ctx.problem, ctx.tuning, []
+    if ctx.loop.best is not None and ctx.loop_finished:
+        edges, means = interval_means(*ctx.samples, ctx.loop.best.tf, tn.structure.own_control_intervals)
+        out.append(("loop", piecewise_constant(edges, means, p.bounds, tn.direct.bound_snap)))
+    if ctx.direct is not None and ctx.direct_solution.ok:
+        out.append(("direct", ctx.direct_solution.own_control(p.bounds)))
+    return [(name, bb) for name, bb in out if own_control_off_bounds(bb, p.bounds)]
+
+
+def _own_possible(ctx: Context, pool) -> bool:
+    """Nothing accepted, and a loop or direct control with values inside the bounds."""
+    return not any(c.accepted for c in pool) and bool(_own_seeds(ctx))
 
 
 def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
@@ -506,12 +515,15 @@ def _own_comparison(problem: Problem, direct_job) -> bool:
 
 def answer_source(c: Candidate) -> str:
     """The answer's ``source`` as the summary gives it: ``finish`` (from the loop's
-    structure), ``loop`` (its own control), ``direct``, ``multistart start K (...)``."""
+    structure), ``loop`` (its own control), ``direct``, ``loop (own control)`` and ``direct (own
+    control)`` (moved onto the target), ``multistart start K (...)``."""
     if c.is_loop_control:
         return "loop"
     if c.start:
         return f"multistart start {c.start} ({c.source})"
-    base = c.source.removesuffix(" (singular arcs)").removesuffix(" (interior arcs)").removesuffix(" (own control)")
+    if c.source.endswith(" (own control)"):
+        return c.source
+    base = c.source.removesuffix(" (singular arcs)").removesuffix(" (interior arcs)")
     return "finish" if base == "loop" else base
 
 
@@ -580,10 +592,11 @@ STRATEGIES: tuple[Strategy, ...] = (
              applies=lambda ctx, pool: ctx.direct is not None and _no_loop_structure(ctx, pool),
              run=_deferred_loop_singular, yields="as 'loop singular arcs', when nothing proven is known",
              budget="singular.shoot_max_seconds"),
-    Strategy("direct own control",
-             applies=_direct_own_possible,
-             run=_direct_own, yields="the direct candidate's own control, moved the least that reaches the target",
-             budget="finish.restore_iters, finish.polish_iters"),
+    Strategy("own controls",
+             applies=_own_possible,
+             run=_own_controls, yields="the loop's and the direct candidate's own controls, each moved the least "
+                                       "that reaches the target",
+             budget="structure.own_control_intervals, finish.restore_iters, finish.polish_iters"),
     Strategy("multistart",
              applies=_answer_is_bang_bang,
              run=_multistart, yields="K - 1 seeded structures, finished on every core",
