@@ -59,6 +59,30 @@ def test_help_imports_no_scipy_sympy_matplotlib_or_casadi():
     assert out == {"scipy": False, "sympy": False, "matplotlib": False, "casadi": False}
 
 
+def test_scipy_optimize_is_created_without_its_solvers_and_gives_the_same_objects():
+    """With the lighter import, scipy.integrate and the names toc uses come without
+    scipy.optimize's linear programming and global optimizers; every public name of a
+    plain import resolves, lazily, to the very object the real __init__ then binds to
+    it (the __init__ is run last, in the same process), and its __all__ is a plain
+    import's."""
+    plain = _run("import json, scipy.optimize as o; print(json.dumps(sorted(o.__all__)))")
+    code = ("import json, sys; from toc_cli.scipy_import import install; install(); "
+            "import scipy.integrate, scipy.interpolate; "
+            "from scipy.optimize import least_squares, minimize, minimize_scalar, OptimizeResult; "
+            "import scipy.optimize as o; "
+            "light = [m for m in ('scipy.optimize._linprog', 'scipy.optimize._shgo', "
+            "'scipy.optimize._differentialevolution') if m in sys.modules]; "
+            f"names = {plain!r}; "
+            "got = {n: getattr(o, n) for n in names}; "
+            "every = sorted(o.__all__); "
+            "diff = [n for n in names if vars(o)[n] is not got[n]]; "
+            "print(json.dumps({'light': light, 'diff': diff, 'all': every}))")
+    out = _run(code)
+    assert out["light"] == []
+    assert out["diff"] == []
+    assert out["all"] == plain
+
+
 def test_the_numpy_namespace_copy_defers_unused_submodules():
     """scipy's copy of the numpy namespace no longer imports numpy.f2py and numpy.testing
     when scipy.integrate is imported, yet the copy still has them (fetched on first use,

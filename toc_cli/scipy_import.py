@@ -28,7 +28,8 @@ import sys
 
 _DOC_TARGET = "scipy._lib._array_api"
 _CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
-_TARGETS = (_DOC_TARGET, _CLONE_TARGET)
+_LAZY_TARGET = "scipy.optimize"
+_TARGETS = (_DOC_TARGET, _CLONE_TARGET, _LAZY_TARGET)
 #: numpy's lazily imported submodules that the namespace copy need not import
 _DEFERRED = ("f2py", "testing", "ma")
 
@@ -76,6 +77,9 @@ class _Loader(importlib.abc.Loader):
         if self._name == _CLONE_TARGET:
             _exec_clone(self._inner, module)
             return
+        if self._name == _LAZY_TARGET:
+            _exec_lazy(self._inner, module)
+            return
         self._inner.exec_module(module)
         real = getattr(module, "FunctionDoc", None)
         if real is not None and "FunctionDoc" not in _REAL:
@@ -116,6 +120,81 @@ def _exec_clone(inner, module) -> None:
     module.__getattr__ = __getattr__
     if isinstance(vars(module).get("__all__"), list):
         module.__all__ = sorted(set(module.__all__) | set(skip))
+
+
+def _import_plan(module) -> list | None:
+    """The package's ``from .sub import ...`` statements, in order, as (sub, {name: name
+    in sub}) or (sub, None) for ``import *``; None where its source cannot be read."""
+    import ast
+
+    try:
+        with open(module.__spec__.origin, encoding="utf-8") as fh:
+            tree = ast.parse(fh.read())
+    except (OSError, SyntaxError, TypeError, ValueError):
+        return None
+    plan = []
+    for node in tree.body:
+        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+            star = any(a.name == "*" for a in node.names)
+            plan.append((node.module, None if star else {a.asname or a.name: a.name for a in node.names}))
+    return plan
+
+
+def _exec_lazy(inner, module) -> None:
+    """Create the package without running its ``__init__``: a module ``__getattr__`` (PEP
+    562) finds a name in the first of the ``__init__``'s ``from .sub import`` statements
+    that gives it (importing that submodule, and the ``import *`` ones before it, in the
+    ``__init__``'s order), or imports a submodule of that name.  Any other name, or a
+    source it cannot read, runs the real ``__init__`` once, and everything is as scipy
+    made it.  scipy.optimize's ``__init__`` imports every solver (linear programming,
+    global optimizers, ``scipy.spatial``), about 0.1 s; solve_bvp wants OptimizeResult
+    from it, toc least_squares, minimize and minimize_scalar."""
+    import importlib.util
+
+    plan = _import_plan(module)
+    if plan is None:
+        inner.exec_module(module)
+        return
+    state = {"full": False}
+    base = module.__name__
+
+    def provided(name):
+        if name.startswith("_"):                  # private: a submodule (scipy's own modules ask)
+            if importlib.util.find_spec(f"{base}.{name}") is not None:
+                return importlib.import_module(f"{base}.{name}")
+            raise LookupError(name)
+        for sub, names in plan:
+            if names is not None and name not in names:
+                continue
+            mod = importlib.import_module(f"{base}.{sub}")
+            if names is not None:
+                return getattr(mod, names[name])
+            public = getattr(mod, "__all__", None)
+            if public is None:
+                raise LookupError(sub)            # an import * of unknown names: run the real __init__
+            if name in public:
+                return getattr(mod, name)
+        if importlib.util.find_spec(f"{base}.{name}") is not None:
+            return importlib.import_module(f"{base}.{name}")
+        raise LookupError(name)
+
+    def __getattr__(name):
+        if not state["full"] and not name.startswith("__"):
+            try:
+                value = provided(name)
+            except (LookupError, ImportError, AttributeError):
+                pass
+            else:
+                setattr(module, name, value)
+                return value
+        if not state["full"]:
+            state["full"] = True
+            inner.exec_module(module)
+            if name in vars(module):
+                return vars(module)[name]
+        raise AttributeError(f"module {base!r} has no attribute {name!r}")
+
+    module.__getattr__ = __getattr__
 
 
 class _Finder(importlib.abc.MetaPathFinder):
