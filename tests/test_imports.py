@@ -59,19 +59,22 @@ def test_help_imports_no_scipy_sympy_matplotlib_or_casadi():
     assert out == {"scipy": False, "sympy": False, "matplotlib": False, "casadi": False}
 
 
-def test_scipy_optimize_is_created_without_its_solvers_and_gives_the_same_objects():
-    """With the lighter import, scipy.integrate and the names toc uses come without
-    scipy.optimize's linear programming and global optimizers; every public name of a
-    plain import resolves, lazily, to the very object the real __init__ then binds to
-    it (the __init__ is run last, in the same process), and its __all__ is a plain
-    import's."""
-    plain = _run("import json, scipy.optimize as o; print(json.dumps(sorted(o.__all__)))")
+@pytest.mark.parametrize("package, used, unused", [
+    ("scipy.optimize", "least_squares, minimize, minimize_scalar, OptimizeResult",
+     ("scipy.optimize._linprog", "scipy.optimize._shgo", "scipy.optimize._differentialevolution")),
+    ("scipy.integrate", "solve_ivp, solve_bvp, ode, odeint",
+     ("scipy.integrate._quadrature", "scipy.integrate._cubature", "scipy.special")),
+    ("scipy.interpolate", "CubicSpline", ("scipy.interpolate._rbfinterp", "scipy.interpolate._rgi")),
+])
+def test_scipy_packages_are_created_lazily_and_give_the_same_objects(package, used, unused):
+    """With the lighter import, the names toc uses come without the rest of the package
+    (the modules in ``unused`` are not imported); every public name of a plain import
+    resolves, lazily, to the very object the real __init__ then binds to it (the
+    __init__ is run last, in the same process), and __all__ is a plain import's."""
+    plain = _run(f"import json, {package} as o; print(json.dumps(sorted(o.__all__)))")
     code = ("import json, sys; from toc_cli.scipy_import import install; install(); "
-            "import scipy.integrate, scipy.interpolate; "
-            "from scipy.optimize import least_squares, minimize, minimize_scalar, OptimizeResult; "
-            "import scipy.optimize as o; "
-            "light = [m for m in ('scipy.optimize._linprog', 'scipy.optimize._shgo', "
-            "'scipy.optimize._differentialevolution') if m in sys.modules]; "
+            f"from {package} import {used}; import {package} as o; "
+            f"light = [m for m in {unused!r} if m in sys.modules]; "
             f"names = {plain!r}; "
             "got = {n: getattr(o, n) for n in names}; "
             "every = sorted(o.__all__); "
@@ -81,6 +84,22 @@ def test_scipy_optimize_is_created_without_its_solvers_and_gives_the_same_object
     assert out["light"] == []
     assert out["diff"] == []
     assert out["all"] == plain
+
+
+def test_a_module_all_is_read_from_its_source_only_when_it_is_a_literal_assigned_once(tmp_path, monkeypatch):
+    """_static_all: a literal list assigned once is read without importing the module; an
+    __all__ extended or built by code is not (None: the module is imported to see)."""
+    from toc_cli import scipy_import
+
+    for name, text in [("lit", "__all__ = ['a', 'b']\nimport nonexistent_module_xyz\n"),
+                       ("aug", "__all__ = ['a']\n__all__ += ['b']\n"),
+                       ("built", "__all__ = [n for n in dir() if not n.startswith('_')]\n")]:
+        (tmp_path / f"toc_probe_{name}.py").write_text(text)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert scipy_import._static_all("toc_probe_lit") == {"a", "b"}
+    assert scipy_import._static_all("toc_probe_aug") is None
+    assert scipy_import._static_all("toc_probe_built") is None
+    assert "toc_probe_lit" not in sys.modules
 
 
 def test_the_numpy_namespace_copy_defers_unused_submodules():

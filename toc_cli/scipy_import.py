@@ -28,8 +28,9 @@ import sys
 
 _DOC_TARGET = "scipy._lib._array_api"
 _CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
-_LAZY_TARGET = "scipy.optimize"
-_TARGETS = (_DOC_TARGET, _CLONE_TARGET, _LAZY_TARGET)
+#: packages created without running their ``__init__`` (:func:`_exec_lazy`)
+_LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate")
+_TARGETS = (_DOC_TARGET, _CLONE_TARGET, *_LAZY_TARGETS)
 #: numpy's lazily imported submodules that the namespace copy need not import
 _DEFERRED = ("f2py", "testing", "ma")
 
@@ -77,7 +78,7 @@ class _Loader(importlib.abc.Loader):
         if self._name == _CLONE_TARGET:
             _exec_clone(self._inner, module)
             return
-        if self._name == _LAZY_TARGET:
+        if self._name in _LAZY_TARGETS:
             _exec_lazy(self._inner, module)
             return
         self._inner.exec_module(module)
@@ -140,15 +141,52 @@ def _import_plan(module) -> list | None:
     return plan
 
 
+_STATIC_ALL: dict = {}
+
+
+def _static_all(fullname: str):
+    """The names of a module's ``__all__`` when its source assigns it a literal list or
+    tuple of strings at the top level (read without importing it), else None."""
+    if fullname in _STATIC_ALL:
+        return _STATIC_ALL[fullname]
+    import ast
+    import importlib.util
+
+    out = None
+    try:
+        spec = importlib.util.find_spec(fullname)
+        origin = spec.origin if spec is not None else None
+        if origin and origin.endswith(".py"):
+            with open(origin, encoding="utf-8") as fh:
+                tree = ast.parse(fh.read())
+            uses = [n for n in ast.walk(tree) if isinstance(n, ast.Name) and n.id == "__all__"]
+            for node in tree.body if len(uses) == 1 else ():     # assigned once, never changed
+                if (isinstance(node, ast.Assign) and len(node.targets) == 1
+                        and isinstance(node.targets[0], ast.Name) and node.targets[0].id == "__all__"):
+                    value = ast.literal_eval(node.value)
+                    out = frozenset(value) if all(isinstance(v, str) for v in value) else None
+    except (ImportError, OSError, SyntaxError, ValueError, TypeError):
+        out = None
+    _STATIC_ALL[fullname] = out
+    return out
+
+
 def _exec_lazy(inner, module) -> None:
-    """Create the package without running its ``__init__``: a module ``__getattr__`` (PEP
-    562) finds a name in the first of the ``__init__``'s ``from .sub import`` statements
-    that gives it (importing that submodule, and the ``import *`` ones before it, in the
-    ``__init__``'s order), or imports a submodule of that name.  Any other name, or a
-    source it cannot read, runs the real ``__init__`` once, and everything is as scipy
-    made it.  scipy.optimize's ``__init__`` imports every solver (linear programming,
-    global optimizers, ``scipy.spatial``), about 0.1 s; solve_bvp wants OptimizeResult
-    from it, toc least_squares, minimize and minimize_scalar."""
+    """Create the package without running its ``__init__``; a module ``__getattr__`` (PEP
+    562) finds each name the way the ``__init__``'s ``from .sub import`` statements bind
+    it, importing only the submodules that takes:
+
+    * a name an explicit ``from .sub import name`` gives: from the last such statement,
+      unless an ``import *`` after it gives it too (those are imported to see);
+    * else the first ``import *`` whose ``__all__`` has it (in the ``__init__``'s order);
+    * a private name, or one no statement gives: the submodule of that name.
+
+    Any other name, or a source it cannot read, runs the real ``__init__`` once, and
+    everything is as scipy made it.  scipy.optimize's ``__init__`` imports every solver
+    (linear programming, global optimizers, ``scipy.spatial``) and scipy.integrate's
+    every quadrature (``scipy.special``); toc wants solve_ivp, solve_bvp, ode,
+    least_squares, minimize and a spline.  ``tests/test_imports.py`` checks that every
+    public name is the object the real ``__init__`` binds."""
     import importlib.util
 
     plan = _import_plan(module)
@@ -158,22 +196,32 @@ def _exec_lazy(inner, module) -> None:
     state = {"full": False}
     base = module.__name__
 
+    def star(sub, name):
+        """(the submodule's ``import *`` gives name, the value): from its source's literal
+        ``__all__`` when it has one (nothing imported unless it gives the name)."""
+        full = f"{base}.{sub}"
+        listed = _static_all(full) if full not in sys.modules else None
+        if listed is not None and name not in listed:
+            return False, None
+        mod = importlib.import_module(full)
+        public = getattr(mod, "__all__", None)
+        if public is None:
+            raise LookupError(sub)                # an import * of unknown names: run the real __init__
+        return (True, getattr(mod, name)) if name in public else (False, None)
+
     def provided(name):
-        if name.startswith("_"):                  # private: a submodule (scipy's own modules ask)
-            if importlib.util.find_spec(f"{base}.{name}") is not None:
-                return importlib.import_module(f"{base}.{name}")
-            raise LookupError(name)
-        for sub, names in plan:
-            if names is not None and name not in names:
-                continue
-            mod = importlib.import_module(f"{base}.{sub}")
-            if names is not None:
-                return getattr(mod, names[name])
-            public = getattr(mod, "__all__", None)
-            if public is None:
-                raise LookupError(sub)            # an import * of unknown names: run the real __init__
-            if name in public:
-                return getattr(mod, name)
+        if not name.startswith("_"):
+            last = max((k for k, (_, names) in enumerate(plan) if names is not None and name in names),
+                       default=None)
+            if last is not None:
+                for sub, names in plan[last + 1:]:
+                    if names is None and (hit := star(sub, name))[0]:
+                        return hit[1]
+                sub, names = plan[last]
+                return getattr(importlib.import_module(f"{base}.{sub}"), names[name])
+            for sub, names in plan:
+                if names is None and (hit := star(sub, name))[0]:
+                    return hit[1]
         if importlib.util.find_spec(f"{base}.{name}") is not None:
             return importlib.import_module(f"{base}.{name}")
         raise LookupError(name)

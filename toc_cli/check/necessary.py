@@ -23,7 +23,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.integrate import odeint
-from scipy.optimize import linprog
 
 from ..arrays import sorted_union
 from ..model.flow import ArcOptions, Flow, controls_on, integrate_arcs
@@ -552,6 +551,8 @@ def _linprog_rows(cost, A, b, bounds, eq=None, fixed=None):
     grid gives tens of thousands of rows in a few unknowns, which HiGHS takes seconds
     over; a sample of the rows is solved and the most violated of the rest are added
     until none is violated (the same optimum).  None when an LP fails."""
+    from scipy.optimize import linprog        # (imported here: only a non-unique family needs it)
+
     A_eq, b_eq = eq if eq is not None else (None, None)
     A_fixed, b_fixed = fixed if fixed is not None else (None, None)
     rows = (sorted_union(np.linspace(0, len(b) - 1, min(len(b), _LP_SAMPLE)).astype(int)) if len(b)
