@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import importlib.abc
 import importlib.machinery
+import re
 import sys
 
 _DOC_TARGET = "scipy._lib._array_api"
@@ -142,11 +143,14 @@ def _import_plan(module) -> list | None:
 
 
 _STATIC_ALL: dict = {}
+#: ``__all__ = [`` or ``(`` at the start of a line (the top level)
+_ALL_ASSIGNED = re.compile(r"^__all__\s*=\s*([\[(])", re.M)
 
 
 def _static_all(fullname: str):
-    """The names of a module's ``__all__`` when its source assigns it a literal list or
-    tuple of strings at the top level (read without importing it), else None."""
+    """The names of a module's ``__all__`` when its source assigns it once, at the top level,
+    a literal list or tuple of strings, and never mentions it again (read as text, without
+    importing or parsing the module: scipy's are thousands of lines), else None."""
     if fullname in _STATIC_ALL:
         return _STATIC_ALL[fullname]
     import ast
@@ -158,13 +162,12 @@ def _static_all(fullname: str):
         origin = spec.origin if spec is not None else None
         if origin and origin.endswith(".py"):
             with open(origin, encoding="utf-8") as fh:
-                tree = ast.parse(fh.read())
-            uses = [n for n in ast.walk(tree) if isinstance(n, ast.Name) and n.id == "__all__"]
-            for node in tree.body if len(uses) == 1 else ():     # assigned once, never changed
-                if (isinstance(node, ast.Assign) and len(node.targets) == 1
-                        and isinstance(node.targets[0], ast.Name) and node.targets[0].id == "__all__"):
-                    value = ast.literal_eval(node.value)
-                    out = frozenset(value) if all(isinstance(v, str) for v in value) else None
+                text = fh.read()
+            m = _ALL_ASSIGNED.search(text) if text.count("__all__") == 1 else None
+            if m is not None:
+                end = text.index("]" if m.group(1) == "[" else ")", m.end())
+                value = ast.literal_eval(text[m.start(1):end + 1])
+                out = frozenset(value) if all(isinstance(v, str) for v in value) else None
     except (ImportError, OSError, SyntaxError, ValueError, TypeError):
         out = None
     _STATIC_ALL[fullname] = out
