@@ -64,7 +64,8 @@ def test_help_imports_no_scipy_sympy_matplotlib_or_casadi():
      ("scipy.optimize._linprog", "scipy.optimize._shgo", "scipy.optimize._differentialevolution")),
     ("scipy.integrate", "solve_ivp, solve_bvp, ode, odeint",
      ("scipy.integrate._quadrature", "scipy.integrate._cubature", "scipy.special")),
-    ("scipy.interpolate", "CubicSpline", ("scipy.interpolate._rbfinterp", "scipy.interpolate._rgi")),
+    ("scipy.interpolate", "CubicSpline, PPoly", ("scipy.interpolate._rbfinterp", "scipy.interpolate._rgi")),
+    ("scipy.special", "comb", ("scipy.special._spherical_bessel", "scipy.special._ellip_harm")),
 ])
 def test_scipy_packages_are_created_lazily_and_give_the_same_objects(package, used, unused):
     """With the lighter import, the names toc uses come without the rest of the package

@@ -29,8 +29,10 @@ import sys
 
 _DOC_TARGET = "scipy._lib._array_api"
 _CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
-#: packages created without running their ``__init__`` (:func:`_exec_lazy`)
-_LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate")
+#: packages created without running their ``__init__`` (:func:`_exec_lazy`).  Not
+#: scipy.spatial: its ``__all__`` is built from ``dir()`` after imports whose side effects
+#: (a submodule bound on the package) a lazy creation cannot replay, and would differ.
+_LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate", "scipy.special")
 _TARGETS = (_DOC_TARGET, _CLONE_TARGET, *_LAZY_TARGETS)
 #: numpy's lazily imported submodules that the namespace copy need not import
 _DEFERRED = ("f2py", "testing", "ma")
@@ -240,12 +242,27 @@ def _exec_lazy(inner, module) -> None:
                 return value
         if not state["full"]:
             state["full"] = True
-            inner.exec_module(module)
+            _exec_fresh(inner, module, initial)
             if name in vars(module):
                 return vars(module)[name]
         raise AttributeError(f"module {base!r} has no attribute {name!r}")
 
+    initial = set(vars(module)) | {"__getattr__"}
     module.__getattr__ = __getattr__
+
+
+def _exec_fresh(inner, module, initial: set) -> None:
+    """Run the real ``__init__`` on the namespace it would have found (the names bound since
+    the module was created, by :func:`_exec_lazy` or by submodule imports, taken out: an
+    ``__all__`` built from ``dir()`` is then a plain import's), then put back those it did
+    not bind again (a submodule imported before stays an attribute, as after a plain import)."""
+    ns = vars(module)
+    extra = {k: v for k, v in ns.items() if k not in initial}
+    for k in extra:
+        del ns[k]
+    inner.exec_module(module)
+    for k, v in extra.items():
+        ns.setdefault(k, v)
 
 
 class _Finder(importlib.abc.MetaPathFinder):
