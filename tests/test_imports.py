@@ -103,6 +103,20 @@ def test_a_module_all_is_read_from_its_source_only_when_it_is_a_literal_assigned
     assert "toc_probe_lit" not in sys.modules
 
 
+def test_a_json_solve_imports_no_rich(tmp_path):
+    """``toc solve --json`` prints through none of rich's consoles, so rich is not
+    imported; the plain solve's answer line is rich's (imported on first use)."""
+    def probe(args):
+        return ("import json, sys, contextlib, io; "
+                f"sys.argv = ['toc', 'solve', 'problems/harmonic_oscillator.yaml', '-o', {str(tmp_path / 'r.h5')!r}"
+                f"{args}]; from toc_cli.commands import cli\n"
+                "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+                "    try:\n        cli.app()\n    except SystemExit:\n        pass\n"
+                "print(json.dumps({'rich': 'rich' in sys.modules}))")
+    assert _run(probe(", '--json'")) == {"rich": False}
+    assert _run(probe(", '--quiet'")) == {"rich": True}
+
+
 def test_the_numpy_namespace_copy_defers_unused_submodules():
     """scipy's copy of the numpy namespace no longer imports numpy.f2py and numpy.testing
     when scipy.integrate is imported, yet the copy still has them (fetched on first use,

@@ -17,10 +17,6 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
-from rich.console import Console, Group
-from rich.live import Live
-from rich.table import Table
-from rich.text import Text
 from typer.core import TyperGroup
 
 from .. import __version__
@@ -59,23 +55,51 @@ class _Group(TyperGroup):
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, invoke_without_command=True,
                   cls=_Group,
                   help="Time-optimal control with bounded controls (PMP + minimum-energy continuation).")
+class _LazyConsole:
+    """A rich Console made on first use: rich is imported only by the commands that print
+    through it (``toc solve --json`` prints none of its lines)."""
+
+    def __init__(self, **options):
+        self._options, self._console = options, None
+
+    @property
+    def real(self):
+        if self._console is None:
+            from rich.console import Console
+
+            self._console = Console(**self._options)
+        return self._console
+
+    def __getattr__(self, name):
+        return getattr(self.real, name)
+
+
+def _unwrapped(console):
+    """The rich Console itself (rich's own classes want one, not a proxy)."""
+    return console.real if isinstance(console, _LazyConsole) else console
+
+
 #: Messages on stderr.  No console of the CLI reads rich markup: messages carry user text
 #: (YAML keys, file names, expressions such as ``[-1]``) that markup would swallow; the
 #: colours come from Text styles (:func:`_say`).
-err = Console(stderr=True, highlight=False, soft_wrap=True, markup=False)
+err = _LazyConsole(stderr=True, highlight=False, soft_wrap=True, markup=False)
 #: Line output on stdout: never wrapped (a pipe would otherwise get 80 columns and split
 #: numbers from their labels).
-out_lines = Console(highlight=False, soft_wrap=True, markup=False)
+out_lines = _LazyConsole(highlight=False, soft_wrap=True, markup=False)
 
 
 def _say(style: str, head: str, rest: str = "") -> None:
     """One line on stderr: ``head`` in ``style``, then ``rest`` as plain text (never markup)."""
+    from rich.text import Text
+
     err.print(Text.assemble((head, style), rest))
 
 
 def table_console() -> Console:
     """Console of a table on stdout: COLUMNS when set, else the terminal's width, else 80
     (rich's own rule); no markup (cells hold user text).  See :func:`print_table`."""
+    from rich.console import Console
+
     return Console(highlight=False, markup=False)
 
 
@@ -84,6 +108,7 @@ def print_table(console: Console, table: Table) -> None:
     even their narrowest layout does not, every row as a block of ``column  value`` lines
     under the row's first cell.  Nothing is cut either way."""
     from rich.measure import Measurement
+    from rich.text import Text
 
     need = Measurement.get(console, console.options.update_width(10 ** 6), table).minimum
     if need <= console.width:
@@ -161,8 +186,12 @@ class Progress:
         self.t0 = time.perf_counter()
         self.rows: list = []
         self.candidates: list = []             # CandidateRow, as each is evaluated
-        self.live = None if quiet else Live(self._render(), console=err, refresh_per_second=8,
-                                            transient=False)
+        if quiet:
+            self.live = None
+        else:
+            from rich.live import Live
+
+            self.live = Live(self._render(), console=_unwrapped(err), refresh_per_second=8, transient=False)
 
     def __enter__(self):
         if self.live:
@@ -176,6 +205,10 @@ class Progress:
                 err.line()              # the final frame ends without a newline there
 
     def _render(self):
+        from rich.console import Group
+        from rich.table import Table
+        from rich.text import Text
+
         t = Table(title=Text(f"toc solve {self.problem.name}"), title_justify="left", expand=False)
         for c in ("n", "i", "tf", "δ", "nodes", "residual", "R", ""):
             t.add_column(c, justify="right")
@@ -377,6 +410,8 @@ def check(
 ):
     """Validate a problem; print the Hamiltonian, costate equations and control law, then
     the singular-arc analysis (a status line on the terminal says which control it derives)."""
+    from rich.console import Console
+
     from ..model.problem import load_problem
     from .check import describe
 
@@ -553,6 +588,9 @@ def batch(
 def batch_table(records: list[dict], output) -> Table:
     """The table after ``toc batch``: one row per problem; the message whole (it wraps in its
     column, the numbers never do)."""
+    from rich.table import Table
+    from rich.text import Text
+
     t = Table(title=Text(f"toc batch → {output}"), title_justify="left")
     for c in ("problem", "status", "tf", "terminal miss", "BVP solves", "seconds"):
         t.add_column(c, justify="left" if c in ("problem", "status") else "right", no_wrap=True)
