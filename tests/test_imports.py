@@ -65,7 +65,6 @@ def test_help_imports_no_scipy_sympy_matplotlib_or_casadi():
     ("scipy.integrate", "solve_ivp, solve_bvp, ode, odeint",
      ("scipy.integrate._quadrature", "scipy.integrate._cubature", "scipy.special")),
     ("scipy.interpolate", "CubicSpline, PPoly", ("scipy.interpolate._rbfinterp", "scipy.interpolate._rgi")),
-    ("scipy.special", "comb", ("scipy.special._spherical_bessel", "scipy.special._ellip_harm")),
 ])
 def test_scipy_packages_are_created_lazily_and_give_the_same_objects(package, used, unused):
     """With the lighter import, the names toc uses come without the rest of the package
@@ -85,6 +84,55 @@ def test_scipy_packages_are_created_lazily_and_give_the_same_objects(package, us
     assert out["light"] == []
     assert out["diff"] == []
     assert out["all"] == plain
+
+
+def test_a_lazy_package_whose_real_init_fails_is_tried_again_and_dir_runs_it():
+    """The real __init__ of a lazy package that raises (here: a module it imports is
+    blocked) leaves it as a failed import does: the next access runs it again, and then
+    the package is a plain import's (its __all__, dir() without the two hooks, and its
+    docstring, which the lazy package has from the start)."""
+    plain = _run("import json, scipy.optimize as o; "
+                 "print(json.dumps({'all': sorted(o.__all__), 'dir': sorted(dir(o)), 'doc': o.__doc__}))")
+    out = _run("import json, sys; from toc_cli.scipy_import import install; install(); "
+               "from scipy.optimize import least_squares; import scipy.optimize as o; doc = o.__doc__; "
+               "saved = sys.modules.get('scipy.spatial'); sys.modules['scipy.spatial'] = None\n"
+               "try:\n    o.linear_sum_assignment_that_is_not_there\n    first = 'no error'\n"
+               "except Exception as exc:\n    first = type(exc).__name__\n"
+               "del sys.modules['scipy.spatial']\n"
+               "if saved is not None: sys.modules['scipy.spatial'] = saved\n"
+               "d = [n for n in dir(o) if n not in ('__getattr__', '__dir__')]\n"
+               "print(json.dumps({'first': first, 'all': sorted(o.__all__), 'dir': sorted(d), 'doc': doc, "
+               "'shgo': callable(o.shgo)}))")
+    assert out["first"] in ("ImportError", "ModuleNotFoundError")
+    assert out["shgo"] and out["all"] == plain["all"] and out["dir"] == plain["dir"]
+    assert out["doc"] == plain["doc"]
+
+
+def test_a_lazy_package_binds_a_name_as_its_last_import_does(tmp_path, monkeypatch):
+    """_exec_lazy on a package whose __init__ binds x by two ``import *`` and y by an
+    ``import *`` and then an explicit import: the later binding wins, as when the
+    __init__ runs; z, given by the first ``import *`` only, is found without importing the
+    second submodule when its literal __all__ says it has no z."""
+    import importlib.util
+
+    from toc_cli import scipy_import
+
+    pkg = tmp_path / "toc_probe_pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text('"""probe"""\nfrom ._a import *\nfrom ._b import *\nfrom ._c import y\n')
+    (pkg / "_a.py").write_text("__all__ = ['x', 'y', 'z']\nx, y, z = 'a', 'a', 'a'\n")
+    (pkg / "_b.py").write_text("__all__ = ['x', 'y']\nx, y = 'b', 'b'\n")
+    (pkg / "_c.py").write_text("y = 'c'\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = importlib.util.find_spec("toc_probe_pkg")
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "toc_probe_pkg", module)
+    scipy_import._exec_lazy(spec.loader, module)
+    assert module.__doc__ == "probe"
+    assert module.z == "a" and "toc_probe_pkg._b" not in sys.modules
+    assert (module.x, module.y) == ("b", "c")
+    for name in ("toc_probe_pkg._a", "toc_probe_pkg._b", "toc_probe_pkg._c"):
+        sys.modules.pop(name, None)
 
 
 def test_a_module_all_is_read_from_its_source_only_when_it_is_a_literal_assigned_once(tmp_path, monkeypatch):

@@ -30,9 +30,11 @@ import sys
 _DOC_TARGET = "scipy._lib._array_api"
 _CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
 #: packages created without running their ``__init__`` (:func:`_exec_lazy`).  Not
-#: scipy.spatial: its ``__all__`` is built from ``dir()`` after imports whose side effects
-#: (a submodule bound on the package) a lazy creation cannot replay, and would differ.
-_LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate", "scipy.special")
+#: scipy.spatial (its ``__all__`` is built from ``dir()`` after imports whose side effects,
+#: a submodule bound on the package, a lazy creation does not replay) nor scipy.special
+#: (its names are bound twice, the second time by array-API wrappers that need the
+#: modules a lazy lookup would import out of order)
+_LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate")
 _TARGETS = (_DOC_TARGET, _CLONE_TARGET, *_LAZY_TARGETS)
 #: numpy's lazily imported submodules that the namespace copy need not import
 _DEFERRED = ("f2py", "testing", "ma")
@@ -73,6 +75,10 @@ _REAL: dict = {}
 class _Loader(importlib.abc.Loader):
     def __init__(self, inner, name):
         self._inner, self._name = inner, name
+
+    def __getattr__(self, name):
+        # the rest of the real loader's interface (get_resource_reader, is_package, ...)
+        return getattr(self._inner, name)
 
     def create_module(self, spec):
         return self._inner.create_module(spec)
@@ -126,9 +132,10 @@ def _exec_clone(inner, module) -> None:
         module.__all__ = sorted(set(module.__all__) | set(skip))
 
 
-def _import_plan(module) -> list | None:
-    """The package's ``from .sub import ...`` statements, in order, as (sub, {name: name
-    in sub}) or (sub, None) for ``import *``; None where its source cannot be read."""
+def _import_plan(module) -> tuple[list, str | None] | None:
+    """The package's relative imports, in order, as (sub, {name: name in sub}), (sub, None)
+    for ``from .sub import *`` and (None, {name: name}) for ``from . import name`` (a
+    submodule), with the package's docstring; None where its source cannot be read."""
     import ast
 
     try:
@@ -138,21 +145,24 @@ def _import_plan(module) -> list | None:
         return None
     plan = []
     for node in tree.body:
-        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
             star = any(a.name == "*" for a in node.names)
             plan.append((node.module, None if star else {a.asname or a.name: a.name for a in node.names}))
-    return plan
+    return plan, ast.get_docstring(tree, clean=False)
 
 
 _STATIC_ALL: dict = {}
-#: ``__all__ = [`` or ``(`` at the start of a line (the top level)
+#: ``__all__ = [`` or ``(`` at the start of a line (the top level), and any other binding
+#: or change of it (then its value is not read from the text)
 _ALL_ASSIGNED = re.compile(r"^__all__\s*=\s*([\[(])", re.M)
+_ALL_CHANGED = re.compile(r"__all__\s*(\+=|\.(append|extend|insert|remove)\b|\[)|^__all__\s*=\s*[^\[(\s]", re.M)
 
 
 def _static_all(fullname: str):
     """The names of a module's ``__all__`` when its source assigns it once, at the top level,
-    a literal list or tuple of strings, and never mentions it again (read as text, without
-    importing or parsing the module: scipy's are thousands of lines), else None."""
+    a literal list or tuple of strings alone on its line(s), and never extends or rebinds it
+    (read as text, without importing or parsing the module: scipy's are thousands of
+    lines), else None."""
     if fullname in _STATIC_ALL:
         return _STATIC_ALL[fullname]
     import ast
@@ -165,11 +175,14 @@ def _static_all(fullname: str):
         if origin and origin.endswith(".py"):
             with open(origin, encoding="utf-8") as fh:
                 text = fh.read()
-            m = _ALL_ASSIGNED.search(text) if text.count("__all__") == 1 else None
+            assigned = _ALL_ASSIGNED.findall(text)
+            m = _ALL_ASSIGNED.search(text) if len(assigned) == 1 and not _ALL_CHANGED.search(text) else None
             if m is not None:
                 end = text.index("]" if m.group(1) == "[" else ")", m.end())
+                rest = text[end + 1:].split("\n", 1)[0].strip()
                 value = ast.literal_eval(text[m.start(1):end + 1])
-                out = frozenset(value) if all(isinstance(v, str) for v in value) else None
+                if (not rest or rest.startswith("#")) and all(isinstance(v, str) for v in value):
+                    out = frozenset(value)
     except (ImportError, OSError, SyntaxError, ValueError, TypeError):
         out = None
     _STATIC_ALL[fullname] = out
@@ -178,34 +191,42 @@ def _static_all(fullname: str):
 
 def _exec_lazy(inner, module) -> None:
     """Create the package without running its ``__init__``; a module ``__getattr__`` (PEP
-    562) finds each name the way the ``__init__``'s ``from .sub import`` statements bind
-    it, importing only the submodules that takes:
+    562) finds each public name the way the ``__init__``'s relative imports bind it (the
+    last statement that gives it wins, as in Python), importing only the submodules that
+    takes: an ``import *`` whose submodule's source assigns a literal ``__all__`` without
+    the name is not imported.  A private name that no statement gives is the submodule of
+    that name (scipy's own modules ask for them).  Any other name, ``dir()``, or a source
+    it cannot read runs the real ``__init__`` once (under a lock; again at the next access
+    if it raised), over the names bound so far, and everything is as scipy made it.
 
-    * a name an explicit ``from .sub import name`` gives: from the last such statement,
-      unless an ``import *`` after it gives it too (those are imported to see);
-    * else the first ``import *`` whose ``__all__`` has it (in the ``__init__``'s order);
-    * a private name, or one no statement gives: the submodule of that name.
-
-    Any other name, or a source it cannot read, runs the real ``__init__`` once, and
-    everything is as scipy made it.  scipy.optimize's ``__init__`` imports every solver
-    (linear programming, global optimizers, ``scipy.spatial``) and scipy.integrate's
-    every quadrature (``scipy.special``); toc wants solve_ivp, solve_bvp, ode,
-    least_squares, minimize and a spline.  ``tests/test_imports.py`` checks that every
-    public name is the object the real ``__init__`` binds."""
+    scipy.optimize's ``__init__`` imports every solver (linear programming, global
+    optimizers, ``scipy.spatial``), scipy.integrate's every quadrature
+    (``scipy.special``); toc wants solve_ivp, solve_bvp, ode, least_squares, minimize and
+    a spline.  ``tests/test_imports.py`` checks that every public name is the object the
+    real ``__init__`` binds, and that ``__all__`` is a plain import's."""
     import importlib.util
+    import threading
 
-    plan = _import_plan(module)
-    if plan is None:
+    found = _import_plan(module)
+    if found is None:
         inner.exec_module(module)
         return
+    plan, doc = found
+    module.__doc__ = doc
     state = {"full": False}
+    lock = threading.RLock()
     base = module.__name__
 
-    def star(sub, name):
-        """(the submodule's ``import *`` gives name, the value): from its source's literal
-        ``__all__`` when it has one (nothing imported unless it gives the name)."""
+    def gives(sub, names, name):
+        """(the statement binds name, the value)."""
+        if names is not None:
+            if name not in names:
+                return False, None
+            if sub is None:                                   # from . import name: a submodule
+                return True, importlib.import_module(f"{base}.{names[name]}")
+            return True, getattr(importlib.import_module(f"{base}.{sub}"), names[name])
         full = f"{base}.{sub}"
-        listed = _static_all(full) if full not in sys.modules else None
+        listed = _static_all(full)          # also for a module being imported: its __all__ may come later
         if listed is not None and name not in listed:
             return False, None
         mod = importlib.import_module(full)
@@ -216,20 +237,24 @@ def _exec_lazy(inner, module) -> None:
 
     def provided(name):
         if not name.startswith("_"):
-            last = max((k for k, (_, names) in enumerate(plan) if names is not None and name in names),
-                       default=None)
-            if last is not None:
-                for sub, names in plan[last + 1:]:
-                    if names is None and (hit := star(sub, name))[0]:
-                        return hit[1]
-                sub, names = plan[last]
-                return getattr(importlib.import_module(f"{base}.{sub}"), names[name])
-            for sub, names in plan:
-                if names is None and (hit := star(sub, name))[0]:
-                    return hit[1]
-        if importlib.util.find_spec(f"{base}.{name}") is not None:
+            for sub, names in reversed(plan):         # the last binding wins
+                hit, value = gives(sub, names, name)
+                if hit:
+                    return value
+        elif importlib.util.find_spec(f"{base}.{name}") is not None:
             return importlib.import_module(f"{base}.{name}")
         raise LookupError(name)
+
+    def full_init():
+        with lock:
+            if state["full"]:
+                return
+            state["full"] = True
+            try:
+                inner.exec_module(module)
+            except BaseException:
+                state["full"] = False         # as a failed import: tried again at the next access
+                raise
 
     def __getattr__(name):
         if not state["full"] and not name.startswith("__"):
@@ -241,28 +266,16 @@ def _exec_lazy(inner, module) -> None:
                 setattr(module, name, value)
                 return value
         if not state["full"]:
-            state["full"] = True
-            _exec_fresh(inner, module, initial)
+            full_init()
             if name in vars(module):
                 return vars(module)[name]
         raise AttributeError(f"module {base!r} has no attribute {name!r}")
 
-    initial = set(vars(module)) | {"__getattr__"}
-    module.__getattr__ = __getattr__
+    def __dir__():
+        full_init()
+        return sorted(vars(module))
 
-
-def _exec_fresh(inner, module, initial: set) -> None:
-    """Run the real ``__init__`` on the namespace it would have found (the names bound since
-    the module was created, by :func:`_exec_lazy` or by submodule imports, taken out: an
-    ``__all__`` built from ``dir()`` is then a plain import's), then put back those it did
-    not bind again (a submodule imported before stays an attribute, as after a plain import)."""
-    ns = vars(module)
-    extra = {k: v for k, v in ns.items() if k not in initial}
-    for k in extra:
-        del ns[k]
-    inner.exec_module(module)
-    for k, v in extra.items():
-        ns.setdefault(k, v)
+    module.__getattr__, module.__dir__ = __getattr__, __dir__
 
 
 class _Finder(importlib.abc.MetaPathFinder):
