@@ -41,6 +41,7 @@ class VecFunc:
     def __init__(self, exprs, args, shape):
         flat = list(sp.Matrix(exprs).reshape(int(np.prod(shape)), 1)) if shape else [exprs]
         self.shape = tuple(shape)
+        self._size = int(np.prod(self.shape)) if self.shape else 1
         self.nz = [i for i, e in enumerate(flat) if e != 0]
         self._exprs, self._sym_args = [flat[i] for i in self.nz], args
         self._f = None
@@ -50,12 +51,15 @@ class VecFunc:
         """A VecFunc of a function already compiled (from the derivation cache)."""
         self = cls.__new__(cls)
         self.shape, self.nz, self._f = tuple(shape), list(nz), fn
+        self._size = int(np.prod(self.shape)) if self.shape else 1
         self._exprs, self._sym_args = [None] * len(nz), None
         return self
 
     def __call__(self, *args):
-        N = np.shape(args[0])[-1] if np.ndim(args[0]) else 1
-        out = np.zeros((int(np.prod(self.shape)) if self.shape else 1, N))
+        a0 = args[0]
+        shape = a0.shape if isinstance(a0, np.ndarray) else np.shape(a0)
+        N = shape[-1] if shape else 1
+        out = np.zeros((self._size, N))             # (the size is fixed: no reduction per call)
         if self._exprs:
             if self._f is None:
                 self._f = compiled(self._sym_args, self._exprs, modules="numpy", cse=True)
