@@ -21,7 +21,7 @@ import numpy as np
 
 from ..lazy import sympy as sp
 from ..model.problem import Problem
-from ..model.structure import BangBang, own_control_off_bounds, piecewise_constant
+from ..model.structure import BangBang, own_control_off_bounds, piecewise_constant, snapped
 from ..settings import DEFAULT, DirectTuning
 from .collocation import collocation_basis
 
@@ -99,7 +99,7 @@ def _split_interior(ui: np.ndarray, k: np.ndarray, frac: np.ndarray, lo: float, 
     out = ui[k].copy()
     snap = DEFAULT.direct.bound_snap * (hi - lo)
     inside = (ui > lo + snap) & (ui < hi - snap)
-    ui = np.where(ui >= hi - snap, hi, np.where(ui <= lo + snap, lo, ui))
+    ui = snapped(ui, lo, hi, snap)
     j = 0
     while j < len(ui):
         if not inside[j]:

@@ -84,16 +84,19 @@ def from_lists(values, switches, tf) -> BangBang:
                     switches=[np.array(s, float) for s in switches], tf=float(tf))
 
 
+def snapped(ui, lo: float, hi: float, band: float) -> np.ndarray:
+    """Values of one control within ``band`` of a bound, or past it, at that bound."""
+    return np.where(ui >= hi - band, hi, np.where(ui <= lo + band, lo, ui))
+
+
 def piecewise_constant(edges, u, bounds, snap: float) -> BangBang:
-    """The control that is ``u[i, k]`` on [edges[k], edges[k + 1]] as arcs: values clipped
-    to the bounds, those within ``snap`` × the range of a bound at it, one arc per run of
-    equal values (interior values kept)."""
+    """The control that is ``u[i, k]`` on [edges[k], edges[k + 1]] as arcs: values within
+    ``snap`` × the range of a bound, or past it, at that bound (:func:`snapped`), one arc
+    per run of equal values (interior values kept)."""
     edges = np.asarray(edges, float)
     values, switches = [], []
     for ui, (lo, hi) in zip(np.asarray(u, float), bounds):
-        band = snap * (hi - lo)
-        ui = np.clip(ui, lo, hi)
-        ui = np.where(ui >= hi - band, hi, np.where(ui <= lo + band, lo, ui))
+        ui = snapped(ui, lo, hi, snap * (hi - lo))
         new = np.r_[True, ui[1:] != ui[:-1]]
         values.append(ui[new])
         switches.append(edges[1:-1][new[1:]])

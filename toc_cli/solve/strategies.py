@@ -91,6 +91,19 @@ class Context:
         return self.loop.tf
 
     @cached_property
+    def own_seeds(self) -> list:
+        """[(source, piecewise-constant control)] of the loop and the direct candidate (the
+        "own controls" entry), those with values inside the bounds (else their readings
+        are their own controls already)."""
+        p, tn, out = self.problem, self.tuning, []
+        if self.loop.best is not None and self.loop_finished:
+            edges, means = interval_means(*self.samples, self.loop.best.tf, tn.structure.own_control_intervals)
+            out.append(("loop", piecewise_constant(edges, means, p.bounds, tn.direct.bound_snap)))
+        if self.direct is not None and self.direct_solution.ok:
+            out.append(("direct", self.direct_solution.own_control(p.bounds)))
+        return [(name, bb) for name, bb in out if own_control_off_bounds(bb, p.bounds)]
+
+    @cached_property
     def samples(self):
         """(t, u): the loop's saturated control sampled on ``structure.samples`` times."""
         return sampled_control(self.system, self.loop.best, self.tuning.structure.samples)
@@ -407,24 +420,12 @@ def _own_controls(ctx: Context, pool) -> Found:
     the arcs these controls ride (a control that enters nonlinearly with a degenerate
     minimum of H, where the bang-bang readings finish far slower or not at all)."""
     return Found(tuple(evaluate(ctx.problem, seed, Policy(minimize=False), source=f"{name} (own control)",
-                                flow=ctx.flow, tuning=ctx.tuning) for name, seed in _own_seeds(ctx)))
-
-
-def _own_seeds(ctx: Context) -> list:
-    """[(source, piecewise-constant control)] of the loop and the direct candidate, those
-    with values inside the bounds (else their readings are their own controls already)."""
-    p, tn, out = ctx.problem, ctx.tuning, []
-    if ctx.loop.best is not None and ctx.loop_finished:
-        edges, means = interval_means(*ctx.samples, ctx.loop.best.tf, tn.structure.own_control_intervals)
-        out.append(("loop", piecewise_constant(edges, means, p.bounds, tn.direct.bound_snap)))
-    if ctx.direct is not None and ctx.direct_solution.ok:
-        out.append(("direct", ctx.direct_solution.own_control(p.bounds)))
-    return [(name, bb) for name, bb in out if own_control_off_bounds(bb, p.bounds)]
+                                flow=ctx.flow, tuning=ctx.tuning) for name, seed in ctx.own_seeds))
 
 
 def _own_possible(ctx: Context, pool) -> bool:
     """Nothing accepted, and a loop or direct control with values inside the bounds."""
-    return not any(c.accepted for c in pool) and bool(_own_seeds(ctx))
+    return not any(c.accepted for c in pool) and bool(ctx.own_seeds)
 
 
 def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
