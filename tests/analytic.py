@@ -422,10 +422,17 @@ def chain_of_integrators_optimum(n: int, d: float = 1.0, digits: int = 50):
     the last moment fixes tf = ((n − 1)!·|d| / |I_n|)^(1/n), I_n = ∫₀¹ σⁿ⁻¹ s(σ) dσ.
     Evaluated in ``digits``-digit arithmetic (I_n cancels to about 1e-24 at n = 40).
     Returns (tf, switch times, first u)."""
+    tf, switches = chain_of_integrators_exact(n, d, digits)
+    return float(tf), [float(s) for s in switches], -float(np.sign(d))
+
+
+def chain_of_integrators_exact(n: int, d: float = 1.0, digits: int = 50):
+    """:func:`chain_of_integrators_optimum`'s tf and switch times as mpmath numbers of
+    ``digits`` digits."""
     import mpmath as mp
 
     with mp.workdps(digits):
         sig = [(1 - mp.cos(j * mp.pi / n)) / 2 for j in range(n + 1)]
         moment = sum((-1) ** j * (sig[j + 1] ** n - sig[j] ** n) / n for j in range(n))
         tf = (mp.factorial(n - 1) * abs(mp.mpf(d)) / abs(moment)) ** (mp.mpf(1) / n)
-        return float(tf), [float(tf * s) for s in sig[1:n]], -float(np.sign(d))
+        return +tf, [tf * s for s in sig[1:n]]

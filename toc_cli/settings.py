@@ -491,6 +491,24 @@ class ConstraintTuning:
 
 
 @dataclass(frozen=True)
+class ExactTuning:
+    """The exact evaluation of a linear time-invariant problem's bang-bang candidates in
+    ball arithmetic (toc_cli.finish.exact_linear), where floating point cannot verify them."""
+
+    #: Working precision (bits) of the KKT Newton at its start, plus 6 bits per state;
+    #: doubled (up to the second) where a step cannot be solved or taken at the current one.
+    prec_bits: int = 192
+    max_prec_bits: int = 2048
+    #: Newton iterations (feasibility and KKT, each) and wall seconds of one evaluation.
+    max_newton: int = 60
+    max_seconds: float = 120.0
+    #: The KKT residual (state units, and H and σ in H units) at which the Newton stops.
+    tol: float = 1e-30
+    #: Digits of the switch times and tf that the answer reports and its replay starts from.
+    digits: int = 45
+
+
+@dataclass(frozen=True)
 class Tuning:
     """All tuning of one solve."""
 
@@ -504,6 +522,7 @@ class Tuning:
     roundoff: RoundOff = field(default_factory=RoundOff)
     singular: SingularTuning = field(default_factory=SingularTuning)
     constraints: ConstraintTuning = field(default_factory=ConstraintTuning)
+    exact: ExactTuning = field(default_factory=ExactTuning)
 
 
 DEFAULT = Tuning()

@@ -22,7 +22,7 @@ Which candidate is the answer is decided once, by toc_cli.choose.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -165,7 +165,65 @@ def worse_than_loop(problem: Problem, tf: float, loop_tf: float | None, necessar
 
 def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, source: str = "",
              flow: Flow | None = None, tuning: Tuning = DEFAULT) -> Candidate:
-    """Finish ``seed`` on the original dynamics, replay it, check it, accept it or say why not."""
+    """Finish ``seed`` on the original dynamics, replay it, check it, accept it or say why not.
+
+    In floating point first; a bang-bang seed of a linear time-invariant problem that
+    floating point does not accept is then evaluated again in ball arithmetic
+    (:func:`_evaluate_exact`), by the same rule."""
+    cand = _evaluate_float(problem, seed, policy, source, flow, tuning)
+    if cand.accepted or not policy.minimize:
+        return cand
+    from ..finish.exact_linear import bang_bang_only
+    from ..model.linear import linear_system
+
+    ls = linear_system(problem) if bang_bang_only(problem, seed) else None
+    if ls is None:
+        return cand
+    exact = _evaluate_exact(problem, ls, seed, policy, source, tuning)
+    if exact.accepted:
+        return exact
+    return replace(cand, reason=f"{cand.reason}; in ball arithmetic: {exact.reason}",
+                   seconds=cand.seconds + exact.seconds)
+
+
+def _evaluate_exact(problem: Problem, ls, seed: BangBang, policy: Policy, source: str,
+                    tuning: Tuning) -> Candidate:
+    """The finish, replay and necessary conditions of a linear time-invariant problem in
+    ball arithmetic (toc_cli.finish.exact_linear): the replay starts from the switch
+    times as the answer gives them (``BangBang.exact``), and its miss is an upper bound."""
+    from ..finish.exact_linear import conditions_exact, finish_exact, replay_exact
+
+    t0 = time.perf_counter()
+    res = finish_exact(problem, ls, seed, tuning.exact)
+
+    def rejected(reason, structure=None, replay=None, necessary=None):
+        return Candidate(source=source, seed=seed, structure=structure, tf=structure.tf if structure else seed.tf,
+                         replay=replay, necessary=necessary or NecessaryConditions.unchecked(reason),
+                         accepted=False, reason=reason, seconds=time.perf_counter() - t0)
+
+    bb = res.bb
+    if bb is None:
+        return rejected(res.reason)
+    if worse_than_loop(problem, bb.tf, policy.loop_tf, None, tuning):
+        return rejected(_slower(bb.tf, policy.loop_tf), bb)
+    switch_text, tf_text, _ = bb.exact
+    er = replay_exact(problem, ls, bb.values, switch_text, tf_text, res.prec + 64, tuning.verify.grid_points)
+    rep = Replay(t=er.grid, x=er.grid_x, terminal_miss=er.terminal_miss, miss_vector=er.miss_vector,
+                 grid_x=er.grid_x, grid=er.grid)
+    nec = (conditions_exact(problem, ls, bb, res.prec, tuning.verify) if rep.verified(tuning.verify)
+           else NecessaryConditions.unchecked("the replay misses the target"))
+    reason = _verdict(problem, bb.tf, rep, nec, policy.loop_tf, tuning)
+    note = (f"finished and replayed in ball arithmetic ({res.prec} bits): the switch times as given "
+            f"(switch_times_exact) reach the target within {er.terminal_miss:.1e}, rounded to double "
+            f"within {er.double_miss:.1e}")
+    return Candidate(source=source, seed=seed, structure=bb, tf=bb.tf, replay=rep, necessary=nec,
+                     accepted=not reason, reason=reason, seconds=time.perf_counter() - t0,
+                     verified=rep.verified(tuning.verify), note=note)
+
+
+def _evaluate_float(problem: Problem, seed: BangBang, policy: Policy, source: str, flow: Flow | None,
+                    tuning: Tuning) -> Candidate:
+    """The finish, replay and necessary conditions in floating point (see :func:`evaluate`)."""
     t0 = time.perf_counter()
     flow = flow or Flow(problem, tuning.roundoff)
 

@@ -458,12 +458,18 @@ def _candidates_table(h5, rows) -> None:
 def _bang_bang_group(h5, p, bb, non_unique=()) -> None:
     """``/bang_bang/<control>/{values, switches}``: the finished bang-bang control; per
     control the attributes ``arc_kinds`` (lower, upper, singular per arc) and
-    ``non_unique`` (the control does not set tf)."""
+    ``non_unique`` (the control does not set tf); where the control was finished in ball
+    arithmetic, ``tf_exact`` and per control ``switches_exact`` (JSON lists of decimal
+    strings: the times that replay to the target, which the floats only round)."""
     g = h5.create_group("bang_bang")
     set_attrs(g, tf=bb.tf)
-    for c, vals, sws, kinds in zip(p.controls, bb.values, bb.switches, bb.kinds(p)):
+    if bb.exact is not None:
+        set_attrs(g, tf_exact=bb.exact[1])
+    for k, (c, vals, sws, kinds) in enumerate(zip(p.controls, bb.values, bb.switches, bb.kinds(p))):
         gc = g.create_group(c)
         set_attrs(gc, arc_kinds=json.dumps(kinds), non_unique=bool(c in (non_unique or ())))
+        if bb.exact is not None:
+            set_attrs(gc, switches_exact=json.dumps(list(bb.exact[0][k])))
         dataset(gc, "values", np.asarray(vals, float), (f"Value of control {c} on each of its arcs.", ("arc",)),
                 units=p.units.get(c))
         dataset(gc, "switches", np.asarray(sws, float), (f"Times at which control {c} switches between arcs.",

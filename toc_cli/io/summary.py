@@ -55,6 +55,9 @@ def _final(outcome, fin) -> dict:
         s["arc_values"] = {c: [None if x != x else float(x) for x in v] for c, v in zip(controls,
                                                                                         arcs.values)}
         s["arc_kinds"] = dict(zip(controls, fin.answer.arc_kinds(outcome.problem)))
+        if getattr(arcs, "exact", None) is not None:        # finished in ball arithmetic
+            s["switch_times_exact"] = {c: list(sw) for c, sw in zip(controls, arcs.exact[0])}
+            s["tf_exact"] = arcs.exact[1]
         s["non_unique_controls"] = list(nec.non_unique or []) if nec.checked else []
         if nec.checked and nec.interior_gradient is not None:
             s["interior_gradient"] = nec.interior_gradient        # max |∂H/∂u| on interior arcs

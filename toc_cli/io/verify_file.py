@@ -34,6 +34,12 @@ def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFA
                 values = [g[c]["values"][()] for c in names]
                 switches = [g[c]["switches"][()] for c in names]
                 kind = "bang-bang"
+                exact = None
+                if "tf_exact" in g.attrs:
+                    import json
+
+                    exact = ([json.loads(attr_text(g[c], "switches_exact")) for c in names],
+                             attr_text(g, "tf_exact"))
                 t = u = None
             elif "trajectory" in h5:
                 t = h5["trajectory"]["t"][()]
@@ -47,6 +53,8 @@ def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFA
         raise InputError("", f"{path}: not a toc result file ({exc})") from None
     if time_limit is not None and time_limit > 0:
         tune = _replace(tune, replay_max_seconds=float(time_limit))
+    if kind == "bang-bang" and exact is not None:
+        return _verify_exact(problem, values, exact, tune)
     if kind == "bang-bang":
         from ..model.flow import control_at
 
@@ -69,6 +77,24 @@ def verify_file(path, time_limit: float | None = None, tune: VerifyTuning = DEFA
     if problem.constrained and not stopped:
         out.update(_constraints(problem, rep, control, tf, tune))
     return out
+
+
+def _verify_exact(problem, values, exact, tune: VerifyTuning) -> dict:
+    """The stored exact switch times replayed in ball arithmetic on the linear dynamics
+    (toc_cli.finish.exact_linear): the miss is an upper bound."""
+    from ..errors import InputError
+    from ..finish.exact_linear import replay_exact
+    from ..model.linear import linear_system
+
+    ls = linear_system(problem)
+    if ls is None:
+        raise InputError("", "the result stores exact switch times, but its problem is not linear "
+                             "time-invariant")
+    digits = max([len(s) for sw in exact[0] for s in sw] + [len(exact[1])])
+    er = replay_exact(problem, ls, values, exact[0], exact[1], int(3.33 * digits) + 64, grid_points=2)
+    return {"problem": problem.name, "tf": float(exact[1]), "control": "bang-bang (exact switch times)",
+            "terminal_miss": er.terminal_miss, "terminal_miss_double": er.double_miss,
+            "verified": bool(er.terminal_miss <= tune.terminal_tol), "stopped": ""}
 
 
 def _grid(t, tune: VerifyTuning):

@@ -1149,6 +1149,7 @@ def _snapshot_of(p: Problem) -> dict | None:
     if p.constrained or p.polar:
         return None
     from .interior import angle_controls
+    from .linear import linear_meta
     from .pmp import is_affine_in_u, sign_arguments
 
     sargs = sign_arguments(p)
@@ -1166,7 +1167,7 @@ def _snapshot_of(p: Problem) -> dict | None:
         "meta": {"affine": is_affine_in_u(p), "sign_count": len(sargs),
                  "sign_args": [[str(a), sp.srepr(a)] for a in sargs],
                  "sign_free": [sorted(str(v) for v in a.free_symbols) for a in sargs],
-                 "angle_controls": list(angle_controls(p))},
+                 "angle_controls": list(angle_controls(p)), "linear": linear_meta(p)},
     }
     try:
         if json.loads(json.dumps(payload)) != payload:

@@ -11,7 +11,7 @@ asymmetric bounds (u ∈ [−2, 1]) get the other bound, never ``-value``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,11 +29,16 @@ class BangBang:
     switches : list over controls of ndarray, shape (k_i,)
         Sorted switch times of each control.
     tf : float
+    exact : tuple or None
+        (switch times per control, tf, multipliers ν) as decimal strings, where the
+        control was finished in ball arithmetic (toc_cli.finish.exact_linear): the
+        floats round them, and only the strings replay to the target.
     """
 
     values: list
     switches: list
     tf: float
+    exact: tuple | None = field(default=None, compare=False)
 
     def z(self) -> np.ndarray:
         """The unknowns of the finish: switch times control by control, then tf."""

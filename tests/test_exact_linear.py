@@ -1,0 +1,152 @@
+"""Linear time-invariant problems finished, replayed and checked in ball arithmetic
+(toc_cli.model.linear, toc_cli.finish.exact_linear), against closed forms and an
+independent exact replay."""
+
+import json
+import subprocess
+
+import mpmath as mp
+import numpy as np
+import pytest
+from analytic import chain_of_integrators_exact, double_integrator_optimum, harmonic_oscillator_optimum
+from conftest import ROOT, toc_cmd
+
+from toc_cli.finish.exact_linear import conditions_exact, finish_exact, replay_exact
+from toc_cli.model.linear import linear_system
+from toc_cli.model.problem import problem_from_text
+from toc_cli.model.structure import BangBang
+
+
+def chain_text(n: int) -> str:
+    states = [f"x{i}" for i in range(1, n + 1)]
+    dyn = "\n".join(f"  {s}: {states[i + 1] if i + 1 < n else 'u'}" for i, s in enumerate(states))
+    init = "\n".join(f"  {s}: {1 if i == 0 else 0}" for i, s in enumerate(states))
+    fin = "\n".join(f"  {s}: 0" for s in states)
+    return (f"name: chain{n}\nstates: [{', '.join(states)}]\ncontrols: [u]\ndynamics:\n{dyn}\n"
+            f"bounds:\n  u: [-1, 1]\ninitial:\n{init}\nfinal:\n{fin}\nsolver:\n  tf0: 30\n")
+
+
+def chain_seed(n: int, scale: float):
+    tf, sw = chain_of_integrators_exact(n)
+    values = [np.array([-(-1.0) ** k for k in range(n)])]
+    return BangBang(values=values, switches=[np.array([float(s) * scale for s in sw])], tf=float(tf) * scale)
+
+
+def chain_replay_mp(n: int, switches, tf, digits: int = 80):
+    """x(tf) of the n-chain under u = -1, +1, ... (switches as strings): the Taylor
+    polynomial of each arc, exact for x⁽ⁿ⁾ = u, in mpmath (independent of arb and of
+    the matrix exponential)."""
+    with mp.workdps(digits):
+        x = [mp.mpf(1)] + [mp.mpf(0)] * (n - 1)
+        edges = [mp.mpf(0)] + [mp.mpf(s) for s in switches] + [mp.mpf(tf)]
+        for k in range(len(edges) - 1):
+            h, u = edges[k + 1] - edges[k], mp.mpf(-(-1) ** k)
+            # x_i(t + h) = Σ_j x_{i+j} h^j / j! + u h^(n-i) / (n-i)!   (i from 0)
+            x = [sum(x[i + j] * h ** j / mp.factorial(j) for j in range(n - i)) + u * h ** (n - i) / mp.factorial(n - i)
+                 for i in range(n)]
+        return [float(v) for v in x]
+
+
+def test_linear_systems_are_read_exactly_and_nonlinear_ones_refused():
+    base = ("name: p\nstates: [x, v]\ncontrols: [u]\nbounds:\n  u: [-1, 2]\ninitial:\n  x: 1\n  v: 0\n"
+            "final:\n  x: 0\n  v: 0\nconstants:\n  g: 0.5\nsolver:\n  tf0: 5\n")
+    ls = linear_system(problem_from_text(base + "dynamics:\n  x: v\n  v: 3*u - g - x/3\n"))
+    assert ls is not None
+    A, B, c = ls.floats()
+    assert np.allclose(A, [[0, 1], [-1 / 3, 0]]) and np.allclose(B, [[0], [3]]) and np.allclose(c, [0, -0.5])
+    assert ls.A[1][0].startswith("-0.33333333333333333333333333333")   # the rational, not its double
+    for dyn in ("  x: v\n  v: u*x\n", "  x: v\n  v: sin(x) + u\n", "  x: v\n  v: u**2\n",
+                "  x: v\n  v: sign(v) + u\n", "  x: v\n  v: u*t\n"):
+        assert linear_system(problem_from_text(base + "dynamics:\n" + dyn)) is None, dyn
+
+
+@pytest.mark.parametrize("n", [12, 24])
+def test_the_chain_is_finished_to_its_closed_form_from_a_perturbed_seed(n):
+    p = problem_from_text(chain_text(n))
+    ls = linear_system(p)
+    res = finish_exact(p, ls, chain_seed(n, 1.02))
+    assert res.bb is not None, res.reason
+    tf, sw = chain_of_integrators_exact(n)
+    with mp.workdps(50):          # the Newton stops at a residual of exact.tol = 1e-30
+        assert abs(mp.mpf(res.exact[1]) - tf) / tf < mp.mpf("1e-28")
+        assert max(abs(mp.mpf(s) - t) for s, t in zip(res.exact[0][0], sw)) / tf < mp.mpf("1e-28")
+    # the replay from the strings the answer gives, against an independent exact replay
+    er = replay_exact(p, ls, res.bb.values, res.exact[0], res.exact[1], res.prec + 64, grid_points=11)
+    assert er.terminal_miss < 1e-25
+    x_mp = chain_replay_mp(n, res.exact[0][0], res.exact[1])
+    assert np.max(np.abs(np.array(x_mp))) < 1e-25
+    assert np.allclose(er.grid_x[:, -1], x_mp, atol=1e-25)
+    # rounding the switch times to double misses (a 24-chain by far more than terminal_tol)
+    x_double = chain_replay_mp(n, [repr(float(s)) for s in res.exact[0][0]], repr(float(res.exact[1])))
+    assert er.double_miss == pytest.approx(np.linalg.norm(x_double), rel=1e-6)
+    if n == 24:
+        assert er.double_miss > 1e-6
+    nec = conditions_exact(p, ls, res.bb, res.prec)
+    assert nec.checked and nec.consistent, nec.failures
+    assert nec.hamiltonian_spread < 1e-20 and nec.wrong_minimizer_fraction == 0.0
+
+
+def test_the_conditions_refute_a_wrong_costate():
+    """The check can fail: the exact 12-chain answer with its multipliers negated (the
+    switching function then selects the other bound on every arc)."""
+    p = problem_from_text(chain_text(12))
+    ls = linear_system(p)
+    res = finish_exact(p, ls, chain_seed(12, 1.001))
+    sw, tf, nu = res.bb.exact
+    flipped = BangBang(values=res.bb.values, switches=res.bb.switches, tf=res.bb.tf,
+                       exact=(sw, tf, tuple(s[1:] if s.startswith("-") else "-" + s for s in nu)))
+    nec = conditions_exact(p, ls, flipped, res.prec)
+    assert nec.checked and not nec.consistent
+    assert nec.wrong_minimizer_fraction == 1.0
+
+
+def test_a_drift_and_asymmetric_bounds_against_the_closed_form():
+    """x'' = u - g, u in [-1, 2], g = 0.5 (the drift c): the double integrator with
+    accelerations in [-1.5, 1.5]."""
+    text = ("name: lift\nstates: [x, v]\ncontrols: [u]\ndynamics:\n  x: v\n  v: u - g\nconstants:\n  g: 0.5\n"
+            "bounds:\n  u: [-1, 2]\ninitial:\n  x: 1\n  v: 0.3\nfinal:\n  x: 0\n  v: 0\nsolver:\n  tf0: 5\n")
+    p = problem_from_text(text)
+    tf, sw, first = double_integrator_optimum(1.0, 0.3, -1.5, 1.5)
+    u0 = first + 0.5
+    seed = BangBang(values=[np.array([u0, 2.0 if u0 < 0 else -1.0])], switches=[np.array(sw) * 1.05],
+                    tf=tf * 1.05)
+    res = finish_exact(p, linear_system(p), seed)
+    assert res.bb is not None, res.reason
+    assert res.bb.tf == pytest.approx(tf, rel=1e-14)
+    assert res.bb.switches[0][0] == pytest.approx(sw[0], rel=1e-14)
+
+
+def test_the_harmonic_oscillator_against_its_closed_form(problems_dir):
+    from toc_cli.model.problem import load_problem
+
+    p = load_problem(problems_dir / "harmonic_oscillator.yaml")
+    tf, sw, first = harmonic_oscillator_optimum(tuple(p.initial))
+    values = [np.array([first * (-1) ** k for k in range(len(sw) + 1)])]
+    seed = BangBang(values=values, switches=[np.array(sw) * 1.01], tf=tf * 1.01)
+    res = finish_exact(p, linear_system(p), seed)
+    assert res.bb is not None, res.reason
+    assert res.bb.tf == pytest.approx(tf, rel=1e-13)
+    nec = conditions_exact(p, linear_system(p), res.bb, res.prec)
+    assert nec.consistent, nec.failures
+
+
+@pytest.mark.slow
+def test_the_18_chain_converges_and_toc_verify_replays_its_exact_switch_times(tmp_path):
+    """End to end: floating point cannot replay the 18-chain's optimum to the target;
+    the answer is finished in ball arithmetic, its exact switch times are in the
+    summary and the result file, and ``toc verify`` replays them."""
+    f = tmp_path / "chain18.yaml"
+    f.write_text(chain_text(18))
+    out = tmp_path / "c.h5"
+    r = subprocess.run([*toc_cmd(), "solve", str(f), "--json", "-o", str(out), "--time-limit", "200"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=400)
+    s = json.loads(r.stdout.splitlines()[-1])
+    assert s["status"] == "converged", s["message"]
+    tf, _ = chain_of_integrators_exact(18)
+    assert abs(s["tf"] - float(tf)) / float(tf) < 1e-15
+    assert float(mp.mpf(s["tf_exact"])) == s["tf"] and len(s["switch_times_exact"]["u"]) == 17
+    assert s["terminal_miss"] < 1e-25 and s["necessary_conditions"] == "consistent"
+    v = subprocess.run([*toc_cmd(), "verify", str(out), "--json"], capture_output=True, text=True, cwd=ROOT,
+                       timeout=120)
+    rep = json.loads(v.stdout.splitlines()[-1])
+    assert rep["verified"] and rep["terminal_miss"] < 1e-25, rep
