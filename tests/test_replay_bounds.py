@@ -103,9 +103,16 @@ def test_a_solve_whose_replays_all_stop_goes_on_and_says_which_bound():
     from toc_cli.solve.pipeline import solve_problem
 
     p = load_problem(ROOT / "tests" / "data" / "double_integrator.yaml")
-    opts = SolveOptions(direct=False, tuning=replace(DEFAULT, verify=replace(DEFAULT.verify, replay_max_rhs=50)))
+    bounded = replace(DEFAULT, verify=replace(DEFAULT.verify, replay_max_rhs=50))
+    # floating point only (a linear problem's candidates are otherwise evaluated again in
+    # ball arithmetic, whose replay counts no right-hand sides)
+    opts = SolveOptions(direct=False, tuning=replace(bounded, exact=replace(DEFAULT.exact, enabled=False)))
     out = solve_problem(p, opts)
     assert str(out.status) == "unverified" and not out.final.verified
     s = make_summary(out, "unused.h5", opts)
     assert "50 right-hand side evaluations (verify.replay_max_rhs)" in s["replay_stopped"]
     assert '"terminal_miss": null' in dumps(s)
+    # with the exact evaluation, the same bounds end in an exact replay of the optimum
+    out = solve_problem(p, SolveOptions(direct=False, tuning=bounded))
+    assert str(out.status) == "converged" and out.final.replay.terminal_miss < 1e-25
+    assert "ball arithmetic" in out.final.finish_reason

@@ -495,6 +495,8 @@ class ExactTuning:
     """The exact evaluation of a linear time-invariant problem's bang-bang candidates in
     ball arithmetic (toc_cli.finish.exact_linear), where floating point cannot verify them."""
 
+    #: Off: floating point only (the candidates it does not accept stay rejected).
+    enabled: bool = True
     #: Working precision (bits) of the KKT Newton at its start, plus 6 bits per state;
     #: doubled (up to the second) where a step cannot be solved or taken at the current one.
     prec_bits: int = 192

@@ -171,7 +171,7 @@ def evaluate(problem: Problem, seed: BangBang, policy: Policy = Policy(), *, sou
     floating point does not accept is then evaluated again in ball arithmetic
     (:func:`_evaluate_exact`), by the same rule."""
     cand = _evaluate_float(problem, seed, policy, source, flow, tuning)
-    if cand.accepted or not policy.minimize:
+    if cand.accepted or not policy.minimize or not tuning.exact.enabled:
         return cand
     from ..finish.exact_linear import bang_bang_only
     from ..model.linear import linear_system

@@ -16,14 +16,22 @@ The entries, briefly (their docstrings say more):
    direct candidate: it runs here);
 5. the eq. 32 comparison of the loop's candidate (sign() problems);
 6. the loop's own control, the answer of last resort;
-7. the direct candidate's readings (toc_cli.candidates.direct, on the other core);
-8. the direct structure with an inner arc made singular;
-9. singular arcs whose control varies, shot from the direct candidate's costate;
-10. interior arcs (a control f is not affine in, at the minimizer of H inside
+7. global by convexity: a verified extremal of a linear time-invariant problem is its
+   global optimum, so the direct candidate is not awaited (a row says so);
+8. the direct candidate's readings (toc_cli.candidates.direct, on the other core);
+9. the direct structure with an inner arc made singular;
+10. singular arcs whose control varies, shot from the direct candidate's costate;
+11. interior arcs (a control f is not affine in, at the minimizer of H inside
     its bounds), shot from the direct candidate's costate;
-11. the loop's singular-arc shooting deferred after the direct candidate
+12. the loop's singular-arc shooting deferred after the direct candidate
     (only when nothing proven is known: it may take its whole budget);
-12. the multistart (``--multistart K``), seeded from the answer's structure.
+13. own controls: the loop's and the direct candidate's controls moved onto the
+    target, where nothing is accepted;
+14. the multistart (``--multistart K``), seeded from the answer's structure.
+
+Every bang-bang candidate is evaluated in floating point, and one of a linear
+time-invariant problem that floating point does not accept again in ball
+arithmetic (toc_cli.candidates.evaluate, toc_cli.finish.exact_linear).
 
 Data flows one way: a strategy reads the context and the candidates so far and
 returns what it found (:class:`Found`); it never edits them.
@@ -328,11 +336,35 @@ def _singular_note(ctx: Context) -> str:
     return "".join(f"; {n}" for n in notes)
 
 
-# ---- 7–9: from the direct candidate ----------------------------------------------------------
+# ---- 7–13: from the direct candidate ---------------------------------------------------------
 
 
 def _direct_cands(pool) -> list[Candidate]:
     return [c for c in pool if c.source == "direct"]
+
+
+def _proven_global(ctx: Context, pool) -> bool:
+    """The answer so far is a bang-bang control that reaches the target and meets the
+    necessary conditions, of a linear time-invariant problem (toc_cli.model.linear): its
+    reachable sets are convex, so such an extremal is the global minimum time
+    (Pontryagin et al. 1962, ch. III: for linear systems the maximum principle is also
+    sufficient), and no other candidate can beat it."""
+    from ..model.linear import linear_system
+
+    ans = ctx.answer(pool)
+    return bool(ans is not None and ans.accepted and ans.structure is not None and ans.necessary.checked
+                and ans.necessary.consistent and linear_system(ctx.problem) is not None)
+
+
+def _direct_wanted(ctx: Context, pool) -> bool:
+    """A direct candidate runs and may still matter (:func:`_proven_global` says not)."""
+    return ctx.direct is not None and not _proven_global(ctx, pool)
+
+
+def _direct_not_awaited(ctx: Context, pool) -> Found:
+    return Found((CandidateRow.not_evaluated(
+        "direct", float("nan"), 0.0, "not awaited: the answer is a verified extremal of a linear time-invariant "
+                                     "problem, the global minimum time"),))
 
 
 def _direct_skipped(ctx: Context, pool) -> bool:
@@ -360,7 +392,7 @@ def _direct(ctx: Context, pool) -> Found:
 
 def _direct_refused(ctx: Context, pool) -> bool:
     """The direct candidate ran, its structure was finished and nothing from it was accepted."""
-    return (ctx.direct is not None and not _direct_skipped(ctx, pool)
+    return (_direct_wanted(ctx, pool) and not _direct_skipped(ctx, pool)
             and not any(c.accepted for c in _direct_cands(pool)))
 
 
@@ -404,7 +436,7 @@ def _direct_interior(ctx: Context, pool) -> Found:
 def _interior_possible(ctx: Context, pool) -> bool:
     """A direct solution with costates, nothing accepted from it, and a control f is not
     affine in (its law is derived only then)."""
-    if ctx.direct is None or any(c.accepted for c in _direct_cands(pool)):
+    if not _direct_wanted(ctx, pool) or any(c.accepted for c in _direct_cands(pool)):
         return False
     d = ctx.direct_solution
     return d.ok and d.p is not None and bool(ctx.interior_laws)
@@ -528,7 +560,7 @@ def answer_source(c: Candidate) -> str:
     return "finish" if base == "loop" else base
 
 
-# ---- 11: the multistart ---------------------------------------------------------------------
+# ---- 14: the multistart ---------------------------------------------------------------------
 
 
 def _multistart(ctx: Context, pool) -> Found:
@@ -572,8 +604,13 @@ STRATEGIES: tuple[Strategy, ...] = (
              applies=lambda ctx, pool: ctx.loop.best is not None,
              run=_loop_control, yields="the loop's own control (replayed only if it is the answer)",
              budget="verify.replay_max_rhs, verify.replay_max_seconds"),
+    Strategy("global by convexity",
+             applies=lambda ctx, pool: ctx.direct is not None and _proven_global(ctx, pool),
+             run=_direct_not_awaited, yields="a row: the direct candidate is not awaited (a linear "
+                                             "time-invariant problem's verified extremal is its global optimum)",
+             budget="none"),
     Strategy("direct candidate",
-             applies=lambda ctx, pool: ctx.direct is not None,
+             applies=_direct_wanted,
              run=_direct, yields="the first accepted reading of the direct candidate's control",
              budget="direct.max_seconds, finish.max_newton per reading"),
     Strategy("direct singular middle",
@@ -590,7 +627,7 @@ STRATEGIES: tuple[Strategy, ...] = (
              run=_direct_interior, yields="interior arcs (u = argmin H inside the bounds), shot from the direct costate",
              budget="singular.interior_shoot_seconds"),
     Strategy("loop singular arcs, after the direct candidate",
-             applies=lambda ctx, pool: ctx.direct is not None and _no_loop_structure(ctx, pool),
+             applies=lambda ctx, pool: _direct_wanted(ctx, pool) and _no_loop_structure(ctx, pool),
              run=_deferred_loop_singular, yields="as 'loop singular arcs', when nothing proven is known",
              budget="singular.shoot_max_seconds"),
     Strategy("own controls",
