@@ -46,6 +46,24 @@ def chain_yaml(n: int) -> str:
             f"bounds:\n  u: [-1, 1]\ninitial:\n{init}\nfinal:\n{fin}\nsolver:\n  tf0: 30\n")
 
 
+def spring_chain_yaml(masses: int) -> str:
+    """``masses`` unit masses in a row joined by unit springs, the first one to a wall, the
+    force u (|u| <= 1) on the last one; from q1 = 1 (every other state 0) to rest at 0:
+    2 x masses states, linear time-invariant."""
+    q = [f"q{i}" for i in range(1, masses + 1)]
+    v = [f"v{i}" for i in range(1, masses + 1)]
+    dyn = [f"  {a}: {b}" for a, b in zip(q, v)]
+    for i in range(masses):
+        left = f"({q[i]} - {q[i - 1]})" if i else q[i]
+        right = f" - ({q[i]} - {q[i + 1]})" if i + 1 < masses else " + u"
+        dyn.append(f"  {v[i]}: -{left}{right}")
+    states = q + v
+    init = "\n".join(f"  {x}: {1 if x == 'q1' else 0}" for x in states)
+    fin = "\n".join(f"  {x}: 0" for x in states)
+    return (f"name: spring_chain{masses}\nstates: [{', '.join(states)}]\ncontrols: [u]\ndynamics:\n"
+            + "\n".join(dyn) + f"\nbounds:\n  u: [-1, 1]\ninitial:\n{init}\nfinal:\n{fin}\nsolver:\n  tf0: 30\n")
+
+
 def run(cmd: list[str], env: dict, timeout: float) -> tuple[dict | None, float]:
     t0 = time.perf_counter()
     try:
