@@ -100,6 +100,16 @@ def test_the_conditions_refute_a_wrong_costate():
     assert nec.wrong_minimizer_fraction == 1.0
 
 
+def test_a_wrong_structure_stops_the_exact_finish_at_once():
+    """The 12-chain with every arc at the other bound: the Newton finds no step that lowers
+    its residual of order 1 and stops there (no precision is tried beyond the first)."""
+    p = problem_from_text(chain_text(12))
+    s = chain_seed(12, 1.0)
+    res = finish_exact(p, linear_system(p), BangBang(values=[-s.values[0]], switches=s.switches, tf=s.tf))
+    assert res.bb is None and "stalled" in res.reason
+    assert res.prec == 192 + 6 * 12
+
+
 def test_a_drift_and_asymmetric_bounds_against_the_closed_form():
     """x'' = u - g, u in [-1, 2], g = 0.5 (the drift c): the double integrator with
     accelerations in [-1.5, 1.5]."""

@@ -506,6 +506,9 @@ class ExactTuning:
     max_seconds: float = 120.0
     #: The KKT residual (state units, and H and σ in H units) at which the Newton stops.
     tol: float = 1e-30
+    #: A Newton step that lowers no residual above this stops the finish (the seed is too
+    #: far); below it, the precision is doubled (round-off at the current one).
+    stall_residual: float = 1e-12
     #: Digits of the switch times and tf that the answer reports and its replay starts from.
     digits: int = 45
 

@@ -331,7 +331,10 @@ def _newton(problem: Problem, ls: LinearSystem, values, z, K: int, with_nu: bool
                             break
                         alpha /= 2
                     if not accepted:
-                        raise _PrecisionShort
+                        if m0 > tune.stall_residual:      # far from a solution: no precision helps
+                            return None, prec, it, (f"the exact Newton stalled at a residual of {m0:.1e} "
+                                                    f"(a seed too far, or another structure)")
+                        raise _PrecisionShort             # near one: round-off of this precision
                     zs = text(z)
                 return None, prec, it, f"the exact finish did not converge in exact.max_newton = {tune.max_newton}"
             except _PrecisionShort:
