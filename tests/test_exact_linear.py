@@ -156,7 +156,8 @@ def test_the_18_chain_converges_and_toc_verify_replays_its_exact_switch_times(tm
     assert abs(s["tf"] - float(tf)) / float(tf) < 1e-15
     assert float(mp.mpf(s["tf_exact"])) == s["tf"] and len(s["switch_times_exact"]["u"]) == 17
     assert s["terminal_miss"] < 1e-25 and s["necessary_conditions"] == "consistent"
-    v = subprocess.run([*toc_cmd(), "verify", str(out), "--json"], capture_output=True, text=True, cwd=ROOT,
-                       timeout=120)
-    rep = json.loads(v.stdout.splitlines()[-1])
-    assert rep["verified"] and rep["terminal_miss"] < 1e-25, rep
+    v = subprocess.run([*toc_cmd(), "verify", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert v.returncode == 0, v.stdout + v.stderr
+    line = v.stdout.strip().splitlines()[-1]
+    assert "(verified)" in line and "exact switch times" in line and "ball arithmetic" in line, line
+    assert float(line.split("terminal miss = ")[1].split()[0]) < 1e-25, line

@@ -518,6 +518,8 @@ def verify(
     miss = rep["stopped"] if rep["stopped"] else f"terminal miss = {rep['terminal_miss']:.3e}"
     if "max_violation" in rep:
         miss += f", max constraint violation = {rep['max_violation']:.1e}"
+    if "terminal_miss_double" in rep:
+        miss += f" in ball arithmetic (rounded to double, the switch times miss by {rep['terminal_miss_double']:.1e})"
     out_lines.print(
         f"{rep['problem']}: tf = {rep['tf']:.12g}, control = {rep['control']}, "
         f"{miss} ({'verified' if rep['verified'] else 'NOT verified'})", markup=False)
