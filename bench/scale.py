@@ -1,6 +1,7 @@
 """``make bench-scale``: repeated solves, chains of integrators and the README's sweep.
 
-Usage: python bench/scale.py [--chains 12,18,24,40] [--chain-limit S] [--no-sweep] [--repeat R] [--out DIR]
+Usage: python bench/scale.py [--chains 12,18,24,40] [--spring-chains 20] [--chain-limit S] [--no-sweep]
+                             [--repeat R] [--out DIR]
 
 * Second solve: every seed problem solved twice in a fresh derivation cache (cold, then
   warm); whole-process wall times and their ratio.
@@ -10,6 +11,7 @@ Usage: python bench/scale.py [--chains 12,18,24,40] [--chain-limit S] [--no-swee
   ends, |u| <= 1, tf0 = 30), each with ``--time-limit`` (default 300 s): status, tf, BVP
   solves, wall time and the message of a run that did not converge.  The optimum has
   n - 1 switches.
+* Spring-mass chains (:func:`spring_chain_yaml`; 20 masses: 40 states), with the same limit.
 * The 21 x 21 harmonic-oscillator sweep of the README with a cold and a warm cache.
 
 Writes OUT/scale.md and OUT/scale.json (default results/) and prints the tables.
@@ -83,11 +85,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--chains", default="12,18,24,40")
     ap.add_argument("--chain-limit", type=float, default=300.0)
+    ap.add_argument("--spring-chains", default="20", help="masses of each spring-mass chain (2 states each)")
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each variant command; the fastest counts")
     ap.add_argument("--out", default=str(ROOT / "results"))
     a = ap.parse_args()
-    report: dict = {"second_solve": [], "variant": [], "chains": [], "sweep": []}
+    report: dict = {"second_solve": [], "variant": [], "chains": [], "spring_chains": [], "sweep": []}
     md = ["# toc at scale", "", "## Second solve of the same file (fresh derivation cache, then warm)", "",
           "| problem | tf | cold wall s | warm wall s | cold/warm |", "|---|---|---|---|---|"]
     with tempfile.TemporaryDirectory() as d:
@@ -134,6 +137,20 @@ def main() -> int:
             report["chains"].append(row)
             md.append(f"| {n} | {row['status']} | {row['tf']} | {exact!r} | "
                       f"{'' if err is None else format(err, '.1e')} | {row['bvp_solves']} | {wall:.1f} | "
+                      f"{row['message'].replace('|', '/')} |")
+        md += ["", f"## Spring-mass chains (unit masses and springs, force on the last mass; tf0 = 30, "
+                   f"--time-limit {a.chain_limit:g})", "",
+               "| masses | states | status | tf | BVP solves | wall s | message |", "|---|---|---|---|---|---|---|"]
+        for k in [int(v) for v in a.spring_chains.split(",") if v.strip()]:
+            f = Path(d) / f"spring{k}.yaml"
+            f.write_text(spring_chain_yaml(k))
+            s, wall = run(toc("solve", f, "--json", "-o", Path(d) / "s.h5", "--time-limit", a.chain_limit),
+                          env, a.chain_limit + 120)
+            s = s or {"status": "no output", "message": "the process gave no summary"}
+            row = {"masses": k, "states": 2 * k, "status": s.get("status"), "tf": s.get("tf"),
+                   "bvp_solves": s.get("bvp_solves"), "wall": wall, "message": (s.get("message") or "")[:160]}
+            report["spring_chains"].append(row)
+            md.append(f"| {k} | {2 * k} | {row['status']} | {row['tf']} | {row['bvp_solves']} | {wall:.1f} | "
                       f"{row['message'].replace('|', '/')} |")
         if not a.no_sweep:
             md += ["", "## README sweep: harmonic oscillator, 21 x 21 initial states, 2 workers", "",
