@@ -110,6 +110,38 @@ def test_a_wrong_structure_stops_the_exact_finish_at_once():
     assert res.prec == 192 + 6 * 12
 
 
+def test_a_free_final_state_has_no_multiplier_and_its_costate_vanishes_at_tf():
+    """x'' = u from x = 1 at rest to x = 0 with v free: one arc u = -1, tf = sqrt(2); the
+    costate of v is 0 at tf, where σ's ball holds 0 (which decides nothing)."""
+    text = ("name: p\nstates: [x, v]\ncontrols: [u]\ndynamics:\n  x: v\n  v: u\nbounds:\n  u: [-1, 1]\n"
+            "initial:\n  x: 1\n  v: 0\nfinal:\n  x: 0\nsolver:\n  tf0: 3\n")
+    p = problem_from_text(text)
+    ls = linear_system(p)
+    res = finish_exact(p, ls, BangBang(values=[np.array([-1.0])], switches=[np.array([])], tf=1.5))
+    with mp.workdps(50):
+        assert abs(mp.mpf(res.exact[1]) - mp.sqrt(2)) < mp.mpf("1e-30")
+    nec = conditions_exact(p, ls, res.bb, res.prec)
+    assert nec.consistent, nec.failures
+    # the other bound throughout cannot reach x = 0 from rest at x = 1
+    assert finish_exact(p, ls, BangBang(values=[np.array([1.0])], switches=[np.array([])], tf=1.5)).bb is None
+
+
+def test_a_control_that_does_not_set_tf_is_refused():
+    """x' = a + b, y' = a - b to the origin from (2, 0.5): a = -1 throughout sets tf = 1.25,
+    b's mean must be -0.6 (any b with that mean is optimal: its σ vanishes), so a
+    bang-bang b with one switch reaches the target, and the exact conditions refuse it
+    (the floating-point check handles such families)."""
+    text = ("name: q\nstates: [x, y]\ncontrols: [a, b]\ndynamics:\n  x: a + b\n  y: a - b\n"
+            "bounds:\n  a: [-1, 1]\n  b: [-1, 1]\ninitial:\n  x: 2\n  y: 0.5\nfinal:\n  x: 0\n  y: 0\n"
+            "solver:\n  tf0: 3\n")
+    p = problem_from_text(text)
+    ls = linear_system(p)
+    res = finish_exact(p, ls, BangBang(values=[np.array([-1.0]), np.array([-1.0, 1.0])],
+                                       switches=[np.array([]), np.array([1.0])], tf=1.3))
+    assert res.bb is not None and res.bb.tf == pytest.approx(1.25, rel=1e-15)
+    assert not conditions_exact(p, ls, res.bb, res.prec).consistent
+
+
 def test_a_drift_and_asymmetric_bounds_against_the_closed_form():
     """x'' = u - g, u in [-1, 2], g = 0.5 (the drift c): the double integrator with
     accelerations in [-1.5, 1.5]."""

@@ -24,9 +24,10 @@ cannot even replay the exact optimum to the target, while the balls carry it.
 The replay starts again from the switch times as the answer gives them (decimal
 strings of ``exact.digits`` digits), at a higher precision: its terminal miss is an
 upper bound, not an estimate.  The necessary conditions are checked on the costate
-exp(Aᵀ(tf − t)) ν̃ at the uniform check points: the sign of each σ_c must select its arc's
-bound (a ball that contains 0 away from a switch counts against), σ_c vanishes at the
-switches, and H is constant.
+exp(Aᵀ(tf − t)) ν̃ at the uniform check points: no σ_c may be provably of the sign
+that selects the other bound (a ball that holds 0 decides nothing; a σ_c whose sign
+is decided nowhere does not set tf and is refused), σ_c vanishes at the switches,
+and H is constant.
 """
 
 from __future__ import annotations
@@ -537,6 +538,8 @@ def conditions_exact(problem: Problem, ls: LinearSystem, bb: BangBang, prec: int
             p = E * p
         sig, Hs, P = np.zeros((m, N)), np.zeros(N), np.zeros((n, N))
         wrong = checked = 0
+        undecided = [0] * m                           # balls that hold 0: σ's sign unknown there
+        per_control = [0] * m
         window = tune.switch_window * float(tf)
         for k in range(N):
             pk = ps[k]
@@ -550,9 +553,12 @@ def conditions_exact(problem: Problem, ls: LinearSystem, bb: BangBang, prec: int
                 if sw_f[c].size and np.min(np.abs(sw_f[c] - t[k])) < window:
                     continue
                 checked += 1
+                per_control[c] += 1
                 lo, hi = problem.bounds[c]
-                if not ((s > 0 and U[c, k] == lo) or (s < 0 and U[c, k] == hi)):
+                if (s > 0 and U[c, k] == hi) or (s < 0 and U[c, k] == lo):     # provably the other bound
                     wrong += 1
+                elif not (s > 0 or s < 0):
+                    undecided[c] += 1
         at_switch = []
         for c, sw in enumerate(taus):
             big = max(1e-300, float(np.max(np.abs(sig[c]))))
@@ -560,6 +566,9 @@ def conditions_exact(problem: Problem, ls: LinearSystem, bb: BangBang, prec: int
     frac = wrong / checked if checked else 0.0
     spread = float(np.max(Hs) - np.min(Hs))
     fails = _failures(frac, spread, at_switch, [], None, tune)
+    flat = [problem.controls[c] for c in range(m) if per_control[c] and undecided[c] == per_control[c]]
+    if flat:   # σ's sign known nowhere: a control that does not set tf (toc_cli.check.necessary's family)
+        fails += (f"the switching function of {', '.join(flat)} vanishes on [0, tf]",)
     return NecessaryConditions(checked=True, consistent=not fails, hamiltonian_spread=spread,
                                H_mean=float(np.mean(Hs)), sigma_at_switch=at_switch,
                                wrong_minimizer_fraction=frac, t=t, sigma=sig, H=Hs, p=P, failures=fails,
