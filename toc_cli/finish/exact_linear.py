@@ -284,6 +284,16 @@ def _solve(J, F, minimum_norm: bool):
     return out
 
 
+def _natural(J, F, with_nu: bool) -> float:
+    """max |J⁻¹ F| with the current Jacobian: the simplified Newton correction at a trial
+    point (Deuflhard's natural monotonicity test, affine invariant where the residual's
+    scales span many orders); inf where it cannot be solved."""
+    try:
+        return max(abs(float(x.mid())) for x in _solve(J, F, minimum_norm=not with_nu))
+    except _PrecisionShort:
+        return float("inf")
+
+
 def _merit(F, q: int, scale: float) -> float:
     return max((abs(float(f.mid())) / (scale if i < q else 1.0) for i, f in enumerate(F)), default=0.0)
 
@@ -310,11 +320,11 @@ def _newton(problem: Problem, ls: LinearSystem, values, z, K: int, with_nu: bool
             arb = _flint().arb
             z = [arb(s) for s in zs]
             try:
+                got = _residual_and_jacobian(sy, values, z, K, with_nu)
                 while it < tune.max_newton:
                     if time.perf_counter() > deadline:
                         return None, prec, it, f"the exact finish reached its time bound (exact.max_seconds = " \
                                                f"{tune.max_seconds:g} s)"
-                    got = _residual_and_jacobian(sy, values, z, K, with_nu)
                     if got is None:
                         return None, prec, it, "the switch times left their order"
                     F, J, _, _ = got
@@ -322,13 +332,15 @@ def _newton(problem: Problem, ls: LinearSystem, values, z, K: int, with_nu: bool
                     if m0 <= tune.tol:
                         return text(z), prec, it, ""
                     d = _solve(J, F, minimum_norm=not with_nu)
+                    size = max(abs(float(x.mid())) for x in d)
                     it += 1
                     alpha, accepted = 1.0, False
                     for _ in range(40):
                         trial = [_mid(zi + alpha * di) for zi, di in zip(z, d)]
                         got = _residual_and_jacobian(sy, values, trial, K, with_nu)
-                        if got is not None and _merit(got[0], len(sy.fixed), scale) < m0 * (1 - 1e-4 * alpha):
-                            z, accepted = trial, True
+                        if got is not None and (_merit(got[0], len(sy.fixed), scale) < m0 * (1 - 1e-4 * alpha)
+                                                or _natural(J, got[0], with_nu) < (1 - alpha / 2) * size):
+                            z, accepted = trial, True         # its residual and Jacobian are the next ones
                             break
                         alpha /= 2
                     if not accepted:
