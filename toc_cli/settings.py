@@ -224,6 +224,11 @@ class HandoffTuning:
     #: A structure (or bumped structure) that failed is tried again once the loop's tf is
     #: this fraction lower than at its last try.
     retry: float = 0.01
+    #: A loop step (its BVP solves, seconds) at least this long offers its solution to the
+    #: hand-off before the first failure too: where one BVP solve costs seconds (a chain
+    #: of 40 integrators: 80 equations, 6 to 30 s), a finish attempt costs less than the
+    #: steps it can save.
+    early_step_seconds: float = 5.0
 
 
 @dataclass(frozen=True)

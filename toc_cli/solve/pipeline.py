@@ -37,6 +37,7 @@ from ..loop.prepare import (check_initial, check_warm, controllable, direct_warm
                             sign_vplus, warm_start)
 from ..model.flow import Flow
 from ..model.interior import angle_controls
+from ..model.linear import linear_system
 from ..model.pmp import PMPSystem, derive, is_affine_in_u, linearize, sign_arguments
 from ..model.problem import Problem
 from ..model.structure import read_structure, with_bumps
@@ -410,12 +411,18 @@ def _run_loop(problem, system, ws, setup: _Setup, kappa_scale: float):
     run = Fig1Loop(problem, system, ws, opts=opts, kappa_scale=kappa_scale, on_attempt=setup.events)
     handoff = (HandOff(problem, system, opts.tuning, setup.compare)
                if opts.finish and opts.strategy == "fast" else None)
+    early = opts.tuning.handoff.early_step_seconds
     try:
+        last = time.perf_counter()
         for acc in run:
-            if handoff is not None and acc.level > 0:
-                handed = handoff.offer(acc)
+            # from the first failure on; before it too where a loop step took longer than
+            # a finish attempt takes (large systems: each BVP solve costs seconds)
+            slow = time.perf_counter() - last >= early
+            if handoff is not None and (acc.level > 0 or slow):
+                handed = handoff.offer(acc, slow)
                 if handed is not None:
                     return handed_off(run.result, acc), handed
+            last = time.perf_counter()
     except KeyboardInterrupt:
         run.interrupted()
     return run.result, None
@@ -425,7 +432,12 @@ class HandOff:
     """The fast strategy's test of a loop solution: is its structure accepted?
 
     A structure read from the loop (and the structure with the short arcs that the
-    control's bumps announce) is evaluated again only once the loop's tf has dropped by
+    control's bumps announce).  A loop step that took ``handoff.early_step_seconds`` or
+    more offers its solution before the first failure too, and for a linear
+    time-invariant problem its structure is then read whatever the control's time inside
+    its bounds: the minimum-energy control −½R⁻¹Bᵀp has the form of the time-optimal
+    switching function Bᵀ exp(−Aᵀt) p₀, so its sign changes place the switches before it
+    saturates, and the exact finish (toc_cli.finish.exact_linear) takes it from there is evaluated again only once the loop's tf has dropped by
     ``handoff.retry`` since its last try: a structure that fails from a loop solution
     far above the optimum (the finish's Newton stalls) often finishes from a closer one.
     A bumped try does not block the same structure read later.
@@ -437,12 +449,15 @@ class HandOff:
         self.tried: dict = {}                    # structure -> the loop's tf when last tried
         self.bumped: dict = {}                   # likewise, the bumped structures
         self.flow: Flow | None = None            # compiled at the first evaluation
+        self._linear = tuning.exact.enabled and linear_system(problem) is not None
 
-    def offer(self, acc: Accepted) -> Candidate | None:
-        """The accepted candidate from this loop solution, or None."""
+    def offer(self, acc: Accepted, slow: bool = False) -> Candidate | None:
+        """The accepted candidate from this loop solution (``slow``: its step took at least
+        ``handoff.early_step_seconds``), or None."""
         p, best, tn = self.problem, acc.solution, self.tuning
         t, u = sampled_control(acc.system, best, tn.structure.samples)
-        guess, _ = read_structure(p, (t, u), best.tf, max_interior=tn.handoff.max_interior, tune=tn.structure)
+        max_interior = 1.0 if slow and self._linear else tn.handoff.max_interior
+        guess, _ = read_structure(p, (t, u), best.tf, max_interior=max_interior, tune=tn.structure)
         if guess is None:
             return None
         for seed, bump in ((guess, False), (with_bumps(p, t, u, guess, tn.structure), True)):
