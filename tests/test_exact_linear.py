@@ -33,7 +33,7 @@ def chain_seed(n: int, scale: float):
 
 
 def chain_replay_mp(n: int, switches, tf, digits: int = 80):
-    """x(tf) of the n-chain under u = -1, +1, ... (switches as strings): the Taylor
+    """x(tf) of the n-chain under u = -1, +1, ... (switches as strings or doubles): the Taylor
     polynomial of each arc, exact for x⁽ⁿ⁾ = u, in mpmath (independent of arb and of
     the matrix exponential)."""
     with mp.workdps(digits):
@@ -77,7 +77,7 @@ def test_the_chain_is_finished_to_its_closed_form_from_a_perturbed_seed(n):
     assert np.max(np.abs(np.array(x_mp))) < 1e-25
     assert np.allclose(er.grid_x[:, -1], x_mp, atol=1e-25)
     # rounding the switch times to double misses (a 24-chain by far more than terminal_tol)
-    x_double = chain_replay_mp(n, [repr(float(s)) for s in res.exact[0][0]], repr(float(res.exact[1])))
+    x_double = chain_replay_mp(n, [float(s) for s in res.exact[0][0]], float(res.exact[1]))   # the doubles
     assert er.double_miss == pytest.approx(np.linalg.norm(x_double), rel=1e-6)
     if n == 24:
         assert er.double_miss > 1e-6
@@ -170,6 +170,39 @@ def test_the_harmonic_oscillator_against_its_closed_form(problems_dir):
     assert res.bb.tf == pytest.approx(tf, rel=1e-13)
     nec = conditions_exact(p, linear_system(p), res.bb, res.prec)
     assert nec.consistent, nec.failures
+
+
+@pytest.mark.slow     # the closed form's search over 208 arc counts takes about 20 s
+def test_a_long_oscillating_horizon_keeps_the_costate_balls_tight():
+    """The harmonic oscillator from (-200, 200): 141 switches over tf = 443.9.  A ball
+    stepped by exp(Aᵀh) 2000 times grows like exp(tf) (entrywise absolute values of a
+    rotation); re-anchored from tf every few steps it stays tight, and the true optimum
+    is not refuted by round-off."""
+    a = 200.0
+    text = (f"name: h\nstates: [x1, x2]\ncontrols: [u]\ndynamics:\n  x1: x2\n  x2: -x1 + u\nbounds:\n"
+            f"  u: [-1, 1]\ninitial:\n  x1: {-a}\n  x2: {a}\nfinal:\n  x1: 0\n  x2: 0\nsolver:\n  tf0: 10\n")
+    p = problem_from_text(text)
+    ls = linear_system(p)
+    tf, sw, first = harmonic_oscillator_optimum((-a, a), max_arcs=int(a) + 8)
+    values = [np.array([first * (-1) ** k for k in range(len(sw) + 1)])]
+    res = finish_exact(p, ls, BangBang(values=values, switches=[np.array(sw) * 1.0001], tf=tf * 1.0001))
+    assert res.bb is not None and res.bb.tf == pytest.approx(tf, rel=1e-13)
+    nec = conditions_exact(p, ls, res.bb, res.prec)
+    assert nec.consistent, nec.failures
+    assert nec.hamiltonian_spread < 1e-20
+
+
+def test_the_conditions_refute_a_costate_scaled_off_h_equal_zero():
+    """H = 1 + pᵀf must vanish (free tf): the exact 12-chain answer with its multipliers
+    tripled keeps every sign right but has H = -2."""
+    p = problem_from_text(chain_text(12))
+    ls = linear_system(p)
+    res = finish_exact(p, ls, chain_seed(12, 1.001))
+    sw, tf, nu = res.bb.exact
+    tripled = BangBang(values=res.bb.values, switches=res.bb.switches, tf=res.bb.tf,
+                       exact=(sw, tf, tuple(mp.nstr(3 * mp.mpf(s), 80) for s in nu)))
+    nec = conditions_exact(p, ls, tripled, res.prec)
+    assert not nec.consistent and any("not 0" in f for f in nec.failures), nec.failures
 
 
 @pytest.mark.slow

@@ -90,8 +90,8 @@ class _System:
         self.B = arb_mat([[arb(v) for v in row] for row in ls.B])
         self.c = [arb(v) for v in ls.c]
         self.fixed = list(problem.fixed)
-        self.xf = [arb(repr(float(problem.final[i]))) for i in self.fixed]
-        self.x0 = arb_mat([[arb(repr(float(v)))] for v in problem.initial] + [[1]])
+        self.xf = [arb(float(problem.final[i])) for i in self.fixed]
+        self.x0 = arb_mat([[arb(float(v))] for v in problem.initial] + [[1]])
         # [[A, 0], [0, 0]]: A applied to an augmented direction [v; 0]
         self.A_aug = arb_mat(n + 1, n + 1)
         for i in range(n):
@@ -106,7 +106,7 @@ class _System:
         w = self._w.get(key)
         if w is None:
             arb = _flint().arb
-            w = [sum((self.B[i, j] * arb(repr(key[j])) for j in range(self.m)), arb(0)) + self.c[i]
+            w = [sum((self.B[i, j] * arb(key[j]) for j in range(self.m)), arb(0)) + self.c[i]
                  for i in range(self.n)]
             self._w[key] = w
         return w
@@ -381,7 +381,7 @@ def finish_exact(problem: Problem, ls: LinearSystem, seed: BangBang,
     deadline = time.perf_counter() + tune.max_seconds
     prec = tune.prec_bits + 6 * problem.n        # the sensitivities span more orders as n grows
     with _Precision(prec):
-        z = [fl.arb(repr(float(t))) for sw in seed.switches for t in sw] + [fl.arb(repr(float(seed.tf)))]
+        z = [fl.arb(float(t)) for sw in seed.switches for t in sw] + [fl.arb(float(seed.tf))]
     zs, prec, it1, why = _newton(problem, ls, values, z, K, False, tune, prec, deadline)
     if zs is None:
         return ExactResult(None, why, prec, it1)
@@ -454,12 +454,16 @@ def _from_strings(switch_strings, tf_string):
 
 def _miss(sy: _System, X):
     """(upper bound of the norm, miss vector as floats)."""
-    parts, vec = [], []
+    import math
+
+    fl = _flint()
+    total, vec = fl.arb(0), []
     for r, i in enumerate(sy.fixed):
         d = X[i, 0] - sy.xf[r]
-        parts.append(float(abs(d).upper()))
+        total += d * d
         vec.append(float(d.mid()))
-    return float(np.sqrt(sum(p * p for p in parts))), np.array(vec)
+    bound = float(total.sqrt().upper()) if total.is_finite() else float("inf")
+    return math.nextafter(bound, math.inf), np.array(vec)     # rounded up: still a bound
 
 
 def replay_exact(problem: Problem, ls: LinearSystem, values, switch_strings, tf_string, prec: int,
@@ -476,8 +480,8 @@ def replay_exact(problem: Problem, ls: LinearSystem, values, switch_strings, tf_
         if st is None:
             raise ValueError("the switch times are out of order or outside [0, tf]")
         miss, vec = _miss(sy, st["X"])
-        rounded = [[fl.arb(repr(float(t))) for t in sw] for sw in taus]
-        st_d = _propagate(sy, values, rounded, fl.arb(repr(float(tf))), jac=False)
+        rounded = [[fl.arb(float(t)) for t in sw] for sw in taus]
+        st_d = _propagate(sy, values, rounded, fl.arb(float(tf)), jac=False)
         double_miss = _miss(sy, st_d["X"])[0] if st_d is not None else float("inf")
         uniform = _on_uniform(sy, st, tf, grid_points)
         pts = {float(k * float(tf) / (grid_points - 1)): _floats(X, sy.n) for k, X in enumerate(uniform)}
@@ -505,8 +509,9 @@ def _on_uniform(sy: _System, st, tf, N: int) -> list:
         b = float(times[s + 1].mid())
         M = sy.augmented(u)
         Y = None
+        steps = 0
         while k < N and (k * hf < b or s == len(u_seg) - 1):
-            if Y is None:
+            if Y is None or steps % _ANCHOR == 0:     # from the segment's start: the balls do not grow
                 Y = (M * (k * h - times[s])).exp() * Xs[s]
             else:
                 key = tuple(u)
@@ -515,7 +520,14 @@ def _on_uniform(sy: _System, st, tf, N: int) -> list:
                 Y = step[key] * Y
             out.append(Y)
             k += 1
+            steps += 1
     return out
+
+
+#: Grid steps between two exponentials taken from a known point (a segment's start, tf):
+#: a ball stepped by a matrix grows by the matrix's entrywise absolute values at every
+#: step (a rotation's radius like exp(t)), so the stepping starts afresh every so often.
+_ANCHOR = 32
 
 
 def conditions_exact(problem: Problem, ls: LinearSystem, bb: BangBang, prec: int,
@@ -546,6 +558,8 @@ def conditions_exact(problem: Problem, ls: LinearSystem, bb: BangBang, prec: int
         Bt = fl.arb_mat([[sy.B[i, c] for i in range(n)] + [0] for c in range(m)])
         p, ps = nu, [None] * N
         for k in range(N - 1, -1, -1):
+            if (N - 1 - k) % _ANCHOR == 0:
+                p = (At * (tf - k * (tf / (N - 1)))).exp() * nu
             ps[k] = p
             p = E * p
         sig, Hs, P = np.zeros((m, N)), np.zeros(N), np.zeros((n, N))
@@ -571,13 +585,28 @@ def conditions_exact(problem: Problem, ls: LinearSystem, bb: BangBang, prec: int
                     wrong += 1
                 elif not (s > 0 or s < 0):
                     undecided[c] += 1
-        at_switch = []
+        at_switch, backward = [], []
+        ABt = fl.arb_mat([[(sy.A * sy.B)[i, c] for i in range(n)] + [0] for c in range(m)])
         for c, sw in enumerate(taus):
             big = max(1e-300, float(np.max(np.abs(sig[c]))))
-            at_switch.append([float(abs((Bt * ((At * (tf - tau)).exp() * nu))[c, 0]).upper()) / big for tau in sw])
+            row = []
+            for k, tau in enumerate(sw):
+                pt = (At * (tf - tau)).exp() * nu
+                row.append(float(abs((Bt * pt)[c, 0]).upper()) / big)
+                # dσ/dt = −(A b_c)ᵀ p: falls through 0 where u goes up to hi, rises where down
+                rate = -(ABt * pt)[c, 0]
+                up = values[c][k + 1] > values[c][k]
+                if (up and rate > 0) or (not up and rate < 0):
+                    backward.append(problem.controls[c])
+            at_switch.append(row)
     frac = wrong / checked if checked else 0.0
     spread = float(np.max(Hs) - np.min(Hs))
     fails = _failures(frac, spread, at_switch, [], None, tune)
+    if not abs(float(np.mean(Hs))) < tune.hamiltonian_spread:       # free tf: H = 0 (p0 = 1)
+        fails += (f"H is {float(np.mean(Hs)):.1e}, not 0 (tf is free)",)
+    if backward:
+        fails += (f"{', '.join(sorted(set(backward)))} switches against its switching function's "
+                  f"direction (σ̇ of the wrong sign at a switch)",)
     flat = [problem.controls[c] for c in range(m) if per_control[c] and undecided[c] == per_control[c]]
     if flat:   # σ's sign known nowhere: a control that does not set tf (toc_cli.check.necessary's family)
         fails += (f"the switching function of {', '.join(flat)} vanishes on [0, tf]",)

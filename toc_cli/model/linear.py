@@ -4,9 +4,12 @@ Where every right-hand side is affine in the states and the controls with numeri
 coefficients (no sign(), no ``t`` other than as a state of its own, no
 constraints), the flow of a piecewise-constant control is a product of matrix
 exponentials, and toc_cli.finish.exact_linear evaluates its candidates in ball
-arithmetic.  The coefficients are kept as decimal strings of
-:data:`DIGITS` significant digits (the value sympy holds, not its double
-rounding), so the exact evaluation starts from the problem's own numbers.
+arithmetic.  The coefficients are kept as decimal strings of :data:`DIGITS`
+significant digits of the value toc holds: a rational such as x/3 exactly, a
+decimal written in the file (and a constant computed from one) as its nearest
+double, the number the floating-point solver uses too; the boundary values and
+bounds are doubles as well.  "Exact" is relative to those numbers: a coefficient
+0.1 is 0.1000000000000000055511..., which moves a tf by about 1e-17 (relative).
 """
 
 from __future__ import annotations
