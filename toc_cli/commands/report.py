@@ -180,7 +180,8 @@ def compare_rows(summaries: list[dict]) -> list[dict]:
             verdict = "accepted" if c["accepted"] else f"not accepted: {c['reason']}"
             rows.append({"problem": s["problem"], "method": f"toc candidate: {c['source']} ({verdict})",
                          "source": s["output"], "tf": c["tf"],
-                         "rel_diff": (c["tf"] - ref) / ref if (ref and c["tf"] == c["tf"]) else None,
+                         "rel_diff": ((c["tf"] - ref) / ref if (ref and c["tf"] is not None and c["tf"] == c["tf"])
+                                      else None),                 # a row not evaluated may have no tf
                          "terminal_miss": c["terminal_miss"] if c["verified"] else None, "bvp_solves": None,
                          "seconds": c["seconds"]})
         sm = s.get("smoothed_model")
