@@ -30,22 +30,13 @@ from pathlib import Path
 
 ROOT_ = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT_ / "tests"))
-from analytic import chain_of_integrators_optimum  # noqa: E402  (the closed form of the chains)
+from analytic import chain_of_integrators_optimum, chain_yaml  # noqa: E402  (the chains and their closed form)
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS = ["harmonic_oscillator", "robot_arm", "double_spring_mass", "f8_aircraft", "f8_aircraft_garrard"]
 #: A constant of each seed file changed by ``--set`` (the variant rows).
 VARIANTS = {"robot_arm": "constants.L=5.5", "double_spring_mass": "constants.mu=0.8",
             "f8_aircraft": "constants.c13=0.01", "f8_aircraft_garrard": "constants.c13=0.1"}
-
-
-def chain_yaml(n: int) -> str:
-    states = [f"x{i}" for i in range(1, n + 1)]
-    dyn = "\n".join(f"  {s}: {states[i + 1] if i + 1 < n else 'u'}" for i, s in enumerate(states))
-    init = "\n".join(f"  {s}: {1 if i == 0 else 0}" for i, s in enumerate(states))
-    fin = "\n".join(f"  {s}: 0" for s in states)
-    return (f"name: chain{n}\nstates: [{', '.join(states)}]\ncontrols: [u]\ndynamics:\n{dyn}\n"
-            f"bounds:\n  u: [-1, 1]\ninitial:\n{init}\nfinal:\n{fin}\nsolver:\n  tf0: 30\n")
 
 
 def spring_chain_yaml(masses: int) -> str:
@@ -75,6 +66,14 @@ def run(cmd: list[str], env: dict, timeout: float) -> tuple[dict | None, float]:
     wall = time.perf_counter() - t0
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
     return (json.loads(lines[-1]) if lines else None), wall
+
+
+def solve_text(text: str, path: Path, env: dict, limit: float) -> tuple[dict, float]:
+    """Write ``text`` to ``path`` and solve it with ``--time-limit limit``: (summary, wall s)."""
+    path.write_text(text)
+    s, wall = run(toc("solve", path, "--json", "-o", path.with_suffix(".h5"), "--time-limit", limit), env,
+                  limit + 120)
+    return s or {"status": "no output", "message": "the process gave no summary"}, wall
 
 
 def toc(*args) -> list[str]:
@@ -125,11 +124,7 @@ def main() -> int:
                "| n | status | tf | exact tf | rel. error | BVP solves | wall s | message |",
                "|---|---|---|---|---|---|---|---|"]
         for n in [int(k) for k in a.chains.split(",") if k.strip()]:
-            f = Path(d) / f"chain{n}.yaml"
-            f.write_text(chain_yaml(n))
-            s, wall = run(toc("solve", f, "--json", "-o", Path(d) / "c.h5", "--time-limit", a.chain_limit),
-                          env, a.chain_limit + 120)
-            s = s or {"status": "no output", "message": "the process gave no summary"}
+            s, wall = solve_text(chain_yaml(n), Path(d) / f"chain{n}.yaml", env, a.chain_limit)
             exact = chain_of_integrators_optimum(n)[0]
             err = abs(s["tf"] - exact) / exact if s.get("tf") else None
             row = {"n": n, "status": s.get("status"), "tf": s.get("tf"), "exact_tf": exact, "rel_error": err,
@@ -142,11 +137,7 @@ def main() -> int:
                    f"--time-limit {a.chain_limit:g})", "",
                "| masses | states | status | tf | BVP solves | wall s | message |", "|---|---|---|---|---|---|---|"]
         for k in [int(v) for v in a.spring_chains.split(",") if v.strip()]:
-            f = Path(d) / f"spring{k}.yaml"
-            f.write_text(spring_chain_yaml(k))
-            s, wall = run(toc("solve", f, "--json", "-o", Path(d) / "s.h5", "--time-limit", a.chain_limit),
-                          env, a.chain_limit + 120)
-            s = s or {"status": "no output", "message": "the process gave no summary"}
+            s, wall = solve_text(spring_chain_yaml(k), Path(d) / f"spring{k}.yaml", env, a.chain_limit)
             row = {"masses": k, "states": 2 * k, "status": s.get("status"), "tf": s.get("tf"),
                    "bvp_solves": s.get("bvp_solves"), "wall": wall, "message": (s.get("message") or "")[:160]}
             report["spring_chains"].append(row)

@@ -426,6 +426,17 @@ def chain_of_integrators_optimum(n: int, d: float = 1.0, digits: int = 50):
     return float(tf), [float(s) for s in switches], -float(np.sign(d))
 
 
+def chain_yaml(n: int) -> str:
+    """The problem file of :func:`chain_of_integrators_optimum`: x1..xn, x_n' = u, |u| <= 1,
+    from x1 = 1 (the rest 0) to rest at 0, tf0 = 30."""
+    states = [f"x{i}" for i in range(1, n + 1)]
+    dyn = "\n".join(f"  {s}: {states[i + 1] if i + 1 < n else 'u'}" for i, s in enumerate(states))
+    init = "\n".join(f"  {s}: {1 if i == 0 else 0}" for i, s in enumerate(states))
+    fin = "\n".join(f"  {s}: 0" for s in states)
+    return (f"name: chain{n}\nstates: [{', '.join(states)}]\ncontrols: [u]\ndynamics:\n{dyn}\n"
+            f"bounds:\n  u: [-1, 1]\ninitial:\n{init}\nfinal:\n{fin}\nsolver:\n  tf0: 30\n")
+
+
 def chain_of_integrators_exact(n: int, d: float = 1.0, digits: int = 50):
     """:func:`chain_of_integrators_optimum`'s tf and switch times as mpmath numbers of
     ``digits`` digits."""

@@ -8,22 +8,14 @@ import subprocess
 import mpmath as mp
 import numpy as np
 import pytest
-from analytic import chain_of_integrators_exact, double_integrator_optimum, harmonic_oscillator_optimum
+from analytic import chain_of_integrators_exact, chain_yaml as chain_text, double_integrator_optimum, \
+    harmonic_oscillator_optimum
 from conftest import ROOT, toc_cmd
 
 from toc_cli.finish.exact_linear import conditions_exact, finish_exact, replay_exact
 from toc_cli.model.linear import linear_system
 from toc_cli.model.problem import problem_from_text
 from toc_cli.model.structure import BangBang
-
-
-def chain_text(n: int) -> str:
-    states = [f"x{i}" for i in range(1, n + 1)]
-    dyn = "\n".join(f"  {s}: {states[i + 1] if i + 1 < n else 'u'}" for i, s in enumerate(states))
-    init = "\n".join(f"  {s}: {1 if i == 0 else 0}" for i, s in enumerate(states))
-    fin = "\n".join(f"  {s}: 0" for s in states)
-    return (f"name: chain{n}\nstates: [{', '.join(states)}]\ncontrols: [u]\ndynamics:\n{dyn}\n"
-            f"bounds:\n  u: [-1, 1]\ninitial:\n{init}\nfinal:\n{fin}\nsolver:\n  tf0: 30\n")
 
 
 def chain_seed(n: int, scale: float):

@@ -196,16 +196,11 @@ def _evaluate_exact(problem: Problem, ls, seed: BangBang, policy: Policy, source
     t0 = time.perf_counter()
     res = finish_exact(problem, ls, seed, tuning.exact)
 
-    def rejected(reason, structure=None, replay=None, necessary=None):
-        return Candidate(source=source, seed=seed, structure=structure, tf=structure.tf if structure else seed.tf,
-                         replay=replay, necessary=necessary or NecessaryConditions.unchecked(reason),
-                         accepted=False, reason=reason, seconds=time.perf_counter() - t0)
-
     bb = res.bb
     if bb is None:
-        return rejected(res.reason)
+        return _rejected(source, seed, t0, res.reason)
     if worse_than_loop(problem, bb.tf, policy.loop_tf, None, tuning):
-        return rejected(_slower(bb.tf, policy.loop_tf), bb)
+        return _rejected(source, seed, t0, _slower(bb.tf, policy.loop_tf), bb)
     switch_text, tf_text, _ = bb.exact
     er = replay_exact(problem, ls, bb.values, switch_text, tf_text, res.prec + 64, tuning.verify.grid_points)
     rep = Replay(t=er.grid, x=er.grid_x, terminal_miss=er.terminal_miss, miss_vector=er.miss_vector,
@@ -221,23 +216,24 @@ def _evaluate_exact(problem: Problem, ls, seed: BangBang, policy: Policy, source
                      verified=rep.verified(tuning.verify), note=note)
 
 
+def _rejected(source: str, seed: BangBang, t0: float, reason: str, structure: BangBang | None = None) -> Candidate:
+    """A candidate refused before its replay (its finish failed, or it is slower than the loop)."""
+    return Candidate(source=source, seed=seed, structure=structure, tf=structure.tf if structure else seed.tf,
+                     replay=None, necessary=NecessaryConditions.unchecked(reason), accepted=False, reason=reason,
+                     seconds=time.perf_counter() - t0)
+
+
 def _evaluate_float(problem: Problem, seed: BangBang, policy: Policy, source: str, flow: Flow | None,
                     tuning: Tuning) -> Candidate:
     """The finish, replay and necessary conditions in floating point (see :func:`evaluate`)."""
     t0 = time.perf_counter()
     flow = flow or Flow(problem, tuning.roundoff)
 
-    def rejected(reason, structure=None, replay=None, necessary=None):
-        return Candidate(source=source, seed=seed, structure=structure,
-                         tf=structure.tf if structure else seed.tf,
-                         replay=replay, necessary=necessary or NecessaryConditions.unchecked(reason),
-                         accepted=False, reason=reason, seconds=time.perf_counter() - t0)
-
     bb, why, note = _finish(problem, flow, seed, policy, tuning)
     if bb is None:
-        return rejected(why)
+        return _rejected(source, seed, t0, why)
     if worse_than_loop(problem, bb.tf, policy.loop_tf, None, tuning):
-        return rejected(_slower(bb.tf, policy.loop_tf), bb)
+        return _rejected(source, seed, t0, _slower(bb.tf, policy.loop_tf), bb)
     job = _start_comparison(problem, policy, bb, tuning)
     rep = replay_bang_bang(problem, bb.values, bb.switches, bb.tf, on_grid=policy.replay_grid,
                            tune=tuning.verify)

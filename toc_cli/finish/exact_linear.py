@@ -51,9 +51,11 @@ class ExactResult:
     bb: BangBang | None
     reason: str = ""
     prec: int = 0
-    iterations: int = 0
-    #: The answer's switch times and tf as decimal strings (per control; then tf).
-    exact: tuple | None = None
+
+    @property
+    def exact(self) -> tuple | None:
+        """The answer's switch times (per control) and tf as decimal strings."""
+        return None if self.bb is None else self.bb.exact[:2]
 
 
 def _flint():
@@ -127,7 +129,7 @@ class _System:
         return _flint().arb_mat([[x] for x in v] + [[0]])
 
 
-def _events(values, switches) -> list[tuple[int, int]]:
+def _events(switches) -> list[tuple[int, int]]:
     """(control, switch index) in the finish's order: control by control (BangBang.z)."""
     return [(c, k) for c, sw in enumerate(switches) for k in range(len(sw))]
 
@@ -139,7 +141,7 @@ def _propagate(sy: _System, values, taus, tf, jac: bool):
     are out of order or outside [0, tf]."""
     fl = _flint()
     arb_mat = fl.arb_mat
-    ev = _events(values, taus)
+    ev = _events(taus)
     for c, sw in enumerate(taus):
         if any(not (sw[k] < sw[k + 1]) for k in range(len(sw) - 1)):
             return None
@@ -181,7 +183,7 @@ def _propagate(sy: _System, values, taus, tf, jac: bool):
     return out
 
 
-def _columns(sy: _System, values, state, ev):
+def _columns(sy: _System, state, ev):
     """Per event: ∂x(tf)/∂τ, v = exp(A(tf − τ)) b_c and A v (top n of augmented columns)."""
     n = sy.n
     dx, v, Av = [], [], []
@@ -210,16 +212,16 @@ def _residual_and_jacobian(sy: _System, values, z, K: int, with_nu: bool):
     fl = _flint()
     arb_mat = fl.arb_mat
     taus, k = [], 0
-    for sw in values:
-        taus.append(z[k:k + len(sw) - 1])
-        k += len(sw) - 1
+    for arcs in values:                         # a control with j arcs has j - 1 switches
+        taus.append(z[k:k + len(arcs) - 1])
+        k += len(arcs) - 1
     tf = z[K]
     st = _propagate(sy, values, taus, tf, jac=True)
     if st is None:
         return None
     n, q, fixed = sy.n, len(sy.fixed), sy.fixed
-    ev = _events(values, taus)
-    dx, v, Av = _columns(sy, values, st, ev)
+    ev = _events(taus)
+    dx, v, Av = _columns(sy, st, ev)
     g = _g(sy, st)
     x = [st["X"][i, 0] for i in range(n)]
     rows = q + (K + 1 if with_nu else 0)
@@ -259,7 +261,7 @@ class _PrecisionShort(Exception):
     """The linear solve cannot be carried out at this precision."""
 
 
-def _solve(J, F, minimum_norm: bool):
+def _solve(J, F):
     """The Newton step d with J d = −F (square), the minimum-norm one (wide), or the
     least-squares one (tall); _PrecisionShort where the balls do not separate it from 0."""
     fl = _flint()
@@ -284,12 +286,12 @@ def _solve(J, F, minimum_norm: bool):
     return out
 
 
-def _natural(J, F, with_nu: bool) -> float:
+def _natural(J, F) -> float:
     """max |J⁻¹ F| with the current Jacobian: the simplified Newton correction at a trial
     point (Deuflhard's natural monotonicity test, affine invariant where the residual's
     scales span many orders); inf where it cannot be solved."""
     try:
-        return max(abs(float(x.mid())) for x in _solve(J, F, minimum_norm=not with_nu))
+        return max(abs(float(x.mid())) for x in _solve(J, F))
     except _PrecisionShort:
         return float("inf")
 
@@ -305,8 +307,7 @@ def _mid(x):
 def _newton(problem: Problem, ls: LinearSystem, values, z, K: int, with_nu: bool, tune: ExactTuning,
             prec: int, deadline: float):
     """Damped Newton on the target alone (``with_nu`` False, minimum-norm steps) or on the
-    whole KKT system; returns (z as midpoint strings, prec, iterations, '') or (None, ...,
-    why).  The precision doubles where a step cannot be solved at it."""
+    whole KKT system; returns (z as midpoint strings, prec, '') or (None, prec, why).  The precision doubles where a step cannot be solved at it."""
     scale = max(1.0, problem.boundary_max)
 
     def text(z):
@@ -323,15 +324,15 @@ def _newton(problem: Problem, ls: LinearSystem, values, z, K: int, with_nu: bool
                 got = _residual_and_jacobian(sy, values, z, K, with_nu)
                 while it < tune.max_newton:
                     if time.perf_counter() > deadline:
-                        return None, prec, it, f"the exact finish reached its time bound (exact.max_seconds = " \
+                        return None, prec, f"the exact finish reached its time bound (exact.max_seconds = " \
                                                f"{tune.max_seconds:g} s)"
                     if got is None:
-                        return None, prec, it, "the switch times left their order"
+                        return None, prec, "the switch times left their order"
                     F, J, _, _ = got
                     m0 = _merit(F, len(sy.fixed), scale)
                     if m0 <= tune.tol:
-                        return text(z), prec, it, ""
-                    d = _solve(J, F, minimum_norm=not with_nu)
+                        return text(z), prec, ""
+                    d = _solve(J, F)
                     size = max(abs(float(x.mid())) for x in d)
                     it += 1
                     alpha, accepted = 1.0, False
@@ -339,21 +340,21 @@ def _newton(problem: Problem, ls: LinearSystem, values, z, K: int, with_nu: bool
                         trial = [_mid(zi + alpha * di) for zi, di in zip(z, d)]
                         got = _residual_and_jacobian(sy, values, trial, K, with_nu)
                         if got is not None and (_merit(got[0], len(sy.fixed), scale) < m0 * (1 - 1e-4 * alpha)
-                                                or _natural(J, got[0], with_nu) < (1 - alpha / 2) * size):
+                                                or _natural(J, got[0]) < (1 - alpha / 2) * size):
                             z, accepted = trial, True         # its residual and Jacobian are the next ones
                             break
                         alpha /= 2
                     if not accepted:
                         if m0 > tune.stall_residual:      # far from a solution: no precision helps
-                            return None, prec, it, (f"the exact Newton stalled at a residual of {m0:.1e} "
+                            return None, prec, (f"the exact Newton stalled at a residual of {m0:.1e} "
                                                     f"(a seed too far, or another structure)")
                         raise _PrecisionShort             # near one: round-off of this precision
                     zs = text(z)
-                return None, prec, it, f"the exact finish did not converge in exact.max_newton = {tune.max_newton}"
+                return None, prec, f"the exact finish did not converge in exact.max_newton = {tune.max_newton}"
             except _PrecisionShort:
                 zs = text(z)
         if prec * 2 > tune.max_prec_bits:
-            return None, prec, it, (f"the exact finish needs more than exact.max_prec_bits = "
+            return None, prec, (f"the exact finish needs more than exact.max_prec_bits = "
                                     f"{tune.max_prec_bits} bits")
         prec *= 2
 
@@ -382,23 +383,23 @@ def finish_exact(problem: Problem, ls: LinearSystem, seed: BangBang,
     prec = tune.prec_bits + 6 * problem.n        # the sensitivities span more orders as n grows
     with _Precision(prec):
         z = [fl.arb(float(t)) for sw in seed.switches for t in sw] + [fl.arb(float(seed.tf))]
-    zs, prec, it1, why = _newton(problem, ls, values, z, K, False, tune, prec, deadline)
+    zs, prec, why = _newton(problem, ls, values, z, K, False, tune, prec, deadline)
     if zs is None:
-        return ExactResult(None, why, prec, it1)
+        return ExactResult(None, why, prec)
     with _Precision(prec):
         sy = _System(problem, ls)
         z = [fl.arb(s) for s in zs]
         got = _residual_and_jacobian(sy, values, z, K, False)
         if got is None:
-            return ExactResult(None, "the switch times left their order", prec, it1)
+            return ExactResult(None, "the switch times left their order", prec)
         F, J, st, (v, g) = got
         nu0 = _multipliers(sy, v, g, K)
         if nu0 is None:
-            return ExactResult(None, "no multipliers make the switching functions vanish at the switches", prec, it1)
+            return ExactResult(None, "no multipliers make the switching functions vanish at the switches", prec)
         z = z + nu0
-    zs, prec, it2, why = _newton(problem, ls, values, z, K, True, tune, prec, deadline)
+    zs, prec, why = _newton(problem, ls, values, z, K, True, tune, prec, deadline)
     if zs is None:
-        return ExactResult(None, why, prec, it1 + it2)
+        return ExactResult(None, why, prec)
     exact_sw, k = [], 0
     with _Precision(prec):
         for sw in seed.switches:
@@ -407,7 +408,7 @@ def finish_exact(problem: Problem, ls: LinearSystem, seed: BangBang,
         tf_s = fl.arb(zs[K]).str(tune.digits, radius=False)
     bb = BangBang(values=values, switches=[np.array([float(s) for s in sw], float) for sw in exact_sw],
                   tf=float(tf_s), exact=(tuple(exact_sw), tf_s, tuple(zs[K + 1:])))
-    return ExactResult(bb, "", prec, it1 + it2, exact=(tuple(exact_sw), tf_s))
+    return ExactResult(bb, "", prec)
 
 
 def _multipliers(sy: _System, v, g, K: int):
