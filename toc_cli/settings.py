@@ -74,6 +74,10 @@ class LoopTuning:
     alpha_slack: float = 1e-9
     #: Relative tolerance of the Riccati integration of the warm start (eqs 14–16).
     warm_rtol: float = 1e-8
+    #: TPBVPs of at most this many equations (2n) are solved with a banded LU
+    #: (toc_cli.loop.collocation), larger ones with scipy's solve_bvp (sparse LU).  Measured
+    #: on chains of integrators: the band is 2.2x faster at 36 equations, slower at 48.
+    banded_max_equations: int = 40
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The minimum-time loop of the paper's Fig. 1 on scipy's ``solve_bvp``.
+"""The minimum-time loop of the paper's Fig. 1 (its TPBVPs solved by toc_cli.loop.collocation).
 
 Each step solves the fixed-tf minimum-energy TPBVP (eqs 8–9, 18–20) with the
 boundary conditions (4)–(5) (a free final state has p_i(tf) = 0):
@@ -24,12 +24,12 @@ from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
-from scipy.integrate import solve_bvp
 
 from ..model.pmp import PMPSystem
 from ..model.problem import Problem
 from ..settings import DEFAULT, LoopTuning, SolveOptions
 from ..status import Status
+from .collocation import solve_separated
 from .warmstart import WarmStart
 
 
@@ -144,7 +144,10 @@ class _NonFinite(Exception):
 
 
 class TPBVP:
-    """Boundary conditions (4)–(5) and one ``solve_bvp`` call."""
+    """Boundary conditions (4)–(5) and one collocation solve: toc_cli.loop.collocation's
+    banded one up to ``loop.banded_max_equations`` equations (2n), scipy's ``solve_bvp``
+    (the same algorithm on a sparse LU) above, where the dense band costs more than the
+    sparse factors of a large, sparsely coupled system."""
 
     def __init__(self, problem: Problem, tune: LoopTuning = DEFAULT.loop):
         n = problem.n
@@ -197,7 +200,7 @@ class TPBVP:
         max_growth or None); return (BVPSolution or None, nodes, residual, message).
 
         A Newton iterate whose right-hand side is not finite ends the attempt
-        at once (solve_bvp would otherwise refine the mesh up to the node cap
+        at once (the collocation would otherwise refine the mesh up to the node cap
         around the blow-up before giving up); the message names the equation.
         """
         (eta, y), (tol, max_nodes, max_growth) = guess, limits
@@ -217,8 +220,14 @@ class TPBVP:
         with np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
-                res = solve_bvp(fun, self.bc, eta, y, fun_jac=jac, bc_jac=self.bc_jac, tol=tol,
-                                max_nodes=max_nodes)
+                if 2 * self.n <= self.tune.banded_max_equations:
+                    res = solve_separated(fun, self.bc, eta, y, fun_jac=jac, bc_jac=self.bc_jac, na=self.n,
+                                          tol=tol, max_nodes=max_nodes)
+                else:
+                    from scipy.integrate import solve_bvp
+
+                    res = solve_bvp(fun, self.bc, eta, y, fun_jac=jac, bc_jac=self.bc_jac, tol=tol,
+                                    max_nodes=max_nodes)
             except _Diverged:
                 return None, int(len(eta)), float("nan"), (
                     f"Newton iterate diverged (|x| > {self.x_max:g}, {self.tune.x_max_factor:g} x the "

@@ -1,0 +1,151 @@
+"""The loop's banded collocation solver (toc_cli.loop.collocation).
+
+Checked three ways: against scipy's solve_bvp, whose algorithm it follows (same mesh,
+same solution up to round-off), against analytic solutions at points off the mesh, and
+its banded Newton step against a dense solve with a finite-difference Jacobian.
+"""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_bvp
+
+from toc_cli.loop.collocation import _Band, _blocks, _collocation, solve_separated
+
+
+def bratu(x, y):
+    return np.vstack([y[1], -np.exp(y[0])])
+
+
+def bratu_jac(x, y):
+    J = np.zeros((2, 2, x.size))
+    J[0, 1] = 1.0
+    J[1, 0] = -np.exp(y[0])
+    return J
+
+
+def ends(ya, yb):
+    return np.array([ya[0], yb[0]])
+
+
+def ends_jac(ya, yb):
+    return np.array([[1.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.0], [1.0, 0.0]])
+
+
+@pytest.mark.parametrize("start", [0.0, 3.0])
+def test_same_answer_as_solve_bvp(start):
+    """Bratu's problem has two solutions; each guess picks one, as in solve_bvp, on the
+    same refined mesh, with the same solution and residuals up to round-off."""
+    x = np.linspace(0, 1, 5)
+    y = np.full((2, 5), start)
+    ref = solve_bvp(bratu, ends, x, y.copy(), fun_jac=bratu_jac, bc_jac=ends_jac, tol=1e-6)
+    got = solve_separated(bratu, ends, x, y.copy(), fun_jac=bratu_jac, bc_jac=ends_jac, na=1, tol=1e-6)
+    assert got.status == ref.status == 0 and got.success
+    assert got.niter == ref.niter
+    np.testing.assert_array_equal(got.x, ref.x)
+    np.testing.assert_allclose(got.y, ref.y, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.rms_residuals, ref.rms_residuals, rtol=1e-6, atol=1e-15)
+    xs = np.linspace(0, 1, 37)
+    np.testing.assert_allclose(got.sol(xs), ref.sol(xs), rtol=0, atol=1e-12)
+
+
+def test_analytic_off_the_mesh():
+    """y'' = -y, y(0) = 0, y(π/2) = 1: y = sin x, y' = cos x, checked between the nodes."""
+    def fun(x, y):
+        return np.vstack([y[1], -y[0]])
+
+    def jac(x, y):
+        J = np.zeros((2, 2, x.size))
+        J[0, 1], J[1, 0] = 1.0, -1.0
+        return J
+
+    def bc(ya, yb):
+        return np.array([ya[0], yb[0] - 1.0])
+
+    x = np.linspace(0, np.pi / 2, 4)
+    res = solve_separated(fun, bc, x, np.zeros((2, 4)), fun_jac=jac, bc_jac=lambda a, b: ends_jac(a, b),
+                          na=1, tol=1e-8)
+    assert res.success
+    xs = np.linspace(0, np.pi / 2, 101)
+    # atol, not rtol: sin x passes through 0 at the left end
+    np.testing.assert_allclose(res.sol(xs)[0], np.sin(xs), atol=1e-7)
+    np.testing.assert_allclose(res.sol(xs)[1], np.cos(xs), atol=1e-6)
+    assert np.max(res.rms_residuals) < 1e-8
+
+
+def _residual_vector(fun, bc, x, y, na):
+    """The equations in the band's row order: conditions at a, intervals, conditions at b."""
+    h = np.diff(x)
+    res, *_ = _collocation(fun, x, h, y)
+    b = bc(y[:, 0], y[:, -1])
+    return np.concatenate([b[:na], res.ravel(order="F"), b[na:]])
+
+
+def test_banded_step_against_finite_differences():
+    """A nonlinear 3-state system with two conditions at a and one at b: the banded
+    Newton correction equals a dense solve with the central-difference Jacobian."""
+    def fun(x, y):
+        return np.vstack([y[1] * y[2], np.sin(y[0]) + x, -y[0] * y[1] ** 2])
+
+    def jac(x, y):
+        J = np.zeros((3, 3, x.size))
+        J[0, 1], J[0, 2] = y[2], y[1]
+        J[1, 0] = np.cos(y[0])
+        J[2, 0], J[2, 1] = -y[1] ** 2, -2 * y[0] * y[1]
+        return J
+
+    def bc(ya, yb):
+        return np.array([ya[0] - 0.3, ya[1] + 0.2 * ya[2], yb[2] - 1.0])
+
+    def bc_jac(ya, yb):
+        ja = np.array([[1.0, 0, 0], [0, 1.0, 0.2], [0, 0, 0]])
+        jb = np.array([[0.0, 0, 0], [0, 0, 0], [0, 0, 1.0]])
+        return ja, jb
+
+    rng = np.random.default_rng(3)
+    x = np.sort(np.concatenate([[0.0, 1.3], rng.uniform(0, 1.3, 5)]))
+    m, n, na = x.size, 3, 2
+    y = rng.normal(size=(n, m))
+    h = np.diff(x)
+    res, y_mid, f, f_mid = _collocation(fun, x, h, y)
+    band = _Band(n, na, m)
+    left, right = _blocks(jac, x, h, y, y_mid, f, f_mid)
+    ja, jb = bc_jac(y[:, 0], y[:, -1])
+    lu = band.factor(left, right, ja[:na], jb[na:])
+    b = bc(y[:, 0], y[:, -1])
+    step = band.solve(lu, res, b[:na], b[na:])
+    r0 = _residual_vector(fun, bc, x, y, na)
+    J = np.empty((r0.size, y.size))
+    eps = 1e-6
+    for k in range(y.size):
+        d = np.zeros(y.size)
+        d[k] = eps
+        dy = d.reshape(m, n).T                       # unknowns ordered node by node
+        J[:, k] = (_residual_vector(fun, bc, x, y + dy, na) - _residual_vector(fun, bc, x, y - dy, na)) / (2 * eps)
+    dense = np.linalg.solve(J, r0).reshape(m, n).T
+    np.testing.assert_allclose(step, dense, rtol=1e-7, atol=1e-9)
+
+
+def test_statuses_and_bad_arguments():
+    x = np.linspace(0, 1, 5)
+    y = np.zeros((2, 5))
+    few = solve_separated(bratu, ends, x, y, fun_jac=bratu_jac, bc_jac=ends_jac, na=1, tol=1e-10,
+                          max_nodes=8)
+    assert few.status == 1 and not few.success and "mesh nodes" in few.message
+
+    def flat(x, y):
+        return np.zeros_like(y)
+
+    def flat_jac(x, y):
+        return np.zeros((2, 2, x.size))
+
+    # nothing fixes y2: the collocation Jacobian is singular
+    lone = solve_separated(flat, lambda a, b: np.array([a[0], b[0] - 1.0]), x, y, fun_jac=flat_jac,
+                           bc_jac=ends_jac, na=1)
+    assert lone.status == 2 and "singular" in lone.message.lower()
+
+    with pytest.raises(ValueError, match="strictly increasing"):
+        solve_separated(bratu, ends, x[::-1], y, fun_jac=bratu_jac, bc_jac=ends_jac, na=1)
+    with pytest.raises(ValueError, match="not separated"):
+        solve_separated(bratu, ends, x, y, fun_jac=bratu_jac, bc_jac=ends_jac, na=2)
+    with pytest.raises(ValueError, match="shape"):
+        solve_separated(bratu, ends, x, np.zeros((2, 4)), fun_jac=bratu_jac, bc_jac=ends_jac, na=1)
