@@ -149,3 +149,22 @@ def test_statuses_and_bad_arguments():
         solve_separated(bratu, ends, x, y, fun_jac=bratu_jac, bc_jac=ends_jac, na=2)
     with pytest.raises(ValueError, match="shape"):
         solve_separated(bratu, ends, x, np.zeros((2, 4)), fun_jac=bratu_jac, bc_jac=ends_jac, na=1)
+
+
+def test_spline_matches_scipy_hermite():
+    """The solution's cubic equals scipy's Hermite cubic (CubicHermiteSpline) in value and
+    slope, between the nodes, at them, outside the interval, and for a scalar time."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    from toc_cli.loop.collocation import Spline
+
+    rng = np.random.default_rng(7)
+    x = np.sort(np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 9)]))
+    y, yp = rng.normal(size=(3, x.size)), rng.normal(size=(3, x.size))
+    ours, ref = Spline(x, y, yp), CubicHermiteSpline(x, y, yp, axis=1)
+    ts = np.concatenate([np.linspace(-0.1, 1.1, 301), x])
+    np.testing.assert_allclose(ours(ts), ref(ts), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ours(ts, 1), ref(ts, 1), rtol=1e-12, atol=1e-11)
+    np.testing.assert_allclose(ours(x), y, rtol=0, atol=1e-13)
+    assert ours(0.37).shape == (3,)
+    np.testing.assert_allclose(ours(0.37), ref(0.37), rtol=1e-12)

@@ -27,10 +27,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import PPoly
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
-__all__ = ["Result", "solve_separated", "MESSAGES"]
+__all__ = ["Result", "Spline", "solve_separated", "MESSAGES"]
 
 EPS = np.finfo(float).eps
 
@@ -52,14 +51,14 @@ _MAX_MESHES = 10
 @dataclass
 class Result:
     """x : (m,) final mesh; y, yp : (n, m) solution and its derivative there; sol : the
-    cubic spline (scipy PPoly, callable as sol(x) and sol(x, 1)); rms_residuals : (m-1,)
+    cubic :class:`Spline` (sol(x) and sol(x, 1)); rms_residuals : (m-1,)
     RMS of the relative residual on each interval; niter : meshes solved;
     status : 0 converged, 1 too many nodes, 2 singular Jacobian, 3 boundary tolerance."""
 
     x: np.ndarray
     y: np.ndarray
     yp: np.ndarray
-    sol: PPoly
+    sol: "Spline"
     rms_residuals: np.ndarray
     niter: int
     status: int
@@ -205,16 +204,34 @@ def _newton(fun, fun_jac, bc, dbc, band: _Band, x, h, y, tol, bc_tol):
 # ---- residual estimate and mesh refinement --------------------------------------------------
 
 
-def _spline(y, yp, x, h):
-    """The C¹ cubic through (x_i, y_i) with slopes yp_i (the collocation solution)."""
-    slope = (y[:, 1:] - y[:, :-1]) / h
-    t = (yp[:, :-1] + yp[:, 1:] - 2 * slope) / h
-    c = np.empty((4, y.shape[0], x.size - 1))
-    c[0] = t / h
-    c[1] = (slope - yp[:, :-1]) / h - t
-    c[2] = yp[:, :-1]
-    c[3] = y[:, :-1]
-    return PPoly(np.moveaxis(c, 1, 0), x, extrapolate=True, axis=1)
+class Spline:
+    """The C¹ piecewise cubic of a collocation solution: on [x_i, x_{i+1}] the cubic with
+    values y_i, y_{i+1} and slopes yp_i, yp_{i+1} (Hermite).  ``sol(t)`` has shape
+    (n,) + shape(t), ``sol(t, 1)`` is its derivative; t outside [x_0, x_{m−1}] extends
+    the end cubics.  (scipy's PPoly does the same; this one needs no scipy.interpolate,
+    whose import pulls scipy.special and scipy.spatial into every run.)"""
+
+    def __init__(self, x, y, yp):
+        h = np.diff(x)
+        slope = (y[:, 1:] - y[:, :-1]) / h
+        t = (yp[:, :-1] + yp[:, 1:] - 2 * slope) / h
+        # coefficients of (s − x_i)³, ², ¹, ⁰ on each interval: shape (4, n, m−1)
+        self.x = np.asarray(x, float)
+        self.c = np.stack([t / h, (slope - yp[:, :-1]) / h - t, yp[:, :-1], y[:, :-1]])
+
+    def __call__(self, t, nu: int = 0):
+        t = np.asarray(t, float)
+        s = t.reshape(-1)
+        i = np.clip(np.searchsorted(self.x, s, side="right") - 1, 0, self.x.size - 2)
+        d = s - self.x[i]
+        c3, c2, c1, c0 = (self.c[k][:, i] for k in range(4))
+        if nu == 0:
+            v = ((c3 * d + c2) * d + c1) * d + c0
+        elif nu == 1:
+            v = (3 * c3 * d + 2 * c2) * d + c1
+        else:
+            raise ValueError(f"nu must be 0 or 1, not {nu}")
+        return v.reshape((v.shape[0],) + t.shape)
 
 
 def _rms_residuals(fun, sol, x, h, r_mid, f_mid):
@@ -269,7 +286,7 @@ def solve_separated(fun, bc, x, y, *, fun_jac, bc_jac, na: int, tol: float = 1e-
         meshes += 1
         res, _, f, f_mid = _collocation(fun, x, h, y)
         max_bc = float(np.max(np.abs(bc(y[:, 0], y[:, -1]))))
-        sol = _spline(y, f, x, h)
+        sol = Spline(x, y, f)
         rms = _rms_residuals(fun, sol, x, h, 1.5 * res / h, f_mid)
         if singular:
             status = 2
