@@ -223,7 +223,7 @@ class _Transcription:
         self.ubg = np.r_[np.zeros(n_eq), self.ubg]
         rows = [ca.vec(coll), ca.vec(X[:, 1:] - ends)] + ([extra] if extra is not None else [])
         self._solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": T, "g": ca.vertcat(*rows)},
-                                 {"print_time": False, "ipopt": {
+                                 {"print_time": False, "expand": True, "ipopt": {
                                      "print_level": 0, "sb": "yes", "max_iter": tune.max_iter, "tol": tune.tol,
                                      "max_cpu_time": tune.max_seconds}})
         x_box = tune.x_box * max(problem.boundary_max, 1.0)
