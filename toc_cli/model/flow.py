@@ -300,6 +300,48 @@ def _flip(flow, state, hit, sens, stuck, t):
     return S, s
 
 
+def _crossing(event, state, span, n) -> float:
+    """The zero of g(x(t)) on span = (t0, t1), where g changes sign; event = (g, direction,
+    slope) with slope(x) = ∇g·ẋ, state(t) the integrated state.  Newton's method from
+    the chord's zero, kept inside the shrinking bracket (bisection where a step leaves
+    it), until a step is below _NEWTON_DONE (relative) or the bracket below 4 ulp."""
+    g, _, slope = event
+    (lo, hi), eps = span, 4 * np.finfo(float).eps
+
+    def gv(t):
+        return g(*state(t)[:n].tolist())[0]
+    g_lo, g_hi = gv(lo), gv(hi)
+    if g_lo == 0 or g_hi == 0:
+        return lo if g_lo == 0 else hi
+    t = lo + (hi - lo) * g_lo / (g_lo - g_hi)
+    for _ in range(60):
+        gt = gv(t)
+        if gt == 0:
+            return t
+        if (gt > 0) == (g_lo > 0):
+            lo, g_lo = t, gt
+        else:
+            hi = t
+        scale = max(1.0, abs(t))
+        d = slope(state(t)[:n])
+        step = gt / d if d != 0 and np.isfinite(d) else np.inf
+        if abs(step) <= _NEWTON_DONE * scale:
+            # quadratic convergence: the error is now that of the integration, whose
+            # noise would send a further step either way
+            return min(max(t - step, lo), hi)
+        t_new = t - step
+        if not lo < t_new < hi:
+            t_new = 0.5 * (lo + hi)
+        if hi - lo <= eps * scale:
+            return t_new
+        t = t_new
+    return t
+
+
+#: a Newton step of the event location below this × max(1, |t|) ends it (_crossing)
+_NEWTON_DONE = 1e-12
+
+
 def _resign(flow, x, u, s):
     """After a control switch, signs stay unless a sign argument sits at zero."""
     g = flow.g(x)
@@ -308,14 +350,20 @@ def _resign(flow, x, u, s):
     return flow.initial_signs(x, u)
 
 
-def _piece_fortran(flow, fn, us, y0, span, tol, bound):
+def _piece_fortran(flow, fn, us, y0, span, tol, bound, events=()):
     """DOP853 from scipy's Fortran ``ode`` interface: the same method as solve_ivp's
     DOP853 with the stepping loop in compiled code (several times faster) on ẏ = fn(*y, *us);
     ``bound`` = (x_max or None, n): the blow-up bound on the first n components, tested
     after every step (:class:`BlownUp` at the first step that ends beyond it, as
     solve_ivp's blow-up event stops there; integrating on into the singularity costs
     many times the arc).  One integrator per function and tolerances is kept on the flow
-    (setting one up costs about as much as a short arc)."""
+    (setting one up costs about as much as a short arc).
+
+    ``events`` = ((g, direction, slope), ...): terminal zero crossings, found as solve_ivp
+    finds them (a sign change over a step, in the event's direction) and located by
+    :func:`_crossing` on g(y(τ)), y(τ) integrated from the step's start (solve_ivp uses
+    its dense output, which scipy's Fortran interface does not give).  Returns (y at the end, the
+    end time, the index of the event that ended the piece or None)."""
     (a, b), (rtol, atol), (x_max, n) = span, tol, bound
     key = (id(fn), rtol, atol)
     got = flow._odes.get(key)
@@ -329,16 +377,37 @@ def _piece_fortran(flow, fn, us, y0, span, tol, bound):
         r.set_solout(watch.step)
         got = flow._odes[key] = (fn, r, watch)
     r, watch = got[1], got[2]
-    watch.start(us, x_max, n)
-    r.set_initial_value(y0, a)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
-        y = r.integrate(b)
-    if watch.blown is not None:
-        raise BlownUp(f"|x| exceeded {x_max:g} at t = {watch.blown:.4g}")
-    if not r.successful() or not np.all(np.isfinite(y)):
-        raise Diverged(f"integration failed (dop853 code {r.get_return_code()})")
-    return y                                    # (the watch saw the last step's end too)
+
+    def run(y_start, t_start, t_end, evs=()):
+        watch.start(us, x_max, n, evs, t_start, y_start)
+        r.set_initial_value(y_start, t_start)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
+            y = r.integrate(t_end)
+        if watch.blown is not None:
+            raise BlownUp(f"|x| exceeded {x_max:g} at t = {watch.blown:.4g}")
+        if not watch.crossed and (not r.successful() or not np.all(np.isfinite(y))):
+            raise Diverged(f"integration failed (dop853 code {r.get_return_code()})")
+        return y                                # (the watch saw the last step's end too)
+
+    y = run(y0, a, b, events)
+    if not watch.crossed:
+        return y, b, None
+    (t0, y_0), (t1, _), hit = watch.crossed
+    at: dict = {}
+
+    def state(t):
+        if t not in at:
+            at[t] = y_0 if t == t0 else run(y_0, t0, t)
+        return at[t]
+
+    first = None
+    for k in hit:                               # the earliest root among the events crossed
+        te = _crossing(events[k], state, (t0, t1), n)
+        if first is None or te < first[0]:
+            first = (te, k)
+    te, k = first
+    return state(te), te, k
 
 
 class BlownUp(Diverged):
@@ -347,21 +416,41 @@ class BlownUp(Diverged):
 
 class _StepWatch:
     """The per-piece parameters of a cached Fortran integrator: the right-hand side's
-    control and sign values, and the blow-up bound its solout tests after every step."""
+    control and sign values, the blow-up bound its solout tests after every step, and
+    the sign arguments whose zero crossings end the piece (:func:`_piece_fortran`)."""
 
     def __init__(self):
         self.us: tuple = ()
         self.x_max: float | None = None
         self.n = 0
         self.blown: float | None = None      # the time of the first step past x_max
+        self.events: tuple = ()              # (g_j, direction, slope) per watched sign argument
+        self.last = None                     # (t, y, g values) after the last step
+        self.crossed: tuple = ()             # (the step's start, its end, the events that crossed)
 
-    def start(self, us, x_max, n) -> None:
+    def start(self, us, x_max, n, events=(), t0=0.0, y0=None) -> None:
         self.us, self.x_max, self.n, self.blown = us, x_max, n, None
+        self.events, self.crossed = tuple(events), ()
+        self.last = (t0, np.array(y0, float), self._g(y0)) if self.events else None
+
+    def _g(self, y):
+        x = y[:self.n].tolist()
+        return [e[0](*x)[0] for e in self.events]
 
     def step(self, t, y) -> int:
         if self.x_max is not None and max(map(abs, y[:self.n].tolist())) > self.x_max:
             self.blown = t
             return -1                        # stop the integration here
+        if self.events:
+            g = self._g(y)
+            t0, y0, g0 = self.last
+            # solve_ivp's rule: a sign change (a zero counts) in the event's direction
+            hit = [k for k, ((_, d, _), a, b) in enumerate(zip(self.events, g0, g))
+                   if ((a <= 0 <= b) and d >= 0) or ((a >= 0 >= b) and d <= 0)]
+            if hit and t > t0:
+                self.crossed = ((t0, y0), (t, np.array(y, float)), hit)
+                return -1
+            self.last = (t, np.array(y, float), g)
         return 0
 
 
@@ -398,10 +487,18 @@ def _piece(flow, state, span, run: _Run, skip=None):
         return fn(*y.tolist(), *us)
 
     y0 = np.concatenate([x, S.ravel()]) if sens else x
-    if not watched and not dense:
+    if not dense:
+        def slope(j):
+            return lambda xs: float(flow.dg(j, xs) @ flow.f(xs, u, s))
+        events = [(flow._g[j], -s[j] if s[j] != 0 else 0, slope(j)) for j in watched]
         try:
-            y = _piece_fortran(flow, fn, us, y0, (a, b), (rtol, atol), (x_max, n))
-            return y[:n], (y[n:].reshape(n, -1) if sens else None), b, None, None
+            y, t_end, k = _piece_fortran(flow, fn, us, y0, (a, b), (rtol, atol), (x_max, n), events)
+            if k is not None and t_end - a <= flow.eps.start_event_eps * max(1.0, b):
+                # an event at the very start of the piece (we just flipped it): on past it,
+                # as below
+                y, t_end, k = _piece_fortran(flow, fn, us, y0, (a, b), (rtol, atol), (x_max, n))
+            return y[:n], (y[n:].reshape(n, -1) if sens else None), t_end, \
+                (None if k is None else watched[k]), None
         except BlownUp:
             raise
         except Diverged:
