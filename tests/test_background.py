@@ -76,3 +76,28 @@ def test_handlers_must_match_the_follow_ups():
         Background(_pid_and, 1, then=(_double, _triple), then_failed=(lambda r: r,))
     one = Background(_pid_and, 1, then=(_boom, _boom), then_failed=lambda r: ("any", r))
     assert one.follow_up(1) == ("any", "ValueError: no")      # one handler serves both
+
+
+def _slow_double(v):
+    import time
+
+    time.sleep(0.3)
+    return os.getpid(), 2 * v[1]
+
+
+def test_arrived_looks_without_waiting():
+    """arrived(k) takes in what the child has sent and never blocks: False while the
+    follow-up is being computed, True once it is in, and follow_up(k) then does not wait."""
+    import time
+
+    job = Background(_pid_and, 4, then=(_slow_double,), then_failed=lambda r: ("failed", r))
+    t0 = time.perf_counter()
+    assert not job.arrived(0)
+    assert time.perf_counter() - t0 < 0.2                 # did not wait for the 0.3 s follow-up
+    deadline = time.perf_counter() + 20
+    while not job.arrived(0):
+        assert time.perf_counter() < deadline
+        time.sleep(0.01)
+    assert job.received(0)
+    t1 = time.perf_counter()
+    assert job.follow_up(0)[1] == 8 and time.perf_counter() - t1 < 0.05

@@ -98,6 +98,18 @@ class Background:
         """The k-th follow-up's value is in (a later ``follow_up(k)`` does not wait)."""
         return len(self._seconds) > k
 
+    def arrived(self, k: int) -> bool:
+        """Whether the k-th follow-up's value is in, taking in, without waiting, the values
+        the child has sent so far (a job run synchronously is not started by this)."""
+        if self._state == "sync" or not 0 <= k < len(self._then):
+            return self.received(k)
+        while self._state in ("waiting", "first") and not self.received(k) and self._recv.poll(0):
+            if self._state == "waiting":
+                self.result()
+            else:
+                self.follow_up(len(self._seconds))
+        return self.received(k)
+
     def _no_follow_ups(self, reason: str) -> None:
         """The follow-ups not received will not come: each gets its ``then_failed``."""
         self._finish()

@@ -228,6 +228,11 @@ class HandoffTuning:
     #: A structure (or bumped structure) that failed is tried again once the loop's tf is
     #: this fraction lower than at its last try.
     retry: float = 0.01
+    #: The loop stops once the direct candidate (evaluated on the other core) is a verified
+    #: extremal more than this fraction below the loop's tf: the hand-off would finish a
+    #: structure near the loop's tf (within tf_cap above it; a few % below in practice), a
+    #: candidate that loses to the direct one.  None: the loop never yields.
+    yield_margin: float | None = 0.2
     #: A loop step (its BVP solves, seconds) at least this long offers its solution to the
     #: hand-off before the first failure too: where one BVP solve costs seconds (a chain
     #: of 40 integrators: 80 equations, 6 to 30 s), a finish attempt costs less than the

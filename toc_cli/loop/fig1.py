@@ -106,6 +106,8 @@ class LoopResult:
     R_history: tuple[np.ndarray, ...] = ()
     snapshots: tuple[tuple[float, np.ndarray, np.ndarray], ...] = ()
     handed_off: bool = False
+    #: why the loop's consumer stopped it without a candidate of its own ('' if it did not)
+    yielded: str = ""
 
     @property
     def tf(self) -> float | None:
@@ -476,6 +478,14 @@ def handed_off(loop: LoopResult, acc: Accepted) -> LoopResult:
     return replace(loop, status=Status.CONVERGED, handed_off=True,
                    message=f"handed to the exact finish at tf = {acc.solution.tf:.6g} "
                            f"(level i = {acc.level}, δ = {acc.delta:.3g})")
+
+
+def yielded(loop: LoopResult, acc: Accepted, why: str) -> LoopResult:
+    """The outcome of a loop whose consumer stopped it at ``acc`` because its candidates
+    cannot matter (``why``): no structure of it is finished."""
+    return replace(loop, status=Status.CONVERGED, yielded=why,
+                   message=f"stopped at tf = {acc.solution.tf:.6g} (level i = {acc.level}, δ = {acc.delta:.3g}): "
+                           f"{why}")
 
 
 def kappa_homotopy(system: PMPSystem, solve, R, guess, start: float = DEFAULT.loop.kappa_start,

@@ -32,7 +32,7 @@ from ..check.replay import replay_bang_bang, replay_tabulated
 from ..deadline import TimeLimit, time_limit
 from ..errors import SolveError
 from ..finish.smoothed import SmoothedComparison, finish_smoothed
-from ..loop.fig1 import Accepted, Fig1Loop, LoopResult, handed_off, sampled_control
+from ..loop.fig1 import Accepted, Fig1Loop, LoopResult, handed_off, sampled_control, yielded
 from ..loop.prepare import (check_initial, check_warm, controllable, direct_warm_start, dynamics_funcs,
                             sign_vplus, warm_start)
 from ..model.flow import Flow
@@ -45,7 +45,8 @@ from ..settings import SolveOptions, Tuning
 from ..status import FinishStatus, Status
 from .choose import Choice
 from .result import BangBangAnswer, Final, LoopAnswer, SingularArcsAnswer, SolveOutcome
-from .strategies import Context, Search, answer_source, direct_seeds, first_accepted, search
+from .strategies import (EVALUATION_AHEAD, Context, Search, answer_source, direct_seeds, first_accepted,
+                         search)
 
 __all__ = ["solve_problem", "sign_vplus", "warm_start", "loop_control", "HandOff"]
 
@@ -415,6 +416,8 @@ def _run_loop(problem, system, ws, setup: _Setup, kappa_scale: float):
     try:
         last = time.perf_counter()
         for acc in run:
+            if handoff is not None and (why := _direct_far_below(problem, setup.job, acc, opts.tuning)):
+                return yielded(run.result, acc, why), None
             # from the first failure on; before it too where a loop step took longer than
             # a finish attempt takes (large systems: each BVP solve costs seconds)
             slow = time.perf_counter() - last >= early
@@ -426,6 +429,27 @@ def _run_loop(problem, system, ws, setup: _Setup, kappa_scale: float):
     except KeyboardInterrupt:
         run.interrupted()
     return run.result, None
+
+
+def _direct_far_below(problem: Problem, job, acc: Accepted, tuning: Tuning) -> str:
+    """Why the loop stops at ``acc``, or ''.  It stops once the direct job's child has
+    evaluated its candidate (looked at without waiting), that candidate is a verified
+    extremal (it reaches the target and meets the necessary conditions), and the loop's tf
+    is more than ``handoff.yield_margin`` above it.  The fast strategy's loop ends at the
+    first structure the hand-off accepts, and the hand-off finishes a structure near the
+    loop's tf (at most ``handoff.tf_cap`` above it): that candidate would lose to the direct
+    one, and finishing it is what the loop's last steps cost.  Not on sign() problems,
+    whose eq. 32 comparison is the loop candidate's."""
+    margin = tuning.handoff.yield_margin
+    if job is None or problem.uses_sign or margin is None or not job.arrived(EVALUATION_AHEAD):
+        return ""
+    d = job.follow_up(EVALUATION_AHEAD)
+    tf = acc.solution.tf
+    if (d is None or not d.accepted or not (d.necessary.checked and d.necessary.consistent)
+            or not tf > d.tf * (1 + margin)):
+        return ""
+    return (f"its tf is {100 * (tf / d.tf - 1):.0f}% above the direct candidate's verified extremal at tf = "
+            f"{d.tf:.6g} (more than handoff.yield_margin = {margin:g})")
 
 
 class HandOff:

@@ -10,24 +10,26 @@ by toc_cli.solve.choose from all of them.  A new kind of candidate is a new entr
 The entries, briefly (their docstrings say more):
 
 1. the loop's hand-off (fast strategy; evaluated inside the loop, reported here);
-2. the loop's structure, read from its control at the last accepted tf;
-3. the non-unique readings of the loop's control (where no structure is read);
-4. singular arcs whose control varies, shot from the loop's costate (no
+2. the loop yielded: the fast loop stopped once the direct candidate was a verified
+   extremal far below it (a row says so; nothing of the loop is finished);
+3. the loop's structure, read from its control at the last accepted tf;
+4. the non-unique readings of the loop's control (where no structure is read);
+5. singular arcs whose control varies, shot from the loop's costate (no
    direct candidate: it runs here);
-5. the eq. 32 comparison of the loop's candidate (sign() problems);
-6. the loop's own control, the answer of last resort;
-7. global by convexity: a verified extremal of a linear time-invariant problem is its
+6. the eq. 32 comparison of the loop's candidate (sign() problems);
+7. the loop's own control, the answer of last resort;
+8. global by convexity: a verified extremal of a linear time-invariant problem is its
    global optimum, so the direct candidate is not awaited (a row says so);
-8. the direct candidate's readings (toc_cli.candidates.direct, on the other core);
-9. the direct structure with an inner arc made singular;
-10. singular arcs whose control varies, shot from the direct candidate's costate;
-11. interior arcs (a control f is not affine in, at the minimizer of H inside
+9. the direct candidate's readings (toc_cli.candidates.direct, on the other core);
+10. the direct structure with an inner arc made singular;
+11. singular arcs whose control varies, shot from the direct candidate's costate;
+12. interior arcs (a control f is not affine in, at the minimizer of H inside
     its bounds), shot from the direct candidate's costate;
-12. the loop's singular-arc shooting deferred after the direct candidate
+13. the loop's singular-arc shooting deferred after the direct candidate
     (only when nothing proven is known: it may take its whole budget);
-13. own controls: the loop's and the direct candidate's controls moved onto the
+14. own controls: the loop's and the direct candidate's controls moved onto the
     target, where nothing is accepted;
-14. the multistart (``--multistart K``), seeded from the answer's structure.
+15. the multistart (``--multistart K``), seeded from the answer's structure.
 
 Every bang-bang candidate is evaluated in floating point, and one of a linear
 time-invariant problem that floating point does not accept again in ball
@@ -91,8 +93,10 @@ class Context:
 
     @property
     def loop_finished(self) -> bool:
-        """The loop converged and the finish is on: its control is read for a structure."""
-        return bool(self.opts.finish and self.loop.status == Status.CONVERGED and self.loop.best is not None)
+        """The loop converged and the finish is on: its control is read for a structure
+        (not where the loop yielded to the direct candidate)."""
+        return bool(self.opts.finish and self.loop.status == Status.CONVERGED and self.loop.best is not None
+                    and not self.loop.yielded)
 
     @property
     def loop_tf(self) -> float | None:
@@ -226,7 +230,7 @@ def search(ctx: Context, strategies=None) -> Search:
 
 
 def _from_loop(pool) -> list[Candidate]:
-    """The bang-bang candidates finished from the loop's structure (entries 1–3)."""
+    """The bang-bang candidates finished from the loop's structure (entries 1, 3 and 4)."""
     return [c for c in pool if c.source == "loop" and c.kind == "bang-bang"]
 
 
@@ -235,6 +239,13 @@ def _hand_off(ctx: Context, pool) -> Found:
     hand-off (toc_cli.pipeline.HandOff), which evaluates its structure; an accepted one
     ended the loop.  Evaluated inside the loop: reported here."""
     return Found((ctx.handed,))
+
+
+def _loop_yielded(ctx: Context, pool) -> Found:
+    """The fast strategy's loop stopped once the direct candidate, evaluated on the other
+    core, was a verified extremal far below it (pipeline._direct_far_below): a row that
+    says so, and no structure of the loop is finished."""
+    return Found((CandidateRow.not_evaluated("loop", ctx.loop_tf, 0.0, f"not finished: {ctx.loop.yielded}"),))
 
 
 def _loop_structure(ctx: Context, pool) -> Found:
@@ -584,6 +595,11 @@ STRATEGIES: tuple[Strategy, ...] = (
              applies=lambda ctx, pool: ctx.handed is not None,
              run=_hand_off, yields="the accepted finish of a loop solution's structure",
              budget="handoff.max_newton, handoff.tf_cap, handoff.restore_miss"),
+    Strategy("loop yielded",
+             applies=lambda ctx, pool: bool(ctx.loop.yielded),
+             run=_loop_yielded, yields="a row: the loop stopped below a verified direct candidate, nothing "
+                                       "of it finished",
+             budget="handoff.yield_margin"),
     Strategy("loop structure",
              applies=lambda ctx, pool: ctx.loop_finished and ctx.handed is None and ctx.loop_reading[0] is not None,
              run=_loop_structure, yields="the finish of the loop's structure at its last tf",

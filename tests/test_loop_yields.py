@@ -1,0 +1,80 @@
+"""The fast loop stops (yields) once the direct candidate is a verified extremal far below
+its tf (toc_cli.solve.pipeline._direct_far_below, strategy entry "loop yielded")."""
+
+from dataclasses import replace
+from types import SimpleNamespace
+
+import pytest
+
+from toc_cli.background import Background
+from toc_cli.model.problem import load_problem
+from toc_cli.settings import DEFAULT, SolveOptions
+from toc_cli.solve import pipeline
+from toc_cli.solve.pipeline import _direct_far_below, solve_problem
+
+
+class _Job:
+    def __init__(self, cand, arrived=True):
+        self.cand, self._arrived = cand, arrived
+
+    def arrived(self, k):
+        return self._arrived
+
+    def follow_up(self, k):
+        return self.cand
+
+
+def _cand(tf, accepted=True, consistent=True):
+    return SimpleNamespace(tf=tf, accepted=accepted, necessary=SimpleNamespace(checked=True, consistent=consistent))
+
+
+def _acc(tf):
+    return SimpleNamespace(solution=SimpleNamespace(tf=tf))
+
+
+@pytest.mark.parametrize("job, loop_tf, sign, yields", [
+    (_Job(_cand(3.0)), 4.0, False, True),                       # 33% above: yields
+    (_Job(_cand(3.0)), 3.5, False, False),                      # 17% above: within the margin
+    (_Job(_cand(3.0, consistent=False)), 4.0, False, False),    # not a verified extremal
+    (_Job(_cand(3.0, accepted=False)), 4.0, False, False),
+    (_Job(None), 4.0, False, False),                            # the child evaluated nothing
+    (_Job(_cand(3.0), arrived=False), 4.0, False, False),       # not in yet: never waits
+    (_Job(_cand(3.0)), 4.0, True, False),                       # sign(): the comparison needs the loop
+    (None, 4.0, False, False),                                  # no direct job
+])
+def test_the_rule(job, loop_tf, sign, yields):
+    problem = SimpleNamespace(uses_sign=sign)
+    why = _direct_far_below(problem, job, _acc(loop_tf), DEFAULT)
+    assert bool(why) == yields
+    if yields:
+        assert "33% above" in why and "yield_margin = 0.2" in why
+    off = replace(DEFAULT, handoff=replace(DEFAULT.handoff, yield_margin=None))
+    assert not _direct_far_below(problem, job, _acc(loop_tf), off)
+
+
+def test_garrard_yields_to_the_direct_candidate(monkeypatch):
+    """With the direct job's evaluation waited for (so that the yield does not depend on
+    which core is faster), Garrard's F-8 loop stops at its first accepted solution: the
+    answer is still the direct candidate's global one (tests/data/references.json), the
+    loop's row says why it was not finished, and the loop takes fewer BVP solves."""
+    import json
+    from pathlib import Path
+
+    ref = json.loads((Path(__file__).parent / "data" / "references.json").read_text())["f8_aircraft_garrard"]
+    p = load_problem(Path(__file__).parents[1] / "problems" / "f8_aircraft_garrard.yaml")
+    free = solve_problem(p, SolveOptions(tuning=replace(DEFAULT, handoff=replace(DEFAULT.handoff,
+                                                                                  yield_margin=None))))
+
+    def waiting(self, k):
+        self.follow_up(k)
+        return True
+    monkeypatch.setattr(Background, "arrived", waiting)
+    out = solve_problem(p, SolveOptions())
+    assert out.status == "converged" and out.final.tf == pytest.approx(ref["global_tf"], rel=1e-11)
+    assert out.loop.yielded and "yield_margin" in out.loop.yielded
+    from toc_cli.io.summary import make_summary
+
+    rows = {c["source"]: c for c in make_summary(out, None)["candidates"]}
+    assert "not finished" in rows["loop"]["reason"] and rows["direct"]["accepted"]
+    assert out.loop.bvp_solves < free.loop.bvp_solves
+    assert free.final.tf == pytest.approx(out.final.tf, rel=1e-11)
