@@ -73,3 +73,52 @@ def test_earliest_of_two_events_and_agreement_with_solve_ivp():
     assert hit == first[1] == 1                     # x2 = -0.5 comes before x1 = 0
     assert te == pytest.approx(first[0], rel=1e-11)
     assert te == pytest.approx(np.arcsin(0.5 / w) / w, rel=1e-12)
+
+
+_SIGNAL_SCRIPT = """
+import signal, sys, time
+import numpy as np
+sys.path.insert(0, {tests!r})
+from test_flow_events import _flow, rhs
+from toc_cli.model.flow import _piece_fortran
+calls = [0]
+def slow(x1, x2, w):
+    calls[0] += 1
+    time.sleep(2e-5)
+    return rhs(x1, x2, w)
+flow = _flow()
+args = (slow, (1.3,), np.array([1.0, 0.0]), (0.0, 40.0), (1e-12, 1e-12), (None, 2))
+def expire(signum, frame):
+    raise KeyboardInterrupt("time limit")
+signal.signal(signal.SIGALRM, expire)
+signal.setitimer(signal.ITIMER_REAL, 0.02)
+try:
+    _piece_fortran(flow, *args)
+    time.sleep(1.0)
+    print("lost")
+except KeyboardInterrupt:
+    first = calls[0]
+y, te, hit = _piece_fortran(flow, *args)
+print(first, calls[0] - first, repr(te), hit, float(y[0]), float(y[1]))
+"""
+
+
+@pytest.mark.skipif(not hasattr(__import__("signal"), "setitimer"), reason="no interval timer")
+def test_a_time_limit_signal_is_delivered_after_the_fortran_integration():
+    """A signal handler that raises (the time limit's) fires while the compiled integrator
+    runs: the exception comes out once the integration is done, and the cached integrator
+    then gives the same answer again.  An exception raised inside an f2py callback does
+    not stop the Fortran code (the integrator ran on, and the process at times crashed).
+    In a child process, so that a hang fails the test instead of the run."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = _SIGNAL_SCRIPT.format(tests=str(Path(__file__).parent))
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    first, again, te, hit, y0, y1 = r.stdout.split()
+    assert int(first) == int(again) > 0             # the interrupted piece ran to its end
+    assert float(te) == 40.0 and hit == "None"
+    ref = solve_ivp(lambda t, y: rhs(*y, 1.3), (0.0, 40.0), [1.0, 0.0], method="DOP853", rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose([float(y0), float(y1)], ref.y[:, -1], rtol=1e-8, atol=1e-9)

@@ -11,7 +11,10 @@ the saltation update S⁺ = S⁻ + (f⁺ − f⁻)(∇gᵀS⁻)/(∇gᵀf⁻) at
 from __future__ import annotations
 
 import copy
+import signal
+import threading
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -381,7 +384,7 @@ def _piece_fortran(flow, fn, us, y0, span, tol, bound, events=()):
     def run(y_start, t_start, t_end, evs=()):
         watch.start(us, x_max, n, evs, t_start, y_start)
         r.set_initial_value(y_start, t_start)
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _signals_held():
             warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
             y = r.integrate(t_end)
         if watch.blown is not None:
@@ -412,6 +415,43 @@ def _piece_fortran(flow, fn, us, y0, span, tol, bound, events=()):
 
 class BlownUp(Diverged):
     """|x| passed x_max: the piece ends there whichever integrator runs it."""
+
+
+#: Signals whose Python handlers raise (the time limit's SIGALRM, Ctrl-C, SIGTERM): held
+#: back while the Fortran integrator runs (:func:`_signals_held`)
+_HELD = tuple(getattr(signal, n) for n in ("SIGALRM", "SIGINT", "SIGTERM") if hasattr(signal, n))
+
+
+@contextmanager
+def _signals_held():
+    """Hold back the signals of ``_HELD`` during a Fortran integration and deliver them when
+    it returns.  An exception raised in an f2py callback (the right-hand side, the solout)
+    does not stop the Fortran code: the time limit's TimeLimit raised there left the
+    integrator running on and, at times, the process crashing (a segmentation fault).
+    Blocking the signals would not do: the kernel hands a process signal to another thread
+    (BLAS's), whose C handler still trips Python's.  So, in the main thread, their Python
+    handlers are swapped for one that only records the signal, and the recorded one is
+    handed to its own handler afterwards, in Python code.  One integration is bounded
+    (``nsteps``), so the delay is too."""
+    if threading.current_thread() is not threading.main_thread() or not _HELD:
+        yield
+        return
+    caught: list = []
+
+    def record(signum, frame):
+        caught.append(signum)
+    old = {sig: signal.signal(sig, record) for sig in _HELD}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        for sig in caught[:1]:
+            handler = old[sig]
+            if callable(handler):
+                handler(sig, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(sig)
 
 
 class _StepWatch:
