@@ -89,17 +89,20 @@ def test_timeout_is_recorded_and_others_finish(tmp_path):
     d = tmp_path / "p"
     d.mkdir()
     shutil.copy(DATA / "double_integrator.yaml", d)
-    # the verbatim Fig. 1 loop (93 BVP solves) takes well over 8 s on the spring-mass
-    shutil.copy(PROBLEMS / "double_spring_mass.yaml", d)
+    # the verbatim Fig. 1 loop on a chain of 18 integrators (36 equations, BVP solves of
+    # seconds each) takes far more than 8 s; the double integrator far less
+    from analytic import chain_yaml
+
+    (d / "chain18.yaml").write_text(chain_yaml(18))
     out = tmp_path / "out"
     t0 = time.perf_counter()
     r = _batch([d, "-o", out, "--workers", "2", "--timeout", "8", "--strategy", "paper"])
     assert r.returncode == 1
     s = _summary(out)
-    assert s["double_spring_mass"]["status"] == "timeout"
-    assert "timed out after 8 s" in s["double_spring_mass"]["message"]
+    assert s["chain18"]["status"] == "timeout"
+    assert "timed out after 8 s" in s["chain18"]["message"]
     assert s["double_integrator"]["status"] == "converged"
-    assert not (out / "double_spring_mass.h5").exists()
+    assert not (out / "chain18.h5").exists()
     assert time.perf_counter() - t0 < 60
 
 

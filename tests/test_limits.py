@@ -51,13 +51,16 @@ def test_stiff_system_stops_at_the_time_limit(tmp_path):
 
 @pytest.mark.slow
 def test_timeout_keeps_the_best_feasible_result(tmp_path):
-    """The paper's loop on the spring-mass takes 12-37 s on 2 shared cores; stopped at 7 s
-    (its first feasible solution comes after 1.5-5 s there: at 4 s a slow spell of the
-    machine left none), the loop's last feasible solution is written with status timeout
-    (yaml solver.time_limit)."""
+    """The paper's loop on a chain of 18 integrators (36 equations) takes far longer than
+    7 s, and its first feasible solution comes after 1-3 s; stopped at 7 s, the loop's
+    last feasible solution is written with status timeout (yaml solver.time_limit).  (The
+    spring-mass's paper loop, 6-8 s since the banded collocation, is too close to it.)"""
+    from analytic import chain_yaml
+
+    f = tmp_path / "chain18.yaml"
+    f.write_text(chain_yaml(18))
     out = tmp_path / "sm.h5"
-    r, wall = _solve([PROBLEMS / "double_spring_mass.yaml", "--strategy", "paper", "--set", "solver.time_limit=7",
-                      "-o", out, "--json"])
+    r, wall = _solve([f, "--strategy", "paper", "--set", "solver.time_limit=7", "-o", out, "--json"])
     assert r.returncode == 1, r.stderr
     s = json.loads(r.stdout)
     assert s["status"] == "timeout" and "solver.time_limit: the time limit of 7 s" in s["message"]
