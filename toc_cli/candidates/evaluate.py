@@ -147,6 +147,12 @@ class Candidate:
         """Not refuted by the necessary conditions (an unchecked candidate counts)."""
         return not self.necessary.refuted
 
+    @property
+    def proven(self) -> bool:
+        """Accepted (it replays to the target) and meets the necessary conditions: a
+        verified extremal."""
+        return self.accepted and self.necessary.met
+
 
 def worse_than_loop(problem: Problem, tf: float, loop_tf: float | None, necessary: NecessaryConditions | None,
                     tuning: Tuning = DEFAULT) -> bool:

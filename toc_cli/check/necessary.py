@@ -101,6 +101,11 @@ class NecessaryConditions:
         """Checked and found inconsistent (an unchecked candidate is not refuted)."""
         return self.checked and not self.consistent
 
+    @property
+    def met(self) -> bool:
+        """Checked and found consistent."""
+        return self.checked and self.consistent
+
 
 def multipliers(problem: Problem, S: np.ndarray,
                 rcond: float = DEFAULT.verify.multiplier_rcond) -> np.ndarray:

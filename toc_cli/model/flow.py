@@ -396,12 +396,12 @@ def _piece_fortran(flow, fn, us, y0, span, tol, bound, events=()):
     y = run(y0, a, b, events)
     if not watch.crossed:
         return y, b, None
-    (t0, y_0), (t1, _), hit = watch.crossed
-    at: dict = {}
+    (t0, y_0), (t1, y_1), hit = watch.crossed
+    at = {t0: y_0, t1: y_1}                     # the step's ends, as the integration gave them
 
     def state(t):
         if t not in at:
-            at[t] = y_0 if t == t0 else run(y_0, t0, t)
+            at[t] = run(y_0, t0, t)
         return at[t]
 
     first = None

@@ -78,7 +78,7 @@ def tier(c: Candidate, loop: Candidate | None) -> Tier:
     if c.is_loop_control:
         return Tier.LOOP
     if c.accepted:
-        return Tier.PROVEN if c.necessary.checked and c.necessary.consistent else Tier.ACCEPTED
+        return Tier.PROVEN if c.proven else Tier.ACCEPTED
     beats_loop = loop is None or c.tf < loop.tf or (loop.replay is not None and not loop.verified)
     if c.has_control and c.verified and beats_loop:
         return Tier.FEASIBLE

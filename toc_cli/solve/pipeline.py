@@ -180,7 +180,7 @@ def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
                                                                                             c.control)
     return Final(finish=FinishStatus.OK, finish_reason=c.note, answer=answer, replay=rep, necessary=c.necessary,
                  switch_times=switch_times, verified=verified,
-                 proven=verified and c.necessary.checked and c.necessary.consistent, **common)
+                 proven=verified and c.necessary.met, **common)
 
 
 def _starts(p: Problem, pool) -> tuple:
@@ -445,8 +445,7 @@ def _direct_far_below(problem: Problem, job, acc: Accepted, tuning: Tuning) -> s
         return ""
     d = job.follow_up(EVALUATION_AHEAD)
     tf = acc.solution.tf
-    if (d is None or not d.accepted or not (d.necessary.checked and d.necessary.consistent)
-            or not tf > d.tf * (1 + margin)):
+    if d is None or not d.proven or not tf > d.tf * (1 + margin):
         return ""
     return (f"its tf is {100 * (tf / d.tf - 1):.0f}% above the direct candidate's verified extremal at tf = "
             f"{d.tf:.6g} (more than handoff.yield_margin = {margin:g})")
@@ -461,7 +460,8 @@ class HandOff:
     time-invariant problem its structure is then read whatever the control's time inside
     its bounds: the minimum-energy control −½R⁻¹Bᵀp has the form of the time-optimal
     switching function Bᵀ exp(−Aᵀt) p₀, so its sign changes place the switches before it
-    saturates, and the exact finish (toc_cli.finish.exact_linear) takes it from there is evaluated again only once the loop's tf has dropped by
+    saturates, and the exact finish (toc_cli.finish.exact_linear) takes it from there.
+    A structure is evaluated again only once the loop's tf has dropped by
     ``handoff.retry`` since its last try: a structure that fails from a loop solution
     far above the optimum (the finish's Newton stalls) often finishes from a closer one.
     A bumped try does not block the same structure read later.

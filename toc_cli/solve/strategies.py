@@ -296,7 +296,7 @@ def _deferred_loop_singular(ctx: Context, pool) -> Found:
     extremal (its switching functions were checked, singular stretches included), and the
     loop's control off its bounds is then the minimum-energy smoothing of its arcs."""
     ans = ctx.answer(pool)
-    if ans is not None and ans.accepted and ans.necessary.checked and ans.necessary.consistent:
+    if ans is not None and ans.proven:
         return Found((CandidateRow.not_evaluated(
             "loop (singular arcs)", ctx.loop_tf, 0.0,
             f"not shot: the {answer_source(ans)} candidate's answer is verified and meets the necessary "
@@ -363,8 +363,8 @@ def _proven_global(ctx: Context, pool) -> bool:
     from ..model.linear import linear_system
 
     ans = ctx.answer(pool)
-    return bool(ans is not None and ans.accepted and ans.structure is not None and ans.necessary.checked
-                and ans.necessary.consistent and linear_system(ctx.problem) is not None)
+    return bool(ans is not None and ans.proven and ans.structure is not None
+                and linear_system(ctx.problem) is not None)
 
 
 def _direct_wanted(ctx: Context, pool) -> bool:
