@@ -25,7 +25,13 @@ class _Job:
 
 
 def _cand(tf, accepted=True, consistent=True):
-    return SimpleNamespace(tf=tf, accepted=accepted, necessary=SimpleNamespace(checked=True, consistent=consistent))
+    from toc_cli.candidates.evaluate import Candidate
+    from toc_cli.check.necessary import NecessaryConditions
+
+    nec = NecessaryConditions(checked=True, consistent=consistent)
+    # Candidate.proven, on a stand-in that carries only what the rule reads
+    return SimpleNamespace(tf=tf, accepted=accepted, necessary=nec,
+                           proven=Candidate.proven.fget(SimpleNamespace(accepted=accepted, necessary=nec)))
 
 
 def _acc(tf):
