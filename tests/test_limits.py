@@ -29,6 +29,24 @@ def test_time_limit_raises_in_the_block_and_is_disarmed_after():
     assert not dl.expired
 
 
+def test_an_expiry_inside_a_held_block_is_recorded_not_raised():
+    # the solve's wind-up (ending the direct job's child) runs held: a limit that expires
+    # there must not escape solve_problem as an interrupt (exit 130, no result)
+    with time_limit(0.05) as dl:
+        with dl.held():
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < 0.3:
+                sum(range(1000))
+        assert dl.expired
+        sum(range(1000))                              # nothing pending fires after the hold
+    with pytest.raises(TimeLimit):                    # and the same limit unheld raises
+        with time_limit(0.05) as dl:
+            with dl.held():
+                pass
+            while True:
+                sum(range(1000))
+
+
 def _solve(args, timeout=120):
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", *map(str, args)], capture_output=True,

@@ -25,6 +25,18 @@ class Deadline:
     def __init__(self, seconds: float | None):
         self.seconds = seconds
         self.expired = False
+        self.holding = 0
+
+    @contextmanager
+    def held(self):
+        """The limit does not raise inside the block, e.g. while the solve winds up after
+        its last stage (ending the direct candidate's child): an expiry there only sets
+        ``expired``, which the caller reports."""
+        self.holding += 1
+        try:
+            yield self
+        finally:
+            self.holding -= 1
 
 
 @contextmanager
@@ -39,12 +51,14 @@ def time_limit(seconds: float | None):
 
     def expire(signum, frame):
         deadline.expired = True
-        raise TimeLimit(f"time limit of {seconds:g} s reached")
+        if not deadline.holding:
+            raise TimeLimit(f"time limit of {seconds:g} s reached")
 
     old = signal.signal(signal.SIGALRM, expire)
     signal.setitimer(signal.ITIMER_REAL, float(seconds))
     try:
         yield deadline
     finally:
+        deadline.holding += 1                # an expiry from here on must not escape the block
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, old)

@@ -90,9 +90,12 @@ def solve_problem(problem: Problem, options: SolveOptions | None = None, *, on_a
                       handed=stage.handed, direct=stage.direct, events=on_attempt)
         try:
             found = search(ctx) if stage.loop.status != Status.INTERRUPTED else Search()
+        except TimeLimit:                        # expired between the stages, outside search's own guard
+            found = Search(interrupted=True)
         finally:
-            if stage.direct is not None:
-                stage.direct.cancel()
+            with deadline.held():
+                if stage.direct is not None:
+                    stage.direct.cancel()
     found, choice = _chosen(ctx, found)
     final = _final(ctx, found, choice)
     status, message = _conclude(ctx, final, choice, found.interrupted)
