@@ -84,3 +84,35 @@ def test_garrard_yields_to_the_direct_candidate(monkeypatch):
     assert "not finished" in rows["loop"]["reason"] and rows["direct"]["accepted"]
     assert out.loop.bvp_solves < free.loop.bvp_solves
     assert free.final.tf == pytest.approx(out.final.tf, rel=1e-11)
+
+
+def test_the_hand_off_stops_midway_through_a_finish(monkeypatch):
+    """The rule is also tested before every integration of a hand-off's finish (Flow.poll):
+    a candidate that comes in while the loop finishes one of its structures stops that
+    finish at once.  Here the stand-in job's candidate 'arrives' as the first hand-off
+    evaluation starts: the evaluation does not return, the loop yields at the solution it
+    was finishing from, and the flow's poll is cleared."""
+    from pathlib import Path
+
+    from toc_cli.model.pmp import derive, linearize
+
+    p = load_problem(Path(__file__).parents[1] / "problems" / "f8_aircraft_garrard.yaml")
+    ws, lm, _ = pipeline.warm_start(p, linearize(p), DEFAULT.loop)
+    system = derive(p, vplus={}, linear_model=lm)
+    job = _Job(_cand(3.78), arrived=False)
+    entered, returned, flows = [], [], []
+    real = pipeline.evaluate
+
+    def evaluate(problem, seed, policy, **kw):
+        entered.append(seed)
+        flows.append(kw["flow"])
+        job._arrived = True                      # comes in as this finish starts
+        out = real(problem, seed, policy, **kw)
+        returned.append(out)
+        return out
+    monkeypatch.setattr(pipeline, "evaluate", evaluate)
+    setup = pipeline._Setup(opts=SolveOptions(), events=None, vplus={}, job=job, compare=True)
+    loop, handed = pipeline._run_loop(p, system, ws, setup, 1.0)
+    assert handed is None and len(entered) == 1 and not returned
+    assert "above the direct candidate's verified extremal" in loop.yielded
+    assert flows[0].poll is None

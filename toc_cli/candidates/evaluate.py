@@ -241,10 +241,15 @@ def _evaluate_float(problem: Problem, seed: BangBang, policy: Policy, source: st
     if worse_than_loop(problem, bb.tf, policy.loop_tf, None, tuning):
         return _rejected(source, seed, t0, _slower(bb.tf, policy.loop_tf), bb)
     job = _start_comparison(problem, policy, bb, tuning)
-    rep = replay_bang_bang(problem, bb.values, bb.switches, bb.tf, on_grid=policy.replay_grid,
-                           tune=tuning.verify)
-    nec = (safely_checked(problem, flow, bb, tuning.verify) if rep.verified(tuning.verify)
-           else NecessaryConditions.unchecked("the replay misses the target"))
+    try:
+        rep = replay_bang_bang(problem, bb.values, bb.switches, bb.tf, on_grid=policy.replay_grid,
+                               tune=tuning.verify)
+        nec = (safely_checked(problem, flow, bb, tuning.verify) if rep.verified(tuning.verify)
+               else NecessaryConditions.unchecked("the replay misses the target"))
+    except BaseException:                        # an interrupt, or the flow's stop test
+        if job is not None:
+            job.cancel()
+        raise
     reason = _verdict(problem, bb.tf, rep, nec, policy.loop_tf, tuning)
     if reason and job is not None:
         job.cancel()

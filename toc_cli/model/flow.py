@@ -63,6 +63,9 @@ class Flow:
         self._dg = [scalar_from(funcs[f"dg{j}"]) for j in range(self.ns)]
         self._sens: dict = {}
         self.target_zero = _target_zero(problem, self.sign_args, self.eps, self._g)
+        #: A consumer's stop test, called before every :func:`integrate_arcs`: it raises to
+        #: end the work in progress (the fast loop's hand-off, once a better candidate is in).
+        self.poll = None
 
     def _symbolic(self):
         """f with s_j for sign(g_j(x)), f_x, and the arguments [x, u, s] (derived once, and
@@ -200,7 +203,10 @@ def integrate_arcs(flow: Flow, x0, control, opts: ArcOptions = ArcOptions()):
     the sorted switch times, and ``tf``) from ``x0``, as ``opts`` says (:class:`ArcOptions`).
 
     Returns (x(tf) shape (n,), S shape (n, nz) or None, the list of Segments if dense).
+    ``flow.poll``, when set, is called first (it may raise; nothing has changed then).
     """
+    if flow.poll is not None:
+        flow.poll()
     values, switches, tf = control.values, control.switches, control.tf
     sens, dense, end_guard = opts.sens, opts.dense, opts.end_guard
     offsets = np.cumsum([0] + [len(sw) for sw in switches])

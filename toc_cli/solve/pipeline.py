@@ -413,13 +413,14 @@ def _run_loop(problem, system, ws, setup: _Setup, kappa_scale: float):
     """One run of the Fig. 1 loop; returns (LoopResult, the accepted hand-off or None)."""
     opts = setup.opts
     run = Fig1Loop(problem, system, ws, opts=opts, kappa_scale=kappa_scale, on_attempt=setup.events)
-    handoff = (HandOff(problem, system, opts.tuning, setup.compare)
+    stop = partial(_direct_far_below, problem, setup.job, tuning=opts.tuning)
+    handoff = (HandOff(problem, system, opts.tuning, setup.compare, stop=stop)
                if opts.finish and opts.strategy == "fast" else None)
     early = opts.tuning.handoff.early_step_seconds
     try:
         last = time.perf_counter()
         for acc in run:
-            if handoff is not None and (why := _direct_far_below(problem, setup.job, acc, opts.tuning)):
+            if handoff is not None and (why := stop(acc)):
                 return yielded(run.result, acc, why), None
             # from the first failure on; before it too where a loop step took longer than
             # a finish attempt takes (large systems: each BVP solve costs seconds)
@@ -429,9 +430,21 @@ def _run_loop(problem, system, ws, setup: _Setup, kappa_scale: float):
                 if handed is not None:
                     return handed_off(run.result, acc), handed
             last = time.perf_counter()
+    except Yielded as y:                         # the hand-off's finish stopped midway
+        return yielded(run.result, y.at, y.reason), None
     except KeyboardInterrupt:
         run.interrupted()
     return run.result, None
+
+
+class Yielded(BaseException):
+    """Raised by the hand-off's flow (``Flow.poll``) when its stop test says the structure
+    being finished cannot matter any more.  A BaseException, so that it passes the
+    finish's handlers of failed structures and reaches :func:`_run_loop`."""
+
+    def __init__(self, at: Accepted, reason: str):
+        super().__init__(reason)
+        self.at, self.reason = at, reason
 
 
 def _direct_far_below(problem: Problem, job, acc: Accepted, tuning: Tuning) -> str:
@@ -468,10 +481,14 @@ class HandOff:
     ``handoff.retry`` since its last try: a structure that fails from a loop solution
     far above the optimum (the finish's Newton stalls) often finishes from a closer one.
     A bumped try does not block the same structure read later.
+    ``stop(acc)`` (a reason or ''; e.g. :func:`_direct_far_below`) is tested before every
+    integration of a finish from ``acc``: a reason ends the finish with :class:`Yielded`.
     """
 
-    def __init__(self, problem: Problem, system: PMPSystem, tuning: Tuning, compare: bool = True):
+    def __init__(self, problem: Problem, system: PMPSystem, tuning: Tuning, compare: bool = True,
+                 stop=None):
         self.problem, self.system, self.tuning, self.compare = problem, system, tuning, compare
+        self.stop = stop
         self.kappa = system.kappa.copy()         # eq. 32's κ (the loop may run on a softer one)
         self.tried: dict = {}                    # structure -> the loop's tf when last tried
         self.bumped: dict = {}                   # likewise, the bumped structures
@@ -496,10 +513,18 @@ class HandOff:
             policy = Policy(slsqp=False, max_newton=h.max_newton, tf_cap=h.tf_cap,
                             restore_miss=h.restore_miss,
                             loop_tf=best.tf, comparison=self.kappa if self.compare else None)
-            cand = evaluate(p, seed, policy, source="loop", flow=self.flow, tuning=tn)
+            self.flow.poll = None if self.stop is None else partial(self._poll, acc)
+            try:
+                cand = evaluate(p, seed, policy, source="loop", flow=self.flow, tuning=tn)
+            finally:
+                self.flow.poll = None
             if cand.accepted:
                 return cand
         return None
+
+    def _poll(self, acc: Accepted) -> None:
+        if why := self.stop(acc):
+            raise Yielded(acc, why)
 
     def _fresh(self, seed, bump: bool, tf: float) -> bool:
         key = tuple(tuple(v) for v in seed.values)
