@@ -299,27 +299,65 @@ def perturbed_guess(problem: Problem, tf: float, N: int, tune: DirectTuning):
     return tf, xg, ug + (tune.perturb * half * rng.uniform(-1.0, 1.0, problem.m))[:, None]
 
 
-def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectTuning, funcs):
+def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectTuning, rhs):
     """States integrated from x0 under every control held at its upper (``level`` = 1) or
     lower (0) bound for tf: a guess that satisfies the dynamics, where the straight line
-    contradicts them (a Dubins car whose target lies behind it).  ``funcs``: the dynamics
-    from toc_cli.prepare.dynamics_funcs.  None when the rollout leaves the state box."""
-    from scipy.integrate import solve_ivp
+    contradicts them (a Dubins car whose target lies behind it).  ``rhs``: the dynamics as
+    one compiled f(*x, *u) (:func:`rollout_rhs`).  The states are integrated to the mesh
+    and collocation times of the transcription (:func:`_guess_times`) by DOP853 (scipy's
+    Fortran ``ode``) and interpolated linearly between them.  None when the rollout
+    leaves the state box |x| <= ``x_box``·max(|x0|, |xf|, 1) (tested after every step)
+    or the integration fails."""
+    from scipy.integrate import ode
 
-    u = np.array([b[level] for b in problem.bounds], float)
+    from ..model.flow import signals_held
+
+    u = tuple(float(b[level]) for b in problem.bounds)
     box = tune.x_box * max(problem.boundary_max, 1.0)
+    left: list = []
 
-    def rhs(t, x):
-        return np.array([float(fi(*x, *u)) for fi in funcs])
+    def after_step(t, y):
+        if not np.max(np.abs(y)) <= box:                 # (NaN too: a domain error in f)
+            left.append(t)
+            return -1
+        return 0
+    r = ode(lambda t, y: rhs(*y.tolist(), *u)).set_integrator(
+        "dop853", rtol=tune.rollout_rtol, atol=tune.rollout_atol, nsteps=tune.rollout_max_steps)
+    r.set_solout(after_step)
+    s = _guess_times(N, tune.degree)
+    X = np.empty((problem.n, s.size))
+    X[:, 0] = np.asarray(problem.initial, float)
+    r.set_initial_value(X[:, 0], 0.0)
+    with signals_held():
+        for k in range(1, s.size):
+            X[:, k] = r.integrate(s[k] * tf)
+            if left or not r.successful():
+                return None
 
-    def out(t, x):
-        return box - float(np.max(np.abs(x)))
-    out.terminal = True
-    sol = solve_ivp(rhs, (0.0, tf), np.asarray(problem.initial, float), rtol=tune.rollout_rtol,
-                    dense_output=True, events=out)
-    if sol.status != 0:
-        return None
-    return tf, (lambda s: sol.sol(np.asarray(s) * tf)), np.tile(u[:, None], N)
+    def xg(q):
+        return np.array([np.interp(np.asarray(q, float), s, xi) for xi in X])
+    return tf, xg, np.tile(np.array(u)[:, None], N)
+
+
+def rollout_rhs(problem: Problem):
+    """The dynamics as one compiled f(*x, *u) -> array for the rollouts (math-module code
+    where it can be, NaNs on a domain error: toc_cli.model.pmp.scalar_function), from the
+    derivation cache."""
+    from ..cache import compiled_set
+    from ..model.pmp import scalar_from, scalar_item
+
+    key, dynamics, values = problem.derivation
+    funcs = compiled_set(["rollout f", *key],
+                         lambda: {"f": scalar_item([*problem.x_syms, *problem.u_syms], dynamics)}, bind=values)
+    return scalar_from(funcs["f"])
+
+
+def _guess_times(N: int, degree: int) -> np.ndarray:
+    """The normalized times where :meth:`_Transcription.set_guess` reads a guess: the N + 1
+    mesh points and the collocation points of every interval, sorted."""
+    tau = collocation_basis(degree)[0]
+    mesh = np.linspace(0.0, 1.0, N + 1)
+    return np.union1d(mesh, (mesh[:-1, None] + tau[None, 1:] / N).ravel())
 
 
 def warm_start_guess(ws, N: int):
@@ -370,16 +408,14 @@ def _rollouts(problem: Problem, tr: "_Transcription", t0: float, tune: DirectTun
     180-degree slew whose target fixes q4 = 0 ended at 8.86 from tf0 = 6, at 3.244 from
     tf0/4), so the ``horizons`` (fractions of tf0) run from the shortest, and the first
     one IPOPT solves from ends the stage.  Returns (lowest-tf solution or None, reasons)."""
-    from ..loop.prepare import dynamics_funcs
-
-    funcs = dynamics_funcs(problem)
+    rhs = rollout_rhs(problem)
     tf0, N = problem.solver.tf0, tune.intervals
     best, why = None, []
     for frac in horizons:
         if time.perf_counter() - t0 >= tune.max_seconds:
             break
         rolls = [(f"rollout at the {side} bounds for {frac:g}·tf0",
-                  rollout_guess(problem, frac * tf0, N, level, tune, funcs))
+                  rollout_guess(problem, frac * tf0, N, level, tune, rhs))
                  for level, side in ((1, "upper"), (0, "lower"))]
         best, more = _best_of(tr, [(name, g) for name, g in rolls if g is not None], t0, tune)
         why += more
