@@ -182,3 +182,27 @@ def test_the_numpy_namespace_copy_defers_unused_submodules():
     if not any(plain["before"].values()):
         pytest.skip("this scipy imports neither submodule: nothing to defer")
     assert hooked["before"] == {"numpy.f2py": False, "numpy.testing": False}
+
+
+def _blas_threads(env: dict) -> str:
+    """numpy's OpenBLAS thread count in a fresh interpreter that imports the CLI first
+    ('?' where the library or its query is not found: another BLAS)."""
+    code = ("import toc_cli.commands.cli, numpy, ctypes, os\n"
+            "libs = sorted({l.split()[-1] for l in open('/proc/self/maps') if 'openblas' in l and l.strip().endswith('.so')})\n"
+            "f = [getattr(ctypes.CDLL(p), n, None) for p in libs for n in\n"
+            "     ('scipy_openblas_get_num_threads64_', 'openblas_get_num_threads64_', 'openblas_get_num_threads')]\n"
+            "f = [g for g in f if g is not None]\n"
+            "print(f[0]() if f else '?', os.environ['OPENBLAS_NUM_THREADS'])\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    return r.stdout.split()
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc (Linux)")
+def test_the_cli_runs_one_blas_thread_per_process_unless_told_otherwise():
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    threads, var = _blas_threads(env)
+    assert var == "1" and threads in ("1", "?")
+    threads, var = _blas_threads({**env, "OPENBLAS_NUM_THREADS": "2"})
+    assert var == "2" and threads in ("2", "?")

@@ -16,6 +16,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Optional
 
+# One BLAS thread per process, set before numpy is imported (a value the user set is kept):
+# toc runs the direct candidate in a second process on the other core, and batch and
+# sweep one worker per core, so OpenBLAS's own worker threads only spin on a core another
+# process needs (a chain of 24 integrators: 22 s wall with them, 17 s without)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import typer
 from typer.core import TyperGroup
 
