@@ -101,3 +101,36 @@ def test_arrived_looks_without_waiting():
     assert job.received(0)
     t1 = time.perf_counter()
     assert job.follow_up(0)[1] == 8 and time.perf_counter() - t1 < 0.05
+
+
+def _sum_later(later, pause):
+    import time
+
+    time.sleep(pause)                     # the parent has long sent the value by now
+    return float(later().sum())
+
+
+def test_a_later_value_reaches_the_child_and_the_send_does_not_wait_for_it():
+    import time
+
+    import numpy as np
+
+    from toc_cli.background import Later
+
+    later = Later()
+    job = Background(_sum_later, later, 1.5, failed=lambda r: r)
+    big = np.arange(1_000_000, dtype=float)             # 8 MB: far above a pipe's buffer
+    t0 = time.perf_counter()
+    later.put(big)
+    sent = time.perf_counter() - t0
+    assert job.result() == float(big.sum())
+    assert sent < 1.0                                   # the child's thread took it in at once
+
+
+def test_a_later_value_never_sent_fails_the_child_instead_of_hanging():
+    from toc_cli.background import Later
+
+    later = Later()
+    job = Background(_sum_later, later, 0.0, failed=lambda r: f"failed: {r}", timeout=30)
+    later._send.close()                                 # as if the parent died before sending
+    assert job.result() == "failed: EOFError: "

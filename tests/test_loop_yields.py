@@ -116,3 +116,35 @@ def test_the_hand_off_stops_midway_through_a_finish(monkeypatch):
     assert handed is None and len(entered) == 1 and not returned
     assert "above the direct candidate's verified extremal" in loop.yielded
     assert flows[0].poll is None
+
+
+@pytest.mark.parametrize("name, first", [("f8_aircraft_garrard", "direct"), ("double_spring_mass", "warm")])
+def test_the_direct_child_starts_before_the_warm_start_unless_its_nlp_needs_it(monkeypatch, name, first):
+    """Without sign() the direct NLP has no κ from the warm start: its child starts first
+    and gets the warm start later (toc_cli.background.Later); with sign() it starts after.
+    The answer is the same either way (tests/data/references.json)."""
+    import json
+    from pathlib import Path
+
+    from toc_cli.background import Later, forks
+
+    if not forks():
+        pytest.skip("no fork here: the direct job runs synchronously, after the warm start")
+    order = []
+    real_ws, real_start = pipeline.warm_start, pipeline._start_direct
+
+    def ws(*a, **k):
+        order.append("warm")
+        return real_ws(*a, **k)
+
+    def start(problem, vplus, warm, opts):
+        order.append("direct")
+        assert isinstance(warm, Later) == (first == "direct")
+        return real_start(problem, vplus, warm, opts)
+    monkeypatch.setattr(pipeline, "warm_start", ws)
+    monkeypatch.setattr(pipeline, "_start_direct", start)
+    p = load_problem(Path(__file__).parents[1] / "problems" / f"{name}.yaml")
+    out = solve_problem(p, SolveOptions())
+    assert order[0] == first and sorted(order[:2]) == ["direct", "warm"]
+    ref = json.loads((Path(__file__).parent / "data" / "references.json").read_text())[name]
+    assert out.status == "converged" and out.final.tf == pytest.approx(ref.get("global_tf", ref.get("tf")), rel=1e-11)

@@ -42,7 +42,7 @@ class Background:
             self._then_failed = (then_failed,) * len(self._then)
         self._state = "waiting"          # -> "first" (first value in), "done" (all in, child joined)
         self._seconds: list = []         # the follow-up values received (or computed) so far
-        if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
+        if not forks():
             self._value, self._state = fn(*args), "sync"
             return
         ctx = mp.get_context("fork")
@@ -144,6 +144,60 @@ class Background:
             raise
 
 
+def forks() -> bool:
+    """Whether a :class:`Background` job runs in a child process (else synchronously)."""
+    import multiprocessing as mp
+
+    return "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
+
+
+class Later:
+    """A value a :class:`Background` job's child gets from the parent after the fork, so
+    that the child can start before the parent has it: pass the Later among the job's
+    arguments, call it in the child (it waits for the value), and :meth:`put` the value
+    in the parent.  Only for a job that :func:`forks` (a synchronous job would run before
+    the value exists).  The child takes the value in on a thread of its own as soon as it
+    is sent, so the parent's send never waits for the child to ask (a value larger than
+    the pipe's buffer would block it).  A parent that dies before sending ends the child's
+    wait with EOFError."""
+
+    def __init__(self):
+        import multiprocessing as mp
+
+        self._recv, self._send = mp.get_context("fork").Pipe(duplex=False)
+        self._reader = None
+        self._box: list = []
+
+    def put(self, value) -> None:
+        """(In the parent.)  Send the value."""
+        self._send.send(value)
+        self._send.close()
+
+    def _read(self) -> None:
+        try:
+            self._box.append((True, self._recv.recv()))
+        except BaseException as exc:             # EOFError: the parent never sent it
+            self._box.append((False, exc))
+
+    def listen(self) -> None:
+        """(In the child, at its start.)  Take the value in on a thread as soon as it comes."""
+        import threading
+
+        self._send.close()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def __call__(self):
+        """(In the child.)  The value, once the parent has sent it."""
+        if self._reader is None:
+            self.listen()
+        self._reader.join()
+        ok, value = self._box[0]
+        if not ok:
+            raise value
+        return value
+
+
 def _child(send, fn, args, failed, then=(), then_failed=()) -> None:
     import os
     import sys
@@ -154,6 +208,9 @@ def _child(send, fn, args, failed, then=(), then_failed=()) -> None:
     os.dup2(devnull, 2)
     sys.stdout = sys.stderr = open(os.devnull, "w")
     warnings.simplefilter("ignore")
+    for a in args:
+        if isinstance(a, Later):
+            a.listen()
     try:
         value = fn(*args)
     except Exception as exc:             # reported by the parent, never fatal

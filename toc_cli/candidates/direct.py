@@ -374,12 +374,17 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
     """The direct candidate: from the warm start (when given), from the straight line and
     from a symmetry-breaking perturbation of it, then from the rollouts (see
     :func:`_rollouts`); the lowest tf that IPOPT solves.  Never raises: a failure is a
-    DirectSolution."""
+    DirectSolution.  ``warm`` may also be a toc_cli.background.Later, called once the NLP
+    is built (the warm start, or None, then comes from the parent process)."""
+    from ..background import Later
+
     t0 = time.perf_counter()
     try:
         tr = _Transcription(problem, kappa, tune)
     except Exception as exc:                     # e.g. casadi missing, an expression it cannot take
         return DirectSolution.failed(f"transcription failed: {type(exc).__name__}: {exc}")
+    if isinstance(warm, Later):
+        warm = warm()
     tf0, N = problem.solver.tf0, tune.intervals
     if warm is not None:
         # the straight line enters as its symmetry-breaking perturbation only: the warm

@@ -26,6 +26,7 @@ from functools import partial
 import numpy as np
 
 from ..arrays import sorted_union
+from ..background import Background, Later, forks
 from ..candidates.evaluate import Candidate, Policy, evaluate
 from ..check.necessary import NecessaryConditions
 from ..check.replay import replay_bang_bang, replay_tabulated
@@ -290,19 +291,27 @@ def _prepare_and_loop(problem: Problem, opts: SolveOptions, on_attempt) -> LoopS
     ok, rank = controllable(lm[0][:k, :k], lm[1][:k], opts.tuning.direct.kalman_rtol)
     why = "" if ok else (f"the linear model at the midpoint is not controllable (Kalman rank {rank} < "
                          f"{k})")
-    failure, ws, notes = None, None, []                 # failure: the linear warm start's SolveError
+    # without sign() the direct NLP does not depend on the warm start (its κ is empty), so
+    # its child starts now and builds it while the warm start is computed here; the warm
+    # start follows it through a pipe (toc_cli.background.Later)
+    early = Later() if not problem.uses_sign and forks() and _direct_possible(opts) else None
+    job = _start_direct(problem, {}, early, opts) if early is not None else None
     try:
-        ws, lm, notes = warm_start(problem, lm, opts.tuning.loop)
-        check_warm(problem, ws, funcs)
-    except SolveError as exc:
-        if why or not _direct_possible(opts):
-            raise
-        ws, notes, why, failure = None, [], str(exc), exc
-    vplus = sign_vplus(problem, ws) if ws is not None else {a: 1.0 for a in sign_arguments(problem)}
-    job = _start_direct(problem, vplus, ws, opts)
-    setup = _Setup(opts=opts, events=on_attempt, vplus=vplus, job=job,
-                   compare=job is None or not problem.uses_sign)
-    try:
+        failure, ws, notes = None, None, []             # failure: the linear warm start's SolveError
+        try:
+            ws, lm, notes = warm_start(problem, lm, opts.tuning.loop)
+            check_warm(problem, ws, funcs)
+        except SolveError as exc:
+            if why or not _direct_possible(opts):
+                raise
+            ws, notes, why, failure = None, [], str(exc), exc
+        vplus = sign_vplus(problem, ws) if ws is not None else {a: 1.0 for a in sign_arguments(problem)}
+        if early is not None:
+            early.put(ws)
+        else:
+            job = _start_direct(problem, vplus, ws, opts)
+        setup = _Setup(opts=opts, events=on_attempt, vplus=vplus, job=job,
+                       compare=job is None or not problem.uses_sign)
         if why and job is not None:
             return _from_direct(problem, lm, setup, why, failure=failure)
         if why:
@@ -553,7 +562,6 @@ def _start_direct(problem: Problem, vplus: dict, ws, opts: SolveOptions):
     or None when it does not run (:func:`_direct_possible`)."""
     if not _direct_possible(opts):
         return None
-    from ..background import Background
     from ..candidates.direct import DirectSolution, solve_direct
 
     # eq. 32's κ, softened as in the fast loop's first pass: the direct solution only has
