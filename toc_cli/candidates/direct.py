@@ -303,13 +303,15 @@ def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectT
     """States integrated from x0 under every control held at its upper (``level`` = 1) or
     lower (0) bound for tf: a guess that satisfies the dynamics, where the straight line
     contradicts them (a Dubins car whose target lies behind it).  ``rhs``: the dynamics as
-    one compiled f(*x, *u) (:func:`rollout_rhs`).  The states are integrated to the mesh
-    and collocation times of the transcription (:func:`_guess_times`) by DOP853 (scipy's
-    Fortran ``ode``) and interpolated linearly between them.  None when the rollout
+    one compiled f(*x, *u) (:func:`rollout_rhs`).  DOP853 (scipy's Fortran ``ode``)
+    integrates to the N + 1 mesh times; between them the guess is the cubic with the
+    states and their rates there (Hermite), whose error on a mesh interval h is
+    O(h⁴) (the collocation points lie inside the intervals).  None when the rollout
     leaves the state box |x| <= ``x_box``·max(|x0|, |xf|, 1) (tested after every step)
     or the integration fails."""
     from scipy.integrate import ode
 
+    from ..loop.collocation import Spline
     from ..model.flow import signals_held
 
     u = tuple(float(b[level]) for b in problem.bounds)
@@ -324,19 +326,20 @@ def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectT
     r = ode(lambda t, y: rhs(*y.tolist(), *u)).set_integrator(
         "dop853", rtol=tune.rollout_rtol, atol=tune.rollout_atol, nsteps=tune.rollout_max_steps)
     r.set_solout(after_step)
-    s = _guess_times(N, tune.degree)
-    X = np.empty((problem.n, s.size))
+    t = np.linspace(0.0, tf, N + 1)
+    X = np.empty((problem.n, N + 1))
     X[:, 0] = np.asarray(problem.initial, float)
     r.set_initial_value(X[:, 0], 0.0)
     with signals_held():
-        for k in range(1, s.size):
-            X[:, k] = r.integrate(s[k] * tf)
+        for k in range(1, N + 1):
+            X[:, k] = r.integrate(t[k])
             if left or not r.successful():
                 return None
-
-    def xg(q):
-        return np.array([np.interp(np.asarray(q, float), s, xi) for xi in X])
-    return tf, xg, np.tile(np.array(u)[:, None], N)
+    F = np.array([rhs(*x.tolist(), *u) for x in X.T]).T
+    if not np.all(np.isfinite(F)):
+        return None
+    spline = Spline(t, X, F)
+    return tf, (lambda q: spline(np.asarray(q, float) * tf)), np.tile(np.array(u)[:, None], N)
 
 
 def rollout_rhs(problem: Problem):
@@ -350,14 +353,6 @@ def rollout_rhs(problem: Problem):
     funcs = compiled_set(["rollout f", *key],
                          lambda: {"f": scalar_item([*problem.x_syms, *problem.u_syms], dynamics)}, bind=values)
     return scalar_from(funcs["f"])
-
-
-def _guess_times(N: int, degree: int) -> np.ndarray:
-    """The normalized times where :meth:`_Transcription.set_guess` reads a guess: the N + 1
-    mesh points and the collocation points of every interval, sorted."""
-    tau = collocation_basis(degree)[0]
-    mesh = np.linspace(0.0, 1.0, N + 1)
-    return np.union1d(mesh, (mesh[:-1, None] + tau[None, 1:] / N).ravel())
 
 
 def warm_start_guess(ws, N: int):
