@@ -364,10 +364,8 @@ class DirectTuning:
     #: off their midpoints, drawn uniformly from this seed.
     perturb: float = 0.5
     perturb_seed: int = 0
-    #: Tolerances and step limit of the rollout guesses (states under constant bound controls).
+    #: Relative tolerance of the rollout guesses (states under constant bound controls).
     rollout_rtol: float = 1e-6
-    rollout_atol: float = 1e-6
-    rollout_max_steps: int = 100_000
     #: Horizons of the rollout guesses as fractions of solver.tf0, shortest first: the
     #: first horizon from which IPOPT solves ends the stage.  After a straight-line or
     #: warm-start solution, the rollouts run at the one horizon ``rollout_after`` only

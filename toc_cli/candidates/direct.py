@@ -303,43 +303,21 @@ def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectT
     """States integrated from x0 under every control held at its upper (``level`` = 1) or
     lower (0) bound for tf: a guess that satisfies the dynamics, where the straight line
     contradicts them (a Dubins car whose target lies behind it).  ``rhs``: the dynamics as
-    one compiled f(*x, *u) (:func:`rollout_rhs`).  DOP853 (scipy's Fortran ``ode``)
-    integrates to the N + 1 mesh times; between them the guess is the cubic with the
-    states and their rates there (Hermite), whose error on a mesh interval h is
-    O(h⁴) (the collocation points lie inside the intervals).  None when the rollout
-    leaves the state box |x| <= ``x_box``·max(|x0|, |xf|, 1) (tested after every step)
-    or the integration fails."""
-    from scipy.integrate import ode
-
-    from ..loop.collocation import Spline
-    from ..model.flow import signals_held
+    one compiled f(*x, *u) (:func:`rollout_rhs`).  None when the rollout leaves the state
+    box |x| <= ``x_box``·max(|x0|, |xf|, 1)."""
+    from scipy.integrate import solve_ivp
 
     u = tuple(float(b[level]) for b in problem.bounds)
     box = tune.x_box * max(problem.boundary_max, 1.0)
-    left: list = []
 
-    def after_step(t, y):
-        if not np.max(np.abs(y)) <= box:                 # (NaN too: a domain error in f)
-            left.append(t)
-            return -1
-        return 0
-    r = ode(lambda t, y: rhs(*y.tolist(), *u)).set_integrator(
-        "dop853", rtol=tune.rollout_rtol, atol=tune.rollout_atol, nsteps=tune.rollout_max_steps)
-    r.set_solout(after_step)
-    t = np.linspace(0.0, tf, N + 1)
-    X = np.empty((problem.n, N + 1))
-    X[:, 0] = np.asarray(problem.initial, float)
-    r.set_initial_value(X[:, 0], 0.0)
-    with signals_held():
-        for k in range(1, N + 1):
-            X[:, k] = r.integrate(t[k])
-            if left or not r.successful():
-                return None
-    F = np.array([rhs(*x.tolist(), *u) for x in X.T]).T
-    if not np.all(np.isfinite(F)):
+    def out(t, x):
+        return box - float(np.max(np.abs(x)))
+    out.terminal = True
+    sol = solve_ivp(lambda t, x: rhs(*x.tolist(), *u), (0.0, tf), np.asarray(problem.initial, float),
+                    rtol=tune.rollout_rtol, dense_output=True, events=out)
+    if sol.status != 0:
         return None
-    spline = Spline(t, X, F)
-    return tf, (lambda q: spline(np.asarray(q, float) * tf)), np.tile(np.array(u)[:, None], N)
+    return tf, (lambda s: sol.sol(np.asarray(s) * tf)), np.tile(np.array(u)[:, None], N)
 
 
 def rollout_rhs(problem: Problem):

@@ -390,7 +390,7 @@ def _piece_fortran(flow, fn, us, y0, span, tol, bound, events=()):
     def run(y_start, t_start, t_end, evs=()):
         watch.start(us, x_max, n, evs, t_start, y_start)
         r.set_initial_value(y_start, t_start)
-        with warnings.catch_warnings(), signals_held():
+        with warnings.catch_warnings(), _signals_held():
             warnings.simplefilter("ignore", UserWarning)    # "larger nsteps is needed" etc.: checked below
             y = r.integrate(t_end)
         if watch.blown is not None:
@@ -424,12 +424,12 @@ class BlownUp(Diverged):
 
 
 #: Signals whose Python handlers raise (the time limit's SIGALRM, Ctrl-C, SIGTERM): held
-#: back while the Fortran integrator runs (:func:`signals_held`)
+#: back while the Fortran integrator runs (:func:`_signals_held`)
 _HELD = tuple(getattr(signal, n) for n in ("SIGALRM", "SIGINT", "SIGTERM") if hasattr(signal, n))
 
 
 @contextmanager
-def signals_held():
+def _signals_held():
     """Hold back the signals of ``_HELD`` during a Fortran integration and deliver them when
     it returns.  An exception raised in an f2py callback (the right-hand side, the solout)
     does not stop the Fortran code: the time limit's TimeLimit raised there left the
