@@ -68,8 +68,8 @@ def constraint_functions(p):
     (None where there are none): a CasADi user writes them by hand like f."""
     from toc_cli.candidates.direct import constraint_function
 
-    return (constraint_function(p, p.path_constraints) if p.path_constraints else None,
-            constraint_function(p, p.final_constraints) if p.final_constraints else None)
+    return (constraint_function(p, "path") if p.path_constraints else None,
+            constraint_function(p, "final") if p.final_constraints else None)
 
 
 def transcribe(meta: dict, f: "ca.Function", N: int, degree: int, g=None, psi=None):

@@ -274,3 +274,33 @@ def test_the_direct_evaluation_ahead_is_taken_only_where_waiting_for_it_costs_no
             assert job.follow_up(0) == "1"
         assert ctx.direct_ahead() == 1.0
         job.cancel()
+
+
+@pytest.mark.parametrize("name", ["f8_aircraft_garrard", "double_spring_mass", "dubins_car", "spacecraft_slew"])
+def test_the_rollouts_one_compiled_rhs_equals_the_dynamics_and_its_rollout_the_flow(name):
+    """The direct candidate's rollout right-hand side (one compiled function) against the
+    per-state dynamics functions at random points, sign() included; and a rollout against
+    a tight independent integration of those functions."""
+    from scipy.integrate import solve_ivp
+
+    from toc_cli.candidates.direct import rollout_guess, rollout_rhs
+    from toc_cli.loop.prepare import dynamics_funcs
+    from toc_cli.settings import DEFAULT
+
+    p = load_problem(Path(__file__).parents[1] / "problems" / f"{name}.yaml")
+    rhs, funcs = rollout_rhs(p), dynamics_funcs(p)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x = rng.uniform(-2, 2, p.n)
+        u = [rng.uniform(lo, hi) for lo, hi in p.bounds]
+        want = np.array([float(f(*x, *u)) for f in funcs])
+        assert np.allclose(rhs(*x, *u), want, rtol=1e-13, atol=1e-13)
+    tf = 0.25 * p.solver.tf0
+    got = rollout_guess(p, tf, 40, 0, DEFAULT.direct, rhs)
+    assert got is not None
+    u = [b[0] for b in p.bounds]
+    ref = solve_ivp(lambda t, x: [float(f(*x, *u)) for f in funcs], (0, tf), np.asarray(p.initial, float),
+                    rtol=1e-11, atol=1e-12, dense_output=True)
+    s = np.linspace(0, 1, 41)
+    scale = max(1.0, float(np.abs(ref.y).max()))
+    assert np.abs(got[1](s) - ref.sol(s * tf)).max() / scale < 1e-4

@@ -299,3 +299,23 @@ def test_brachistochrone_to_a_vertical_line():
     s = make_summary(solve_problem(problem_from_text(text)), "")
     assert s["status"] == "converged", s["message"]
     assert s["tf"] == pytest.approx(math.sqrt(math.pi * L / p.constants["g"]), rel=1e-9)
+
+
+def test_the_benchmark_peer_exports_a_constrained_problem(tmp_path):
+    """`make bench` exports each problem's f, g and ψ for its CasADi peer through toc's own
+    constraint functions; a constrained problem must export (and the peer meet its bound)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    peer = root / "bench" / "peer_casadi.py"
+    stem = tmp_path / "p"
+    subprocess.run([sys.executable, str(peer), "--export", str(root / "problems" / "double_integrator_speed_limit.yaml"),
+                    str(stem)], check=True, cwd=root, capture_output=True)
+    assert (tmp_path / "p.g.casadi").exists()
+    out = subprocess.run([sys.executable, str(peer), str(stem), "40"], check=True, cwd=root, capture_output=True,
+                         text=True).stdout.splitlines()[-1]
+    got = json.loads(out)
+    assert got["status"] == "ok" and abs(got["tf"] - 2.5) < 1e-3       # the speed limit's closed form
