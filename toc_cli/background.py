@@ -169,9 +169,11 @@ class Later:
         self._box: list = []
 
     def put(self, value) -> None:
-        """(In the parent.)  Send the value."""
+        """(In the parent, after the job has started.)  Send the value; the parent's ends
+        of the pipe are closed then."""
         self._send.send(value)
         self._send.close()
+        self._recv.close()
 
     def _read(self) -> None:
         try:
