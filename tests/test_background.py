@@ -124,7 +124,7 @@ def test_a_later_value_reaches_the_child_and_the_send_does_not_wait_for_it():
     later.put(big)
     sent = time.perf_counter() - t0
     assert job.result() == float(big.sum())
-    assert sent < 1.0                                   # the child's thread took it in at once
+    assert sent < 1.0                                   # put hands the send to a thread
 
 
 def test_a_later_value_never_sent_fails_the_child_instead_of_hanging():
@@ -134,3 +134,32 @@ def test_a_later_value_never_sent_fails_the_child_instead_of_hanging():
     job = Background(_sum_later, later, 0.0, failed=lambda r: f"failed: {r}", timeout=30)
     later._send.close()                                 # as if the parent died before sending
     assert job.result() == "failed: EOFError: "
+
+
+def _ends_at_once(later):
+    return "ended"
+
+
+def test_a_later_value_for_a_child_that_ended_without_reading_it_does_not_hold_the_parent():
+    """A child that ends before the parent sends (e.g. its NLP could not be built): the
+    send of a value far larger than a pipe's buffer returns at once and its thread ends."""
+    import threading
+    import time
+
+    import numpy as np
+
+    from toc_cli.background import Later
+
+    later = Later()
+    job = Background(_ends_at_once, later, failed=lambda r: r)
+    assert job.result() == "ended"
+    job.cancel()                                        # joined: the child is gone
+    caller = threading.Thread(target=later.put, args=(np.zeros(1_000_000),), daemon=True)
+    t0 = time.perf_counter()
+    caller.start()
+    caller.join(timeout=5.0)                             # (a blocking send would hang here, not the suite)
+    assert not caller.is_alive() and time.perf_counter() - t0 < 1.0
+    for t in threading.enumerate():
+        if t.name == "toc-later":
+            t.join(timeout=5.0)
+            assert not t.is_alive()                      # the send failed and the thread ended

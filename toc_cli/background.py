@@ -156,10 +156,11 @@ class Later:
     that the child can start before the parent has it: pass the Later among the job's
     arguments, call it in the child (it waits for the value), and :meth:`put` the value
     in the parent.  Only for a job that :func:`forks` (a synchronous job would run before
-    the value exists).  The child takes the value in on a thread of its own as soon as it
-    is sent, so the parent's send never waits for the child to ask (a value larger than
-    the pipe's buffer would block it).  A parent that dies before sending ends the child's
-    wait with EOFError."""
+    the value exists).  Neither side waits for the other to move the value: the parent
+    sends it on a thread of its own, and the child takes it in on one as soon as it comes
+    (a value larger than the pipe's buffer would otherwise hold the parent until the
+    child reads, or for ever when the child has ended without reading).  A parent that
+    dies before sending ends the child's wait with EOFError."""
 
     def __init__(self):
         import multiprocessing as mp
@@ -169,11 +170,21 @@ class Later:
         self._box: list = []
 
     def put(self, value) -> None:
-        """(In the parent, after the job has started.)  Send the value; the parent's ends
-        of the pipe are closed then."""
-        self._send.send(value)
-        self._send.close()
+        """(In the parent, after the job has started.)  Send the value and return at once.
+        The parent's reading end is closed first, so that a child that has ended makes
+        the send fail (the sending thread then ends) instead of filling a pipe nobody reads."""
+        import threading
+
         self._recv.close()
+
+        def send():
+            try:
+                self._send.send(value)
+            except OSError:                      # BrokenPipeError: the child has ended
+                pass
+            finally:
+                self._send.close()
+        threading.Thread(target=send, daemon=True, name="toc-later").start()
 
     def _read(self) -> None:
         try:
