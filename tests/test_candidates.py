@@ -283,12 +283,13 @@ def test_the_rollouts_one_compiled_rhs_equals_the_dynamics_and_its_rollout_the_f
     a tight independent integration of those functions."""
     from scipy.integrate import solve_ivp
 
-    from toc_cli.candidates.direct import rollout_guess, rollout_rhs
+    from toc_cli.candidates.direct import rollout_guess
     from toc_cli.loop.prepare import dynamics_funcs
+    from toc_cli.model.pmp import original_dynamics
     from toc_cli.settings import DEFAULT
 
     p = load_problem(Path(__file__).parents[1] / "problems" / f"{name}.yaml")
-    rhs, funcs = rollout_rhs(p), dynamics_funcs(p)
+    rhs, funcs = original_dynamics(p), dynamics_funcs(p)
     rng = np.random.default_rng(1)
     for _ in range(20):
         x = rng.uniform(-2, 2, p.n)

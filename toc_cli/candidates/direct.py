@@ -303,8 +303,8 @@ def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectT
     """States integrated from x0 under every control held at its upper (``level`` = 1) or
     lower (0) bound for tf: a guess that satisfies the dynamics, where the straight line
     contradicts them (a Dubins car whose target lies behind it).  ``rhs``: the dynamics as
-    one compiled f(*x, *u) (:func:`rollout_rhs`).  None when the rollout leaves the state
-    box |x| <= ``x_box``·max(|x0|, |xf|, 1)."""
+    one compiled f(*x, *u) (toc_cli.model.pmp.original_dynamics, the replay's).  None when
+    the rollout leaves the state box |x| <= ``x_box``·max(|x0|, |xf|, 1)."""
     from scipy.integrate import solve_ivp
 
     u = tuple(float(b[level]) for b in problem.bounds)
@@ -318,19 +318,6 @@ def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectT
     if sol.status != 0:
         return None
     return tf, (lambda s: sol.sol(np.asarray(s) * tf)), np.tile(np.array(u)[:, None], N)
-
-
-def rollout_rhs(problem: Problem):
-    """The dynamics as one compiled f(*x, *u) -> array for the rollouts (math-module code
-    where it can be, NaNs on a domain error: toc_cli.model.pmp.scalar_function), from the
-    derivation cache."""
-    from ..cache import compiled_set
-    from ..model.pmp import scalar_from, scalar_item
-
-    key, dynamics, values = problem.derivation
-    funcs = compiled_set(["rollout f", *key],
-                         lambda: {"f": scalar_item([*problem.x_syms, *problem.u_syms], dynamics)}, bind=values)
-    return scalar_from(funcs["f"])
 
 
 def warm_start_guess(ws, N: int):
@@ -386,7 +373,9 @@ def _rollouts(problem: Problem, tr: "_Transcription", t0: float, tune: DirectTun
     180-degree slew whose target fixes q4 = 0 ended at 8.86 from tf0 = 6, at 3.244 from
     tf0/4), so the ``horizons`` (fractions of tf0) run from the shortest, and the first
     one IPOPT solves from ends the stage.  Returns (lowest-tf solution or None, reasons)."""
-    rhs = rollout_rhs(problem)
+    from ..model.pmp import original_dynamics
+
+    rhs = original_dynamics(problem)
     tf0, N = problem.solver.tf0, tune.intervals
     best, why = None, []
     for frac in horizons:
