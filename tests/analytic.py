@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.optimize import fsolve
 
@@ -63,6 +65,26 @@ def _pinned_at_pi(F, v):
             if np.max(np.abs(r.fun)) < 1e-13:
                 return np.array([np.pi, r.x[0]] if k == 0 else [r.x[0], np.pi])
     return v
+
+
+def oscillator_touch_optimum(x0=(2.4, 0.3), x_min=-0.5):
+    """ẍ = −x + u, |u| ≤ 1, from x0 to rest at 0 with x ≥ x_min touched once, inside the
+    middle arc of u = −1, +1, −1.  On an arc of constant u the phase point (x − u, v) turns
+    clockwise at unit rate on a circle about (u, 0), so the time of an arc is the angle it
+    sweeps: the first circle (about (−1, 0)) through x0; the middle one (about (1, 0))
+    whose leftmost point is the touch, radius 1 − x_min; the last (about (−1, 0)) through
+    the origin, radius 1.  Two circles about (∓1, 0) meet at x = (R₋² − R₊²)/4.  Returns
+    (tf, [arc durations])."""
+    R1, R2, R3 = math.hypot(x0[0] + 1, x0[1]), 1 - x_min, 1.0
+    xa = (R1 ** 2 - R2 ** 2) / 4                        # first ∩ middle, on the way down (v < 0)
+    va = -math.sqrt(R2 ** 2 - (xa - 1) ** 2)
+    xb = (R3 ** 2 - R2 ** 2) / 4                        # middle ∩ last, after the touch (v > 0)
+    vb = math.sqrt(R2 ** 2 - (xb - 1) ** 2)
+
+    def swept(c, p, q):                                 # clockwise angle from p to q about (c, 0)
+        return (math.atan2(p[1], p[0] - c) - math.atan2(q[1], q[0] - c)) % (2 * math.pi)
+    d = [swept(-1, x0, (xa, va)), swept(1, (xa, va), (xb, vb)), swept(-1, (xb, vb), (0.0, 0.0))]
+    return sum(d), d
 
 
 def double_integrator_soft_lq(x0, xf, tf, r, t):
@@ -314,6 +336,30 @@ def zermelo_optimum(x0=(3.5, -1.8)):
         z, r, ok = _shoot(rhs, lambda z: [x0[0], x0[1], z[0], z[1]], resid, np.array(guess))
         if ok and r < 1e-10 and z[2] > 0 and (best is None or z[2] < best[0]):
             best = (float(z[2]), float(z[0]), float(z[1]), r)
+    return best
+
+
+def thrust_norm_optimum(v0=(0.0, 1.0), xf=(2.0, 0.0), directions=4, T0=3.0):
+    """The plane double integrator ẍ = u, |u| ≤ 1 (a thrust-norm bound), from the origin at
+    velocity v0 to rest at xf.  H = 1 + p_xᵀv + p_vᵀu: p_x constant, ṗ_v = −p_x, and
+    u = −p_v/|p_v| (linear tangent steering).  Returns (tf, residual) from shooting on
+    (p_x, p_v(0), tf), H(0) = 0, from ``directions``² directions of p_x and p_v(0)."""
+    def rhs(t, y):
+        _, _, _, _, px, py, pvx, pvy = y
+        r = np.hypot(pvx, pvy)
+        return [y[2], y[3], -pvx / r, -pvy / r, 0.0, 0.0, -px, -py]
+
+    def resid(z, yf):
+        px, py, pvx, pvy, _ = z
+        return [yf[0] - xf[0], yf[1] - xf[1], yf[2], yf[3], 1 + px * v0[0] + py * v0[1] - np.hypot(pvx, pvy)]
+
+    best = None
+    for a in np.linspace(-np.pi, np.pi, directions, endpoint=False):
+        for b in np.linspace(-np.pi, np.pi, directions, endpoint=False):
+            guess = np.array([np.cos(b), np.sin(b), np.cos(a), np.sin(a), T0])
+            z, r, ok = _shoot(rhs, lambda z: [0.0, 0.0, v0[0], v0[1], *z[:4]], resid, guess)
+            if ok and r < 1e-10 and z[4] > 0 and (best is None or z[4] < best[0]):
+                best = (float(z[4]), r)
     return best
 
 

@@ -184,6 +184,101 @@ def test_the_radius_is_read_from_the_constraint():
     assert problem_from_text(text).bounds[0] == pytest.approx((0.0, 1.5))
 
 
+def test_the_direct_transcription_of_a_norm_bound_is_cartesian():
+    """The NLP takes u_a, u_b in the norm's and the angle's slots, f as the user wrote it
+    (in (r, θ) every r = 0 is a stationary point whatever θ); its solution goes back to
+    (r, θ).  A θ alone has no smooth Cartesian form."""
+    from toc_cli.candidates.direct import (_cartesian_to_polar, _polar_to_cartesian, _to_cartesian,
+                                           dynamics_function, polar_slots)
+
+    p = load_problem(PROBLEMS / "thrust_norm.yaml")
+    f = dynamics_function(p, {}, cartesian=True)
+    x, u = [0.1, 0.2, 0.3, -0.4], [0.6, -0.7]
+    np.testing.assert_allclose(np.asarray(f(x, u), float).ravel(), [0.3, -0.4, 0.6, -0.7], atol=1e-15)
+    th = sp.Symbol("ux_uy_angle", real=True)
+    assert _to_cartesian(p, [sp.sin(th)]) is None
+    slots = polar_slots(p)
+    assert slots == [(0, 1, 1.0)]
+    polar = np.array([[1.0, 0.5, 1.0], [3.0, -2.0, -np.pi]])
+    np.testing.assert_allclose(_cartesian_to_polar(_polar_to_cartesian(polar, slots), slots), polar, atol=1e-15)
+
+
+@pytest.mark.slow
+def test_a_thrust_norm_answer_whose_angle_crosses_pi():
+    """From (0, 0) moving at (0, 1) to rest at (2, 0): the primer vector turns through ±π.
+    The polar NLP ended on a coast (r = 0) 1.6% above the optimum; the Cartesian one finds
+    the extremal, equal to the independent shooting's."""
+    from analytic import thrust_norm_optimum
+
+    tf, resid = thrust_norm_optimum((0.0, 1.0), (2.0, 0.0))
+    assert resid < 1e-12
+    s = _solved("thrust_norm", "initial.vy=1", "final.x=2", "final.y=0")
+    assert s["status"] == "converged", s["message"]
+    assert s["tf"] == pytest.approx(tf, rel=1e-9)
+    assert s["arc_kinds"]["ux_uy_norm"] == ["upper"]
+
+
+OSCILLATOR_TOUCH = """name: oscillator_touch
+states: [x, v]
+controls: [u]
+dynamics: {x: v, v: -x + u}
+bounds: {u: [-1, 1]}
+constraints: ["x >= -0.5"]
+initial: {x: 2.4, v: 0.3}
+final: {x: 0, v: 0}
+solver: {tf0: 5}
+"""
+
+
+def test_the_junction_rows_hold_the_maximum_between_samples():
+    """At the closed-form durations the middle arc touches x = −0.5 between two of its
+    samples (0.014 below it at the nearest); the rows hold the maximum itself, 0."""
+    from analytic import oscillator_touch_optimum
+
+    from toc_cli.finish.constrained import Arc, JunctionProblem, Laws
+
+    p = problem_from_text(OSCILLATOR_TOUCH)
+    _, d = oscillator_touch_optimum()
+    jp = JunctionProblem(p, [Arc((-1.0,)), Arc((1.0,)), Arc((-1.0,))], Laws(p))
+    eq, ineq, pieces = jp._all(np.array(d))
+    assert np.max(np.abs(eq)) < 1e-9
+    assert abs(np.min(ineq)) < 1e-9
+    t = np.linspace(0.0, d[1], 24) + d[0]
+    assert np.min(pieces[1].sol(t)[0]) > -0.5 + 1e-3          # the samples alone miss it
+    for k in (0.99, 1.01):                  # another first arc: another circle, a dip or a gap
+        dk = np.array(d) * [k, 1.0, 1.0]
+        eq, ineq, pieces = jp._all(dk)
+        dense = pieces[1].sol(np.linspace(dk[0], dk[0] + dk[1], 200001))[0] + 0.5
+        assert abs(np.min(ineq) - np.min(dense)) < 1e-9 and abs(np.min(dense)) > 1e-4
+
+
+@pytest.mark.slow
+def test_a_touch_point_inside_an_arc():
+    """x >= −0.5 touched once inside the middle arc of u = −1, +1, −1: the closed form of
+    analytic.oscillator_touch_optimum (arcs on circles of the phase plane); the constraint
+    is active (the oscillator's unconstrained optimum from the same start is lower)."""
+    from analytic import harmonic_oscillator_optimum, oscillator_touch_optimum
+
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    tf, d = oscillator_touch_optimum()
+    assert harmonic_oscillator_optimum((2.4, 0.3))[0] < tf * (1 - 1e-4)
+    s = make_summary(solve_problem(problem_from_text(OSCILLATOR_TOUCH)), "")
+    _converged(s, tf)
+    np.testing.assert_allclose(s["switch_times"]["u"], np.cumsum(d)[:2], atol=1e-8)
+
+
+def test_a_finish_that_cannot_meet_its_equations_says_so():
+    """One arc of u = +1 cannot bring the double integrator to rest: a failed finish with
+    its miss, not an exception."""
+    from toc_cli.finish.constrained import Arc, Laws, finish_arcs
+
+    p = load_problem(PROBLEMS / "double_integrator_speed_limit.yaml")
+    out = finish_arcs(p, [Arc((1.0,))], np.array([2.0]), Laws(p))
+    assert not out.ok and "off its equations" in out.reason
+
+
 def test_result_file_and_figure_of_a_constrained_answer(tmp_path):
     """``/constraints`` holds every link with its violation and active intervals, toc verify
     replays the stored control, and toc plot draws the constrained quantity."""

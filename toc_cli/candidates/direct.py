@@ -118,8 +118,52 @@ def _split_interior(ui: np.ndarray, k: np.ndarray, frac: np.ndarray, lo: float, 
     return out
 
 
-def dynamics_function(problem: Problem, kappa: dict):
+def polar_slots(problem: Problem) -> list[tuple[int, int, float]]:
+    """(index of the norm control, index of the angle control, radius ρ) of every norm bound
+    u_a² + u_b² ≤ ρ² that the problem solves in polar form (toc_cli.model.problem._polar)."""
+    return [(problem.controls.index(nm), problem.controls.index(an), float(rho))
+            for _, _, nm, an, rho in problem.polar]
+
+
+def _cartesian_symbols(problem: Problem) -> tuple:
+    """The control arguments of the Cartesian transcription: u_a and u_b in the slots of each
+    norm bound's norm and angle controls, the other controls as they are."""
+    u = list(problem.u_syms)
+    for (a, b, _, _, _), (ia, ib, _) in zip(problem.polar, polar_slots(problem)):
+        u[ia], u[ib] = sp.Symbol(a, real=True), sp.Symbol(b, real=True)
+    return tuple(u)
+
+
+def _to_cartesian(problem: Problem, exprs) -> list | None:
+    """The polar form's expressions in the Cartesian controls again: r = √(u_a² + u_b²),
+    θ = atan2(u_b, u_a), so r·cos θ = u_a and r·sin θ = u_b (the polar form only holds those
+    products); None where a θ or a 1/r is left (the expression is not smooth at u = 0)."""
+    cart = _cartesian_symbols(problem)
+    subs = {}
+    for ia, ib, _ in polar_slots(problem):
+        a, b = cart[ia], cart[ib]
+        subs[problem.u_syms[ia]] = sp.sqrt(a ** 2 + b ** 2)
+        subs[problem.u_syms[ib]] = sp.atan2(b, a)
+    out = []
+    for e in exprs:
+        c = e.xreplace(subs)
+        if c.has(sp.atan2) or _inverse_norm(c, cart):
+            c = sp.expand(c)                    # r·(cos θ + 2 sin θ) → u_a + 2 u_b
+        if c.has(sp.atan2) or _inverse_norm(c, cart):
+            return None
+        out.append(c)
+    return out
+
+
+def _inverse_norm(e, cart) -> bool:
+    """A negative power of an expression of the Cartesian controls (1/√(u_a² + u_b²))."""
+    return any(p.exp.is_negative and any(p.base.has(v) for v in cart) for p in e.atoms(sp.Pow))
+
+
+def dynamics_function(problem: Problem, kappa: dict, cartesian: bool = False):
     """f(x, u) as a CasADi Function; sign(v) → (2/π)·atan(κ·v) (eq. 32), κ per sign argument.
+    ``cartesian``: a problem with norm bounds in polar form takes u_a, u_b in the slots of
+    each bound's norm and angle (:func:`_to_cartesian`); None where that form is not smooth.
 
     The generated code comes from the derivation cache (keyed on the problem's key and κ's
     values, in the order of the sign arguments)."""
@@ -130,6 +174,7 @@ def dynamics_function(problem: Problem, kappa: dict):
 
     sargs = sign_arguments(problem)
     kvals = [float(kappa[a]) for a in sargs]
+    cartesian = cartesian and bool(problem.polar)
 
     key, dynamics, values = problem.derivation
 
@@ -137,43 +182,83 @@ def dynamics_function(problem: Problem, kappa: dict):
         ks = dict(zip(sign_expressions(problem), kvals))
         dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(ks[a] * a)) if e.has(sp.sign) else e
                for e in dynamics]
-        return {"f": ([*problem.x_syms, *problem.u_syms], dyn, "casadi", False, {})}
+        cart = _to_cartesian(problem, dyn) if cartesian else None
+        if cart is not None:
+            return {"f": ([*problem.x_syms, *_cartesian_symbols(problem)], cart, "casadi", False,
+                          {"cartesian": True})}
+        return {"f": ([*problem.x_syms, *problem.u_syms], dyn, "casadi", False, {"cartesian": False})}
 
-    fnum = compiled_set(["casadi f", *key, repr(kvals)], build, bind=values)["f"][1]
+    meta, fnum = compiled_set(["casadi f", *key, repr(kvals), "cartesian" if cartesian else "as given"],
+                              build, bind=values)["f"]
+    if cartesian and not meta.get("cartesian"):
+        return None
     X = ca.SX.sym("x", problem.n)
     U = ca.SX.sym("u", problem.m)
     out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
     return ca.Function("f", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
 
 
-def constraint_function(problem: Problem, part: str):
+def constraint_function(problem: Problem, part: str, cartesian: bool = False):
     """g(x, u) of the ``part`` (``path`` or ``final``) constraints (toc_cli.model.constraints)
     as one CasADi Function; the generated code comes from the derivation cache, keyed on
-    the problem's key and the constraints' srepr."""
+    the problem's key and the constraints' srepr.  ``cartesian``: as :func:`dynamics_function`'s
+    (None where that form is not smooth)."""
     import casadi as ca
 
     from ..cache import compiled_set
 
     cs = problem.path_constraints if part == "path" else problem.final_constraints
+    cartesian = cartesian and bool(problem.polar)
 
     def build():
-        return {"g": ([*problem.x_syms, *problem.u_syms], [c.g for c in cs], "casadi", False, {})}
+        cart = _to_cartesian(problem, [c.g for c in cs]) if cartesian else None
+        if cart is not None:
+            return {"g": ([*problem.x_syms, *_cartesian_symbols(problem)], cart, "casadi", False,
+                          {"cartesian": True})}
+        return {"g": ([*problem.x_syms, *problem.u_syms], [c.g for c in cs], "casadi", False,
+                      {"cartesian": False})}
 
-    fnum = compiled_set(["casadi g", *problem.cache_key, part, *[sp.srepr(c.g) for c in cs]], build)["g"][1]
+    meta, fnum = compiled_set(["casadi g", *problem.cache_key, part, *[sp.srepr(c.g) for c in cs],
+                               "cartesian" if cartesian else "as given"], build)["g"]
+    if cartesian and not meta.get("cartesian"):
+        return None
     X = ca.SX.sym("x", problem.n)
     U = ca.SX.sym("u", problem.m)
     out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
     return ca.Function("g", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
 
 
-def _constraint_rows(problem: Problem, X, Xc, U, N: int, d: int):
-    """The path constraints at every mesh and collocation point (the control of its interval)
-    and the terminal constraints at X_N, as (rows, lower, upper): g ≤ 0, ψ ≤ 0 or ψ = 0."""
+def _functions(problem: Problem, kappa: dict):
+    """(f, g of the path constraints or None, ψ of the terminal ones or None, the Cartesian
+    norm bounds' slots): a problem with norm bounds in polar form is transcribed in its
+    Cartesian controls where its expressions allow (:func:`_to_cartesian`), with
+    u_a² + u_b² ≤ ρ² as a constraint row.  In the polar controls every r = 0 is a
+    stationary point of the NLP whatever θ (∂f/∂θ vanishes there), and IPOPT can end on one:
+    a coast arc, which no extremal has where the primer vector does not vanish."""
+    fns = None
+    if problem.polar:
+        fns = (dynamics_function(problem, kappa, cartesian=True),
+               constraint_function(problem, "path", cartesian=True) if problem.path_constraints else True,
+               constraint_function(problem, "final", cartesian=True) if problem.final_constraints else True)
+        if any(v is None for v in fns):
+            fns = None
+    if fns is not None:
+        return fns[0], (fns[1] if problem.path_constraints else None), \
+            (fns[2] if problem.final_constraints else None), polar_slots(problem)
+    return (dynamics_function(problem, kappa),
+            constraint_function(problem, "path") if problem.path_constraints else None,
+            constraint_function(problem, "final") if problem.final_constraints else None, [])
+
+
+def _constraint_rows(problem: Problem, fns, X, Xc, U, N: int, d: int):
+    """The path constraints at every mesh and collocation point (the control of its interval),
+    the Cartesian norm bounds on every interval and the terminal constraints at X_N, as
+    (rows, lower, upper): g ≤ 0, ψ ≤ 0 or ψ = 0.  ``fns``: :func:`_functions`."""
     import casadi as ca
 
+    _, g, psi, slots = fns
     rows, lo, hi = [], [], []
-    if problem.path_constraints:
-        g = constraint_function(problem, "path")
+    if g is not None:
         k = len(problem.path_constraints)
         at_nodes = g.map(N)(X[:, :N], U)
         at_end = g(X[:, N], U[:, N - 1])
@@ -183,8 +268,11 @@ def _constraint_rows(problem: Problem, X, Xc, U, N: int, d: int):
             rows.append(ca.vec(part))
             lo.append(np.full(k * cols, -np.inf))
             hi.append(np.zeros(k * cols))
-    if problem.final_constraints:
-        psi = constraint_function(problem, "final")
+    for ia, ib, rho in slots:
+        rows.append(ca.vec(U[ia, :] ** 2 + U[ib, :] ** 2))
+        lo.append(np.full(N, -np.inf))
+        hi.append(np.full(N, rho ** 2))
+    if psi is not None:
         rows.append(psi(X[:, N], U[:, N - 1]))
         lo.append(np.array([0.0 if c.equality else -np.inf for c in problem.final_constraints]))
         hi.append(np.zeros(len(problem.final_constraints)))
@@ -205,7 +293,8 @@ class _Transcription:
         self.problem, self.tune = problem, tune
         n, m, N, d = problem.n, problem.m, tune.intervals, tune.degree
         self.tau, C, D = collocation_basis(d)
-        f = dynamics_function(problem, kappa)
+        fns = _functions(problem, kappa)
+        f, self.slots = fns[0], fns[3]
         # one interval's collocation residuals and end state, mapped over the N intervals
         xk, xc, uk, hk = ca.SX.sym("x", n), ca.SX.sym("xc", n, d), ca.SX.sym("u", m), ca.SX.sym("h")
         xs = [xk] + [xc[:, j] for j in range(d)]
@@ -217,7 +306,7 @@ class _Transcription:
         coll, ends = interval.map(N)(X[:, :N], Xc, U, ca.repmat(T / N, 1, N))
         self.n_coll = n * d * N                          # the continuity rows follow (costate estimates)
         w = ca.vertcat(T, ca.vec(X), ca.vec(Xc), ca.vec(U))
-        extra, self.lbg, self.ubg = _constraint_rows(problem, X, Xc, U, N, d)
+        extra, self.lbg, self.ubg = _constraint_rows(problem, fns, X, Xc, U, N, d)
         n_eq = n * d * N + n * N
         self.lbg = np.r_[np.zeros(n_eq), self.lbg]
         self.ubg = np.r_[np.zeros(n_eq), self.ubg]
@@ -234,6 +323,8 @@ class _Transcription:
                 xlo[i, N] = xhi[i, N] = v
         lo = np.array([b[0] for b in problem.bounds], float)
         hi = np.array([b[1] for b in problem.bounds], float)
+        for ia, ib, rho in self.slots:               # u_a, u_b in the norm's box (the disk is a row)
+            lo[[ia, ib]], hi[[ia, ib]] = -rho, rho
         inf = np.full(n * N * d, np.inf)
         self.lbx = np.r_[tune.min_tf, xlo.ravel("F"), -inf, np.repeat(lo[None, :], N, axis=0).ravel()]
         self.ubx = np.r_[np.inf, xhi.ravel("F"), inf, np.repeat(hi[None, :], N, axis=0).ravel()]
@@ -245,7 +336,7 @@ class _Transcription:
         N = self.tune.intervals
         s = np.linspace(0.0, 1.0, N + 1)
         xc = np.hstack([np.asarray(xg(s[k] + self.tau[1:] / N), float) for k in range(N)])
-        u = np.clip(np.asarray(ug, float), self.lo[:, None], self.hi[:, None])
+        u = np.clip(_polar_to_cartesian(np.asarray(ug, float), self.slots), self.lo[:, None], self.hi[:, None])
         self.w0 = np.r_[tf, np.asarray(xg(s), float).ravel("F"), xc.ravel("F"), u.ravel("F")]
 
     def solve(self, guess: str, t0: float) -> DirectSolution:
@@ -261,11 +352,30 @@ class _Transcription:
         w = np.asarray(sol["x"], float).ravel()
         tf = float(w[0])
         X = w[1: 1 + n * (N + 1)].reshape((n, N + 1), order="F")
-        U = w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F")
+        U = _cartesian_to_polar(w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F"), self.slots)
         lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:self.n_coll + n * N].reshape((n, N), order="F")
         return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, N + 1), x=X, u=U,
                               p=_costates(lam, tf), guess=guess, iterations=int(stats.get("iter_count", 0)),
                               seconds=time.perf_counter() - t0)
+
+
+def _polar_to_cartesian(u: np.ndarray, slots) -> np.ndarray:
+    """Controls (m, N) with (r, θ) in each norm bound's slots → (r·cos θ, r·sin θ) there."""
+    u = u.copy()
+    for ia, ib, _ in slots:
+        r, th = u[ia].copy(), u[ib].copy()
+        u[ia], u[ib] = r * np.cos(th), r * np.sin(th)
+    return u
+
+
+def _cartesian_to_polar(u: np.ndarray, slots) -> np.ndarray:
+    """The inverse of :func:`_polar_to_cartesian`: r = |(u_a, u_b)| (at most ρ: IPOPT meets
+    the disk to its tolerance), θ = atan2(u_b, u_a) ∈ [-π, π]."""
+    u = u.copy()
+    for ia, ib, rho in slots:
+        a, b = u[ia].copy(), u[ib].copy()
+        u[ia], u[ib] = np.minimum(np.hypot(a, b), rho), np.arctan2(b, a)
+    return u
 
 
 def _costates(lam: np.ndarray, tf: float) -> np.ndarray:

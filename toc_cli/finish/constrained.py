@@ -253,19 +253,55 @@ class JunctionProblem:
         for a, (arc, t0, _, sol) in enumerate(rows):
             if not p.path_constraints:
                 continue
-            law = self.laws.law(arc)
-            # the same number of rows whatever the durations (SLSQP's constraint vector has a
-            # fixed size): an arc of length 0 is sampled at its one point
-            for s in np.linspace(t0, t0 + max(d[a], 0.0), self.tune.samples):
-                x = sol.sol(s)
-                gv = np.atleast_1d(np.asarray(self.laws.g(*x, *law(x)), float))
-                ineq.extend(-gv[k] for k in range(len(gv)) if k not in arc.riding)
-                if arc.riding:                   # the boundary control inside the bounds
-                    r = law.raw(x)
-                    ineq.extend(np.nan_to_num(np.r_[r - law.lo, law.hi - r], nan=-1.0))
+            ineq.extend(self._arc_rows(arc, sol, t0, max(d[a], 0.0)))
         self._key, self._val = key, (np.array(eq, float), np.array(ineq, float), pieces)
         self._sizes = (len(eq), len(ineq))
         return self._val
+
+
+    def _arc_rows(self, arc: Arc, sol, t0: float, d: float) -> list:
+        """The path-constraint rows of one arc (≥ 0 for SLSQP), as many whatever its duration
+        (SLSQP's constraint vector has a fixed size; an arc of length 0 is sampled at its one
+        point): −g at ``samples`` uniform times of the arc, for every g it does not ride,
+        where a sample that is a local maximum of g among them stands for the maximum of g
+        between its neighbours (:func:`_peak`): a touch point inside the arc (g = 0 where
+        g' = 0) is then a constraint of the junction-time problem, which samples alone let
+        the trajectory cross between them.  On a boundary arc, also the boundary control
+        inside its bounds at the samples."""
+        law = self.laws.law(arc)
+        ts = np.linspace(t0, t0 + d, self.tune.samples)
+        G, out = [], []
+        for s in ts:
+            x = sol.sol(s)
+            G.append(np.atleast_1d(np.asarray(self.laws.g(*x, *law(x)), float)))
+            if arc.riding:
+                r = law.raw(x)
+                out.extend(np.nan_to_num(np.r_[r - law.lo, law.hi - r], nan=-1.0))
+        G = np.array(G)
+        rows = []
+        for k in range(G.shape[1]):
+            if k in arc.riding:
+                continue
+            gk = G[:, k].copy()
+            if d > 0:
+                for i in range(len(ts)):
+                    lo, hi = max(i - 1, 0), min(i + 1, len(ts) - 1)
+                    if gk[i] >= G[lo, k] and gk[i] >= G[hi, k] and np.isfinite(gk[i]):
+                        gk[i] = max(gk[i], _peak(lambda t: float(np.atleast_1d(
+                            self.laws.g(*(x := sol.sol(t)), *law(x)))[k]), ts[lo], ts[hi], d))
+            rows.extend(-gk)
+        return rows + out
+
+
+def _peak(g, a: float, b: float, scale: float) -> float:
+    """max of g on [a, b] (bounded Brent on −g, to 1e-12 of ``scale`` in t)."""
+    from scipy.optimize import minimize_scalar
+
+    if not b > a:
+        return g(a)
+    r = minimize_scalar(lambda t: -g(t), bounds=(a, b), method="bounded",
+                        options={"xatol": 1e-12 * max(scale, 1e-300), "maxiter": 60})
+    return max(-float(r.fun), g(a), g(b))
 
 
 @dataclass(frozen=True)
@@ -316,7 +352,7 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
     worst = float(-np.min(ineq)) if ineq.size else 0.0
     if miss > tune.violation_tol or worst > tune.violation_tol:
         return ArcsFinish(False, f"the junction-time problem ended {miss:.1e} off its equations and "
-                                 f"{max(worst, 0):.1e} outside its constraints ({r.message})",
+                                 f"{max(worst, 0):.1e} outside its constraints",
                           seconds=time.perf_counter() - t0)
     jp.deadline = float("inf")                   # the KKT test and the polish: bounded iterations
     pol = _pmp_polish(jp, d, tune)
@@ -388,7 +424,8 @@ def _jacobian(fun, d, h=1e-7, central: bool = False):
 
 def _newton(jp: JunctionProblem, d, t0: float, max_seconds: float):
     """Newton on the equalities and the active inequalities where they fix the durations
-    (square, full rank); otherwise SLSQP's answer as it is."""
+    (square, full rank); otherwise (or from where the system turns singular) SLSQP's answer
+    as it is."""
     def active(dd):
         eq, ineq, _ = jp._all(dd)
         act = np.flatnonzero(np.abs(ineq) < 1e-6) if ineq.size else np.zeros(0, int)
@@ -404,7 +441,10 @@ def _newton(jp: JunctionProblem, d, t0: float, max_seconds: float):
         if np.max(np.abs(F)) < 1e-14 or time.perf_counter() - t0 > max_seconds:
             break
         J = _jacobian(rows, d)[:, pos]
-        step = np.linalg.solve(J, -F)
+        try:
+            step = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            break               # a singular system (the optimum is not isolated): SLSQP's answer
         d = d.copy()
         d[pos] += step
         if np.max(np.abs(step)) < 1e-15:
