@@ -487,6 +487,9 @@ class ConstraintTuning:
     #: The junction-time problem: path-constraint samples per arc, DOP853's tolerance, and
     #: its budget (s).
     samples: int = 24
+    #: A sample that is a local maximum of g stands for the maximum between its neighbours
+    #: (a touch point inside an arc) where its parabola peaks above −peak_margin × scale.
+    peak_margin: float = 1e-2
     rtol: float = 1e-12
     max_seconds: float = 30.0
     #: The restoration onto the constraints before SLSQP: residual evaluations at most.

@@ -267,7 +267,10 @@ class JunctionProblem:
         between its neighbours (:func:`_peak`): a touch point inside the arc (g = 0 where
         g' = 0) is then a constraint of the junction-time problem, which samples alone let
         the trajectory cross between them.  On a boundary arc, also the boundary control
-        inside its bounds at the samples."""
+        inside its bounds at the samples.  Only a maximum whose parabola through its samples
+        peaks within ``constraints.peak_margin`` of the constraint's scale from 0 is refined
+        (the others are inactive rows).  The samples at the arc's ends are exact as they are:
+        a maximum there is at the junction."""
         law = self.laws.law(arc)
         ts = np.linspace(t0, t0 + d, self.tune.samples)
         G, out = [], []
@@ -283,12 +286,13 @@ class JunctionProblem:
             if k in arc.riding:
                 continue
             gk = G[:, k].copy()
-            if d > 0:
-                for i in range(len(ts)):
-                    lo, hi = max(i - 1, 0), min(i + 1, len(ts) - 1)
-                    if gk[i] >= G[lo, k] and gk[i] >= G[hi, k] and np.isfinite(gk[i]):
-                        gk[i] = max(gk[i], _peak(lambda t: float(np.atleast_1d(
-                            self.laws.g(*(x := sol.sol(t)), *law(x)))[k]), ts[lo], ts[hi], d))
+            near = -self.tune.peak_margin * self.p.path_constraints[k].scale
+            for i in range(1, len(ts) - 1) if d > 0 else ():
+                a, b, c = G[i - 1, k], G[i, k], G[i + 1, k]
+                # an interior local maximum among the samples whose parabola peaks near 0
+                if b >= a and b >= c and np.isfinite(b) and b + (a - c) ** 2 / max(8 * (2 * b - a - c), 1e-300) > near:
+                    gk[i] = max(b, _peak(lambda t: float(np.atleast_1d(
+                        self.laws.g(*(x := sol.sol(t)), *law(x)))[k]), ts[i - 1], ts[i + 1], d))
             rows.extend(-gk)
         return rows + out
 
