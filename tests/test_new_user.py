@@ -63,3 +63,29 @@ def test_a_timeout_in_the_loop_says_what_the_result_is(tmp_path):
         pytest.skip("the machine did not reach the first feasible solve in 0.6 s")
     assert "last feasible tf" in s["message"] and "not verified" in s["message"]
     assert "no solution" not in r.stderr and "no answer" not in s["message"]
+
+
+ROCKET_BOUNDED_ANGLE = """name: rocket_bounded_angle
+states: [x, y, vx, vy]
+controls: [beta]
+constants: {a: 2, g: 1}
+dynamics: {x: vx, y: vy, vx: a*cos(beta), vy: a*sin(beta) - g}
+bounds: {beta: [-0.9, 1.3]}
+initial: {x: 0, y: 0, vx: 0, vy: 0}
+final: {y: 1, vx: 1.5, vy: 0}
+solver: {tf0: 3}
+"""
+
+
+def test_a_loop_started_from_the_direct_candidate_does_not_blame_solver_tf0():
+    """The linear model is not controllable here, so the loop starts from the direct
+    candidate at its own tf0 (1.1 × its tf, not the file's 3); when that TPBVP has no
+    solution, the message says where tf0 came from instead of advising a larger solver.tf0."""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.model.problem import problem_from_text
+
+    s = make_summary(solve_problem(problem_from_text(ROCKET_BOUNDED_ANGLE)), "")
+    assert s["status"] == "converged", s["message"]
+    assert "solver.tf0" not in s["message"]
+    if "seed loop found no solution" in s["message"]:
+        assert "direct candidate's warm start" in s["message"]

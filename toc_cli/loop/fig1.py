@@ -424,8 +424,12 @@ class Fig1Loop:
         if sol is None:
             last = self._attempts[-1].message if self._attempts else ""
             why = f" ({last})" if last.startswith("non-finite") else ""
-            self._message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} from the warm start{why}; "
-                                   f"try a larger solver.tf0 or a different solver.R")
+            if warm.source == "direct":     # tf0 is the direct candidate's, not solver.tf0
+                self._message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} (the direct candidate's tf "
+                                 f"with its margin) from the direct candidate's warm start{why}")
+            else:
+                self._message = (f"the TPBVP has no solution at tf0 = {cfg.tf0:g} from the warm start{why}; "
+                                 f"try a larger solver.tf0 or a different solver.R")
         return sol
 
     def _step(self, n, i, step):

@@ -178,4 +178,4 @@ def direct_warm_start(problem: Problem, system, d, tune=DEFAULT.direct) -> WarmS
     c = tune.warm_gain / top if top > 0 else 1.0
     p = c * d.p
     u = c * uinf
-    return WarmStart(t=s * tf0, x=d.x.copy(), p=p, u=u, tf=tf0)
+    return WarmStart(t=s * tf0, x=d.x.copy(), p=p, u=u, tf=tf0, source="direct")

@@ -37,6 +37,9 @@ class WarmStart:
     u : ndarray, shape (m, N)
         Unbounded controls.
     tf : float
+    source : str
+        ``linear`` (eqs 13–16 at solver.tf0) or ``direct`` (the direct candidate's
+        solution stretched to its own tf0, toc_cli.loop.prepare.direct_warm_start).
     """
 
     t: np.ndarray
@@ -44,6 +47,7 @@ class WarmStart:
     p: np.ndarray
     u: np.ndarray
     tf: float
+    source: str = "linear"
 
     def bound_ratio(self, lo, hi) -> np.ndarray:
         """Per control, max over t of u/hi or u/lo (>1 means the bound is exceeded)."""
