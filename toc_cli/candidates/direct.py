@@ -160,6 +160,32 @@ def _inverse_norm(e, cart) -> bool:
     return any(p.exp.is_negative and any(p.base.has(v) for v in cart) for p in e.atoms(sp.Pow))
 
 
+def _casadi_function(problem: Problem, name: str, parts: list, exprs, cartesian: bool, bind=None):
+    """``exprs()`` (sympy, in x and u; built only when the derivation cache misses under
+    ``parts``) as one CasADi Function (x, u); ``cartesian``: in the Cartesian controls of the
+    problem's norm bounds (:func:`_to_cartesian`), None where that form is not smooth."""
+    import casadi as ca
+
+    from ..cache import compiled_set
+
+    cartesian = cartesian and bool(problem.polar)
+
+    def build():
+        given = exprs()
+        cart = _to_cartesian(problem, given) if cartesian else None
+        u = problem.u_syms if cart is None else _cartesian_symbols(problem)
+        return {name: ([*problem.x_syms, *u], given if cart is None else cart, "casadi", False,
+                       {"cartesian": cart is not None})}
+
+    meta, fnum = compiled_set([f"casadi {name}", *parts, *(["cartesian"] if cartesian else [])], build,
+                              bind=bind)[name]
+    if cartesian and not meta.get("cartesian"):
+        return None
+    X, U = ca.SX.sym("x", problem.n), ca.SX.sym("u", problem.m)
+    out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
+    return ca.Function(name, [X, U], [ca.vertcat(*[e if isinstance(e, ca.SX) else ca.SX(e) for e in out])])
+
+
 def dynamics_function(problem: Problem, kappa: dict, cartesian: bool = False):
     """f(x, u) as a CasADi Function; sign(v) → (2/π)·atan(κ·v) (eq. 32), κ per sign argument.
     ``cartesian``: a problem with norm bounds in polar form takes u_a, u_b in the slots of
@@ -167,35 +193,17 @@ def dynamics_function(problem: Problem, kappa: dict, cartesian: bool = False):
 
     The generated code comes from the derivation cache (keyed on the problem's key and κ's
     values, in the order of the sign arguments)."""
-    import casadi as ca
-
-    from ..cache import compiled_set
     from ..model.pmp import sign_arguments, sign_expressions
 
-    sargs = sign_arguments(problem)
-    kvals = [float(kappa[a]) for a in sargs]
-    cartesian = cartesian and bool(problem.polar)
-
+    kvals = [float(kappa[a]) for a in sign_arguments(problem)]
     key, dynamics, values = problem.derivation
 
-    def build():
+    def exprs():
         ks = dict(zip(sign_expressions(problem), kvals))
-        dyn = [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(ks[a] * a)) if e.has(sp.sign) else e
-               for e in dynamics]
-        cart = _to_cartesian(problem, dyn) if cartesian else None
-        if cart is not None:
-            return {"f": ([*problem.x_syms, *_cartesian_symbols(problem)], cart, "casadi", False,
-                          {"cartesian": True})}
-        return {"f": ([*problem.x_syms, *problem.u_syms], dyn, "casadi", False, {"cartesian": False})}
+        return [e.replace(sp.sign, lambda a: 2 / sp.pi * sp.atan(ks[a] * a)) if e.has(sp.sign) else e
+                for e in dynamics]
 
-    meta, fnum = compiled_set(["casadi f", *key, repr(kvals), "cartesian" if cartesian else "as given"],
-                              build, bind=values)["f"]
-    if cartesian and not meta.get("cartesian"):
-        return None
-    X = ca.SX.sym("x", problem.n)
-    U = ca.SX.sym("u", problem.m)
-    out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
-    return ca.Function("f", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
+    return _casadi_function(problem, "f", [*key, repr(kvals)], exprs, cartesian, bind=values)
 
 
 def constraint_function(problem: Problem, part: str, cartesian: bool = False):
@@ -203,29 +211,9 @@ def constraint_function(problem: Problem, part: str, cartesian: bool = False):
     as one CasADi Function; the generated code comes from the derivation cache, keyed on
     the problem's key and the constraints' srepr.  ``cartesian``: as :func:`dynamics_function`'s
     (None where that form is not smooth)."""
-    import casadi as ca
-
-    from ..cache import compiled_set
-
     cs = problem.path_constraints if part == "path" else problem.final_constraints
-    cartesian = cartesian and bool(problem.polar)
-
-    def build():
-        cart = _to_cartesian(problem, [c.g for c in cs]) if cartesian else None
-        if cart is not None:
-            return {"g": ([*problem.x_syms, *_cartesian_symbols(problem)], cart, "casadi", False,
-                          {"cartesian": True})}
-        return {"g": ([*problem.x_syms, *problem.u_syms], [c.g for c in cs], "casadi", False,
-                      {"cartesian": False})}
-
-    meta, fnum = compiled_set(["casadi g", *problem.cache_key, part, *[sp.srepr(c.g) for c in cs],
-                               "cartesian" if cartesian else "as given"], build)["g"]
-    if cartesian and not meta.get("cartesian"):
-        return None
-    X = ca.SX.sym("x", problem.n)
-    U = ca.SX.sym("u", problem.m)
-    out = fnum(*[X[i] for i in range(problem.n)], *[U[j] for j in range(problem.m)])
-    return ca.Function("g", [X, U], [ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in out])])
+    return _casadi_function(problem, "g", [*problem.cache_key, part, *[sp.srepr(c.g) for c in cs]],
+                            lambda: [c.g for c in cs], cartesian)
 
 
 def _functions(problem: Problem, kappa: dict):
@@ -235,19 +223,17 @@ def _functions(problem: Problem, kappa: dict):
     u_a² + u_b² ≤ ρ² as a constraint row.  In the polar controls every r = 0 is a
     stationary point of the NLP whatever θ (∂f/∂θ vanishes there), and IPOPT can end on one:
     a coast arc, which no extremal has where the primer vector does not vanish."""
-    fns = None
+    def made(cartesian: bool):
+        return (dynamics_function(problem, kappa, cartesian),
+                constraint_function(problem, "path", cartesian) if problem.path_constraints else None,
+                constraint_function(problem, "final", cartesian) if problem.final_constraints else None)
+
     if problem.polar:
-        fns = (dynamics_function(problem, kappa, cartesian=True),
-               constraint_function(problem, "path", cartesian=True) if problem.path_constraints else True,
-               constraint_function(problem, "final", cartesian=True) if problem.final_constraints else True)
-        if any(v is None for v in fns):
-            fns = None
-    if fns is not None:
-        return fns[0], (fns[1] if problem.path_constraints else None), \
-            (fns[2] if problem.final_constraints else None), polar_slots(problem)
-    return (dynamics_function(problem, kappa),
-            constraint_function(problem, "path") if problem.path_constraints else None,
-            constraint_function(problem, "final") if problem.final_constraints else None, [])
+        f, g, psi = made(True)
+        if (f is not None and (g is None) != bool(problem.path_constraints)
+                and (psi is None) != bool(problem.final_constraints)):
+            return f, g, psi, polar_slots(problem)
+    return (*made(False), [])
 
 
 def _constraint_rows(problem: Problem, fns, X, Xc, U, N: int, d: int):

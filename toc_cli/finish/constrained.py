@@ -258,7 +258,6 @@ class JunctionProblem:
         self._sizes = (len(eq), len(ineq))
         return self._val
 
-
     def _arc_rows(self, arc: Arc, sol, t0: float, d: float) -> list:
         """The path-constraint rows of one arc (≥ 0 for SLSQP), as many whatever its duration
         (SLSQP's constraint vector has a fixed size; an arc of length 0 is sampled at its one
@@ -272,15 +271,13 @@ class JunctionProblem:
         (the others are inactive rows).  The samples at the arc's ends are exact as they are:
         a maximum there is at the junction."""
         law = self.laws.law(arc)
+
+        def g_at(x):
+            return np.atleast_1d(np.asarray(self.laws.g(*x, *law(x)), float))
+
         ts = np.linspace(t0, t0 + d, self.tune.samples)
-        G, out = [], []
-        for s in ts:
-            x = sol.sol(s)
-            G.append(np.atleast_1d(np.asarray(self.laws.g(*x, *law(x)), float)))
-            if arc.riding:
-                r = law.raw(x)
-                out.extend(np.nan_to_num(np.r_[r - law.lo, law.hi - r], nan=-1.0))
-        G = np.array(G)
+        xs = [sol.sol(s) for s in ts]
+        G = np.array([g_at(x) for x in xs])
         rows = []
         for k in range(G.shape[1]):
             if k in arc.riding:
@@ -288,13 +285,22 @@ class JunctionProblem:
             gk = G[:, k].copy()
             near = -self.tune.peak_margin * self.p.path_constraints[k].scale
             for i in range(1, len(ts) - 1) if d > 0 else ():
-                a, b, c = G[i - 1, k], G[i, k], G[i + 1, k]
-                # an interior local maximum among the samples whose parabola peaks near 0
-                if b >= a and b >= c and np.isfinite(b) and b + (a - c) ** 2 / max(8 * (2 * b - a - c), 1e-300) > near:
-                    gk[i] = max(b, _peak(lambda t: float(np.atleast_1d(
-                        self.laws.g(*(x := sol.sol(t)), *law(x)))[k]), ts[i - 1], ts[i + 1], d))
+                if _parabola_peak(*G[i - 1:i + 2, k]) > near:
+                    gk[i] = max(gk[i], _peak(lambda t: float(g_at(sol.sol(t))[k]), ts[i - 1], ts[i + 1], d))
             rows.extend(-gk)
-        return rows + out
+        if arc.riding:                               # the boundary control inside the bounds
+            for x in xs:
+                r = law.raw(x)
+                rows.extend(np.nan_to_num(np.r_[r - law.lo, law.hi - r], nan=-1.0))
+        return rows
+
+
+def _parabola_peak(a: float, b: float, c: float) -> float:
+    """The peak of the parabola through three equally spaced values whose middle one is a
+    local maximum among them (−inf where it is not, or is not finite)."""
+    if not (b >= a and b >= c and np.isfinite(b)):
+        return -np.inf
+    return b + (a - c) ** 2 / max(8 * (2 * b - a - c), 1e-300)
 
 
 def _peak(g, a: float, b: float, scale: float) -> float:
