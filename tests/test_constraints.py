@@ -1,5 +1,6 @@
 """Path and terminal constraints: the syntax, the junction-time finish, the check on [0, tf]."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import sympy as sp
 from toc_cli.errors import InputError
 from toc_cli.model.constraints import parse_item, split_chain
 from toc_cli.model.problem import load_problem, problem_from_text
+from toc_cli.settings import DEFAULT
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 V = sp.Symbol("v", real=True)
@@ -267,6 +269,31 @@ def test_a_touch_point_inside_an_arc():
     s = make_summary(solve_problem(problem_from_text(OSCILLATOR_TOUCH)), "")
     _converged(s, tf)
     np.testing.assert_allclose(s["switch_times"]["u"], np.cumsum(d)[:2], atol=1e-8)
+
+
+def test_the_direct_candidate_starts_from_a_feasible_fixed_tf_solution():
+    """The fixed-tf minimum-energy NLP (eq. 11 at the guess's tf) turns the straight line,
+    which contradicts the dynamics, into a start that meets the collocation equations, both
+    ends and x >= -0.5 at tf0; the time-optimal NLP from it comes within the mesh's error
+    of the closed form (from the straight line itself IPOPT ended infeasible after 4-11 s)."""
+    import casadi as ca
+    from analytic import oscillator_touch_optimum
+
+    from toc_cli.candidates.direct import _Transcription, straight_line_guess
+
+    p = problem_from_text(OSCILLATOR_TOUCH)
+    tune = replace(DEFAULT.direct, intervals=DEFAULT.constraints.intervals, max_iter=DEFAULT.constraints.max_iter)
+    tr = _Transcription(p, {}, tune)
+    tr.set_guess(*straight_line_guess(p, p.solver.tf0, tune.intervals))
+    g_of = ca.Function("g", [tr._nlp["x"]], [tr._nlp["g"]])
+    g = np.asarray(g_of(tr.w0)).ravel()
+    assert np.max(np.maximum(tr.lbg - g, g - tr.ubg)) > 0.1          # the line is far from feasible
+    assert tr.feasible_start() == ""
+    g = np.asarray(g_of(tr.w0)).ravel()
+    assert np.max(np.maximum(tr.lbg - g, g - tr.ubg)) < 1e-7
+    assert tr.w0[0] == p.solver.tf0 and np.all(tr.w0 >= tr.lbx - 1e-8) and np.all(tr.w0 <= tr.ubx + 1e-8)
+    d = tr.solve("test", 0.0)
+    assert d.ok and abs(d.tf / oscillator_touch_optimum()[0] - 1) < 1e-3
 
 
 def test_a_finish_that_cannot_meet_its_equations_says_so():

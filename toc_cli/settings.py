@@ -375,6 +375,11 @@ class DirectTuning:
     rollout_after: float = 0.5
     #: Smallest admissible tf (keeps h = T/N positive).
     min_tf: float = 1e-3
+    #: Start the time-optimal NLP from the fixed-tf minimum-energy NLP's solution at each
+    #: guess's tf (a feasibility phase; the guess itself where that NLP does not solve
+    #: within ``energy_max_iter`` iterations).  On for constrained problems.
+    energy_first: bool = False
+    energy_max_iter: int = 150
     #: States are boxed at this multiple of max(|x0|, |xf|, 1) (IPOPT must not wander off).
     x_box: float = 1e3
 

@@ -297,10 +297,10 @@ class _Transcription:
         self.lbg = np.r_[np.zeros(n_eq), self.lbg]
         self.ubg = np.r_[np.zeros(n_eq), self.ubg]
         rows = [ca.vec(coll), ca.vec(X[:, 1:] - ends)] + ([extra] if extra is not None else [])
-        self._solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": T, "g": ca.vertcat(*rows)},
-                                 {"print_time": False, "expand": True, "ipopt": {
-                                     "print_level": 0, "sb": "yes", "max_iter": tune.max_iter, "tol": tune.tol,
-                                     "max_cpu_time": tune.max_seconds}})
+        self._nlp = {"x": w, "f": T, "g": ca.vertcat(*rows)}
+        self._energy_f = ca.sumsqr(U) / N
+        self._solver = self._nlpsol("direct", self._nlp, tune.max_iter)
+        self._energy = None
         x_box = tune.x_box * max(problem.boundary_max, 1.0)
         xlo, xhi = np.full((n, N + 1), -x_box), np.full((n, N + 1), x_box)
         xlo[:, 0] = xhi[:, 0] = np.asarray(problem.initial, float)
@@ -316,6 +316,36 @@ class _Transcription:
         self.ubx = np.r_[np.inf, xhi.ravel("F"), inf, np.repeat(hi[None, :], N, axis=0).ravel()]
         self.lo, self.hi = lo, hi
         self.w0 = None
+
+    def _nlpsol(self, name: str, nlp: dict, max_iter: int):
+        import casadi as ca
+
+        return ca.nlpsol(name, "ipopt", nlp, {"print_time": False, "expand": True, "ipopt": {
+            "print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": self.tune.tol,
+            "max_cpu_time": self.tune.max_seconds}})
+
+    def feasible_start(self) -> str:
+        """Replace the guess by the fixed-tf minimum-energy NLP's solution at the guess's tf
+        (L = u'u, eq. 11, the control bounds, constraints and both ends as in the time-optimal
+        NLP, tf fixed): a feasibility phase.  The time-optimal NLP started from a guess that
+        contradicts the dynamics and crosses a state constraint's boundary lets IPOPT cut tf
+        first and end in its restoration phase ("Infeasible_Problem_Detected" after
+        seconds of ill-conditioned steps); from a feasible start at a longer tf it only
+        shortens the motion.  Returns "" when the guess was replaced, else why not (the
+        guess is kept)."""
+        if self._energy is None:                     # built on first use (constrained problems)
+            self._energy = self._nlpsol("energy", {**self._nlp, "f": self._energy_f}, self.tune.energy_max_iter)
+        lbx, ubx = self.lbx.copy(), self.ubx.copy()
+        lbx[0] = ubx[0] = self.w0[0]
+        try:
+            sol = self._energy(x0=self.w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
+        except RuntimeError as exc:
+            return str(exc)
+        stats = self._energy.stats()
+        if not stats.get("success", False):
+            return str(stats.get("return_status", "failed"))
+        self.w0 = np.asarray(sol["x"], float).ravel()
+        return ""
 
     def set_guess(self, tf: float, xg, ug) -> None:
         """xg(s) -> (n, len(s)) states at normalized times s; ug (m, N) controls."""
@@ -492,6 +522,8 @@ def _best_of(tr: _Transcription, guesses, t0: float, tune: DirectTuning):
     best, why = None, []
     for name, (tf, xg, ug) in guesses:
         tr.set_guess(tf, xg, ug)
+        if tune.energy_first and not tr.feasible_start():
+            name = f"{name} through the fixed-tf minimum-energy NLP"
         got = tr.solve(name, t0)
         if got.ok and (best is None or got.tf < best.tf):
             best = got

@@ -144,7 +144,7 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
     # the finer mesh where boundary arcs are read from it; terminal constraints alone do with
     # the default mesh (their answer is finished by shooting or from bang arcs)
     # no rollouts once a guess has solved: here they would run on the solve's own core
-    tune = replace(tn.direct, rollout_after=0.0)
+    tune = replace(tn.direct, rollout_after=0.0, energy_first=required)
     if required:
         tune = replace(tune, max_iter=min(tn.direct.max_iter, ct.max_iter))
     if problem.path_constraints:
