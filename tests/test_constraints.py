@@ -296,6 +296,62 @@ def test_the_direct_candidate_starts_from_a_feasible_fixed_tf_solution():
     assert d.ok and abs(d.tf / oscillator_touch_optimum()[0] - 1) < 1e-3
 
 
+KEEP_OUT_OFF_AXIS = """name: keep_out_off_axis
+states: [x, y, vx, vy]
+controls: [ux, uy]
+dynamics: {x: vx, y: vy, vx: ux, vy: uy}
+bounds: {ux: [-1, 1], uy: [-1, 1]}
+constraints: ["(x - 0.3)**2 + (y - 0.2)**2 >= 1.96"]
+initial: {x: -2, y: 0, vx: 0, vy: 0}
+final: {x: 2, y: 0, vx: 0, vy: 0}
+solver: {tf0: 5}
+"""
+
+
+@pytest.mark.slow
+def test_a_keep_out_zone_passed_below_with_a_non_unique_control():
+    """Around a disk whose lowest point is y = -1.2: y must dip to -1.2 and back to rest,
+    which takes at least 4·sqrt(1.2) with |uy| <= 1, and x (4 in 4 s alone) has slack, so
+    ux is non-unique.  A control of that tf exists (uy -1, +1, -1 at tf/4, tf/2, tf/4 with
+    x at 0.3 at tf/2), so it is the optimum.  Whatever toc answers must hold the constraint
+    and respect the bound; a converged answer must be the optimum.  (Before: the answer cut
+    the disk by 7e-5; with the non-unique ux taken at its bounds, the finished arcs were
+    'converged' at 4.8e-4 above the optimum, which the direct control refutes.)"""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    best = 4 * np.sqrt(1.2)
+    s = make_summary(solve_problem(problem_from_text(KEEP_OUT_OFF_AXIS)), "")
+    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8, s["message"]
+    assert s["tf"] >= best * (1 - 1e-12)
+    if s["status"] == "converged":
+        assert s["tf"] == pytest.approx(best, rel=1e-9)
+    else:
+        assert s["tf"] == pytest.approx(best, rel=1e-3) and "slower than" in s["message"]
+
+
+def test_the_tightened_direct_nlp_holds_its_margin():
+    """Tightened by a margin, every path-constraint row of the direct NLP at its collocation
+    points is at least margin × scale inside its bound, and the tf does not drop."""
+    import casadi as ca
+
+    from toc_cli.candidates.direct import _Transcription, straight_line_guess
+
+    p = problem_from_text(OSCILLATOR_TOUCH)
+    tune = replace(DEFAULT.direct, intervals=DEFAULT.constraints.intervals, max_iter=DEFAULT.constraints.max_iter)
+    tr = _Transcription(p, {}, tune)
+    tr.set_guess(*straight_line_guess(p, p.solver.tf0, tune.intervals))
+    assert tr.feasible_start() == ""
+    d = tr.solve("test", 0.0)
+    t = tr.tightened(d, 1e-2)
+    assert d.ok and t.ok and t.tf >= d.tf
+    start, k, count = tr.path_rows
+    g = np.asarray(ca.Function("g", [tr._nlp["x"]], [tr._nlp["g"]])(t.w)).ravel()[start:start + count]
+    assert k == 1 and count == tune.intervals * (tune.degree + 1) + 1
+    assert np.max(g) <= -1e-2 * p.path_constraints[0].scale + 1e-8
+    assert np.max(np.asarray(ca.Function("g", [tr._nlp["x"]], [tr._nlp["g"]])(d.w)).ravel()[start:start + count]) > -1e-6
+
+
 def test_a_finish_that_cannot_meet_its_equations_says_so():
     """One arc of u = +1 cannot bring the double integrator to rest: a failed finish with
     its miss, not an exception."""

@@ -506,6 +506,12 @@ class ConstraintTuning:
     violation_tol: float = 1e-9
     kkt_tol: float = 1e-6
     agree: float = 1e-2
+    #: A finished tf above the direct candidate's by more than ``refute_rtol`` (relative)
+    #: is checked against the direct control with the path constraints tightened, at most
+    #: ``tighten_rounds`` times, until it holds them; faster by ``refute_rtol``, it refutes
+    #: the finished answer (toc_cli.solve.constrained._against_direct).
+    refute_rtol: float = 1e-7
+    tighten_rounds: int = 3
     #: The polish of a bang-arc answer on Pontryagin's conditions (H(tf) = 0, σ = 0 at the
     #: switches): Gauss–Newton iterations and the residual it stops at.
     polish_iterations: int = 15

@@ -15,7 +15,7 @@ sign convention and the interval length), which the direct warm start uses.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -44,6 +44,8 @@ class DirectSolution:
         equations, scaled to the time-optimal H = 1 + pᵀf convention).
     guess : str
         The initial guess it started from.
+    w : ndarray
+        The NLP's solution vector (the start of a re-solve, :meth:`_Transcription.tightened`).
     """
 
     ok: bool
@@ -56,6 +58,7 @@ class DirectSolution:
     guess: str = ""
     iterations: int = 0
     seconds: float = 0.0
+    w: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def failed(cls, reason: str) -> "DirectSolution":
@@ -251,7 +254,7 @@ def _constraint_rows(problem: Problem, fns, X, Xc, U, N: int, d: int):
         Uc = ca.horzcat(*[ca.repmat(U[:, i], 1, d) for i in range(N)])
         at_coll = g.map(N * d)(Xc, Uc)
         for part, cols in ((at_nodes, N), (at_end, 1), (at_coll, N * d)):
-            rows.append(ca.vec(part))
+            rows.append(ca.vec(part))                # column-major: constraint j at rows j, j + k, …
             lo.append(np.full(k * cols, -np.inf))
             hi.append(np.zeros(k * cols))
     for ia, ib, rho in slots:
@@ -294,6 +297,9 @@ class _Transcription:
         w = ca.vertcat(T, ca.vec(X), ca.vec(Xc), ca.vec(U))
         extra, self.lbg, self.ubg = _constraint_rows(problem, fns, X, Xc, U, N, d)
         n_eq = n * d * N + n * N
+        # the path constraints' rows come first among the extra ones (:func:`_constraint_rows`)
+        k = len(problem.path_constraints) if fns[1] is not None else 0
+        self.path_rows = (n_eq, k, k * (N + 1 + N * d))
         self.lbg = np.r_[np.zeros(n_eq), self.lbg]
         self.ubg = np.r_[np.zeros(n_eq), self.ubg]
         rows = [ca.vec(coll), ca.vec(X[:, 1:] - ends)] + ([extra] if extra is not None else [])
@@ -355,11 +361,12 @@ class _Transcription:
         u = np.clip(_polar_to_cartesian(np.asarray(ug, float), self.slots), self.lo[:, None], self.hi[:, None])
         self.w0 = np.r_[tf, np.asarray(xg(s), float).ravel("F"), xc.ravel("F"), u.ravel("F")]
 
-    def solve(self, guess: str, t0: float) -> DirectSolution:
+    def solve(self, guess: str, t0: float, ubg: np.ndarray | None = None) -> DirectSolution:
         p, N = self.problem, self.tune.intervals
         n, m, d = p.n, p.m, self.tune.degree
         try:
-            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
+                               ubg=self.ubg if ubg is None else ubg)
         except RuntimeError as exc:
             return DirectSolution.failed(f"IPOPT from the {guess}: {exc}")
         stats = self._solver.stats()
@@ -372,7 +379,20 @@ class _Transcription:
         lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:self.n_coll + n * N].reshape((n, N), order="F")
         return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, N + 1), x=X, u=U,
                               p=_costates(lam, tf), guess=guess, iterations=int(stats.get("iter_count", 0)),
-                              seconds=time.perf_counter() - t0)
+                              seconds=time.perf_counter() - t0, w=w)
+
+    def tightened(self, d: DirectSolution, margin: float) -> DirectSolution:
+        """The NLP again from ``d`` with every path constraint at its collocation points
+        held ``margin`` × its scale inside its bound (g ≤ −margin·scale): collocation
+        enforces the constraints at its points only, and its trajectory cuts them between
+        them; tightened, the control holds them on the whole of [0, tf] (the replay says)."""
+        start, k, count = self.path_rows
+        ubg = self.ubg.copy()
+        if k:
+            scales = np.array([c.scale for c in self.problem.path_constraints], float)
+            ubg[start:start + count] = -margin * np.tile(scales, count // k)
+        self.w0 = d.w
+        return self.solve(f"{d.guess}, the constraints tightened by {margin:.1e}", time.perf_counter(), ubg)
 
 
 def _polar_to_cartesian(u: np.ndarray, slots) -> np.ndarray:
@@ -456,12 +476,13 @@ def warm_start_guess(ws, N: int):
 
 
 def solve_direct(problem: Problem, kappa: dict, warm=None,
-                 tune: DirectTuning = DEFAULT.direct) -> DirectSolution:
+                 tune: DirectTuning = DEFAULT.direct, keep: list | None = None) -> DirectSolution:
     """The direct candidate: from the warm start (when given), from the straight line and
     from a symmetry-breaking perturbation of it, then from the rollouts (see
     :func:`_rollouts`); the lowest tf that IPOPT solves.  Never raises: a failure is a
     DirectSolution.  ``warm`` may also be a toc_cli.background.Later, called once the NLP
-    is built (the warm start, or None, then comes from the parent process)."""
+    is built (the warm start, or None, then comes from the parent process).  ``keep``: a
+    list the NLP (:class:`_Transcription`) is appended to, for a re-solve in process."""
     from ..background import Later
 
     t0 = time.perf_counter()
@@ -469,6 +490,8 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
         tr = _Transcription(problem, kappa, tune)
     except Exception as exc:                     # e.g. casadi missing, an expression it cannot take
         return DirectSolution.failed(f"transcription failed: {type(exc).__name__}: {exc}")
+    if keep is not None:
+        keep.append(tr)
     if isinstance(warm, Later):
         warm = warm()
     tf0, N = problem.solver.tf0, tune.intervals

@@ -149,7 +149,8 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
         tune = replace(tune, max_iter=min(tn.direct.max_iter, ct.max_iter))
     if problem.path_constraints:
         tune = replace(tune, intervals=max(tn.direct.intervals, ct.intervals))
-    d = solve_direct(problem, kappa, None, tune)
+    kept: list = []
+    d = solve_direct(problem, kappa, None, tune, keep=kept)
     if not d.ok:
         if not required:
             return None
@@ -166,6 +167,8 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
                                                "proven (an angle control, which the loop's linear-model control "
                                                "law cannot represent)")
     final, why = _arcs(problem, d, tn, rows, final, why)
+    if problem.path_constraints and kept:
+        final, why = _against_direct(problem, d, kept[0], tn, rows, final, why)
     if final is None:
         final = _direct_final(problem, d, tn, rows, why)
     return _outcome(problem, final, why, t0, "the loop does not run on a constrained problem")
@@ -186,6 +189,50 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
             fin, why = None, "; ".join(w for w in (why, str(exc)) if w)
         if fin is not None and fin.ok and (final is None or fin.solution.tf < final.tf * (1 - 1e-9)):
             final = _finished(problem, fin, d, tn, rows)
+    return final, why
+
+
+def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
+    """The finished answer against a feasible control.  The junction-time problem's KKT
+    conditions are necessary only: an arc sequence misread from the direct solution (a
+    non-unique control taken at its bounds where the direct one sits inside them) meets
+    them at a tf above the optimum.  The direct candidate's own control cuts the path
+    constraints between its collocation points, so where the finished tf is above the
+    direct one (or nothing finished), the direct NLP is solved again with its path
+    constraints tightened (:meth:`_Transcription.tightened`; twice its control's worst
+    violation in the replay, at most ``constraints.tighten_rounds`` times) until its
+    replay holds every constraint and meets the target.  That control, faster than the
+    finished answer, refutes it and is the answer, unverified (a mesh control, no
+    conditions checked); with nothing finished it is the fallback answer in place of the
+    direct candidate's violating one.  Returns (final, why)."""
+    ct = tn.constraints
+    if final is not None and not (final.proven and final.tf > d.tf * (1 + ct.refute_rtol)):
+        return final, why
+    cand, margin, d2 = _direct_final(problem, d, tn, [], ""), 0.0, d
+    for _ in range(ct.tighten_rounds):
+        if cand.verified:
+            break
+        margin += 2 * max(worst_violation(cand.constraints), ct.violation_tol)
+        d2 = tr.tightened(d, margin)
+        if not d2.ok:
+            return final, why
+        cand = _direct_final(problem, d2, tn, [], "")
+    if not cand.verified or d2 is d:
+        return final, why
+    rows.append(CandidateRow(source="direct (constraints tightened)", tf=float(d2.tf), verified=True,
+                             terminal_miss=float(cand.replay.terminal_miss), necessary="not checked",
+                             accepted=False, reason=f"path constraints tightened by {margin:.1e} of their scale",
+                             seconds=float(d2.seconds)))
+    if final is None:
+        return _direct_final(problem, d2, tn, rows, why), why
+    if d2.tf < final.tf * (1 - ct.refute_rtol):
+        rows[:] = [replace(r, accepted=False, reason="; ".join(w for w in (r.reason, "slower than a feasible control")
+                                                               if w))
+                   if r.accepted and r.tf == final.tf else r for r in rows]
+        why = (f"the finished arcs end at tf = {final.tf:.10g}, slower than the direct candidate's control "
+               f"with the path constraints tightened by {margin:.1e} of their scale (tf = {d2.tf:.10g}), which "
+               f"holds every constraint in the replay: the arcs are not the optimum's")
+        return _direct_final(problem, d2, tn, rows, why), why
     return final, why
 
 
@@ -238,9 +285,14 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool)
     riding = tuple(sorted(held))
     if free > len(riding):
         # the constraints nearest to active ride (as many as controls are off their
-        # bounds): a mixed one meets g = 0 only at a point of an interval of constant u
+        # bounds): a mixed one meets g = 0 only at a point of an interval of constant u.
+        # Snapped, a state constraint rides only where held: near it for fewer intervals
+        # it is touched at a point (its boundary law's denominator may vanish there, at
+        # the bottom of a disk), and a control off its bounds there is non-unique
+        u_syms = set(problem.u_syms)
         near = sorted((min(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) / c.scale, j)
-                      for j, (g, c) in enumerate(zip(gs, problem.path_constraints)) if j not in held)
+                      for j, (g, c) in enumerate(zip(gs, problem.path_constraints))
+                      if j not in held and (not snap or c.uses(u_syms)))
         riding = tuple(sorted(set(riding) | {j for v, j in near[:free - len(riding)] if v <= tune.active}))
     if snap and free != len(riding):
         fixed = [v if v is not None or i in held.values() else (hi if u[i] > (lo + hi) / 2 else lo)
