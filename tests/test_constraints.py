@@ -314,20 +314,20 @@ def test_a_keep_out_zone_passed_below_with_a_non_unique_control():
     which takes at least 4·sqrt(1.2) with |uy| <= 1, and x (4 in 4 s alone) has slack, so
     ux is non-unique.  A control of that tf exists (uy -1, +1, -1 at tf/4, tf/2, tf/4 with
     x at 0.3 at tf/2), so it is the optimum.  Whatever toc answers must hold the constraint
-    and respect the bound; a converged answer must be the optimum.  (Before: the answer cut
-    the disk by 7e-5; with the non-unique ux taken at its bounds, the finished arcs were
-    'converged' at 4.8e-4 above the optimum, which the direct control refutes.)"""
+    and respect the bound; a converged answer must be the optimum.  ux is read as free
+    constants where the direct control sits inside its bounds.  (Before: the answer cut
+    the disk by 7e-5; with ux snapped to its bounds, the finished arcs were 'converged' at
+    4.8e-4 above the optimum.)"""
     from toc_cli.io.summary import make_summary
     from toc_cli.solve.pipeline import solve_problem
 
     best = 4 * np.sqrt(1.2)
     s = make_summary(solve_problem(problem_from_text(KEEP_OUT_OFF_AXIS)), "")
-    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8, s["message"]
-    assert s["tf"] >= best * (1 - 1e-12)
-    if s["status"] == "converged":
-        assert s["tf"] == pytest.approx(best, rel=1e-9)
-    else:
-        assert s["tf"] == pytest.approx(best, rel=1e-3) and "slower than" in s["message"]
+    _converged(s, best)
+    assert "non-unique" in s["arc_kinds"]["ux"] and set(s["arc_kinds"]["uy"]) == {"lower", "upper"}
+    np.testing.assert_allclose(s["switch_times"]["uy"], [best / 4, 3 * best / 4], atol=1e-8)
+    # the snapped reading's arcs were set aside: finished, but slower
+    assert any(not r["accepted"] and r["tf"] > best * (1 + 1e-4) for r in s["candidates"])
 
 
 def test_the_tightened_direct_nlp_holds_its_margin():
@@ -350,6 +350,29 @@ def test_the_tightened_direct_nlp_holds_its_margin():
     assert k == 1 and count == tune.intervals * (tune.degree + 1) + 1
     assert np.max(g) <= -1e-2 * p.path_constraints[0].scale + 1e-8
     assert np.max(np.asarray(ca.Function("g", [tr._nlp["x"]], [tr._nlp["g"]])(d.w)).ravel()[start:start + count]) > -1e-6
+
+
+def test_a_free_control_value_goes_to_its_bound_when_that_is_faster():
+    """An arc whose control is a free constant (Arc.free) starts at 0.5; rest to rest over
+    a distance of 1 is fastest with u = +1 then -1 (tf = 2), so the finish moves the value
+    to its upper bound, and the KKT test holds with that bound's row."""
+    from toc_cli.finish.constrained import Arc, Laws, finish_arcs
+
+    p = problem_from_text("""name: di
+states: [x, v]
+controls: [u]
+dynamics: {x: v, v: u}
+bounds: {u: [-1, 1]}
+constraints: ["x >= -10"]
+initial: {x: 0, v: 0}
+final: {x: 1, v: 0}
+solver: {tf0: 3}
+""")
+    out = finish_arcs(p, [Arc((0.5,), (), (0,)), Arc((-1.0,))], np.array([1.6, 0.8]), Laws(p))
+    assert out.ok, out.reason
+    assert out.solution.arcs[0].fixed[0] == pytest.approx(1.0, abs=1e-9)
+    assert out.solution.tf == pytest.approx(2.0, rel=1e-9)
+    assert out.kkt_residual < 1e-6 and out.multipliers_ok
 
 
 def test_a_finish_that_cannot_meet_its_equations_says_so():
@@ -384,6 +407,8 @@ def test_result_file_and_figure_of_a_constrained_answer(tmp_path):
 
 class _Toy:
     """A junction-time problem by hand: minimize d1 + d2 with one inequality c(d) >= 0."""
+
+    K, bounds = 2, [(0.0, None)] * 2
 
     def __init__(self, c):
         self.c = c

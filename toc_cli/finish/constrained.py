@@ -9,12 +9,16 @@ g(x, u) ≤ 0 (order 0) it keeps g(x, u) = 0.  These laws are derived with sympy
 into a boundary arc of order k requires the tangency conditions g = g' = … = g⁽ᵏ⁻¹⁾ = 0 at
 the junction (Bryson & Ho eq. 3.11.6).
 
-The unknowns are the arc durations; on the original dynamics:
+A control off its bounds with no constraint to ride is non-unique there (H does not
+depend on it, or the optimum is not isolated): on such an arc it is a constant, and that
+value is an unknown too (``Arc.free``).
+
+The unknowns are the arc durations and those values; on the original dynamics:
 
     minimize tf = Σ dᵢ  s.t.  x(tf) = x_f on the fixed states, ψ(x(tf)) = 0 / ≤ 0,
                                the tangency conditions at each entry,
                                g(x(t), u(t)) ≤ 0 at sample times of the arcs that do not ride g,
-                               dᵢ ≥ 0,
+                               dᵢ ≥ 0, each free value inside its control's bounds,
 
 solved by SLSQP and then, on its active set, by Newton on the equations where they fix the
 durations (the usual case: a square system).  The answer's KKT conditions are those of this
@@ -46,10 +50,20 @@ class NoBoundaryLaw(ValueError):
 @dataclass(frozen=True)
 class Arc:
     """One arc: per control its bound value, or None where the boundary law of the
-    ``riding`` path constraints (indices into problem.path_constraints) gives it."""
+    ``riding`` path constraints (indices into problem.path_constraints) gives it.  The
+    controls in ``free`` hold the constant in ``fixed`` that the junction-time problem
+    chooses (a non-unique control)."""
 
     fixed: tuple
     riding: tuple = ()
+    free: tuple = ()
+
+    def with_values(self, values) -> "Arc":
+        """The arc with its free controls at ``values`` (in the order of ``free``)."""
+        fixed = list(self.fixed)
+        for i, v in zip(self.free, values):
+            fixed[i] = float(v)
+        return Arc(tuple(fixed), self.riding, self.free)
 
 
 def time_derivatives(problem: Problem, g: sp.Expr) -> list[sp.Expr]:
@@ -114,6 +128,10 @@ class Laws:
 
     def law(self, arc: Arc):
         """u(x) on ``arc``: the fixed values and the boundary law of its riding constraints."""
+        if arc.free:
+            if arc.riding:
+                raise NoBoundaryLaw("a free control on an arc that rides a constraint")
+            return _constant_law(arc.fixed)
         key = (arc.fixed, arc.riding)
         if key not in self._cache:
             self._cache[key] = self._derive(arc)
@@ -157,6 +175,16 @@ class Laws:
             return u
         u_of.raw, u_of.lo, u_of.hi = raw, lo, hi
         return u_of
+
+
+def _constant_law(fixed):
+    """u(x) = the arc's constant controls (no boundary law, nothing derived)."""
+    base = np.array(fixed, float)
+
+    def u_of(_x):
+        return base
+    u_of.raw, u_of.lo, u_of.hi = (lambda _x: np.zeros(0)), np.zeros(0), np.zeros(0)
+    return u_of
 
 
 @dataclass(frozen=True)
@@ -216,6 +244,25 @@ class JunctionProblem:
         self.x0 = np.asarray(problem.initial, float)
         self.entries = [(a, j) for a, arc in enumerate(self.arcs) for j in arc.riding
                         if a == 0 or j not in self.arcs[a - 1].riding]
+        #: the unknowns z = (the K durations, the free values arc by arc)
+        self.K = len(self.arcs)
+        self.free = [(a, i) for a, arc in enumerate(self.arcs) for i in arc.free]
+        lo_hi = [problem.bounds[i] for _, i in self.free]
+        self.bounds = [(0.0, None)] * self.K + [(float(lo), float(hi)) for lo, hi in lo_hi]
+
+    def start(self, durations) -> np.ndarray:
+        """z from the durations and the arcs' own free values."""
+        return np.r_[np.asarray(durations, float), [self.arcs[a].fixed[i] for a, i in self.free]]
+
+    def arcs_at(self, z) -> tuple:
+        """The arcs with their free controls at z's values."""
+        if not self.free:
+            return self.arcs
+        z, out, k = np.asarray(z, float), [], self.K
+        for arc in self.arcs:
+            out.append(arc.with_values(z[k:k + len(arc.free)]) if arc.free else arc)
+            k += len(arc.free)
+        return tuple(out)
 
     def equalities(self, d) -> np.ndarray:
         return self._all(d)[0]
@@ -231,8 +278,9 @@ class JunctionProblem:
             return self._val
         if time.perf_counter() > self.deadline:
             raise OverBudget
+        arcs, d = self.arcs_at(d), d[:self.K]
         try:
-            pieces, xf, rows = integrate(self.laws, self.arcs, d, self.x0, self.tune.rtol)
+            pieces, xf, rows = integrate(self.laws, arcs, d, self.x0, self.tune.rtol)
         except FloatingPointError:
             if getattr(self, "_sizes", None) is None:
                 raise
@@ -343,15 +391,15 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
     except NoBoundaryLaw as exc:
         return ArcsFinish(False, str(exc))
     jp = JunctionProblem(problem, arcs, laws, tune)
-    K = len(arcs)
+    z0 = jp.start(durations0)
     cons = [{"type": "eq", "fun": jp.equalities}]
     try:
-        if len(jp.inequalities(durations0)):
+        if len(jp.inequalities(z0)):
             cons.append({"type": "ineq", "fun": jp.inequalities})
-        d = _slsqp(jp, np.asarray(durations0, float), cons, t0, tune)
+        d = _slsqp(jp, z0, cons, t0, tune)
         eq, ineq, pieces = jp._all(d)
         if _off(eq, ineq) > tune.violation_tol:          # from a restoration onto the constraints
-            d = _slsqp(jp, _restore(jp, np.asarray(durations0, float), tune), cons, t0, tune)
+            d = _slsqp(jp, _restore(jp, z0, tune), cons, t0, tune)
             eq, ineq, pieces = jp._all(d)
     except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
         return ArcsFinish(False, f"the junction-time problem failed: {exc}", seconds=time.perf_counter() - t0)
@@ -368,7 +416,7 @@ def finish_arcs(problem: Problem, arcs, durations0, laws: Laws | None = None,
     pol = _pmp_polish(jp, d, tune)
     if pol is not None:
         d, pieces = pol.durations, jp._all(pol.durations)[2]
-    sol = ArcsSolution(arcs=tuple(arcs), durations=d, pieces=tuple(pieces), laws=laws)
+    sol = ArcsSolution(arcs=jp.arcs_at(d), durations=d[:jp.K], pieces=tuple(pieces), laws=laws)
     res, mult_ok = _kkt(jp, d)
     if pol is not None:
         mult_ok = mult_ok and pol.signs_ok
@@ -383,15 +431,23 @@ def _slsqp(jp: JunctionProblem, d0, cons, t0: float, tune: ConstraintTuning):
     iteration limit (a speed-limited cart: 128 iterations, 26 s)."""
     from scipy.optimize import minimize
 
-    K = d0.size
-    if jp._all(d0)[0].size >= K:
+    K = jp.K
+    grad = np.r_[np.ones(K), np.zeros(d0.size - K)]
+    if jp._all(d0)[0].size >= d0.size:
         d = _newton(jp, d0, t0, tune.max_seconds)
         eq, ineq, _ = jp._all(d)
-        if np.all(d >= 0) and _off(eq, ineq) <= tune.violation_tol:
+        if _inside(jp, d) and _off(eq, ineq) <= tune.violation_tol:
             return d
-    r = minimize(lambda d: float(np.sum(d)), d0, jac=lambda d: np.ones(K), method="SLSQP",
-                 bounds=[(0.0, None)] * K, constraints=cons, options={"maxiter": 200, "ftol": 1e-14})
+    r = minimize(lambda d: float(np.sum(d[:K])), d0, jac=lambda d: grad, method="SLSQP",
+                 bounds=jp.bounds, constraints=cons, options={"maxiter": 200, "ftol": 1e-14})
     return _newton(jp, r.x, t0, tune.max_seconds)
+
+
+def _inside(jp: JunctionProblem, z) -> bool:
+    """The durations ≥ 0 and the free values inside their bounds."""
+    lo = np.array([b[0] for b in jp.bounds], float)
+    hi = np.array([np.inf if b[1] is None else b[1] for b in jp.bounds], float)
+    return bool(np.all(z >= lo) and np.all(z <= hi))
 
 
 def _off(eq, ineq) -> float:
@@ -412,8 +468,10 @@ def _restore(jp: JunctionProblem, d0, tune: ConstraintTuning):
     r0 = resid(d0)
     if not r0.size or np.max(np.abs(r0)) <= tune.violation_tol:
         return d0
-    res = least_squares(resid, d0, bounds=(0.0, np.inf), max_nfev=tune.restore_evaluations, xtol=1e-15,
-                        ftol=1e-15, gtol=1e-15)
+    lo = np.array([b[0] for b in jp.bounds], float)
+    hi = np.array([np.inf if b[1] is None else b[1] for b in jp.bounds], float)
+    res = least_squares(resid, np.clip(d0, lo, hi), bounds=(lo, hi), max_nfev=tune.restore_evaluations,
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
     return res.x if np.max(np.abs(res.fun)) < np.max(np.abs(r0)) else d0
 
 
@@ -442,7 +500,10 @@ def _newton(jp: JunctionProblem, d, t0: float, max_seconds: float):
         return eq, act
 
     eq, act = active(d)
-    pos = np.flatnonzero(d > 1e-9)
+    # the durations that are not 0 and the free values off their bounds move
+    lo = np.array([b[0] for b in jp.bounds], float)
+    hi = np.array([np.inf if b[1] is None else b[1] for b in jp.bounds], float)
+    pos = np.flatnonzero((d > lo + 1e-9) & (d < hi - 1e-9))
     rows = lambda dd: np.r_[jp._all(dd)[0], jp._all(dd)[1][act]]            # noqa: E731
     if rows(d).size != pos.size:
         return d
@@ -479,9 +540,13 @@ def _kkt(jp: JunctionProblem, d) -> tuple[float, bool]:
         parts.append(_jacobian(jp.equalities, d))
     if act.size:
         parts.append(_jacobian(lambda dd: jp.inequalities(dd)[act], d))
-    at_zero = np.flatnonzero(d <= 1e-12)
-    J = np.vstack(parts + [np.eye(K)[at_zero]]) if parts or at_zero.size else np.zeros((0, K))
-    grad = np.ones(K)
+    # the bounds met: durations at 0, free values at a bound (−e_i: at the upper one)
+    lo = np.array([b[0] for b in jp.bounds], float)
+    hi = np.array([np.inf if b[1] is None else b[1] for b in jp.bounds], float)
+    bound_rows = [np.eye(K)[i] for i in np.flatnonzero(d <= lo + 1e-12)]
+    bound_rows += [-np.eye(K)[i] for i in np.flatnonzero(d >= hi - 1e-12)]
+    J = np.vstack(parts + bound_rows) if parts or bound_rows else np.zeros((0, K))
+    grad = np.r_[np.ones(jp.K), np.zeros(K - jp.K)]
     if J.shape[0] == 0:
         return float(np.linalg.norm(grad)), False
     lo = np.r_[np.full(eq.size, -np.inf), np.zeros(J.shape[0] - eq.size)]
@@ -560,7 +625,8 @@ def _pmp_polish(jp: JunctionProblem, d, tune: ConstraintTuning):
     arcs, K = jp.arcs, len(jp.arcs)
     eq, ineq, _ = jp._all(d)
     path = ineq[sum(not c.equality for c in jp.p.final_constraints):]     # (the terminal ones come first)
-    if any(a.riding for a in arcs) or np.any(d <= 1e-9) or (path.size and np.min(path) < 1e-6):
+    if (any(a.riding or a.free for a in arcs) or np.any(d <= 1e-9)
+            or (path.size and np.min(path) < 1e-6)):
         return None
     _, xf, _ = integrate(jp.laws, arcs, d, jp.x0, tune.rtol)
     rows = _pmp_rows(jp, xf, 1e-7)

@@ -43,6 +43,7 @@ class ConstrainedArcsAnswer:
     solution: Any
     arcs: BangBang
     law: Callable = field(repr=False)
+    kinds: tuple = ()
     kind = "constrained arcs"
     bang_bang = None
 
@@ -54,14 +55,9 @@ class ConstrainedArcsAnswer:
         return np.array([self.law(tk) for tk in t]).T
 
     def arc_kinds(self, problem: Problem) -> list[list[str]]:
-        out = []
-        for i in range(problem.m):
-            kinds = []
-            for a in self.solution.arcs:
-                v = a.fixed[i]
-                kinds.append("boundary" if v is None else "upper" if v == problem.bounds[i][1] else "lower")
-            out.append(kinds)
-        return out
+        """Per control, the kind of each of its arcs (those of ``arcs``: between its switch
+        times): upper, lower, boundary (a boundary law) or non-unique (a free constant)."""
+        return [list(k) for k in self.kinds]
 
 
 @dataclass(frozen=True)
@@ -85,8 +81,8 @@ class DirectAnswer:
         return self.d.u[:, k]
 
 
-def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | None = None
-              ) -> tuple[list[Arc], np.ndarray]:
+def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | None = None,
+              free: bool = False) -> tuple[list[Arc], np.ndarray]:
     """The arc sequence and durations the direct solution ``d`` shows: on each mesh interval
     every control at a bound (within ``constraints.at_bound`` of its range) or off it; where
     controls are off their bounds, as many of the nearest-to-active constraints ride.  A
@@ -96,7 +92,11 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | N
     Intervals whose reading is no arc (a junction inside the interval) go to their
     neighbours; equal neighbours merge.  ``snap``: a control off its bounds with no
     constraint to ride is taken at its nearer bound (a non-unique control, whose direct
-    values are arbitrary, or a junction blurred over several intervals).  ``laws``: the
+    values are arbitrary, or a junction blurred over several intervals).  ``free``: such a
+    control is a non-unique one, a constant on its arc that the junction-time problem
+    chooses (``Arc.free``, from the mean of the direct values over the arc): a control
+    whose direct values sit inside its bounds, which no bang-bang control of as few arcs
+    can replace.  Snapped or free, a state constraint rides only where held.  ``laws``: the
     problem's toc_cli.finish.constrained.Laws (derived once per solve; built when not given)."""
     from ..settings import DEFAULT
 
@@ -104,10 +104,10 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | N
     laws = laws or Laws(problem)
     gs = [lambda *xu, j=j: float(np.atleast_1d(laws.g(*xu))[j]) for j in range(len(problem.path_constraints))]
     held = _held(problem, d, gs, laws, tune)
-    reads = [(_interval_arc(problem, d, k, gs, held[k], tune, snap), float(d.t[k + 1] - d.t[k]))
+    reads = [(_interval_arc(problem, d, k, gs, held[k], tune, snap, free), float(d.t[k + 1] - d.t[k]))
              for k in range(d.u.shape[1])]
-    arcs, durs, pending = [], [], 0.0
-    for arc, h in reads:
+    arcs, durs, pending, sums, weights = [], [], 0.0, [], []
+    for k, (arc, h) in enumerate(reads):
         if arc is None:                      # half to each neighbour
             if durs:
                 durs[-1] += h / 2
@@ -115,7 +115,11 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | N
             continue
         if arcs and arcs[-1] == arc:
             durs[-1] += h + pending
+            sums[-1] += h * d.u[:, k]
+            weights[-1] += h
         else:
+            sums.append(h * d.u[:, k].astype(float))
+            weights.append(h)
             arcs.append(arc)
             durs.append(h + pending)
         pending = 0.0
@@ -123,6 +127,8 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | N
         durs[-1] += pending
     if not arcs:
         raise SolveError("the direct candidate shows no arc the finish can take")
+    arcs = [a.with_values([np.clip(sums[k][i] / weights[k], *problem.bounds[i]) for i in a.free]) if a.free else a
+            for k, a in enumerate(arcs)]
     return arcs, np.array(durs, float)
 
 
@@ -175,21 +181,36 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
 
 
 def _arcs(problem: Problem, d, tn, rows, final, why):
-    """The junction-time finish of the arcs as read, then with free controls snapped."""
+    """The junction-time finish of the arcs as read, then with the controls off their
+    bounds snapped to them, then with those controls free constants (non-unique).  A
+    reading's proven answer ends the search unless its tf is above the direct candidate's
+    (then :func:`_against_direct` judges it, and the next reading may do better)."""
     ct = tn.constraints
     laws = Laws(problem)
-    for snap in (False, True):
-        if final is not None and final.proven:
+    tried = []
+    for snap, free in ((False, False), (True, False), (False, True)):
+        if final is not None and final.proven and final.tf <= d.tf * (1 + ct.refute_rtol):
             break
         try:
-            arcs, durs = read_arcs(problem, d, ct, snap=snap, laws=laws)
+            arcs, durs = read_arcs(problem, d, ct, snap=snap, laws=laws, free=free)
+            if arcs in tried:
+                continue
+            tried.append(arcs)
             fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), laws, ct)
             why = "; ".join(w for w in (why, fin.reason) if w)
         except SolveError as exc:
             fin, why = None, "; ".join(w for w in (why, str(exc)) if w)
         if fin is not None and fin.ok and (final is None or fin.solution.tf < final.tf * (1 - 1e-9)):
+            if final is not None:
+                _set_aside(rows, final.tf, "a later reading of the arcs is faster")
             final = _finished(problem, fin, d, tn, rows)
     return final, why
+
+
+def _set_aside(rows: list, tf: float, reason: str) -> None:
+    """The accepted candidate row at ``tf`` no longer accepted, with ``reason``."""
+    rows[:] = [replace(r, accepted=False, reason="; ".join(w for w in (r.reason, reason) if w))
+               if r.accepted and r.tf == tf else r for r in rows]
 
 
 def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
@@ -226,9 +247,7 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     if final is None:
         return _direct_final(problem, d2, tn, rows, why), why
     if d2.tf < final.tf * (1 - ct.refute_rtol):
-        rows[:] = [replace(r, accepted=False, reason="; ".join(w for w in (r.reason, "slower than a feasible control")
-                                                               if w))
-                   if r.accepted and r.tf == final.tf else r for r in rows]
+        _set_aside(rows, final.tf, "slower than a feasible control")
         why = (f"the finished arcs end at tf = {final.tf:.10g}, slower than the direct candidate's control "
                f"with the path constraints tightened by {margin:.1e} of their scale (tf = {d2.tf:.10g}), which "
                f"holds every constraint in the replay: the arcs are not the optimum's")
@@ -272,8 +291,9 @@ def _held(problem: Problem, d, gs, laws: Laws, tune) -> list[dict]:
     return out
 
 
-def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool):
-    """The arc mesh interval k shows (None: no arc, see :func:`read_arcs`)."""
+def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool, free: bool = False):
+    """The arc mesh interval k shows (None: no arc, see :func:`read_arcs`; a free control's
+    value is 0 here, the mean over its arc comes after)."""
     u = d.u[:, k]
     fixed = []
     for i, (lo, hi) in enumerate(problem.bounds):
@@ -281,9 +301,9 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool)
         fixed.append(lo if abs(u[i] - lo) <= tol else hi if abs(u[i] - hi) <= tol else None)
     for i in held.values():
         fixed[i] = None
-    free = sum(v is None for v in fixed)
+    off = sum(v is None for v in fixed)
     riding = tuple(sorted(held))
-    if free > len(riding):
+    if off > len(riding):
         # the constraints nearest to active ride (as many as controls are off their
         # bounds): a mixed one meets g = 0 only at a point of an interval of constant u.
         # Snapped, a state constraint rides only where held: near it for fewer intervals
@@ -292,31 +312,44 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool)
         u_syms = set(problem.u_syms)
         near = sorted((min(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) / c.scale, j)
                       for j, (g, c) in enumerate(zip(gs, problem.path_constraints))
-                      if j not in held and (not snap or c.uses(u_syms)))
-        riding = tuple(sorted(set(riding) | {j for v, j in near[:free - len(riding)] if v <= tune.active}))
-    if snap and free != len(riding):
-        fixed = [v if v is not None or i in held.values() else (hi if u[i] > (lo + hi) / 2 else lo)
-                 for i, (v, (lo, hi)) in enumerate(zip(fixed, problem.bounds))]
+                      if j not in held and not ((snap or free) and not c.uses(u_syms)))
+        riding = tuple(sorted(set(riding) | {j for v, j in near[:off - len(riding)] if v <= tune.active}))
+    loose = ()
+    if (snap or free) and off != len(riding):
         riding = tuple(sorted(held))
+        if free and not riding:              # every control off its bounds is a free constant
+            loose = tuple(i for i, v in enumerate(fixed) if v is None)
+            fixed = [0.0 if v is None else v for v in fixed]
+        else:
+            fixed = [v if v is not None or i in held.values() else (hi if u[i] > (lo + hi) / 2 else lo)
+                     for i, (v, (lo, hi)) in enumerate(zip(fixed, problem.bounds))]
     ok = sum(v is None for v in fixed) == len(riding)
-    return Arc(tuple(fixed), riding) if ok else None
+    return Arc(tuple(fixed), riding, loose) if ok else None
 
 
-def _structure(problem: Problem, sol) -> BangBang:
-    """The arcs as per-control values (NaN on a boundary arc) and switch times."""
-    values, switches = [], []
+def _structure(problem: Problem, sol) -> tuple[BangBang, tuple]:
+    """The arcs as per-control values (NaN on a boundary arc) and switch times, and per
+    control the kind of each of its arcs (:meth:`ConstrainedArcsAnswer.arc_kinds`)."""
+    values, switches, kinds = [], [], []
     junctions = sol.junctions
+
+    def kind(a, i):
+        v = a.fixed[i]
+        return ("non-unique" if i in a.free else "boundary" if v is None
+                else "upper" if v == problem.bounds[i][1] else "lower")
     for i in range(problem.m):
         vals = [np.nan if a.fixed[i] is None else a.fixed[i] for a in sol.arcs]
-        keep, sw = [vals[0]], []
+        keep, sw, kk = [vals[0]], [], [kind(sol.arcs[0], i)]
         for k in range(1, len(vals)):
             same = (np.isnan(vals[k]) and np.isnan(keep[-1])) or vals[k] == keep[-1]
             if not same or sol.arcs[k].riding != sol.arcs[k - 1].riding:
                 keep.append(vals[k])
+                kk.append(kind(sol.arcs[k], i))
                 sw.append(float(junctions[k - 1]))
         values.append(np.array(keep, float))
         switches.append(np.array(sw, float))
-    return BangBang(values=values, switches=switches, tf=sol.tf)
+        kinds.append(tuple(kk))
+    return BangBang(values=values, switches=switches, tf=sol.tf), tuple(kinds)
 
 
 def _finished(problem: Problem, fin, d, tn, rows) -> Final:
@@ -352,13 +385,13 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
         hamiltonian_spread=float("nan"), sigma_at_switch=[[] for _ in range(problem.m)],
         wrong_minimizer_fraction=0.0, non_unique=[], failures=tuple(failures))
     verified = rep.verified(tn.verify) and worst <= ct.violation_tol and _terminal_ok(reports)
-    st = _structure(problem, sol)
+    st, kinds = _structure(problem, sol)
     rows.append(CandidateRow(source="direct (constrained arcs)", tf=tf, verified=verified,
                              terminal_miss=float(rep.terminal_miss), necessary=nec.label,
                              accepted=verified and not failures, reason="; ".join(failures),
                              seconds=float(fin.seconds)))
     return Final(tf=tf, source="direct (constrained arcs)", finish=FinishStatus.OK, finish_reason="",
-                 answer=ConstrainedArcsAnswer(sol, st, sol.control), replay=rep, necessary=nec,
+                 answer=ConstrainedArcsAnswer(sol, st, sol.control, kinds), replay=rep, necessary=nec,
                  switch_times={c: [float(x) for x in s] for c, s in zip(problem.controls, st.switches)},
                  candidates=tuple(rows), verified=verified, proven=verified and not failures,
                  seconds=float(fin.seconds), constraints=reports)
