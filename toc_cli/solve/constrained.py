@@ -221,7 +221,8 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     constraints between its collocation points, so where the finished tf is above the
     direct one (or nothing finished), the direct NLP is solved again with its path
     constraints tightened (:meth:`_Transcription.tightened`; twice its control's worst
-    violation in the replay, at most ``constraints.tighten_rounds`` times) until its
+    violation in the replay, at most ``constraints.tighten_rounds`` times and while within
+    ``constraints.max_seconds``) until its
     replay holds every constraint and meets the target.  That control, faster than the
     finished answer, refutes it and is the answer, unverified (a mesh control, no
     conditions checked); with nothing finished it is the fallback answer in place of the
@@ -230,8 +231,9 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     if final is not None and not (final.proven and final.tf > d.tf * (1 + ct.refute_rtol)):
         return final, why
     cand, margin, d2 = _direct_final(problem, d, tn, [], ""), 0.0, d
+    t0 = time.perf_counter()
     for _ in range(ct.tighten_rounds):
-        if cand.verified:
+        if cand.verified or time.perf_counter() - t0 > ct.max_seconds:      # bounded like the finish
             break
         margin += 2 * max(worst_violation(cand.constraints), ct.violation_tol)
         d2 = tr.tightened(d, margin)
