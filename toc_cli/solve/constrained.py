@@ -221,12 +221,12 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     constraints between its collocation points, so where the finished tf is above the
     direct one (or nothing finished), the direct NLP is solved again with its path
     constraints tightened (:meth:`_Transcription.tightened`; twice its control's worst
-    violation in the replay, at most ``constraints.tighten_rounds`` times and while within
-    ``constraints.max_seconds``) until its
-    replay holds every constraint and meets the target.  That control, faster than the
-    finished answer, refutes it and is the answer, unverified (a mesh control, no
-    conditions checked); with nothing finished it is the fallback answer in place of the
-    direct candidate's violating one.  Returns (final, why)."""
+    violation in the replay, at most ``constraints.tighten_rounds`` times and within
+    ``constraints.max_seconds``) until its replay holds every constraint and meets the
+    target.  That control, faster than the finished answer, refutes it and is the
+    answer, unverified (a mesh control, no conditions checked); with nothing finished it
+    is the fallback answer in place of the direct candidate's violating one.  Returns
+    (final, why)."""
     ct = tn.constraints
     if final is not None and not (final.proven and final.tf > d.tf * (1 + ct.refute_rtol)):
         return final, why
