@@ -408,10 +408,13 @@ def test_result_file_and_figure_of_a_constrained_answer(tmp_path):
 class _Toy:
     """A junction-time problem by hand: minimize d1 + d2 with one inequality c(d) >= 0."""
 
-    K, bounds = 2, [(0.0, None)] * 2
+    K = 2
 
     def __init__(self, c):
         self.c = c
+
+    def box(self):
+        return np.zeros(2), np.full(2, np.inf)
 
     def _all(self, d):
         return np.zeros(0), np.array([self.c(d)]), None

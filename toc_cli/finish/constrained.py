@@ -250,6 +250,11 @@ class JunctionProblem:
         lo_hi = [problem.bounds[i] for _, i in self.free]
         self.bounds = [(0.0, None)] * self.K + [(float(lo), float(hi)) for lo, hi in lo_hi]
 
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bounds of z: durations in [0, inf), free values in their bounds."""
+        return (np.array([b[0] for b in self.bounds], float),
+                np.array([np.inf if b[1] is None else b[1] for b in self.bounds], float))
+
     def start(self, durations) -> np.ndarray:
         """z from the durations and the arcs' own free values."""
         return np.r_[np.asarray(durations, float), [self.arcs[a].fixed[i] for a, i in self.free]]
@@ -445,8 +450,7 @@ def _slsqp(jp: JunctionProblem, d0, cons, t0: float, tune: ConstraintTuning):
 
 def _inside(jp: JunctionProblem, z) -> bool:
     """The durations ≥ 0 and the free values inside their bounds."""
-    lo = np.array([b[0] for b in jp.bounds], float)
-    hi = np.array([np.inf if b[1] is None else b[1] for b in jp.bounds], float)
+    lo, hi = jp.box()
     return bool(np.all(z >= lo) and np.all(z <= hi))
 
 
@@ -468,8 +472,7 @@ def _restore(jp: JunctionProblem, d0, tune: ConstraintTuning):
     r0 = resid(d0)
     if not r0.size or np.max(np.abs(r0)) <= tune.violation_tol:
         return d0
-    lo = np.array([b[0] for b in jp.bounds], float)
-    hi = np.array([np.inf if b[1] is None else b[1] for b in jp.bounds], float)
+    lo, hi = jp.box()
     res = least_squares(resid, np.clip(d0, lo, hi), bounds=(lo, hi), max_nfev=tune.restore_evaluations,
                         xtol=1e-15, ftol=1e-15, gtol=1e-15)
     return res.x if np.max(np.abs(res.fun)) < np.max(np.abs(r0)) else d0
@@ -501,8 +504,7 @@ def _newton(jp: JunctionProblem, d, t0: float, max_seconds: float):
 
     eq, act = active(d)
     # the durations that are not 0 and the free values off their bounds move
-    lo = np.array([b[0] for b in jp.bounds], float)
-    hi = np.array([np.inf if b[1] is None else b[1] for b in jp.bounds], float)
+    lo, hi = jp.box()
     pos = np.flatnonzero((d > lo + 1e-9) & (d < hi - 1e-9))
     rows = lambda dd: np.r_[jp._all(dd)[0], jp._all(dd)[1][act]]            # noqa: E731
     if rows(d).size != pos.size:
@@ -525,7 +527,8 @@ def _newton(jp: JunctionProblem, d, t0: float, max_seconds: float):
 
 def _kkt(jp: JunctionProblem, d) -> tuple[float, bool]:
     """Stationarity of tf = Σ d on the active constraints: ∇tf = Jᵀλ with λ free on the
-    equalities and λ ≥ 0 on the active inequalities and the durations at 0 (bounds).  The
+    equalities and λ ≥ 0 on the active inequalities and on the bounds met (durations at 0,
+    free values at a bound of their control; the free values' own gradient is 0).  The
     multipliers are found by a bounded least squares (several active inequalities at one
     junction are linearly dependent, so only their existence with the right sign is
     asked); returns the residual relative to |∇tf| and whether it is that of the signed
@@ -541,8 +544,7 @@ def _kkt(jp: JunctionProblem, d) -> tuple[float, bool]:
     if act.size:
         parts.append(_jacobian(lambda dd: jp.inequalities(dd)[act], d))
     # the bounds met: durations at 0, free values at a bound (−e_i: at the upper one)
-    lo = np.array([b[0] for b in jp.bounds], float)
-    hi = np.array([np.inf if b[1] is None else b[1] for b in jp.bounds], float)
+    lo, hi = jp.box()
     bound_rows = [np.eye(K)[i] for i in np.flatnonzero(d <= lo + 1e-12)]
     bound_rows += [-np.eye(K)[i] for i in np.flatnonzero(d >= hi - 1e-12)]
     J = np.vstack(parts + bound_rows) if parts or bound_rows else np.zeros((0, K))
