@@ -343,7 +343,7 @@ def test_the_tightened_direct_nlp_holds_its_margin():
     tr.set_guess(*straight_line_guess(p, p.solver.tf0, tune.intervals))
     assert tr.feasible_start() == ""
     d = tr.solve("test", 0.0)
-    t = tr.tightened(d, 1e-2)
+    t = tr.tightened(d, [1e-2])
     assert d.ok and t.ok and t.tf >= d.tf
     start, k, count = tr.path_rows
     g = np.asarray(ca.Function("g", [tr._nlp["x"]], [tr._nlp["g"]])(t.w)).ravel()[start:start + count]
@@ -373,6 +373,49 @@ solver: {tf0: 3}
     assert out.solution.arcs[0].fixed[0] == pytest.approx(1.0, abs=1e-9)
     assert out.solution.tf == pytest.approx(2.0, rel=1e-9)
     assert out.kkt_residual < 1e-6 and out.multipliers_ok
+
+
+POWER_THEN_SPEED = """name: power_then_speed
+states: [x, v]
+controls: [u]
+dynamics: {x: v, v: u}
+bounds: {u: [-1, 1]}
+constraints: ["u*v <= 0.5", "-1 <= v <= 1"]
+initial: {x: 0, v: 0}
+final: {x: 3, v: 0}
+solver: {tf0: 6}
+"""
+
+
+@pytest.mark.slow
+def test_a_power_arc_then_a_speed_arc():
+    """u = 1 to v = 0.5 (t = 0.5), the power arc u = 0.5/v to v = 1 (v² = v0² + (t - 0.5):
+    0.75 more), the speed limit, then u = -1 for 1 to rest at 3: tf = 97/24.  The power
+    arc is read where u·v - 0.5 changes sign over a mesh interval (u constant on it while
+    v moves); read by its ends' distance to 0 alone it was missed, and the finish failed."""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    s = make_summary(solve_problem(problem_from_text(POWER_THEN_SPEED)), "")
+    _converged(s, 97 / 24)
+    assert s["arc_kinds"]["u"] == ["upper", "boundary", "boundary", "lower"]
+    np.testing.assert_allclose(s["switch_times"]["u"], [0.5, 1.25, 97 / 24 - 1], atol=1e-8)
+
+
+def test_the_junction_jacobians_are_those_of_the_rows():
+    """The Jacobians handed to SLSQP (one forward-difference sweep for the equalities and
+    the inequalities) against central differences of each set on its own."""
+    from analytic import oscillator_touch_optimum
+
+    from toc_cli.finish.constrained import Arc, JunctionProblem, Laws, _jacobian, _with_jacobians
+
+    p = problem_from_text(OSCILLATOR_TOUCH)
+    jp = JunctionProblem(p, [Arc((-1.0,)), Arc((1.0,)), Arc((-1.0,))], Laws(p))
+    z = np.array(oscillator_touch_optimum()[1]) * [1.01, 0.99, 1.0]
+    eq, ineq = _with_jacobians(jp, [{"type": "eq", "fun": jp.equalities}, {"type": "ineq", "fun": jp.inequalities}])
+    for c, fun in ((eq, jp.equalities), (ineq, jp.inequalities)):
+        J, ref = c["jac"](z), _jacobian(fun, z, h=1e-6, central=True)
+        assert J.shape == ref.shape and np.max(np.abs(J - ref)) <= 1e-5 * max(1.0, np.max(np.abs(ref)))
 
 
 def test_a_finish_that_cannot_meet_its_equations_says_so():

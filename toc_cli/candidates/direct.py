@@ -381,18 +381,19 @@ class _Transcription:
                               p=_costates(lam, tf), guess=guess, iterations=int(stats.get("iter_count", 0)),
                               seconds=time.perf_counter() - t0, w=w)
 
-    def tightened(self, d: DirectSolution, margin: float) -> DirectSolution:
-        """The NLP again from ``d`` with every path constraint at its collocation points
-        held ``margin`` × its scale inside its bound (g ≤ −margin·scale): collocation
+    def tightened(self, d: DirectSolution, margins) -> DirectSolution:
+        """The NLP again from ``d`` with each path constraint j at the collocation points
+        held ``margins[j]`` × its scale inside its bound (g ≤ −margin·scale): collocation
         enforces the constraints at its points only, and its trajectory cuts them between
         them; tightened, the control holds them on the whole of [0, tf] (the replay says)."""
         start, k, count = self.path_rows
         ubg = self.ubg.copy()
         if k:
             scales = np.array([c.scale for c in self.problem.path_constraints], float)
-            ubg[start:start + count] = -margin * np.tile(scales, count // k)
+            ubg[start:start + count] = -np.tile(np.asarray(margins, float) * scales, count // k)
         self.w0 = d.w
-        return self.solve(f"{d.guess}, the constraints tightened by {margin:.1e}", time.perf_counter(), ubg)
+        return self.solve(f"{d.guess}, the constraints tightened by up to {np.max(margins):.1e}",
+                          time.perf_counter(), ubg)
 
 
 def _polar_to_cartesian(u: np.ndarray, slots) -> np.ndarray:

@@ -171,7 +171,10 @@ class Laws:
             # problem requires the law itself inside them (JunctionProblem)
             u = base.copy()
             if free:
-                u[free] = np.clip(np.nan_to_num(raw(x), nan=0.0), lo, hi)
+                r = raw(x)
+                if not np.isfinite(r).all():         # (nan_to_num on every call costs a quarter
+                    r = np.nan_to_num(r, nan=0.0)    # of the finish's integrations)
+                u[free] = np.clip(r, lo, hi)
             return u
         u_of.raw, u_of.lo, u_of.hi = raw, lo, hi
         return u_of
@@ -444,8 +447,36 @@ def _slsqp(jp: JunctionProblem, d0, cons, t0: float, tune: ConstraintTuning):
         if _inside(jp, d) and _off(eq, ineq) <= tune.violation_tol:
             return d
     r = minimize(lambda d: float(np.sum(d[:K])), d0, jac=lambda d: grad, method="SLSQP",
-                 bounds=jp.bounds, constraints=cons, options={"maxiter": 200, "ftol": 1e-14})
+                 bounds=jp.bounds, constraints=_with_jacobians(jp, cons), options={"maxiter": 200, "ftol": 1e-14})
     return _newton(jp, r.x, t0, tune.max_seconds)
+
+
+def _with_jacobians(jp: JunctionProblem, cons):
+    """SLSQP's constraints with their Jacobians: the equalities' and the inequalities' from
+    one forward-difference sweep at each point (SLSQP's own differences of each constraint
+    set integrate every arc sequence twice: the cache of :meth:`JunctionProblem._all`
+    holds the last point only).  Steps as scipy's (√eps·max(1, |z|))."""
+    memo = {}
+
+    def both(z):
+        key = np.asarray(z, float).tobytes()
+        if key not in memo:
+            memo.clear()
+            z = np.asarray(z, float)
+            f0 = np.r_[jp._all(z)[0], jp._all(z)[1]]
+            cols = []
+            for i in range(z.size):
+                e = np.zeros_like(z)
+                e[i] = 1.4901161193847656e-08 * max(1.0, abs(z[i]))
+                eq, ineq, _ = jp._all(z + e)
+                cols.append((np.r_[eq, ineq] - f0) / e[i])
+            memo[key] = (np.array(cols).T, len(jp._all(z)[0]))
+        return memo[key]
+    out = []
+    for c in cons:
+        part = (lambda z: both(z)[0][:both(z)[1]]) if c["type"] == "eq" else (lambda z: both(z)[0][both(z)[1]:])
+        out.append({**c, "jac": part})
+    return out
 
 
 def _inside(jp: JunctionProblem, z) -> bool:

@@ -220,8 +220,8 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     them at a tf above the optimum.  The direct candidate's own control cuts the path
     constraints between its collocation points, so where the finished tf is above the
     direct one (or nothing finished), the direct NLP is solved again with its path
-    constraints tightened (:meth:`_Transcription.tightened`; twice its control's worst
-    violation in the replay, at most ``constraints.tighten_rounds`` times and within
+    constraints tightened (:meth:`_Transcription.tightened`; each by twice its violation
+    by the control in the replay, at most ``constraints.tighten_rounds`` times and within
     ``constraints.max_seconds``) until its replay holds every constraint and meets the
     target.  That control, faster than the finished answer, refutes it and is the
     answer, unverified (a mesh control, no conditions checked); with nothing finished it
@@ -230,29 +230,35 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     ct = tn.constraints
     if final is not None and not (final.proven and final.tf > d.tf * (1 + ct.refute_rtol)):
         return final, why
-    cand, margin, d2 = _direct_final(problem, d, tn, [], ""), 0.0, d
+    cand, d2 = _direct_final(problem, d, tn, [], ""), d
+    margins = np.zeros(len(problem.path_constraints))
     t0 = time.perf_counter()
     for _ in range(ct.tighten_rounds):
         if cand.verified or time.perf_counter() - t0 > ct.max_seconds:      # bounded like the finish
             break
-        margin += 2 * max(worst_violation(cand.constraints), ct.violation_tol)
-        d2 = tr.tightened(d, margin)
+        # each path constraint by twice its own violation (its reports come first, in order)
+        v = np.array([r.violation for r in cand.constraints if not r.final][:margins.size], float)
+        margins += 2 * np.where(v > ct.violation_tol, v, 0.0)
+        if not np.any(margins):
+            break                            # only the target or a terminal constraint is missed
+        d2 = tr.tightened(d, margins)
         if not d2.ok:
             return final, why
         cand = _direct_final(problem, d2, tn, [], "")
     if not cand.verified or d2 is d:
         return final, why
+    margin = float(np.max(margins))
     rows.append(CandidateRow(source="direct (constraints tightened)", tf=float(d2.tf), verified=True,
                              terminal_miss=float(cand.replay.terminal_miss), necessary="not checked",
-                             accepted=False, reason=f"path constraints tightened by {margin:.1e} of their scale",
-                             seconds=float(d2.seconds)))
+                             accepted=False, reason=f"path constraints tightened by up to {margin:.1e} of their "
+                                                    f"scale", seconds=float(d2.seconds)))
     if final is None:
         return _direct_final(problem, d2, tn, rows, why), why
     if d2.tf < final.tf * (1 - ct.refute_rtol):
         _set_aside(rows, final.tf, "slower than a feasible control")
         why = (f"the finished arcs end at tf = {final.tf:.10g}, slower than the direct candidate's control "
-               f"with the path constraints tightened by {margin:.1e} of their scale (tf = {d2.tf:.10g}), which "
-               f"holds every constraint in the replay: the arcs are not the optimum's")
+               f"with the path constraints tightened by up to {margin:.1e} of their scale "
+               f"(tf = {d2.tf:.10g}), which holds every constraint in the replay: the arcs are not the optimum's")
         return _direct_final(problem, d2, tn, rows, why), why
     return final, why
 
@@ -312,7 +318,7 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool,
         # it is touched at a point (its boundary law's denominator may vanish there, at
         # the bottom of a disk), and a control off its bounds there is non-unique
         u_syms = set(problem.u_syms)
-        near = sorted((min(abs(g(*d.x[:, k], *u)), abs(g(*d.x[:, k + 1], *u))) / c.scale, j)
+        near = sorted((_nearness(g(*d.x[:, k], *u), g(*d.x[:, k + 1], *u)) / c.scale, j)
                       for j, (g, c) in enumerate(zip(gs, problem.path_constraints))
                       if j not in held and not ((snap or free) and not c.uses(u_syms)))
         riding = tuple(sorted(set(riding) | {j for v, j in near[:off - len(riding)] if v <= tune.active}))
@@ -327,6 +333,14 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool,
                      for i, (v, (lo, hi)) in enumerate(zip(fixed, problem.bounds))]
     ok = sum(v is None for v in fixed) == len(riding)
     return Arc(tuple(fixed), riding, loose) if ok else None
+
+
+def _nearness(ga: float, gb: float) -> float:
+    """How far g is from 0 on a mesh interval, from its values at the two ends (with the
+    interval's control): 0 where it changes sign.  On a boundary arc of a mixed
+    constraint the control is constant on each interval while the state moves, so g is 0
+    at the collocation points inside and of opposite signs at the ends."""
+    return 0.0 if ga * gb <= 0 else min(abs(ga), abs(gb))
 
 
 def _structure(problem: Problem, sol) -> tuple[BangBang, tuple]:
