@@ -175,10 +175,15 @@ def test_a_norm_bound_without_boxes_is_solved_in_polar_form():
     assert sp.simplify(p.dynamics[2] - r * sp.cos(th)) == 0 and sp.simplify(p.dynamics[3] - r * sp.sin(th)) == 0
 
 
-def test_a_norm_bound_beside_boxes_stays_a_constraint():
-    text = (PROBLEMS / "thrust_norm.yaml").read_text().replace("bounds: {}", "bounds: {ux: [-1, 1], uy: [-1, 1]}")
-    p = problem_from_text(text)
-    assert p.controls == ("ux", "uy") and len(p.path_constraints) == 1
+def test_a_norm_bound_beside_boxes_it_implies_is_solved_in_polar_form():
+    """Boxes that hold the disk add nothing (the same feasible set): polar form, as
+    without them; a box that cuts the disk keeps the disk a constraint."""
+    text = (PROBLEMS / "thrust_norm.yaml").read_text()
+    p = problem_from_text(text.replace("bounds: {}", "bounds: {ux: [-1, 1], uy: [-2, 1.5]}"))
+    assert p.controls == ("ux_uy_norm", "ux_uy_angle") and p.bounds[0] == (0.0, 1.0) and not p.path_constraints
+    for box in ("{ux: [-1, 1], uy: [-0.8, 1]}", "{ux: [-1, 1], uy: [-1, 0.5]}"):
+        p = problem_from_text(text.replace("bounds: {}", f"bounds: {box}"))
+        assert p.controls == ("ux", "uy") and len(p.path_constraints) == 1
 
 
 def test_the_radius_is_read_from_the_constraint():

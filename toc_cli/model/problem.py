@@ -644,14 +644,23 @@ def _initial_admissible(ctx: _Ctx, p: "Problem") -> None:
 
 
 def _norm_bounds(path_c, controls, data: dict) -> list:
-    """The path constraints u_a² + u_b² ≤ ρ² on two controls neither of which has a box in
-    bounds: [((u_a, u_b), ρ, constraint)]: solved in polar form (:func:`_polar`)."""
+    """The path constraints u_a² + u_b² ≤ ρ² on two controls that have no box in bounds,
+    or a box of numbers that holds [−ρ, ρ] (the disk implies it: the same feasible set):
+    [((u_a, u_b), ρ, constraint)]: solved in polar form (:func:`_polar`)."""
     raw = data.get("bounds") if isinstance(data.get("bounds"), dict) else {}
     u = {c: sp.Symbol(c, real=True) for c in controls}
+
+    def implied(name: str, rho: float) -> bool:
+        box = raw.get(name)
+        if box is None:
+            return True
+        ok = (isinstance(box, list) and len(box) == 2
+              and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box))
+        return ok and box[0] <= -rho and box[1] >= rho
     out = []
     for c in path_c:
         names = sorted(str(s) for s in c.g.free_symbols)
-        if len(names) != 2 or not set(names) <= set(controls) or any(n in raw for n in names):
+        if len(names) != 2 or not set(names) <= set(controls):
             continue
         a, b = u[names[0]], u[names[1]]
         poly = sp.Poly(sp.expand(c.g), a, b) if c.g.is_polynomial(a, b) else None
@@ -660,7 +669,9 @@ def _norm_bounds(path_c, controls, data: dict) -> list:
         k = poly.coeff_monomial(a ** 2)
         rest = sp.expand(c.g - k * (a ** 2 + b ** 2))
         if k.is_number and float(k) > 0 and rest.is_number and float(rest) < 0:
-            out.append(((names[0], names[1]), float(sp.sqrt(-rest / k)), c))
+            rho = float(sp.sqrt(-rest / k))
+            if implied(names[0], rho) and implied(names[1], rho):
+                out.append(((names[0], names[1]), rho, c))
     return out
 
 
