@@ -463,14 +463,15 @@ def _with_jacobians(jp: JunctionProblem, cons):
         if key not in memo:
             memo.clear()
             z = np.asarray(z, float)
-            f0 = np.r_[jp._all(z)[0], jp._all(z)[1]]
+            eq0, ineq0, _ = jp._all(z)
+            f0 = np.r_[eq0, ineq0]
             cols = []
             for i in range(z.size):
                 e = np.zeros_like(z)
                 e[i] = 1.4901161193847656e-08 * max(1.0, abs(z[i]))
                 eq, ineq, _ = jp._all(z + e)
                 cols.append((np.r_[eq, ineq] - f0) / e[i])
-            memo[key] = (np.array(cols).T, len(jp._all(z)[0]))
+            memo[key] = (np.array(cols).T, eq0.size)
         return memo[key]
     out = []
     for c in cons:
