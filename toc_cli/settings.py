@@ -380,6 +380,16 @@ class DirectTuning:
     #: within ``energy_max_iter`` iterations).  On for constrained problems.
     energy_first: bool = False
     energy_max_iter: int = 150
+    #: With ``energy_first``: the best solution's tf lowered by δ while the fixed-tf
+    #: minimum-energy NLP has a solution there (Fig. 1 on the direct NLP): δ from
+    #: ``descent``, divided by ``descent_beta`` on a failure, until δ <= ``descent_min``.
+    descent: float = 0.1
+    descent_beta: float = 2.0
+    descent_min: float = 0.005
+    #: IPOPT's bound_relax_factor (its default; 0 on constrained problems: bounds held
+    #: exactly, where the oscillator touching x >= -0.5 at rest needed 900 iterations
+    #: from a feasible start, and 32 with it).
+    bound_relax: float = 1e-8
     #: States are boxed at this multiple of max(|x0|, |xf|, 1) (IPOPT must not wander off).
     x_box: float = 1e3
 

@@ -328,7 +328,7 @@ class _Transcription:
 
         return ca.nlpsol(name, "ipopt", nlp, {"print_time": False, "expand": True, "ipopt": {
             "print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": self.tune.tol,
-            "max_cpu_time": self.tune.max_seconds}})
+            "max_cpu_time": self.tune.max_seconds, "bound_relax_factor": self.tune.bound_relax}})
 
     def feasible_start(self) -> str:
         """Replace the guess by the fixed-tf minimum-energy NLP's solution at the guess's tf
@@ -361,11 +361,16 @@ class _Transcription:
         u = np.clip(_polar_to_cartesian(np.asarray(ug, float), self.slots), self.lo[:, None], self.hi[:, None])
         self.w0 = np.r_[tf, np.asarray(xg(s), float).ravel("F"), xc.ravel("F"), u.ravel("F")]
 
-    def solve(self, guess: str, t0: float, ubg: np.ndarray | None = None) -> DirectSolution:
+    def solve(self, guess: str, t0: float, ubg: np.ndarray | None = None,
+              tf_max: float | None = None) -> DirectSolution:
         p, N = self.problem, self.tune.intervals
         n, m, d = p.n, p.m, self.tune.degree
+        ubx = self.ubx
+        if tf_max is not None:                       # tf no longer than that of the start
+            ubx = ubx.copy()
+            ubx[0] = tf_max
         try:
-            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
+            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=ubx, lbg=self.lbg,
                                ubg=self.ubg if ubg is None else ubg)
         except RuntimeError as exc:
             return DirectSolution.failed(f"IPOPT from the {guess}: {exc}")
@@ -505,6 +510,8 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
         guesses = [("straight-line guess", straight_line_guess(problem, tf0, N)),
                    ("perturbed straight-line guess", perturbed_guess(problem, tf0, N, tune))]
     best, why = _best_of(tr, guesses, t0, tune)
+    if best is not None and tune.energy_first:
+        best = _descend(tr, best, t0, tune)
     if time.perf_counter() - t0 < tune.max_seconds and (best is None or tune.rollout_after > 0):
         rolled, more = _rollouts(problem, tr, t0, tune,
                                  tune.rollout_horizons if best is None else (tune.rollout_after,))
@@ -512,6 +519,30 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
             best = rolled
         why += more if best is None else []
     return best or DirectSolution.failed("; ".join(why) or "no guess")
+
+
+def _descend(tr: "_Transcription", best: DirectSolution, t0: float, tune: DirectTuning) -> DirectSolution:
+    """The loop of Fig. 1 on the direct NLP: the fixed-tf minimum-energy NLP (eq. 11) at
+    tf·(1 − δ), started from the best solution's motion (its variables are in normalized
+    time, so only tf changes), and where it has a solution the time-optimal NLP from it;
+    δ divided by β where either fails or does not improve, until δ ≤ α
+    (``descent``, ``descent_beta``, ``descent_min``).  A fixed-tf NLP that IPOPT solves is
+    a motion of that duration: the time-optimal NLP's local minimum above it is not the
+    optimum (the oscillator from (2.5, 0) with x ≥ −0.5: 6.03 from the straight line,
+    the next swing of its phase plane lower); the time-optimal NLP from it is held to
+    that tf (from a motion of 4.489 it climbed to a local minimum at 4.561).  A failure
+    proves nothing, so the loop only ever lowers tf."""
+    delta = tune.descent
+    while delta > tune.descent_min and time.perf_counter() - t0 < tune.max_seconds:
+        tf = best.tf * (1.0 - delta)
+        tr.w0 = best.w.copy()
+        tr.w0[0] = tf
+        got = None if tr.feasible_start() else tr.solve(f"{best.guess}, lowered to {tf:.6g}", t0, tf_max=tf)
+        if got is not None and got.ok and got.tf < best.tf * (1 - 1e-9):
+            best = got
+        else:
+            delta /= tune.descent_beta
+    return best
 
 
 def _rollouts(problem: Problem, tr: "_Transcription", t0: float, tune: DirectTuning, horizons):

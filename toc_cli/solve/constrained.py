@@ -150,9 +150,9 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
     # the finer mesh where boundary arcs are read from it; terminal constraints alone do with
     # the default mesh (their answer is finished by shooting or from bang arcs)
     # no rollouts once a guess has solved: here they would run on the solve's own core
-    tune = replace(tn.direct, rollout_after=0.0, energy_first=required)
-    if required:
-        tune = replace(tune, max_iter=min(tn.direct.max_iter, ct.max_iter))
+    tune = replace(tn.direct, rollout_after=0.0)
+    if required:                                 # the feasibility phase, Fig. 1's descent, exact bounds
+        tune = replace(tune, max_iter=min(tn.direct.max_iter, ct.max_iter), energy_first=True, bound_relax=0.0)
     if problem.path_constraints:
         tune = replace(tune, intervals=max(tn.direct.intervals, ct.intervals))
     kept: list = []
