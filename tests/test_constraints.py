@@ -329,7 +329,7 @@ def test_a_keep_out_zone_passed_below_with_a_non_unique_control():
     best = 4 * np.sqrt(1.2)
     s = make_summary(solve_problem(problem_from_text(KEEP_OUT_OFF_AXIS)), "")
     _converged(s, best)
-    assert "non-unique" in s["arc_kinds"]["ux"] and set(s["arc_kinds"]["uy"]) == {"lower", "upper"}
+    assert "constant" in s["arc_kinds"]["ux"] and set(s["arc_kinds"]["uy"]) == {"lower", "upper"}
     np.testing.assert_allclose(s["switch_times"]["uy"], [best / 4, 3 * best / 4], atol=1e-8)
     # the snapped reading's arcs were set aside: finished, but slower
     assert any(not r["accepted"] and r["tf"] > best * (1 + 1e-4) for r in s["candidates"])
@@ -421,6 +421,66 @@ def test_the_junction_jacobians_are_those_of_the_rows():
     for c, fun in ((eq, jp.equalities), (ineq, jp.inequalities)):
         J, ref = c["jac"](z), _jacobian(fun, z, h=1e-6, central=True)
         assert J.shape == ref.shape and np.max(np.abs(J - ref)) <= 1e-5 * max(1.0, np.max(np.abs(ref)))
+
+
+TWO_DISKS = """name: two_disks
+states: [x, y, vx, vy]
+controls: [ux, uy]
+dynamics: {x: vx, y: vy, vx: ux, vy: uy}
+bounds: {ux: [-1, 1], uy: [-1, 1]}
+constraints: ["(x+0.55)**2 + (y+0.15)**2 >= 0.16", "(x-0.45)**2 + (y-0.15)**2 >= 0.16"]
+initial: {x: -1.5, y: -1.5, vx: 0, vy: 0}
+final: {x: 1.5, y: 1.5, vx: 0, vy: 0}
+solver: {tf0: 6}
+"""
+
+
+@pytest.mark.slow
+def test_two_switches_closer_than_a_mesh_interval_are_told_apart():
+    """Through the gap between two disks ux and uy switch 0.006 apart near t = 1.95, less
+    than a mesh interval: read as one simultaneous switch, the finish was stationary in
+    that structure and 'converged' 2.6e-5 above the optimum.  The answer must beat the
+    tied structure's own finish and switch the two controls apart."""
+    from toc_cli.finish.constrained import Arc, Laws, finish_arcs
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    p = problem_from_text(TWO_DISKS)
+    s = make_summary(solve_problem(p), "")
+    assert s["status"] == "converged" and s["max_violation"] <= 1e-9, s["message"]
+    ux, uy = s["switch_times"]["ux"], s["switch_times"]["uy"]
+    tied = [a for a in ux if any(abs(a - b) < 1e-9 for b in uy)]
+    assert not tied
+    # the structure with the two middle switches tied, finished on its own
+    assert len(ux) == len(uy) == 3
+    arcs = [Arc((1.0, -1.0)), Arc((1.0, 1.0)), Arc((-1.0, 1.0)), Arc((1.0, -1.0)), Arc((-1.0, -1.0)),
+            Arc((-1.0, 1.0))]
+    t = sorted([0.0, *ux, *uy, s["tf"]])
+    d = np.diff([t[0], t[1], t[2], (t[3] + t[4]) / 2, t[5], t[6], t[7]])
+    fin = finish_arcs(p, arcs, d, Laws(p))
+    assert fin.ok and s["tf"] < fin.solution.tf * (1 - 1e-5)
+
+
+def _touch_at_rest_closed_form() -> float:
+    """x'' = -x + u from (2.5, 0) with x >= -0.5: u = +1 (the circle about (1, 0) of radius
+    1.5, which reaches (-0.5, 0) at rest at t = π) until it meets the u = -1 circle about
+    (-1, 0) of radius 1 through the origin, then u = -1."""
+    x = -1.25 / 4                                     # (x + 1)² + v² = 1 and (x - 1)² + v² = 2.25
+    v = np.sqrt(1 - (x + 1) ** 2)
+    return float(np.pi + (np.pi - np.arctan2(v, x - 1)) + np.arctan2(v, x + 1))
+
+
+@pytest.mark.slow
+def test_a_touch_at_rest_from_a_long_tf0():
+    """From tf0 = 6 every guess of the time-optimal NLP ended infeasible or at a local
+    minimum (6.03: a slower swing); Fig. 1's loop on the direct NLP (the fixed-tf
+    minimum-energy NLP at a lower tf from the best motion) reaches the optimum's swing."""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    text = OSCILLATOR_TOUCH.replace("{x: 2.4, v: 0.3}", "{x: 2.5, v: 0}").replace("tf0: 5", "tf0: 6")
+    s = make_summary(solve_problem(problem_from_text(text)), "")
+    _converged(s, _touch_at_rest_closed_form())
 
 
 def test_a_finish_that_cannot_meet_its_equations_says_so():

@@ -368,9 +368,10 @@ def _arc_notes(summary: dict) -> list[str]:
             elif kind == "interior":
                 notes.append(f"interior arc: {c} = argmin of H inside its bounds (toc check prints the law) "
                              f"on [{edges[k]:.10g}, {edges[k + 1]:.10g}]")
-            elif kind == "non-unique":
-                notes.append(f"non-unique arc: {c} = {summary['arc_values'][c][k]:g} on "
-                             f"[{edges[k]:.10g}, {edges[k + 1]:.10g}] (one of the controls that reach this tf)")
+            elif kind == "constant":
+                notes.append(f"constant arc: {c} = {summary['arc_values'][c][k]:g} on "
+                             f"[{edges[k]:.10g}, {edges[k + 1]:.10g}] (inside its bounds, chosen by the finish: "
+                             f"a non-unique control, or a singular arc's value)")
     for c in summary.get("non_unique_controls") or []:
         notes.append(f"{c} is non-unique: it does not set tf (σ ≡ 0); the answer gives it a feasible "
                      f"bang-bang control with {len(summary['switch_times'][c])} switches")

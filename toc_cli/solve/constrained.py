@@ -56,7 +56,8 @@ class ConstrainedArcsAnswer:
 
     def arc_kinds(self, problem: Problem) -> list[list[str]]:
         """Per control, the kind of each of its arcs (those of ``arcs``: between its switch
-        times): upper, lower, boundary (a boundary law) or non-unique (a free constant)."""
+        times): upper, lower, boundary (a boundary law) or constant (a free constant inside
+        the bounds that the finish chose: a non-unique control, or a singular arc's value)."""
         return [list(k) for k in self.kinds]
 
 
@@ -196,7 +197,7 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
             if arcs in tried:
                 continue
             tried.append(arcs)
-            fin = finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), laws, ct)
+            fin = _refined(problem, finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), laws, ct), laws, ct)
             why = "; ".join(w for w in (why, fin.reason) if w)
         except SolveError as exc:
             fin, why = None, "; ".join(w for w in (why, str(exc)) if w)
@@ -205,6 +206,67 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
                 _set_aside(rows, final.tf, "a later reading of the arcs is faster")
             final = _finished(problem, fin, d, tn, rows)
     return final, why
+
+
+def _refined(problem: Problem, fin, laws: Laws, ct):
+    """A finished arc sequence checked against its neighbours in structure.  Where two or
+    more bang controls switch at one junction, the direct mesh cannot tell that from two
+    switches less than an interval apart, and the finish, held to the simultaneous
+    switch, is stationary in its own structure only (two keep-out disks: 2.6e-5 above
+    the optimum, the switches 0.006 apart).  So an arc for each control switching first
+    is put in (length 0) and the finish runs again from there; and arcs the finish left
+    at length 0 are taken out and it runs again (a zero-length arc holds a spurious
+    bound multiplier).  The lower tf, or the same with fewer arcs, is kept."""
+    for change in (_split_switches, _drop_empty):
+        if not fin.ok:
+            return fin
+        sol = fin.solution
+        arcs, durs = change(problem, list(sol.arcs), np.asarray(sol.durations, float))
+        if arcs is None:
+            continue
+        try:
+            again = finish_arcs(problem, arcs, durs, laws, ct)
+        except SolveError:
+            continue
+        if again.ok and (again.solution.tf < sol.tf * (1 - 1e-9)
+                         or (change is _drop_empty and again.solution.tf <= sol.tf * (1 + 1e-12))):
+            fin = again
+    return fin
+
+
+def _split_switches(problem: Problem, arcs: list, durs: np.ndarray):
+    """(arcs, durations) with a zero-length arc for each bang control that could switch
+    first at each junction where several do; (None, None) where there is none."""
+    out, dd, split = [arcs[0]], [durs[0]], False
+    for a, b, h in zip(arcs, arcs[1:], durs[1:]):
+        both = [i for i in range(problem.m) if a.fixed[i] is not None and b.fixed[i] is not None
+                and i not in a.free and i not in b.free and a.fixed[i] != b.fixed[i]]
+        if len(both) >= 2 and not a.riding and not b.riding:
+            for i in both:
+                fixed = list(a.fixed)
+                fixed[i] = b.fixed[i]
+                out.append(Arc(tuple(fixed), (), a.free))
+                dd.append(0.0)
+            split = True
+        out.append(b)
+        dd.append(h)
+    return (out, np.array(dd, float)) if split else (None, None)
+
+
+def _drop_empty(problem: Problem, arcs: list, durs: np.ndarray, tol: float = 1e-9):
+    """(arcs, durations) without the arcs of length ≤ tol·tf, equal neighbours merged;
+    (None, None) where there is none."""
+    keep = durs > tol * max(float(np.sum(durs)), 1.0)
+    if keep.all() or not keep.any():
+        return None, None
+    out, dd = [], []
+    for a, h in zip((a for a, k in zip(arcs, keep) if k), durs[keep]):
+        if out and out[-1] == a:
+            dd[-1] += h
+        else:
+            out.append(a)
+            dd.append(h)
+    return out, np.array(dd, float)
 
 
 def _set_aside(rows: list, tf: float, reason: str) -> None:
@@ -351,7 +413,7 @@ def _structure(problem: Problem, sol) -> tuple[BangBang, tuple]:
 
     def kind(a, i):
         v = a.fixed[i]
-        return ("non-unique" if i in a.free else "boundary" if v is None
+        return ("constant" if i in a.free else "boundary" if v is None
                 else "upper" if v == problem.bounds[i][1] else "lower")
     for i in range(problem.m):
         vals = [np.nan if a.fixed[i] is None else a.fixed[i] for a in sol.arcs]
