@@ -391,7 +391,13 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool,
             loose = tuple(i for i, v in enumerate(fixed) if v is None)
             fixed = [0.0 if v is None else v for v in fixed]
         else:
-            fixed = [v if v is not None or i in held.values() else (hi if u[i] > (lo + hi) / 2 else lo)
+            # a value in the outer quarters of the range is a junction blurred over the
+            # mesh and goes to its nearer bound; one in the middle half is no bang value
+            # (a singular or non-unique control: the free reading's), and its interval no
+            # arc (snapped, a Dubins straight at u = 0 chattered into 25 one-interval arcs)
+            fixed = [v if v is not None or i in held.values()
+                     else None if abs(u[i] - (lo + hi) / 2) < (hi - lo) / 4
+                     else (hi if u[i] > (lo + hi) / 2 else lo)
                      for i, (v, (lo, hi)) in enumerate(zip(fixed, problem.bounds))]
     ok = sum(v is None for v in fixed) == len(riding)
     return Arc(tuple(fixed), riding, loose) if ok else None
