@@ -341,17 +341,27 @@ class _Transcription:
         guess is kept)."""
         if self._energy is None:                     # built on first use (constrained problems)
             self._energy = self._nlpsol("energy", {**self._nlp, "f": self._energy_f}, self.tune.energy_max_iter)
-        lbx, ubx = self.lbx.copy(), self.ubx.copy()
-        lbx[0] = ubx[0] = self.w0[0]
+        sol, why = self._run(self._energy, tf_min=self.w0[0], tf_max=self.w0[0])
+        if sol is not None:
+            self.w0 = np.asarray(sol["x"], float).ravel()
+        return why
+
+    def _run(self, solver, tf_min: float | None = None, tf_max: float | None = None, ubg=None):
+        """``solver`` from the guess w0, tf in [tf_min, tf_max] where given: (its solution,
+        "") or (None, why it failed)."""
+        lbx, ubx = self.lbx, self.ubx
+        if tf_min is not None or tf_max is not None:
+            lbx, ubx = lbx.copy(), ubx.copy()
+            lbx[0] = lbx[0] if tf_min is None else tf_min
+            ubx[0] = ubx[0] if tf_max is None else tf_max
         try:
-            sol = self._energy(x0=self.w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
+            sol = solver(x0=self.w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg if ubg is None else ubg)
         except RuntimeError as exc:
-            return str(exc)
-        stats = self._energy.stats()
+            return None, str(exc)
+        stats = solver.stats()
         if not stats.get("success", False):
-            return str(stats.get("return_status", "failed"))
-        self.w0 = np.asarray(sol["x"], float).ravel()
-        return ""
+            return None, str(stats.get("return_status", "failed"))
+        return sol, ""
 
     def set_guess(self, tf: float, xg, ug) -> None:
         """xg(s) -> (n, len(s)) states at normalized times s; ug (m, N) controls."""
@@ -365,18 +375,10 @@ class _Transcription:
               tf_max: float | None = None) -> DirectSolution:
         p, N = self.problem, self.tune.intervals
         n, m, d = p.n, p.m, self.tune.degree
-        ubx = self.ubx
-        if tf_max is not None:                       # tf no longer than that of the start
-            ubx = ubx.copy()
-            ubx[0] = tf_max
-        try:
-            sol = self._solver(x0=self.w0, lbx=self.lbx, ubx=ubx, lbg=self.lbg,
-                               ubg=self.ubg if ubg is None else ubg)
-        except RuntimeError as exc:
-            return DirectSolution.failed(f"IPOPT from the {guess}: {exc}")
+        sol, why = self._run(self._solver, tf_max=tf_max, ubg=ubg)     # tf_max: no longer than the start's
+        if sol is None:
+            return DirectSolution.failed(f"IPOPT from the {guess}: {why}")
         stats = self._solver.stats()
-        if not stats.get("success", False):
-            return DirectSolution.failed(f"IPOPT from the {guess}: {stats.get('return_status', 'failed')}")
         w = np.asarray(sol["x"], float).ravel()
         tf = float(w[0])
         X = w[1: 1 + n * (N + 1)].reshape((n, N + 1), order="F")

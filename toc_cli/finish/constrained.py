@@ -458,26 +458,19 @@ def _with_jacobians(jp: JunctionProblem, cons):
     holds the last point only).  Steps as scipy's (√eps·max(1, |z|))."""
     memo = {}
 
-    def both(z):
+    def rows(z):
+        eq, ineq, _ = jp._all(z)
+        return np.r_[eq, ineq]
+
+    def part(z, eq: bool):
         key = np.asarray(z, float).tobytes()
         if key not in memo:
             memo.clear()
-            z = np.asarray(z, float)
-            eq0, ineq0, _ = jp._all(z)
-            f0 = np.r_[eq0, ineq0]
-            cols = []
-            for i in range(z.size):
-                e = np.zeros_like(z)
-                e[i] = 1.4901161193847656e-08 * max(1.0, abs(z[i]))
-                eq, ineq, _ = jp._all(z + e)
-                cols.append((np.r_[eq, ineq] - f0) / e[i])
-            memo[key] = (np.array(cols).T, eq0.size)
-        return memo[key]
-    out = []
-    for c in cons:
-        part = (lambda z: both(z)[0][:both(z)[1]]) if c["type"] == "eq" else (lambda z: both(z)[0][both(z)[1]:])
-        out.append({**c, "jac": part})
-    return out
+            n_eq = jp._all(z)[0].size                # (then the sweep's first row is cached)
+            memo[key] = (n_eq, _jacobian(rows, z, h=1.4901161193847656e-08))
+        n_eq, J = memo[key]
+        return J[:n_eq] if eq else J[n_eq:]
+    return [{**c, "jac": (lambda z, eq=c["type"] == "eq": part(z, eq))} for c in cons]
 
 
 def _inside(jp: JunctionProblem, z) -> bool:
@@ -576,9 +569,9 @@ def _kkt(jp: JunctionProblem, d) -> tuple[float, bool]:
     if act.size:
         parts.append(_jacobian(lambda dd: jp.inequalities(dd)[act], d))
     # the bounds met: durations at 0, free values at a bound (−e_i: at the upper one)
-    lo, hi = jp.box()
-    bound_rows = [np.eye(K)[i] for i in np.flatnonzero(d <= lo + 1e-12)]
-    bound_rows += [-np.eye(K)[i] for i in np.flatnonzero(d >= hi - 1e-12)]
+    z_lo, z_hi = jp.box()
+    bound_rows = [np.eye(K)[i] for i in np.flatnonzero(d <= z_lo + 1e-12)]
+    bound_rows += [-np.eye(K)[i] for i in np.flatnonzero(d >= z_hi - 1e-12)]
     J = np.vstack(parts + bound_rows) if parts or bound_rows else np.zeros((0, K))
     grad = np.r_[np.ones(jp.K), np.zeros(K - jp.K)]
     if J.shape[0] == 0:

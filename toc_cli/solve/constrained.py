@@ -292,7 +292,11 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     ct = tn.constraints
     if final is not None and not (final.proven and final.tf > d.tf * (1 + ct.refute_rtol)):
         return final, why
-    cand, d2 = _direct_final(problem, d, tn, [], ""), d
+    own = cand = _direct_final(problem, d, tn, [], "")
+    d2 = d
+
+    def unchanged():                     # with nothing finished, the direct control's own replay
+        return (final if final is not None else _labelled(own, rows, why)), why
     margins = np.zeros(len(problem.path_constraints))
     t0 = time.perf_counter()
     for _ in range(ct.tighten_rounds):
@@ -305,23 +309,23 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
             break                            # only the target or a terminal constraint is missed
         d2 = tr.tightened(d, margins)
         if not d2.ok:
-            return final, why
+            return unchanged()
         cand = _direct_final(problem, d2, tn, [], "")
     if not cand.verified or d2 is d:
-        return final, why
+        return unchanged()
     margin = float(np.max(margins))
     rows.append(CandidateRow(source="direct (constraints tightened)", tf=float(d2.tf), verified=True,
                              terminal_miss=float(cand.replay.terminal_miss), necessary="not checked",
                              accepted=False, reason=f"path constraints tightened by up to {margin:.1e} of their "
                                                     f"scale", seconds=float(d2.seconds)))
     if final is None:
-        return _direct_final(problem, d2, tn, rows, why), why
+        return _labelled(cand, rows, why), why
     if d2.tf < final.tf * (1 - ct.refute_rtol):
         _set_aside(rows, final.tf, "slower than a feasible control")
         why = (f"the finished arcs end at tf = {final.tf:.10g}, slower than the direct candidate's control "
                f"with the path constraints tightened by up to {margin:.1e} of their scale "
                f"(tf = {d2.tf:.10g}), which holds every constraint in the replay: the arcs are not the optimum's")
-        return _direct_final(problem, d2, tn, rows, why), why
+        return _labelled(cand, rows, why), why
     return final, why
 
 
@@ -567,6 +571,13 @@ def _terminal_ok(reports) -> bool:
     return all(r.violation <= 1e-8 for r in reports if r.final)
 
 
+def _labelled(fin: Final, rows, why: str) -> Final:
+    """A :func:`_direct_final` answer with the solve's candidate rows and reason (its
+    replay kept)."""
+    return replace(fin, candidates=tuple(rows), finish_reason=why,
+                   necessary=NecessaryConditions.unchecked(why or "no finish"))
+
+
 def _direct_final(problem: Problem, d, tn, rows, why: str) -> Final:
     ans = DirectAnswer(d)
     breaks = [float(x) for x in d.t[1:-1]]
@@ -576,10 +587,10 @@ def _direct_final(problem: Problem, d, tn, rows, why: str) -> Final:
     reports = check_constraints(problem, rep.grid, rep.grid_x, lambda t: ans.controls(np.array([t]))[:, 0], d.tf)
     verified = (rep.verified(tn.verify) and worst_violation(reports) <= tn.constraints.violation_tol
                 and _terminal_ok(reports))
-    return Final(tf=float(d.tf), source="direct", finish=FinishStatus.FALLBACK, finish_reason=why, answer=ans,
-                 replay=rep, necessary=NecessaryConditions.unchecked(why or "no finish"),
-                 switch_times={c: [] for c in problem.controls}, candidates=tuple(rows), verified=verified,
-                 proven=False, seconds=float(d.seconds), constraints=reports)
+    return _labelled(Final(tf=float(d.tf), source="direct", finish=FinishStatus.FALLBACK, finish_reason="",
+                           answer=ans, replay=rep, necessary=NecessaryConditions.unchecked("no finish"),
+                           switch_times={c: [] for c in problem.controls}, candidates=(), verified=verified,
+                           proven=False, seconds=float(d.seconds), constraints=reports), rows, why)
 
 
 def _conclude(fin: Final, why: str) -> tuple[Status, str]:
