@@ -575,17 +575,34 @@ def _rollouts(problem: Problem, tr: "_Transcription", t0: float, tune: DirectTun
 
 
 def _best_of(tr: _Transcription, guesses, t0: float, tune: DirectTuning):
-    """(the lowest-tf solution from ``guesses``, or None; the failures' reasons)."""
-    best, why = None, []
+    """(the lowest-tf solution from ``guesses``, or None; the failures' reasons).
+
+    With ``tune.energy_first``, a guess that the feasibility phase could not make feasible
+    is solved by the time-optimal NLP only where no feasible-started guess gave a solution:
+    from an infeasible start IPOPT mostly spends its iterations in restoration (a straight
+    line through a keep-out disk's centre: 1.8 s to its iteration limit)."""
+    best, why, later = None, [], []
     for name, (tf, xg, ug) in guesses:
         tr.set_guess(tf, xg, ug)
-        if tune.energy_first and not tr.feasible_start():
+        if tune.energy_first:
+            if tr.feasible_start():
+                later.append((name, (tf, xg, ug)))
+                continue
             name = f"{name} through the fixed-tf minimum-energy NLP"
-        got = tr.solve(name, t0)
-        if got.ok and (best is None or got.tf < best.tf):
-            best = got
-        elif not got.ok:
-            why.append(got.reason)
+        best = _kept(tr.solve(name, t0), best, why)
         if time.perf_counter() - t0 > tune.max_seconds:
+            return best, why
+    for name, (tf, xg, ug) in later:
+        if best is not None or time.perf_counter() - t0 > tune.max_seconds:
             break
+        tr.set_guess(tf, xg, ug)
+        best = _kept(tr.solve(name, t0), best, why)
     return best, why
+
+
+def _kept(got: DirectSolution, best: DirectSolution | None, why: list) -> DirectSolution | None:
+    """The lower-tf of ``got`` and ``best``; a failure's reason goes to ``why``."""
+    if not got.ok:
+        why.append(got.reason)
+        return best
+    return got if best is None or got.tf < best.tf else best

@@ -446,9 +446,47 @@ def _slsqp(jp: JunctionProblem, d0, cons, t0: float, tune: ConstraintTuning):
         eq, ineq, _ = jp._all(d)
         if _inside(jp, d) and _off(eq, ineq) <= tune.violation_tol:
             return d
-    r = minimize(lambda d: float(np.sum(d[:K])), d0, jac=lambda d: grad, method="SLSQP",
-                 bounds=jp.bounds, constraints=_with_jacobians(jp, cons), options={"maxiter": 200, "ftol": 1e-14})
-    return _newton(jp, r.x, t0, tune.max_seconds)
+    watch = _Settling(jp, tune.violation_tol)
+    try:
+        r = minimize(lambda d: float(np.sum(d[:K])), d0, jac=lambda d: grad, method="SLSQP", callback=watch,
+                     bounds=jp.bounds, constraints=_with_jacobians(jp, cons), options={"maxiter": 200, "ftol": 1e-14})
+        x = r.x
+    except _Settled as got:
+        x = got.z
+    return _newton(jp, x, t0, tune.max_seconds)
+
+
+class _Settled(Exception):
+    def __init__(self, z):
+        super().__init__()
+        self.z = z
+
+
+class _Settling:
+    """SLSQP's callback: it ends the iteration where tf has stopped moving for ``SETTLED``
+    iterations on the constraints (Σ d the same to 1e-12 relative; the active-set Newton
+    polishes from there), or where ``STALLED`` iterations off them have not halved the
+    violation (an arc sequence that cannot meet its constraints: tf drifts by 1e-6 an
+    iteration at a constant violation).  SLSQP's own test, with
+    ftol at 1e-14 and differenced Jacobians, can take 60–80 more iterations of seconds
+    each at the same tf (a Dubins car by a wall: 30 s for each of two readings)."""
+
+    SETTLED, STALLED = 5, 15
+
+    def __init__(self, jp: JunctionProblem, tol: float):
+        self.jp, self.tol, self.seen = jp, tol, []
+
+    def __call__(self, z, *_):
+        eq, ineq, _ = self.jp._all(np.asarray(z, float))
+        self.seen.append((float(np.sum(z[:self.jp.K])), _off(eq, ineq)))
+        if len(self.seen) > self.SETTLED:
+            tf, off = zip(*self.seen[-self.SETTLED - 1:])
+            if max(tf) - min(tf) <= 1e-12 * abs(tf[-1]) and off[-1] <= self.tol:
+                raise _Settled(np.array(z, float))
+        if len(self.seen) > self.STALLED:
+            off = [v for _, v in self.seen[-self.STALLED - 1:]]
+            if off[-1] > self.tol and off[-1] > 0.5 * off[0]:
+                raise _Settled(np.array(z, float))
 
 
 def _with_jacobians(jp: JunctionProblem, cons):
