@@ -633,3 +633,87 @@ def test_the_benchmark_peer_exports_a_constrained_problem(tmp_path):
                          text=True).stdout.splitlines()[-1]
     got = json.loads(out)
     assert got["status"] == "ok" and abs(got["tf"] - 2.5) < 1e-3       # the speed limit's closed form
+
+
+class _FakeJunctions:
+    """A junction-time problem whose (equalities, inequalities) at z are given by ``off(z)``."""
+
+    K = 2
+
+    def __init__(self, off):
+        self.off = off
+
+    def _all(self, z):
+        return np.array([self.off(z)]), np.zeros(0), ()
+
+
+def _iterates(watch, zs):
+    """Feed SLSQP's iterates to the callback; the index at which it stopped, or None."""
+    from toc_cli.finish.constrained import _Settled
+
+    for k, z in enumerate(zs):
+        try:
+            watch(np.asarray(z, float))
+        except _Settled as got:
+            assert np.array_equal(got.z, z)
+            return k
+    return None
+
+
+def test_slsqp_stops_where_tf_has_settled_on_the_constraints_only():
+    from toc_cli.finish.constrained import _Settling
+
+    settled = [(1.0, 2.0 + 1e-15 * (k % 2)) for k in range(40)]
+    # on the constraints and tf still: stopped after SETTLED steady iterations
+    assert _iterates(_Settling(_FakeJunctions(lambda z: 0.0), 1e-9), settled) == _Settling.SETTLED
+    # on the constraints but tf still falling 1e-10 relative an iteration: not stopped
+    falling = [(1.0, 2.0 - 1e-10 * k) for k in range(40)]
+    assert _iterates(_Settling(_FakeJunctions(lambda z: 0.0), 1e-9), falling) is None
+    # tf still but off the constraints, the violation falling by a third an iteration: not stopped
+    shrinking = _FakeJunctions(lambda z: 0.1 * (2 / 3) ** z[0])
+    assert _iterates(_Settling(shrinking, 1e-9), [(k, 2.0) for k in range(30)]) is None
+    # the violation constant while tf drifts: stopped after STALLED iterations
+    stuck = _FakeJunctions(lambda z: 0.29)
+    drifting = [(1.0, 2.0 + 1e-6 * k) for k in range(40)]
+    assert _iterates(_Settling(stuck, 1e-9), drifting) == _Settling.STALLED
+
+
+class _FakeTranscription:
+    """feasible_start fails on the guesses named in ``infeasible``; solve succeeds with the
+    tf given per guess name (None: fails)."""
+
+    def __init__(self, infeasible, tfs):
+        self.infeasible, self.tfs, self.solved, self.name = infeasible, tfs, [], None
+
+    def set_guess(self, tf, xg, ug):
+        self.name = tf
+
+    def feasible_start(self):
+        return "Maximum_Iterations_Exceeded" if self.name in self.infeasible else ""
+
+    def solve(self, name, t0):
+        from toc_cli.candidates.direct import DirectSolution
+
+        self.solved.append(self.name)
+        tf = self.tfs[self.name]
+        return DirectSolution.failed("no") if tf is None else DirectSolution(ok=True, reason="", tf=tf)
+
+
+def test_a_guess_left_infeasible_is_solved_only_where_no_feasible_start_succeeds():
+    import time
+
+    from toc_cli.candidates.direct import _best_of
+
+    tune = replace(DEFAULT.direct, energy_first=True)
+    guesses = [("a", ("a", None, None)), ("b", ("b", None, None))]
+    tr = _FakeTranscription({"a"}, {"a": 3.0, "b": 4.0})
+    best, _ = _best_of(tr, guesses, time.perf_counter(), tune)
+    assert tr.solved == ["b"] and best.tf == 4.0
+    # the feasible-started guess fails: the infeasible one is solved after all
+    tr = _FakeTranscription({"a"}, {"a": 3.0, "b": None})
+    best, why = _best_of(tr, guesses, time.perf_counter(), tune)
+    assert tr.solved == ["b", "a"] and best.tf == 3.0 and why == ["no"]
+    # without the feasibility phase every guess is solved, in order, and the lower tf kept
+    tr = _FakeTranscription({"a"}, {"a": 3.0, "b": 4.0})
+    best, _ = _best_of(tr, guesses, time.perf_counter(), replace(tune, energy_first=False))
+    assert tr.solved == ["a", "b"] and best.tf == 3.0
