@@ -38,6 +38,7 @@ from ..loop.prepare import (check_initial, check_warm, controllable, direct_warm
                             sign_vplus, warm_start)
 from ..model.flow import Flow
 from ..model.interior import angle_controls
+from ..check.reachable import unreachable
 from ..model.linear import linear_system
 from ..model.pmp import PMPSystem, derive, is_affine_in_u, linearize, sign_arguments
 from ..model.problem import Problem
@@ -286,6 +287,9 @@ def _prepare_and_loop(problem: Problem, opts: SolveOptions, on_attempt) -> LoopS
     from it, the loop starts from the direct candidate instead."""
     funcs = dynamics_funcs(problem)
     check_initial(problem, funcs)
+    proof = unreachable(problem)
+    if proof:
+        raise SolveError(proof)
     lm = linearize(problem)
     k = problem.n - problem.time_varying              # the clock t (t' = 1) is no control's business
     ok, rank = controllable(lm[0][:k, :k], lm[1][:k], opts.tuning.direct.kalman_rtol)
