@@ -158,14 +158,20 @@ def test_refuted_but_feasible_finish_beats_the_loops_smooth_control():
 
 @pytest.mark.slow          # 28 BVP solves, and the interior-arc shooting spends its 10 s budget
 def test_the_own_controls_are_the_feasible_answer_where_no_reading_comes_near_them():
-    """F-8 (Garrard's model) to a 0.1 rad pitch angle with a 4 deg tail bound: the loop and
-    the direct candidate ride a long stretch at u ≈ −0.055, where H, cubic in u, is nearly
-    flat (an inflection), and no law describes it: the bang-bang reading finishes far
-    slower, and the interior-arc shooting does not converge.  The answer must be the best
-    of the own controls moved onto the target: it replays to the target, beats the
-    bang-bang candidate and the direct candidate's own control, and lies within the
+    """F-8 (Garrard's model) to a 0.1 rad pitch angle with a 4 deg tail bound, without the
+    rollout search: the loop and the direct candidate end in a local basin near 4.007 and
+    ride a long stretch at u ≈ −0.055, where H, cubic in u, is nearly flat (an
+    inflection), and no law describes it: the bang-bang reading finishes far slower, and
+    the interior-arc shooting does not converge.  The answer must be the best of the own
+    controls moved onto the target: it replays to the target, beats the bang-bang
+    candidate and the direct candidate's own control, and lies within the
     piecewise-constant copy's error of the loop's last feasible tf; unverified."""
-    out = solve_problem(load_problem(DATA / "f8_pitch_capture.yaml"))
+    from dataclasses import replace
+
+    from toc_cli.settings import DEFAULT, SolveOptions
+
+    tn = replace(DEFAULT, search=replace(DEFAULT.search, rollouts=0))
+    out = solve_problem(load_problem(DATA / "f8_pitch_capture.yaml"), SolveOptions(tuning=tn))
     fin = out.final
     rows = {r.source: r for r in fin.candidates}
     assert out.status.value == "unverified"
@@ -174,6 +180,27 @@ def test_the_own_controls_are_the_feasible_answer_where_no_reading_comes_near_th
     assert fin.tf < rows["direct"].tf and fin.tf < rows["direct (own control)"].tf
     assert abs(fin.tf - out.loop.tf) < 1e-4 * out.loop.tf
     assert fin.necessary.checked and not fin.necessary.consistent
+
+
+#: The F-8 of f8_pitch_capture.yaml: its minimum time by an independent structured
+#: indirect shooting (arcs +, −, + , a 3e-5 s interior arc, −; p(0), four junction times
+#: and tf; residual 7e-15), which a Radau collocation approaches from above (N = 1600:
+#: 5e-7 above).
+F8_PITCH_CAPTURE_TF = 3.4238778740
+
+
+def test_the_rollout_search_finds_the_global_basin_where_every_guess_shares_one():
+    """The same F-8 with the defaults: the linear warm start, the straight line and the
+    constant-bound rollouts all end near 4.0; the direct NLP from random bang-bang
+    rollouts reaches the global basin, whose finished answer converges (its 3e-5 s
+    interior arc moves tf by about 1e-10, below what the finish resolves)."""
+    out = solve_problem(load_problem(DATA / "f8_pitch_capture.yaml"))
+    fin = out.final
+    assert out.status.value == "converged" and fin.source == "direct (rollouts)"
+    assert abs(fin.tf - F8_PITCH_CAPTURE_TF) < 1e-8 * F8_PITCH_CAPTURE_TF
+    assert fin.verified and fin.replay.terminal_miss < 1e-8
+    rows = {r.source: r for r in fin.candidates}
+    assert rows["direct"].tf > 1.15 * fin.tf          # the direct candidate's own basin
 
 
 def test_the_direct_candidates_own_control_as_arcs():

@@ -329,6 +329,13 @@ class SearchTuning:
     jitter: tuple[float, float] = (0.3, 1.7)
     #: Length of the extra arc of a sweep neighbour seed, as a fraction of tf.
     extra_arc: float = 0.02
+    #: Where nothing is accepted, the direct NLP from random bang-bang rollouts
+    #: (toc_cli.candidates.direct.rollout_search): how many at most, within how many
+    #: seconds, their T as fractions of the best tf so far, switches per control at most.
+    rollouts: int = 40
+    rollout_seconds: float = 20.0
+    rollout_spread: tuple[float, float] = (0.7, 1.3)
+    rollout_switches: int = 4
     #: Two structures with the same arc values whose switch times agree within this
     #: fraction of tf finish at the same extremal (the second is not finished again).
     same_switch: float = 0.05

@@ -15,7 +15,7 @@ sign convention and the interval length), which the direct warm start uses.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -472,6 +472,70 @@ def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectT
     if sol.status != 0:
         return None
     return tf, (lambda s: sol.sol(np.asarray(s) * tf)), np.tile(np.array(u)[:, None], N)
+
+
+def bang_rollout_guess(problem: Problem, T: float, N: int, values, switches, tune: DirectTuning, rhs):
+    """States integrated from x0 for T under a bang-bang control (``values[i]`` the arcs'
+    bounds of control i, ``switches[i]`` its switch times), as :func:`rollout_guess`;
+    None when the motion leaves the state box."""
+    from scipy.integrate import solve_ivp
+
+    def u_of(t):
+        return [float(v[int(np.searchsorted(sw, t, side="right"))]) for v, sw in zip(values, switches)]
+    box = tune.x_box * max(problem.boundary_max, 1.0)
+
+    def out(t, x):
+        return box - float(np.max(np.abs(x)))
+    out.terminal = True
+    sol = solve_ivp(lambda t, x: rhs(*x.tolist(), *u_of(t)), (0.0, T), np.asarray(problem.initial, float),
+                    rtol=tune.rollout_rtol, dense_output=True, events=out, max_step=T / N)
+    if sol.status != 0:
+        return None
+    smid = (np.arange(N) + 0.5) / N * T
+    return T, (lambda s: sol.sol(np.asarray(s) * T)), np.array([u_of(t) for t in smid], float).T
+
+
+def rollout_search(problem: Problem, kappa: dict, tune: DirectTuning, search, tf_ref: float,
+                   seed: int) -> tuple[DirectSolution, int]:
+    """Global search on the direct NLP: IPOPT from ``search.rollouts`` motions under random
+    bang-bang controls (each control 1 to ``search.rollout_switches`` switches at uniform
+    random times, either bound first, for T drawn from ``search.rollout_spread`` × tf_ref),
+    within ``search.rollout_seconds``.  A motion that satisfies the dynamics starts IPOPT
+    in the basin of its switching pattern, where the linear warm start, the straight line
+    and the constant-bound rollouts all lie in one basin (the F-8 with a 4° tail bound:
+    every one of them ends at 3.633, a third of these at the global 3.380 of the mesh).
+    Returns (the lowest-tf solution or a failure, the number of IPOPT solves)."""
+    from ..model.pmp import original_dynamics
+
+    t0 = time.perf_counter()
+    try:
+        tr = _Transcription(problem, kappa, tune)
+    except Exception as exc:                     # e.g. casadi missing, an expression it cannot take
+        return DirectSolution.failed(f"transcription failed: {type(exc).__name__}: {exc}"), 0
+    rhs, N = original_dynamics(problem), tune.intervals
+    rng = np.random.default_rng(seed)
+    best, solves = None, 0
+    for _ in range(search.rollouts):
+        if time.perf_counter() - t0 > search.rollout_seconds:
+            break
+        T = tf_ref * rng.uniform(*search.rollout_spread)
+        values, switches = [], []
+        for lo, hi in problem.bounds:
+            k = int(rng.integers(1, search.rollout_switches + 1))
+            first = int(rng.integers(0, 2))
+            values.append([(lo, hi)[(first + a) % 2] for a in range(k + 1)])
+            switches.append(np.sort(rng.uniform(0.0, T, k)))
+        guess = bang_rollout_guess(problem, T, N, values, switches, tune, rhs)
+        if guess is None:
+            continue
+        tr.set_guess(*guess)
+        solves += 1
+        got = tr.solve("random bang-bang rollout", t0)
+        if got.ok and (best is None or got.tf < best.tf):
+            best = got
+    if best is None:
+        return DirectSolution.failed(f"no IPOPT solve from {solves} random bang-bang rollouts"), solves
+    return replace(best, seconds=time.perf_counter() - t0), solves
 
 
 def warm_start_guess(ws, N: int):

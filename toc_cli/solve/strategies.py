@@ -25,11 +25,13 @@ The entries, briefly (their docstrings say more):
 11. singular arcs whose control varies, shot from the direct candidate's costate;
 12. interior arcs (a control f is not affine in, at the minimizer of H inside
     its bounds), shot from the direct candidate's costate;
-13. the loop's singular-arc shooting deferred after the direct candidate
+13. where nothing is accepted, a global search: the direct NLP from random
+    bang-bang rollouts, its lowest tf read as in 9–12;
+14. the loop's singular-arc shooting deferred after the direct candidate
     (only when nothing proven is known: it may take its whole budget);
-14. own controls: the loop's and the direct candidate's controls moved onto the
+15. own controls: the loop's and the direct candidate's controls moved onto the
     target, where nothing is accepted;
-15. the multistart (``--multistart K``), seeded from the answer's structure.
+16. the multistart (``--multistart K``), seeded from the answer's structure.
 
 Every bang-bang candidate is evaluated in floating point, and one of a linear
 time-invariant problem that floating point does not accept again in ball
@@ -453,6 +455,48 @@ def _interior_possible(ctx: Context, pool) -> bool:
     return d.ok and d.p is not None and bool(ctx.interior_laws)
 
 
+#: The source of the rollout search's candidates.
+ROLLOUTS = "direct (rollouts)"
+
+
+def _direct_rollouts(ctx: Context, pool) -> Found:
+    """Global search where nothing is accepted: the direct NLP from random bang-bang
+    rollouts (toc_cli.candidates.direct.rollout_search, T around the lowest tf so far).
+    Where it finds a lower tf than the direct candidate's, that solution's readings are
+    evaluated as the direct candidate's are (the bang-bang and singular readings, then
+    the interior arcs where f is not affine in a control), and its own control is kept
+    as an upper bound where none is accepted."""
+    from ..candidates.direct import rollout_search
+    from ..finish.singular_finish import read_interior
+
+    p, tn, d0 = ctx.problem, ctx.tuning, ctx.direct_solution
+    known = [c.tf for c in pool if c.verified and np.isfinite(c.tf)] + [d0.tf if d0.ok else np.nan]
+    ref = float(np.nanmin(known)) if np.any(np.isfinite(known)) else p.solver.tf0
+    d, solves = rollout_search(p, {}, tn.direct, tn.search, ref, ctx.opts.seed)
+    if not d.ok or (d0.ok and not d.tf < d0.tf * (1 - tn.verify.improvement)):
+        why = d.reason if not d.ok else f"none below the direct candidate's {d0.tf:.8g} ({d.tf:.8g})"
+        return Found((CandidateRow.not_evaluated(ROLLOUTS, d.tf, d.seconds,
+                                                 f"{solves} IPOPT solves from random bang-bang rollouts: {why}"),))
+    seeds, _ = direct_seeds(p, d, tn)
+    items = [first_accepted(p, seeds, ctx.flow, tn, source=ROLLOUTS)] if seeds else []
+    if not any(c.accepted for c in items) and ctx.interior_laws and d.p is not None:
+        read = read_interior(p, *d.piecewise(tn.structure.samples), d.tf, ctx.interior_laws, tn.structure)
+        budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
+        items.append(evaluate_singular(p, ctx.flow, (read, d.p[:, 0]), ctx.interior_laws,
+                                       source=f"{ROLLOUTS} (interior arcs)", tuning=budget))
+    if not any(c.accepted for c in items):
+        items.append(evaluate(p, d.own_control(p.bounds), Policy(minimize=False), source=f"{ROLLOUTS} (own control)",
+                              flow=ctx.flow, tuning=tn))
+    return Found(tuple(items))
+
+
+def _rollouts_possible(ctx: Context, pool) -> bool:
+    """Nothing accepted, a direct candidate ran (CasADi is there), no sign() (its κ), no
+    multistart asked for (that search is the user's)."""
+    return (ctx.direct is not None and not ctx.problem.uses_sign and ctx.opts.multistart <= 1
+            and ctx.tuning.search.rollouts > 0 and not any(c.accepted for c in pool))
+
+
 def _own_controls(ctx: Context, pool) -> Found:
     """The loop's and the direct candidate's own controls, piecewise constant with their
     interior values kept (the loop's: the means of its samples on
@@ -476,15 +520,15 @@ def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
     return first_accepted(ctx.problem, seeds, ctx.flow, ctx.tuning)
 
 
-def first_accepted(p: Problem, seeds: list, flow: Flow, tn: Tuning) -> Candidate | None:
+def first_accepted(p: Problem, seeds: list, flow: Flow, tn: Tuning, source: str = "direct") -> Candidate | None:
     """The first seed whose evaluation is accepted, else the last seed's evaluation (None
     without seeds).  The first seed is tried a second time feasible first: a coarse mesh's
     switch times may put a sensitive system off the shooting map's domain."""
     cand = None
     for k, seed in enumerate(seeds):
-        cand = evaluate(p, seed, Policy(without_guard=True), source="direct", flow=flow, tuning=tn)
+        cand = evaluate(p, seed, Policy(without_guard=True), source=source, flow=flow, tuning=tn)
         if not cand.accepted and k == 0:
-            second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source="direct",
+            second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source=source,
                               flow=flow, tuning=tn)
             cand = second if second.accepted else cand
         if cand.accepted:
@@ -642,6 +686,10 @@ STRATEGIES: tuple[Strategy, ...] = (
              applies=_interior_possible,
              run=_direct_interior, yields="interior arcs (u = argmin H inside the bounds), shot from the direct costate",
              budget="singular.interior_shoot_seconds"),
+    Strategy("direct rollouts",
+             applies=_rollouts_possible,
+             run=_direct_rollouts, yields="the readings of the direct NLP's lowest tf from random bang-bang rollouts",
+             budget="search.rollouts, search.rollout_seconds"),
     Strategy("loop singular arcs, after the direct candidate",
              applies=lambda ctx, pool: _direct_wanted(ctx, pool) and _no_loop_structure(ctx, pool),
              run=_deferred_loop_singular, yields="as 'loop singular arcs', when nothing proven is known",
