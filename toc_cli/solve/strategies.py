@@ -491,9 +491,10 @@ def _direct_rollouts(ctx: Context, pool) -> Found:
 
 
 def _rollouts_possible(ctx: Context, pool) -> bool:
-    """Nothing accepted, a direct candidate ran (CasADi is there), no sign() (its κ), no
-    multistart asked for (that search is the user's)."""
-    return (ctx.direct is not None and not ctx.problem.uses_sign and ctx.opts.multistart <= 1
+    """Nothing accepted, the finish on (its readings are finished), a direct candidate ran
+    (CasADi is there), no sign() (its κ), no multistart asked for (that search is the
+    user's)."""
+    return (ctx.opts.finish and ctx.direct is not None and not ctx.problem.uses_sign and ctx.opts.multistart <= 1
             and ctx.tuning.search.rollouts > 0 and not any(c.accepted for c in pool))
 
 
