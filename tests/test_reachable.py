@@ -53,6 +53,16 @@ def test_a_one_way_integrator_and_a_free_state():
     assert not unreachable(_problem(dyn, b, {"x": 0, "y": 0.7}, {"x": 3}, states=("x", "y")))
 
 
+def test_an_eigenvalue_at_round_off_still_moves_its_mode():
+    # x' = -1e-12 x + u, u in [0, 1], beside a fast mode: x falls from 1 to 0.5 with u = 0
+    # (in about 7e11 s): reachable, though the rate's bound w- = 0 alone says "never falls"
+    dyn, st = {"x": "-1e-12*x + u", "y": "-5*y"}, ("x", "y")
+    assert not unreachable(_problem(dyn, {"u": (0, 1)}, {"x": 1, "y": 0}, {"x": 0.5, "y": 0}, states=st))
+    # x' = u alone cannot fall at all
+    assert unreachable(_problem({"x": "u", "y": "-5*y"}, {"u": (0, 1)}, {"x": 1, "y": 0}, {"x": 0.5, "y": 0},
+                                states=st))
+
+
 def test_an_oscillating_mode_bounds_its_amplitude():
     # x'' = -x - 0.2 x' + u: the amplitude of the complex mode is bounded by rho/0.1
     dyn, st = {"x": "v", "v": "-x - 0.2*v + u"}, ("x", "v")

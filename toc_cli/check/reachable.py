@@ -12,7 +12,8 @@ reachable values from y0 in any time are bounded, whatever the other modes do:
 * λ > 0 (unstable): where λ y0 + w⁻ > 0, ẏ > 0 for ever and y never falls
   below y0 (likewise above y0 where λ y0 + w⁺ < 0): the start is outside
   the mode's null-controllable interval;
-* λ = 0: where w⁻ ≥ 0, y never falls (where w⁺ ≤ 0, it never rises).
+* λ = 0: where w⁻ ≥ 0, y never falls (where w⁺ ≤ 0, it never rises); a λ
+  at round-off counts in the rate between y0 and the target.
 
 A complex pair λ = a ± ib with left eigenvector v gives z = vᵀx, ż = λ z + vᵀ(B u + c),
 so d|z|/dt ≤ a|z| + ρ and ≥ a|z| − ρ with ρ = max |vᵀ(B u + c)| over the box: for
@@ -55,7 +56,7 @@ def unreachable(problem: Problem) -> str:
     xf = np.array([0.0 if v is None else v for v in problem.final], float)
     scale = max(float(np.max(np.abs(A))), 1e-300)
     lam, V = np.linalg.eig(A.T)
-    for k, (lk, v) in enumerate(zip(lam, V.T)):
+    for lk, v in zip(lam, V.T):
         v = v / np.max(np.abs(v))
         if np.any(np.abs(v[free]) > ZERO):
             continue
@@ -97,10 +98,12 @@ def _real_mode(lam, eta, A, B, c, lo, hi, x0, xf, scale, names) -> str:
                     f"bounds (unstable, and the start is outside its null-controllable interval), and the "
                     f"target has {yf:.6g}")
         return ""
-    if w_lo >= 0 and yf < y0 - tol:
+    # |λ| at round-off: the rate λy + w keeps one sign between y0 and yf only where its
+    # extreme over that interval does (a tiny λ of either sign still moves y, slowly)
+    if w_lo + min(lam * yf, lam * y0) >= 0 and yf < y0 - tol:
         return (f"final: unreachable in any time: {mode} cannot fall from its initial {y0:.6g} under the "
                 f"bounds (its rate is in [{w_lo:.6g}, {w_hi:.6g}]), and the target has {yf:.6g}")
-    if w_hi <= 0 and yf > y0 + tol:
+    if w_hi + max(lam * yf, lam * y0) <= 0 and yf > y0 + tol:
         return (f"final: unreachable in any time: {mode} cannot rise from its initial {y0:.6g} under the "
                 f"bounds (its rate is in [{w_lo:.6g}, {w_hi:.6g}]), and the target has {yf:.6g}")
     return ""

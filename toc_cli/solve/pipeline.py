@@ -29,6 +29,7 @@ from ..arrays import sorted_union
 from ..background import Background, Later, forks
 from ..candidates.evaluate import Candidate, Policy, evaluate
 from ..check.necessary import NecessaryConditions
+from ..check.reachable import unreachable
 from ..check.replay import replay_bang_bang, replay_tabulated
 from ..deadline import TimeLimit, time_limit
 from ..errors import SolveError
@@ -38,7 +39,6 @@ from ..loop.prepare import (check_initial, check_warm, controllable, direct_warm
                             sign_vplus, warm_start)
 from ..model.flow import Flow
 from ..model.interior import angle_controls
-from ..check.reachable import unreachable
 from ..model.linear import linear_system
 from ..model.pmp import PMPSystem, derive, is_affine_in_u, linearize, sign_arguments
 from ..model.problem import Problem
