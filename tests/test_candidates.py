@@ -332,3 +332,26 @@ def test_the_rollouts_one_compiled_rhs_equals_the_dynamics_and_its_rollout_the_f
     s = np.linspace(0, 1, 41)
     scale = max(1.0, float(np.abs(ref.y).max()))
     assert np.abs(got[1](s) - ref.sol(s * tf)).max() / scale < 1e-4
+
+
+def test_a_bang_rollout_guess_is_the_motion_of_its_control():
+    """bang_rollout_guess: the double integrator under u = +1 then −1 (switch at 1) for
+    T = 2 ends at the closed form (x, v) = (1, 0), its mesh controls are the arcs', and a
+    motion that leaves the state box (or the dynamics' domain) is no guess."""
+    from toc_cli.candidates.direct import bang_rollout_guess
+    from toc_cli.model.pmp import original_dynamics
+    from toc_cli.settings import DEFAULT
+
+    p = load_problem(DATA / "double_integrator.yaml")
+    rhs = original_dynamics(p)
+    x0 = np.asarray(p.initial, float)
+    T, xg, ug = bang_rollout_guess(p, 2.0, 40, [[1.0, -1.0]], [np.array([1.0])], DEFAULT.direct, rhs)
+    # x'' = u: at the switch (t = 1) v = v0 + 1, x = x0 + v0 + 1/2; at T = 2, x gains v - 1/2
+    v1, x1 = x0[1] + 1.0, x0[0] + x0[1] + 0.5
+    xe = np.array([x1 + v1 - 0.5, v1 - 1.0])
+    # a guess: integrated at direct.rollout_rtol (1e-6) across the switch, not at it
+    np.testing.assert_allclose(xg(1.0), xe, atol=1e-3)
+    np.testing.assert_allclose(xg(0.5), [x1, v1], atol=1e-3)
+    assert T == 2.0 and np.all(ug[0, :20] == 1.0) and np.all(ug[0, 20:] == -1.0)
+    far = bang_rollout_guess(p, 1e4, 40, [[1.0]], [np.zeros(0)], DEFAULT.direct, rhs)
+    assert far is None                                   # x grows past the state box

@@ -487,9 +487,12 @@ def bang_rollout_guess(problem: Problem, T: float, N: int, values, switches, tun
     def out(t, x):
         return box - float(np.max(np.abs(x)))
     out.terminal = True
-    sol = solve_ivp(lambda t, x: rhs(*x.tolist(), *u_of(t)), (0.0, T), np.asarray(problem.initial, float),
-                    rtol=tune.rollout_rtol, dense_output=True, events=out, max_step=T / N)
-    if sol.status != 0:
+    try:
+        sol = solve_ivp(lambda t, x: rhs(*x.tolist(), *u_of(t)), (0.0, T), np.asarray(problem.initial, float),
+                        rtol=tune.rollout_rtol, dense_output=True, events=out, max_step=T / N)
+    except (ArithmeticError, ValueError):            # the motion left the dynamics' domain
+        return None
+    if sol.status != 0 or not np.all(np.isfinite(sol.y)):
         return None
     smid = (np.arange(N) + 0.5) / N * T
     return T, (lambda s: sol.sol(np.asarray(s) * T)), np.array([u_of(t) for t in smid], float).T
