@@ -459,25 +459,15 @@ def rollout_guess(problem: Problem, tf: float, N: int, level: int, tune: DirectT
     contradicts them (a Dubins car whose target lies behind it).  ``rhs``: the dynamics as
     one compiled f(*x, *u) (toc_cli.model.pmp.original_dynamics, the replay's).  None when
     the rollout leaves the state box |x| <= ``x_box``·max(|x0|, |xf|, 1)."""
-    from scipy.integrate import solve_ivp
-
-    u = tuple(float(b[level]) for b in problem.bounds)
-    box = tune.x_box * max(problem.boundary_max, 1.0)
-
-    def out(t, x):
-        return box - float(np.max(np.abs(x)))
-    out.terminal = True
-    sol = solve_ivp(lambda t, x: rhs(*x.tolist(), *u), (0.0, tf), np.asarray(problem.initial, float),
-                    rtol=tune.rollout_rtol, dense_output=True, events=out)
-    if sol.status != 0:
-        return None
-    return tf, (lambda s: sol.sol(np.asarray(s) * tf)), np.tile(np.array(u)[:, None], N)
+    return bang_rollout_guess(problem, tf, N, [[float(b[level])] for b in problem.bounds],
+                              [np.zeros(0)] * problem.m, tune, rhs)
 
 
 def bang_rollout_guess(problem: Problem, T: float, N: int, values, switches, tune: DirectTuning, rhs):
     """States integrated from x0 for T under a bang-bang control (``values[i]`` the arcs'
-    bounds of control i, ``switches[i]`` its switch times), as :func:`rollout_guess`;
-    None when the motion leaves the state box."""
+    bounds of control i, ``switches[i]`` its switch times), as :func:`rollout_guess`
+    (steps of at most T/N where a control switches); None when the motion leaves the
+    state box or the dynamics' domain."""
     from scipy.integrate import solve_ivp
 
     def u_of(t):
@@ -487,9 +477,10 @@ def bang_rollout_guess(problem: Problem, T: float, N: int, values, switches, tun
     def out(t, x):
         return box - float(np.max(np.abs(x)))
     out.terminal = True
+    step = T / N if any(len(sw) for sw in switches) else np.inf
     try:
         sol = solve_ivp(lambda t, x: rhs(*x.tolist(), *u_of(t)), (0.0, T), np.asarray(problem.initial, float),
-                        rtol=tune.rollout_rtol, dense_output=True, events=out, max_step=T / N)
+                        rtol=tune.rollout_rtol, dense_output=True, events=out, max_step=step)
     except (ArithmeticError, ValueError):            # the motion left the dynamics' domain
         return None
     if sol.status != 0 or not np.all(np.isfinite(sol.y)):

@@ -38,6 +38,8 @@ MARGIN = 1e-6
 #: An eigenvalue (or a weight on a free state) below this times the scale of A (of η)
 #: is taken as zero.
 ZERO = 1e-10
+#: Every proof's opening: the YAML key and the verdict.
+_UNREACHABLE = "final: unreachable in any time: "
 
 
 def unreachable(problem: Problem) -> str:
@@ -85,26 +87,26 @@ def _real_mode(lam, eta, A, B, c, lo, hi, x0, xf, scale, names) -> str:
     if lam < -ZERO * scale:
         a, b = min(y0, w_lo / -lam), max(y0, w_hi / -lam)
         if yf < a - tol or yf > b + tol:
-            return (f"final: unreachable in any time: {mode} stays in [{a:.6g}, {b:.6g}] from the initial "
+            return (f"{_UNREACHABLE}{mode} stays in [{a:.6g}, {b:.6g}] from the initial "
                     f"state under the bounds, and the target has {yf:.6g}")
         return ""
     if lam > ZERO * scale:
         if lam * y0 + w_lo > tol * lam and yf < y0 - tol:
-            return (f"final: unreachable in any time: {mode} only grows from its initial {y0:.6g} under the "
+            return (f"{_UNREACHABLE}{mode} only grows from its initial {y0:.6g} under the "
                     f"bounds (unstable, and the start is outside its null-controllable interval), and the "
                     f"target has {yf:.6g}")
         if lam * y0 + w_hi < -tol * lam and yf > y0 + tol:
-            return (f"final: unreachable in any time: {mode} only falls from its initial {y0:.6g} under the "
+            return (f"{_UNREACHABLE}{mode} only falls from its initial {y0:.6g} under the "
                     f"bounds (unstable, and the start is outside its null-controllable interval), and the "
                     f"target has {yf:.6g}")
         return ""
     # |λ| at round-off: the rate λy + w keeps one sign between y0 and yf only where its
     # extreme over that interval does (a tiny λ of either sign still moves y, slowly)
     if w_lo + min(lam * yf, lam * y0) >= 0 and yf < y0 - tol:
-        return (f"final: unreachable in any time: {mode} cannot fall from its initial {y0:.6g} under the "
+        return (f"{_UNREACHABLE}{mode} cannot fall from its initial {y0:.6g} under the "
                 f"bounds (its rate is in [{w_lo:.6g}, {w_hi:.6g}]), and the target has {yf:.6g}")
     if w_hi + max(lam * yf, lam * y0) <= 0 and yf > y0 + tol:
-        return (f"final: unreachable in any time: {mode} cannot rise from its initial {y0:.6g} under the "
+        return (f"{_UNREACHABLE}{mode} cannot rise from its initial {y0:.6g} under the "
                 f"bounds (its rate is in [{w_lo:.6g}, {w_hi:.6g}]), and the target has {yf:.6g}")
     return ""
 
@@ -120,10 +122,10 @@ def _complex_mode(lam, v, B, c, lo, hi, x0, xf, scale) -> str:
     tol = MARGIN * (z0 + zf + rho / abs(a) + 1e-12)
     mode = f"the oscillating mode of eigenvalues {a:.6g} ± {abs(lam.imag):.6g}i of the linear dynamics"
     if a < 0 and zf > max(z0, rho / -a) + tol:
-        return (f"final: unreachable in any time: the amplitude of {mode} stays below {max(z0, rho / -a):.6g} "
+        return (f"{_UNREACHABLE}the amplitude of {mode} stays below {max(z0, rho / -a):.6g} "
                 f"from the initial state under the bounds, and the target's is {zf:.6g}")
     if a > 0 and z0 > rho / a + tol and zf < z0 - tol:
-        return (f"final: unreachable in any time: the amplitude of {mode} only grows from its initial "
+        return (f"{_UNREACHABLE}the amplitude of {mode} only grows from its initial "
                 f"{z0:.6g} under the bounds (unstable), and the target's is {zf:.6g}")
     return ""
 

@@ -437,13 +437,18 @@ def _direct_interior(ctx: Context, pool) -> Found:
     minimizer of H may lie inside its bounds.  The direct candidate's control read with
     interior arcs there (an angle control: on the whole of [0, tf]), shot on the
     state–costate flow with u = argmin H from the direct candidate's costate estimates."""
+    return Found((_interior_candidate(ctx, ctx.direct_solution, "direct (interior arcs)"),))
+
+
+def _interior_candidate(ctx: Context, d, source: str) -> Candidate:
+    """The direct solution ``d`` read with interior arcs and shot from its costate, within
+    ``singular.interior_shoot_seconds``."""
     from ..finish.singular_finish import read_interior
 
-    d, p, tn = ctx.direct_solution, ctx.problem, ctx.tuning
+    p, tn = ctx.problem, ctx.tuning
     read = read_interior(p, *d.piecewise(tn.structure.samples), d.tf, ctx.interior_laws, tn.structure)
     budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
-    return Found((evaluate_singular(p, ctx.flow, (read, d.p[:, 0]), ctx.interior_laws,
-                                    source="direct (interior arcs)", tuning=budget),))
+    return evaluate_singular(p, ctx.flow, (read, d.p[:, 0]), ctx.interior_laws, source=source, tuning=budget)
 
 
 def _interior_possible(ctx: Context, pool) -> bool:
@@ -467,7 +472,6 @@ def _direct_rollouts(ctx: Context, pool) -> Found:
     the interior arcs where f is not affine in a control), and its own control is kept
     as an upper bound where none is accepted."""
     from ..candidates.direct import rollout_search
-    from ..finish.singular_finish import read_interior
 
     p, tn, d0 = ctx.problem, ctx.tuning, ctx.direct_solution
     known = [c.tf for c in pool if c.verified and np.isfinite(c.tf)] + [d0.tf if d0.ok else np.nan]
@@ -480,10 +484,7 @@ def _direct_rollouts(ctx: Context, pool) -> Found:
     seeds, _ = direct_seeds(p, d, tn)
     items = [first_accepted(p, seeds, ctx.flow, tn, source=ROLLOUTS)] if seeds else []
     if not any(c.accepted for c in items) and ctx.interior_laws and d.p is not None:
-        read = read_interior(p, *d.piecewise(tn.structure.samples), d.tf, ctx.interior_laws, tn.structure)
-        budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
-        items.append(evaluate_singular(p, ctx.flow, (read, d.p[:, 0]), ctx.interior_laws,
-                                       source=f"{ROLLOUTS} (interior arcs)", tuning=budget))
+        items.append(_interior_candidate(ctx, d, f"{ROLLOUTS} (interior arcs)"))
     if not any(c.accepted for c in items):
         items.append(evaluate(p, d.own_control(p.bounds), Policy(minimize=False), source=f"{ROLLOUTS} (own control)",
                               flow=ctx.flow, tuning=tn))
