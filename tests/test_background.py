@@ -163,3 +163,40 @@ def test_a_later_value_for_a_child_that_ended_without_reading_it_does_not_hold_t
         if t.name == "toc-later":
             t.join(timeout=5.0)
             assert not t.is_alive()                      # the send failed and the thread ended
+
+
+_ORPHAN = """
+import os, sys, time
+import numpy as np
+from toc_cli.background import Background
+job = Background(lambda: np.zeros(1_000_000), failed=lambda r: r)   # 8 MB: more than a pipe holds
+print(job._proc.pid, flush=True)
+time.sleep(0.5)
+os._exit(0)                                                         # dies without reading
+"""
+
+
+def test_a_child_whose_parent_died_unread_ends_instead_of_blocking():
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])
+    out = subprocess.run([sys.executable, "-c", _ORPHAN], capture_output=True, text=True, timeout=60,
+                         env={**os.environ, "PYTHONPATH": root})
+    pid = int(out.stdout.split()[0])
+
+    def running():
+        try:
+            state = Path(f"/proc/{pid}/status").read_text().split("State:")[1].split()[0]
+        except (FileNotFoundError, IndexError):
+            return False
+        return state not in ("Z", "X")                  # a zombie has ended (nobody reaps it)
+    t0 = time.perf_counter()
+    while running() and time.perf_counter() - t0 < 10:
+        time.sleep(0.1)
+    alive = running()
+    if alive:
+        os.kill(pid, 9)
+    assert not alive, "the child still blocks on its send"

@@ -47,8 +47,8 @@ class Background:
             return
         ctx = mp.get_context("fork")
         self._recv, send = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_child, args=(send, fn, args, failed, self._then, self._then_failed),
-                                 daemon=True)
+        self._proc = ctx.Process(target=_child, args=(send, fn, args, failed, self._then, self._then_failed,
+                                                      self._recv), daemon=True)
         with warnings.catch_warnings():
             # Python >= 3.12 warns about fork() in a process with threads; see above
             warnings.simplefilter("ignore", DeprecationWarning)
@@ -211,10 +211,16 @@ class Later:
         return value
 
 
-def _child(send, fn, args, failed, then=(), then_failed=()) -> None:
+def _child(send, fn, args, failed, then=(), then_failed=(), recv=None) -> None:
+    """The job in the child.  The reading end it inherited is closed first: with it open,
+    a parent killed before reading (a batch timeout's SIGKILL) left the child blocked for
+    ever on a value larger than the pipe's buffer; now the send fails and the child ends."""
     import os
     import sys
     import warnings
+
+    if recv is not None:
+        recv.close()
 
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
