@@ -62,6 +62,39 @@ def test_a_start_on_the_terminal_surface_is_tf_zero():
     assert p.starts_at_target
 
 
+
+_TARGET = """
+name: target
+states: [x, v]
+controls: [u]
+dynamics: {{x: v, v: u}}
+bounds: {{u: [-1, 1]}}
+initial: {{x: 0, v: 0}}
+final: {final}
+constraints: {path}
+final_constraints: {terminal}
+solver: {{tf0: 5}}
+"""
+
+
+@pytest.mark.parametrize("final, path, terminal, refused", [
+    ("{x: 5, v: 1}", '["v <= 1"]', "[]", False),                          # on the bound: admissible
+    ("{x: 5, v: 1.000001}", '["v <= 1"]', "[]", True),
+    ("{x: 0.3}", "[]", '["x**2 + v**2 == 0.25"]', False),                  # v = ±0.4 meets it
+    ("{x: 0.5}", "[]", '["x**2 + v**2 == 0.25"]', False),                  # v = 0 meets it
+    ("{x: 0.51}", "[]", '["x**2 + v**2 == 0.25"]', True),                  # v² = −0.0101
+    ("{x: 2}", '["v <= 1"]', '["x + v >= 2.5"]', False),                   # v in [0.5, 1]
+    ("{x: 2}", '["x**2 + v**2 <= 1"]', "[]", True),                        # 4 + v² > 1 for every v
+    ("{x: 0.5}", '["x**2 + v**2 <= 1"]', "[]", False),
+    ("{x: 1}", '["v <= 0.5 + t"]', "[]", False),                           # the clock is free at tf
+])
+def test_a_target_is_refused_only_where_no_final_state_meets_the_constraints(final, path, terminal, refused):
+    text = _TARGET.format(final=final, path=path, terminal=terminal)
+    if refused:
+        with pytest.raises(InputError, match=r"^final.*the target violates"):
+            problem_from_text(text)
+    else:
+        problem_from_text(text)
 def test_boundary_law_of_an_order_two_constraint():
     """|v| <= 1 on x''' = j is of order 2 (v'' = j): the law on its arc is j = 0, and entry
     needs v = 1 and a = 0."""

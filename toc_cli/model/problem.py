@@ -593,6 +593,7 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
     if TIME_KEY not in states + controls:
         problem = _with_clock(problem)
     _initial_admissible(ctx, problem)
+    _target_admissible(ctx, problem)
     clock = len(problem.states) - len(states)
     par = _parametric(ctx, problem, constants, definitions_raw, bool(clock))
     if par is None:
@@ -641,6 +642,31 @@ def _initial_admissible(ctx: _Ctx, p: "Problem") -> None:
         if v.is_number and float(v) > 1e-12 * c.scale:
             raise ctx.err(c.key, f"the initial state violates {c.text!r} (by {float(v):.3g}): no motion "
                                  f"from it can satisfy the constraint")
+
+
+def _target_admissible(ctx: _Ctx, p: "Problem") -> None:
+    """The target set is not provably empty: the fixed final states meet every state
+    constraint (a path constraint holds at tf too) and every terminal constraint.  A
+    constraint on fixed states only is evaluated; one that keeps free states (or the clock)
+    is refused only where what is left has a sign for every real value of them (sympy's
+    assumptions decide it, e.g. v² + 0.75 > 0: ``x² + v² == 0.25`` with x fixed at 1)."""
+    subs = {s: v for s, v in zip(p.x_syms, p.final) if v is not None}
+    u = set(p.u_syms)
+    for c in p.path_constraints + p.final_constraints:
+        if c.uses(u):
+            continue
+        g = c.g.xreplace(subs)
+        tol = 1e-12 * c.scale
+        if g.is_number:
+            v = float(g)
+            if not (abs(v) > tol if c.equality else v > tol):
+                continue
+            how = f"by {abs(v):.3g}"
+        elif (g - tol).is_positive or (c.equality and (g + tol).is_negative):
+            how = "whatever the free final states"
+        else:
+            continue
+        raise ctx.err("final", f"the target violates {c.text!r} ({c.key}, {how}): no motion can end there")
 
 
 def _norm_bounds(path_c, controls, data: dict) -> list:
