@@ -259,3 +259,32 @@ def test_newton_from_a_neighbours_structure_whose_last_arc_must_grow(problems_di
     exact = harmonic_oscillator_optimum((2.0, -5.0))[0]
     assert res.ok, res.reason
     assert abs(res.bb.tf - exact) < 1e-10 * exact
+
+
+def test_the_step_to_the_ordering_boundary_takes_a_vanishing_shrink_without_a_warning():
+    import warnings
+
+    from toc_cli.finish.switching import _to_boundary
+
+    bb = BangBang(values=[np.array([1.0, -1.0])], switches=[np.array([1.0])], tf=2.0)
+    z = np.array([1.0, 2.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # the first arc shrinks by 1e-308 a unit step: no limit from it
+        assert _to_boundary(bb, z, np.array([-1e-308, 0.0]), 0.5) == 1.0
+        # the second shrinks by 2 (its length 1): half of it may go
+        assert _to_boundary(bb, z, np.array([0.0, -2.0]), 0.5) == pytest.approx(0.25)
+
+
+def test_the_command_line_silences_numpy_floating_point_warnings_of_toc_only():
+    import subprocess
+    import sys
+
+    code = ("import warnings, numpy as np, sys\n"
+            "import toc_cli.commands.cli as c\n"
+            "c.app = lambda: None\n"
+            "c.main()\n"
+            "f = [x for x in warnings.filters if x[2] is RuntimeWarning]\n"
+            "print(f[0][3].pattern)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == r"toc_cli(\.|$)"

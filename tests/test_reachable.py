@@ -1,6 +1,7 @@
-"""The proof that a linear time-invariant problem's target is unreachable in any time
-(toc_cli.check.reachable): each case is decided by hand from the modal bounds, and the
-reachable neighbours of every unreachable target are not refused."""
+"""The proof that a problem's target is unreachable in any time (toc_cli.check.reachable):
+each case is decided by hand from the modal bounds of linear time-invariant dynamics or
+the one-state barrier of nonlinear ones, and the reachable neighbours of every
+unreachable target are not refused."""
 
 from pathlib import Path
 
@@ -88,6 +89,50 @@ def test_the_modal_bound_is_an_outer_bound_of_simulated_motions():
         u = lambda t: 0.1 * (-1) ** np.searchsorted(sw, t)
         s = solve_ivp(lambda t, y: A @ y + np.array([0.0, u(t)]), (0, 60), [0.0, 0.0], max_step=0.05)
         assert np.max(np.abs(v @ s.y)) <= rho / 0.1 * (1 + 1e-6)
+
+
+# quadratic drag v' = u − 0.1·v|v|, |u| <= 1: the speed tends to √10 = 3.1623 and never passes it
+@pytest.mark.parametrize("vf, refused", [(20, True), (3.2, True), (3.1, False), (-3.1, False), (-3.2, True)])
+def test_quadratic_drag_caps_the_speed(vf, refused):
+    p = _problem({"x": "v", "v": "u - 0.1*v*abs(v)"}, {"u": (-1, 1)}, {"x": 0, "v": 0}, {"x": 1, "v": vf},
+                 states=("x", "v"))
+    why = unreachable(p)
+    assert bool(why) is refused
+    if refused:
+        assert ("rises above" if vf > 0 else "falls below") in why and "the rate of v" in why
+
+
+@pytest.mark.parametrize("xf, refused", [(5, True), (0.22, True), (0.21, False), (-0.21, False)])
+def test_a_cubic_restoring_rate_caps_its_state(xf, refused):
+    # x' = −x³ + u, |u| <= 0.01: x stays below 0.01^(1/3) = 0.2154
+    p = _problem({"x": "-x**3 + u"}, {"u": (-0.01, 0.01)}, {"x": 0}, {"x": xf})
+    assert bool(unreachable(p)) is refused
+
+
+@pytest.mark.parametrize("dynamics, final", [
+    ({"th": "w", "w": "-sin(th) - 0.5*w + u"}, {"th": 3.14159, "w": 0}),        # coupled: no one-state proof
+    ({"th": "w", "w": "-sin(th) - 0.5*w + u*(1 + t)"}, {"th": 0, "w": 20}),    # w depends on th and t
+    ({"th": "w", "w": "u**2 - 2"}, {"th": 0, "w": 5}),                         # not affine in u
+])
+def test_no_barrier_is_claimed_where_the_rate_has_other_states_or_is_not_affine(dynamics, final):
+    p = _problem(dynamics, {"u": (-0.2, 0.2)}, {"th": 0, "w": 0}, final, states=("th", "w"))
+    assert unreachable(p) == ""
+
+
+def test_the_barrier_holds_along_simulated_motions():
+    # random bang-bang controls of the drag car never pass the level the proof names
+    from scipy.integrate import solve_ivp
+
+    p = _problem({"x": "v", "v": "u - 0.1*v*abs(v)"}, {"u": (-1, 1)}, {"x": 0, "v": 0}, {"x": 1, "v": 20},
+                 states=("x", "v"))
+    level = float(unreachable(p).split("at v = ")[1].split(" ")[0])
+    assert np.sqrt(10) < level < 3.3
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        sw = np.sort(rng.uniform(0, 40, 6))
+        u = lambda t: (-1) ** (np.searchsorted(sw, t) + 1)
+        s = solve_ivp(lambda t, y: [y[1], u(t) - 0.1 * y[1] * abs(y[1])], (0, 40), [0.0, 0.0], max_step=0.05)
+        assert np.max(np.abs(s.y[1])) < level
 
 
 @pytest.mark.parametrize("path", sorted(PROBLEMS.glob("*.yaml")), ids=lambda p: p.stem)

@@ -19,6 +19,17 @@ A complex pair λ = a ± ib with left eigenvector v gives z = vᵀx, ż = λ z +
 so d|z|/dt ≤ a|z| + ρ and ≥ a|z| − ρ with ρ = max |vᵀ(B u + c)| over the box: for
 a < 0, |z| ≤ max(|z0|, ρ/−a); for a > 0 and |z0| > ρ/a, |z| only grows.
 
+For nonlinear dynamics affine in u (without sign()), a state x_i whose rate depends on
+x_i and the controls only, ẋ_i = a(x_i) + b(x_i)·u, has a barrier at a level c between
+its initial and its target value where, on the side of the target,
+
+    max over the box of ẋ_i at x_i = c = a(c) + Σ_j |b_j(c)|·(U⁺_j − U⁻_j)/2 < 0
+
+(rising; the minimum > 0 falling): x_i never crosses c towards the target, whatever the
+other states do (a comparison argument in one dimension; quadratic drag v' = u − k·v|v|
+caps the speed at √(U⁺/k)).  The levels tried are ``BARRIER_POINTS`` between the two
+values; each is a proof on its own, up to the round-off margin.
+
 A target whose mode value is outside the mode's bound (by more than a round-off
 margin) cannot be reached: no solve is started.  Modes that weigh a state the
 target leaves free are skipped; constraints only shrink the reachable set, but
@@ -42,12 +53,17 @@ ZERO = 1e-10
 _UNREACHABLE = "final: unreachable in any time: "
 
 
+#: Levels tried as a barrier between a state's initial and target values.
+BARRIER_POINTS = 256
+
+
 def unreachable(problem: Problem) -> str:
     """Why no control within the bounds reaches the target from x0 in any time, or ''
-    when no mode proves it (or the problem is not linear time-invariant)."""
+    when neither a mode of linear time-invariant dynamics nor a one-state barrier of
+    nonlinear ones proves it."""
     sys_ = linear_system(problem)
     if sys_ is None or problem.time_varying:
-        return ""
+        return _barrier(problem)
     A, B, c = sys_.floats()
     lo = np.array([b[0] for b in problem.bounds], float)
     hi = np.array([b[1] for b in problem.bounds], float)
@@ -127,6 +143,48 @@ def _complex_mode(lam, v, B, c, lo, hi, x0, xf, scale) -> str:
     if a > 0 and z0 > rho / a + tol and zf < z0 - tol:
         return (f"{_UNREACHABLE}the amplitude of {mode} only grows from its initial "
                 f"{z0:.6g} under the bounds (unstable), and the target's is {zf:.6g}")
+    return ""
+
+
+def _barrier(problem: Problem) -> str:
+    """The one-state barrier of the module doc, or ''."""
+    from ..model.pmp import is_affine_in_u, original_dynamics, state_couplings
+
+    if problem.constrained or problem.polar or problem.uses_sign or not is_affine_in_u(problem):
+        return ""
+    lo = np.array([b[0] for b in problem.bounds], float)
+    hi = np.array([b[1] for b in problem.bounds], float)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return ""
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    steps = [mid + np.eye(len(mid))[j] * half[j] for j in range(len(mid))]
+    x0 = np.asarray(problem.initial, float)
+    f = None
+    for i, (deps, target) in enumerate(zip(state_couplings(problem), problem.final)):
+        if target is None or not set(deps) <= {i}:
+            continue
+        a, b = float(x0[i]), float(target)
+        if abs(b - a) <= MARGIN * (abs(a) + abs(b) + 1e-12):
+            continue
+        f = original_dynamics(problem) if f is None else f
+        rising = b > a
+        x = x0.copy()
+        for c in a + (b - a) * np.arange(BARRIER_POINTS) / BARRIER_POINTS:
+            x[i] = c
+            xs = x.tolist()
+            f0 = float(f(*xs, *mid.tolist())[i])
+            spread = sum(abs(float(f(*xs, *u.tolist())[i]) - f0) for u in steps)    # Σ |b_j|·half_j
+            if not (np.isfinite(f0) and np.isfinite(spread)):
+                continue
+            ext = f0 + spread if rising else f0 - spread
+            tol = MARGIN * (abs(f0) + spread) + 1e-300
+            if (ext < -tol) if rising else (ext > tol):
+                name = problem.states[i]
+                on = f"{name} and the controls" if deps else "the controls"
+                bound, way = ("at most", "rises above") if rising else ("at least", "falls below")
+                return (f"{_UNREACHABLE}the rate of {name} depends on {on} only, and at {name} = {c:.6g} it "
+                        f"is {bound} {ext:.3g} under the bounds: {name} never {way} {c:.6g} from its "
+                        f"initial {a:.6g}, and the target has {b:.6g}")
     return ""
 
 

@@ -12,6 +12,7 @@ import os
 import signal
 import sys
 import time
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Optional
@@ -736,6 +737,10 @@ _DONE = {"quick_exit": False}
 
 
 def main():
+    # numpy's floating-point warnings (an overflow in a trial step, a NaN the checks after it
+    # catch) are events toc handles, not messages for the user: a result is judged by its
+    # replay and its necessary conditions, never by the absence of such a warning
+    warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"toc_cli(\.|$)")
     try:
         app()
     except KeyboardInterrupt:

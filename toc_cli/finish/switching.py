@@ -292,7 +292,8 @@ def _to_boundary(bb: BangBang, z, dz, frac: float) -> float:
         gap, dgap = np.diff(zs), np.diff(ds)
         shrink = dgap < 0
         if np.any(shrink):
-            a = min(a, float(np.min(frac * gap[shrink] / -dgap[shrink])))
+            with np.errstate(over="ignore"):         # a shrink of 1e-308: no limit (inf)
+                a = min(a, float(np.min(frac * gap[shrink] / -dgap[shrink])))
         k += len(sw)
     return max(a, 0.0)
 

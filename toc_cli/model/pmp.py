@@ -222,6 +222,16 @@ def is_affine_in_u(problem: Problem) -> bool:
     return True
 
 
+def state_couplings(problem: Problem) -> list[list[int]]:
+    """For each state, the indices of the states its rate f_i depends on (the clock t
+    among them where f_i has t); read from the parse snapshot where it recorded them."""
+    known = problem.known("couplings")
+    if known is not None:
+        return known
+    index = {s: i for i, s in enumerate(problem.x_syms)}
+    return [sorted(index[s] for s in e.free_symbols if s in index) for e in problem.dynamics]
+
+
 def secant_B(problem: Problem, f: sp.Matrix) -> sp.Matrix:
     """Column i: (f(x, u_i = U⁺) − f(x, u_i = U⁻)) / (U⁺ − U⁻), others at mid-range.
 

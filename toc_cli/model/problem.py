@@ -217,7 +217,8 @@ class Problem:
 
     def known(self, name: str):
         """A fact about the dynamics that the parse snapshot recorded (``affine``: f is affine
-        in u; ``sign_count``: the distinct sign() arguments), or None where it must be derived."""
+        in u; ``sign_count``: the distinct sign() arguments; ``couplings``: the states each
+        rate depends on), or None where it must be derived."""
         return self.dynamics.meta.get(name) if isinstance(self.dynamics, Deferred) else None
 
     @property
@@ -1103,7 +1104,7 @@ def load_problem(path: str | Path, overrides: list[str] | None = None, snapshot:
 # --------------------------------------------------------------------------- parse snapshot
 
 #: Bumped when the snapshot's layout changes.
-SNAPSHOT_FORMAT = 2
+SNAPSHOT_FORMAT = 3
 
 
 class Deferred(Sequence):
@@ -1187,7 +1188,7 @@ def _snapshot_of(p: Problem) -> dict | None:
         return None
     from .interior import angle_controls
     from .linear import linear_meta
-    from .pmp import is_affine_in_u, sign_arguments
+    from .pmp import is_affine_in_u, sign_arguments, state_couplings
 
     sargs = sign_arguments(p)
 
@@ -1204,7 +1205,8 @@ def _snapshot_of(p: Problem) -> dict | None:
         "meta": {"affine": is_affine_in_u(p), "sign_count": len(sargs),
                  "sign_args": [[str(a), sp.srepr(a)] for a in sargs],
                  "sign_free": [sorted(str(v) for v in a.free_symbols) for a in sargs],
-                 "angle_controls": list(angle_controls(p)), "linear": linear_meta(p)},
+                 "angle_controls": list(angle_controls(p)), "linear": linear_meta(p),
+                 "couplings": state_couplings(p)},
     }
     try:
         if json.loads(json.dumps(payload)) != payload:
