@@ -41,7 +41,10 @@ def test_table_covers_the_issue():
                  "state_in_bounds", "expression_in_final", "condition_in_final",
                  "constraint_unknown_name", "constraint_equality_on_path", "constraint_initial_violated",
                  "constraint_not_a_comparison", "final_constraint_with_control", "constraint_injection",
-                 "control_without_bound", "norm_of_three_controls"):
+                 "control_without_bound", "norm_of_three_controls", "target_violates_path_constraint",
+                 "target_violates_final_constraint", "target_set_empty", "control_set_empty",
+                 "control_constraints_conflict", "control_constraint_at_initial",
+                 "control_constraint_at_target"):
         assert must in names
 
 

@@ -69,12 +69,32 @@ states: [x, v]
 controls: [u]
 dynamics: {{x: v, v: u}}
 bounds: {{u: [-1, 1]}}
-initial: {{x: 0, v: 0}}
+initial: {initial}
 final: {final}
 constraints: {path}
 final_constraints: {terminal}
 solver: {{tf0: 5}}
 """
+
+
+@pytest.mark.parametrize("path, initial, final, refused", [
+    ('["u >= 1"]', "{x: 0, v: 0}", "{x: 1, v: 0}", False),                 # u = 1 meets it
+    ('["u >= 1.000001"]', "{x: 0, v: 0}", "{x: 1, v: 0}", True),
+    ('["u*v <= 0.5"]', "{x: 0, v: 0}", "{x: 3, v: 0}", False),             # not affine: left to the solve
+    ('["u + v >= 0.5"]', "{x: 0, v: 0}", "{x: 3, v: 0}", False),           # u in [0.5, 1] at both ends
+    ('["u + v >= 1.5"]', "{x: 0, v: 1}", "{x: 3, v: 0.4}", True),          # u >= 1.1 at the target
+    ('["u + v >= 1.5"]', "{x: 0, v: 1}", "{x: 3}", False),                 # v free at tf
+    ('["u <= 0.5", "u >= 0.5"]', "{x: 0, v: 0}", "{x: 3, v: 0}", False),   # the single point u = 0.5
+    ('["u <= 0.4", "u >= 0.5"]', "{x: 0, v: 0}", "{x: 3, v: 0}", True),
+])
+def test_the_controls_are_refused_only_where_no_control_in_the_box_meets_the_constraints(path, initial, final,
+                                                                                        refused):
+    text = _TARGET.format(initial=initial, final=final, path=path, terminal="[]")
+    if refused:
+        with pytest.raises(InputError, match="no control within the bounds meets"):
+            problem_from_text(text)
+    else:
+        problem_from_text(text)
 
 
 @pytest.mark.parametrize("final, path, terminal, refused", [
@@ -89,12 +109,14 @@ solver: {{tf0: 5}}
     ("{x: 1}", '["v <= 0.5 + t"]', "[]", False),                           # the clock is free at tf
 ])
 def test_a_target_is_refused_only_where_no_final_state_meets_the_constraints(final, path, terminal, refused):
-    text = _TARGET.format(final=final, path=path, terminal=terminal)
+    text = _TARGET.format(initial="{x: 0, v: 0}", final=final, path=path, terminal=terminal)
     if refused:
         with pytest.raises(InputError, match=r"^final.*the target violates"):
             problem_from_text(text)
     else:
         problem_from_text(text)
+
+
 def test_boundary_law_of_an_order_two_constraint():
     """|v| <= 1 on x''' = j is of order 2 (v'' = j): the law on its arc is j = 0, and entry
     needs v = 1 and a = 0."""

@@ -595,6 +595,7 @@ def build_problem(data: Any, lines: dict[str, int] | None = None, source_text: s
         problem = _with_clock(problem)
     _initial_admissible(ctx, problem)
     _target_admissible(ctx, problem)
+    _controls_admissible(ctx, problem)
     clock = len(problem.states) - len(states)
     par = _parametric(ctx, problem, constants, definitions_raw, bool(clock))
     if par is None:
@@ -668,6 +669,74 @@ def _target_admissible(ctx: _Ctx, p: "Problem") -> None:
         else:
             continue
         raise ctx.err("final", f"the target violates {c.text!r} ({c.key}, {how}): no motion can end there")
+
+
+def _controls_admissible(ctx: _Ctx, p: "Problem") -> None:
+    """Some control within the bounds meets the path constraints that bind the controls
+    alone: at x(0) (the constraints on the controls only among them) and at a target that
+    fixes every state they have (a path constraint holds up to tf, and the box is closed).
+    Decided where those constraints are affine in u: one alone by its least value over the
+    box, several together by a linear program over it; the others are left to the solve."""
+    u = list(p.u_syms)
+    uset = set(u)
+    lo = np.array([b[0] for b in p.bounds], float)
+    hi = np.array([b[1] for b in p.bounds], float)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return
+    x0 = dict(zip(p.x_syms, p.initial))
+    xf = {s: v for s, v in zip(p.x_syms, p.final) if v is not None}
+    for subs, at in ((x0, "initial"), (xf, "target")):
+        rows = []
+        for c in p.path_constraints:
+            if not c.uses(uset):
+                continue
+            g = c.g.xreplace(subs)
+            row = None if g.free_symbols - uset else _affine_row(g, u)
+            if row is None:
+                continue
+            a, b0 = row
+            least = b0 + float(np.sum(np.minimum(a * lo, a * hi)))
+            if least > 1e-12 * c.scale:
+                on_states = bool(c.g.free_symbols - uset)
+                where = "" if not on_states else " at the initial state" if at == "initial" else " at the target"
+                raise ctx.err("final" if at == "target" and on_states else c.key,
+                              f"no control within the bounds meets {c.text!r}{where}"
+                              f"{f' ({c.key})' if at == 'target' and on_states else ''}: every control in the box "
+                              f"violates it by at least {least:.3g}")
+            rows.append((c, a, b0))
+        if len(rows) > 1 and not _jointly_feasible(rows, lo, hi):
+            texts = " and ".join(f"{c.text!r} ({c.key})" for c, _, _ in rows)
+            on_states = any(c.g.free_symbols - uset for c, _, _ in rows)
+            where = "" if not on_states else " at the initial state" if at == "initial" else " at the target"
+            raise ctx.err("final" if at == "target" and on_states else rows[0][0].key,
+                          f"no control within the bounds meets {texts} together{where}")
+
+
+def _affine_row(g, u) -> tuple[np.ndarray, float] | None:
+    """(a, b) with g = a·u + b where g is affine in the controls ``u`` with numeric
+    coefficients, else None."""
+    try:
+        poly = sp.Poly(g, *u)
+    except Exception:                        # not a polynomial in u (sympy raises several kinds)
+        return None
+    if poly.total_degree() > 1:
+        return None
+    coeffs = [poly.coeff_monomial(s) for s in u] + [poly.coeff_monomial(1)]
+    if not all(v.is_number and v.is_real for v in coeffs):
+        return None
+    vals = [float(v) for v in coeffs]
+    return np.array(vals[:-1]), vals[-1]
+
+
+def _jointly_feasible(rows, lo, hi) -> bool:
+    """Whether a·u + b <= 0 for every row has a solution in the box (HiGHS' linear program;
+    a round-off slack of 1e-9 of each row's scale, so that only a clear conflict is one)."""
+    from scipy.optimize import linprog
+
+    A = np.array([a for _, a, _ in rows])
+    b = np.array([-b0 + 1e-9 * c.scale for c, _, b0 in rows])
+    res = linprog(np.zeros(len(lo)), A_ub=A, b_ub=b, bounds=list(zip(lo, hi)), method="highs")
+    return res.status != 2                   # 2: infeasible (a failure to decide proves nothing)
 
 
 def _norm_bounds(path_c, controls, data: dict) -> list:
