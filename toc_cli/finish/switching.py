@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import warnings
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -67,6 +67,9 @@ class _Fit:
     horizon: float
     guard: float
     tune: FinishTuning
+    #: The last few integrations (:meth:`terminal`): the restoration's last iterate is
+    #: Newton's first, and the line search's last the polish's first.
+    _memo: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     @classmethod
     def of(cls, problem: Problem, flow: Flow, tune: FinishTuning, horizon=np.inf, guard=0.0) -> "_Fit":
@@ -87,11 +90,22 @@ class _Fit:
         """(x(tf) of the fixed states, S of the fixed states or None)."""
         if not bb.tf <= self.horizon:
             raise Diverged(f"tf = {bb.tf:.6g} is beyond {self.horizon:.6g}")
+        g = self.guard if guard is None else guard
+        key = (np.concatenate([*bb.values, bb.z()]).tobytes(), tuple(map(len, bb.values)), rtol, sens, g)
+        if key in self._memo:
+            c, S = self._memo[key]
+            return c.copy(), (None if S is None else S.copy())
+        c, S = self._terminal(bb, rtol, sens, g)
+        if len(self._memo) >= 4:
+            self._memo.pop(next(iter(self._memo)))
+        self._memo[key] = (c.copy(), None if S is None else S.copy())
+        return c, S
+
+    def _terminal(self, bb: BangBang, rtol: float, sens: bool, guard: float):
         x, S, _ = integrate_arcs(self.flow, self.x0, bb,
                                  ArcOptions(sens=sens, rtol=rtol, atol=rtol * self.tune.atol_ratio,
                                             x_max=self.x_max,
-                                            end_guard=self.guard if guard is None else guard,
-                                            max_events=self.tune.max_events))
+                                            end_guard=guard, max_events=self.tune.max_events))
         return x[self.fixed], (S[self.fixed] if sens else None)
 
     def miss(self, bb: BangBang, rtol: float):
