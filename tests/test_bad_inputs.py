@@ -44,7 +44,9 @@ def test_table_covers_the_issue():
                  "control_without_bound", "norm_of_three_controls", "target_violates_path_constraint",
                  "target_violates_final_constraint", "target_set_empty", "control_set_empty",
                  "control_constraints_conflict", "control_constraint_at_initial",
-                 "control_constraint_at_target"):
+                 "control_constraint_at_target", "constraint_not_finite_at_initial",
+                 "constraint_not_finite_at_target", "final_constraints_contradict",
+                 "control_constraint_polynomial", "sign_in_constraint"):
         assert must in names
 
 

@@ -77,6 +77,18 @@ solver: {{tf0: 5}}
 """
 
 
+@pytest.mark.parametrize("path, terminal", [('["v <= 0"]', "[]"), ('["0 >= v"]', "[]"), ('["-v >= 0"]', "[]"),
+                                            ("[]", '["x <= 0"]'), ('["v <= 0"]', '["v == 0"]')])
+def test_a_constraint_that_is_one_state_is_checked_at_both_ends(path, terminal):
+    # g is then the bare symbol v (or x), whose substitution is a number: it was a Python
+    # float, and the checks asked it for sympy's is_number
+    text = _TARGET.format(initial="{x: 1, v: 0}", final="{x: 0, v: 0}", path=path, terminal=terminal)
+    p = problem_from_text(text)
+    assert not p.starts_at_target
+    at = _TARGET.format(initial="{x: 0, v: 0}", final="{x: 0, v: 0}", path=path, terminal=terminal)
+    assert problem_from_text(at).starts_at_target
+
+
 @pytest.mark.parametrize("path, initial, final, refused", [
     ('["u >= 1"]', "{x: 0, v: 0}", "{x: 1, v: 0}", False),                 # u = 1 meets it
     ('["u >= 1.000001"]', "{x: 0, v: 0}", "{x: 1, v: 0}", True),
