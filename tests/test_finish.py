@@ -276,7 +276,7 @@ def test_the_step_to_the_ordering_boundary_takes_a_vanishing_shrink_without_a_wa
         assert _to_boundary(bb, z, np.array([0.0, -2.0]), 0.5) == pytest.approx(0.25)
 
 
-def test_the_command_line_silences_numpy_floating_point_warnings_of_toc_only():
+def test_the_command_line_silences_floating_point_warnings():
     import subprocess
     import sys
 
@@ -285,6 +285,7 @@ def test_the_command_line_silences_numpy_floating_point_warnings_of_toc_only():
             "c.app = lambda: None\n"
             "c.main()\n"
             "f = [x for x in warnings.filters if x[2] is RuntimeWarning]\n"
-            "print(f[0][3].pattern)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == r"toc_cli(\.|$)"
+            "print(f[0][0], f[0][3])\n"
+            "np.array([1e308]) * 10\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.strip() == "ignore None" and "RuntimeWarning" not in res.stderr

@@ -15,6 +15,11 @@ import threading
 from contextlib import contextmanager
 
 
+#: The longest time limit accepted (seconds; about 11.6 days): every stage has a bound,
+#: and the interval timer takes no more than a platform's time_t.
+MAX_SECONDS = 1e6
+
+
 class TimeLimit(KeyboardInterrupt):
     """The solve's time limit expired."""
 

@@ -8,6 +8,7 @@ the pipeline and renders; exit codes come from the result status:
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
@@ -38,6 +39,16 @@ from ..jsonout import dumps as strict_json
 from ..settings import SolveOptions
 
 
+def _seconds(value):
+    """A ``--time-limit``: a finite number of seconds, at most deadline.MAX_SECONDS
+    (click's range test lets NaN through: it compares false with its bounds)."""
+    from ..deadline import MAX_SECONDS
+
+    if value is not None and not (math.isfinite(value) and value <= MAX_SECONDS):
+        raise typer.BadParameter(f"{value:g} is not a number of seconds in [0.1, {MAX_SECONDS:g}]")
+    return value
+
+
 def _no_metavar(option):
     if option is not None:
         option.metavar = ""
@@ -57,6 +68,25 @@ class _Group(TyperGroup):
         if command is not None:
             _no_metavar(command.get_help_option(ctx))
         return command
+
+    def main(self, *args, standalone_mode: bool = True, **kwargs):
+        """As click's, but a usage error (an option out of its range, a missing argument,
+        an unknown option) is one ``error:`` line on stderr, exit 2, like every other bad
+        input (click's own is a usage block and a boxed message)."""
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        from typer import _click
+
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except _click.exceptions.ClickException as exc:
+            hint = f" ({exc.ctx.command_path} --help)" if getattr(exc, "ctx", None) is not None else ""
+            typer.echo(f"error: {exc.format_message().rstrip('.')}{hint}", err=True)
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            typer.echo("error: aborted", err=True)
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
 
 
@@ -274,7 +304,7 @@ def solve(
                                                    help="Processes for the multistart (default: cores).")] = None,
     strategy: Annotated[str, typer.Option("--strategy",
                                           help="fast (step growth + early hand-off to the finish) or paper (the verbatim Fig. 1 loop).")] = "fast",
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, callback=_seconds,
                                                         help="Seconds the solve may take (default: solver.time_limit, 600); then status timeout, exit 1, the best result so far written.")] = None,
 ):
     """Solve a time-optimal control problem and write the HDF5 result."""
@@ -288,7 +318,7 @@ def solve(
                         overrides=tuple(overrides), time_limit=time_limit)
         prob = load_problem(problem, overrides, snapshot=True)
         out = output or default_output(str(problem), prob.name)
-        check_writable(out)
+        check_writable(out, inputs=(problem,))
     except TocError as exc:
         _fail(exc)
     old = signal.signal(signal.SIGTERM, _sigterm)
@@ -516,7 +546,7 @@ def plot(
 @app.command()
 def verify(
     result: Annotated[Path, typer.Argument(help="Result HDF5 file written by toc solve.")],
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, callback=_seconds,
                                                         help="Seconds the replay may take (default: verify.replay_max_seconds); past it the control is NOT verified.")] = None,
 ):
     """Replay a result's control through the original dynamics; exit 1 if it misses
@@ -558,7 +588,7 @@ def batch(
     no_finish: Annotated[bool, typer.Option("--no-finish", metavar="",
                                             help="Stop after the Fig. 1 loop.")] = False,
     strategy: Annotated[str, typer.Option("--strategy", help="fast or paper.")] = "fast",
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, callback=_seconds,
                                                         help="Seconds each solve may take (status timeout; --timeout kills the process instead).")] = None,
     junit: Annotated[Optional[Path], typer.Option("--junit",
                                                   help="Also write a JUnit XML report (one testcase per problem file) for CI.")] = None,
@@ -632,7 +662,7 @@ def sweep(
     no_finish: Annotated[bool, typer.Option("--no-finish", metavar="",
                                             help="Stop after the Fig. 1 loop (no neighbour warm starts).")] = False,
     strategy: Annotated[str, typer.Option("--strategy", help="fast or paper.")] = "fast",
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", min=0.1, callback=_seconds,
                                                         help="Seconds each point's full solve may take (default: solver.time_limit).")] = None,
 ):
     """Solve a problem over a grid of YAML values; write the map of tf to one HDF5 file."""
@@ -737,10 +767,11 @@ _DONE = {"quick_exit": False}
 
 
 def main():
-    # numpy's floating-point warnings (an overflow in a trial step, a NaN the checks after it
-    # catch) are events toc handles, not messages for the user: a result is judged by its
-    # replay and its necessary conditions, never by the absence of such a warning
-    warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"toc_cli(\.|$)")
+    # floating-point warnings (an overflow in a trial step, a NaN the checks after it catch,
+    # in toc's own code or in numpy's and scipy's) are events toc handles, not messages for
+    # the user: a result is judged by its replay and its necessary conditions, never by the
+    # absence of such a warning
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
     try:
         app()
     except KeyboardInterrupt:

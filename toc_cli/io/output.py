@@ -44,13 +44,27 @@ SNAPSHOT_GRID = 201
 MIN_FREE_BYTES = 8 * 2**20
 
 
-def check_writable(path: str | Path) -> None:
+def check_writable(path: str | Path, inputs=()) -> None:
     """Fail early (exit 2) when the output directory cannot take the file.
 
     Creates the directory, writes and removes a small probe file, and checks
-    that at least :data:`MIN_FREE_BYTES` are free, all before any solving.
+    that at least :data:`MIN_FREE_BYTES` are free, all before any solving.  What is
+    at the path must be a regular file (or nothing): the result replaces it, and a
+    device, a pipe or a socket must not be replaced by a file (a symbolic link is
+    followed, see :func:`_atomic`).  ``inputs``: files the command reads, which the
+    result must not overwrite (the problem file).
     """
     out = Path(path)
+    try:
+        target = Path(os.path.realpath(out))
+        if target.exists() and not target.is_dir() and not target.is_file():
+            raise InputError("--output", f"{out} is not a regular file (a device, a pipe or a socket): give the "
+                                         f"path of a result file")
+        for src in inputs:
+            if target.exists() and Path(src).exists() and os.path.samefile(target, src):
+                raise InputError("--output", f"{out} is the problem file itself: give another path")
+    except OSError as exc:
+        raise InputError("--output", f"cannot write {out}: {exc.strerror or exc}") from None
     d = out.parent if str(out.parent) else Path(".")
     try:
         d.mkdir(parents=True, exist_ok=True)
@@ -62,13 +76,14 @@ def check_writable(path: str | Path) -> None:
             os.close(fd)
             os.unlink(tmp)
         st = os.statvfs(d)
+        is_dir = out.is_dir()
     except OSError as exc:
         raise InputError("--output", f"cannot write to {d}: {exc.strerror or exc}") from None
     free = st.f_bavail * st.f_frsize
     if free < MIN_FREE_BYTES:
         raise InputError("--output", f"{d} is full: {free / 2**20:.2f} MiB free, a result needs up to "
                                      f"{MIN_FREE_BYTES / 2**20:.0f} MiB")
-    if out.exists() and out.is_dir():
+    if is_dir:
         raise InputError("--output", f"{out} is a directory")
 
 
@@ -114,9 +129,10 @@ def _atomic(path: str | Path, fill) -> None:
     """``fill(tmp_path)`` writes a temporary file next to ``path``; fsync, then rename.
 
     The temporary name carries host and PID, so that the next write can remove
-    what a killed writer left behind.
+    what a killed writer left behind.  A symbolic link is followed: the file it
+    points to is replaced, and the link stays.
     """
-    path = Path(path)
+    path = Path(os.path.realpath(path)) if os.path.islink(path) else Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_tmp_prefix(path.name), suffix=".tmp")

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ..deadline import MAX_SECONDS
 from ..errors import InputError, UnsolvableError
 from ..lazy import sympy as sp
 from .constraints import MAX_ITEMS, Constraint, parse_item
@@ -416,23 +417,65 @@ def _parsed(text: str) -> tuple[Any, dict[str, int]]:
     return data, lines
 
 
+#: Seconds a pipe given as the problem file may stay silent before the read gives up.
+PIPE_SECONDS = 10.0
+
+
 def read_problem_text(path: str | Path) -> str:
+    """The problem file's text: a regular file or a pipe (``<(...)``), at most
+    ``MAX_FILE_BYTES`` (a pipe is read to that bound, and each wait for more is bounded
+    by ``PIPE_SECONDS``); a device is refused."""
+    import stat
+
     p = Path(path)
     try:
-        size = p.stat().st_size
+        st = p.stat()
     except OSError as exc:
         raise InputError("", f"cannot read {path}: {exc.strerror}") from None
     if p.is_dir():
         raise InputError("", f"{path} is a directory, not a problem file")
-    if size > MAX_FILE_BYTES:
-        raise InputError("", f"{path} is {size} bytes (limit {MAX_FILE_BYTES})")
-    raw = p.read_bytes()
+    if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode):
+        raise InputError("", f"{path} is a device, not a problem file")
+    if st.st_size > MAX_FILE_BYTES:
+        raise InputError("", f"{path} is {st.st_size} bytes (limit {MAX_FILE_BYTES})")
+    try:
+        raw = p.read_bytes() if stat.S_ISREG(st.st_mode) else _read_pipe(p)
+    except OSError as exc:
+        raise InputError("", f"cannot read {path}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise InputError("", f"{path} has more than {MAX_FILE_BYTES} bytes (the limit)")
     if b"\x00" in raw:
         raise InputError("", f"{path} is binary, not a YAML problem file")
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError:
         raise InputError("", f"{path} is not UTF-8 text") from None
+
+
+def _read_pipe(p: Path) -> bytes:
+    """At most ``MAX_FILE_BYTES`` + 1 bytes of a pipe, each wait bounded (a FIFO that no
+    process writes reads as empty, at once)."""
+    import os
+    import select
+
+    fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
+    chunks, n = [], 0
+    try:
+        while n <= MAX_FILE_BYTES:
+            ready, _, _ = select.select([fd], [], [], PIPE_SECONDS)
+            if not ready:
+                raise InputError("", f"{p}: nothing came through the pipe within {PIPE_SECONDS:g} s")
+            try:
+                got = os.read(fd, min(65536, MAX_FILE_BYTES + 1 - n))
+            except BlockingIOError:
+                continue
+            if not got:
+                break
+            chunks.append(got)
+            n += len(got)
+    finally:
+        os.close(fd)
+    return b"".join(chunks)
 
 
 def parse_override(item: str) -> tuple[str, Any]:
@@ -1148,6 +1191,11 @@ def _solver_settings(ctx: _Ctx, data: dict, m: int, constants: dict[str, float])
         if v <= 0:
             raise ctx.err(f"solver.{k}", f"must be positive, got {v:g}")
         vals[k] = v
+    if vals["time_limit"] > MAX_SECONDS:
+        raise ctx.err("solver.time_limit", f"must be at most {MAX_SECONDS:g} s, got {vals['time_limit']:g}")
+    if vals["alpha"] >= vals["delta"]:
+        raise ctx.err("solver.alpha", f"must be below solver.delta ({vals['delta']:g}): the loop of Fig. 1 "
+                                      f"stops once its step δ is at most α, got {vals['alpha']:g}")
     if vals["beta"] <= 1:
         raise ctx.err("solver.beta", f"must be greater than 1, got {vals['beta']:g}")
     mn = sv.get("max_nodes", SOLVER_DEFAULTS["max_nodes"])
