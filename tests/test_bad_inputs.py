@@ -46,7 +46,8 @@ def test_table_covers_the_issue():
                  "control_constraints_conflict", "control_constraint_at_initial",
                  "control_constraint_at_target", "constraint_not_finite_at_initial",
                  "constraint_not_finite_at_target", "final_constraints_contradict",
-                 "control_constraint_polynomial", "sign_in_constraint"):
+                 "control_constraint_polynomial", "sign_in_constraint", "yaml_bool_name", "keyword_name",
+                 "prime_in_dynamics"):
         assert must in names
 
 

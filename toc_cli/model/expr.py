@@ -266,7 +266,13 @@ def parse_expression(text, key: str, names: Mapping[str, sp.Expr], scope: str = 
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
-        raise InputError(key, f"syntax error in {text.strip()!r:.60}: {exc.msg}") from None
+        why = exc.msg
+        if "'" in text or '"' in text:
+            why = ("a quote or a prime is not part of an expression (a state's rate is the value of its "
+                   "key under dynamics:, e.g. x: v for x' = v)")
+        elif "^" in text and "**" not in text:
+            why += " (a power is written **)"
+        raise InputError(key, f"syntax error in {text.strip()!r:.60}: {why}") from None
     except (RecursionError, MemoryError, ValueError):
         raise InputError(key, "expression is too deeply nested") from None
     try:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import functools
 import json
+import keyword
 import re
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -556,8 +557,13 @@ def _name_list(ctx: _Ctx, data: dict, key: str) -> tuple[str, ...]:
 
 
 def _check_ident(ctx: _Ctx, s, key: str):
+    if isinstance(s, bool):
+        raise ctx.err(key, f"YAML read this name as the boolean {s} (unquoted yes, no, on, off, true and "
+                           f"false are booleans): quote it")
     if not isinstance(s, str) or not _IDENT_RE.match(s):
         raise ctx.err(key, f"{s!r} is not a valid name (letters, digits, _; not starting with a digit)")
+    if keyword.iskeyword(s):
+        raise ctx.err(key, f"name {s!r} is a reserved word of the expression syntax: choose another")
     if s.startswith("__"):
         raise ctx.err(key, f"name {s!r} is not allowed (dunder)")
     if s in RESERVED:
