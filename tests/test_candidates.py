@@ -355,3 +355,42 @@ def test_a_bang_rollout_guess_is_the_motion_of_its_control():
     assert T == 2.0 and np.all(ug[0, :20] == 1.0) and np.all(ug[0, 20:] == -1.0)
     far = bang_rollout_guess(p, 1e4, 40, [[1.0]], [np.zeros(0)], DEFAULT.direct, rhs)
     assert far is None                                   # x grows past the state box
+
+
+def test_a_rollout_solution_whose_own_control_misses_when_replayed_is_a_mesh_artefact():
+    # the double integrator's direct solution replays to the target (its mesh control is
+    # the motion); the same NLP point with the control reversed does not come near it
+    from dataclasses import replace
+
+    from toc_cli.candidates.direct import solve_direct
+    from toc_cli.settings import DEFAULT
+    from toc_cli.solve.strategies import _own_replay_miss
+
+    p = load_problem(DATA / "double_integrator.yaml")
+    d = solve_direct(p, {}, None, DEFAULT.direct)
+    assert d.ok
+    scale = 1 + p.boundary_max
+    assert _own_replay_miss(p, d, DEFAULT) < 1e-4 * scale
+    assert _own_replay_miss(p, replace(d, u=-d.u), DEFAULT) > DEFAULT.search.rollout_replay_miss * scale
+
+
+def test_the_evaluation_of_readings_stops_at_its_bound():
+    # with a bound of 0 s, the first integration of the finish stops it: a rejected
+    # candidate that names the bound, where the same reading is accepted without it
+    from dataclasses import replace
+
+    from toc_cli.model.flow import Flow
+    from toc_cli.model.structure import BangBang
+    from toc_cli.settings import DEFAULT
+    from toc_cli.solve.strategies import first_accepted
+
+    p = load_problem(DATA / "double_integrator.yaml")
+    lo, hi = p.bounds[0]
+    seed = BangBang(values=[np.array([lo, hi])], switches=[np.array([1.0])], tf=2.5)
+    free = first_accepted(p, [seed], Flow(p), DEFAULT)
+    assert free.accepted
+    tight = replace(DEFAULT, search=replace(DEFAULT.search, evaluation_seconds=0.0))
+    flow = Flow(p)
+    got = first_accepted(p, [seed], flow, tight)
+    assert not got.accepted and "search.evaluation_seconds = 0 s" in got.reason
+    assert flow.poll is None                      # the flow's own stop test is back

@@ -336,6 +336,14 @@ class SearchTuning:
     rollout_seconds: float = 20.0
     rollout_spread: tuple[float, float] = (0.7, 1.3)
     rollout_switches: int = 4
+    #: A rollout solution whose own (mesh) control, replayed on the original dynamics,
+    #: misses the target by more than this fraction of 1 + the boundary values' largest
+    #: is a mesh artefact (coarse intervals over stiff dynamics), and is not read.
+    rollout_replay_miss: float = 0.05
+    #: Wall seconds the evaluations of one source's readings may take together (the
+    #: direct candidate's, the rollouts', one own control): a reading of a stiff or
+    #: spurious solution can take minutes of finish iterations.
+    evaluation_seconds: float = 60.0
     #: Two structures with the same arc values whose switch times agree within this
     #: fraction of tf finish at the same extremal (the second is not finished again).
     same_switch: float = 0.05

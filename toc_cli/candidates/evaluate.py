@@ -204,9 +204,9 @@ def _evaluate_exact(problem: Problem, ls, seed: BangBang, policy: Policy, source
 
     bb = res.bb
     if bb is None:
-        return _rejected(source, seed, t0, res.reason)
+        return rejected(source, seed, t0, res.reason)
     if worse_than_loop(problem, bb.tf, policy.loop_tf, None, tuning):
-        return _rejected(source, seed, t0, _slower(bb.tf, policy.loop_tf), bb)
+        return rejected(source, seed, t0, _slower(bb.tf, policy.loop_tf), bb)
     switch_text, tf_text, _ = bb.exact
     er = replay_exact(problem, ls, bb.values, switch_text, tf_text, res.prec + 64, tuning.verify.grid_points)
     rep = Replay(t=er.grid, x=er.grid_x, terminal_miss=er.terminal_miss, miss_vector=er.miss_vector,
@@ -222,7 +222,7 @@ def _evaluate_exact(problem: Problem, ls, seed: BangBang, policy: Policy, source
                      verified=rep.verified(tuning.verify), note=note)
 
 
-def _rejected(source: str, seed: BangBang, t0: float, reason: str, structure: BangBang | None = None) -> Candidate:
+def rejected(source: str, seed: BangBang, t0: float, reason: str, structure: BangBang | None = None) -> Candidate:
     """A candidate refused before its replay (its finish failed, or it is slower than the loop)."""
     return Candidate(source=source, seed=seed, structure=structure, tf=structure.tf if structure else seed.tf,
                      replay=None, necessary=NecessaryConditions.unchecked(reason), accepted=False, reason=reason,
@@ -237,9 +237,9 @@ def _evaluate_float(problem: Problem, seed: BangBang, policy: Policy, source: st
 
     bb, why, note = _finish(problem, flow, seed, policy, tuning)
     if bb is None:
-        return _rejected(source, seed, t0, why)
+        return rejected(source, seed, t0, why)
     if worse_than_loop(problem, bb.tf, policy.loop_tf, None, tuning):
-        return _rejected(source, seed, t0, _slower(bb.tf, policy.loop_tf), bb)
+        return rejected(source, seed, t0, _slower(bb.tf, policy.loop_tf), bb)
     job = _start_comparison(problem, policy, bb, tuning)
     try:
         rep = replay_bang_bang(problem, bb.values, bb.switches, bb.tf, on_grid=policy.replay_grid,

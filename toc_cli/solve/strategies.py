@@ -43,13 +43,15 @@ returns what it found (:class:`Found`); it never edits them.
 
 from __future__ import annotations
 
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Any, Callable
 
 import numpy as np
 
-from ..candidates.evaluate import Candidate, Policy, evaluate, evaluate_singular, loop_control
+from ..candidates.evaluate import Candidate, Policy, evaluate, evaluate_singular, loop_control, rejected
 from ..finish.smoothed import finish_smoothed
 from ..loop.fig1 import LoopResult, sampled_control
 from ..model.flow import Flow
@@ -477,8 +479,13 @@ def _direct_rollouts(ctx: Context, pool) -> Found:
     known = [c.tf for c in pool if c.verified and np.isfinite(c.tf)] + [d0.tf if d0.ok else np.nan]
     ref = float(np.nanmin(known)) if np.any(np.isfinite(known)) else p.solver.tf0
     d, solves = rollout_search(p, {}, tn.direct, tn.search, ref, ctx.opts.seed)
+    why = ""
     if not d.ok or (d0.ok and not d.tf < d0.tf * (1 - tn.verify.improvement)):
         why = d.reason if not d.ok else f"none below the direct candidate's {d0.tf:.8g} ({d.tf:.8g})"
+    elif (miss := _own_replay_miss(p, d, tn)) > tn.search.rollout_replay_miss * (1 + p.boundary_max):
+        why = (f"the lowest ({d.tf:.8g}) is a mesh artefact: its own control misses the target by {miss:.3g} "
+               f"when replayed on the dynamics")
+    if why:
         return Found((CandidateRow.not_evaluated(ROLLOUTS, d.tf, d.seconds,
                                                  f"{solves} IPOPT solves from random bang-bang rollouts: {why}"),))
     seeds, _ = direct_seeds(p, d, tn)
@@ -486,9 +493,22 @@ def _direct_rollouts(ctx: Context, pool) -> Found:
     if not any(c.accepted for c in items) and ctx.interior_laws and d.p is not None:
         items.append(_interior_candidate(ctx, d, f"{ROLLOUTS} (interior arcs)"))
     if not any(c.accepted for c in items):
-        items.append(evaluate(p, d.own_control(p.bounds), Policy(minimize=False), source=f"{ROLLOUTS} (own control)",
-                              flow=ctx.flow, tuning=tn))
+        items.append(bounded_evaluate(p, d.own_control(p.bounds), Policy(minimize=False), f"{ROLLOUTS} (own control)",
+                                      ctx.flow, tn))
     return Found(tuple(items))
+
+
+def _own_replay_miss(p: Problem, d, tn: Tuning) -> float:
+    """The terminal miss of a direct solution's own mesh control replayed on the original
+    dynamics (inf where the replay fails)."""
+    from ..check.replay import replay_bang_bang
+
+    own = d.own_control(p.bounds)
+    try:
+        rep = replay_bang_bang(p, own.values, own.switches, own.tf, on_grid=False, tune=tn.verify)
+    except Exception:                   # a motion that leaves the dynamics' domain
+        return float("inf")
+    return float(rep.terminal_miss) if np.isfinite(rep.terminal_miss) else float("inf")
 
 
 def _rollouts_possible(ctx: Context, pool) -> bool:
@@ -508,8 +528,8 @@ def _own_controls(ctx: Context, pool) -> Found:
     upper bounds on the minimum time, reported ``unverified``, for when no law describes
     the arcs these controls ride (a control that enters nonlinearly with a degenerate
     minimum of H, where the bang-bang readings finish far slower or not at all)."""
-    return Found(tuple(evaluate(ctx.problem, seed, Policy(minimize=False), source=f"{name} (own control)",
-                                flow=ctx.flow, tuning=ctx.tuning) for name, seed in ctx.own_seeds))
+    return Found(tuple(bounded_evaluate(ctx.problem, seed, Policy(minimize=False), f"{name} (own control)",
+                                        ctx.flow, ctx.tuning) for name, seed in ctx.own_seeds))
 
 
 def _own_possible(ctx: Context, pool) -> bool:
@@ -522,19 +542,63 @@ def _first_accepted(ctx: Context, seeds: list) -> Candidate | None:
     return first_accepted(ctx.problem, seeds, ctx.flow, ctx.tuning)
 
 
+class _OverBudget(Exception):
+    """Raised by a flow's stop test (Flow.poll) once ``search.evaluation_seconds`` are spent."""
+
+
+@contextmanager
+def _budget(flow: Flow, tn: Tuning):
+    """Within the block, every integration of ``flow`` first checks that the block has not
+    run for more than ``search.evaluation_seconds`` (else :class:`_OverBudget`); the
+    flow's own stop test, if any, is kept."""
+    end, before = time.perf_counter() + tn.search.evaluation_seconds, flow.poll
+
+    def poll():
+        if before is not None:
+            before()
+        if time.perf_counter() > end:
+            raise _OverBudget()
+    flow.poll = poll
+    try:
+        yield
+    finally:
+        flow.poll = before
+
+
+def _over_budget(source: str, seed, tn: Tuning, t0: float, done: str = "") -> Candidate:
+    return rejected(source, seed, t0, f"not finished: the evaluation reached its bound of "
+                                      f"search.evaluation_seconds = {tn.search.evaluation_seconds:g} s{done}")
+
+
+def bounded_evaluate(p: Problem, seed, policy: Policy, source: str, flow: Flow, tn: Tuning) -> Candidate:
+    """:func:`evaluate` within ``search.evaluation_seconds`` (a rejected candidate that says
+    so beyond it)."""
+    t0 = time.perf_counter()
+    try:
+        with _budget(flow, tn):
+            return evaluate(p, seed, policy, source=source, flow=flow, tuning=tn)
+    except _OverBudget:
+        return _over_budget(source, seed, tn, t0)
+
+
 def first_accepted(p: Problem, seeds: list, flow: Flow, tn: Tuning, source: str = "direct") -> Candidate | None:
     """The first seed whose evaluation is accepted, else the last seed's evaluation (None
-    without seeds).  The first seed is tried a second time feasible first: a coarse mesh's
-    switch times may put a sensitive system off the shooting map's domain."""
-    cand = None
-    for k, seed in enumerate(seeds):
-        cand = evaluate(p, seed, Policy(without_guard=True), source=source, flow=flow, tuning=tn)
-        if not cand.accepted and k == 0:
-            second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source=source,
-                              flow=flow, tuning=tn)
-            cand = second if second.accepted else cand
-        if cand.accepted:
-            break
+    without seeds), all within ``search.evaluation_seconds``.  The first seed is tried a
+    second time feasible first: a coarse mesh's switch times may put a sensitive system
+    off the shooting map's domain."""
+    cand, t0, k = None, time.perf_counter(), 0
+    try:
+        with _budget(flow, tn):
+            for k, seed in enumerate(seeds):
+                cand = evaluate(p, seed, Policy(without_guard=True), source=source, flow=flow, tuning=tn)
+                if not cand.accepted and k == 0:
+                    second = evaluate(p, seed, Policy(feasible_first=True, without_guard=True), source=source,
+                                      flow=flow, tuning=tn)
+                    cand = second if second.accepted else cand
+                if cand.accepted:
+                    break
+    except _OverBudget:
+        return _over_budget(source, seeds[k], tn, t0, f" ({k} of {len(seeds)} readings evaluated)")
     return cand
 
 
