@@ -84,3 +84,15 @@ def test_a_pipe_is_read_to_the_size_limit_only(tmp_path):
         os.close(r)
         os.waitpid(pid, 0)
     assert f"more than {MAX_FILE_BYTES} bytes" in line
+
+
+def test_verify_says_when_the_solve_itself_was_not_converged(tmp_path):
+    import h5py
+
+    out = tmp_path / "o.h5"
+    assert toc("solve", PROBLEM, "-o", out, "--quiet").returncode == 0
+    assert "status is" not in toc("verify", out).stdout
+    with h5py.File(out, "r+") as f:
+        f.attrs["status"] = "unverified"
+    res = toc("verify", out)
+    assert res.returncode == 0 and "(verified; the solve's status is unverified" in res.stdout

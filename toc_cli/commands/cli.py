@@ -562,10 +562,27 @@ def verify(
         miss += f", max constraint violation = {rep['max_violation']:.1e}"
     if "terminal_miss_double" in rep:
         miss += f" in ball arithmetic (rounded to double, the switch times miss by {rep['terminal_miss_double']:.1e})"
+    status = _stored_status(result)
+    # the replay checks reaching the target (and the constraints) only: a solve that did not
+    # meet the necessary conditions stays what it said
+    solved = (f"; the solve's status is {status}: the replay does not check the necessary conditions"
+              if rep["verified"] and status not in ("", "converged") else "")
     out_lines.print(
         f"{rep['problem']}: tf = {rep['tf']:.12g}, control = {rep['control']}, "
-        f"{miss} ({'verified' if rep['verified'] else 'NOT verified'})", markup=False)
+        f"{miss} ({'verified' if rep['verified'] else 'NOT verified'}{solved})", markup=False)
     raise typer.Exit(0 if rep["verified"] else 1)
+
+
+def _stored_status(result: Path) -> str:
+    """The status a result file's solve wrote ('' where it cannot be read)."""
+    import h5py
+
+    try:
+        with h5py.File(result, "r") as f:
+            v = f.attrs.get("status", "")
+    except OSError:
+        return ""
+    return v.decode() if isinstance(v, bytes) else str(v)
 
 
 @app.command()

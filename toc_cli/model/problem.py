@@ -1235,11 +1235,13 @@ def _literature(ctx: _Ctx, data: dict) -> tuple[dict, ...]:
         raise ctx.err("literature", "must be a list of {method, tf, source}")
     literature = []
     for i, e in enumerate(lit_raw):
-        if not isinstance(e, dict) or "method" not in e or "tf" not in e:
-            raise ctx.err(f"literature.{i}", "each entry needs method and tf")
+        if not isinstance(e, dict):
+            raise ctx.err(f"literature.{i}", "each entry is a mapping with method and tf")
         for k in e:
             if k not in LITERATURE_KEYS:
                 raise ctx.err(f"literature.{i}.{k}", f"unknown key (allowed: {', '.join(LITERATURE_KEYS)})")
+        if "method" not in e or "tf" not in e:
+            raise ctx.err(f"literature.{i}", "each entry needs method and tf")
         expect = e.get("expect", False)
         if not isinstance(expect, bool):
             raise ctx.err(f"literature.{i}.expect", "must be true or false")
