@@ -189,7 +189,9 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
     ct = tn.constraints
     laws = Laws(problem)
     tried = []
-    for snap, free in ((False, False), (True, False), (False, True)):
+    readings = {(False, False): "as read", (True, False): "controls snapped to their bounds",
+                (False, True): "controls off their bounds free"}
+    for (snap, free), name in readings.items():
         if final is not None and final.proven and final.tf <= d.tf * (1 + ct.refute_rtol):
             break
         try:
@@ -198,9 +200,9 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
                 continue
             tried.append(arcs)
             fin = _refined(problem, finish_arcs(problem, arcs, durs * (d.tf / durs.sum()), laws, ct), laws, ct)
-            why = "; ".join(w for w in (why, fin.reason) if w)
+            why = "; ".join(w for w in (why, fin.reason and f"{name}: {fin.reason}") if w)
         except SolveError as exc:
-            fin, why = None, "; ".join(w for w in (why, str(exc)) if w)
+            fin, why = None, "; ".join(w for w in (why, f"{name}: {exc}") if w)
         if fin is not None and fin.ok and (final is None or fin.solution.tf < final.tf * (1 - 1e-9)):
             if final is not None:
                 _set_aside(rows, final.tf, "a later reading of the arcs is faster")
@@ -310,11 +312,11 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
         d2 = tr.tightened(d, margins)
         if not d2.ok:
             return unchanged()
-        cand = _direct_final(problem, d2, tn, [], "")
+        cand = _direct_final(problem, d2, tn, [], "", source=TIGHTENED)
     if not cand.verified or d2 is d:
         return unchanged()
     margin = float(np.max(margins))
-    rows.append(CandidateRow(source="direct (constraints tightened)", tf=float(d2.tf), verified=True,
+    rows.append(CandidateRow(source=TIGHTENED, tf=float(d2.tf), verified=True,
                              terminal_miss=float(cand.replay.terminal_miss), necessary="not checked",
                              accepted=False, reason=f"path constraints tightened by up to {margin:.1e} of their "
                                                     f"scale", seconds=float(d2.seconds)))
@@ -578,7 +580,12 @@ def _labelled(fin: Final, rows, why: str) -> Final:
                    necessary=NecessaryConditions.unchecked(why or "no finish"))
 
 
-def _direct_final(problem: Problem, d, tn, rows, why: str) -> Final:
+#: The source of the answer that is the direct NLP's control re-solved with its path
+#: constraints tightened (:func:`_against_direct`).
+TIGHTENED = "direct (constraints tightened)"
+
+
+def _direct_final(problem: Problem, d, tn, rows, why: str, source: str = "direct") -> Final:
     ans = DirectAnswer(d)
     breaks = [float(x) for x in d.t[1:-1]]
     grid = sorted_union(np.linspace(0.0, d.tf, tn.verify.grid_points), d.t)
@@ -587,7 +594,7 @@ def _direct_final(problem: Problem, d, tn, rows, why: str) -> Final:
     reports = check_constraints(problem, rep.grid, rep.grid_x, lambda t: ans.controls(np.array([t]))[:, 0], d.tf)
     verified = (rep.verified(tn.verify) and worst_violation(reports) <= tn.constraints.violation_tol
                 and _terminal_ok(reports))
-    return _labelled(Final(tf=float(d.tf), source="direct", finish=FinishStatus.FALLBACK, finish_reason="",
+    return _labelled(Final(tf=float(d.tf), source=source, finish=FinishStatus.FALLBACK, finish_reason="",
                            answer=ans, replay=rep, necessary=NecessaryConditions.unchecked("no finish"),
                            switch_times={c: [] for c in problem.controls}, candidates=(), verified=verified,
                            proven=False, seconds=float(d.seconds), constraints=reports), rows, why)
@@ -598,9 +605,11 @@ def _conclude(fin: Final, why: str) -> tuple[Status, str]:
     if fin.proven:
         return Status.CONVERGED, (f"every constraint holds on [0, tf] (worst {worst:.1e} of its scale)"
                                   if fin.constraints else "")
-    if fin.source == "direct":
+    if fin.source in ("direct", TIGHTENED):
+        whose = ("direct candidate's control" if fin.source == "direct" else
+                 "direct NLP's control with its path constraints tightened")
         return Status.UNVERIFIED, (f"unverified: the junction-time finish failed ({why}); the answer is the "
-                                   f"direct candidate's control, which misses the target by "
+                                   f"{whose}, which misses the target by "
                                    f"{fin.replay.miss_text()} and violates a constraint by {worst:.1e} in the replay")
     return Status.UNVERIFIED, f"unverified: {'; '.join(fin.necessary.failures) or 'the replay misses the target'}"
 
