@@ -289,3 +289,30 @@ def test_the_command_line_silences_floating_point_warnings():
             "np.array([1e308]) * 10\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == "ignore None" and "RuntimeWarning" not in res.stderr
+
+
+_COUPLED_CARTS = """
+name: coupled_carts
+states: [x1, v1, x2, v2]
+controls: [u1, u2]
+dynamics: {x1: v1, v1: -(x1 - x2) + u1, x2: v2, v2: (x1 - x2) + u2}
+bounds: {u1: [-1, 1], u2: [-0.5, 0.5]}
+initial: {x1: 0, v1: 0, x2: 0, v2: 0}
+final: {x1: 1, v1: 0, x2: 1, v2: 0}
+solver: {tf0: 6}
+"""
+
+
+def test_two_controls_switching_at_one_time_are_checked():
+    # the optimum switches u1 and u2 at the same time (1.3417): the costate sweep met a
+    # piece a round-off long between them and stopped ("Nothing was done"), so the
+    # answer was unverified; a collocation with N = 400 written for the check (not
+    # toc's) gives 2.6834841
+    from toc_cli.model.problem import problem_from_text
+    from toc_cli.solve.pipeline import solve_problem
+
+    out = solve_problem(problem_from_text(_COUPLED_CARTS))
+    assert out.status.value == "converged", out.message
+    assert abs(out.final.tf - 2.6834841) < 1e-5
+    sw = out.final.switch_times
+    assert any(abs(a - b) < 1e-9 for a in sw["u1"] for b in sw["u2"])

@@ -199,6 +199,9 @@ def _sweep_piece(flow: Flow, sg, p, grid, tune: VerifyTuning) -> np.ndarray:
         at[k] = len(ts) - 1
     if ts[-1] - b > tol:
         ts.append(b)
+    if len(ts) == 1:                               # a piece within round-off of zero length: two
+        Y[:, idx] = y[:, None]                     # controls switching at one time, a step apart
+        return p
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")            # the outcome is checked below
         sol, info = odeint(rhs, y, np.array(ts), tfirst=True, rtol=tune.necessary_rtol,
