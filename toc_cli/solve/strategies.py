@@ -738,7 +738,7 @@ STRATEGIES: tuple[Strategy, ...] = (
     Strategy("direct candidate",
              applies=_direct_wanted,
              run=_direct, yields="the first accepted reading of the direct candidate's control",
-             budget="direct.max_seconds, finish.max_newton per reading"),
+             budget="direct.max_seconds, finish.max_newton per reading, search.evaluation_seconds"),
     Strategy("direct singular middle",
              applies=lambda ctx, pool: (_direct_refused(ctx, pool) and bool(_direct_cands(pool))
                                         and bool(ctx.direct_seeds[0])),
@@ -755,7 +755,7 @@ STRATEGIES: tuple[Strategy, ...] = (
     Strategy("direct rollouts",
              applies=_rollouts_possible,
              run=_direct_rollouts, yields="the readings of the direct NLP's lowest tf from random bang-bang rollouts",
-             budget="search.rollouts, search.rollout_seconds"),
+             budget="search.rollouts, search.rollout_seconds, search.evaluation_seconds"),
     Strategy("loop singular arcs, after the direct candidate",
              applies=lambda ctx, pool: _direct_wanted(ctx, pool) and _no_loop_structure(ctx, pool),
              run=_deferred_loop_singular, yields="as 'loop singular arcs', when nothing proven is known",
@@ -764,7 +764,7 @@ STRATEGIES: tuple[Strategy, ...] = (
              applies=_own_possible,
              run=_own_controls, yields="the loop's and the direct candidate's own controls, each moved the least "
                                        "that reaches the target",
-             budget="structure.own_control_intervals, finish.restore_iters, finish.polish_iters"),
+             budget="structure.own_control_intervals, finish.restore_iters, finish.polish_iters, search.evaluation_seconds"),
     Strategy("multistart",
              applies=_answer_is_bang_bang,
              run=_multistart, yields="K - 1 seeded structures, finished on every core",
