@@ -510,6 +510,10 @@ class ConstraintTuning:
     #: end of the interval (the finish makes them exact, or fails).
     at_bound: float = 1e-3
     active: float = 1e-3
+    #: The vertex reading (constraints that couple the controls, affine in them): a control
+    #: within ``vertex_snap`` of its range (in every control) of a vertex of its polytope is
+    #: at that vertex; farther from every vertex, its interval is no arc.
+    vertex_snap: float = 0.25
     #: A state constraint with |g| <= ``held`` × its scale at both ends of ``held_run`` or
     #: more consecutive mesh intervals is ridden there (a boundary arc).
     held: float = 1e-6

@@ -127,23 +127,31 @@ class Laws:
             self.tangency.append(compiled(list(p.x_syms), d[:-1] or [0], "numpy", cse=False) if d else None)
 
     def law(self, arc: Arc):
-        """u(x) on ``arc``: the fixed values and the boundary law of its riding constraints."""
-        if arc.free:
-            if arc.riding:
-                raise NoBoundaryLaw("a free control on an arc that rides a constraint")
+        """u(x) on ``arc``: the fixed values and the boundary law of its riding constraints,
+        where the free controls' constants enter as parameters (a control on a face of its
+        polytope: u1 + u2 = 1 ridden with u1 a free constant)."""
+        if arc.free and not arc.riding:
             return _constant_law(arc.fixed)
-        key = (arc.fixed, arc.riding)
+        if not arc.free:
+            key = (arc.fixed, arc.riding)
+            if key not in self._cache:
+                self._cache[key] = self._derive(arc)()
+            return self._cache[key]
+        key = (tuple("free" if i in arc.free else v for i, v in enumerate(arc.fixed)), arc.riding)
         if key not in self._cache:
             self._cache[key] = self._derive(arc)
-        return self._cache[key]
+        return self._cache[key](tuple(arc.fixed[i] for i in arc.free))
 
     def _derive(self, arc: Arc):
+        """A function of the free controls' constants that gives ``arc``'s law u(x)."""
         p = self.problem
         free = [i for i, v in enumerate(arc.fixed) if v is None]
         if len(free) != len(arc.riding):
             raise NoBoundaryLaw(f"{len(free)} controls off their bounds on an arc riding {len(arc.riding)} "
                                 f"constraints")
-        fixed = {p.u_syms[i]: sp.Float(v) for i, v in enumerate(arc.fixed) if v is not None}
+        params = [p.u_syms[i] for i in arc.free]
+        fixed = {p.u_syms[i]: sp.Float(v) for i, v in enumerate(arc.fixed)
+                 if v is not None and i not in arc.free}
         eqs = []
         for j in arc.riding:
             if self.derivs[j] is None:
@@ -157,27 +165,37 @@ class Laws:
                 raise NoBoundaryLaw(f"the boundary control of {[p.path_constraints[j].text for j in arc.riding]} "
                                     f"is not unique in closed form ({len(sol)} solutions)")
             exprs = [sol[0][u] for u in unknowns]
-        fn = scalar_function(list(p.x_syms), exprs or [0])
-        base = np.array([0.0 if v is None else v for v in arc.fixed], float)
+        fn = scalar_function([*p.x_syms, *params], exprs or [0])
         lo = np.array([p.bounds[i][0] for i in free], float)
         hi = np.array([p.bounds[i][1] for i in free], float)
 
-        def raw(x):
-            with np.errstate(all="ignore"):
-                return np.asarray(fn(*np.asarray(x, float).tolist()), float).ravel()
+        def make(values=()):
+            base = np.array([0.0 if v is None else v for v in arc.fixed], float)
+            base[list(arc.free)] = values
+            tail = [float(v) for v in values]
+            return _boundary_law(fn, base, free, lo, hi, tail)
+        return make
 
-        def u_of(x):
-            # held in the bounds, so that a trial of the durations integrates; the junction-time
-            # problem requires the law itself inside them (JunctionProblem)
-            u = base.copy()
-            if free:
-                r = raw(x)
-                if not np.isfinite(r).all():         # (nan_to_num on every call costs a quarter
-                    r = np.nan_to_num(r, nan=0.0)    # of the finish's integrations)
-                u[free] = np.clip(r, lo, hi)
-            return u
-        u_of.raw, u_of.lo, u_of.hi = raw, lo, hi
-        return u_of
+
+def _boundary_law(fn, base, free, lo, hi, tail):
+    """u(x): ``base`` with the controls ``free`` given by fn(x, *tail) (held in lo..hi);
+    ``raw``, ``lo``, ``hi`` attached for the junction-time problem's rows."""
+    def raw(x):
+        with np.errstate(all="ignore"):
+            return np.asarray(fn(*np.asarray(x, float).tolist(), *tail), float).ravel()
+
+    def u_of(x):
+        # held in the bounds, so that a trial of the durations integrates; the junction-time
+        # problem requires the law itself inside them (JunctionProblem)
+        u = base.copy()
+        if free:
+            r = raw(x)
+            if not np.isfinite(r).all():         # (nan_to_num on every call costs a quarter
+                r = np.nan_to_num(r, nan=0.0)    # of the finish's integrations)
+            u[free] = np.clip(r, lo, hi)
+        return u
+    u_of.raw, u_of.lo, u_of.hi = raw, lo, hi
+    return u_of
 
 
 def _constant_law(fixed):

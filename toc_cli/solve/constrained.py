@@ -83,7 +83,7 @@ class DirectAnswer:
 
 
 def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | None = None,
-              free: bool = False) -> tuple[list[Arc], np.ndarray]:
+              free: bool = False, vertex: bool = False, face: bool = False) -> tuple[list[Arc], np.ndarray]:
     """The arc sequence and durations the direct solution ``d`` shows: on each mesh interval
     every control at a bound (within ``constraints.at_bound`` of its range) or off it; where
     controls are off their bounds, as many of the nearest-to-active constraints ride.  A
@@ -98,15 +98,21 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | N
     chooses (``Arc.free``, from the mean of the direct values over the arc): a control
     whose direct values sit inside its bounds, which no bang-bang control of as few arcs
     can replace.  Snapped or free, a state constraint rides only where held.  ``laws``: the
-    problem's toc_cli.finish.constrained.Laws (derived once per solve; built when not given)."""
+    problem's toc_cli.finish.constrained.Laws (derived once per solve; built when not given).
+    ``vertex``: each interval's control is the nearest vertex of its control polytope
+    (:func:`_vertex_reads`); ``face``: the face of the polytope it is on, with free
+    constants along the face (:func:`_face_reads`)."""
     from ..settings import DEFAULT
 
     tune = tune or DEFAULT.constraints
     laws = laws or Laws(problem)
     gs = [lambda *xu, j=j: float(np.atleast_1d(laws.g(*xu))[j]) for j in range(len(problem.path_constraints))]
     held = _held(problem, d, gs, laws, tune)
-    reads = [(_interval_arc(problem, d, k, gs, held[k], tune, snap, free), float(d.t[k + 1] - d.t[k]))
-             for k in range(d.u.shape[1])]
+    if vertex or face:
+        reads = (_vertex_reads if vertex else _face_reads)(problem, d, gs, held, laws, tune)
+    else:
+        reads = [(_interval_arc(problem, d, k, gs, held[k], tune, snap, free), float(d.t[k + 1] - d.t[k]))
+                 for k in range(d.u.shape[1])]
     arcs, durs, pending, sums, weights = [], [], 0.0, [], []
     for k, (arc, h) in enumerate(reads):
         if arc is None:                      # half to each neighbour
@@ -189,13 +195,16 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
     ct = tn.constraints
     laws = Laws(problem)
     tried = []
-    readings = {(False, False): "as read", (True, False): "controls snapped to their bounds",
-                (False, True): "controls off their bounds free"}
-    for (snap, free), name in readings.items():
+    readings = [({}, "as read"), ({"snap": True}, "controls snapped to their bounds"),
+                ({"free": True}, "controls off their bounds free")]
+    if _polytope(problem):
+        readings += [({"vertex": True}, "controls at the vertices of their polytope"),
+                     ({"face": True}, "controls on the faces of their polytope, free along them")]
+    for how, name in readings:
         if final is not None and final.proven and final.tf <= d.tf * (1 + ct.refute_rtol):
             break
         try:
-            arcs, durs = read_arcs(problem, d, ct, snap=snap, laws=laws, free=free)
+            arcs, durs = read_arcs(problem, d, ct, laws=laws, **how)
             if arcs in tried:
                 continue
             tried.append(arcs)
@@ -208,6 +217,15 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
                 _set_aside(rows, final.tf, "a later reading of the arcs is faster")
             final = _finished(problem, fin, d, tn, rows)
     return final, why
+
+
+def _polytope(problem: Problem) -> bool:
+    """The vertex reading applies: f affine in u and constraints on the controls, each
+    affine in them (toc_cli.model.polytope)."""
+    from ..model.pmp import is_affine_in_u
+    from ..model.polytope import affine_control_constraints
+
+    return affine_control_constraints(problem) is not None and is_affine_in_u(problem)
 
 
 def _refined(problem: Problem, fin, laws: Laws, ct):
@@ -407,6 +425,85 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool,
                      for i, (v, (lo, hi)) in enumerate(zip(fixed, problem.bounds))]
     ok = sum(v is None for v in fixed) == len(riding)
     return Arc(tuple(fixed), riding, loose) if ok else None
+
+
+def _vertex_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list:
+    """Per mesh interval (the arc, its length), the arc the nearest vertex of the control
+    polytope at the interval's mid-state is (toc_cli.model.polytope): where f is affine in
+    u, the minimizer of H over the bounds and the constraints affine in u is a vertex
+    (Bryson & Ho §3.10), and a vertex where constraints couple the controls (u1 + u2 ≤ 1)
+    has controls inside their bounds that no bang reading takes.  A vertex is an arc with
+    its controls at bounds fixed and the rest given by the constraints active there
+    (their boundary law).  A control farther than ``vertex_snap`` of its range from every
+    vertex is no arc (a face: a non-unique or singular control).  An interval where a
+    state constraint is held is read as the snapped reading reads it."""
+    from ..model.polytope import affine_control_constraints, nearest, rows_at, vertices
+
+    which = affine_control_constraints(problem)
+    if not _polytope(problem):
+        raise SolveError("no vertex reading: f is not affine in u, or the constraints on the controls are not "
+                         "a polytope (each affine in the controls)")
+    lo, hi = (np.array(b, float) for b in zip(*problem.bounds))
+    cache: dict = {}
+    out = []
+    for k in range(d.u.shape[1]):
+        h = float(d.t[k + 1] - d.t[k])
+        if held[k]:
+            out.append((_interval_arc(problem, d, k, gs, held[k], tune, True), h))
+            continue
+        A, b = rows_at(laws.g, 0.5 * (d.x[:, k] + d.x[:, k + 1]), problem.m, which)
+        key = (A.tobytes(), b.tobytes())
+        if key not in cache:
+            cache[key] = vertices(lo, hi, A, b, which)
+        v, dist = nearest(cache[key], d.u[:, k], lo, hi)
+        out.append((Arc(v.at_bound, v.riding) if v is not None and dist <= tune.vertex_snap else None, h))
+    return out
+
+
+def _face_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list:
+    """Per mesh interval (the arc, its length), the face of the control polytope the direct
+    control is on: its controls at a bound (``at_bound``) fixed there, as many of the others
+    as the constraints active there (``active``, independent in those controls) given by
+    them, the rest free constants that the junction-time problem chooses.  Where the
+    switching function is orthogonal to a face, every control on it minimizes H: the
+    direct values along it are arbitrary (a diamond |u1| + |u2| ≤ 1 moving along a
+    diagonal), and a constant on it is one of the optimal controls.  An interval where a
+    state constraint is held is read as the free reading reads it."""
+    from ..model.polytope import affine_control_constraints, rows_at
+
+    if not _polytope(problem):
+        raise SolveError("no face reading: f is not affine in u, or the constraints on the controls are not "
+                         "a polytope (each affine in the controls)")
+    which = affine_control_constraints(problem)
+    lo, hi = (np.array(b, float) for b in zip(*problem.bounds))
+    out = []
+    for k in range(d.u.shape[1]):
+        h = float(d.t[k + 1] - d.t[k])
+        if held[k]:
+            out.append((_interval_arc(problem, d, k, gs, held[k], tune, False, True), h))
+            continue
+        u = d.u[:, k]
+        tol = tune.at_bound * (hi - lo)
+        fixed = [float(a) if abs(x - a) <= t else float(b) if abs(x - b) <= t else None
+                 for x, a, b, t in zip(u, lo, hi, tol)]
+        off = [i for i, v in enumerate(fixed) if v is None]
+        A, _ = rows_at(laws.g, 0.5 * (d.x[:, k] + d.x[:, k + 1]), problem.m, which)
+        riding, given = [], []
+        for r, j in enumerate(which):
+            c = problem.path_constraints[j]
+            if len(given) == len(off) or _nearness(gs[j](*d.x[:, k], *u), gs[j](*d.x[:, k + 1], *u)) \
+                    > tune.active * c.scale:
+                continue
+            left = [i for i in off if i not in given]
+            i = max(left, key=lambda i: abs(A[r, i]))
+            sub = A[np.ix_([which.index(q) for q in riding] + [r], given + [i])]
+            if np.linalg.matrix_rank(sub, tol=1e-10 * max(1.0, float(np.max(np.abs(sub))))) == len(given) + 1:
+                riding.append(j)
+                given.append(i)
+        loose = tuple(i for i in off if i not in given)
+        fixed = [0.0 if i in loose else v for i, v in enumerate(fixed)]
+        out.append((Arc(tuple(fixed), tuple(sorted(riding)), loose), h))
+    return out
 
 
 def _nearness(ga: float, gb: float) -> float:
