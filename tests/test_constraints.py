@@ -343,6 +343,42 @@ def test_a_touch_point_inside_an_arc():
     np.testing.assert_allclose(s["switch_times"]["u"], np.cumsum(d)[:2], atol=1e-8)
 
 
+NORM_DISK = """name: norm_disk
+states: [x, y, vx, vy]
+controls: [ux, uy]
+dynamics: {x: vx, y: vy, vx: ux, vy: uy}
+bounds: {}
+constraints: ["ux**2 + uy**2 <= 1", "x**2 + (y + 0.8)**2 >= 1"]
+initial: {x: -2, y: 0, vx: 0, vy: 0}
+final: {x: 2, y: 0, vx: 0, vy: 0}
+solver: {tf0: 6}
+"""
+
+
+def test_a_turning_thrust_touches_a_keep_out_disk_at_one_point():
+    """A thrust-norm bound (the angle an interior arc on all of [0, tf]) from rest at
+    (−2, 0) to rest at (2, 0) around a disk that the straight line (tf = 4) would cross:
+    the path touches it once, at its top (0, 0.2), at tf/2 by the problem's symmetry (x → −x
+    with time reversed).  The shooting has the touch time and its multiplier as unknowns,
+    the costate jumps by −ν∇g there and g = ġ = 0.  An independent Hermite–Simpson
+    collocation (CasADi, the constraint at every node and midpoint) gives 4.0174270243,
+    4.0174270246 and 4.0174270316 on 200, 400 and 800 intervals.  (Before: the direct
+    control, unverified, 4.0175077.)"""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    out = solve_problem(problem_from_text(NORM_DISK))
+    s = make_summary(out, "")
+    _converged(s, 4.0174270246, rtol=3e-9)
+    ((tc, nu),) = out.final.answer.singular.touches
+    assert tc == pytest.approx(s["tf"] / 2, rel=1e-7) and nu > 0
+    x = out.final.answer.singular.state_costate(tc)
+    assert x[0] == pytest.approx(0.0, abs=1e-7) and x[1] == pytest.approx(0.2, abs=1e-7)
+    # the costate jumps across the touch along ∇g = (−2x, −2(y + 0.8)): p_y only, p_v not
+    before, after = (out.final.answer.singular.state_costate(tc + e) for e in (-1e-9, 1e-9))
+    np.testing.assert_allclose((after - before)[4:], [0.0, 2 * nu, 0.0, 0.0], atol=1e-6 * max(1.0, nu))
+
+
 def test_the_direct_candidate_starts_from_a_feasible_fixed_tf_solution():
     """The fixed-tf minimum-energy NLP (eq. 11 at the guess's tf) turns the straight line,
     which contradicts the dynamics, into a start that meets the collocation equations, both

@@ -518,6 +518,10 @@ class ConstraintTuning:
     #: more consecutive mesh intervals is ridden there (a boundary arc).
     held: float = 1e-6
     held_run: int = 3
+    #: Interior arcs beside state constraints: a mesh point where g is a local maximum
+    #: above −touch × its scale is a touch point of the shooting (an interior point
+    #: constraint), where no run of such points is longer than ``held_run``.
+    touch: float = 1e-3
     #: The junction-time problem: path-constraint samples per arc, DOP853's tolerance, and
     #: its budget (s).
     samples: int = 24

@@ -51,10 +51,15 @@ class _OverBudget(Exception):
 @dataclass(frozen=True)
 class Terminal:
     """The active terminal constraints ψ_j(x(tf)) = 0 of a shooting, as (ψ(x), ∇ψ(x))
-    functions, with the guesses ``nu0`` of their multipliers."""
+    functions, with the guesses ``nu0`` of their multipliers; and the touch points of
+    state constraints g(x) ≤ 0 (order ≥ 2), as (g(x), ∇g(x), ġ(x) = ∇g·f) functions, with
+    the guesses of their times and multipliers."""
 
     rows: tuple = ()
     nu0: tuple = ()
+    touches: tuple = ()
+    touch_t0: tuple = ()
+    touch_nu0: tuple = ()
 
 
 def _edges(st: BangBang) -> np.ndarray:
@@ -92,6 +97,8 @@ class SingularAnswer:
     angles: tuple = ()
     #: The multipliers of the active terminal constraints (p(tf) = Σ ν_j ∇ψ_j).
     nu: tuple = ()
+    #: The touch points of state constraints: (time, multiplier) per touch.
+    touches: tuple = ()
 
     def state_costate(self, t: float) -> np.ndarray:
         for a, b, sol in self.pieces:
@@ -145,8 +152,14 @@ class _Shooting:
         # active terminal constraints ψ_j(x(tf)) = 0 (toc_cli.model.constraints): their
         # multipliers ν_j follow p(0) in the unknowns, and p(tf) = Σ ν_j ∇ψ_j on the states
         # not fixed at tf (Bryson & Ho eq. 2.7.12)
-        self.terminal = tuple(terminal)
+        self.terminal = tuple(terminal.rows if isinstance(terminal, Terminal) else terminal)
         self.k = len(self.terminal)
+        # touch points of state constraints of order >= 2 (Bryson & Ho §3.11, interior
+        # point constraints): unknowns t_c and ν_c after the terminal ν's; at t_c the
+        # costate jumps, p(t_c+) = p(t_c−) − ν_c ∇g, and g = ġ = 0 there (ġ = ∇g·f holds no
+        # control, so H is continuous and the control too)
+        self.touches = tuple(terminal.touches) if isinstance(terminal, Terminal) else ()
+        self.q = len(self.touches)
         self.size = 0                     # residual length, fixed by the first evaluation
         self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
         self.lo = np.array([b[0] for b in problem.bounds], float)
@@ -173,11 +186,22 @@ class _Shooting:
             u[i] = float(law.law_fn(x, p, u[others]))
         return u
 
-    def pieces(self, st: BangBang, p0, dense=False):
-        """Integrate [x; p] interval by interval; [(a, b, y(a), y(b), sol)]."""
+    def pieces(self, st: BangBang, p0, dense=False, touches=()):
+        """Integrate [x; p] interval by interval; [(a, b, y(a), y(b), sol)], y(b) before
+        the costate jump of a touch at b (``touches``: (t_c, ν_c) per touch)."""
         y = np.r_[np.asarray(self.problem.initial, float), p0]
         out, edges = [], _edges(st)
+        jumps = {}
+        for (tc, nu), (_, grad, _) in zip(touches, self.touches):
+            tc = float(min(max(tc, 0.0), st.tf))
+            jumps.setdefault(tc, []).append((nu, grad))
+        if jumps:
+            edges = sorted_union(edges, [t for t in jumps if 0.0 < t < st.tf])
         for a, b in zip(edges[:-1], edges[1:]):
+            if a in jumps and a > 0.0:
+                y = y.copy()
+                for nu, grad in jumps[a]:
+                    y[self.n:] -= nu * np.asarray(grad(*y[:self.n]), float).ravel()
             here = self._interval(st, (a + b) / 2)
 
             def rhs(t, yy, here=here):
@@ -197,14 +221,21 @@ class _Shooting:
             y = sol.y[:, -1]
         return out
 
+    def split(self, z):
+        """(p(0), terminal ν's, [(t_c, ν_c)] of the touches, the structure) of the unknowns."""
+        n, k, q = self.n, self.k, self.q
+        tz = z[n + k:n + k + 2 * q]
+        return (z[:n], z[n:n + k], list(zip(tz[:q], tz[q:])), _with_z(self.st, z[n + k + 2 * q:]))
+
     def residual(self, z) -> np.ndarray:
-        p0, nu, st = z[:self.n], z[self.n:self.n + self.k], _with_z(self.st, z[self.n + self.k:])
+        p0, nu, touches, st = self.split(z)
         try:
-            segs = self.pieces(st, p0)
+            segs = self.pieces(st, p0, touches=touches)
         except (FloatingPointError, ValueError, OverflowError):
             if not self.size:
                 raise
             return np.full(self.size, _FAILED_RESIDUAL)
+        touch_rows = self._touch_rows(segs, touches, st)
         at = {a: ya for a, _, ya, _, _ in segs}
         at[st.tf] = segs[-1][3]
         yf = segs[-1][3]
@@ -219,8 +250,20 @@ class _Shooting:
         at[0.0] = np.r_[x0, p0]
         for i in range(self.problem.m):
             r += self._junctions(st, i, at)
+        r += touch_rows
         self.size = self.size or len(r)
         return np.asarray(r, float)
+
+    def _touch_rows(self, segs, touches, st: BangBang) -> list:
+        """g = 0 and ġ = 0 at each touch, on the state reached before its jump."""
+        ends = {b: yb for _, b, _, yb, _ in segs}
+        out = []
+        for (tc, _), (g, _, gdot) in zip(touches, self.touches):
+            tc = float(min(max(tc, 0.0), st.tf))
+            y = ends.get(tc, segs[0][2] if tc <= 0.0 else segs[-1][3])
+            x = y[:self.n].tolist()
+            out += [float(np.asarray(g(*x), float).ravel()[0]), float(np.asarray(gdot(*x), float).ravel()[0])]
+        return out
 
     def _junctions(self, st: BangBang, i: int, at: dict) -> list:
         """σ_i = 0 at a bang-bang switch; σ_i and its derivatives up to 2q−1 at the start of a
@@ -285,8 +328,9 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     multipliers' guesses.  The interior-arc shooting's callers give it the budget
     ``singular.interior_shoot_seconds`` (the message names the setting)."""
     p0_guess, terminal = p0_guess if isinstance(p0_guess, tuple) else (p0_guess, Terminal())
-    sh = _Shooting(problem, flow, laws, st, tune, terminal.rows)
-    z0 = np.r_[np.asarray(p0_guess, float), np.asarray(terminal.nu0, float).ravel(), st.z()]
+    sh = _Shooting(problem, flow, laws, st, tune, terminal)
+    z0 = np.r_[np.asarray(p0_guess, float), np.asarray(terminal.nu0, float).ravel(),
+               np.asarray(terminal.touch_t0, float).ravel(), np.asarray(terminal.touch_nu0, float).ravel(), st.z()]
     sh.deadline = time.perf_counter() + tune.shoot_max_seconds
     try:
         r0 = sh.residual(z0)
@@ -303,13 +347,14 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
     if not err < tune.shoot_tol:
         return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
-    p0, out = res.x[:problem.n], _with_z(st, res.x[problem.n + sh.k:])
+    p0, nu, touches, out = sh.split(res.x)
     sh.deadline = None
-    pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True)]
+    pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True, touches=touches)]
     interior = tuple(i for i, law in laws.items() if getattr(law, "interior", False))
     angles = tuple(i for i in interior if laws[i].angle)
     return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err, interior=interior,
-                          angles=angles, nu=tuple(float(v) for v in res.x[problem.n:problem.n + sh.k])), ""
+                          angles=angles, nu=tuple(float(v) for v in nu),
+                          touches=tuple((float(t), float(v)) for t, v in touches)), ""
 
 
 def _budget_key(laws: dict) -> str:

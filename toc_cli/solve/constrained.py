@@ -585,23 +585,31 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
 
 
 def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
-    """Interior arcs (toc_cli.model.interior) with terminal constraints, on a problem without
-    path constraints: the shooting of toc_cli.finish.singular_finish with the active
-    terminal constraints' multipliers ν among its unknowns and p(tf) = Σ ν_j ∇ψ_j on the
-    states not fixed at tf (Bryson & Ho eq. 2.7.12); an active inequality ψ ≤ 0 needs
-    ν ≥ 0.  (None, why) where it does not apply or fails."""
+    """Interior arcs (toc_cli.model.interior) with terminal constraints, and path
+    constraints on the states touched at points: the shooting of
+    toc_cli.finish.singular_finish with the active terminal constraints' multipliers ν
+    among its unknowns and p(tf) = Σ ν_j ∇ψ_j on the states not fixed at tf (Bryson & Ho
+    eq. 2.7.12), an active inequality ψ ≤ 0 needing ν ≥ 0; and per touch point of a
+    state constraint g ≤ 0 (:func:`_touch_points`) its time and multiplier, with
+    p(t_c+) = p(t_c−) − ν_c ∇g, g = ġ = 0 there and ν_c ≥ 0 (Bryson & Ho §3.11).
+    (None, why) where it does not apply or fails."""
     from ..candidates.evaluate import evaluate_singular
     from ..finish.singular_finish import read_interior
     from ..model.flow import Flow
     from ..model.interior import interior_laws
     from ..model.pmp import is_affine_in_u
 
-    if problem.path_constraints or is_affine_in_u(problem) or d.p is None:
+    if is_affine_in_u(problem) or d.p is None:
+        return None, ""
+    touched = _touch_points(problem, d, tn) if problem.path_constraints else ([], (), (), ())
+    if touched is None:
         return None, ""
     laws = interior_laws(problem)
     if not laws:
         return None, ""
     active, terminal = _active_terminal(problem, d, tn)
+    touch_cons, fns, t0s, nu0s = touched
+    terminal = replace(terminal, touches=fns, touch_t0=t0s, touch_nu0=nu0s)
     flow = Flow(problem, tn.roundoff)
     read = read_interior(problem, *d.piecewise(tn.structure.samples), d.tf, laws, tn.structure)
     budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
@@ -610,7 +618,54 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
     rows.append(CandidateRow.of(cand))
     if cand.singular is None:
         return None, cand.reason
-    return _interior_final(problem, cand, active, tn, rows), ""
+    return _interior_final(problem, cand, active, tn, rows, touch_cons), ""
+
+
+def _touch_points(problem: Problem, d, tn):
+    """The touch points of the path constraints the direct solution shows, or None where
+    it shows anything else: a path constraint on the controls, a state constraint held
+    over ``constraints.held_run`` intervals (a boundary arc), or one of order 1 near 0.
+    A touch is a mesh point where g is a local maximum within ``constraints.touch`` of its
+    scale from 0; its time guess is that point's, its multiplier's the direct costate's
+    jump across it projected on ∇g.  Returns (constraints, (g, ∇g, ġ) functions, times,
+    multipliers), one entry per touch."""
+    from ..cache import compiled
+    from ..finish.constrained import NoBoundaryLaw, time_derivatives
+    from ..lazy import sympy as sp
+
+    u = set(problem.u_syms)
+    xs = list(problem.x_syms)
+    cons, fns, t0s, nu0s = [], [], [], []
+    N = d.x.shape[1]
+    for c in problem.path_constraints:
+        gfun = compiled(xs, c.g, "numpy", cse=False)
+        g = np.array([float(np.asarray(gfun(*d.x[:, k]), float).ravel()[0]) for k in range(N)]) / c.scale
+        near = g >= -tn.constraints.touch
+        if not near.any():
+            continue
+        if c.uses(u):
+            return None
+        try:
+            derivs = time_derivatives(problem, c.g)
+        except NoBoundaryLaw:
+            return None
+        run = max((len(r) for r in "".join("1" if v else "0" for v in near).split("0")), default=0)
+        if len(derivs) < 3 or run > tn.constraints.held_run:
+            return None                       # order 1, or a boundary arc: not a touch point
+        grad = compiled(xs, [sp.diff(c.g, x) for x in xs], "numpy", cse=False)
+        gdot = compiled(xs, derivs[1], "numpy", cse=False)
+        peaks = [k for k in range(N) if near[k] and (k == 0 or g[k] >= g[k - 1]) and (k == N - 1 or g[k] >= g[k + 1])]
+        for k in peaks:
+            if k == 0 or k == N - 1:
+                return None                   # at an end: not an interior point constraint
+            gr = np.asarray(grad(*d.x[:, k]), float).ravel()
+            jump = d.p[:, k + 1] - d.p[:, k - 1]
+            nu = float(max(-(jump @ gr) / max(gr @ gr, 1e-300), 0.0))
+            cons.append(c)
+            fns.append((gfun, grad, gdot))
+            t0s.append(float(d.t[k]))
+            nu0s.append(nu)
+    return cons, tuple(fns), tuple(t0s), tuple(nu0s)
 
 
 def _active_terminal(problem: Problem, d, tn):
@@ -637,20 +692,25 @@ def _active_terminal(problem: Problem, d, tn):
     return active, Terminal(tuple(fns), tuple(float(v) for v in nu0))
 
 
-def _interior_final(problem: Problem, cand, active, tn, rows) -> Final:
+def _interior_final(problem: Problem, cand, active, tn, rows, touched=()) -> Final:
     """The shooting's answer as the Final: the constraints on its replay, the sign of each
-    active inequality's ν."""
+    active inequality's ν and of each touch point's (``touched``: its constraints)."""
     from .result import SingularArcsAnswer
 
-    rep, nu = cand.replay, cand.singular.nu
+    rep, nu, touches = cand.replay, cand.singular.nu, cand.singular.touches
     reports = check_constraints(problem, rep.grid, rep.grid_x, cand.control, cand.tf)
     wrong = [c.text for c, v in zip(active, nu) if not c.equality and v < -1e-9]
-    reports = tuple(replace(r, multiplier=_sign_text(r, active, nu)) for r in reports)
+    wrong += [c.text for c, (_, v) in zip(touched, touches) if v < -1e-9]
+    reports = tuple(replace(r, multiplier=_sign_text(r, active, nu) or _touch_text(r, touched, touches))
+                    for r in reports)
     failures = list(cand.necessary.failures) + [f"the multiplier of {w!r} is negative" for w in wrong]
-    verified = rep.verified(tn.verify) and _terminal_ok(reports)
+    verified = (rep.verified(tn.verify) and _terminal_ok(reports)
+                and worst_violation(reports) <= tn.constraints.violation_tol)
+    notes = ["terminal constraints: p(tf) = Σ ν ∇ψ, ν ≥ 0 on the active inequalities"] if active else []
+    if touched:
+        notes.append("touch points: p(t+) = p(t−) − ν ∇g, g = ġ = 0, ν ≥ 0")
     nec = replace(cand.necessary, consistent=cand.necessary.consistent and not wrong, failures=tuple(failures),
-                  reason=(cand.necessary.reason + "; " if cand.necessary.reason else "")
-                  + "terminal constraints: p(tf) = Σ ν ∇ψ, ν ≥ 0 on the active inequalities")
+                  reason="; ".join([cand.necessary.reason, *notes] if cand.necessary.reason else notes))
     st = cand.singular.structure
     return Final(tf=float(cand.tf), source=cand.source, finish=FinishStatus.OK, finish_reason="",
                  answer=SingularArcsAnswer(cand.singular, cand.control), replay=rep, necessary=nec,
@@ -664,6 +724,13 @@ def _sign_text(report, active, nu) -> str:
         if c.key == report.key and c.text == report.text and report.final:
             return f"nu = {v:.6g}" + ("" if c.equality else (" >= 0" if v >= -1e-9 else " < 0 (wrong sign)"))
     return report.multiplier
+
+
+def _touch_text(report, touched, touches) -> str:
+    got = [f"touch at t = {t:.6g}, nu = {v:.6g}" + (" >= 0" if v >= -1e-9 else " < 0 (wrong sign)")
+           for c, (t, v) in zip(touched, touches) if c.key == report.key and c.text == report.text
+           and not report.final]
+    return "; ".join(got) or report.multiplier
 
 
 def _terminal_ok(reports) -> bool:
