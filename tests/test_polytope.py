@@ -117,3 +117,19 @@ def test_a_diamond_moving_along_its_face_is_a_non_unique_optimum():
     assert s["status"] == "converged", s["message"]
     assert s["tf"] == pytest.approx(np.sqrt(6), rel=1e-9)
     assert s["terminal_miss"] <= 1e-8 and s["max_violation"] <= 1e-9
+
+
+def test_a_face_arc_whose_control_must_vary_along_it():
+    """[-1, 1]² cut by ux + uy <= 1, moving at (0.5, −0.5) from the origin to rest at
+    (1.5, 1).  s = x + y starts at rest with s'' = ux + uy in [−2, 1]: at least
+    sqrt(3·2.5) = sqrt(7.5) to move it 2.5, and d = x − y has slack, so the control on the
+    face ux + uy = 1 is non-unique, but no constant on it brings d to rest at 0.5 in
+    time (one constant per arc finished 2.3e-3 above the optimum, and was reported
+    converged).  With more constants along the face arc the finish reaches sqrt(7.5)."""
+    p = problem_from_text(PLANE.format(name="halfplane", constraints='["ux + uy <= 1"]', X=1.5, Y=1)
+                          .replace("vx: 0, vy: 0}\nfinal", "vx: 0.5, vy: -0.5}\nfinal"))
+    assert p.initial == (0.0, 0.0, 0.5, -0.5)
+    s = _solve(p)
+    assert s["status"] == "converged", s["message"]
+    assert s["tf"] == pytest.approx(np.sqrt(7.5), rel=1e-9)
+    assert s["terminal_miss"] <= 1e-8 and s["max_violation"] <= 1e-9

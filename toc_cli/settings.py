@@ -514,6 +514,9 @@ class ConstraintTuning:
     #: within ``vertex_snap`` of its range (in every control) of a vertex of its polytope is
     #: at that vertex; farther from every vertex, its interval is no arc.
     vertex_snap: float = 0.25
+    #: The face reading is also tried with each arc of free constants split into 2 … this
+    #: many arcs, each with its own (a non-unique control that has to vary along its face).
+    face_pieces: int = 4
     #: A state constraint with |g| <= ``held`` × its scale at both ends of ``held_run`` or
     #: more consecutive mesh intervals is ridden there (a boundary arc).
     held: float = 1e-6

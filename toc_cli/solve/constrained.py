@@ -83,7 +83,8 @@ class DirectAnswer:
 
 
 def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | None = None,
-              free: bool = False, vertex: bool = False, face: bool = False) -> tuple[list[Arc], np.ndarray]:
+              free: bool = False, vertex: bool = False, face: bool = False,
+              pieces: int = 1) -> tuple[list[Arc], np.ndarray]:
     """The arc sequence and durations the direct solution ``d`` shows: on each mesh interval
     every control at a bound (within ``constraints.at_bound`` of its range) or off it; where
     controls are off their bounds, as many of the nearest-to-active constraints ride.  A
@@ -101,7 +102,11 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | N
     problem's toc_cli.finish.constrained.Laws (derived once per solve; built when not given).
     ``vertex``: each interval's control is the nearest vertex of its control polytope
     (:func:`_vertex_reads`); ``face``: the face of the polytope it is on, with free
-    constants along the face (:func:`_face_reads`)."""
+    constants along the face (:func:`_face_reads`).  ``pieces``: each arc with free
+    constants is split into that many equal arcs, each with constants of its own (a
+    non-unique control on a face may have to vary along it to meet the target: one
+    constant per arc is a restriction the junction-time problem can be stationary in
+    above the optimum)."""
     from ..settings import DEFAULT
 
     tune = tune or DEFAULT.constraints
@@ -111,10 +116,10 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | N
     if vertex or face:
         reads = (_vertex_reads if vertex else _face_reads)(problem, d, gs, held, laws, tune)
     else:
-        reads = [(_interval_arc(problem, d, k, gs, held[k], tune, snap, free), float(d.t[k + 1] - d.t[k]))
+        reads = [(_interval_arc(problem, d, k, gs, held[k], tune, snap, free), float(d.t[k + 1] - d.t[k]), k)
                  for k in range(d.u.shape[1])]
     arcs, durs, pending, sums, weights = [], [], 0.0, [], []
-    for k, (arc, h) in enumerate(reads):
+    for arc, h, k in reads:
         if arc is None:                      # half to each neighbour
             if durs:
                 durs[-1] += h / 2
@@ -136,6 +141,11 @@ def read_arcs(problem: Problem, d, tune=None, snap: bool = False, laws: Laws | N
         raise SolveError("the direct candidate shows no arc the finish can take")
     arcs = [a.with_values([np.clip(sums[k][i] / weights[k], *problem.bounds[i]) for i in a.free]) if a.free else a
             for k, a in enumerate(arcs)]
+    if pieces > 1:
+        if not any(a.free for a in arcs):
+            raise SolveError("no arc with free constants to split")
+        split = [(a, h / pieces) for a, h in zip(arcs, durs) for _ in range(pieces if a.free else 1)]
+        arcs, durs = [a for a, _ in split], [h for _, h in split]
     return arcs, np.array(durs, float)
 
 
@@ -189,9 +199,11 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
 
 def _arcs(problem: Problem, d, tn, rows, final, why):
     """The junction-time finish of the arcs as read, then with the controls off their
-    bounds snapped to them, then with those controls free constants (non-unique).  A
-    reading's proven answer ends the search unless its tf is above the direct candidate's
-    (then :func:`_against_direct` judges it, and the next reading may do better)."""
+    bounds snapped to them, then with those controls free constants (non-unique); for a
+    control polytope, at its vertices, then on its faces (with more constants along each
+    face arc where the face reading finished but did not end the search).  A reading's
+    proven answer ends the search unless its tf is above the direct candidate's (then
+    :func:`_against_direct` judges it, and the next reading may do better)."""
     ct = tn.constraints
     laws = Laws(problem)
     tried = []
@@ -200,9 +212,14 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
     if _polytope(problem):
         readings += [({"vertex": True}, "controls at the vertices of their polytope"),
                      ({"face": True}, "controls on the faces of their polytope, free along them")]
+        readings += [({"face": True, "pieces": k}, f"the same with {k} constants along each face arc")
+                     for k in range(2, ct.face_pieces + 1)]
+    face_finished = False                # the split face readings follow a finished face reading
     for how, name in readings:
         if final is not None and final.proven and final.tf <= d.tf * (1 + ct.refute_rtol):
             break
+        if how.get("pieces", 1) > 1 and not face_finished:
+            continue
         try:
             arcs, durs = read_arcs(problem, d, ct, laws=laws, **how)
             if arcs in tried:
@@ -212,6 +229,7 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
             why = "; ".join(w for w in (why, fin.reason and f"{name}: {fin.reason}") if w)
         except SolveError as exc:
             fin, why = None, "; ".join(w for w in (why, f"{name}: {exc}") if w)
+        face_finished = face_finished or bool(how.get("face") and fin is not None and fin.ok)
         if fin is not None and fin.ok and (final is None or fin.solution.tf < final.tf * (1 - 1e-9)):
             if final is not None:
                 _set_aside(rows, final.tf, "a later reading of the arcs is faster")
@@ -331,8 +349,16 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
         if not d2.ok:
             return unchanged()
         cand = _direct_final(problem, d2, tn, [], "", source=TIGHTENED)
-    if not cand.verified or d2 is d:
+    if not cand.verified:
         return unchanged()
+    if d2 is d:                          # the direct control itself holds every constraint
+        if final is None or not d.tf < final.tf * (1 - ct.refute_rtol):
+            return unchanged()
+        _set_aside(rows, final.tf, "slower than a feasible control")
+        why = (f"the finished arcs end at tf = {final.tf:.10g}, slower than the direct candidate's own control "
+               f"(tf = {d.tf:.10g}), which meets the target and holds every constraint in the replay: the "
+               f"arcs are not the optimum's")
+        return _labelled(own, rows, why), why
     margin = float(np.max(margins))
     rows.append(CandidateRow(source=TIGHTENED, tf=float(d2.tf), verified=True,
                              terminal_miss=float(cand.replay.terminal_miss), necessary="not checked",
@@ -428,7 +454,7 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool,
 
 
 def _vertex_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list:
-    """Per mesh interval (the arc, its length), the arc the nearest vertex of the control
+    """Per mesh interval (the arc, its length, the interval), the arc the nearest vertex of the control
     polytope at the interval's mid-state is (toc_cli.model.polytope): where f is affine in
     u, the minimizer of H over the bounds and the constraints affine in u is a vertex
     (Bryson & Ho §3.10), and a vertex where constraints couple the controls (u1 + u2 ≤ 1)
@@ -449,19 +475,22 @@ def _vertex_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list
     for k in range(d.u.shape[1]):
         h = float(d.t[k + 1] - d.t[k])
         if held[k]:
-            out.append((_interval_arc(problem, d, k, gs, held[k], tune, True), h))
+            out.append((_interval_arc(problem, d, k, gs, held[k], tune, True), h, k))
             continue
         A, b = rows_at(laws.g, 0.5 * (d.x[:, k] + d.x[:, k + 1]), problem.m, which)
         key = (A.tobytes(), b.tobytes())
         if key not in cache:
             cache[key] = vertices(lo, hi, A, b, which)
         v, dist = nearest(cache[key], d.u[:, k], lo, hi)
-        out.append((Arc(v.at_bound, v.riding) if v is not None and dist <= tune.vertex_snap else None, h))
+        if v is None or dist > tune.vertex_snap:
+            out.append((None, h, k))
+            continue
+        out.append((Arc(v.at_bound, v.riding), h, k))
     return out
 
 
 def _face_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list:
-    """Per mesh interval (the arc, its length), the face of the control polytope the direct
+    """Per mesh interval (the arc, its length, the interval), the face of the control polytope the direct
     control is on: its controls at a bound (``at_bound``) fixed there, as many of the others
     as the constraints active there (``active``, independent in those controls) given by
     them, the rest free constants that the junction-time problem chooses.  Where the
@@ -480,7 +509,7 @@ def _face_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list:
     for k in range(d.u.shape[1]):
         h = float(d.t[k + 1] - d.t[k])
         if held[k]:
-            out.append((_interval_arc(problem, d, k, gs, held[k], tune, False, True), h))
+            out.append((_interval_arc(problem, d, k, gs, held[k], tune, False, True), h, k))
             continue
         u = d.u[:, k]
         tol = tune.at_bound * (hi - lo)
@@ -502,7 +531,7 @@ def _face_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list:
                 given.append(i)
         loose = tuple(i for i in off if i not in given)
         fixed = [0.0 if i in loose else v for i, v in enumerate(fixed)]
-        out.append((Arc(tuple(fixed), tuple(sorted(riding)), loose), h))
+        out.append((Arc(tuple(fixed), tuple(sorted(riding)), loose), h, k))
     return out
 
 
