@@ -13,14 +13,21 @@ import pytest
 @pytest.mark.slow
 def test_sigterm_mid_solve_keeps_result(problems_dir, tmp_path):
     out = tmp_path / "dsm.h5"
+    # the verbatim Fig. 1 loop with a small step: about 1450 BVP solves (12 s on a quiet
+    # 2-core machine), so the signal at 4 s falls well inside it whatever the machine's speed
     proc = subprocess.Popen([sys.executable, "-m", "toc_cli.commands.cli", "solve",
                              str(problems_dir / "double_spring_mass.yaml"), "--quiet", "-o", str(out),
-                             "--strategy", "paper"],
+                             "--strategy", "paper", "--set", "solver.delta=0.002", "--set", "solver.alpha=0.0001"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(7)                      # well inside the verbatim Fig. 1 loop (93 BVP solves, > 15 s)
-    assert proc.poll() is None, "the solve finished before the signal"
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
+    try:
+        time.sleep(4)
+        assert proc.poll() is None, "the solve finished before the signal"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()             # the pipes closed, whatever happened above
     assert proc.returncode == 130, err
     assert out.exists()
     with h5py.File(out) as h5:
