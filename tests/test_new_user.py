@@ -57,10 +57,14 @@ def test_a_converged_message_is_not_loop_jargon():
 def test_a_timeout_in_the_loop_says_what_the_result_is(tmp_path):
     """A time limit that stops the loop: its last feasible tf is the result, and the words
     say so (not 'no solution', not 'no answer')."""
-    r, s = _solve(ROOT / "problems" / "double_spring_mass.yaml", "--time-limit", "0.6", tmp_path=tmp_path)
+    # the verbatim Fig. 1 loop with a small step (about 1450 BVP solves, 12 s on a quiet
+    # 2-core machine), so a 2 s limit falls inside the loop whatever the machine's speed
+    r, s = _solve(ROOT / "problems" / "double_spring_mass.yaml", "--strategy", "paper",
+                  "--set", "solver.delta=0.002", "--set", "solver.alpha=0.0001",
+                  "--time-limit", "2", tmp_path=tmp_path)
     assert s["status"] == "timeout" and r.returncode == 1
     if s["tf"] is None:
-        pytest.skip("the machine did not reach the first feasible solve in 0.6 s")
+        pytest.skip("the machine did not reach the first feasible solve in 2 s")
     assert "last feasible tf" in s["message"] and "not verified" in s["message"]
     assert "no solution" not in r.stderr and "no answer" not in s["message"]
 
