@@ -128,9 +128,15 @@ def _solver_children(parent_pid):
 def test_killed_worker_is_retried(tmp_path):
     d = tmp_path / "p"
     d.mkdir()
-    shutil.copy(PROBLEMS / "harmonic_oscillator.yaml", d)
+    # the verbatim Fig. 1 loop with a small step (about 950 BVP solves, 5 s on a quiet 2-core
+    # machine), so the kill falls inside the solve whatever the machine's speed
+    text = (PROBLEMS / "harmonic_oscillator.yaml").read_text()
+    assert "\nsolver:\n" in text
+    (d / "harmonic_oscillator.yaml").write_text(
+        text.replace("\nsolver:\n", "\nsolver:\n  delta: 0.01\n  alpha: 0.001\n"))
     out = tmp_path / "out"
-    proc = subprocess.Popen([*toc_cmd(), "batch", str(d), "-o", str(out), "--workers", "1"],
+    proc = subprocess.Popen([*toc_cmd(), "batch", str(d), "-o", str(out), "--workers", "1",
+                             "--strategy", "paper"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     killed = None
     deadline = time.time() + 60
