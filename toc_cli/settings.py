@@ -392,9 +392,13 @@ class DirectTuning:
     min_tf: float = 1e-3
     #: Start the time-optimal NLP from the fixed-tf minimum-energy NLP's solution at each
     #: guess's tf (a feasibility phase; the guess itself where that NLP does not solve
-    #: within ``energy_max_iter`` iterations).  On for constrained problems.
+    #: within ``energy_max_iter`` iterations or ``energy_max_seconds``).  On for constrained
+    #: problems.  The seconds bound a guess on which IPOPT's linear algebra degenerates (a
+    #: bead's straight line at v = 0, where ∂f/∂θ = 0 on every node: each restoration
+    #: step refactored for 0.5 s, and the phase ran into max_seconds, 69 s).
     energy_first: bool = False
     energy_max_iter: int = 150
+    energy_max_seconds: float = 5.0
     #: With ``energy_first``: the best solution's tf lowered by δ while the fixed-tf
     #: minimum-energy NLP has a solution there (Fig. 1 on the direct NLP): δ from
     #: ``descent``, divided by ``descent_beta`` on a failure, until δ <= ``descent_min``.

@@ -323,12 +323,13 @@ class _Transcription:
         self.lo, self.hi = lo, hi
         self.w0 = None
 
-    def _nlpsol(self, name: str, nlp: dict, max_iter: int):
+    def _nlpsol(self, name: str, nlp: dict, max_iter: int, max_seconds: float | None = None):
         import casadi as ca
 
         return ca.nlpsol(name, "ipopt", nlp, {"print_time": False, "expand": True, "ipopt": {
             "print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": self.tune.tol,
-            "max_cpu_time": self.tune.max_seconds, "bound_relax_factor": self.tune.bound_relax}})
+            "max_cpu_time": self.tune.max_seconds if max_seconds is None else max_seconds,
+            "bound_relax_factor": self.tune.bound_relax}})
 
     def feasible_start(self) -> str:
         """Replace the guess by the fixed-tf minimum-energy NLP's solution at the guess's tf
@@ -340,7 +341,8 @@ class _Transcription:
         shortens the motion.  Returns "" when the guess was replaced, else why not (the
         guess is kept)."""
         if self._energy is None:                     # built on first use (constrained problems)
-            self._energy = self._nlpsol("energy", {**self._nlp, "f": self._energy_f}, self.tune.energy_max_iter)
+            self._energy = self._nlpsol("energy", {**self._nlp, "f": self._energy_f}, self.tune.energy_max_iter,
+                                        min(self.tune.energy_max_seconds, self.tune.max_seconds))
         sol, why = self._run(self._energy, tf_min=self.w0[0], tf_max=self.w0[0])
         if sol is not None:
             self.w0 = np.asarray(sol["x"], float).ravel()
