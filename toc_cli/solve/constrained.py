@@ -189,12 +189,54 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
         return _outcome(problem, final, "", t0, "the loop did not run: the direct candidate's interior arcs are "
                                                "proven (an angle control, which the loop's linear-model control "
                                                "law cannot represent)")
+    if final is not None and kept and _violated(final, ct) > ct.violation_tol:
+        d, why = _reseeded(problem, d, kept[0], rows, final, _violated(final, ct))
+        final, more = _interior(problem, d, tn, rows) if d.tf < rows[0].tf else (None, "")
+        if final is not None and _violated(final, ct) > ct.violation_tol:
+            rows[-1] = replace(rows[-1], reason="violates a path constraint")
+            final = None
+        why = "; ".join(w for w in (why, more) if w)
     final, why = _arcs(problem, d, tn, rows, final, why)
     if problem.path_constraints and kept:
         final, why = _against_direct(problem, d, kept[0], tn, rows, final, why)
     if final is None:
         final = _direct_final(problem, d, tn, rows, why)
     return _outcome(problem, final, why, t0, "the loop does not run on a constrained problem")
+
+
+def _violated(final: Final, ct) -> float:
+    """The worst violation of a path constraint (of its scale) by ``final``'s replay."""
+    return worst_violation([r for r in final.constraints if not r.final])
+
+
+def _reseeded(problem: Problem, d, tr, rows, final: Final, worst: float):
+    """An interior-arc answer that violates a path constraint is no answer: the shooting
+    has no boundary arc, and from a direct solution that keeps away from the constraint
+    (a slower local minimum of the NLP) it ends at the unconstrained extremal.  Its motion
+    meets the target faster, though, and seeds the direct NLP once more (its controls at
+    the mesh intervals' midpoints, an angle wrapped into its bounds, its replayed states).
+    Returns (the faster of the two direct solutions, why the answer was set aside)."""
+    _set_aside(rows, final.tf, "violates a path constraint")
+    why = (f"the interior-arc answer (tf = {final.tf:.10g}) violates a path constraint by {worst:.1e} of its "
+           f"scale: the optimum rides it on a boundary arc, which the interior-arc shooting does not model")
+    if not final.tf < d.tf or final.replay.grid_x is None:
+        return d, why
+    N, n, tf = tr.tune.intervals, problem.n, float(final.tf)
+    s = np.linspace(0.0, 1.0, N + 1)
+    ug = np.atleast_2d(final.answer.controls((s[:-1] + s[1:]) / 2 * tf))
+    for i, (lo, hi) in enumerate(problem.bounds):
+        if hi - lo >= 2 * np.pi * (1 - 1e-12):              # an angle's full turn: wrap, do not clip
+            ug[i] = lo + np.mod(ug[i] - lo, 2 * np.pi)
+    grid, gx = np.asarray(final.replay.grid, float), np.asarray(final.replay.grid_x, float)
+    tr.set_guess(tf, lambda q: np.array([np.interp(np.asarray(q) * tf, grid, gx[i]) for i in range(n)]), ug)
+    d2 = tr.solve("the interior-arc answer's motion", time.perf_counter())
+    if not d2.ok:
+        return d, f"{why}; the direct NLP from its motion: {d2.reason}"
+    rows.append(CandidateRow(source="direct", tf=float(d2.tf), verified=False, terminal_miss=float("nan"),
+                             necessary="not checked", accepted=False,
+                             reason="from the interior-arc answer's motion, read for its arcs",
+                             seconds=float(d2.seconds)))
+    return (d2, why) if d2.tf < d.tf * (1 - 1e-9) else (d, why)
 
 
 def _arcs(problem: Problem, d, tn, rows, final, why):
@@ -328,7 +370,7 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     is the fallback answer in place of the direct candidate's violating one.  Returns
     (final, why)."""
     ct = tn.constraints
-    if final is not None and not (final.proven and final.tf > d.tf * (1 + ct.refute_rtol)):
+    if final is not None and not final.tf > d.tf * (1 + ct.refute_rtol):
         return final, why
     own = cand = _direct_final(problem, d, tn, [], "")
     d2 = d
@@ -630,9 +672,13 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
 
     if is_affine_in_u(problem) or d.p is None:
         return None, ""
-    touched = _touch_points(problem, d, tn) if problem.path_constraints else ([], (), (), ())
+    touched = _touch_points(problem, d, tn) if problem.path_constraints else None
     if touched is None:
-        return None, ""
+        # no touch points (or none the shooting models: a boundary arc, an order-1 or a
+        # mixed constraint): the shooting without them, whose answer holds the constraints
+        # only where none is active; one that violates them seeds the direct NLP again
+        # (solve_direct_first)
+        touched = ([], (), (), ())
     laws = interior_laws(problem)
     if not laws:
         return None, ""
