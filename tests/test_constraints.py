@@ -379,6 +379,44 @@ def test_a_turning_thrust_touches_a_keep_out_disk_at_one_point():
     np.testing.assert_allclose((after - before)[4:], [0.0, 2 * nu, 0.0, 0.0], atol=1e-6 * max(1.0, nu))
 
 
+ZERMELO_CEILING = """name: zermelo_ceiling
+states: [x, y]
+controls: [theta]
+dynamics: {x: cos(theta) - y, y: sin(theta)}
+bounds: {theta: [-pi, pi]}
+constraints: ["y <= 0.7"]
+initial: {x: 3.5, y: -1.8}
+final: {x: 0, y: 0}
+solver: {tf0: 10}
+"""
+
+
+def test_an_interior_arc_answer_that_crosses_a_constraint_is_set_aside_and_seeds_the_direct_nlp():
+    """Zermelo's ship in its shear current (problems/zermelo.yaml) kept below y = 0.7, which
+    the free optimum (tests/analytic.zermelo_optimum, 5.26493) crosses, up to y = 0.91.  The
+    direct NLP from its own guesses ends at 6.317 on a route below y = 0; the interior-arc
+    shooting from it ends at the free optimum, which violates the constraint by 0.24: it is
+    set aside, and its motion seeds the NLP again, which rides y = 0.7.  An independent
+    Hermite–Simpson collocation (CasADi, the constraint at every node and midpoint) gives
+    5.3024683 on 200 and 400 intervals, from a straight line and from toc's motion alike.
+    The boundary arc between interior arcs is not finished: the answer is the NLP's
+    control, within its mesh's error.  (Before: 5.26493, the violating extremal, reported
+    as unverified because 'the replay misses the target'.)"""
+    from analytic import zermelo_optimum
+
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    s = make_summary(solve_problem(problem_from_text(ZERMELO_CEILING)), "")
+    free = zermelo_optimum()[0]
+    assert s["status"] in ("converged", "unverified"), s["message"]
+    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
+    assert "misses the target" not in s["message"].split(";")[0]
+    assert 5.3024683 * (1 - 1e-5) < s["tf"] < 5.3024683 * (1 + 1e-4)
+    set_aside = [c for c in s["candidates"] if c["reason"] == "violates a path constraint"]
+    assert set_aside and all(c["tf"] == pytest.approx(free, rel=1e-9) for c in set_aside)
+
+
 def test_the_direct_candidate_starts_from_a_feasible_fixed_tf_solution():
     """The fixed-tf minimum-energy NLP (eq. 11 at the guess's tf) turns the straight line,
     which contradicts the dynamics, into a start that meets the collocation equations, both
