@@ -189,13 +189,14 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
         return _outcome(problem, final, "", t0, "the loop did not run: the direct candidate's interior arcs are "
                                                "proven (an angle control, which the loop's linear-model control "
                                                "law cannot represent)")
-    if final is not None and kept and _violated(final, ct) > ct.violation_tol:
-        d, why = _reseeded(problem, d, kept[0], rows, final, _violated(final, ct))
-        final, more = _interior(problem, d, tn, rows) if d.tf < rows[0].tf else (None, "")
-        if final is not None and _violated(final, ct) > ct.violation_tol:
+    worst = _violated(final) if final is not None and kept else 0.0
+    if worst > ct.violation_tol:
+        seeded, why = _reseeded(d, kept[0], rows, final, worst)
+        final, more = _interior(problem, seeded, tn, rows) if seeded is not d else (None, "")
+        if final is not None and _violated(final) > ct.violation_tol:
             rows[-1] = replace(rows[-1], reason="violates a path constraint")
             final = None
-        why = "; ".join(w for w in (why, more) if w)
+        d, why = seeded, "; ".join(w for w in (why, more) if w)
     final, why = _arcs(problem, d, tn, rows, final, why)
     if problem.path_constraints and kept:
         final, why = _against_direct(problem, d, kept[0], tn, rows, final, why)
@@ -204,31 +205,35 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
     return _outcome(problem, final, why, t0, "the loop does not run on a constrained problem")
 
 
-def _violated(final: Final, ct) -> float:
+def _violated(final: Final) -> float:
     """The worst violation of a path constraint (of its scale) by ``final``'s replay."""
     return worst_violation([r for r in final.constraints if not r.final])
 
 
-def _reseeded(problem: Problem, d, tr, rows, final: Final, worst: float):
+def _reseeded(d, tr, rows, final: Final, worst: float):
     """An interior-arc answer that violates a path constraint is no answer: the shooting
     has no boundary arc, and from a direct solution that keeps away from the constraint
     (a slower local minimum of the NLP) it ends at the unconstrained extremal.  Its motion
-    meets the target faster, though, and seeds the direct NLP once more (its controls at
-    the mesh intervals' midpoints, an angle wrapped into its bounds, its replayed states).
-    Returns (the faster of the two direct solutions, why the answer was set aside)."""
+    meets the target faster, though, and seeds the direct NLP once more (its replayed
+    states, its controls at the mesh intervals' midpoints, each angle wrapped into its
+    bounds).  Returns (the faster of the two direct solutions, why the answer was set aside)."""
+    from types import SimpleNamespace
+
+    from ..candidates.direct import warm_start_guess
+
     _set_aside(rows, final.tf, "violates a path constraint")
     why = (f"the interior-arc answer (tf = {final.tf:.10g}) violates a path constraint by {worst:.1e} of its "
            f"scale: the optimum rides it on a boundary arc, which the interior-arc shooting does not model")
     if not final.tf < d.tf or final.replay.grid_x is None:
         return d, why
-    N, n, tf = tr.tune.intervals, problem.n, float(final.tf)
-    s = np.linspace(0.0, 1.0, N + 1)
-    ug = np.atleast_2d(final.answer.controls((s[:-1] + s[1:]) / 2 * tf))
-    for i, (lo, hi) in enumerate(problem.bounds):
-        if hi - lo >= 2 * np.pi * (1 - 1e-12):              # an angle's full turn: wrap, do not clip
-            ug[i] = lo + np.mod(ug[i] - lo, 2 * np.pi)
-    grid, gx = np.asarray(final.replay.grid, float), np.asarray(final.replay.grid_x, float)
-    tr.set_guess(tf, lambda q: np.array([np.interp(np.asarray(q) * tf, grid, gx[i]) for i in range(n)]), ug)
+    grid = np.asarray(final.replay.grid, float)
+    motion = SimpleNamespace(tf=float(final.tf), t=grid, x=np.asarray(final.replay.grid_x, float),
+                             u=np.atleast_2d(final.answer.controls(grid)))      # angles unwrapped
+    tf, xg, ug = warm_start_guess(motion, tr.tune.intervals)
+    for i in final.answer.singular.angles:                # wrapped after the interpolation
+        lo = tr.problem.bounds[i][0]
+        ug[i] = lo + np.mod(ug[i] - lo, 2 * np.pi)
+    tr.set_guess(tf, xg, ug)
     d2 = tr.solve("the interior-arc answer's motion", time.perf_counter())
     if not d2.ok:
         return d, f"{why}; the direct NLP from its motion: {d2.reason}"
@@ -672,13 +677,11 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
 
     if is_affine_in_u(problem) or d.p is None:
         return None, ""
-    touched = _touch_points(problem, d, tn) if problem.path_constraints else None
-    if touched is None:
-        # no touch points (or none the shooting models: a boundary arc, an order-1 or a
-        # mixed constraint): the shooting without them, whose answer holds the constraints
-        # only where none is active; one that violates them seeds the direct NLP again
-        # (solve_direct_first)
-        touched = ([], (), (), ())
+    # without touch points (or none the shooting models: a boundary arc, an order-1 or a
+    # mixed constraint) the shooting runs without them: its answer holds the constraints
+    # only where none is active, and one that violates them seeds the direct NLP again
+    # (solve_direct_first)
+    touched = (_touch_points(problem, d, tn) if problem.path_constraints else None) or ([], (), (), ())
     laws = interior_laws(problem)
     if not laws:
         return None, ""
