@@ -45,6 +45,37 @@ def test_a_job_without_follow_up_is_joined_after_its_value():
     assert job._proc is None
 
 
+def _collected(pid: int, seconds: float = 20.0) -> bool:
+    """Whether the child ``pid`` was collected by someone else (the job's reaping thread)
+    within ``seconds``: waitpid then has no such child.  A zombie nobody collected is
+    collected here instead, and the answer is False."""
+    import time
+
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            done, _ = os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            return True
+        if done:
+            return False
+        time.sleep(0.01)
+    return False
+
+
+def test_a_finished_or_cancelled_child_is_collected_without_the_parent_waiting_for_it():
+    # the parent does not wait for the child's exit after its last value (its teardown
+    # takes a while after an NLP), but the child is still collected: no zombie is left
+    job = Background(_pid_and, 5, then=_double, then_failed=lambda r: ("failed", r))
+    pid = job._proc.pid
+    assert job.result()[1] == 5 and job.follow_up()[1] == 10
+    assert job._proc is None and _collected(pid)
+    job = Background(_pid_and, 5, then=_double, then_failed=lambda r: ("failed", r))
+    pid = job._proc.pid
+    job.cancel()
+    assert _collected(pid)
+
+
 def _triple(v):
     return os.getpid(), 3 * v[1]
 

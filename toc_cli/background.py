@@ -118,14 +118,14 @@ class Background:
     def cancel(self) -> None:
         if self._proc is not None:
             self._proc.kill()
-            self._proc.join()
+            _reap(self._proc)
             self._proc = None
         if self._state in ("waiting", "first"):
             self._state = "done"
 
     def _finish(self) -> None:
         if self._proc is not None:
-            self._proc.join()
+            _reap(self._proc)
             self._proc = None
         self._state = "done"
 
@@ -142,6 +142,18 @@ class Background:
         except BaseException:
             self.cancel()
             raise
+
+
+def _reap(proc) -> None:
+    """Wait for a child that has sent its last value (or was killed) on a thread of its own.
+    The kernel's teardown of a child that has imported casadi and solved an NLP (its memory
+    mappings) takes 0.1–0.3 s after its ``os._exit``; nothing the parent does depends on it,
+    so the parent does not wait for it.  The thread only collects the exit status."""
+    import threading
+
+    if proc.exitcode is not None:               # gone already (this also collects it)
+        return
+    threading.Thread(target=proc.join, daemon=True, name="toc-reap").start()
 
 
 def forks() -> bool:
