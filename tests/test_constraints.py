@@ -391,30 +391,66 @@ solver: {tf0: 10}
 """
 
 
-def test_an_interior_arc_answer_that_crosses_a_constraint_is_set_aside_and_seeds_the_direct_nlp():
+def test_an_interior_arc_answer_that_crosses_a_constraint_seeds_the_direct_nlp_and_the_boundary_arc_is_shot():
     """Zermelo's ship in its shear current (problems/zermelo.yaml) kept below y = 0.7, which
     the free optimum (tests/analytic.zermelo_optimum, 5.26493) crosses, up to y = 0.91.  The
     direct NLP from its own guesses ends at 6.317 on a route below y = 0; the interior-arc
     shooting from it ends at the free optimum, which violates the constraint by 0.24: it is
-    set aside, and its motion seeds the NLP again, which rides y = 0.7.  An independent
-    Hermite–Simpson collocation (CasADi, the constraint at every node and midpoint) gives
-    5.3024683 on 200 and 400 intervals, from a straight line and from toc's motion alike.
-    The boundary arc between interior arcs is not finished: the answer is the NLP's
-    control, within its mesh's error.  (Before: 5.26493, the violating extremal, reported
-    as unverified because 'the replay misses the target'.)"""
-    from analytic import zermelo_optimum
+    set aside, and its motion seeds the NLP again, which rides y = 0.7.  That boundary arc
+    (order 1: ẏ = sin θ) is shot between the interior arcs, and the answer is exact against
+    the quadrature of tests/analytic.zermelo_ceiling_optimum (5.302468295140), its entry,
+    exit and ν included; an independent Hermite–Simpson collocation gave 5.3024683.
+    (Before: the NLP's control, unverified, 2.3e-5 above; before that 5.26493, the
+    violating extremal, as 'the replay misses the target'.)"""
+    from analytic import zermelo_ceiling_optimum, zermelo_optimum
 
     from toc_cli.io.summary import make_summary
     from toc_cli.solve.pipeline import solve_problem
 
     s = make_summary(solve_problem(problem_from_text(ZERMELO_CEILING)), "")
     free = zermelo_optimum()[0]
-    assert s["status"] in ("converged", "unverified"), s["message"]
+    tf, t1, t2, nu = zermelo_ceiling_optimum(0.7)
+    assert s["status"] == "converged", s["message"]
     assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
-    assert "misses the target" not in s["message"].split(";")[0]
-    assert 5.3024683 * (1 - 1e-5) < s["tf"] < 5.3024683 * (1 + 1e-4)
+    assert s["tf"] == pytest.approx(tf, rel=1e-10)
     set_aside = [c for c in s["candidates"] if c["reason"] == "violates a path constraint"]
     assert set_aside and all(c["tf"] == pytest.approx(free, rel=1e-9) for c in set_aside)
+    (con,) = s["constraints"]
+    a, b = (float(v) for v in con["multiplier"].split("[")[1].split("]")[0].split(","))
+    assert a == pytest.approx(t1, abs=1e-5) and b == pytest.approx(t2, abs=1e-5)
+    assert float(con["multiplier"].split("nu = ")[1]) == pytest.approx(nu, rel=1e-5)
+
+
+ZERMELO_DISK = """name: zermelo_disk
+states: [x, y]
+controls: [theta]
+dynamics: {x: cos(theta) - y, y: sin(theta)}
+bounds: {theta: [-pi, pi]}
+constraints: ["(x - 3)**2 + (y - 0.75)**2 >= 0.09"]
+initial: {x: 3.5, y: -1.8}
+final: {x: 0, y: 0}
+solver: {tf0: 10}
+"""
+
+
+@pytest.mark.slow
+def test_a_boundary_arc_along_a_keep_out_disk_is_shot_and_its_other_side_tried():
+    """Zermelo's ship around a disk that the free optimum crosses.  The direct NLP ends on
+    the slower side of it (5.4538); its boundary arc along the circle (the heading turns
+    along it: the boundary control is solved at every point) is shot and proven at 5.37129,
+    a local extremal.  The free extremal from the same costate is faster and crosses the
+    disk; its motion seeds the NLP, which passes on the other side, and that arc, shot,
+    is the answer: 5.2849537, where an independent Hermite–Simpson collocation from toc's
+    motion gives 5.2849544 (N = 400; its own error is about 1e-6)."""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    s = make_summary(solve_problem(problem_from_text(ZERMELO_DISK)), "")
+    assert s["status"] == "converged", s["message"]
+    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
+    assert s["tf"] == pytest.approx(5.2849544, rel=1e-6)
+    assert any(c["reason"].startswith("slower than the extremal") for c in s["candidates"])
+    assert "boundary arc on" in s["constraints"][0]["multiplier"]
 
 
 def test_the_direct_candidate_starts_from_a_feasible_fixed_tf_solution():

@@ -277,7 +277,7 @@ def evaluate_singular(problem: Problem, flow: Flow, start, laws: dict, *, source
                          necessary=NecessaryConditions.unchecked(why), accepted=False, reason=why,
                          seconds=time.perf_counter() - t0, kind="singular")
     st, control = ans.structure, answer_control(problem, flow, laws, ans)
-    breaks = sorted(float(x) for sw in st.switches for x in sw)
+    breaks = ans.junctions()
     rep = replay(problem, control, st.tf, breaks=breaks, tune=tuning.verify,
                  grid=sorted_union(np.linspace(0.0, st.tf, tuning.verify.grid_points), breaks))
     nec = check_singular(problem, flow, laws, ans, tuning.verify)

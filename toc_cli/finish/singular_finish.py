@@ -28,8 +28,9 @@ u minimizing H on bang arcs, Kelley's generalized Legendre–Clebsch quantity
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -60,6 +61,74 @@ class Terminal:
     touches: tuple = ()
     touch_t0: tuple = ()
     touch_nu0: tuple = ()
+    #: boundary arcs of order-1 state constraints (:class:`Ride`), with the guesses
+    #: (entry, exit, ν at the entry) of each
+    rides: tuple = ()
+    ride_z0: tuple = ()
+
+
+@dataclass(frozen=True)
+class Ride:
+    """A boundary arc of a state constraint S(x) ≤ 0 of order 1 ridden by control i, an
+    interior-law control (Bryson & Ho 1975, §3.11, eqs 3.11.3–3.11.6, with the constraint's
+    first derivative S⁽¹⁾(x, u) = ∇S·f adjoined on the arc):
+
+    * on the arc u_i solves S⁽¹⁾(x, u_i) = 0, by Newton from its value a moment before
+      (from the unconstrained law's value at the entry: the control is continuous);
+    * ṗ = −H_x − μ ∂S⁽¹⁾/∂x with μ = −(∂H/∂u_i) / (∂S⁽¹⁾/∂u_i), so that ∂(H + μS⁽¹⁾)/∂u_i = 0;
+    * at the entry t₁: S = 0 (tangency) and p(t₁⁺) = p(t₁⁻) − ν∇S, ν an unknown;
+      ∂H/∂u_i(x, p(t₁⁻), u_i) = 0 there (H is continuous: the unconstrained minimizer
+      reaches the boundary control);
+    * at the exit t₂: ∂H/∂u_i = 0 (μ(t₂) = 0, the control leaves continuously);
+    * μ ≥ 0 on the arc (then ν = μ(t₁⁺) ≥ 0 too).
+
+    Three unknowns (t₁, t₂, ν) for three conditions.  The costate of the direct-adjoining
+    form, λ = p + μ∇S, is continuous and minimizes H on the arc as elsewhere, which is how
+    the answer is checked (:func:`check_singular`).
+
+    ``S``, ``grad``: x → S, ∇S; ``s1``: (x, u) → [S⁽¹⁾, ∂S⁽¹⁾/∂u_i]; ``s1x``: (x, u) →
+    ∂S⁽¹⁾/∂x; ``ref``: the direct candidate's control on the arc (a start where the
+    entry's law gives none); ``text``: the constraint as written."""
+
+    control: int
+    text: str
+    S: object
+    grad: object
+    s1: object
+    s1x: object
+    ref: float
+    bounds: tuple
+    angle: bool
+
+    def root(self, x, u, start: float) -> float:
+        """u_i with S⁽¹⁾(x, u) = 0 by Newton from ``start`` (an angle's steps are kept under
+        half a radian, so that it stays on the nearest root); FloatingPointError when it
+        does not converge, or, for a control that is not an angle, leaves its bounds."""
+        i, v = self.control, float(start)
+        uu = list(u)
+        for _ in range(_RIDE_NEWTON):
+            uu[i] = v
+            s, su = (float(w) for w in self.s1(*x, *uu))
+            if not (math.isfinite(s) and math.isfinite(su)) or abs(su) < _RIDE_FLAT * (1.0 + abs(s)):
+                raise FloatingPointError(f"the boundary control of {self.text!r} is not defined here")
+            step = s / su
+            if self.angle:
+                step = max(-0.5, min(0.5, step))
+            v -= step
+            if abs(step) <= 4e-16 * (1.0 + abs(v)) or abs(s) <= 1e-15:
+                break
+        else:
+            raise FloatingPointError(f"the boundary control of {self.text!r} did not converge")
+        lo, hi = self.bounds
+        if not self.angle and not lo - 1e-9 * (hi - lo) <= v <= hi + 1e-9 * (hi - lo):
+            raise FloatingPointError(f"the boundary control of {self.text!r} leaves its bounds")
+        return v
+
+
+#: A boundary arc's μ above −this counts as ≥ 0 (round-off of the shooting's costate).
+_MU_TOL = 1e-8
+#: Newton steps of a boundary control, and the slope ∂S⁽¹⁾/∂u_i below which it is undefined.
+_RIDE_NEWTON, _RIDE_FLAT = 40, 1e-12
 
 
 def _edges(st: BangBang) -> np.ndarray:
@@ -99,6 +168,16 @@ class SingularAnswer:
     nu: tuple = ()
     #: The touch points of state constraints: (time, multiplier) per touch.
     touches: tuple = ()
+    #: The boundary arcs: (entry, exit, ν, the control at the entry) per arc, and their
+    #: :class:`Ride` laws.
+    rides: tuple = ()
+    ride_laws: tuple = field(default=(), compare=False)
+
+    def junctions(self) -> list:
+        """Every time where the control changes law: the switches, the touch points and the
+        rides' entries and exits (the replay's break points)."""
+        return sorted({float(x) for sw in self.structure.switches for x in sw}
+                      | {float(t) for t, _ in self.touches} | {float(v) for a, b, *_ in self.rides for v in (a, b)})
 
     def state_costate(self, t: float) -> np.ndarray:
         for a, b, sol in self.pieces:
@@ -160,6 +239,12 @@ class _Shooting:
         # control, so H is continuous and the control too)
         self.touches = tuple(terminal.touches) if isinstance(terminal, Terminal) else ()
         self.q = len(self.touches)
+        # boundary arcs (:class:`Ride`): unknowns (t₁, t₂, ν) per arc after the touches'
+        self.rides = tuple(terminal.rides) if isinstance(terminal, Terminal) else ()
+        self.r = len(self.rides)
+        self.spans: list = []             # [(t₁, t₂, ν)] of the rides at the current unknowns
+        self._last: dict = {}             # per ride: its boundary control a moment before
+        self.entries: dict = {}           # per ride: its boundary control at the entry
         self.size = 0                     # residual length, fixed by the first evaluation
         self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
         self.lo = np.array([b[0] for b in problem.bounds], float)
@@ -173,44 +258,107 @@ class _Shooting:
         return self._at(*self._interval(st, t_mid), x, p)
 
     def _interval(self, st: BangBang, t_mid: float):
-        """(the arc values, the controls given by their law) on the interval containing t_mid:
-        fixed along an interval, so found once per interval, not at every right-hand side."""
+        """(the arc values, the controls given by their law, the ride or None) on the
+        interval containing t_mid: fixed along an interval, so found once per interval, not
+        at every right-hand side."""
         arcs = [_arc_at(st, i, t_mid) for i in range(self.problem.m)]
         base = np.array([st.values[i][k] for i, k in enumerate(arcs)], float)
-        return base, [(i, self.laws[i], self.others[i]) for i, k in enumerate(arcs) if self.kinds[i][k] == "singular"]
+        ride = next((k for k, (a, b, _) in enumerate(self.spans) if a < t_mid < b), None)
+        return base, [(i, self.laws[i], self.others[i]) for i, k in enumerate(arcs) if self.kinds[i][k] == "singular"], ride
 
-    @staticmethod
-    def _at(base, varying, x, p) -> np.ndarray:
+    def _at(self, base, varying, ride, x, p) -> np.ndarray:
         u = base.copy()
+        ri = self.rides[ride].control if ride is not None else -1
         for i, law, others in varying:                  # in index order: a law may use an earlier one
-            u[i] = float(law.law_fn(x, p, u[others]))
+            if i != ri:
+                u[i] = float(law.law_fn(x, p, u[others]))
+        if ride is not None:
+            rd = self.rides[ride]
+            start = self._last.get(ride)
+            first = start is None
+            if first:
+                start = self._entry_control(rd, x, p, u)
+            u[ri] = self._last[ride] = rd.root(x, u, start)
+            if first:
+                self.entries[ride] = float(u[ri])
         return u
 
-    def pieces(self, st: BangBang, p0, dense=False, touches=()):
+    def _entry_control(self, rd: Ride, x, p, u) -> float:
+        """Where the boundary control's Newton starts at a ride's entry: the unconstrained
+        law's value there (the control is continuous), else the direct candidate's."""
+        law = self.laws.get(rd.control)
+        if law is None:
+            return rd.ref
+        try:
+            v = float(law.law_fn(x, p, u[self.others[rd.control]]))
+        except (ValueError, ArithmeticError):
+            return rd.ref
+        if rd.angle and math.isfinite(v):          # the branch of the unwrapped reference
+            v += 2 * math.pi * round((rd.ref - v) / (2 * math.pi))
+        return v if math.isfinite(v) else rd.ref
+
+    def _mu(self, ride: int, x, p, u) -> float:
+        """The ride's multiplier μ = −(∂H/∂u_i) / (∂S⁽¹⁾/∂u_i) at (x, p, u)."""
+        rd = self.rides[ride]
+        i = rd.control
+        hu = self.laws[i].derivatives(x, p, u[i], u[self.others[i]])[0]
+        return -hu / float(rd.s1(*x, *u)[1])
+
+    def _hu(self, ride: int, st: BangBang, t: float, x, p, start=None) -> float:
+        """∂H/∂u_i at the boundary control of the ride at (x, p), time t."""
+        rd = self.rides[ride]
+        base, varying, _ = self._interval(st, t)
+        u = self._at(base, varying, None, x, p)
+        v = rd.root(x, u, self._entry_control(rd, x, p, u) if start is None else start)
+        u[rd.control] = v
+        i = rd.control
+        return self.laws[i].derivatives(x, p, v, u[self.others[i]])[0]
+
+    def set_spans(self, st: BangBang, rides) -> None:
+        """The rides' (t₁, t₂, ν) at the current unknowns, clipped to 0 ≤ t₁ ≤ t₂ ≤ tf."""
+        spans = []
+        for t1, t2, nu in rides:
+            t1 = float(min(max(t1, 0.0), st.tf))
+            spans.append((t1, float(min(max(t2, t1), st.tf)), float(nu)))
+        self.spans = spans
+
+    def pieces(self, st: BangBang, p0, dense=False, touches=(), rides=()):
         """Integrate [x; p] interval by interval; [(a, b, y(a), y(b), sol)], y(b) before
-        the costate jump of a touch at b (``touches``: (t_c, ν_c) per touch)."""
+        the costate jump of a touch at b (``touches``: (t_c, ν_c) per touch) or of a
+        ride's entry (``rides``: (t₁, t₂, ν) per ride)."""
+        self.set_spans(st, rides)
+        self._last, self.entries = {}, {}
         y = np.r_[np.asarray(self.problem.initial, float), p0]
         out, edges = [], _edges(st)
         jumps = {}
         for (tc, nu), (_, grad, _) in zip(touches, self.touches):
             tc = float(min(max(tc, 0.0), st.tf))
             jumps.setdefault(tc, []).append((nu, grad))
-        if jumps:
-            edges = sorted_union(edges, [t for t in jumps if 0.0 < t < st.tf])
+        for (t1, _, nu), rd in zip(self.spans, self.rides):
+            jumps.setdefault(t1, []).append((nu, rd.grad))
+        extra = [t for t in jumps if 0.0 < t < st.tf] + [b for _, b, _ in self.spans if 0.0 < b < st.tf]
+        if extra:
+            edges = sorted_union(edges, extra)
         for a, b in zip(edges[:-1], edges[1:]):
             if a in jumps and a > 0.0:
                 y = y.copy()
                 for nu, grad in jumps[a]:
                     y[self.n:] -= nu * np.asarray(grad(*y[:self.n]), float).ravel()
             here = self._interval(st, (a + b) / 2)
+            ride = here[2]
 
-            def rhs(t, yy, here=here):
+            def rhs(t, yy, here=here, ride=ride):
                 if self.deadline is not None and time.perf_counter() > self.deadline:
                     raise _OverBudget
                 yl = yy.tolist()                  # Python floats once, for every compiled call
                 x, p = yl[:self.n], yl[self.n:]
-                fv, J = self.flow.f_fx(x, self._at(*here, x, p).tolist(), ())
-                return np.concatenate((fv, -J.T @ yy[self.n:]))
+                u = self._at(*here, x, p)
+                ul = u.tolist()
+                fv, J = self.flow.f_fx(x, ul, ())
+                pdot = -J.T @ yy[self.n:]
+                if ride is not None:              # −μ ∂S⁽¹⁾/∂x on the boundary arc
+                    pdot = pdot - self._mu(ride, x, p, u) * np.asarray(self.rides[ride].s1x(*x, *ul), float)
+                return np.concatenate((fv, pdot))
             rtol = self.tune.shoot_rtol
             sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol,
                             atol=self.tune.shoot_atol_ratio * rtol,
@@ -222,20 +370,23 @@ class _Shooting:
         return out
 
     def split(self, z):
-        """(p(0), terminal ν's, [(t_c, ν_c)] of the touches, the structure) of the unknowns."""
-        n, k, q = self.n, self.k, self.q
+        """(p(0), terminal ν's, [(t_c, ν_c)] of the touches, [(t₁, t₂, ν)] of the rides, the
+        structure) of the unknowns."""
+        n, k, q, r = self.n, self.k, self.q, self.r
         tz = z[n + k:n + k + 2 * q]
-        return (z[:n], z[n:n + k], list(zip(tz[:q], tz[q:])), _with_z(self.st, z[n + k + 2 * q:]))
+        rz = np.asarray(z[n + k + 2 * q:n + k + 2 * q + 3 * r], float).reshape(r, 3)
+        return (z[:n], z[n:n + k], list(zip(tz[:q], tz[q:])), [tuple(v) for v in rz],
+                _with_z(self.st, z[n + k + 2 * q + 3 * r:]))
 
     def residual(self, z) -> np.ndarray:
-        p0, nu, touches, st = self.split(z)
+        p0, nu, touches, rides, st = self.split(z)
         try:
-            segs = self.pieces(st, p0, touches=touches)
-        except (FloatingPointError, ValueError, OverflowError):
+            segs = self.pieces(st, p0, touches=touches, rides=rides)
+            touch_rows = self._touch_rows(segs, touches, st) + self._ride_rows(segs, st)
+        except (FloatingPointError, ValueError, OverflowError, ZeroDivisionError):
             if not self.size:
                 raise
             return np.full(self.size, _FAILED_RESIDUAL)
-        touch_rows = self._touch_rows(segs, touches, st)
         at = {a: ya for a, _, ya, _, _ in segs}
         at[st.tf] = segs[-1][3]
         yf = segs[-1][3]
@@ -246,7 +397,8 @@ class _Shooting:
             r.append(float(psi(*yf[:self.n])))
         r += [yf[self.n + i] - pf[i] for i, v in enumerate(self.problem.final) if v is None]
         x0 = np.asarray(self.problem.initial, float)
-        r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * _edges(st)[1], x0, p0), ()))
+        first = min([_edges(st)[1]] + [a for a, _, _ in self.spans if a > 0.0])
+        r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * first, x0, p0), ()))
         at[0.0] = np.r_[x0, p0]
         for i in range(self.problem.m):
             r += self._junctions(st, i, at)
@@ -263,6 +415,21 @@ class _Shooting:
             y = ends.get(tc, segs[0][2] if tc <= 0.0 else segs[-1][3])
             x = y[:self.n].tolist()
             out += [float(np.asarray(g(*x), float).ravel()[0]), float(np.asarray(gdot(*x), float).ravel()[0])]
+        return out
+
+    def _ride_rows(self, segs, st: BangBang) -> list:
+        """Per ride: S = 0 and ∂H/∂u_i = 0 at its entry (on the state and costate before the
+        jump), ∂H/∂u_i = 0 at its exit."""
+        ends = {b: yb for _, b, _, yb, _ in segs}
+        out = []
+        for k, ((t1, t2, _), rd) in enumerate(zip(self.spans, self.rides)):
+            y1 = ends.get(t1, segs[0][2] if t1 <= 0.0 else segs[-1][3])
+            y2 = ends.get(t2, segs[0][2] if t2 <= 0.0 else segs[-1][3])
+            x1, p1 = y1[:self.n].tolist(), y1[self.n:]
+            out.append(float(np.asarray(rd.S(*x1), float).ravel()[0]))
+            out.append(self._hu(k, st, max(t1 - 1e-12 * st.tf, 0.0), x1, p1))
+            x2, p2 = y2[:self.n].tolist(), y2[self.n:]
+            out.append(self._hu(k, st, min(t2 + 1e-12 * st.tf, st.tf), x2, p2, start=self._last.get(k)))
         return out
 
     def _junctions(self, st: BangBang, i: int, at: dict) -> list:
@@ -330,7 +497,8 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     p0_guess, terminal = p0_guess if isinstance(p0_guess, tuple) else (p0_guess, Terminal())
     sh = _Shooting(problem, flow, laws, st, tune, terminal)
     z0 = np.r_[np.asarray(p0_guess, float), np.asarray(terminal.nu0, float).ravel(),
-               np.asarray(terminal.touch_t0, float).ravel(), np.asarray(terminal.touch_nu0, float).ravel(), st.z()]
+               np.asarray(terminal.touch_t0, float).ravel(), np.asarray(terminal.touch_nu0, float).ravel(),
+               np.asarray(terminal.ride_z0, float).ravel(), st.z()]
     sh.deadline = time.perf_counter() + tune.shoot_max_seconds
     try:
         r0 = sh.residual(z0)
@@ -347,14 +515,16 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     err = float(np.max(np.abs(res.fun))) if res.fun.size else 0.0
     if not err < tune.shoot_tol:
         return None, f"the singular-arc shooting did not converge (residual {err:.1e})"
-    p0, nu, touches, out = sh.split(res.x)
+    p0, nu, touches, rides, out = sh.split(res.x)
     sh.deadline = None
-    pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True, touches=touches)]
+    pieces = [(a, b, sol) for a, b, _, _, sol in sh.pieces(out, p0, dense=True, touches=touches, rides=rides)]
     interior = tuple(i for i, law in laws.items() if getattr(law, "interior", False))
     angles = tuple(i for i in interior if laws[i].angle)
+    spans = tuple((a, b, v, sh.entries.get(k, sh.rides[k].ref)) for k, (a, b, v) in enumerate(sh.spans))
     return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err, interior=interior,
                           angles=angles, nu=tuple(float(v) for v in nu),
-                          touches=tuple((float(t), float(v)) for t, v in touches)), ""
+                          touches=tuple((float(t), float(v)) for t, v in touches), rides=spans,
+                          ride_laws=sh.rides), ""
 
 
 def _budget_key(laws: dict) -> str:
@@ -364,12 +534,32 @@ def _budget_key(laws: dict) -> str:
 
 def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer):
     """u(t) of the answer: bounds on bang arcs, u^s(x(t), p(t)) of the shooting on singular ones."""
-    sh = _Shooting(problem, flow, laws, ans.structure)
+    sh = _Shooting(problem, flow, laws, ans.structure, terminal=Terminal(rides=ans.ride_laws))
+    sh.set_spans(ans.structure, [(a, b, v) for a, b, v, _ in ans.rides])
+    sh._last = {k: float(u) for k, (_, _, _, u) in enumerate(ans.rides)}   # on from the entry
 
     def control(t):
         y = ans.state_costate(float(t))
         return sh.controls(ans.structure, float(t), y[:problem.n], y[problem.n:])
     return control
+
+
+def _ride_costate(problem: Problem, laws: dict, ans: SingularAnswer, t, X, P, U):
+    """(P with λ = p + μ∇S on each ride, the least μ on the rides): the costate of the
+    direct-adjoining form, continuous, minimizing H on a boundary arc as elsewhere
+    (:class:`Ride`); μ from the shooting's costate."""
+    P = P.copy()
+    least = np.inf
+    for (a, b, _, _), rd in zip(ans.rides, ans.ride_laws):
+        i = rd.control
+        others = [problem.controls.index(str(o)) for o in laws[i].others]
+        for k in np.flatnonzero((t > a) & (t < b)):
+            x, u = X[:, k].tolist(), U[:, k]
+            hu = laws[i].derivatives(x, P[:, k], u[i], u[others])[0]
+            mu = -hu / float(rd.s1(*x, *u.tolist())[1])
+            least = min(least, mu)
+            P[:, k] = P[:, k] + mu * np.asarray(rd.grad(*x), float).ravel()
+    return P, least
 
 
 def check_singular(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer,
@@ -383,5 +573,15 @@ def check_singular(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer
     control = answer_control(problem, flow, laws, ans)
     U = np.array([control(tk) for tk in t]).T
     if any(getattr(law, "interior", False) for law in laws.values()):
-        return interior_conditions(problem, flow, st, (t, Y[:problem.n], Y[problem.n:], U), laws, tune)
+        P, least = (_ride_costate(problem, laws, ans, t, Y[:problem.n], Y[problem.n:], U) if ans.rides
+                    else (Y[problem.n:], np.inf))
+        nec = interior_conditions(problem, flow, st, (t, Y[:problem.n], P, U), laws, tune)
+        if not ans.rides:
+            return nec
+        text = f"boundary arcs: least μ = {least:.3g}" if np.isfinite(least) else "boundary arcs"
+        failures = list(nec.failures)
+        if np.isfinite(least) and not least >= -_MU_TOL:
+            failures.append(f"the multiplier μ of a boundary arc is {least:.2g} (it must be ≥ 0)")
+        return replace(nec, consistent=not failures, failures=tuple(failures),
+                       reason="; ".join(r for r in (nec.reason, text) if r))
     return conditions(problem, flow, st, (t, Y[:problem.n], Y[problem.n:], U, np.zeros((0, t.size))), tune)

@@ -183,6 +183,8 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
                          necessary="not checked", accepted=False, reason="read for its arcs",
                          seconds=float(d.seconds))]
     final, why = _interior(problem, d, tn, rows)
+    if final is not None and final.proven and problem.path_constraints and kept and _has_events(final):
+        d, final, why = _other_side(problem, d, kept[0], tn, rows, final, why)
     if not required:
         if final is None or not final.proven:
             return None
@@ -203,6 +205,45 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
     if final is None:
         final = _direct_final(problem, d, tn, rows, why)
     return _outcome(problem, final, why, t0, "the loop does not run on a constrained problem")
+
+
+def _has_events(final: Final) -> bool:
+    """``final`` is a shooting's answer with touch points or boundary arcs."""
+    sg = getattr(final.answer, "singular", None)
+    return bool(sg is not None and (sg.touches or sg.rides))
+
+
+def _other_side(problem: Problem, d, tr, tn, rows, final: Final, why: str):
+    """A proven answer with touch points or boundary arcs is an extremal of the homotopy
+    class of the direct solution it was read from: the direct NLP's local minimum may
+    pass a keep-out zone on its slower side.  The free extremal shot from the same
+    direct costate (no path constraint modeled) may pass on the other: where it is
+    faster and violates a constraint its motion seeds the direct NLP once more
+    (:func:`_reseeded`), whose touch points and boundary arcs are shot in turn; the
+    faster proven answer that holds every constraint is kept.  Returns (d, final, why)."""
+    ct = tn.constraints
+    free, _ = _interior(problem, d, tn, rows, events=False)
+    if free is None or not free.tf < final.tf * (1 - ct.refute_rtol):
+        if free is not None:
+            _set_aside(rows, free.tf, "the free extremal is not faster than the answer")
+        return d, replace(final, candidates=tuple(rows)), why
+    worst = _violated(free)
+    if not worst > ct.violation_tol:
+        if free.proven:                    # faster, holds every constraint: the answer
+            _set_aside(rows, final.tf, "slower than the free extremal, which holds every constraint")
+            return d, replace(free, candidates=tuple(rows)), why
+        return d, replace(final, candidates=tuple(rows)), why
+    seeded, _ = _reseeded(d, tr, rows, free, worst)
+    if seeded is d:
+        return d, replace(final, candidates=tuple(rows)), why
+    other, more = _interior(problem, seeded, tn, rows)
+    if (other is not None and other.proven and not _violated(other) > ct.violation_tol
+            and other.tf < final.tf * (1 - ct.refute_rtol)):
+        _set_aside(rows, final.tf, "slower than the extremal from the free extremal's motion")
+        return seeded, replace(other, candidates=tuple(rows)), why
+    if other is not None:
+        _set_aside(rows, other.tf, "not faster than the first answer" if other.proven else "not proven")
+    return d, replace(final, candidates=tuple(rows)), why
 
 
 def _violated(final: Final) -> float:
@@ -660,7 +701,7 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
                  seconds=float(fin.seconds), constraints=reports)
 
 
-def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
+def _interior(problem: Problem, d, tn, rows, events: bool = True) -> tuple[Final | None, str]:
     """Interior arcs (toc_cli.model.interior) with terminal constraints, and path
     constraints on the states touched at points: the shooting of
     toc_cli.finish.singular_finish with the active terminal constraints' multipliers ν
@@ -668,7 +709,8 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
     eq. 2.7.12), an active inequality ψ ≤ 0 needing ν ≥ 0; and per touch point of a
     state constraint g ≤ 0 (:func:`_touch_points`) its time and multiplier, with
     p(t_c+) = p(t_c−) − ν_c ∇g, g = ġ = 0 there and ν_c ≥ 0 (Bryson & Ho §3.11).
-    (None, why) where it does not apply or fails."""
+    (None, why) where it does not apply or fails.  ``events`` False: no touch point or
+    boundary arc (the free extremal from the direct costate, :func:`_other_side`)."""
     from ..candidates.evaluate import evaluate_singular
     from ..finish.singular_finish import read_interior
     from ..model.flow import Flow
@@ -681,13 +723,13 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
     # mixed constraint) the shooting runs without them: its answer holds the constraints
     # only where none is active, and one that violates them seeds the direct NLP again
     # (solve_direct_first)
-    touched = (_touch_points(problem, d, tn) if problem.path_constraints else None) or ([], (), (), ())
     laws = interior_laws(problem)
     if not laws:
         return None, ""
+    touched = (_touch_points(problem, d, tn, laws) if problem.path_constraints and events else None) or _NO_EVENTS
     active, terminal = _active_terminal(problem, d, tn)
-    touch_cons, fns, t0s, nu0s = touched
-    terminal = replace(terminal, touches=fns, touch_t0=t0s, touch_nu0=nu0s)
+    terminal = replace(terminal, touches=touched.fns, touch_t0=touched.t0, touch_nu0=touched.nu0,
+                       rides=touched.rides, ride_z0=touched.ride_z0)
     flow = Flow(problem, tn.roundoff)
     read = read_interior(problem, *d.piecewise(tn.structure.samples), d.tf, laws, tn.structure)
     budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
@@ -696,17 +738,38 @@ def _interior(problem: Problem, d, tn, rows) -> tuple[Final | None, str]:
     rows.append(CandidateRow.of(cand))
     if cand.singular is None:
         return None, cand.reason
-    return _interior_final(problem, cand, active, tn, rows, touch_cons), ""
+    return _interior_final(problem, cand, active, tn, rows, touched.cons, touched.ride_cons), ""
 
 
-def _touch_points(problem: Problem, d, tn):
-    """The touch points of the path constraints the direct solution shows, or None where
-    it shows anything else: a path constraint on the controls, a state constraint held
-    over ``constraints.held_run`` intervals (a boundary arc), or one of order 1 near 0.
+@dataclass(frozen=True)
+class _Events:
+    """The touch points and boundary arcs of the path constraints in a direct solution
+    (:func:`_touch_points`): per touch its constraint, (g, ∇g, ġ) functions and guesses of
+    its time and multiplier; per boundary arc its constraint, its
+    toc_cli.finish.singular_finish.Ride and the guesses (entry, exit, ν)."""
+
+    cons: tuple = ()
+    fns: tuple = ()
+    t0: tuple = ()
+    nu0: tuple = ()
+    ride_cons: tuple = ()
+    rides: tuple = ()
+    ride_z0: tuple = ()
+
+
+_NO_EVENTS = _Events()
+
+
+def _touch_points(problem: Problem, d, tn, laws: dict):
+    """The touch points and boundary arcs of the path constraints the direct solution
+    shows (an :class:`_Events`), or None where it shows anything else: a path constraint
+    on the controls, a state constraint of order 2 or more held over
+    ``constraints.held_run`` intervals, or an order-1 one whose boundary control is not a
+    single interior-law control's (:func:`_ride`) or that is active at an end.
     A touch is a mesh point where g is a local maximum within ``constraints.touch`` of its
     scale from 0; its time guess is that point's, its multiplier's the direct costate's
-    jump across it projected on ∇g.  Returns (constraints, (g, ∇g, ġ) functions, times,
-    multipliers), one entry per touch."""
+    jump across it projected on ∇g.  An order-1 constraint near 0 over a run of mesh
+    points is a boundary arc from the run's first point to its last."""
     from ..cache import compiled
     from ..finish.constrained import NoBoundaryLaw, time_derivatives
     from ..lazy import sympy as sp
@@ -714,6 +777,7 @@ def _touch_points(problem: Problem, d, tn):
     u = set(problem.u_syms)
     xs = list(problem.x_syms)
     cons, fns, t0s, nu0s = [], [], [], []
+    ride_cons, rides, ride_z0 = [], [], []
     N = d.x.shape[1]
     for c in problem.path_constraints:
         gfun = compiled(xs, c.g, "numpy", cse=False)
@@ -727,9 +791,18 @@ def _touch_points(problem: Problem, d, tn):
             derivs = time_derivatives(problem, c.g)
         except NoBoundaryLaw:
             return None
+        if len(derivs) == 2:                  # order 1: boundary arcs
+            got = _rides(problem, d, c, derivs, near, laws)
+            if got is None:
+                return None
+            for ride, z0 in got:
+                ride_cons.append(c)
+                rides.append(ride)
+                ride_z0.append(z0)
+            continue
         run = max((len(r) for r in "".join("1" if v else "0" for v in near).split("0")), default=0)
-        if len(derivs) < 3 or run > tn.constraints.held_run:
-            return None                       # order 1, or a boundary arc: not a touch point
+        if run > tn.constraints.held_run:
+            return None                       # a boundary arc of order 2 or more: not modeled
         grad = compiled(xs, [sp.diff(c.g, x) for x in xs], "numpy", cse=False)
         gdot = compiled(xs, derivs[1], "numpy", cse=False)
         peaks = [k for k in range(N) if near[k] and (k == 0 or g[k] >= g[k - 1]) and (k == N - 1 or g[k] >= g[k + 1])]
@@ -743,7 +816,84 @@ def _touch_points(problem: Problem, d, tn):
             fns.append((gfun, grad, gdot))
             t0s.append(float(d.t[k]))
             nu0s.append(nu)
-    return cons, tuple(fns), tuple(t0s), tuple(nu0s)
+    return _Events(tuple(cons), tuple(fns), tuple(t0s), tuple(nu0s), tuple(ride_cons), tuple(rides),
+                   tuple(ride_z0))
+
+
+#: Runs of mesh points on a constraint that are closer than this fraction of the mesh are
+#: one boundary arc (the direct NLP's control can wander off it for a point or two).
+_RIDE_GAP = 0.05
+
+
+def _rides(problem: Problem, d, c, derivs, near, laws: dict):
+    """The boundary arcs of the order-1 state constraint ``c`` (toc_cli.finish.singular_finish.Ride):
+    one per run of mesh points where g is near 0, [(Ride, (entry, exit, ν guess))], or
+    None where they are not modeled: S⁽¹⁾ = ``derivs[1]`` holds a control other than one
+    interior-law control, or a run reaches t = 0 or tf.  The boundary control's reference
+    is the direct control's mean over the run (on the circle for an angle); ν's guess is
+    0 (the direct costate is the continuous one of the direct-adjoining form)."""
+    from ..finish.singular_finish import Ride
+    from ..lazy import sympy as sp
+    from ..model.pmp import scalar_function
+
+    s1 = derivs[1]
+    used = [i for i, us in enumerate(problem.u_syms) if us in s1.free_symbols]
+    if len(used) != 1 or used[0] not in laws:
+        return None
+    i = used[0]
+    xs, us = list(problem.x_syms), list(problem.u_syms)
+    xu = [*xs, *us]
+    S = scalar_function(xs, [c.g])
+    grad = scalar_function(xs, [sp.diff(c.g, x) for x in xs])
+    s1f = scalar_function(xu, [s1, sp.diff(s1, us[i])])
+    s1x = scalar_function(xu, [sp.diff(s1, x) for x in xs])
+    law = laws[i]
+    out, N = [], len(near)
+    k = 0
+    while k < N:
+        if not near[k]:
+            k += 1
+            continue
+        l = k
+        while l + 1 < N and near[l + 1]:
+            l += 1
+        while True:                           # a short gap (a mesh point off the arc) is no exit
+            m = l + 1
+            while m < N and not near[m]:
+                m += 1
+            if m < N and m - l - 1 <= max(_RIDE_GAP * N, 1):
+                l = m
+                while l + 1 < N and near[l + 1]:
+                    l += 1
+            else:
+                break
+        if k == 0 or l == N - 1:
+            return None                       # at an end: not an interior boundary arc
+        seg = d.u[i, k:l] if l > k else d.u[i, k:k + 1]
+        ref = (float(np.angle(np.mean(np.exp(1j * seg)))) if law.angle else float(np.mean(seg)))
+        ride = Ride(control=i, text=c.text, S=S, grad=grad, s1=s1f, s1x=s1x, ref=ref,
+                    bounds=tuple(float(b) for b in problem.bounds[i]), angle=bool(law.angle))
+        out.append((ride, (float(d.t[k]), float(d.t[l]), _ride_nu(problem, d, k, l, grad))))
+        k = l + 1
+    return out
+
+
+def _ride_nu(problem: Problem, d, k: int, l: int, grad) -> float:
+    """The guess of a boundary arc's ν from the direct costate λ over its mesh points k..l.
+    λ is the costate of the direct-adjoining form: λ̇ = −f_xᵀλ − η∇S on the arc, and the
+    shooting's p = λ − μ∇S with μ̇ = −η and μ = 0 at the exit, so ν = μ(t₁⁺) = ∫η dt
+    = −(λ(t₂) − λ(t₁) + ∫f_xᵀλ dt)·∇S / |∇S|² (the trapezoidal rule on the mesh); ≥ 0."""
+    from ..model.flow import Flow
+
+    flow = Flow(problem)
+    acc = np.zeros(problem.n)
+    for j in range(k, l):
+        xm, lm = 0.5 * (d.x[:, j] + d.x[:, j + 1]), 0.5 * (d.p[:, j] + d.p[:, j + 1])
+        _, J = flow.f_fx(xm.tolist(), d.u[:, j].tolist(), ())
+        acc += (np.asarray(J, float).T @ lm) * float(d.t[j + 1] - d.t[j])
+    gr = np.asarray(grad(*d.x[:, k]), float).ravel()
+    nu = -float((d.p[:, l] - d.p[:, k] + acc) @ gr) / max(float(gr @ gr), 1e-300)
+    return max(nu, 0.0) if np.isfinite(nu) else 0.0
 
 
 def _active_terminal(problem: Problem, d, tn):
@@ -770,23 +920,28 @@ def _active_terminal(problem: Problem, d, tn):
     return active, Terminal(tuple(fns), tuple(float(v) for v in nu0))
 
 
-def _interior_final(problem: Problem, cand, active, tn, rows, touched=()) -> Final:
+def _interior_final(problem: Problem, cand, active, tn, rows, touched=(), ridden=()) -> Final:
     """The shooting's answer as the Final: the constraints on its replay, the sign of each
-    active inequality's ν and of each touch point's (``touched``: its constraints)."""
+    active inequality's ν and of each touch point's (``touched``: its constraints), the
+    boundary arcs' entries, exits and ν (``ridden``: their constraints; the sign of μ
+    along them is the necessary conditions')."""
     from .result import SingularArcsAnswer
 
     rep, nu, touches = cand.replay, cand.singular.nu, cand.singular.touches
     reports = check_constraints(problem, rep.grid, rep.grid_x, cand.control, cand.tf)
     wrong = [c.text for c, v in zip(active, nu) if not c.equality and v < -1e-9]
     wrong += [c.text for c, (_, v) in zip(touched, touches) if v < -1e-9]
-    reports = tuple(replace(r, multiplier=_sign_text(r, active, nu) or _touch_text(r, touched, touches))
-                    for r in reports)
+    rides = cand.singular.rides
+    reports = tuple(replace(r, multiplier=_ride_text(r, ridden, rides) or _sign_text(r, active, nu)
+                            or _touch_text(r, touched, touches)) for r in reports)
     failures = list(cand.necessary.failures) + [f"the multiplier of {w!r} is negative" for w in wrong]
     verified = (rep.verified(tn.verify) and _terminal_ok(reports)
                 and worst_violation(reports) <= tn.constraints.violation_tol)
     notes = ["terminal constraints: p(tf) = Σ ν ∇ψ, ν ≥ 0 on the active inequalities"] if active else []
     if touched:
         notes.append("touch points: p(t+) = p(t−) − ν ∇g, g = ġ = 0, ν ≥ 0")
+    if ridden:
+        notes.append("boundary arcs: ġ(x, u) = 0 on them, g = 0 at the entry, μ ≥ 0")
     nec = replace(cand.necessary, consistent=cand.necessary.consistent and not wrong, failures=tuple(failures),
                   reason="; ".join([cand.necessary.reason, *notes] if cand.necessary.reason else notes))
     st = cand.singular.structure
@@ -809,6 +964,12 @@ def _touch_text(report, touched, touches) -> str:
            for c, (t, v) in zip(touched, touches) if c.key == report.key and c.text == report.text
            and not report.final]
     return "; ".join(got) or report.multiplier
+
+
+def _ride_text(report, ridden, rides) -> str:
+    got = [f"boundary arc on [{a:.6g}, {b:.6g}], nu = {v:.6g}" for c, (a, b, v, _) in zip(ridden, rides)
+           if c.key == report.key and c.text == report.text and not report.final]
+    return "; ".join(got)
 
 
 def _terminal_ok(reports) -> bool:
