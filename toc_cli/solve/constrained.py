@@ -182,8 +182,9 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
     rows = [CandidateRow(source="direct", tf=float(d.tf), verified=False, terminal_miss=float("nan"),
                          necessary="not checked", accepted=False, reason="read for its arcs",
                          seconds=float(d.seconds))]
-    final, why = _interior(problem, d, tn, rows)
-    if final is not None and final.proven and problem.path_constraints and kept and _has_events(final):
+    events = _path_events(problem, d, tn)
+    final, why = _interior(problem, d, tn, rows, events)
+    if required and kept and events.modeled and (final is None or final.proven):
         d, final, why = _other_side(problem, d, kept[0], tn, rows, final, why)
     if not required:
         if final is None or not final.proven:
@@ -207,43 +208,50 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
     return _outcome(problem, final, why, t0, "the loop does not run on a constrained problem")
 
 
-def _has_events(final: Final) -> bool:
-    """``final`` is a shooting's answer with touch points or boundary arcs."""
-    sg = getattr(final.answer, "singular", None)
-    return bool(sg is not None and (sg.touches or sg.rides))
-
-
-def _other_side(problem: Problem, d, tr, tn, rows, final: Final, why: str):
+def _other_side(problem: Problem, d, tr, tn, rows, final: Final | None, why: str):
     """A proven answer with touch points or boundary arcs is an extremal of the homotopy
     class of the direct solution it was read from: the direct NLP's local minimum may
     pass a keep-out zone on its slower side.  The free extremal shot from the same
     direct costate (no path constraint modeled) may pass on the other: where it is
     faster and violates a constraint its motion seeds the direct NLP once more
     (:func:`_reseeded`), whose touch points and boundary arcs are shot in turn; the
-    faster proven answer that holds every constraint is kept.  Returns (d, final, why)."""
+    faster proven answer that holds every constraint is kept.  Where the shooting of
+    the touch points and boundary arcs failed (``final`` None) the same is tried, and
+    the faster of the two direct solutions goes on to the junction-time finish.
+    Returns (d, final, why)."""
     ct = tn.constraints
-    free, _ = _interior(problem, d, tn, rows, events=False)
-    if free is None or not free.tf < final.tf * (1 - ct.refute_rtol):
+    bar = final.tf if final is not None else d.tf
+    free, _ = _interior(problem, d, tn, rows, _NO_EVENTS)
+    if free is None or not free.tf < bar * (1 - ct.refute_rtol):
         if free is not None:
             _set_aside(rows, free.tf, "the free extremal is not faster than the answer")
-        return d, replace(final, candidates=tuple(rows)), why
+        return d, _rows(final, rows), why
     worst = _violated(free)
     if not worst > ct.violation_tol:
         if free.proven:                    # faster, holds every constraint: the answer
-            _set_aside(rows, final.tf, "slower than the free extremal, which holds every constraint")
-            return d, replace(free, candidates=tuple(rows)), why
-        return d, replace(final, candidates=tuple(rows)), why
-    seeded, _ = _reseeded(d, tr, rows, free, worst)
+            if final is not None:
+                _set_aside(rows, final.tf, "slower than the free extremal, which holds every constraint")
+            return d, _rows(free, rows), why
+        return d, _rows(final, rows), why
+    seeded, more = _reseeded(d, tr, rows, free, worst)
     if seeded is d:
-        return d, replace(final, candidates=tuple(rows)), why
-    other, more = _interior(problem, seeded, tn, rows)
+        return d, _rows(final, rows), why
+    other, _ = _interior(problem, seeded, tn, rows)
     if (other is not None and other.proven and not _violated(other) > ct.violation_tol
-            and other.tf < final.tf * (1 - ct.refute_rtol)):
-        _set_aside(rows, final.tf, "slower than the extremal from the free extremal's motion")
-        return seeded, replace(other, candidates=tuple(rows)), why
+            and other.tf < bar * (1 - ct.refute_rtol)):
+        if final is not None:
+            _set_aside(rows, final.tf, "slower than the extremal from the free extremal's motion")
+        return seeded, _rows(other, rows), why
     if other is not None:
         _set_aside(rows, other.tf, "not faster than the first answer" if other.proven else "not proven")
-    return d, replace(final, candidates=tuple(rows)), why
+    if final is None:                      # the faster direct solution goes on
+        return seeded, None, "; ".join(w for w in (why, more) if w)
+    return d, _rows(final, rows), why
+
+
+def _rows(final: Final | None, rows) -> Final | None:
+    """``final`` with the candidate rows as they are now."""
+    return None if final is None else replace(final, candidates=tuple(rows))
 
 
 def _violated(final: Final) -> float:
@@ -252,9 +260,10 @@ def _violated(final: Final) -> float:
 
 
 def _reseeded(d, tr, rows, final: Final, worst: float):
-    """An interior-arc answer that violates a path constraint is no answer: the shooting
-    has no boundary arc, and from a direct solution that keeps away from the constraint
-    (a slower local minimum of the NLP) it ends at the unconstrained extremal.  Its motion
+    """An interior-arc answer that violates a path constraint is no answer: shot without
+    the touch points and boundary arcs of the optimum (from a direct solution that keeps
+    away from the constraint, a slower local minimum of the NLP, or as the free extremal
+    of :func:`_other_side`) it ends at the unconstrained extremal.  Its motion
     meets the target faster, though, and seeds the direct NLP once more (its replayed
     states, its controls at the mesh intervals' midpoints, each angle wrapped into its
     bounds).  Returns (the faster of the two direct solutions, why the answer was set aside)."""
@@ -264,7 +273,7 @@ def _reseeded(d, tr, rows, final: Final, worst: float):
 
     _set_aside(rows, final.tf, "violates a path constraint")
     why = (f"the interior-arc answer (tf = {final.tf:.10g}) violates a path constraint by {worst:.1e} of its "
-           f"scale: the optimum rides it on a boundary arc, which the interior-arc shooting does not model")
+           f"scale: the optimum rides or touches it where that answer does not")
     if not final.tf < d.tf or final.replay.grid_x is None:
         return d, why
     grid = np.asarray(final.replay.grid, float)
@@ -701,16 +710,32 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
                  seconds=float(fin.seconds), constraints=reports)
 
 
-def _interior(problem: Problem, d, tn, rows, events: bool = True) -> tuple[Final | None, str]:
+def _path_events(problem: Problem, d, tn) -> "_Events":
+    """The touch points and boundary arcs the interior-arc shooting models in ``d``
+    (:func:`_touch_points`; none where f is affine in u, there are no path constraints,
+    or the direct solution shows something it does not model)."""
+    from ..model.interior import interior_laws
+    from ..model.pmp import is_affine_in_u
+
+    if not problem.path_constraints or is_affine_in_u(problem) or d.p is None:
+        return _NO_EVENTS
+    laws = interior_laws(problem)
+    return (_touch_points(problem, d, tn, laws) if laws else None) or _NO_EVENTS
+
+
+def _interior(problem: Problem, d, tn, rows, events: "_Events | None" = None) -> tuple[Final | None, str]:
     """Interior arcs (toc_cli.model.interior) with terminal constraints, and path
     constraints on the states touched at points: the shooting of
     toc_cli.finish.singular_finish with the active terminal constraints' multipliers ν
     among its unknowns and p(tf) = Σ ν_j ∇ψ_j on the states not fixed at tf (Bryson & Ho
     eq. 2.7.12), an active inequality ψ ≤ 0 needing ν ≥ 0; and per touch point of a
     state constraint g ≤ 0 (:func:`_touch_points`) its time and multiplier, with
-    p(t_c+) = p(t_c−) − ν_c ∇g, g = ġ = 0 there and ν_c ≥ 0 (Bryson & Ho §3.11).
-    (None, why) where it does not apply or fails.  ``events`` False: no touch point or
-    boundary arc (the free extremal from the direct costate, :func:`_other_side`)."""
+    p(t_c+) = p(t_c−) − ν_c ∇g, g = ġ = 0 there and ν_c ≥ 0 (Bryson & Ho §3.11); and per
+    boundary arc of an order-1 state constraint its entry, exit and ν
+    (toc_cli.finish.singular_finish.Ride).
+    (None, why) where it does not apply or fails.  ``events``: the touch points and boundary
+    arcs (:func:`_path_events` by default; ``_NO_EVENTS`` for the free extremal from the
+    direct costate, :func:`_other_side`)."""
     from ..candidates.evaluate import evaluate_singular
     from ..finish.singular_finish import read_interior
     from ..model.flow import Flow
@@ -719,14 +744,14 @@ def _interior(problem: Problem, d, tn, rows, events: bool = True) -> tuple[Final
 
     if is_affine_in_u(problem) or d.p is None:
         return None, ""
-    # without touch points (or none the shooting models: a boundary arc, an order-1 or a
-    # mixed constraint) the shooting runs without them: its answer holds the constraints
-    # only where none is active, and one that violates them seeds the direct NLP again
-    # (solve_direct_first)
+    # without touch points and boundary arcs (or where the direct solution shows what the
+    # shooting does not model: an order-2 boundary arc, a mixed constraint) the shooting
+    # runs without them: its answer holds the constraints only where none is active, and
+    # one that violates them seeds the direct NLP again (solve_direct_first)
     laws = interior_laws(problem)
     if not laws:
         return None, ""
-    touched = (_touch_points(problem, d, tn, laws) if problem.path_constraints and events else None) or _NO_EVENTS
+    touched = _path_events(problem, d, tn) if events is None else events
     active, terminal = _active_terminal(problem, d, tn)
     terminal = replace(terminal, touches=touched.fns, touch_t0=touched.t0, touch_nu0=touched.nu0,
                        rides=touched.rides, ride_z0=touched.ride_z0)
@@ -755,6 +780,11 @@ class _Events:
     ride_cons: tuple = ()
     rides: tuple = ()
     ride_z0: tuple = ()
+
+    @property
+    def modeled(self) -> bool:
+        """Some touch point or boundary arc is modeled."""
+        return bool(self.fns or self.rides)
 
 
 _NO_EVENTS = _Events()
@@ -828,8 +858,9 @@ _RIDE_GAP = 0.05
 def _rides(problem: Problem, d, c, derivs, near, laws: dict):
     """The boundary arcs of the order-1 state constraint ``c`` (toc_cli.finish.singular_finish.Ride):
     one per run of mesh points where g is near 0, [(Ride, (entry, exit, ν guess))], or
-    None where they are not modeled: S⁽¹⁾ = ``derivs[1]`` holds a control other than one
-    interior-law control, or a run reaches t = 0 or tf.  The boundary control's reference
+    None where they are not modeled: S⁽¹⁾ = ``derivs[1]`` holds more than one interior-law
+    control or none (the other controls in it are held at their arcs' values), or a run
+    reaches t = 0 or tf.  The boundary control's reference
     is the direct control's mean over the run (on the circle for an angle); ν's guess is
     0 (the direct costate is the continuous one of the direct-adjoining form)."""
     from ..finish.singular_finish import Ride
@@ -837,8 +868,8 @@ def _rides(problem: Problem, d, c, derivs, near, laws: dict):
     from ..model.pmp import scalar_function
 
     s1 = derivs[1]
-    used = [i for i, us in enumerate(problem.u_syms) if us in s1.free_symbols]
-    if len(used) != 1 or used[0] not in laws:
+    used = [i for i, us in enumerate(problem.u_syms) if us in s1.free_symbols and i in laws]
+    if len(used) != 1:
         return None
     i = used[0]
     xs, us = list(problem.x_syms), list(problem.u_syms)
