@@ -339,37 +339,43 @@ def zermelo_optimum(x0=(3.5, -1.8)):
     return best
 
 
-def zermelo_ceiling_optimum(ceiling=0.7, x0=(3.5, -1.8)):
+def zermelo_ceiling_optimum(ceiling=0.7, x0=(3.5, -1.8), xf=(0.0, 0.0)):
     """Zermelo's ship of :func:`zermelo_optimum` kept below y = ``ceiling`` (which the free
     optimum crosses), by the structure: interior arc, boundary arc y = ceiling, interior arc.
     On the boundary arc ẏ = sin θ = 0 with θ = π (upstream), so H = 1 − p_x (1 + ceiling)
     = 0 fixes p_x; H(0) = 1 + p_x (1 − y0) − |p(0)| = 0 fixes p_y(0) < 0; the first arc
     enters where p_y = p_y(0) + p_x t = 0 (θ = π: tangent, and y = 1/p_x − 1 = ceiling by H);
     on the arc x falls at 1 + ceiling; the last arc leaves it with p_y = 0 again (μ = −p_y
-    = 0 at the exit) and runs on p_y = p_x (t − t₂) to y = 0, which fixes its x-extent, so
-    where it leaves.  Returns (tf, entry, exit, ν = p_x × the arc's duration), by quadrature
+    = 0 at the exit) and runs on p_y = p_x (t − t₂) to y = yf, which fixes its x-extent, so
+    where it leaves.  A start on the ceiling has no first arc (the boundary arc begins at
+    t = 0, ν = 0), a target on it no last arc (the arc lasts to tf; ν is then the one with
+    μ(tf) = 0).  Returns (tf, entry, exit, ν = p_x × the arc's duration), by quadrature
     only (no shooting)."""
+    from scipy.integrate import solve_ivp
+
     px = 1.0 / (1.0 + ceiling)
-    py0 = -np.sqrt((1.0 - x0[1] * px) ** 2 - px ** 2)
 
     def rhs(t, z, py_of):
         th = np.arctan2(-py_of(t), -px)
         return [np.cos(th) - z[1], np.sin(th)]
 
-    from scipy.integrate import solve_ivp
-
-    t1 = -py0 / px
-    first = solve_ivp(rhs, (0.0, t1), list(x0), args=(lambda t: py0 + px * t,), rtol=1e-13, atol=1e-13)
-    x1 = first.y[0, -1]
-
-    def down(t, z, *a):
-        return z[1]
-    down.terminal, down.direction = True, -1
-    last = solve_ivp(rhs, (0.0, 50.0), [0.0, ceiling], args=(lambda t: px * t,), rtol=1e-13, atol=1e-13,
-                     events=down)
-    t3, dx3 = float(last.t_events[0][0]), float(last.y_events[0][0][0])
-    ride = (x1 + dx3) / (1.0 + ceiling)          # from x1 down to the exit at x = −dx3
-    return float(t1 + ride + t3), float(t1), float(t1 + ride), float(px * ride)
+    t1, x1 = 0.0, float(x0[0])
+    if x0[1] < ceiling:
+        py0 = -np.sqrt((1.0 - x0[1] * px) ** 2 - px ** 2)
+        t1 = float(-py0 / px)
+        first = solve_ivp(rhs, (0.0, t1), list(x0), args=(lambda t: py0 + px * t,), rtol=1e-13, atol=1e-13)
+        x1 = float(first.y[0, -1])
+    t3, x2 = 0.0, float(xf[0])
+    if xf[1] < ceiling:
+        def down(t, z, *a):
+            return z[1] - xf[1]
+        down.terminal, down.direction = True, -1
+        last = solve_ivp(rhs, (0.0, 50.0), [0.0, ceiling], args=(lambda t: px * t,), rtol=1e-13, atol=1e-13,
+                         events=down)
+        t3, dx3 = float(last.t_events[0][0]), float(last.y_events[0][0][0])
+        x2 = float(xf[0]) - dx3                  # where the last arc leaves the ceiling
+    ride = (x1 - x2) / (1.0 + ceiling)           # x falls from x1 to x2 along it
+    return float(t1 + ride + t3), t1, float(t1 + ride), float(px * ride) if x0[1] < ceiling else 0.0
 
 
 def thrust_norm_optimum(v0=(0.0, 1.0), xf=(2.0, 0.0), directions=4, T0=3.0):

@@ -421,6 +421,41 @@ def test_an_interior_arc_answer_that_crosses_a_constraint_seeds_the_direct_nlp_a
     assert float(con["multiplier"].split("nu = ")[1]) == pytest.approx(nu, rel=1e-5)
 
 
+@pytest.mark.parametrize("initial, final", [("{x: 3.5, y: 0.7}", "{x: 0, y: 0}"),
+                                            ("{x: 3.5, y: -1.8}", "{x: 0, y: 0.7}")],
+                         ids=["arc from t = 0", "arc to tf"])
+def test_a_boundary_arc_at_an_end_of_the_motion_is_shot(initial, final):
+    """The same ship starting on the ceiling (the boundary arc begins at t = 0: no entry
+    condition, no jump) or bound for a point on it (the arc lasts to tf: the target's row
+    along ∇g is implied by the arc, and μ(tf) = 0 picks the multipliers), against the
+    quadrature of tests/analytic.zermelo_ceiling_optimum."""
+    from analytic import zermelo_ceiling_optimum
+
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    text = ZERMELO_CEILING.replace("initial: {x: 3.5, y: -1.8}", f"initial: {initial}").replace(
+        "final: {x: 0, y: 0}", f"final: {final}")
+    x0, xf = (yaml_pair(initial), yaml_pair(final))
+    tf, t1, t2, nu = zermelo_ceiling_optimum(0.7, x0, xf)
+    s = make_summary(solve_problem(problem_from_text(text)), "")
+    assert s["status"] == "converged", s["message"]
+    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
+    assert s["tf"] == pytest.approx(tf, rel=1e-10)
+    (con,) = s["constraints"]
+    a, b = (float(v) for v in con["multiplier"].split("[")[1].split("]")[0].split(","))
+    assert a == pytest.approx(t1, abs=1e-5) and b == pytest.approx(t2, abs=1e-5)
+    assert float(con["multiplier"].split("nu = ")[1]) == pytest.approx(nu, rel=1e-5, abs=1e-9)
+
+
+def yaml_pair(text: str) -> tuple[float, float]:
+    """(x, y) of a flow mapping '{x: a, y: b}'."""
+    import yaml
+
+    d = yaml.safe_load(text)
+    return float(d["x"]), float(d["y"])
+
+
 ZERMELO_DISK = """name: zermelo_disk
 states: [x, y]
 controls: [theta]

@@ -99,6 +99,11 @@ class Ride:
     ref: float
     bounds: tuple
     angle: bool
+    #: "start": the arc begins at t = 0 (the initial state on the constraint: no entry
+    #: conditions, no jump); "end": it lasts to tf (μ(tf) = 0 in place of the exit
+    #: condition); "" otherwise.  The unknowns stay three, the ones an end fixes pinned
+    #: by a row of their own.
+    end: str = ""
 
     def root(self, x, u, start: float) -> float:
         """u_i with S⁽¹⁾(x, u) = 0 by Newton from ``start`` (an angle's steps are kept under
@@ -123,6 +128,11 @@ class Ride:
         if not self.angle and not lo - 1e-9 * (hi - lo) <= v <= hi + 1e-9 * (hi - lo):
             raise FloatingPointError(f"the boundary control of {self.text!r} leaves its bounds")
         return v
+
+
+def _within(a: float, b: float, t: float, tf: float) -> bool:
+    """t on the ride [a, b]: inside it, or at t = 0 or tf where the ride begins or ends there."""
+    return a < t < b or (a <= 0.0 and t <= 0.0 < b) or (b >= tf and t >= tf > a)
 
 
 #: A boundary arc's μ above −this counts as ≥ 0 (round-off of the shooting's costate).
@@ -263,7 +273,7 @@ class _Shooting:
         at every right-hand side."""
         arcs = [_arc_at(st, i, t_mid) for i in range(self.problem.m)]
         base = np.array([st.values[i][k] for i, k in enumerate(arcs)], float)
-        ride = next((k for k, (a, b, _) in enumerate(self.spans) if a < t_mid < b), None)
+        ride = next((k for k, (a, b, _) in enumerate(self.spans) if _within(a, b, t_mid, st.tf)), None)
         return base, [(i, self.laws[i], self.others[i]) for i, k in enumerate(arcs) if self.kinds[i][k] == "singular"], ride
 
     def _at(self, base, varying, ride, x, p) -> np.ndarray:
@@ -317,9 +327,12 @@ class _Shooting:
     def set_spans(self, st: BangBang, rides) -> None:
         """The rides' (t₁, t₂, ν) at the current unknowns, clipped to 0 ≤ t₁ ≤ t₂ ≤ tf."""
         spans = []
-        for t1, t2, nu in rides:
+        for (t1, t2, nu), rd in zip(rides, self.rides):
+            if rd.end == "start":
+                t1, nu = 0.0, 0.0
             t1 = float(min(max(t1, 0.0), st.tf))
-            spans.append((t1, float(min(max(t2, t1), st.tf)), float(nu)))
+            t2 = st.tf if rd.end == "end" else float(min(max(t2, t1), st.tf))
+            spans.append((t1, float(t2), float(nu)))
         self.spans = spans
 
     def pieces(self, st: BangBang, p0, dense=False, touches=(), rides=()):
@@ -382,7 +395,7 @@ class _Shooting:
         p0, nu, touches, rides, st = self.split(z)
         try:
             segs = self.pieces(st, p0, touches=touches, rides=rides)
-            touch_rows = self._touch_rows(segs, touches, st) + self._ride_rows(segs, st)
+            touch_rows = self._touch_rows(segs, touches, st) + self._ride_rows(segs, st, rides)
         except (FloatingPointError, ValueError, OverflowError, ZeroDivisionError):
             if not self.size:
                 raise
@@ -397,7 +410,7 @@ class _Shooting:
             r.append(float(psi(*yf[:self.n])))
         r += [yf[self.n + i] - pf[i] for i, v in enumerate(self.problem.final) if v is None]
         x0 = np.asarray(self.problem.initial, float)
-        first = min([_edges(st)[1]] + [a for a, _, _ in self.spans if a > 0.0])
+        first = min([_edges(st)[1]] + [v for a, b, _ in self.spans for v in (a, b) if v > 0.0])
         r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * first, x0, p0), ()))
         at[0.0] = np.r_[x0, p0]
         for i in range(self.problem.m):
@@ -417,19 +430,32 @@ class _Shooting:
             out += [float(np.asarray(g(*x), float).ravel()[0]), float(np.asarray(gdot(*x), float).ravel()[0])]
         return out
 
-    def _ride_rows(self, segs, st: BangBang) -> list:
+    def _ride_rows(self, segs, st: BangBang, raw) -> list:
         """Per ride: S = 0 and ∂H/∂u_i = 0 at its entry (on the state and costate before the
-        jump), ∂H/∂u_i = 0 at its exit."""
+        jump), ∂H/∂u_i = 0 at its exit; at an end of [0, tf] the unknowns that end fixes
+        instead (``raw``: the rides' unknowns as given, t₁ and ν = 0 at the start, t₂ = tf
+        at the end)."""
         ends = {b: yb for _, b, _, yb, _ in segs}
         out = []
-        for k, ((t1, t2, _), rd) in enumerate(zip(self.spans, self.rides)):
-            y1 = ends.get(t1, segs[0][2] if t1 <= 0.0 else segs[-1][3])
-            y2 = ends.get(t2, segs[0][2] if t2 <= 0.0 else segs[-1][3])
-            x1, p1 = y1[:self.n].tolist(), y1[self.n:]
-            out.append(float(np.asarray(rd.S(*x1), float).ravel()[0]))
-            out.append(self._hu(k, st, max(t1 - 1e-12 * st.tf, 0.0), x1, p1))
-            x2, p2 = y2[:self.n].tolist(), y2[self.n:]
-            out.append(self._hu(k, st, min(t2 + 1e-12 * st.tf, st.tf), x2, p2, start=self._last.get(k)))
+        for k, ((t1, t2, _), rd, (z1, z2, zn)) in enumerate(zip(self.spans, self.rides, raw)):
+            if rd.end == "start":
+                out += [float(z1), float(zn)]
+            else:
+                y1 = ends.get(t1, segs[0][2] if t1 <= 0.0 else segs[-1][3])
+                x1, p1 = y1[:self.n].tolist(), y1[self.n:]
+                out.append(float(np.asarray(rd.S(*x1), float).ravel()[0]))
+                out.append(self._hu(k, st, max(t1 - 1e-12 * st.tf, 0.0), x1, p1))
+            if rd.end == "end":
+                # t₂ pinned to tf; and μ(tf) = 0: where the target fixes S(x(tf)) = 0 too, the
+                # jump ν and the target's multiplier along ∇S trade off (one row of the
+                # target is implied by the arc), and this picks the multipliers
+                y2 = segs[-1][3]
+                x2, p2 = y2[:self.n].tolist(), y2[self.n:]
+                out += [float(z2) - st.tf, self._hu(k, st, st.tf, x2, p2, start=self._last.get(k))]
+            else:
+                y2 = ends.get(t2, segs[0][2] if t2 <= 0.0 else segs[-1][3])
+                x2, p2 = y2[:self.n].tolist(), y2[self.n:]
+                out.append(self._hu(k, st, min(t2 + 1e-12 * st.tf, st.tf), x2, p2, start=self._last.get(k)))
         return out
 
     def _junctions(self, st: BangBang, i: int, at: dict) -> list:
@@ -553,7 +579,7 @@ def _ride_costate(problem: Problem, laws: dict, ans: SingularAnswer, t, X, P, U)
     for (a, b, _, _), rd in zip(ans.rides, ans.ride_laws):
         i = rd.control
         others = [problem.controls.index(str(o)) for o in laws[i].others]
-        for k in np.flatnonzero((t > a) & (t < b)):
+        for k in (k for k in range(t.size) if _within(a, b, float(t[k]), ans.structure.tf)):
             x, u = X[:, k].tolist(), U[:, k]
             hu = laws[i].derivatives(x, P[:, k], u[i], u[others])[0]
             mu = -hu / float(rd.s1(*x, *u.tolist())[1])

@@ -197,7 +197,7 @@ def solve_direct_first(problem: Problem, opts: SolveOptions, t0: float, on_attem
         seeded, why = _reseeded(d, kept[0], rows, final, worst)
         final, more = _interior(problem, seeded, tn, rows) if seeded is not d else (None, "")
         if final is not None and _violated(final) > ct.violation_tol:
-            rows[-1] = replace(rows[-1], reason="violates a path constraint")
+            rows[-1] = replace(rows[-1], accepted=False, reason="violates a path constraint")
             final = None
         d, why = seeded, "; ".join(w for w in (why, more) if w)
     final, why = _arcs(problem, d, tn, rows, final, why)
@@ -860,9 +860,9 @@ def _rides(problem: Problem, d, c, derivs, near, laws: dict):
     one per run of mesh points where g is near 0, [(Ride, (entry, exit, ν guess))], or
     None where they are not modeled: S⁽¹⁾ = ``derivs[1]`` holds more than one interior-law
     control or none (the other controls in it are held at their arcs' values), or a run
-    reaches t = 0 or tf.  The boundary control's reference
-    is the direct control's mean over the run (on the circle for an angle); ν's guess is
-    0 (the direct costate is the continuous one of the direct-adjoining form)."""
+    covers the whole of [0, tf]; a run from t = 0 or to tf is an arc that begins or ends
+    there (``Ride.end``).  The boundary control's reference is the direct control's mean
+    over the run (on the circle for an angle); ν's guess is :func:`_ride_nu`'s."""
     from ..finish.singular_finish import Ride
     from ..lazy import sympy as sp
     from ..model.pmp import scalar_function
@@ -898,13 +898,15 @@ def _rides(problem: Problem, d, c, derivs, near, laws: dict):
                     l += 1
             else:
                 break
-        if k == 0 or l == N - 1:
-            return None                       # at an end: not an interior boundary arc
+        if k == 0 and l == N - 1:
+            return None                       # on the constraint throughout: not modeled
+        end = "start" if k == 0 else ("end" if l == N - 1 else "")
         seg = d.u[i, k:l] if l > k else d.u[i, k:k + 1]
         ref = (float(np.angle(np.mean(np.exp(1j * seg)))) if law.angle else float(np.mean(seg)))
         ride = Ride(control=i, text=c.text, S=S, grad=grad, s1=s1f, s1x=s1x, ref=ref,
-                    bounds=tuple(float(b) for b in problem.bounds[i]), angle=bool(law.angle))
-        out.append((ride, (float(d.t[k]), float(d.t[l]), _ride_nu(problem, d, k, l, grad))))
+                    bounds=tuple(float(b) for b in problem.bounds[i]), angle=bool(law.angle), end=end)
+        nu = 0.0 if end == "start" else _ride_nu(problem, d, k, l, grad)
+        out.append((ride, (float(d.t[k]), float(d.t[l]), nu)))
         k = l + 1
     return out
 
