@@ -65,7 +65,8 @@ def _collected(pid: int, seconds: float = 20.0) -> bool:
 
 def test_a_finished_or_cancelled_child_is_collected_without_the_parent_waiting_for_it():
     # the parent does not wait for the child's exit after its last value (its teardown
-    # takes a while after an NLP), but the child is still collected: no zombie is left
+    # takes a while after an NLP), but the child is still collected: no zombie is left;
+    # a cancelled child is gone when cancel returns
     job = Background(_pid_and, 5, then=_double, then_failed=lambda r: ("failed", r))
     pid = job._proc.pid
     assert job.result()[1] == 5 and job.follow_up()[1] == 10
@@ -73,7 +74,15 @@ def test_a_finished_or_cancelled_child_is_collected_without_the_parent_waiting_f
     job = Background(_pid_and, 5, then=_double, then_failed=lambda r: ("failed", r))
     pid = job._proc.pid
     job.cancel()
-    assert _collected(pid)
+    assert _gone(pid)
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:
+        return True
+    return False
 
 
 def _triple(v):

@@ -118,7 +118,7 @@ class Background:
     def cancel(self) -> None:
         if self._proc is not None:
             self._proc.kill()
-            _reap(self._proc)
+            self._proc.join()        # gone when cancel returns (a timeout, an interrupt)
             self._proc = None
         if self._state in ("waiting", "first"):
             self._state = "done"
@@ -145,7 +145,7 @@ class Background:
 
 
 def _reap(proc) -> None:
-    """Wait for a child that has sent its last value (or was killed) on a thread of its own.
+    """Wait for a child that has sent its last value on a thread of its own.
     The kernel's teardown of a child that has imported casadi and solved an NLP (its memory
     mappings) takes 0.1–0.3 s after its ``os._exit``; nothing the parent does depends on it,
     so the parent does not wait for it.  The thread only collects the exit status."""

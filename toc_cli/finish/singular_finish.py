@@ -105,6 +105,32 @@ class Ride:
     #: by a row of their own.
     end: str = ""
 
+    def roots(self, x, u) -> list:
+        """Every root u_i of S⁽¹⁾(x, u) = 0 in the control's range (an angle's on the circle,
+        from ref − π): sign changes on a scan of ``_RIDE_SCAN`` points, each refined by
+        Brent's method.  Where S⁽¹⁾ = 0 has several roots (thrust up or down against a
+        cap on the horizontal speed) the control takes the one that minimizes H."""
+        from scipy.optimize import brentq
+
+        i = self.control
+        lo, hi = (self.ref - math.pi, self.ref + math.pi) if self.angle else self.bounds
+        uu = list(u)
+
+        def s1(v):
+            uu[i] = v
+            return float(self.s1(*x, *uu)[0])
+        grid = np.linspace(lo, hi, _RIDE_SCAN + 1)
+        vals = [s1(v) for v in grid]
+        out = []
+        for a, b, va, vb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:]):
+            if not (math.isfinite(va) and math.isfinite(vb)):
+                continue
+            if va == 0.0:
+                out.append(float(a))
+            elif va * vb < 0.0:
+                out.append(float(brentq(s1, a, b, xtol=1e-15, rtol=1e-15)))
+        return out
+
     def root(self, x, u, start: float) -> float:
         """u_i with S⁽¹⁾(x, u) = 0 by Newton from ``start`` (an angle's steps are kept under
         half a radian, so that it stays on the nearest root); FloatingPointError when it
@@ -130,11 +156,20 @@ class Ride:
         return v
 
 
+def _angle_gap(a: float, b: float) -> float:
+    """a − b on the circle, in (−π, π]."""
+    return (a - b + math.pi) % (2 * math.pi) - math.pi
+
+
 def _within(a: float, b: float, t: float, tf: float) -> bool:
     """t on the ride [a, b]: inside it, or at t = 0 or tf where the ride begins or ends there."""
     return a < t < b or (a <= 0.0 and t <= 0.0 < b) or (b >= tf and t >= tf > a)
 
 
+#: The scan of a boundary control's roots (:meth:`Ride.roots`): points over its range.
+_RIDE_SCAN = 48
+#: At most this many changes of root per boundary arc and interval of the structure.
+_RIDE_SWITCHES = 8
 #: A boundary arc's μ above −this counts as ≥ 0 (round-off of the shooting's costate).
 _MU_TOL = 1e-8
 #: Newton steps of a boundary control, and the slope ∂S⁽¹⁾/∂u_i below which it is undefined.
@@ -182,12 +217,15 @@ class SingularAnswer:
     #: :class:`Ride` laws.
     rides: tuple = ()
     ride_laws: tuple = field(default=(), compare=False)
+    #: Per ride, where its control changes to another root of S⁽¹⁾ = 0: ((t, root), ...).
+    ride_switches: tuple = ()
 
     def junctions(self) -> list:
         """Every time where the control changes law: the switches, the touch points and the
         rides' entries and exits (the replay's break points)."""
         return sorted({float(x) for sw in self.structure.switches for x in sw}
-                      | {float(t) for t, _ in self.touches} | {float(v) for a, b, *_ in self.rides for v in (a, b)})
+                      | {float(t) for t, _ in self.touches} | {float(v) for a, b, *_ in self.rides for v in (a, b)}
+                      | {float(t) for sw in self.ride_switches for t, _ in sw})
 
     def state_costate(self, t: float) -> np.ndarray:
         for a, b, sol in self.pieces:
@@ -255,6 +293,8 @@ class _Shooting:
         self.spans: list = []             # [(t₁, t₂, ν)] of the rides at the current unknowns
         self._last: dict = {}             # per ride: its boundary control a moment before
         self.entries: dict = {}           # per ride: its boundary control at the entry
+        self.switched: dict = {}          # per ride: [(t, the root it changed to)]
+        self._other_roots: dict = {}      # per ride: its other roots, followed along it
         self.size = 0                     # residual length, fixed by the first evaluation
         self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
         self.lo = np.array([b[0] for b in problem.bounds], float)
@@ -294,8 +334,13 @@ class _Shooting:
         return u
 
     def _entry_control(self, rd: Ride, x, p, u) -> float:
-        """Where the boundary control's Newton starts at a ride's entry: the unconstrained
-        law's value there (the control is continuous), else the direct candidate's."""
+        """Where the boundary control's Newton starts at a ride's entry: the root of
+        S⁽¹⁾ = 0 that minimizes H (:meth:`_best_root`; at a junction the unconstrained
+        minimizer is that root: the control is continuous), else the unconstrained law's
+        value, else the direct candidate's."""
+        best = self._best_root(rd, x, p, u)
+        if best is not None:
+            return best[0]
         law = self.laws.get(rd.control)
         if law is None:
             return rd.ref
@@ -306,6 +351,56 @@ class _Shooting:
         if rd.angle and math.isfinite(v):          # the branch of the unwrapped reference
             v += 2 * math.pi * round((rd.ref - v) / (2 * math.pi))
         return v if math.isfinite(v) else rd.ref
+
+    def _best_root(self, rd: Ride, x, p, u, skip=None):
+        """(root, pᵀf there) of the roots of S⁽¹⁾ = 0 with the least H, or None; ``skip``:
+        a root left out (the current one: its nearest root within 1e-6)."""
+        i, law = rd.control, self.laws.get(rd.control)
+        if law is None:
+            return None
+        others = u[self.others[i]]
+        best = None
+        for v in rd.roots(x, u):
+            if skip is not None and abs(_angle_gap(v, skip) if rd.angle else v - skip) < 1e-6:
+                continue
+            h = law.H(x, p, v, others)
+            if math.isfinite(h) and (best is None or h < best[1]):
+                best = (v, h)
+        return best
+
+    def _root_gap(self, ride: int, x, p) -> float:
+        """H at the ride's current root minus the least H at its other roots (< 0 while the
+        current one is the minimizer; −1 where there is no other).  The other roots are
+        those of the scan at the interval's start, each followed by Newton from its value
+        a moment before (``_other_roots``)."""
+        rd = self.rides[ride]
+        i, law = rd.control, self.laws[rd.control]
+        base, varying, _ = self._interval_now
+        u = self._at(base, varying, ride, x, p)
+        others = u[self.others[i]]
+        kept, best = [], None
+        for v in self._other_roots.get(ride, ()):
+            try:
+                v = rd.root(x, u, v)
+            except FloatingPointError:
+                continue                          # a root that merged with another: gone
+            if abs(_angle_gap(v, float(u[i])) if rd.angle else v - float(u[i])) < 1e-6:
+                continue
+            kept.append(v)
+            h = law.H(x, p, v, others)
+            best = h if best is None else min(best, h)
+        self._other_roots[ride] = kept
+        if best is None:
+            return -1.0
+        return law.H(x, p, float(u[i]), others) - best
+
+    def _scan_others(self, ride: int, x, p, u) -> None:
+        """The roots of S⁽¹⁾ = 0 other than the ride's current one, at (x, p): followed by
+        :meth:`_root_gap` from here."""
+        rd = self.rides[ride]
+        cur = float(u[rd.control])
+        self._other_roots[ride] = [v for v in rd.roots(x, u)
+                                   if abs(_angle_gap(v, cur) if rd.angle else v - cur) >= 1e-6]
 
     def _mu(self, ride: int, x, p, u) -> float:
         """The ride's multiplier μ = −(∂H/∂u_i) / (∂S⁽¹⁾/∂u_i) at (x, p, u)."""
@@ -340,7 +435,7 @@ class _Shooting:
         the costate jump of a touch at b (``touches``: (t_c, ν_c) per touch) or of a
         ride's entry (``rides``: (t₁, t₂, ν) per ride)."""
         self.set_spans(st, rides)
-        self._last, self.entries = {}, {}
+        self._last, self.entries, self.switched = {}, {}, {}
         y = np.r_[np.asarray(self.problem.initial, float), p0]
         out, edges = [], _edges(st)
         jumps = {}
@@ -373,13 +468,56 @@ class _Shooting:
                     pdot = pdot - self._mu(ride, x, p, u) * np.asarray(self.rides[ride].s1x(*x, *ul), float)
                 return np.concatenate((fv, pdot))
             rtol = self.tune.shoot_rtol
-            sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol,
-                            atol=self.tune.shoot_atol_ratio * rtol,
-                            dense_output=dense)
+            if ride is None:
+                sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol,
+                                atol=self.tune.shoot_atol_ratio * rtol,
+                                dense_output=dense)
+                if not sol.success:
+                    raise FloatingPointError(sol.message)
+                out.append((a, b, y, sol.y[:, -1], sol.sol if dense else None))
+                y = sol.y[:, -1]
+                continue
+            out += self._ride_pieces(rhs, here, ride, a, b, y, dense)
+            y = out[-1][3]
+        return out
+
+    def _ride_pieces(self, rhs, here, ride: int, a: float, b: float, y, dense: bool) -> list:
+        """[a, b] on a ride: integrated up to where another root of S⁽¹⁾ = 0 gives a lower H
+        than the current one (an event), then on from that root (recorded in ``switched``)."""
+        rtol = self.tune.shoot_rtol
+        self._interval_now = here
+
+        def gap(t, yy):
+            yl = yy.tolist()
+            return self._root_gap(ride, yl[:self.n], yl[self.n:])
+        gap.terminal, gap.direction = True, 1
+        out = []
+        for _ in range(_RIDE_SWITCHES + 1):
+            if a >= b:
+                break
+            yl = y.tolist()
+            self._scan_others(ride, yl[:self.n], yl[self.n:], self._at(*here, yl[:self.n], yl[self.n:]))
+            sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=self.tune.shoot_atol_ratio * rtol,
+                            dense_output=dense, events=gap)
             if not sol.success:
                 raise FloatingPointError(sol.message)
-            out.append((a, b, y, sol.y[:, -1], sol.sol if dense else None))
+            te = float(sol.t[-1])
+            out.append((a, te, y, sol.y[:, -1], sol.sol if dense else None))
             y = sol.y[:, -1]
+            if sol.status != 1 or te >= b:
+                break
+            yl = y.tolist()
+            x, p = yl[:self.n], yl[self.n:]
+            u = self._at(*here, x, p)
+            other = self._best_root(self.rides[ride], x, p, u, skip=float(u[self.rides[ride].control]))
+            if other is None:
+                break
+            self._last[ride] = other[0]
+            self.switched.setdefault(ride, []).append((te, other[0]))
+            a = te
+        else:
+            raise FloatingPointError(f"the boundary control of {self.rides[ride].text!r} changes root more "
+                                     f"than {_RIDE_SWITCHES} times")
         return out
 
     def split(self, z):
@@ -550,7 +688,8 @@ def solve_singular(problem: Problem, flow: Flow, st: BangBang, p0_guess, laws: d
     return SingularAnswer(structure=out, p0=p0, pieces=pieces, residual=err, interior=interior,
                           angles=angles, nu=tuple(float(v) for v in nu),
                           touches=tuple((float(t), float(v)) for t, v in touches), rides=spans,
-                          ride_laws=sh.rides), ""
+                          ride_laws=sh.rides,
+                          ride_switches=tuple(tuple(sh.switched.get(k, ())) for k in range(sh.r))), ""
 
 
 def _budget_key(laws: dict) -> str:
@@ -562,11 +701,20 @@ def answer_control(problem: Problem, flow: Flow, laws: dict, ans: SingularAnswer
     """u(t) of the answer: bounds on bang arcs, u^s(x(t), p(t)) of the shooting on singular ones."""
     sh = _Shooting(problem, flow, laws, ans.structure, terminal=Terminal(rides=ans.ride_laws))
     sh.set_spans(ans.structure, [(a, b, v) for a, b, v, _ in ans.rides])
-    sh._last = {k: float(u) for k, (_, _, _, u) in enumerate(ans.rides)}   # on from the entry
+    # per ride, the root each stretch between its changes of root starts from
+    starts = [[(a, float(u))] + [(float(ts), float(v)) for ts, v in (ans.ride_switches[k] if k < len(
+        ans.ride_switches) else ())] for k, (a, _, _, u) in enumerate(ans.rides)]
+    stretch = {}
 
     def control(t):
-        y = ans.state_costate(float(t))
-        return sh.controls(ans.structure, float(t), y[:problem.n], y[problem.n:])
+        t = float(t)
+        for k, st_k in enumerate(starts):       # the stretch of each ride t is in
+            j = max(int(np.searchsorted([s0 for s0, _ in st_k], t, side="right")) - 1, 0)
+            if stretch.get(k) != j:
+                stretch[k] = j
+                sh._last[k] = st_k[j][1]
+        y = ans.state_costate(t)
+        return sh.controls(ans.structure, t, y[:problem.n], y[problem.n:])
     return control
 
 

@@ -964,8 +964,8 @@ def _interior_final(problem: Problem, cand, active, tn, rows, touched=(), ridden
     reports = check_constraints(problem, rep.grid, rep.grid_x, cand.control, cand.tf)
     wrong = [c.text for c, v in zip(active, nu) if not c.equality and v < -1e-9]
     wrong += [c.text for c, (_, v) in zip(touched, touches) if v < -1e-9]
-    rides = cand.singular.rides
-    reports = tuple(replace(r, multiplier=_ride_text(r, ridden, rides) or _sign_text(r, active, nu)
+    rides, switches = cand.singular.rides, cand.singular.ride_switches
+    reports = tuple(replace(r, multiplier=_ride_text(r, ridden, rides, switches) or _sign_text(r, active, nu)
                             or _touch_text(r, touched, touches)) for r in reports)
     failures = list(cand.necessary.failures) + [f"the multiplier of {w!r} is negative" for w in wrong]
     verified = (rep.verified(tn.verify) and _terminal_ok(reports)
@@ -999,9 +999,13 @@ def _touch_text(report, touched, touches) -> str:
     return "; ".join(got) or report.multiplier
 
 
-def _ride_text(report, ridden, rides) -> str:
-    got = [f"boundary arc on [{a:.6g}, {b:.6g}], nu = {v:.6g}" for c, (a, b, v, _) in zip(ridden, rides)
-           if c.key == report.key and c.text == report.text and not report.final]
+def _ride_text(report, ridden, rides, switches=()) -> str:
+    got = []
+    for k, (c, (a, b, v, _)) in enumerate(zip(ridden, rides)):
+        if c.key == report.key and c.text == report.text and not report.final:
+            sw = switches[k] if k < len(switches) else ()
+            roots = (f", its control changes root at t = {', '.join(f'{t:.6g}' for t, _ in sw)}" if sw else "")
+            got.append(f"boundary arc on [{a:.6g}, {b:.6g}], nu = {v:.6g}{roots}")
     return "; ".join(got)
 
 
