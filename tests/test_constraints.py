@@ -456,6 +456,38 @@ def yaml_pair(text: str) -> tuple[float, float]:
     return float(d["x"]), float(d["y"])
 
 
+ROCKET_VX_CAP = """name: rocket_vx_cap
+states: [x, y, vx, vy]
+controls: [b]
+dynamics: {x: vx, y: vy, vx: 2*cos(b), vy: 2*sin(b) - 1}
+bounds: {b: [-pi, pi]}
+constraints: ["vx <= 1.2"]
+initial: {x: 0, y: 0, vx: 0, vy: 0}
+final: {x: 2, y: 1, vy: 0}
+solver: {tf0: 4}
+"""
+
+
+@pytest.mark.slow
+def test_a_boundary_arc_whose_control_changes_root_is_shot():
+    """A thrust-steered rocket (thrust 2, gravity 1) to x = 2, y = 1, vy = 0 under vx <= 1.2.
+    On the cap 2 cos b = 0 has two roots, thrust up (b = π/2) and down (b = −π/2); the
+    optimum rides the cap to tf, up, then down from where the other root gives the lower
+    H.  toc: 2.0724947 (the direct NLP's control: 2.0728668).  An independent
+    Hermite–Simpson collocation (controls at nodes and midpoints) from toc's motion gives
+    2.0724998 and 2.0724981 on 400 and 800 intervals (its control cannot jump inside an
+    interval); from straight-line guesses it ends at a slower local minimum, 2.07364,
+    which this answer must beat."""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    s = make_summary(solve_problem(problem_from_text(ROCKET_VX_CAP)), "")
+    assert s["status"] == "converged", s["message"]
+    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
+    assert s["tf"] < 2.0724981 and s["tf"] == pytest.approx(2.0724981, rel=5e-6)
+    assert "changes root at t = " in s["constraints"][0]["multiplier"]
+
+
 ZERMELO_DISK = """name: zermelo_disk
 states: [x, y]
 controls: [theta]
