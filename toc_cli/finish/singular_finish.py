@@ -168,6 +168,8 @@ def _within(a: float, b: float, t: float, tf: float) -> bool:
 
 #: The scan of a boundary control's roots (:meth:`Ride.roots`): points over its range.
 _RIDE_SCAN = 48
+#: Another root of a boundary control takes over where it lowers H by more than this.
+_ROOT_TIE = 1e-10
 #: At most this many changes of root per boundary arc and interval of the structure.
 _RIDE_SWITCHES = 8
 #: A boundary arc's μ above −this counts as ≥ 0 (round-off of the shooting's costate).
@@ -488,8 +490,10 @@ class _Shooting:
         self._interval_now = here
 
         def gap(t, yy):
+            # above a round-off margin of H (scaled by its 1): where two roots tie along the
+            # arc (a degenerate costate) the noise of their difference changes nothing
             yl = yy.tolist()
-            return self._root_gap(ride, yl[:self.n], yl[self.n:])
+            return self._root_gap(ride, yl[:self.n], yl[self.n:]) - _ROOT_TIE
         gap.terminal, gap.direction = True, 1
         out = []
         for _ in range(_RIDE_SWITCHES + 1):
