@@ -297,6 +297,7 @@ class _Shooting:
         self.entries: dict = {}           # per ride: its boundary control at the entry
         self.switched: dict = {}          # per ride: [(t, the root it changed to)]
         self._other_roots: dict = {}      # per ride: its other roots, followed along it
+        self._interval_now = None         # the interval a ride is integrated on (its events')
         self.size = 0                     # residual length, fixed by the first evaluation
         self.kinds = st.kinds(problem)    # arc values are fixed: so are the kinds
         self.lo = np.array([b[0] for b in problem.bounds], float)
