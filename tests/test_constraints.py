@@ -391,7 +391,7 @@ solver: {tf0: 10}
 """
 
 
-def test_an_interior_arc_answer_that_crosses_a_constraint_seeds_the_direct_nlp_and_the_boundary_arc_is_shot():
+def test_an_interior_arc_answer_that_crosses_a_constraint_seeds_the_direct_nlp_and_the_boundary_arc_is_shot(tmp_path):
     """Zermelo's ship in its shear current (problems/zermelo.yaml) kept below y = 0.7, which
     the free optimum (tests/analytic.zermelo_optimum, 5.26493) crosses, up to y = 0.91.  The
     direct NLP from its own guesses ends at 6.317 on a route below y = 0; the interior-arc
@@ -400,14 +400,22 @@ def test_an_interior_arc_answer_that_crosses_a_constraint_seeds_the_direct_nlp_a
     (order 1: ẏ = sin θ) is shot between the interior arcs, and the answer is exact against
     the quadrature of tests/analytic.zermelo_ceiling_optimum (5.302468295140), its entry,
     exit and ν included; an independent Hermite–Simpson collocation gave 5.3024683.
+    ``toc verify`` replays the stored control, interpolated between its junctions (the
+    arc's ends among them: the control has a kink there), and verifies it.
     (Before: the NLP's control, unverified, 2.3e-5 above; before that 5.26493, the
     violating extremal, as 'the replay misses the target'.)"""
     from analytic import zermelo_ceiling_optimum, zermelo_optimum
 
+    from toc_cli.io.output import write_result
     from toc_cli.io.summary import make_summary
+    from toc_cli.io.verify_file import verify_file
     from toc_cli.solve.pipeline import solve_problem
 
-    s = make_summary(solve_problem(problem_from_text(ZERMELO_CEILING)), "")
+    outcome = solve_problem(problem_from_text(ZERMELO_CEILING))
+    out = tmp_path / "ceiling.h5"
+    s = make_summary(outcome, out)
+    write_result(out, outcome, s)
+    assert verify_file(out)["verified"]
     free = zermelo_optimum()[0]
     tf, t1, t2, nu = zermelo_ceiling_optimum(0.7)
     assert s["status"] == "converged", s["message"]

@@ -68,8 +68,9 @@ class SingularArcsAnswer:
 
     @property
     def breaks(self) -> np.ndarray:
-        """The junction times, where the control may jump (``toc verify`` interpolates between)."""
-        return np.array(sorted(float(x) for sw in self.arcs.switches for x in sw), float)
+        """The junction times, where the control may jump or kink (``toc verify`` interpolates
+        between): the switches, touch points, and boundary arcs' ends and changes of root."""
+        return np.array(self.singular.junctions(), float)
 
     def controls(self, t: np.ndarray) -> np.ndarray:
         """u at the times ``t``; an angle control unwrapped (its crossing of ±π is no jump
