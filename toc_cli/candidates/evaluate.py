@@ -279,12 +279,22 @@ def evaluate_singular(problem: Problem, flow: Flow, start, laws: dict, *, source
     st, control = ans.structure, answer_control(problem, flow, laws, ans)
     breaks = ans.junctions()
     rep = replay(problem, control, st.tf, breaks=breaks, tune=tuning.verify,
-                 grid=sorted_union(np.linspace(0.0, st.tf, tuning.verify.grid_points), breaks))
+                 grid=sorted_union(np.linspace(0.0, st.tf, _grid_points(ans, tuning.verify)), breaks))
     nec = check_singular(problem, flow, laws, ans, tuning.verify)
     reason = _verdict(problem, st.tf, rep, nec, None, tuning)
     return Candidate(source=source, seed=None, structure=None, tf=float(st.tf), replay=rep, necessary=nec,
                      accepted=not reason, reason=reason, seconds=time.perf_counter() - t0,
                      verified=rep.verified(tuning.verify), kind="singular", singular=ans, control=control)
+
+
+#: The replay grid of an answer with boundary arcs is this many times denser: next to an
+#: arc's ends a steering angle can turn fast (a rocket's, at 130 rad/s after leaving a
+#: speed cap), and ``toc verify`` interpolates the stored samples there.
+_RIDE_GRID = 4
+
+
+def _grid_points(ans, tune) -> int:
+    return tune.grid_points * (_RIDE_GRID if ans.rides else 1)
 
 
 def loop_control(tf: float, reason: str) -> Candidate:
