@@ -496,16 +496,8 @@ def test_a_boundary_arc_whose_control_changes_root_is_shot():
     assert "changes root at t = " in s["constraints"][0]["multiplier"]
 
 
-ZERMELO_DISK = """name: zermelo_disk
-states: [x, y]
-controls: [theta]
-dynamics: {x: cos(theta) - y, y: sin(theta)}
-bounds: {theta: [-pi, pi]}
-constraints: ["(x - 3)**2 + (y - 0.75)**2 >= 0.09"]
-initial: {x: 3.5, y: -1.8}
-final: {x: 0, y: 0}
-solver: {tf0: 10}
-"""
+ZERMELO_DISK = ZERMELO_CEILING.replace("zermelo_ceiling", "zermelo_disk").replace(
+    '"y <= 0.7"', '"(x - 3)**2 + (y - 0.75)**2 >= 0.09"')
 
 
 @pytest.mark.slow

@@ -131,6 +131,10 @@ class Ride:
                 out.append(float(brentq(s1, a, b, xtol=1e-15, rtol=1e-15)))
         return out
 
+    def apart(self, a: float, b: float) -> float:
+        """|a − b| between two values of the control (on the circle for an angle)."""
+        return abs((a - b + math.pi) % (2 * math.pi) - math.pi if self.angle else a - b)
+
     def root(self, x, u, start: float) -> float:
         """u_i with S⁽¹⁾(x, u) = 0 by Newton from ``start`` (an angle's steps are kept under
         half a radian, so that it stays on the nearest root); FloatingPointError when it
@@ -154,11 +158,6 @@ class Ride:
         if not self.angle and not lo - 1e-9 * (hi - lo) <= v <= hi + 1e-9 * (hi - lo):
             raise FloatingPointError(f"the boundary control of {self.text!r} leaves its bounds")
         return v
-
-
-def _angle_gap(a: float, b: float) -> float:
-    """a − b on the circle, in (−π, π]."""
-    return (a - b + math.pi) % (2 * math.pi) - math.pi
 
 
 def _within(a: float, b: float, t: float, tf: float) -> bool:
@@ -364,7 +363,7 @@ class _Shooting:
         others = u[self.others[i]]
         best = None
         for v in rd.roots(x, u):
-            if skip is not None and abs(_angle_gap(v, skip) if rd.angle else v - skip) < 1e-6:
+            if skip is not None and rd.apart(v, skip) < 1e-6:
                 continue
             h = law.H(x, p, v, others)
             if math.isfinite(h) and (best is None or h < best[1]):
@@ -387,7 +386,7 @@ class _Shooting:
                 v = rd.root(x, u, v)
             except FloatingPointError:
                 continue                          # a root that merged with another: gone
-            if abs(_angle_gap(v, float(u[i])) if rd.angle else v - float(u[i])) < 1e-6:
+            if rd.apart(v, float(u[i])) < 1e-6:
                 continue
             kept.append(v)
             h = law.H(x, p, v, others)
@@ -402,8 +401,7 @@ class _Shooting:
         :meth:`_root_gap` from here."""
         rd = self.rides[ride]
         cur = float(u[rd.control])
-        self._other_roots[ride] = [v for v in rd.roots(x, u)
-                                   if abs(_angle_gap(v, cur) if rd.angle else v - cur) >= 1e-6]
+        self._other_roots[ride] = [v for v in rd.roots(x, u) if rd.apart(v, cur) >= 1e-6]
 
     def _mu(self, ride: int, x, p, u) -> float:
         """The ride's multiplier μ = −(∂H/∂u_i) / (∂S⁽¹⁾/∂u_i) at (x, p, u)."""

@@ -753,8 +753,8 @@ def _interior(problem: Problem, d, tn, rows, events: "_Events | None" = None) ->
         return None, ""
     touched = _path_events(problem, d, tn) if events is None else events
     active, terminal = _active_terminal(problem, d, tn)
-    terminal = replace(terminal, touches=touched.fns, touch_t0=touched.t0, touch_nu0=touched.nu0,
-                       rides=touched.rides, ride_z0=touched.ride_z0)
+    if touched.part is not None:
+        terminal = replace(touched.part, rows=terminal.rows, nu0=terminal.nu0)
     flow = Flow(problem, tn.roundoff)
     read = read_interior(problem, *d.piecewise(tn.structure.samples), d.tf, laws, tn.structure)
     budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
@@ -769,22 +769,18 @@ def _interior(problem: Problem, d, tn, rows, events: "_Events | None" = None) ->
 @dataclass(frozen=True)
 class _Events:
     """The touch points and boundary arcs of the path constraints in a direct solution
-    (:func:`_touch_points`): per touch its constraint, (g, ∇g, ġ) functions and guesses of
-    its time and multiplier; per boundary arc its constraint, its
-    toc_cli.finish.singular_finish.Ride and the guesses (entry, exit, ν)."""
+    (:func:`_touch_points`): the shooting's toc_cli.finish.singular_finish.Terminal with
+    them and their guesses (``part``: its touch and ride fields), and the constraint of
+    each touch (``cons``) and of each boundary arc (``ride_cons``)."""
 
     cons: tuple = ()
-    fns: tuple = ()
-    t0: tuple = ()
-    nu0: tuple = ()
     ride_cons: tuple = ()
-    rides: tuple = ()
-    ride_z0: tuple = ()
+    part: Any = None
 
     @property
     def modeled(self) -> bool:
         """Some touch point or boundary arc is modeled."""
-        return bool(self.fns or self.rides)
+        return bool(self.part is not None and (self.part.touches or self.part.rides))
 
 
 _NO_EVENTS = _Events()
@@ -846,8 +842,11 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
             fns.append((gfun, grad, gdot))
             t0s.append(float(d.t[k]))
             nu0s.append(nu)
-    return _Events(tuple(cons), tuple(fns), tuple(t0s), tuple(nu0s), tuple(ride_cons), tuple(rides),
-                   tuple(ride_z0))
+    from ..finish.singular_finish import Terminal
+
+    part = Terminal(touches=tuple(fns), touch_t0=tuple(t0s), touch_nu0=tuple(nu0s), rides=tuple(rides),
+                    ride_z0=tuple(ride_z0))
+    return _Events(tuple(cons), tuple(ride_cons), part)
 
 
 #: Runs of mesh points on a constraint that are closer than this fraction of the mesh are
@@ -865,6 +864,7 @@ def _rides(problem: Problem, d, c, derivs, near, laws: dict):
     over the run (on the circle for an angle); ν's guess is :func:`_ride_nu`'s."""
     from ..finish.singular_finish import Ride
     from ..lazy import sympy as sp
+    from ..model.flow import Flow
     from ..model.pmp import scalar_function
 
     s1 = derivs[1]
@@ -878,26 +878,13 @@ def _rides(problem: Problem, d, c, derivs, near, laws: dict):
     grad = scalar_function(xs, [sp.diff(c.g, x) for x in xs])
     s1f = scalar_function(xu, [s1, sp.diff(s1, us[i])])
     s1x = scalar_function(xu, [sp.diff(s1, x) for x in xs])
-    law = laws[i]
+    law, flow = laws[i], Flow(problem)
     out, N = [], len(near)
-    k = 0
-    while k < N:
-        if not near[k]:
-            k += 1
-            continue
-        l = k
-        while l + 1 < N and near[l + 1]:
-            l += 1
-        while True:                           # a short gap (a mesh point off the arc) is no exit
-            m = l + 1
-            while m < N and not near[m]:
-                m += 1
-            if m < N and m - l - 1 <= max(_RIDE_GAP * N, 1):
-                l = m
-                while l + 1 < N and near[l + 1]:
-                    l += 1
-            else:
-                break
+    # runs of mesh points near 0; a short gap (a point or two off the arc) is no exit
+    idx = np.flatnonzero(near)
+    cut = np.flatnonzero(np.diff(idx) - 1 > max(_RIDE_GAP * N, 1))
+    for k, l in zip(np.r_[idx[0], idx[cut + 1]], np.r_[idx[cut], idx[-1]]):
+        k, l = int(k), int(l)
         if k == 0 and l == N - 1:
             return None                       # on the constraint throughout: not modeled
         end = "start" if k == 0 else ("end" if l == N - 1 else "")
@@ -905,21 +892,17 @@ def _rides(problem: Problem, d, c, derivs, near, laws: dict):
         ref = (float(np.angle(np.mean(np.exp(1j * seg)))) if law.angle else float(np.mean(seg)))
         ride = Ride(control=i, text=c.text, S=S, grad=grad, s1=s1f, s1x=s1x, ref=ref,
                     bounds=tuple(float(b) for b in problem.bounds[i]), angle=bool(law.angle), end=end)
-        nu = 0.0 if end == "start" else _ride_nu(problem, d, k, l, grad)
+        nu = 0.0 if end == "start" else _ride_nu(flow, d, k, l, grad)
         out.append((ride, (float(d.t[k]), float(d.t[l]), nu)))
-        k = l + 1
     return out
 
 
-def _ride_nu(problem: Problem, d, k: int, l: int, grad) -> float:
+def _ride_nu(flow, d, k: int, l: int, grad) -> float:
     """The guess of a boundary arc's ν from the direct costate λ over its mesh points k..l.
     λ is the costate of the direct-adjoining form: λ̇ = −f_xᵀλ − η∇S on the arc, and the
     shooting's p = λ − μ∇S with μ̇ = −η and μ = 0 at the exit, so ν = μ(t₁⁺) = ∫η dt
     = −(λ(t₂) − λ(t₁) + ∫f_xᵀλ dt)·∇S / |∇S|² (the trapezoidal rule on the mesh); ≥ 0."""
-    from ..model.flow import Flow
-
-    flow = Flow(problem)
-    acc = np.zeros(problem.n)
+    acc = np.zeros(d.x.shape[0])
     for j in range(k, l):
         xm, lm = 0.5 * (d.x[:, j] + d.x[:, j + 1]), 0.5 * (d.p[:, j] + d.p[:, j + 1])
         _, J = flow.f_fx(xm.tolist(), d.u[:, j].tolist(), ())
