@@ -46,19 +46,15 @@ def test_a_job_without_follow_up_is_joined_after_its_value():
 
 
 def _collected(pid: int, seconds: float = 20.0) -> bool:
-    """Whether the child ``pid`` was collected by someone else (the job's reaping thread)
-    within ``seconds``: waitpid then has no such child.  A zombie nobody collected is
-    collected here instead, and the answer is False."""
+    """Whether the child ``pid`` was collected (by the job's reaping thread) within
+    ``seconds``: its /proc entry is gone.  Watching /proc does not collect it here, so
+    a zombie nobody collects stays and the answer is False."""
     import time
 
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        try:
-            done, _ = os.waitpid(pid, os.WNOHANG)
-        except ChildProcessError:
+        if not os.path.exists(f"/proc/{pid}"):
             return True
-        if done:
-            return False
         time.sleep(0.01)
     return False
 
