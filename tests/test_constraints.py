@@ -594,11 +594,48 @@ def test_the_tightened_direct_nlp_holds_its_margin():
     d = tr.solve("test", 0.0)
     t = tr.tightened(d, [1e-2])
     assert d.ok and t.ok and t.tf >= d.tf
-    start, k, count = tr.path_rows
+    start, count = tr.path_start, len(tr.path_index)
     g = np.asarray(ca.Function("g", [tr._nlp["x"]], [tr._nlp["g"]])(t.w)).ravel()[start:start + count]
-    assert k == 1 and count == tune.intervals * (tune.degree + 1) + 1
+    # every mesh and collocation point but x(0) and x(tf), whose states are fixed
+    assert set(tr.path_index) == {0} and count == tune.intervals * (tune.degree + 1) - 1
     assert np.max(g) <= -1e-2 * p.path_constraints[0].scale + 1e-8
     assert np.max(np.asarray(ca.Function("g", [tr._nlp["x"]], [tr._nlp["g"]])(d.w)).ravel()[start:start + count]) > -1e-6
+
+
+CLIMB_LIMIT = """name: climb_limit
+states: [x, y, vx, vy]
+controls: [b]
+dynamics: {x: vx, y: vy, vx: 2.5*cos(b), vy: 2.5*sin(b) - 1}
+bounds: {b: [-pi, pi]}
+constraints: ["vy <= 0.3*vx", "x <= 5"]
+initial: {x: 0, y: 0, vx: 0, vy: 0}
+final: {x: 5, y: 0.6, vx: 2, vy: 0}
+solver: {tf0: 3}
+"""
+
+
+def test_no_row_of_the_direct_nlp_is_a_constant():
+    """A state constraint at a mesh point whose states are all fixed is a constant row
+    (checked when the file is read): vy <= 0.3·vx from rest is g = 0 there, with no
+    gradient and a slack with no interior, and IPOPT spent its time limit on it (the
+    flight-path limit failed after 69 s, from every guess).  Every constraint row must
+    depend on a free variable: both constraints are left out at x(0) and, the target
+    fixing x, vx and vy, at x(tf) as well."""
+    import casadi as ca
+
+    from toc_cli.candidates.direct import _Transcription
+
+    p = problem_from_text(CLIMB_LIMIT)
+    tune = replace(DEFAULT.direct, intervals=20, max_iter=DEFAULT.constraints.max_iter)
+    tr = _Transcription(p, {}, tune)
+    free = np.flatnonzero(tr.lbx < tr.ubx)
+    jac = ca.jacobian(tr._nlp["g"], tr._nlp["x"]).sparsity()
+    rows = np.asarray(ca.DM(jac, 1))[:, free]
+    assert np.all(rows.any(axis=1))
+    N, d = tune.intervals, tune.degree
+    # both constraints at every mesh and collocation point except the two fixed ends
+    assert len(tr.path_index) == 2 * (N * (d + 1) - 1)
+    assert np.bincount(tr.path_index).tolist() == [N * (d + 1) - 1] * 2
 
 
 def test_a_free_control_value_goes_to_its_bound_when_that_is_faster():

@@ -242,21 +242,40 @@ def _functions(problem: Problem, kappa: dict):
 def _constraint_rows(problem: Problem, fns, X, Xc, U, N: int, d: int):
     """The path constraints at every mesh and collocation point (the control of its interval),
     the Cartesian norm bounds on every interval and the terminal constraints at X_N, as
-    (rows, lower, upper): g ≤ 0, ψ ≤ 0 or ψ = 0.  ``fns``: :func:`_functions`."""
+    (rows, lower, upper, path_index): g ≤ 0, ψ ≤ 0 or ψ = 0; ``path_index`` the path
+    constraint of each of the leading path rows.  ``fns``: :func:`_functions`.
+
+    A state constraint's row at a mesh point whose states are all fixed (x(0); x(tf) where
+    the target fixes every state it has) is a constant, checked when the problem is read
+    (toc_cli.model.admissible), and is left out: an active one (a climb limit vy ≤ 0.3·vx
+    from rest) is a row g = 0 with no gradient, whose slack has no interior, and IPOPT
+    spent its whole time limit on it (the feasibility phase at 0.27 s an iteration)."""
     import casadi as ca
 
     _, g, psi, slots = fns
-    rows, lo, hi = [], [], []
+    rows, lo, hi, index = [], [], [], np.zeros(0, int)
     if g is not None:
         k = len(problem.path_constraints)
-        at_nodes = g.map(N)(X[:, :N], U)
+        on_u = np.asarray(ca.DM(g.jac_sparsity(0, 1), 1)).any(axis=1)
+        on_x = np.asarray(ca.DM(g.jac_sparsity(0, 0), 1)) > 0
+        fixed_end = np.array([v is not None for v in problem.final], bool)
+        at_start = on_u                                  # x(0) is always fixed
+        at_target = on_u | (on_x & ~fixed_end[None, :]).any(axis=1)
+        at_nodes = ca.vec(g.map(N)(X[:, :N], U))        # column-major: constraint j at rows j, j + k, …
         at_end = g(X[:, N], U[:, N - 1])
         Uc = ca.horzcat(*[ca.repmat(U[:, i], 1, d) for i in range(N)])
-        at_coll = g.map(N * d)(Xc, Uc)
-        for part, cols in ((at_nodes, N), (at_end, 1), (at_coll, N * d)):
-            rows.append(ca.vec(part))                # column-major: constraint j at rows j, j + k, …
-            lo.append(np.full(k * cols, -np.inf))
-            hi.append(np.zeros(k * cols))
+        at_coll = ca.vec(g.map(N * d)(Xc, Uc))
+        keep = np.r_[at_start, np.ones(k * (N - 1), bool)]
+        first = np.flatnonzero(keep)
+        ends = np.flatnonzero(at_target)
+        for part, kept, full in ((at_nodes, first, k * N), (at_end, ends, k), (at_coll, None, 0)):
+            if kept is None or len(kept) == full:
+                rows.append(part)
+            elif len(kept):
+                rows.append(part[kept.tolist()])
+        index = np.r_[first % k, ends, np.tile(np.arange(k), N * d)]
+        lo.append(np.full(len(index), -np.inf))
+        hi.append(np.zeros(len(index)))
     for ia, ib, rho in slots:
         rows.append(ca.vec(U[ia, :] ** 2 + U[ib, :] ** 2))
         lo.append(np.full(N, -np.inf))
@@ -266,8 +285,8 @@ def _constraint_rows(problem: Problem, fns, X, Xc, U, N: int, d: int):
         lo.append(np.array([0.0 if c.equality else -np.inf for c in problem.final_constraints]))
         hi.append(np.zeros(len(problem.final_constraints)))
     if not rows:
-        return None, np.zeros(0), np.zeros(0)
-    return ca.vertcat(*rows), np.concatenate(lo), np.concatenate(hi)
+        return None, np.zeros(0), np.zeros(0), index
+    return ca.vertcat(*rows), np.concatenate(lo), np.concatenate(hi), index
 
 
 class _Transcription:
@@ -295,11 +314,10 @@ class _Transcription:
         coll, ends = interval.map(N)(X[:, :N], Xc, U, ca.repmat(T / N, 1, N))
         self.n_coll = n * d * N                          # the continuity rows follow (costate estimates)
         w = ca.vertcat(T, ca.vec(X), ca.vec(Xc), ca.vec(U))
-        extra, self.lbg, self.ubg = _constraint_rows(problem, fns, X, Xc, U, N, d)
+        extra, self.lbg, self.ubg, self.path_index = _constraint_rows(problem, fns, X, Xc, U, N, d)
         n_eq = n * d * N + n * N
         # the path constraints' rows come first among the extra ones (:func:`_constraint_rows`)
-        k = len(problem.path_constraints) if fns[1] is not None else 0
-        self.path_rows = (n_eq, k, k * (N + 1 + N * d))
+        self.path_start = n_eq
         self.lbg = np.r_[np.zeros(n_eq), self.lbg]
         self.ubg = np.r_[np.zeros(n_eq), self.ubg]
         rows = [ca.vec(coll), ca.vec(X[:, 1:] - ends)] + ([extra] if extra is not None else [])
@@ -395,11 +413,11 @@ class _Transcription:
         held ``margins[j]`` × its scale inside its bound (g ≤ −margin·scale): collocation
         enforces the constraints at its points only, and its trajectory cuts them between
         them; tightened, the control holds them on the whole of [0, tf] (the replay says)."""
-        start, k, count = self.path_rows
+        start, j = self.path_start, self.path_index
         ubg = self.ubg.copy()
-        if k:
+        if len(j):
             scales = np.array([c.scale for c in self.problem.path_constraints], float)
-            ubg[start:start + count] = -np.tile(np.asarray(margins, float) * scales, count // k)
+            ubg[start:start + len(j)] = -(np.asarray(margins, float) * scales)[j]
         self.w0 = d.w
         return self.solve(f"{d.guess}, the constraints tightened by up to {np.max(margins):.1e}",
                           time.perf_counter(), ubg)
