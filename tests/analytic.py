@@ -532,3 +532,46 @@ def chain_of_integrators_exact(n: int, d: float = 1.0, digits: int = 50):
         moment = sum((-1) ** j * (sig[j + 1] ** n - sig[j] ** n) / n for j in range(n))
         tf = (mp.factorial(n - 1) * abs(mp.mpf(d)) / abs(moment)) ** (mp.mpf(1) / n)
         return +tf, [tf * s for s in sig[1:n]]
+
+
+def climb_limit_optimum(thrust=2.5, k=0.3, yf=0.6, vxf=2.0, guess=(1.26, 0.09, 0.21), c_range=(10.0, 60.0)):
+    """A thrust-steered rocket (ẍ = T cos b, ÿ = T sin b − 1) from rest to y = yf,
+    vx = vxf, vy = 0 (x free) under the climb limit vy <= k·vx, by the structure: a
+    boundary arc from t = 0 on the first root of S⁽¹⁾ = T sin b − 1 − k T cos b = 0
+    (accelerating along vy = k vx), the same arc on its second root b₂ (decelerating along
+    it), then a free arc to tf.  Both roots are constants (S⁽¹⁾ holds no state), so the
+    arc is in closed form; on the free arc p_x = 0 (x is free), p_vx is constant and p_vy
+    linear in t, so tan b = tan b₂ + c·(t − t₂), b continuous at the exit (μ = 0 there).
+    For each c the three target conditions fix the three durations (Newton); tf(c) is
+    minimized over c.  No costate of the boundary arc and no shooting of toc's.  Returns
+    (tf, the root switch time, the exit time)."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import fsolve, minimize_scalar
+
+    R, ph = np.hypot(thrust, k * thrust), np.arctan2(k * thrust, thrust)
+    b1 = ph + np.arcsin(1.0 / R)
+    b2 = ph + np.pi - np.arcsin(1.0 / R)
+    c1, c2 = thrust * np.cos(b1), thrust * np.cos(b2)
+    a0 = np.arctan(np.tan(b2))
+
+    def miss(z, c):
+        ta, d, T3 = z
+        v1 = c1 * ta
+        v2 = v1 + c2 * d
+        y2 = k * (0.5 * c1 * ta ** 2 + v1 * d + 0.5 * c2 * d ** 2)
+
+        def rhs(t, s):
+            b = b2 + np.arctan(np.tan(b2) + c * t) - a0
+            return [s[2], thrust * np.cos(b), thrust * np.sin(b) - 1.0]
+        sol = solve_ivp(rhs, (0.0, T3), [y2, v2, k * v2], rtol=1e-13, atol=1e-14)
+        return sol.y[:, -1] - np.array([yf, vxf, 0.0])
+
+    durations = {}
+
+    def tf_of(c):
+        z, info, _, _ = fsolve(miss, guess, args=(c,), xtol=1e-14, full_output=True)
+        durations[c] = z
+        return float(np.sum(z)) if np.max(np.abs(info["fvec"])) < 1e-12 else np.inf
+    res = minimize_scalar(tf_of, bounds=c_range, method="bounded", options={"xatol": 1e-10})
+    ta, d, _ = durations[res.x]
+    return float(res.fun), float(ta), float(ta + d)

@@ -502,11 +502,11 @@ ZERMELO_DISK = ZERMELO_CEILING.replace("zermelo_ceiling", "zermelo_disk").replac
 
 @pytest.mark.slow
 def test_a_boundary_arc_along_a_keep_out_disk_is_shot_and_its_other_side_tried():
-    """Zermelo's ship around a disk that the free optimum crosses.  The direct NLP ends on
-    the slower side of it (5.4538); its boundary arc along the circle (the heading turns
-    along it: the boundary control is solved at every point) is shot and proven at 5.37129,
-    a local extremal.  The free extremal from the same costate is faster and crosses the
-    disk; its motion seeds the NLP, which passes on the other side, and that arc, shot,
+    """Zermelo's ship around a disk that the free optimum crosses.  The direct NLP ends at a
+    slower local minimum (5.4538 or 6.2239, with the solver's settings); the free
+    extremal from its costate is faster and crosses the disk; its motion seeds the NLP,
+    which passes on the other side, and that solution's boundary arc along the circle
+    (the heading turns along it: the boundary control is solved at every point), shot,
     is the answer: 5.2849537, where an independent Hermite–Simpson collocation from toc's
     motion gives 5.2849544 (N = 400; its own error is about 1e-6)."""
     from toc_cli.io.summary import make_summary
@@ -516,7 +516,9 @@ def test_a_boundary_arc_along_a_keep_out_disk_is_shot_and_its_other_side_tried()
     assert s["status"] == "converged", s["message"]
     assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
     assert s["tf"] == pytest.approx(5.2849544, rel=1e-6)
-    assert any(c["reason"].startswith("slower than the extremal") for c in s["candidates"])
+    assert any(c["source"] == "direct" and c["reason"].startswith("from the interior-arc answer's motion")
+               for c in s["candidates"])
+    assert s["candidates"][0]["tf"] > s["tf"] * (1 + 1e-3)          # the first direct solution: slower
     assert "boundary arc on" in s["constraints"][0]["multiplier"]
 
 
@@ -636,6 +638,41 @@ def test_no_row_of_the_direct_nlp_is_a_constant():
     # both constraints at every mesh and collocation point except the two fixed ends
     assert len(tr.path_index) == 2 * (N * (d + 1) - 1)
     assert np.bincount(tr.path_index).tolist() == [N * (d + 1) - 1] * 2
+
+
+CLIMB_FROM_REST = CLIMB_LIMIT.replace('constraints: ["vy <= 0.3*vx", "x <= 5"]', 'constraints: ["vy <= 0.3*vx"]').replace(
+    "final: {x: 5, y: 0.6, vx: 2, vy: 0}", "final: {y: 0.6, vx: 2, vy: 0}")
+
+
+def test_a_boundary_arc_from_the_start_that_changes_root_then_turns_through_the_seam(tmp_path):
+    """A rocket from rest under a climb limit vy <= 0.3·vx, active at t = 0: it rides the
+    limit accelerating, then decelerating along it (the other root of S⁽¹⁾ = 0, b = 3.04),
+    and leaves it turning its thrust on through ±π to −1.66.  The answer is exact against
+    tests/analytic.climb_limit_optimum (that structure minimized over its linear-tangent
+    law, by quadrature: 1.562326453008), and ``toc verify`` replays it.  (Before: the
+    direct NLP spent its time limit on the constant row g(x(0)) = 0, and failed; then the
+    NLP's angle sat at its bound −π, 1e-3 above; then H(0) = 0 was evaluated with the
+    root the arc ended on, not the one it started on, and the shooting did not converge;
+    the replay of a stored answer whose arc begins at 0 raised on its empty first piece.)"""
+    from analytic import climb_limit_optimum
+
+    from toc_cli.io.output import write_result
+    from toc_cli.io.summary import make_summary
+    from toc_cli.io.verify_file import verify_file
+    from toc_cli.solve.pipeline import solve_problem
+
+    outcome = solve_problem(problem_from_text(CLIMB_FROM_REST))
+    out = tmp_path / "climb.h5"
+    s = make_summary(outcome, out)
+    write_result(out, outcome, s)
+    tf, t_switch, t_exit = climb_limit_optimum()
+    assert s["status"] == "converged", s["message"]
+    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
+    assert s["tf"] == pytest.approx(tf, rel=1e-10)
+    assert "changes root at t = " in s["constraints"][0]["multiplier"]
+    # the reference's times are fixed to about 1e-8 (tf is flat in its law's constant)
+    assert s["constraints"][0]["active"] == [[0.0, pytest.approx(t_exit, abs=1e-6)]]
+    assert verify_file(out)["verified"]
 
 
 def test_a_free_control_value_goes_to_its_bound_when_that_is_faster():

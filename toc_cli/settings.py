@@ -409,6 +409,13 @@ class DirectTuning:
     #: exactly, where the oscillator touching x >= -0.5 at rest needed 900 iterations
     #: from a feasible start, and 32 with it).
     bound_relax: float = 1e-8
+    #: MUMPS's scaling of the KKT matrix (IPOPT's mumps_scaling; None: IPOPT's default,
+    #: automatic).  Off: on a degenerate KKT matrix (a steering angle's straight-line
+    #: guess at b = 0 under a climb limit) the default's scaling took 0.46 s an iteration,
+    #: 10 iterations in the feasibility phase's 5 s, where without it the phase solved in
+    #: 0.5 s; over 39 problem files (the repo's and held-out ones) the same answers, the
+    #: sum of wall times 160 s against 171 s.
+    mumps_scaling: int | None = 0
     #: States are boxed at this multiple of max(|x0|, |xf|, 1) (IPOPT must not wander off).
     x_box: float = 1e3
 

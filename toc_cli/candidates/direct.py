@@ -323,7 +323,7 @@ class _Transcription:
         rows = [ca.vec(coll), ca.vec(X[:, 1:] - ends)] + ([extra] if extra is not None else [])
         self._nlp = {"x": w, "f": T, "g": ca.vertcat(*rows)}
         self._energy_f = ca.sumsqr(U) / N
-        self._solver = self._nlpsol("direct", self._nlp, tune.max_iter)
+        self._solver = self._nlpsol("direct", self._nlp, tune.max_iter, scaling=tune.mumps_scaling)
         self._energy = None
         x_box = tune.x_box * max(problem.boundary_max, 1.0)
         xlo, xhi = np.full((n, N + 1), -x_box), np.full((n, N + 1), x_box)
@@ -335,19 +335,25 @@ class _Transcription:
         hi = np.array([b[1] for b in problem.bounds], float)
         for ia, ib, rho in self.slots:               # u_a, u_b in the norm's box (the disk is a row)
             lo[[ia, ib]], hi[[ia, ib]] = -rho, rho
+        # an angle (in f through its sine and cosine only) may turn through its bounds' seam
+        self.turns = _turning(problem, self.slots)
+        lo[self.turns] -= 2 * np.pi
+        hi[self.turns] += 2 * np.pi
         inf = np.full(n * N * d, np.inf)
         self.lbx = np.r_[tune.min_tf, xlo.ravel("F"), -inf, np.repeat(lo[None, :], N, axis=0).ravel()]
         self.ubx = np.r_[np.inf, xhi.ravel("F"), inf, np.repeat(hi[None, :], N, axis=0).ravel()]
         self.lo, self.hi = lo, hi
         self.w0 = None
 
-    def _nlpsol(self, name: str, nlp: dict, max_iter: int, max_seconds: float | None = None):
+    def _nlpsol(self, name: str, nlp: dict, max_iter: int, max_seconds: float | None = None,
+                scaling: int | None = None):
         import casadi as ca
 
         return ca.nlpsol(name, "ipopt", nlp, {"print_time": False, "expand": True, "ipopt": {
             "print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": self.tune.tol,
             "max_cpu_time": self.tune.max_seconds if max_seconds is None else max_seconds,
-            "bound_relax_factor": self.tune.bound_relax}})
+            "bound_relax_factor": self.tune.bound_relax,
+            **({} if scaling is None else {"mumps_scaling": scaling})}})
 
     def feasible_start(self) -> str:
         """Replace the guess by the fixed-tf minimum-energy NLP's solution at the guess's tf
@@ -360,7 +366,8 @@ class _Transcription:
         guess is kept)."""
         if self._energy is None:                     # built on first use (constrained problems)
             self._energy = self._nlpsol("energy", {**self._nlp, "f": self._energy_f}, self.tune.energy_max_iter,
-                                        min(self.tune.energy_max_seconds, self.tune.max_seconds))
+                                        min(self.tune.energy_max_seconds, self.tune.max_seconds),
+                                        self.tune.mumps_scaling)
         sol, why = self._run(self._energy, tf_min=self.w0[0], tf_max=self.w0[0])
         if sol is not None:
             self.w0 = np.asarray(sol["x"], float).ravel()
@@ -403,6 +410,7 @@ class _Transcription:
         tf = float(w[0])
         X = w[1: 1 + n * (N + 1)].reshape((n, N + 1), order="F")
         U = _cartesian_to_polar(w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F"), self.slots)
+        U[self.turns] = _wrapped(U[self.turns], np.array([self.problem.bounds[i][0] for i in self.turns]))
         lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:self.n_coll + n * N].reshape((n, N), order="F")
         return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, N + 1), x=X, u=U,
                               p=_costates(lam, tf), guess=guess, iterations=int(stats.get("iter_count", 0)),
@@ -421,6 +429,23 @@ class _Transcription:
         self.w0 = d.w
         return self.solve(f"{d.guess}, the constraints tightened by up to {np.max(margins):.1e}",
                           time.perf_counter(), ubg)
+
+
+def _turning(problem: Problem, slots) -> list[int]:
+    """The angle controls (toc_cli.model.interior.angle_controls) that are no norm bound's
+    angle: the NLP holds each within its bounds widened by a turn either side, so that a
+    steering angle that turns through the bounds' seam (±π) is not held at it (a rocket
+    leaving a climb limit at b = 3.04 and turning on to −1.7: the NLP sat at −π and rode
+    the limit again in pieces, 1e-3 above the optimum)."""
+    from ..model.interior import angle_controls
+
+    polar = {i for ia, ib, _ in slots for i in (ia, ib)}
+    return [i for i in angle_controls(problem) if i not in polar]
+
+
+def _wrapped(u: np.ndarray, lo: np.ndarray) -> np.ndarray:
+    """Angles (k, N) back into [lo, lo + 2π) (each row its own lo)."""
+    return lo[:, None] + np.mod(u - lo[:, None], 2 * np.pi)
 
 
 def _polar_to_cartesian(u: np.ndarray, slots) -> np.ndarray:

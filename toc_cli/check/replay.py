@@ -228,7 +228,8 @@ def piecewise_cubic(t, u, breaks):
     the piece that starts there)."""
     from scipy.interpolate import CubicSpline
 
-    edges = np.r_[t[0], np.asarray(breaks, float), t[-1] + 1.0]
+    inside = np.asarray(breaks, float)
+    edges = np.r_[t[0], np.unique(inside[(inside > t[0]) & (inside < t[-1])]), t[-1] + 1.0]
     splines = []
     for a, b in zip(edges[:-1], edges[1:]):
         k = (t >= a) & (t < b)

@@ -223,10 +223,13 @@ class SingularAnswer:
 
     def junctions(self) -> list:
         """Every time where the control changes law: the switches, the touch points and the
-        rides' entries and exits (the replay's break points)."""
-        return sorted({float(x) for sw in self.structure.switches for x in sw}
-                      | {float(t) for t, _ in self.touches} | {float(v) for a, b, *_ in self.rides for v in (a, b)}
-                      | {float(t) for sw in self.ride_switches for t, _ in sw})
+        rides' entries and exits (the replay's break points), inside (0, tf): a ride from
+        t = 0 or to tf has no junction there."""
+        tf = self.structure.tf
+        return sorted(t for t in ({float(x) for sw in self.structure.switches for x in sw}
+                                  | {float(t) for t, _ in self.touches}
+                                  | {float(v) for a, b, *_ in self.rides for v in (a, b)}
+                                  | {float(t) for sw in self.ride_switches for t, _ in sw}) if 0.0 < t < tf)
 
     def state_costate(self, t: float) -> np.ndarray:
         for a, b, sol in self.pieces:
@@ -552,7 +555,11 @@ class _Shooting:
         r += [yf[self.n + i] - pf[i] for i, v in enumerate(self.problem.final) if v is None]
         x0 = np.asarray(self.problem.initial, float)
         first = min([_edges(st)[1]] + [v for a, b, _ in self.spans for v in (a, b) if v > 0.0])
+        # H(0) = 0 with the control the integration started from: a boundary arc from t = 0
+        # starts at its entry control, not at the root it ended on (_last)
+        last, self._last = self._last, dict(self.entries)
         r.append(1.0 + p0 @ self.flow.f(x0, self.controls(st, 0.5 * first, x0, p0), ()))
+        self._last = last
         at[0.0] = np.r_[x0, p0]
         for i in range(self.problem.m):
             r += self._junctions(st, i, at)

@@ -758,7 +758,8 @@ def _interior(problem: Problem, d, tn, rows, events: "_Events | None" = None) ->
     flow = Flow(problem, tn.roundoff)
     read = read_interior(problem, *d.piecewise(tn.structure.samples), d.tf, laws, tn.structure)
     budget = replace(tn, singular=replace(tn.singular, shoot_max_seconds=tn.singular.interior_shoot_seconds))
-    cand = evaluate_singular(problem, flow, (read, d.p[:, 0], terminal), laws, source="direct (interior arcs)",
+    p0 = d.p[:, 0] if touched.p0_shift is None else d.p[:, 0] + touched.p0_shift
+    cand = evaluate_singular(problem, flow, (read, p0, terminal), laws, source="direct (interior arcs)",
                              tuning=budget)
     rows.append(CandidateRow.of(cand))
     if cand.singular is None:
@@ -776,6 +777,9 @@ class _Events:
     cons: tuple = ()
     ride_cons: tuple = ()
     part: Any = None
+    #: The shooting's p(0) − the direct costate λ(0): −μ(0)∇S of a boundary arc from t = 0
+    #: (p = λ − μ∇S on the arc, :func:`_ride_nu`), else 0.
+    p0_shift: Any = None
 
     @property
     def modeled(self) -> bool:
@@ -805,6 +809,7 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
     cons, fns, t0s, nu0s = [], [], [], []
     ride_cons, rides, ride_z0 = [], [], []
     N = d.x.shape[1]
+    shift = np.zeros(problem.n)
     for c in problem.path_constraints:
         gfun = compiled(xs, c.g, "numpy", cse=False)
         g = np.array([float(np.asarray(gfun(*d.x[:, k]), float).ravel()[0]) for k in range(N)]) / c.scale
@@ -821,10 +826,11 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
             got = _rides(problem, d, c, derivs, near, laws)
             if got is None:
                 return None
-            for ride, z0 in got:
+            for ride, z0, mu0 in got:
                 ride_cons.append(c)
                 rides.append(ride)
                 ride_z0.append(z0)
+                shift -= mu0 * np.asarray(ride.grad(*d.x[:, 0]), float).ravel()
             continue
         run = max((len(r) for r in "".join("1" if v else "0" for v in near).split("0")), default=0)
         if run > tn.constraints.held_run:
@@ -846,7 +852,7 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
 
     part = Terminal(touches=tuple(fns), touch_t0=tuple(t0s), touch_nu0=tuple(nu0s), rides=tuple(rides),
                     ride_z0=tuple(ride_z0))
-    return _Events(tuple(cons), tuple(ride_cons), part)
+    return _Events(tuple(cons), tuple(ride_cons), part, shift)
 
 
 #: Runs of mesh points on a constraint that are closer than this fraction of the mesh are
@@ -892,8 +898,11 @@ def _rides(problem: Problem, d, c, derivs, near, laws: dict):
         ref = (float(np.angle(np.mean(np.exp(1j * seg)))) if law.angle else float(np.mean(seg)))
         ride = Ride(control=i, text=c.text, S=S, grad=grad, s1=s1f, s1x=s1x, ref=ref,
                     bounds=tuple(float(b) for b in problem.bounds[i]), angle=bool(law.angle), end=end)
-        nu = 0.0 if end == "start" else _ride_nu(flow, d, k, l, grad)
-        out.append((ride, (float(d.t[k]), float(d.t[l]), nu)))
+        nu = _ride_nu(flow, d, k, l, grad)
+        if end == "start":                    # no jump: μ(0) = ν shifts the costate's start
+            out.append((ride, (0.0, float(d.t[l]), 0.0), nu))
+        else:
+            out.append((ride, (float(d.t[k]), float(d.t[l]), nu), 0.0))
     return out
 
 
