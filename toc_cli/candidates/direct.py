@@ -303,6 +303,7 @@ class _Transcription:
         self.tau, C, D = collocation_basis(d)
         fns = _functions(problem, kappa)
         f, self.slots = fns[0], fns[3]
+        self._f = f
         # one interval's collocation residuals and end state, mapped over the N intervals
         xk, xc, uk, hk = ca.SX.sym("x", n), ca.SX.sym("xc", n, d), ca.SX.sym("u", m), ca.SX.sym("h")
         xs = [xk] + [xc[:, j] for j in range(d)]
@@ -335,14 +336,18 @@ class _Transcription:
         hi = np.array([b[1] for b in problem.bounds], float)
         for ia, ib, rho in self.slots:               # u_a, u_b in the norm's box (the disk is a row)
             lo[[ia, ib]], hi[[ia, ib]] = -rho, rho
-        # an angle (in f through its sine and cosine only) may turn through its bounds' seam
-        self.turns = _turning(problem, self.slots)
-        lo[self.turns] -= 2 * np.pi
-        hi[self.turns] += 2 * np.pi
         inf = np.full(n * N * d, np.inf)
         self.lbx = np.r_[tune.min_tf, xlo.ravel("F"), -inf, np.repeat(lo[None, :], N, axis=0).ravel()]
         self.ubx = np.r_[np.inf, xhi.ravel("F"), inf, np.repeat(hi[None, :], N, axis=0).ravel()]
         self.lo, self.hi = lo, hi
+        # an angle (in f through its sine and cosine only) held at its bounds' seam turns
+        # through it in the NLP with these a turn wider (:meth:`_through_seam`)
+        self.turns = _turning(problem, self.slots)
+        wlo, whi = lo.copy(), hi.copy()
+        wlo[self.turns] -= 2 * np.pi
+        whi[self.turns] += 2 * np.pi
+        self.wide_bounds = (np.r_[self.lbx[:-m * N], np.repeat(wlo[None, :], N, axis=0).ravel()],
+                            np.r_[self.ubx[:-m * N], np.repeat(whi[None, :], N, axis=0).ravel()])
         self.w0 = None
 
     def _nlpsol(self, name: str, nlp: dict, max_iter: int, max_seconds: float | None = None,
@@ -375,8 +380,9 @@ class _Transcription:
 
     def _run(self, solver, tf_min: float | None = None, tf_max: float | None = None, ubg=None):
         """``solver`` from the guess w0, tf in [tf_min, tf_max] where given: (its solution,
-        "") or (None, why it failed)."""
-        lbx, ubx = self.lbx, self.ubx
+        "") or (None, why it failed); with the angles' bounds a turn wider where w0 has an
+        angle at its seam (:meth:`_through_seam`)."""
+        lbx, ubx = self.wide_bounds if self._at_seam(self.w0) else (self.lbx, self.ubx)
         if tf_min is not None or tf_max is not None:
             lbx, ubx = lbx.copy(), ubx.copy()
             lbx[0] = lbx[0] if tf_min is None else tf_min
@@ -389,6 +395,36 @@ class _Transcription:
         if not stats.get("success", False):
             return None, str(stats.get("return_status", "failed"))
         return sol, ""
+
+    def _at_seam(self, w) -> bool:
+        """Some angle control of ``w`` at or beyond its bounds (within ``bound_snap`` of
+        its range)."""
+        if not self.turns:
+            return False
+        p, N = self.problem, self.tune.intervals
+        U = np.asarray(w, float).ravel()[-p.m * N:].reshape((p.m, N), order="F")[self.turns]
+        lo = np.array([p.bounds[i][0] for i in self.turns], float)[:, None]
+        hi = np.array([p.bounds[i][1] for i in self.turns], float)[:, None]
+        snap = self.tune.bound_snap * (hi - lo)
+        return bool(np.any((U - lo < snap) | (hi - U < snap)))
+
+    def _through_seam(self, sol):
+        """Where an angle control sits at its bound on some interval (:meth:`_at_seam`),
+        the NLP again from ``sol`` with the angles' bounds a turn wider on either side
+        (as is every solve started from such a point, :meth:`_run`; :meth:`solve` wraps
+        the angles back): a steering angle that has to turn through ±π (a rocket leaving
+        a climb limit at b = 3.04 and turning on to −1.66) is held at the seam otherwise,
+        and the NLP rode the limit again in pieces, 1e-3 above the optimum.  Not wider
+        for every guess: from the brachistochrone's perturbed straight line (v = 0 at
+        the start, where ∂f/∂θ = 0) IPOPT then wandered for 699 iterations, 3.3 s, to a
+        local minimum 7 % above.  Returns the wider NLP's solution where it is no slower,
+        else ``sol``."""
+        if not self._at_seam(sol["x"]):
+            return sol
+        w0, self.w0 = self.w0, np.asarray(sol["x"], float).ravel()
+        wide, _ = self._run(self._solver, tf_max=float(self.w0[0]))
+        self.w0 = w0
+        return wide if wide is not None and float(wide["x"][0]) <= float(sol["x"][0]) else sol
 
     def set_guess(self, tf: float, xg, ug) -> None:
         """xg(s) -> (n, len(s)) states at normalized times s; ug (m, N) controls."""
@@ -405,6 +441,8 @@ class _Transcription:
         sol, why = self._run(self._solver, tf_max=tf_max, ubg=ubg)     # tf_max: no longer than the start's
         if sol is None:
             return DirectSolution.failed(f"IPOPT from the {guess}: {why}")
+        if ubg is None:
+            sol = self._through_seam(sol)
         stats = self._solver.stats()
         w = np.asarray(sol["x"], float).ravel()
         tf = float(w[0])
@@ -412,8 +450,9 @@ class _Transcription:
         U = _cartesian_to_polar(w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F"), self.slots)
         U[self.turns] = _wrapped(U[self.turns], np.array([self.problem.bounds[i][0] for i in self.turns]))
         lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:self.n_coll + n * N].reshape((n, N), order="F")
+        p = _scaled_to_h0(_costates(lam, tf), self._f, X, w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F"))
         return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, N + 1), x=X, u=U,
-                              p=_costates(lam, tf), guess=guess, iterations=int(stats.get("iter_count", 0)),
+                              p=p, guess=guess, iterations=int(stats.get("iter_count", 0)),
                               seconds=time.perf_counter() - t0, w=w)
 
     def tightened(self, d: DirectSolution, margins) -> DirectSolution:
@@ -478,6 +517,20 @@ def _costates(lam: np.ndarray, tf: float) -> np.ndarray:
     p = -lam
     first = 2 * p[:, :1] - p[:, 1:2] if p.shape[1] > 1 else p[:, :1]
     return np.hstack([first, p])
+
+
+def _scaled_to_h0(p: np.ndarray, f, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """The costate estimates scaled so that H = 1 + pᵀf is 0 at the median mesh point (the
+    free-time condition; ``f`` the NLP's f(x, u), U its controls, (m, N)).  Where T ends
+    at a bound of its own (the descent holds it at most at the start's tf, :func:`_descend`)
+    the continuity multipliers are the costate times an arbitrary factor, the bound's
+    multiplier taking the rest: a Zermelo route around a disk had p(0) = (9e4, −3e5) and
+    H(0) = −1.4e5, and the shooting from it did not converge."""
+    pf = np.sum(p[:, 1:] * np.asarray(f.map(U.shape[1])(X[:, 1:], U), float), axis=0)
+    mid = float(np.median(pf)) if pf.size else float("nan")
+    if not (np.isfinite(mid) and mid < 0.0):
+        return p
+    return p * (-1.0 / mid)
 
 
 def straight_line_guess(problem: Problem, tf: float, N: int):

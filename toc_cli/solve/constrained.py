@@ -27,7 +27,7 @@ from ..check.replay import PiecewiseConstant, replay
 from ..errors import SolveError
 from ..finish.constrained import Arc, Laws, finish_arcs
 from ..loop.fig1 import LoopResult
-from ..model.pmp import sign_arguments
+from ..model.pmp import is_affine_in_u, sign_arguments
 from ..model.problem import Problem
 from ..model.structure import BangBang
 from ..settings import SolveOptions
@@ -688,6 +688,11 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
         failures.append(f"a constraint is violated by {worst:.1e} (relative) in the replay")
     if not agree:
         failures.append(f"the finished tf {tf:.8g} does not agree with the direct candidate's {d.tf:.8g}")
+    if fin.pmp_residual is None and not is_affine_in_u(problem):
+        # a constant on an arc is stationary for the junction-time problem, not for H: an
+        # angle held at 1.996, π, −2.286 passed the KKT test 2 % above Zermelo's optimum
+        failures.append("a control that enters f nonlinearly is held constant on its arcs, and "
+                        "Pontryagin's minimum condition along them is not checked")
     nec = NecessaryConditions(
         checked=True, consistent=not failures,
         reason=("KKT of the junction-time problem (stationarity, multiplier signs), every constraint on "
