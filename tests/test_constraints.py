@@ -675,6 +675,24 @@ def test_a_boundary_arc_from_the_start_that_changes_root_then_turns_through_the_
     assert verify_file(out)["verified"]
 
 
+def test_constant_arcs_of_an_angle_are_no_proof(monkeypatch):
+    """The junction-time finish holds each control constant on its arcs; its KKT test is
+    the arcs' problem's, not Pontryagin's.  With the interior-arc shooting taken away,
+    Zermelo's ship around a disk finished on headings 1.996, π, −2.286 and passed that
+    test at 5.3684, 1.6 % above the optimum 5.2849537 (its heading turns continuously):
+    'converged'.  Without a costate check on such arcs, no answer of constant arcs of a
+    control that enters f nonlinearly is converged."""
+    import toc_cli.solve.constrained as C
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    monkeypatch.setattr(C, "_interior", lambda *a, **k: (None, ""))
+    s = make_summary(solve_problem(problem_from_text(ZERMELO_DISK)), "")
+    assert s["status"] != "converged" or s["tf"] == pytest.approx(5.2849537, rel=1e-7)
+    arcs = [c for c in s["candidates"] if c["source"] == "direct (constrained arcs)"]
+    assert all(not c["accepted"] and "Pontryagin's minimum condition" in c["reason"] for c in arcs)
+
+
 def test_a_free_control_value_goes_to_its_bound_when_that_is_faster():
     """An arc whose control is a free constant (Arc.free) starts at 0.5; rest to rest over
     a distance of 1 is fastest with u = +1 then -1 (tf = 2), so the finish moves the value
