@@ -130,3 +130,25 @@ def test_full_output_directory(problems_dir, tmp_path):
         assert list(mnt.iterdir()) == []
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_an_internal_error_is_one_line_and_exit_70(monkeypatch, tmp_path):
+    """A bug of toc's (here an IndexError raised where ``toc verify`` replays a result) is
+    one ``error: internal error`` line on stderr naming the exception and where it was
+    raised, exit 70, and no traceback; TOC_DEBUG=1 lets it through."""
+    import pytest
+
+    import toc_cli.io.verify_file as vf
+    from inproc import toc
+
+    def broken(*a, **k):
+        raise IndexError("index 0 is out of bounds for axis 0 with size 0")
+    monkeypatch.setattr(vf, "verify_file", broken)
+    res = toc("verify", tmp_path / "any.h5")
+    assert res.returncode == 70
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: internal error (IndexError: index 0")
+    assert "Traceback" not in res.stderr + res.stdout
+    monkeypatch.setenv("TOC_DEBUG", "1")
+    with pytest.raises(IndexError):
+        toc("verify", tmp_path / "any.h5")

@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import time
+import traceback
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
@@ -86,8 +87,19 @@ class _Group(TyperGroup):
         except typer.Abort:
             typer.echo("error: aborted", err=True)
             sys.exit(1)
+        except Exception as exc:                 # a bug of toc's, not of the input
+            if os.environ.get("TOC_DEBUG"):
+                raise
+            where = traceback.extract_tb(exc.__traceback__)[-1]
+            typer.echo(f"error: internal error ({type(exc).__name__}: {exc}, at {Path(where.filename).name}:"
+                       f"{where.lineno}); TOC_DEBUG=1 shows the traceback", err=True)
+            sys.exit(INTERNAL_ERROR)
         sys.exit(rv if isinstance(rv, int) else 0)
 
+
+
+#: Exit status of an internal error (a bug of toc's; BSD's EX_SOFTWARE).
+INTERNAL_ERROR = 70
 
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, invoke_without_command=True,
