@@ -675,6 +675,34 @@ def test_a_boundary_arc_from_the_start_that_changes_root_then_turns_through_the_
     assert verify_file(out)["verified"]
 
 
+ZERMELO_ON_ITS_CEILING = """name: zermelo_on_its_ceiling
+states: [x, y]
+controls: [theta]
+dynamics: {x: cos(theta) + 0.5*(1 + y), y: sin(theta)}
+bounds: {theta: [-pi, pi]}
+constraints: ["y <= 1"]
+initial: {x: 0, y: 1}
+final: {x: 5, y: 0}
+solver: {tf0: 3}
+"""
+
+
+def test_a_ship_that_starts_on_its_ceiling_rides_it_first():
+    """A ship in a current 0.5·(1 + y) starting on its ceiling y <= 1, bound downstream and
+    down to (5, 0): it rides the ceiling (the fastest current) from t = 0 and leaves it.
+    An independent Hermite–Simpson collocation (heading bounds ±3π, N = 400 and 800, eight
+    guesses each) gives 2.857313665 (the two meshes agree to 6e-12).  (Before the direct
+    NLP's changes of 0.21.0, the direct control, unverified, 2 % above.)"""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    s = make_summary(solve_problem(problem_from_text(ZERMELO_ON_ITS_CEILING)), "")
+    assert s["status"] == "converged", s["message"]
+    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
+    assert s["tf"] == pytest.approx(2.857313665, rel=1e-9)
+    assert s["constraints"][0]["active"][0][0] == 0.0
+
+
 def test_constant_arcs_of_an_angle_are_no_proof(monkeypatch):
     """The junction-time finish holds each control constant on its arcs; its KKT test is
     the arcs' problem's, not Pontryagin's.  With the interior-arc shooting taken away,
