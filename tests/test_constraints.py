@@ -703,6 +703,35 @@ def test_a_ship_that_starts_on_its_ceiling_rides_it_first():
     assert s["constraints"][0]["active"][0][0] == 0.0
 
 
+CLIMB_TO_A_POINT = CLIMB_LIMIT.replace('constraints: ["vy <= 0.3*vx", "x <= 5"]', 'constraints: ["vy <= 0.35*vx"]').replace(
+    "final: {x: 5, y: 0.6, vx: 2, vy: 0}", "final: {x: 4, y: 1.2, vx: 1, vy: 0}").replace(
+    "2.5*cos(b), vy: 2.5*sin(b) - 1", "2*cos(b), vy: 2*sin(b) - 0.5")
+
+
+def test_a_start_on_the_boundary_that_leaves_it_at_once_is_no_arc():
+    """A rocket (thrust 2, gravity 0.5) from rest under vy <= 0.35·vx to x = 4, y = 1.2,
+    vx = 1, vy = 0: x(0) lies on the boundary (0 <= 0), but the motion leaves it at once
+    and rides it only later, on its decelerating root, after a fast turn through ±π.  The
+    one mesh point at t = 0 is no boundary arc: read as one of zero length, its exit row
+    held the control at t = 0 to the boundary's root, and the shooting ended at residual
+    0.036 (unverified, 1.4e-5 above).  A multi-phase collocation with the root fixed on
+    the arc gives 2.552691707 (1200 intervals), Hermite–Simpson 2.5526917072 (N = 800)."""
+    from toc_cli.io.summary import make_summary
+    from toc_cli.solve.pipeline import solve_problem
+
+    s = make_summary(solve_problem(problem_from_text(CLIMB_TO_A_POINT)), "")
+    assert s["status"] == "converged", s["message"]
+    assert s["max_violation"] <= 1e-9 and s["terminal_miss"] <= 1e-8
+    assert s["tf"] == pytest.approx(2.552691707, rel=2e-10)
+    # active at the instant t = 0 and on the arc; the arc is the one modeled
+    assert s["constraints"][0]["active"][0] == [0.0, 0.0]
+    (a, b), = s["constraints"][0]["active"][1:]
+    text = s["constraints"][0]["multiplier"]
+    assert 1.6 < a < b < 1.9 and text.startswith("boundary arc on [")
+    t1, t2 = (float(v) for v in text.split("[")[1].split("]")[0].split(","))
+    assert t1 == pytest.approx(a, abs=1e-4) and t2 == pytest.approx(b, abs=1e-3)
+
+
 def test_constant_arcs_of_an_angle_are_no_proof(monkeypatch):
     """The junction-time finish holds each control constant on its arcs; its KKT test is
     the arcs' problem's, not Pontryagin's.  With the interior-arc shooting taken away,

@@ -898,6 +898,11 @@ def _rides(problem: Problem, d, c, derivs, near, laws: dict):
         k, l = int(k), int(l)
         if k == 0 and l == N - 1:
             return None                       # on the constraint throughout: not modeled
+        if k == l and k in (0, N - 1):
+            # x(0) or x(tf) on the boundary and the motion off it at once (a climb limit
+            # vy <= 0.35·vx at rest): no arc; as one of zero length its exit row held the
+            # free control to the boundary's root at t = 0, and the shooting did not converge
+            continue
         end = "start" if k == 0 else ("end" if l == N - 1 else "")
         seg = d.u[i, k:l] if l > k else d.u[i, k:k + 1]
         ref = (float(np.angle(np.mean(np.exp(1j * seg)))) if law.angle else float(np.mean(seg)))
