@@ -265,14 +265,11 @@ def _constraint_rows(problem: Problem, fns, X, Xc, U, N: int, d: int):
         at_end = g(X[:, N], U[:, N - 1])
         Uc = ca.horzcat(*[ca.repmat(U[:, i], 1, d) for i in range(N)])
         at_coll = ca.vec(g.map(N * d)(Xc, Uc))
-        keep = np.r_[at_start, np.ones(k * (N - 1), bool)]
-        first = np.flatnonzero(keep)
+        first = np.flatnonzero(np.r_[at_start, np.ones(k * (N - 1), bool)])
         ends = np.flatnonzero(at_target)
-        for part, kept, full in ((at_nodes, first, k * N), (at_end, ends, k), (at_coll, None, 0)):
-            if kept is None or len(kept) == full:
-                rows.append(part)
-            elif len(kept):
-                rows.append(part[kept.tolist()])
+        rows += [part if len(kept) == full else part[kept.tolist()]
+                 for part, kept, full in ((at_nodes, first, k * N), (at_end, ends, k)) if len(kept)]
+        rows.append(at_coll)
         index = np.r_[first % k, ends, np.tile(np.arange(k), N * d)]
         lo.append(np.full(len(index), -np.inf))
         hi.append(np.zeros(len(index)))
@@ -303,7 +300,7 @@ class _Transcription:
         self.tau, C, D = collocation_basis(d)
         fns = _functions(problem, kappa)
         f, self.slots = fns[0], fns[3]
-        self._f = f
+        self._f_mesh = f.map(N)                          # f at the mesh points (:func:`_scaled_to_h0`)
         # one interval's collocation residuals and end state, mapped over the N intervals
         xk, xc, uk, hk = ca.SX.sym("x", n), ca.SX.sym("xc", n, d), ca.SX.sym("u", m), ca.SX.sym("h")
         xs = [xk] + [xc[:, j] for j in range(d)]
@@ -343,6 +340,7 @@ class _Transcription:
         # an angle (in f through its sine and cosine only) held at its bounds' seam turns
         # through it in the NLP with these a turn wider (:meth:`_through_seam`)
         self.turns = _turning(problem, self.slots)
+        self.turn_bounds = (lo[self.turns, None], hi[self.turns, None])
         wlo, whi = lo.copy(), hi.copy()
         wlo[self.turns] -= 2 * np.pi
         whi[self.turns] += 2 * np.pi
@@ -401,10 +399,8 @@ class _Transcription:
         its range)."""
         if not self.turns:
             return False
-        p, N = self.problem, self.tune.intervals
-        U = np.asarray(w, float).ravel()[-p.m * N:].reshape((p.m, N), order="F")[self.turns]
-        lo = np.array([p.bounds[i][0] for i in self.turns], float)[:, None]
-        hi = np.array([p.bounds[i][1] for i in self.turns], float)[:, None]
+        U = self._controls_of(w)[self.turns]
+        lo, hi = self.turn_bounds
         snap = self.tune.bound_snap * (hi - lo)
         return bool(np.any((U - lo < snap) | (hi - U < snap)))
 
@@ -426,6 +422,11 @@ class _Transcription:
         self.w0 = w0
         return wide if wide is not None and float(wide["x"][0]) <= float(sol["x"][0]) else sol
 
+    def _controls_of(self, w) -> np.ndarray:
+        """The NLP's controls (m, N) in ``w`` (its last block; Cartesian in the norm slots)."""
+        m, N = self.problem.m, self.tune.intervals
+        return np.asarray(w, float).ravel()[-m * N:].reshape((m, N), order="F")
+
     def set_guess(self, tf: float, xg, ug) -> None:
         """xg(s) -> (n, len(s)) states at normalized times s; ug (m, N) controls."""
         N = self.tune.intervals
@@ -436,8 +437,7 @@ class _Transcription:
 
     def solve(self, guess: str, t0: float, ubg: np.ndarray | None = None,
               tf_max: float | None = None) -> DirectSolution:
-        p, N = self.problem, self.tune.intervals
-        n, m, d = p.n, p.m, self.tune.degree
+        n, N = self.problem.n, self.tune.intervals
         sol, why = self._run(self._solver, tf_max=tf_max, ubg=ubg)     # tf_max: no longer than the start's
         if sol is None:
             return DirectSolution.failed(f"IPOPT from the {guess}: {why}")
@@ -447,12 +447,13 @@ class _Transcription:
         w = np.asarray(sol["x"], float).ravel()
         tf = float(w[0])
         X = w[1: 1 + n * (N + 1)].reshape((n, N + 1), order="F")
-        U = _cartesian_to_polar(w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F"), self.slots)
-        U[self.turns] = _wrapped(U[self.turns], np.array([self.problem.bounds[i][0] for i in self.turns]))
+        u_nlp = self._controls_of(w)
+        U = _cartesian_to_polar(u_nlp, self.slots)
+        U[self.turns] = _wrapped(U[self.turns], self.turn_bounds[0])
         lam = np.asarray(sol["lam_g"], float).ravel()[self.n_coll:self.n_coll + n * N].reshape((n, N), order="F")
-        p = _scaled_to_h0(_costates(lam, tf), self._f, X, w[1 + n * (N + 1) + n * N * d:].reshape((m, N), order="F"))
+        costate = _scaled_to_h0(_costates(lam, tf), self._f_mesh, X, u_nlp)
         return DirectSolution(ok=True, reason="", tf=tf, t=np.linspace(0.0, tf, N + 1), x=X, u=U,
-                              p=p, guess=guess, iterations=int(stats.get("iter_count", 0)),
+                              p=costate, guess=guess, iterations=int(stats.get("iter_count", 0)),
                               seconds=time.perf_counter() - t0, w=w)
 
     def tightened(self, d: DirectSolution, margins) -> DirectSolution:
@@ -483,8 +484,8 @@ def _turning(problem: Problem, slots) -> list[int]:
 
 
 def _wrapped(u: np.ndarray, lo: np.ndarray) -> np.ndarray:
-    """Angles (k, N) back into [lo, lo + 2π) (each row its own lo)."""
-    return lo[:, None] + np.mod(u - lo[:, None], 2 * np.pi)
+    """Angles (k, N) back into [lo, lo + 2π) (``lo`` (k, 1): each row its own)."""
+    return lo + np.mod(u - lo, 2 * np.pi)
 
 
 def _polar_to_cartesian(u: np.ndarray, slots) -> np.ndarray:
@@ -519,14 +520,15 @@ def _costates(lam: np.ndarray, tf: float) -> np.ndarray:
     return np.hstack([first, p])
 
 
-def _scaled_to_h0(p: np.ndarray, f, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+def _scaled_to_h0(p: np.ndarray, f_mesh, X: np.ndarray, U: np.ndarray) -> np.ndarray:
     """The costate estimates scaled so that H = 1 + pᵀf is 0 at the median mesh point (the
-    free-time condition; ``f`` the NLP's f(x, u), U its controls, (m, N)).  Where T ends
+    free-time condition; ``f_mesh`` the NLP's f(x, u) mapped over the N mesh points, U its
+    controls, (m, N)).  Where T ends
     at a bound of its own (the descent holds it at most at the start's tf, :func:`_descend`)
     the continuity multipliers are the costate times an arbitrary factor, the bound's
     multiplier taking the rest: a Zermelo route around a disk had p(0) = (9e4, −3e5) and
     H(0) = −1.4e5, and the shooting from it did not converge."""
-    pf = np.sum(p[:, 1:] * np.asarray(f.map(U.shape[1])(X[:, 1:], U), float), axis=0)
+    pf = np.sum(p[:, 1:] * np.asarray(f_mesh(X[:, 1:], U), float), axis=0)
     mid = float(np.median(pf)) if pf.size else float("nan")
     if not (np.isfinite(mid) and mid < 0.0):
         return p

@@ -835,7 +835,8 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
                 ride_cons.append(c)
                 rides.append(ride)
                 ride_z0.append(z0)
-                shift -= mu0 * np.asarray(ride.grad(*d.x[:, 0]), float).ravel()
+                if mu0:
+                    shift -= mu0 * np.asarray(ride.grad(*d.x[:, 0]), float).ravel()
             continue
         run = max((len(r) for r in "".join("1" if v else "0" for v in near).split("0")), default=0)
         if run > tn.constraints.held_run:
