@@ -192,7 +192,7 @@ def test_a_singular_law_from_the_cache_is_the_derived_one(cold):
 
 
 def test_constraint_derivatives_from_the_cache_are_the_derived_ones(cold):
-    from toc_cli.finish.constrained import NoBoundaryLaw, time_derivatives
+    from toc_cli.model.constraint_kit import NoBoundaryLaw, time_derivatives
     from toc_cli.model.problem import load_problem
     from conftest import PROBLEMS
 

@@ -132,7 +132,8 @@ def test_a_target_is_refused_only_where_no_final_state_meets_the_constraints(fin
 def test_boundary_law_of_an_order_two_constraint():
     """|v| <= 1 on x''' = j is of order 2 (v'' = j): the law on its arc is j = 0, and entry
     needs v = 1 and a = 0."""
-    from toc_cli.finish.constrained import Arc, Laws, time_derivatives
+    from toc_cli.finish.constrained import Arc, Laws
+    from toc_cli.model.constraint_kit import time_derivatives
 
     p = load_problem(PROBLEMS / "jerk_limited_move.yaml")
     v_hi = next(k for k, c in enumerate(p.path_constraints) if c.text == "-1 <= v <= 1" and c.g.has(

@@ -15,7 +15,7 @@ import pytest
 from toc_cli import cache
 from toc_cli.model.interior import angle_controls
 from toc_cli.model.pmp import is_affine_in_u, sign_arguments
-from toc_cli.model.problem import Deferred, _snapshot_entry, load_problem, problem_from_text, read_problem_text
+from toc_cli.model.problem import Deferred, DeferredConstraint, _snapshot_entry, load_problem, problem_from_text, read_problem_text
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = sorted((ROOT / "problems").glob("*.yaml"))
@@ -36,14 +36,19 @@ def test_a_problem_read_back_from_its_snapshot_is_the_parsed_one(cold, path):
     first = load_problem(path, snapshot=True)
     again = load_problem(path, snapshot=True)
     parsed = problem_from_text(read_problem_text(path), path=str(path))
-    if parsed.constrained or parsed.polar:
-        assert not isinstance(again.dynamics, Deferred)        # not snapshotted
-        return
     assert isinstance(again.dynamics, Deferred) and not isinstance(first.dynamics, Deferred)
     for f in dataclasses.fields(parsed):
-        if f.name in ("dynamics", "definitions"):
+        if f.name in ("dynamics", "definitions", "path_constraints", "final_constraints"):
             continue
         assert _same(getattr(again, f.name), getattr(parsed, f.name)), f.name
+    for part in ("path_constraints", "final_constraints"):
+        read, full = getattr(again, part), getattr(parsed, part)
+        assert len(read) == len(full)
+        for a, b in zip(read, full):
+            assert isinstance(a, DeferredConstraint)
+            assert (a.key, a.text, a.equality, a.scale, a.names, a.sig) == (b.key, b.text, b.equality, b.scale,
+                                                                           b.names, b.sig)
+            assert a.g == b.g                                  # parsed when read
     assert again.cache_key == parsed.cache_key
     assert again.known("affine") == is_affine_in_u(parsed)
     assert again.known("sign_count") == len(sign_arguments(parsed))
@@ -149,13 +154,16 @@ def test_a_singular_law_read_without_sympy_evaluates_as_the_derived_one(cold, dy
     assert isinstance(singular.cached_law(pr, i).law, singular._StoredExpr)
 
 
-@pytest.mark.parametrize("name", ["dubins_car", "zermelo", "double_spring_mass"])
+@pytest.mark.parametrize("name", ["dubins_car", "zermelo", "double_spring_mass", "double_integrator_speed_limit",
+                                  "thrust_norm", "orbit_raising_circular"])
 def test_a_cached_solve_with_laws_or_friction_imports_no_sympy(cold, name):
     """The Dubins car's straight segment is a singular arc (u = 0), Zermelo's heading an
-    interior law, the spring-mass system has sign() friction (and its eq. 32 comparison):
-    their laws, sign arguments and smoothed model come from the cache on the second solve,
-    which imports no sympy and gives the same answer.  Nor does it import importlib.metadata
-    (the cache key's sympy version is read from the installed package's name)."""
+    interior law, the spring-mass system has sign() friction (and its eq. 32 comparison),
+    the speed limit a boundary arc, the thrust's norm bound a polar form, the circular orbit
+    terminal constraints: their laws, sign arguments, smoothed model and constraint
+    functions come from the cache on the second solve, which imports no sympy and gives the
+    same answer.  Nor does it import importlib.metadata (the cache key's sympy version is
+    read from the installed package's name)."""
     path = str(ROOT / "problems" / f"{name}.yaml")
     env = {**os.environ, "TOC_CACHE_DIR": str(cold)}
     code = ("import json, sys; from toc_cli.scipy_import import install; install(); "    # as `toc` does
@@ -184,3 +192,15 @@ def test_a_snapshot_problem_crosses_a_process_boundary_as_the_parsed_one(cold):
     parsed = problem_from_text(read_problem_text(path), path=str(path))
     assert isinstance(p.dynamics, Deferred) and q.dynamics == parsed.dynamics
     assert q.cache_key == parsed.cache_key and q.uses_sign
+
+
+def test_a_snapshot_constraint_crosses_a_process_boundary_as_the_parsed_one(cold):
+    import pickle
+
+    path = ROOT / "problems" / "keep_out.yaml"
+    load_problem(path, snapshot=True)
+    p = load_problem(path, snapshot=True)
+    assert p.path_constraints and all(isinstance(c, DeferredConstraint) for c in p.path_constraints)
+    q = pickle.loads(pickle.dumps(p))
+    parsed = problem_from_text(read_problem_text(path), path=str(path))
+    assert q.path_constraints == parsed.path_constraints and q.final_constraints == parsed.final_constraints

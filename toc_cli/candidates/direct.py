@@ -215,7 +215,7 @@ def constraint_function(problem: Problem, part: str, cartesian: bool = False):
     the problem's key and the constraints' srepr.  ``cartesian``: as :func:`dynamics_function`'s
     (None where that form is not smooth)."""
     cs = problem.path_constraints if part == "path" else problem.final_constraints
-    return _casadi_function(problem, "g", [*problem.cache_key, part, *[sp.srepr(c.g) for c in cs]],
+    return _casadi_function(problem, "g", [*problem.cache_key, part, *[c.sig for c in cs]],
                             lambda: [c.g for c in cs], cartesian)
 
 

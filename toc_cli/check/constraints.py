@@ -13,8 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..cache import compiled
-from ..lazy import sympy as sp
 from ..model.problem import Problem
 
 #: |g| / scale below which a constraint counts as active (on a boundary arc, at a touch point).
@@ -52,11 +50,12 @@ def check_constraints(problem: Problem, grid: np.ndarray, x: np.ndarray, control
     the search between grid points (None: the grid only)."""
     if not problem.constrained:
         return ()
-    xu = [*problem.x_syms, *problem.u_syms]
+    from ..model.constraint_kit import constraint_kit
+
+    kit = constraint_kit(problem)
     out = []
     U = np.array([control(t) for t in grid]).T if problem.path_constraints else None
-    for c in problem.path_constraints:
-        g = compiled(xu, c.g, "numpy", cse=False)
+    for c, g in zip(problem.path_constraints, kit.g_each):
         vals = np.array([float(g(*x[:, k], *U[:, k])) for k in range(grid.size)]) / c.scale
         k = int(np.argmax(vals))
         best, where = float(vals[k]), float(grid[k])
@@ -67,8 +66,8 @@ def check_constraints(problem: Problem, grid: np.ndarray, x: np.ndarray, control
                     best, where = v, w
         out.append(ConstraintReport(c.key, c.text, False, best, where, _active(grid, vals)))
     xf = x[:, -1]
-    for c in problem.final_constraints:
-        v = float(compiled(list(problem.x_syms), c.g, "numpy", cse=False)(*xf)) / c.scale
+    for c, psi in zip(problem.final_constraints, kit.psi_each):
+        v = float(psi(*xf)) / c.scale
         act = ((tf, tf),) if abs(v) < ACTIVE_TOL else ()
         out.append(ConstraintReport(c.key, c.text, True, v, tf, act, equality=c.equality))
     return tuple(out)

@@ -150,7 +150,7 @@ def _header(problem: Problem, console: Console) -> None:
 
 def describe_constraints(problem: Problem, console: Console) -> None:
     """Each constraint link in its normal form g ≤ 0 with its order, and which stages apply."""
-    from ..finish.constrained import NoBoundaryLaw, time_derivatives
+    from ..model.constraint_kit import NoBoundaryLaw, time_derivatives
 
     console.print("\n[bold]constraints[/] (g <= 0, or = 0; checked on the whole of [0, tf])")
     u = set(problem.u_syms)

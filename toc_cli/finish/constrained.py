@@ -32,19 +32,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..cache import compiled
-from ..lazy import sympy as sp
-from ..model.pmp import scalar_function
+from ..model.constraint_kit import NoBoundaryLaw
 from ..model.problem import Problem
 from ..settings import DEFAULT, ConstraintTuning
 
 
 class OverBudget(Exception):
     """The junction-time problem reached ``constraints.max_seconds``."""
-
-
-class NoBoundaryLaw(ValueError):
-    """A boundary arc whose control cannot be solved from its constraints."""
 
 
 @dataclass(frozen=True)
@@ -66,65 +60,29 @@ class Arc:
         return Arc(tuple(fixed), self.riding, self.free)
 
 
-def time_derivatives(problem: Problem, g: sp.Expr) -> list[sp.Expr]:
-    """[g, g', …, g⁽ᵏ⁾] along f, up to the first that contains a control (k: the order).
-    Raises NoBoundaryLaw when no derivative up to the n-th has a control."""
-    from ..cache import data_entry, expr_from_text, expr_text
-
-    _, read, write = data_entry(["time derivatives", *problem.cache_key, sp.srepr(g)])
-    stored = read()
-    if stored is not None:
-        try:
-            if stored.get("none"):
-                raise NoBoundaryLaw(stored["none"])
-            got = [expr_from_text(t) for t in stored["derivatives"]]
-            if got and got[0] == g:
-                return got
-        except (ValueError, TypeError, KeyError, AttributeError, SyntaxError):
-            pass                                     # not readable: derive again
-    u = set(problem.u_syms)
-    out = [g]
-    while not (out[-1].free_symbols & u):
-        if len(out) > problem.n:
-            msg = f"no time derivative of {g} up to order {problem.n} contains a control"
-            write({"none": msg})
-            raise NoBoundaryLaw(msg)
-        e = out[-1]
-        out.append(sp.simplify(sum(sp.diff(e, x) * f for x, f in zip(problem.x_syms, problem.dynamics))))
-    write({"derivatives": [expr_text(e) for e in out]})
-    return out
-
-
 @dataclass
 class Laws:
-    """The numeric functions the finish needs, derived once per problem."""
+    """The numeric functions the finish needs, derived once per problem (from
+    toc_cli.model.constraint_kit: a cached solve derives nothing)."""
 
     problem: Problem
     f: object = None
     g: object = None
     psi: object = None
-    derivs: list = field(default_factory=list)      # per path constraint: [g, ..., g^(k)]
-    tangency: list = field(default_factory=list)    # per path constraint: f(x) -> [g, ..., g^(k-1)]
+    orders: tuple = ()          # per path constraint: its order k (None: no boundary law)
+    tangency: tuple = ()        # per path constraint: f(x) -> [g, ..., g^(k-1)]
     _cache: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        p = self.problem
-        xu = [*p.x_syms, *p.u_syms]
+        from ..model.constraint_kit import constraint_kit
+
+        kit = self.kit = constraint_kit(self.problem)
         # f and the boundary laws are called at one point at a time (every right-hand side of
-        # the arcs' integration): the math-module functions of scalar_function
-        self.f = scalar_function(xu, list(p.dynamics))
-        self.fx = compiled(xu, sp.Matrix(list(p.dynamics)).jacobian(list(p.x_syms)), "numpy", cse=False)
-        self.psi_grad = [compiled(list(p.x_syms), [sp.diff(c.g, x) for x in p.x_syms], "numpy", cse=False)
-                         for c in p.final_constraints]
-        self.g = compiled(xu, [c.g for c in p.path_constraints] or [0], "numpy", cse=False)
-        self.psi = compiled(list(p.x_syms), [c.g for c in p.final_constraints] or [0], "numpy", cse=False)
-        for c in p.path_constraints:
-            try:
-                d = time_derivatives(p, c.g)
-            except NoBoundaryLaw:
-                d = None
-            self.derivs.append(d)
-            self.tangency.append(compiled(list(p.x_syms), d[:-1] or [0], "numpy", cse=False) if d else None)
+        # the arcs' integration): math-module functions (toc_cli.model.pmp.scalar_item)
+        self.f, self.fx, self.psi_grad = kit.f, kit.fx, list(kit.psi_grad)
+        self.g, self.psi = kit.g, kit.psi
+        self.orders = kit.order
+        self.tangency = tuple(t if k is not None else None for t, k in zip(kit.tangency, kit.order))
 
     def law(self, arc: Arc):
         """u(x) on ``arc``: the fixed values and the boundary law of its riding constraints,
@@ -143,36 +101,30 @@ class Laws:
         return self._cache[key](tuple(arc.fixed[i] for i in arc.free))
 
     def _derive(self, arc: Arc):
-        """A function of the free controls' constants that gives ``arc``'s law u(x)."""
+        """A function of the free controls' constants (in the order of ``arc.free``) that
+        gives ``arc``'s law u(x); the law itself from toc_cli.model.constraint_kit.boundary_law."""
+        from ..model.constraint_kit import boundary_law
+
         p = self.problem
         free = [i for i, v in enumerate(arc.fixed) if v is None]
         if len(free) != len(arc.riding):
             raise NoBoundaryLaw(f"{len(free)} controls off their bounds on an arc riding {len(arc.riding)} "
                                 f"constraints")
-        params = [p.u_syms[i] for i in arc.free]
-        fixed = {p.u_syms[i]: sp.Float(v) for i, v in enumerate(arc.fixed)
-                 if v is not None and i not in arc.free}
-        eqs = []
         for j in arc.riding:
-            if self.derivs[j] is None:
+            if self.orders[j] is None:
                 raise NoBoundaryLaw(f"{p.path_constraints[j].text}: no derivative contains a control")
-            eqs.append(self.derivs[j][-1].xreplace(fixed))
-        unknowns = [p.u_syms[i] for i in free]
-        exprs = []
-        if unknowns:
-            sol = sp.solve(eqs, unknowns, dict=True)
-            if len(sol) != 1 or any(u not in sol[0] for u in unknowns):
-                raise NoBoundaryLaw(f"the boundary control of {[p.path_constraints[j].text for j in arc.riding]} "
-                                    f"is not unique in closed form ({len(sol)} solutions)")
-            exprs = [sol[0][u] for u in unknowns]
-        fn = scalar_function([*p.x_syms, *params], exprs or [0])
+        pattern = tuple("free" if i in arc.free else v for i, v in enumerate(arc.fixed))
+        fn, why = boundary_law(p, pattern, tuple(arc.riding))
+        if fn is None:
+            raise NoBoundaryLaw(why)
         lo = np.array([p.bounds[i][0] for i in free], float)
         hi = np.array([p.bounds[i][1] for i in free], float)
+        rank = np.argsort(list(arc.free))            # the law takes the constants by index
 
         def make(values=()):
             base = np.array([0.0 if v is None else v for v in arc.fixed], float)
             base[list(arc.free)] = values
-            tail = [float(v) for v in values]
+            tail = [float(values[k]) for k in rank]
             return _boundary_law(fn, base, free, lo, hi, tail)
         return make
 
@@ -323,7 +275,7 @@ class JunctionProblem:
         starts = np.r_[0.0, np.cumsum(d)]
         for a, j in self.entries:
             x_in = pieces[a].sol(starts[a]) if d[a] > 0 else pieces[a].y[:, 0]
-            eq.extend(np.atleast_1d(np.asarray(self.laws.tangency[j](*x_in), float))[:len(self.laws.derivs[j]) - 1])
+            eq.extend(np.atleast_1d(np.asarray(self.laws.tangency[j](*x_in), float))[:self.laws.orders[j]])
         for a, (arc, t0, _, sol) in enumerate(rows):
             if not p.path_constraints:
                 continue

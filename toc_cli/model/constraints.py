@@ -15,7 +15,7 @@ constraint ψ(x(tf)) ≤ 0 or = 0 is on the states only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..errors import InputError
 from ..lazy import sympy as sp
@@ -25,21 +25,50 @@ MAX_ITEMS, MAX_LINKS = 64, 4
 _OPS = ("<=", ">=", "==", "<", ">")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Constraint:
     """One link g ≤ 0 (or g = 0 with ``equality``) of the item at ``key`` (``constraints.0``),
     whose text is ``text``.  ``scale`` is the size against which a violation is measured:
     max(1, |constant side|) (a limit |v| ≤ 0.07 is violated by 1e-9 relative, not absolute,
-    when scale = 1; see ``toc_cli.check.constraints``)."""
+    when scale = 1; see ``toc_cli.check.constraints``).
+
+    ``names`` (the names of g's free symbols) and ``sig`` (g's ``srepr``, what fixes every
+    derivation from g: the derivation cache's key of toc_cli.model.constraint_kit) are
+    plain data computed from g, so that a constraint read from the parse snapshot answers
+    them without parsing its text.  Two links are equal where their key, text, ``sig``,
+    kind and scale are (a snapshot's link and the parse's too)."""
 
     key: str
     text: str
     g: sp.Expr
     equality: bool = False
     scale: float = 1.0
+    names: tuple[str, ...] = field(init=False, compare=False)
+    sig: str = field(init=False, compare=False)
 
-    def uses(self, syms) -> bool:
-        return bool(self.g.free_symbols & set(syms))
+    def __post_init__(self):
+        object.__setattr__(self, "names", tuple(sorted(str(s) for s in self.g.free_symbols)))
+        object.__setattr__(self, "sig", sp.srepr(self.g))
+
+    def _id(self) -> tuple:
+        return self.key, self.text, self.sig, bool(self.equality), float(self.scale)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Constraint) and self._id() == other._id()
+
+    def __hash__(self) -> int:
+        return hash(self._id())
+
+    def uses(self, names) -> bool:
+        """g depends on one of ``names`` (strings, or symbols: compared by name)."""
+        return bool(set(self.names) & {str(s) for s in names})
+
+
+def constraints_key(problem) -> str:
+    """What fixes every derivation from the problem's constraints: each link's g (its
+    ``srepr``) and kind, path and terminal ones apart."""
+    return repr([[(c.sig, c.equality) for c in problem.path_constraints],
+                 [(c.sig, c.equality) for c in problem.final_constraints]])
 
 
 def split_chain(text: str, key: str) -> tuple[list[str], list[str]]:

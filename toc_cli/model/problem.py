@@ -228,13 +228,22 @@ class Problem:
     def starts_at_target(self) -> bool:
         """x0 meets every fixed final state (to 1e-12 relative) and every terminal constraint:
         tf = 0 is the answer."""
-        subs = {s: sp.Float(v) for s, v in zip(self.x_syms, self.initial)} if self.final_constraints else {}
-        for c in self.final_constraints:
-            v = sp.sympify(c.g.xreplace(subs))
-            if not v.is_number or not v.is_real or (abs(float(v)) if c.equality else float(v)) > 1e-12 * c.scale:
-                return False
-        return all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x)) for x, f in zip(self.initial,
-                                                                                       self.final))
+        if not all(f is None or abs(f - x) <= 1e-12 * max(1.0, abs(x)) for x, f in zip(self.initial, self.final)):
+            return False
+        if not self.final_constraints:
+            return True
+        from .constraint_kit import constraint_kit
+
+        with np.errstate(all="ignore"):
+            values = constraint_kit(self).psi_each
+            for c, psi in zip(self.final_constraints, values):
+                try:
+                    v = complex(np.asarray(psi(*self.initial)).ravel()[0])
+                except (ArithmeticError, ValueError, TypeError):
+                    return False
+                if not (np.isfinite(v) and v.imag == 0) or (abs(v.real) if c.equality else v.real) > 1e-12 * c.scale:
+                    return False
+        return True
 
     @property
     def boundary_max(self) -> float:
@@ -1128,7 +1137,7 @@ def load_problem(path: str | Path, overrides: list[str] | None = None, snapshot:
 # --------------------------------------------------------------------------- parse snapshot
 
 #: Bumped when the snapshot's layout changes.
-SNAPSHOT_FORMAT = 3
+SNAPSHOT_FORMAT = 4
 
 
 class Deferred(Sequence):
@@ -1140,8 +1149,8 @@ class Deferred(Sequence):
     ``dynamics`` and ``definitions`` are this stand-in: its length is known, and the
     expressions themselves are parsed from the text (importing sympy) only when something
     reads an entry.  A solve whose derivations all come from the cache never does: it
-    needs the key and the facts only.  A problem with constraints or norm bounds is not
-    snapshotted (its constraints are expressions too)."""
+    needs the key and the facts only.  Its constraints are :class:`DeferredConstraint`
+    stand-ins in the same way."""
 
     def __init__(self, full, field_name: str, size: int, key: tuple, meta: dict):
         self._full, self._field, self._size = full, field_name, size
@@ -1177,6 +1186,35 @@ class Deferred(Sequence):
         return f"Deferred({self._field}, {self._size} entries)"
 
 
+class DeferredConstraint(Constraint):
+    """A :class:`~toc_cli.model.constraints.Constraint` read from the parse snapshot: its
+    key, text, kind, scale, free symbols' names and ``sig`` are plain data; g itself is
+    the parsed problem's (``full()``'s link ``index`` of ``part``), parsed only when read.
+    A solve whose constraint functions all come from the cache
+    (toc_cli.model.constraint_kit) never reads it."""
+
+    def __init__(self, full, part: str, index: int, d: dict):
+        for name in ("key", "text", "equality", "scale"):
+            object.__setattr__(self, name, d[name])
+        object.__setattr__(self, "names", tuple(d["names"]))
+        object.__setattr__(self, "sig", d["sig"])
+        object.__setattr__(self, "_where", (full, part, index))
+
+    @property
+    def g(self):
+        full, part, index = self._where
+        return getattr(full(), part)[index].g
+
+    def __reduce__(self):
+        # across a process boundary (pickle) it travels as the parsed constraint
+        return Constraint, (self.key, self.text, self.g, self.equality, self.scale)
+
+
+def _constraint_data(c: Constraint) -> dict:
+    return {"key": c.key, "text": c.text, "equality": bool(c.equality), "scale": float(c.scale),
+            "names": list(c.names), "sig": c.sig}
+
+
 def _snapshot_entry(text: str, overrides: list[str]):
     from ..cache import data_entry
 
@@ -1206,10 +1244,8 @@ def _from_snapshot(text: str, overrides: list[str], path: str) -> Problem:
 
 
 def _snapshot_of(p: Problem) -> dict | None:
-    """The plain data of ``p`` (None when it cannot be a snapshot: constraints, norm
-    bounds, or data that JSON does not carry unchanged)."""
-    if p.constrained or p.polar:
-        return None
+    """The plain data of ``p`` (None when it cannot be a snapshot: data that JSON does not
+    carry unchanged)."""
     from .interior import angle_controls
     from .linear import linear_meta
     from .pmp import is_affine_in_u, sign_arguments, state_couplings
@@ -1225,6 +1261,9 @@ def _snapshot_of(p: Problem) -> dict | None:
         "sign_k": float(p.sign_k), "solver": {**asdict(p.solver), "R": list(p.solver.R)},
         "literature": [dict(e) for e in p.literature], "data": p.data, "units": dict(p.units),
         "n_definitions": len(p.definitions), "key": list(p.cache_key),
+        "path_constraints": [_constraint_data(c) for c in p.path_constraints],
+        "final_constraints": [_constraint_data(c) for c in p.final_constraints],
+        "polar": [list(e) for e in p.polar],
         "parametric": None if p.params is None else {"key": list(p.params.key), "values": p.params.values},
         "meta": {"affine": is_affine_in_u(p), "sign_count": len(sargs),
                  "sign_args": [[str(a), sp.srepr(a)] for a in sargs],
@@ -1255,7 +1294,12 @@ def _problem_of(d: dict, text: str, overrides: list[str], path: str) -> Problem:
         linear_model=None if lm is None else (np.array(lm[0], float), np.array(lm[1], float)),
         sign_k=float(d["sign_k"]), solver=solver, literature=tuple(d["literature"]), source_text=text,
         path=path, data=d["data"], definitions=Deferred(full, "definitions", d["n_definitions"], key, meta),
-        units=dict(d["units"]), parametric=_parametric_of(d["parametric"], full, len(d["states"]), key, meta))
+        units=dict(d["units"]), parametric=_parametric_of(d["parametric"], full, len(d["states"]), key, meta),
+        path_constraints=tuple(DeferredConstraint(full, "path_constraints", j, c)
+                               for j, c in enumerate(d["path_constraints"])),
+        final_constraints=tuple(DeferredConstraint(full, "final_constraints", j, c)
+                                for j, c in enumerate(d["final_constraints"])),
+        polar=tuple(tuple(e) for e in d["polar"]))
 
 
 def _parametric_of(d: dict | None, full, n: int, key: tuple, meta: dict) -> Parametric | None:

@@ -337,10 +337,11 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
 def _polytope(problem: Problem) -> bool:
     """The vertex reading applies: f affine in u and constraints on the controls, each
     affine in them (toc_cli.model.polytope)."""
+    from ..model.constraint_kit import constraint_kit
     from ..model.pmp import is_affine_in_u
-    from ..model.polytope import affine_control_constraints
 
-    return affine_control_constraints(problem) is not None and is_affine_in_u(problem)
+    return bool(problem.path_constraints) and constraint_kit(problem).affine_controls is not None \
+        and is_affine_in_u(problem)
 
 
 def _refined(problem: Problem, fin, laws: Laws, ct):
@@ -486,12 +487,10 @@ def _held(problem: Problem, d, gs, laws: Laws, tune) -> list[dict]:
     consecutive intervals (the derivatives from ``laws``, derived once)."""
     N = d.u.shape[1]
     out = [dict() for _ in range(N)]
-    u_syms = set(problem.u_syms)
     for j, (g, c) in enumerate(zip(gs, problem.path_constraints)):
-        derivs = laws.derivs[j]
-        if c.uses(u_syms) or derivs is None:
+        if c.uses(problem.controls) or laws.orders[j] is None:
             continue
-        law_controls = [i for i, u in enumerate(problem.u_syms) if u in derivs[-1].free_symbols]
+        law_controls = laws.kit.law_controls[j]
         if len(law_controls) != 1:
             continue
         on = [max(abs(g(*d.x[:, k], *d.u[:, k])), abs(g(*d.x[:, k + 1], *d.u[:, k]))) <= tune.held * c.scale
@@ -526,10 +525,9 @@ def _interval_arc(problem: Problem, d, k: int, gs, held: dict, tune, snap: bool,
         # Snapped, a state constraint rides only where held: near it for fewer intervals
         # it is touched at a point (its boundary law's denominator may vanish there, at
         # the bottom of a disk), and a control off its bounds there is non-unique
-        u_syms = set(problem.u_syms)
         near = sorted((_nearness(g(*d.x[:, k], *u), g(*d.x[:, k + 1], *u)) / c.scale, j)
                       for j, (g, c) in enumerate(zip(gs, problem.path_constraints))
-                      if j not in held and not ((snap or free) and not c.uses(u_syms)))
+                      if j not in held and not ((snap or free) and not c.uses(problem.controls)))
         riding = tuple(sorted(set(riding) | {j for v, j in near[:off - len(riding)] if v <= tune.active}))
     loose = ()
     if (snap or free) and off != len(riding):
@@ -560,9 +558,9 @@ def _vertex_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list
     (their boundary law).  A control farther than ``vertex_snap`` of its range from every
     vertex is no arc (a face: a non-unique or singular control).  An interval where a
     state constraint is held is read as the snapped reading reads it."""
-    from ..model.polytope import affine_control_constraints, nearest, rows_at, vertices
+    from ..model.polytope import nearest, rows_at, vertices
 
-    which = affine_control_constraints(problem)
+    which = laws.kit.affine_controls
     if not _polytope(problem):
         raise SolveError("no vertex reading: f is not affine in u, or the constraints on the controls are not "
                          "a polytope (each affine in the controls)")
@@ -595,12 +593,12 @@ def _face_reads(problem: Problem, d, gs, held: list, laws: Laws, tune) -> list:
     direct values along it are arbitrary (a diamond |u1| + |u2| ≤ 1 moving along a
     diagonal), and a constant on it is one of the optimal controls.  An interval where a
     state constraint is held is read as the free reading reads it."""
-    from ..model.polytope import affine_control_constraints, rows_at
+    from ..model.polytope import rows_at
 
     if not _polytope(problem):
         raise SolveError("no face reading: f is not affine in u, or the constraints on the controls are not "
                          "a polytope (each affine in the controls)")
-    which = affine_control_constraints(problem)
+    which = laws.kit.affine_controls
     lo, hi = (np.array(b, float) for b in zip(*problem.bounds))
     out = []
     for k in range(d.u.shape[1]):
@@ -805,30 +803,27 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
     scale from 0; its time guess is that point's, its multiplier's the direct costate's
     jump across it projected on ∇g.  An order-1 constraint near 0 over a run of mesh
     points is a boundary arc from the run's first point to its last."""
-    from ..cache import compiled
-    from ..finish.constrained import NoBoundaryLaw, time_derivatives
-    from ..lazy import sympy as sp
+    from ..model.constraint_kit import constraint_kit
 
-    u = set(problem.u_syms)
-    xs = list(problem.x_syms)
+    kit = constraint_kit(problem)
     cons, fns, t0s, nu0s = [], [], [], []
     ride_cons, rides, ride_z0 = [], [], []
     N = d.x.shape[1]
     shift = np.zeros(problem.n)
-    for c in problem.path_constraints:
-        gfun = compiled(xs, c.g, "numpy", cse=False)
-        g = np.array([float(np.asarray(gfun(*d.x[:, k]), float).ravel()[0]) for k in range(N)]) / c.scale
+    for j, c in enumerate(problem.path_constraints):
+        gfun = kit.g_x[j]
+        if gfun is None:                      # on the controls: the control of each interval
+            gj = kit.g_each[j]
+            g = np.array([float(gj(*d.x[:, k], *d.u[:, min(k, d.u.shape[1] - 1)])) for k in range(N)]) / c.scale
+        else:
+            g = np.array([float(np.asarray(gfun(*d.x[:, k]), float).ravel()[0]) for k in range(N)]) / c.scale
         near = g >= -tn.constraints.touch
         if not near.any():
             continue
-        if c.uses(u):
+        if gfun is None or kit.order[j] is None:
             return None
-        try:
-            derivs = time_derivatives(problem, c.g)
-        except NoBoundaryLaw:
-            return None
-        if len(derivs) == 2:                  # order 1: boundary arcs
-            got = _rides(problem, d, c, derivs, near, laws)
+        if kit.order[j] == 1:                 # order 1: boundary arcs
+            got = _rides(problem, d, c, j, kit, near, laws)
             if got is None:
                 return None
             for ride, z0, mu0 in got:
@@ -841,8 +836,7 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
         run = max((len(r) for r in "".join("1" if v else "0" for v in near).split("0")), default=0)
         if run > tn.constraints.held_run:
             return None                       # a boundary arc of order 2 or more: not modeled
-        grad = compiled(xs, [sp.diff(c.g, x) for x in xs], "numpy", cse=False)
-        gdot = compiled(xs, derivs[1], "numpy", cse=False)
+        grad, gdot = kit.grad[j], kit.gdot[j]
         peaks = [k for k in range(N) if near[k] and (k == 0 or g[k] >= g[k - 1]) and (k == N - 1 or g[k] >= g[k + 1])]
         for k in peaks:
             if k == 0 or k == N - 1:
@@ -866,30 +860,23 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
 _RIDE_GAP = 0.05
 
 
-def _rides(problem: Problem, d, c, derivs, near, laws: dict):
-    """The boundary arcs of the order-1 state constraint ``c`` (toc_cli.finish.singular_finish.Ride):
-    one per run of mesh points where g is near 0, [(Ride, (entry, exit, ν guess))], or
-    None where they are not modeled: S⁽¹⁾ = ``derivs[1]`` holds more than one interior-law
-    control or none (the other controls in it are held at their arcs' values), or a run
-    covers the whole of [0, tf]; a run from t = 0 or to tf is an arc that begins or ends
-    there (``Ride.end``).  The boundary control's reference is the direct control's mean
-    over the run (on the circle for an angle); ν's guess is :func:`_ride_nu`'s."""
+def _rides(problem: Problem, d, c, j: int, kit, near, laws: dict):
+    """The boundary arcs of the order-1 state constraint ``c`` (path constraint ``j``;
+    toc_cli.finish.singular_finish.Ride): one per run of mesh points where g is near 0,
+    [(Ride, (entry, exit, ν guess))], or None where they are not modeled: S⁽¹⁾ holds more
+    than one interior-law control or none (the other controls in it are held at their arcs'
+    values), or a run covers the whole of [0, tf]; a run from t = 0 or to tf is an arc that
+    begins or ends there (``Ride.end``).  The boundary control's reference is the direct
+    control's mean over the run (on the circle for an angle); ν's guess is :func:`_ride_nu`'s.
+    The functions of S and S⁽¹⁾ come from ``kit`` (toc_cli.model.constraint_kit)."""
     from ..finish.singular_finish import Ride
-    from ..lazy import sympy as sp
     from ..model.flow import Flow
-    from ..model.pmp import scalar_function
 
-    s1 = derivs[1]
-    used = [i for i, us in enumerate(problem.u_syms) if us in s1.free_symbols and i in laws]
+    used = [i for i in kit.law_controls[j] if i in laws]
     if len(used) != 1:
         return None
     i = used[0]
-    xs, us = list(problem.x_syms), list(problem.u_syms)
-    xu = [*xs, *us]
-    S = scalar_function(xs, [c.g])
-    grad = scalar_function(xs, [sp.diff(c.g, x) for x in xs])
-    s1f = scalar_function(xu, [s1, sp.diff(s1, us[i])])
-    s1x = scalar_function(xu, [sp.diff(s1, x) for x in xs])
+    S, grad, s1f, s1x = kit.S[j], kit.S_grad[j], kit.s1[j][i], kit.s1_x[j]
     law, flow = laws[i], Flow(problem)
     out, N = [], len(near)
     # runs of mesh points near 0; a short gap (a point or two off the arc) is no exit
@@ -936,18 +923,17 @@ def _active_terminal(problem: Problem, d, tn):
     """The terminal constraints active at the direct candidate's end (every equality), and
     their (ψ, ∇ψ) functions with the multipliers' least-squares guess from the direct
     costate (p(tf) ≈ Σ ν ∇ψ on the states not fixed at tf)."""
-    from ..cache import compiled
-    from ..lazy import sympy as sp
     from ..finish.singular_finish import Terminal
+    from ..model.constraint_kit import constraint_kit
 
     xf = d.x[:, -1]
-    xs = list(problem.x_syms) if problem.final_constraints else []
+    kit = constraint_kit(problem) if problem.final_constraints else None
     active, fns = [], []
-    for c in problem.final_constraints:
-        psi = compiled(xs, c.g, "numpy", cse=False)
+    for j, c in enumerate(problem.final_constraints):
+        psi = kit.psi_each[j]
         if c.equality or abs(float(psi(*xf))) <= tn.constraints.active * 10 * c.scale:
             active.append(c)
-            fns.append((psi, compiled(xs, [sp.diff(c.g, x) for x in xs], "numpy", cse=False)))
+            fns.append((psi, kit.psi_grad[j]))
     free = [i for i, v in enumerate(problem.final) if v is None]
     nu0 = np.zeros(0)
     if fns:
