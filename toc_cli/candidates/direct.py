@@ -286,6 +286,63 @@ def _constraint_rows(problem: Problem, fns, X, Xc, U, N: int, d: int):
     return ca.vertcat(*rows), np.concatenate(lo), np.concatenate(hi), index
 
 
+def interval_derivatives(interval, n: int, d: int, m: int, N: int) -> dict:
+    """IPOPT's derivative functions of the collocation NLP without extra rows (w = (T, X,
+    collocation states, U), g = (the collocation residuals, the continuity rows), min T),
+    assembled from one interval's: the Jacobian of its residuals and end state and the
+    Hessian of their weighted sum are derived once, for the interval's own variables
+    (x_k, its collocation states, u_k, T with h = T/N), mapped over the N intervals and
+    scattered into the NLP's sparse matrices (duplicates summed: every interval adds to
+    ∂²/∂T²).  CasADi would differentiate the whole expanded NLP instead, N copies of the
+    interval: for the F-8 (cubic dynamics, N = 40) that is 0.10–0.15 s of the direct
+    candidate's 0.4 s, these take 0.03 s.  Returns nlpsol's ``jac_g``, ``hess_lag`` and
+    ``grad_f`` options."""
+    import casadi as ca
+
+    nz = n + n * d + m + 1
+    z = ca.SX.sym("z", nz)
+    res, end = interval(z[:n], ca.reshape(z[n:n + n * d], n, d), z[n + n * d:nz - 1], z[nz - 1] / N)
+    out = ca.vertcat(res, -end)                   # a continuity row is X_{k+1} + (−end)
+    lam = ca.SX.sym("lam", out.shape[0])
+    J, H = ca.jacobian(out, z), ca.hessian(ca.dot(lam, out), z)[0]
+    local = ca.Function("interval_derivatives", [z, lam], [out, J.nz[:], H.nz[:]]).map(N)
+    nw, ng = 1 + n * (N + 1) + n * N * d + m * N, n * d * N + n * N
+    x0, xc0, u0 = 1, 1 + n * (N + 1), 1 + n * (N + 1) + n * N * d
+    k = np.arange(N)
+    # the NLP's index of each interval variable (rows: z's entries, columns: intervals)
+    cols = np.vstack([x0 + k * n + i for i in range(n)] + [xc0 + k * n * d + i for i in range(n * d)]
+                     + [u0 + k * m + i for i in range(m)] + [np.zeros(N, int)])
+    rows = np.vstack([k * n * d + i for i in range(n * d)] + [n * d * N + k * n + i for i in range(n)])
+    w, lam_g, lam_f, p = ca.SX.sym("w", nw), ca.SX.sym("lam_g", ng), ca.SX.sym("lam_f"), ca.SX.sym("p", 0)
+    O, JV, HV = local(ca.reshape(w[cols.ravel(order="F").tolist()], nz, N),
+                      ca.reshape(lam_g[rows.ravel(order="F").tolist()], out.shape[0], N))
+    g = ca.vertcat(ca.vec(O[:n * d, :]), w[x0 + n:x0 + n * (N + 1)] + ca.vec(O[n * d:, :]))
+    jr, jc = (np.asarray(v, int) for v in J.sparsity().get_triplet())
+    jac = _scattered(ca.vertcat(ca.vec(JV), ca.DM.ones(n * N)),
+                     np.r_[rows[jr, :].ravel(order="F"), n * d * N + np.arange(n * N)],
+                     np.r_[cols[jc, :].ravel(order="F"), x0 + n + np.arange(n * N)], ng, nw)
+    hr, hc = (np.asarray(v, int) for v in H.sparsity().get_triplet())
+    gr, gc = cols[hr, :].ravel(order="F"), cols[hc, :].ravel(order="F")
+    upper = np.flatnonzero(gr <= gc)                # H is symmetric: each pair once, in the upper triangle
+    hess = _scattered(ca.vec(HV)[upper.tolist()], gr[upper], gc[upper], nw, nw)
+    grad = ca.DM.zeros(nw, 1)
+    grad[0] = 1.0
+    return {"jac_g": ca.Function("nlp_jac_g", [w, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
+            "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"],
+                                    ["triu_hess_gamma_x_x"]),
+            "grad_f": ca.Function("nlp_grad_f", [w, p], [w[0], grad], ["x", "p"], ["f", "grad_f_x"])}
+
+
+def _scattered(values, rows, cols, nrow: int, ncol: int):
+    """The sparse (nrow, ncol) SX matrix with ``values[i]`` at (rows[i], cols[i]), repeated
+    positions summed."""
+    import casadi as ca
+
+    sp_, where = ca.Sparsity.triplet(nrow, ncol, rows.tolist(), cols.tolist(), True)
+    add = ca.DM(ca.Sparsity.triplet(sp_.nnz(), len(where), list(where), list(range(len(where)))), 1.0)
+    return ca.SX(sp_, ca.mtimes(add, values))
+
+
 class _Transcription:
     """The NLP: w = (T, X (n, N+1), collocation states (n, N·d), U (m, N)); collocation and
     continuity constraints; objective T.  SX expressions and ``nlpsol`` (no Opti layer:
@@ -321,7 +378,9 @@ class _Transcription:
         rows = [ca.vec(coll), ca.vec(X[:, 1:] - ends)] + ([extra] if extra is not None else [])
         self._nlp = {"x": w, "f": T, "g": ca.vertcat(*rows)}
         self._energy_f = ca.sumsqr(U) / N
-        self._solver = self._nlpsol("direct", self._nlp, tune.max_iter, scaling=tune.mumps_scaling)
+        derivatives = interval_derivatives(interval, n, d, m, N) if extra is None else None
+        self._solver = self._nlpsol("direct", self._nlp, tune.max_iter, scaling=tune.mumps_scaling,
+                                    derivatives=derivatives)
         self._energy = None
         x_box = tune.x_box * max(problem.boundary_max, 1.0)
         xlo, xhi = np.full((n, N + 1), -x_box), np.full((n, N + 1), x_box)
@@ -349,10 +408,14 @@ class _Transcription:
         self.w0 = None
 
     def _nlpsol(self, name: str, nlp: dict, max_iter: int, max_seconds: float | None = None,
-                scaling: int | None = None):
+                scaling: int | None = None, derivatives: dict | None = None):
+        """IPOPT on ``nlp``; ``derivatives``: its Jacobian, Lagrangian Hessian and gradient
+        functions (:func:`interval_derivatives`), else CasADi derives them from the
+        expanded NLP."""
         import casadi as ca
 
-        return ca.nlpsol(name, "ipopt", nlp, {"print_time": False, "expand": True, "ipopt": {
+        given = {"expand": False, **derivatives} if derivatives else {"expand": True}
+        return ca.nlpsol(name, "ipopt", nlp, {"print_time": False, **given, "ipopt": {
             "print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": self.tune.tol,
             "max_cpu_time": self.tune.max_seconds if max_seconds is None else max_seconds,
             "bound_relax_factor": self.tune.bound_relax,
