@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from toc_cli.arrays import sorted_union
+from toc_cli.arrays import median, sorted_union
 
 
 def test_sorted_union_is_numpys_union_of_floats_and_ints_with_repeats():
@@ -17,3 +17,11 @@ def test_sorted_union_is_numpys_union_of_floats_and_ints_with_repeats():
         np.testing.assert_array_equal(sorted_union(ints, ints[:5]), np.unique(ints))
     np.testing.assert_array_equal(sorted_union([0.0], [1.0, 0.5], [1.0]), [0.0, 0.5, 1.0])
     assert sorted_union([]).size == 0 and sorted_union([2.0]).tolist() == [2.0]
+
+
+def test_median_is_numpys_median():
+    rng = np.random.default_rng(4)
+    for n in (1, 2, 3, 10, 11):
+        a = rng.normal(size=n)
+        assert median(a) == float(np.median(a))
+    assert np.isnan(median([])) and np.isnan(median([1.0, np.nan, 2.0]))

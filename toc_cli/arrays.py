@@ -16,3 +16,12 @@ def sorted_union(*parts) -> np.ndarray:
     if x.size < 2:
         return x
     return x[np.concatenate(([True], x[1:] != x[:-1]))]
+
+
+def median(values) -> float:
+    """``np.median`` of a 1-d array (NaN where it holds a NaN or is empty), without the
+    ``numpy.ma`` import that numpy's median makes on its first call (see :func:`sorted_union`)."""
+    x = np.sort(np.asarray(values, float).ravel())
+    if x.size == 0 or np.isnan(x[-1]):
+        return float("nan")
+    return float((x[(x.size - 1) // 2] + x[x.size // 2]) / 2)

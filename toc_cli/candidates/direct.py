@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..arrays import median
 from ..lazy import sympy as sp
 from ..model.problem import Problem
 from ..model.structure import BangBang, own_control_off_bounds, piecewise_constant, snapped
@@ -592,7 +593,7 @@ def _scaled_to_h0(p: np.ndarray, f_mesh, X: np.ndarray, U: np.ndarray) -> np.nda
     multiplier taking the rest: a Zermelo route around a disk had p(0) = (9e4, −3e5) and
     H(0) = −1.4e5, and the shooting from it did not converge."""
     pf = np.sum(p[:, 1:] * np.asarray(f_mesh(X[:, 1:], U), float), axis=0)
-    mid = float(np.median(pf)) if pf.size else float("nan")
+    mid = median(pf)
     if not (np.isfinite(mid) and mid < 0.0):
         return p
     return p * (-1.0 / mid)
