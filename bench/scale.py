@@ -1,10 +1,11 @@
 """``make bench-scale``: repeated solves, chains of integrators and the README's sweep.
 
 Usage: python bench/scale.py [--chains 12,18,24,40] [--spring-chains 20] [--chain-limit S] [--no-sweep]
-                             [--repeat R] [--out DIR]
+                             [--second NAME,...] [--repeat R] [--out DIR]
 
-* Second solve: every seed problem solved twice in a fresh derivation cache (cold, then
-  warm); whole-process wall times and their ratio.
+* Second solve: every seed problem (or the ``--second`` files) solved twice in a fresh
+  derivation cache (cold, then warm), ``--repeat`` times; the fastest whole-process wall
+  times and their ratio.
 * A variant: a seed file solved with ``--set`` of a constant, in a fresh cache and after the
   file itself was solved (its constants-symbolic derivations then come from the cache).
 * Chains of n integrators, rest to rest (x1 from 1 to 0, every other state 0 at both
@@ -87,6 +88,8 @@ def main() -> int:
     ap.add_argument("--spring-chains", default="20", help="masses of each spring-mass chain (2 states each)")
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each variant command; the fastest counts")
+    ap.add_argument("--second", default=",".join(SEEDS),
+                    help="problem files (names in problems/) of the second-solve table")
     ap.add_argument("--out", default=str(ROOT / "results"))
     a = ap.parse_args()
     report: dict = {"second_solve": [], "variant": [], "chains": [], "spring_chains": [], "sweep": []}
@@ -94,10 +97,15 @@ def main() -> int:
           "| problem | tf | cold wall s | warm wall s | cold/warm |", "|---|---|---|---|---|"]
     with tempfile.TemporaryDirectory() as d:
         env = {**os.environ, "TOC_CACHE_DIR": str(Path(d) / "cache"), "TOC_CACHE": "on"}
-        for name in SEEDS:
+        for name in [k.strip() for k in a.second.split(",") if k.strip()]:
             path = ROOT / "problems" / f"{name}.yaml"
-            cold, tc = run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), env, 600)
-            warm, tw = run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), env, 600)
+            tc = tw = float("inf")
+            for k in range(a.repeat):           # each pair in a fresh cache; the fastest of each counts
+                fresh = {**env, "TOC_CACHE_DIR": str(Path(d) / f"second-{name}-{k}")}
+                cold, t = run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), fresh, 600)
+                tc = min(tc, t)
+                warm, t = run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), fresh, 600)
+                tw = min(tw, t)
             row = {"problem": name, "tf": (warm or {}).get("tf"), "cold": tc, "warm": tw,
                    "same_tf": (cold or {}).get("tf") == (warm or {}).get("tf")}
             report["second_solve"].append(row)
