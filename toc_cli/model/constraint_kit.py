@@ -17,11 +17,15 @@ arc pattern (:func:`boundary_law`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from ..cache import compiled_set
 from ..lazy import sympy as sp
 from .constraints import constraints_key
 from .pmp import scalar_from, scalar_item
+
+if TYPE_CHECKING:
+    from .problem import Problem
 
 
 class NoBoundaryLaw(ValueError):
@@ -35,10 +39,10 @@ def time_derivatives(problem: Problem, g: sp.Expr) -> list[sp.Expr]:
 
     _, read, write = data_entry(["time derivatives", *problem.cache_key, sp.srepr(g)])
     stored = read()
+    if stored is not None and stored.get("none"):
+        raise NoBoundaryLaw(str(stored["none"]))
     if stored is not None:
         try:
-            if stored.get("none"):
-                raise NoBoundaryLaw(stored["none"])
             got = [expr_from_text(t) for t in stored["derivatives"]]
             if got and got[0] == g:
                 return got
@@ -55,6 +59,7 @@ def time_derivatives(problem: Problem, g: sp.Expr) -> list[sp.Expr]:
         out.append(sp.simplify(sum(sp.diff(e, x) * f for x, f in zip(problem.x_syms, problem.dynamics))))
     write({"derivatives": [expr_text(e) for e in out]})
     return out
+
 
 @dataclass(frozen=True)
 class ConstraintKit:
