@@ -59,12 +59,30 @@ def test_the_constraint_kit_is_the_closed_form_derived_and_read_back(cold):
     assert cache.stats["disk"] >= disk + 2
 
 
-def test_a_boundary_law_that_is_not_unique_says_so(cold):
-    p = build_problem({
+def _squared(limit: str):
+    return build_problem({
         "name": "two", "states": ["x", "v"], "controls": ["u"], "dynamics": {"x": "v", "v": "u**2 - 0.25"},
         "bounds": {"u": [-1, 1]}, "initial": {"x": 0, "v": 0}, "final": {"x": 1, "v": 0},
-        "constraints": ["v <= 0.5"], "solver": {"tf0": 5}})
+        "constraints": [limit], "solver": {"tf0": 5}})
+
+
+def test_a_boundary_law_that_is_not_unique_says_so_in_its_own_words(cold):
+    p = _squared("v <= 0.5")
     law, why = boundary_law(p, (None,), (0,))
-    assert law is None and "not unique" in why
+    assert law is None and "not unique" in why and "'v <= 0.5'" in why
     cache._memory.clear()
     assert boundary_law(p, (None,), (0,)) == (None, why)            # the reason is cached too
+    # the same expression written the other way shares the entry, and the reason quotes it
+    law, other = boundary_law(_squared("0.5 >= v"), (None,), (0,))
+    assert law is None and "'0.5 >= v'" in other and "'v <= 0.5'" not in other
+
+
+def test_the_constraint_values_are_the_kits(cold):
+    from toc_cli.model.constraint_kit import constraint_values
+
+    p = _cart()
+    gs, psis = constraint_values(p)
+    kit = constraint_kit(p)
+    for x, v, u in np.random.default_rng(2).uniform(-1, 1, (4, 3)):
+        assert [float(g(x, v, u)) for g in gs] == [float(g(x, v, u)) for g in kit.g_each]
+        assert [float(f(x, v)) for f in psis] == [float(f(x, v)) for f in kit.psi_each] == [0.9 - x - v]

@@ -1111,3 +1111,14 @@ def test_a_guess_left_infeasible_is_solved_only_where_no_feasible_start_succeeds
     tr = _FakeTranscription({"a"}, {"a": 3.0, "b": 4.0})
     best, _ = _best_of(tr, guesses, time.perf_counter(), replace(tune, energy_first=False))
     assert tr.solved == ["a", "b"] and best.tf == 3.0
+
+
+def test_a_limit_on_an_angle_control_is_read_with_the_control_of_each_interval():
+    """sin(θ) ≤ 0.8 on Zermelo's heading, a constraint on the control of a problem not
+    affine in it: the touch-point reading evaluates it with each interval's control (it
+    evaluated it on the states alone and raised, exit 70).  No closed-form boundary law
+    (θ has two roots), so the answer is the direct one, unverified, and says so; it
+    holds the limit."""
+    s = _solved("zermelo", 'constraints=["sin(theta) <= 0.8"]', "literature=[]")
+    assert s["status"] == "unverified" and "not unique in closed form" in s["message"]
+    assert s["tf"] > 5.264932065914256 and s["max_violation"] <= 1e-9

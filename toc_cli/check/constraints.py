@@ -50,12 +50,12 @@ def check_constraints(problem: Problem, grid: np.ndarray, x: np.ndarray, control
     the search between grid points (None: the grid only)."""
     if not problem.constrained:
         return ()
-    from ..model.constraint_kit import constraint_kit
+    from ..model.constraint_kit import constraint_values
 
-    kit = constraint_kit(problem)
+    gs, psis = constraint_values(problem)
     out = []
     U = np.array([control(t) for t in grid]).T if problem.path_constraints else None
-    for c, g in zip(problem.path_constraints, kit.g_each):
+    for c, g in zip(problem.path_constraints, gs):
         vals = np.array([float(g(*x[:, k], *U[:, k])) for k in range(grid.size)]) / c.scale
         k = int(np.argmax(vals))
         best, where = float(vals[k]), float(grid[k])
@@ -66,7 +66,7 @@ def check_constraints(problem: Problem, grid: np.ndarray, x: np.ndarray, control
                     best, where = v, w
         out.append(ConstraintReport(c.key, c.text, False, best, where, _active(grid, vals)))
     xf = x[:, -1]
-    for c, psi in zip(problem.final_constraints, kit.psi_each):
+    for c, psi in zip(problem.final_constraints, psis):
         v = float(psi(*xf)) / c.scale
         act = ((tf, tf),) if abs(v) < ACTIVE_TOL else ()
         out.append(ConstraintReport(c.key, c.text, True, v, tf, act, equality=c.equality))

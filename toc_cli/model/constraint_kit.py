@@ -102,6 +102,23 @@ def constraint_kit(problem) -> ConstraintKit:
     return _kit(problem, compiled_set(parts, lambda: _derive(problem)))
 
 
+def constraint_values(problem) -> tuple[tuple, tuple]:
+    """(g_j(x, u) per path constraint, ψ_j(x) per terminal one): the values only, an entry
+    of their own, for the checks that need no derivative (the replay's constraint report,
+    a start already at the target) and so do not derive the whole :func:`constraint_kit`."""
+    parts = ["constraint values", *problem.cache_key, constraints_key(problem)]
+
+    def build():
+        xs, us = list(problem.x_syms), list(problem.u_syms)
+        items = {f"g{j}": ([*xs, *us], c.g, "numpy", False, {}) for j, c in enumerate(problem.path_constraints)}
+        items.update({f"psi{j}": (xs, c.g, "numpy", False, {}) for j, c in enumerate(problem.final_constraints)})
+        return items
+
+    fns = compiled_set(parts, build)
+    return (tuple(fns[f"g{j}"][1] for j in range(len(problem.path_constraints))),
+            tuple(fns[f"psi{j}"][1] for j in range(len(problem.final_constraints))))
+
+
 def _kit(problem, fns: dict) -> ConstraintKit:
     facts = fns["f"][0]["facts"]
     npath, nfinal = len(problem.path_constraints), len(problem.final_constraints)
@@ -190,8 +207,15 @@ def boundary_law(problem, pattern: tuple, riding: tuple):
     parts = ["boundary law", *problem.cache_key, constraints_key(problem), repr(tuple(pattern)),
              repr(tuple(riding))]
     item = compiled_set(parts, lambda: _derive_law(problem, pattern, riding))["law"]
-    why = item[0].get("none", "")
-    return (None, why) if why else (scalar_from(item), "")
+    none = item[0].get("none")
+    if not none:
+        return scalar_from(item), ""
+    # the reason names this problem's constraints (the entry is shared by every problem
+    # whose constraints have the same expressions, however they are written)
+    texts = [problem.path_constraints[j].text for j in riding]
+    if none.get("no_law") is not None:
+        return None, f"{problem.path_constraints[none['no_law']].text}: no derivative contains a control"
+    return None, f"the boundary control of {texts} is not unique in closed form ({none['solutions']} solutions)"
 
 
 def _derive_law(problem, pattern, riding) -> dict:
@@ -200,7 +224,7 @@ def _derive_law(problem, pattern, riding) -> dict:
     params = [us[i] for i, v in enumerate(pattern) if v == "free"]
     unknowns = [us[i] for i, v in enumerate(pattern) if v is None]
 
-    def none(why: str) -> dict:
+    def none(why: dict) -> dict:
         return {"law": (xs + params, [0], "math", False, {"modules": "math", "k": 1, "none": why})}
 
     subs = {us[i]: sp.Float(v) for i, v in enumerate(pattern) if v is not None and v != "free"}
@@ -210,13 +234,12 @@ def _derive_law(problem, pattern, riding) -> dict:
         try:
             d = time_derivatives(problem, c.g)
         except NoBoundaryLaw:
-            return none(f"{c.text}: no derivative contains a control")
+            return none({"no_law": int(j)})
         eqs.append(d[-1].xreplace(subs))
     exprs = []
     if unknowns:
         sol = sp.solve(eqs, unknowns, dict=True)
         if len(sol) != 1 or any(u not in sol[0] for u in unknowns):
-            return none(f"the boundary control of {[problem.path_constraints[j].text for j in riding]} "
-                        f"is not unique in closed form ({len(sol)} solutions)")
+            return none({"solutions": len(sol)})
         exprs = [sol[0][u] for u in unknowns]
     return {"law": scalar_item(xs + params, exprs or [0])}

@@ -232,11 +232,10 @@ class Problem:
             return False
         if not self.final_constraints:
             return True
-        from .constraint_kit import constraint_kit
+        from .constraint_kit import constraint_values
 
         with np.errstate(all="ignore"):
-            values = constraint_kit(self).psi_each
-            for c, psi in zip(self.final_constraints, values):
+            for c, psi in zip(self.final_constraints, constraint_values(self)[1]):
                 try:
                     v = complex(np.asarray(psi(*self.initial)).ravel()[0])
                 except (ArithmeticError, ValueError, TypeError):
