@@ -62,27 +62,28 @@ class Arc:
 
 @dataclass
 class Laws:
-    """The numeric functions the finish needs, derived once per problem (from
-    toc_cli.model.constraint_kit: a cached solve derives nothing)."""
+    """The numeric functions the finish needs, derived once per problem (its
+    toc_cli.model.constraint_kit: a cached solve derives nothing).  ``f`` (scalar: called
+    at one point at a time, every right-hand side of the arcs' integration), ``fx``, ``g``
+    and ``psi`` of all constraints, ``psi_grad``, ``orders`` (per path constraint its
+    order k, None without a boundary law) and ``tangency`` (x -> [g, …, g⁽ᵏ⁻¹⁾]) are the
+    kit's."""
 
     problem: Problem
-    f: object = None
-    g: object = None
-    psi: object = None
-    orders: tuple = ()          # per path constraint: its order k (None: no boundary law)
-    tangency: tuple = ()        # per path constraint: f(x) -> [g, ..., g^(k-1)]
     _cache: dict = field(default_factory=dict)
 
     def __post_init__(self):
         from ..model.constraint_kit import constraint_kit
 
-        kit = self.kit = constraint_kit(self.problem)
-        # f and the boundary laws are called at one point at a time (every right-hand side of
-        # the arcs' integration): math-module functions (toc_cli.model.pmp.scalar_item)
-        self.f, self.fx, self.psi_grad = kit.f, kit.fx, list(kit.psi_grad)
-        self.g, self.psi = kit.g, kit.psi
-        self.orders = kit.order
-        self.tangency = tuple(t if k is not None else None for t, k in zip(kit.tangency, kit.order))
+        self.kit = constraint_kit(self.problem)
+
+    f = property(lambda self: self.kit.f)
+    fx = property(lambda self: self.kit.fx)
+    g = property(lambda self: self.kit.g)
+    psi = property(lambda self: self.kit.psi)
+    psi_grad = property(lambda self: self.kit.psi_grad)
+    orders = property(lambda self: self.kit.order)
+    tangency = property(lambda self: self.kit.tangency)
 
     def law(self, arc: Arc):
         """u(x) on ``arc``: the fixed values and the boundary law of its riding constraints,
@@ -110,9 +111,6 @@ class Laws:
         if len(free) != len(arc.riding):
             raise NoBoundaryLaw(f"{len(free)} controls off their bounds on an arc riding {len(arc.riding)} "
                                 f"constraints")
-        for j in arc.riding:
-            if self.orders[j] is None:
-                raise NoBoundaryLaw(f"{p.path_constraints[j].text}: no derivative contains a control")
         pattern = tuple("free" if i in arc.free else v for i, v in enumerate(arc.fixed))
         fn, why = boundary_law(p, pattern, tuple(arc.riding))
         if fn is None:
@@ -194,11 +192,12 @@ def integrate(laws: Laws, arcs, durations, x0, rtol: float = DEFAULT.constraints
     from scipy.integrate import solve_ivp
 
     x, t, pieces, rows = np.asarray(x0, float), 0.0, [], []
+    f = laws.f
     for arc, d in zip(arcs, durations):
         law = laws.law(arc)
 
         def rhs(_t, y, law=law):
-            return laws.f(*y.tolist(), *law(y).tolist())
+            return f(*y.tolist(), *law(y).tolist())
         sol = solve_ivp(rhs, (t, t + max(d, 0.0)), x, method="DOP853", rtol=rtol, atol=rtol, dense_output=True)
         if sol.status != 0:
             raise FloatingPointError(f"the arc integration failed: {sol.message}")

@@ -65,12 +65,13 @@ def time_derivatives(problem: Problem, g: sp.Expr) -> list[sp.Expr]:
 class ConstraintKit:
     """The constraints' functions (see the module doc).  Per path constraint j:
     ``order[j]`` (k, 0 for one on the controls; None where no derivative up to the n-th
-    has a control, ``no_law[j]`` says why), ``law_controls[j]`` (the controls in g⁽ᵏ⁾),
+    has a control), ``law_controls[j]`` (the controls in g⁽ᵏ⁾),
     ``g_x[j]`` (g(x), None for one on the controls), ``grad[j]`` (∇ₓg, numpy), ``gdot[j]``
     (g' of x, order 2 or more), ``tangency[j]`` ([g, …, g⁽ᵏ⁻¹⁾] of x), and for order 1
     ``S[j]``, ``S_grad[j]`` (scalar), ``s1[j][i]`` ([S⁽¹⁾, ∂S⁽¹⁾/∂u_i] of (x, u) for each
     law control i) and ``s1_x[j]`` (∇ₓS⁽¹⁾ of (x, u)).  ``g``: all path constraints of
-    (x, u); ``psi``: all terminal ones of x, ``psi_each``/``psi_grad`` each; ``f``, ``fx``:
+    (x, u), ``g_each`` each; ``psi``: all terminal ones of x, ``psi_each``/``psi_grad`` each
+    (``g_each`` and ``psi_each`` are :func:`constraint_values`'); ``f``, ``fx``:
     the dynamics (scalar) and their state Jacobian (numpy) of (x, u); ``affine_controls``:
     toc_cli.model.polytope.affine_control_constraints."""
 
@@ -81,7 +82,6 @@ class ConstraintKit:
     gdot: tuple
     tangency: tuple
     order: tuple
-    no_law: tuple
     law_controls: tuple
     S: tuple
     S_grad: tuple
@@ -130,16 +130,17 @@ def _kit(problem, fns: dict) -> ConstraintKit:
         return scalar_from(fns[name]) if name in fns else None
 
     order = tuple(facts["order"])
+    g_each, psi_each = constraint_values(problem)
     return ConstraintKit(
-        g=raw("g"), g_each=tuple(raw(f"g{j}") for j in range(npath)),
+        g=raw("g"), g_each=g_each,
         g_x=tuple(raw(f"gx{j}") for j in range(npath)), grad=tuple(raw(f"grad{j}") for j in range(npath)),
         gdot=tuple(raw(f"gdot{j}") for j in range(npath)), tangency=tuple(raw(f"tan{j}") for j in range(npath)),
-        order=order, no_law=tuple(facts["no_law"]), law_controls=tuple(tuple(v) for v in facts["law_controls"]),
+        order=order, law_controls=tuple(tuple(v) for v in facts["law_controls"]),
         S=tuple(scalar(f"S{j}") for j in range(npath)), S_grad=tuple(scalar(f"Sg{j}") for j in range(npath)),
         s1=tuple({int(i): scalar(f"s1_{j}_{i}") for i in facts["law_controls"][j] if order[j] == 1}
                  for j in range(npath)),
         s1_x=tuple(scalar(f"s1x{j}") for j in range(npath)),
-        psi=raw("psi"), psi_each=tuple(raw(f"psi{j}") for j in range(nfinal)),
+        psi=raw("psi"), psi_each=psi_each,
         psi_grad=tuple(raw(f"psig{j}") for j in range(nfinal)),
         f=scalar_from(fns["f"]), fx=raw("fx"),
         affine_controls=None if facts["affine_controls"] is None else tuple(facts["affine_controls"]))
@@ -158,17 +159,13 @@ def _derive(problem) -> dict:
     items = {"g": num(xu, [c.g for c in problem.path_constraints] or [0]),
              "psi": num(xs, [c.g for c in problem.final_constraints] or [0]),
              "fx": num(xu, sp.Matrix(list(problem.dynamics)).jacobian(xs))}
-    order, no_law, law_controls = [], [], []
+    order, law_controls = [], []
     for j, c in enumerate(problem.path_constraints):
-        items[f"g{j}"] = num(xu, c.g)
         try:
             d = time_derivatives(problem, c.g)
-        except NoBoundaryLaw as exc:
-            d, why = None, str(exc)
-        else:
-            why = ""
+        except NoBoundaryLaw:
+            d = None
         order.append(None if d is None else len(d) - 1)
-        no_law.append(why)
         law_controls.append([] if d is None else [i for i, u in enumerate(us) if u in d[-1].free_symbols])
         if d is not None:
             items[f"tan{j}"] = num(xs, d[:-1] or [0])
@@ -188,12 +185,11 @@ def _derive(problem) -> dict:
             for i in law_controls[-1]:
                 items[f"s1_{j}_{i}"] = scalar_item(xu, [s1, sp.diff(s1, us[i])])
     for j, c in enumerate(problem.final_constraints):
-        items[f"psi{j}"] = num(xs, c.g)
         items[f"psig{j}"] = num(xs, [sp.diff(c.g, x) for x in xs])
     affine = affine_control_constraints(problem)
     f_args, f_exprs, modules, cse, meta = scalar_item(xu, list(problem.dynamics))
     items["f"] = (f_args, f_exprs, modules, cse,
-                  {**meta, "facts": {"order": order, "no_law": no_law, "law_controls": law_controls,
+                  {**meta, "facts": {"order": order, "law_controls": law_controls,
                                      "affine_controls": None if affine is None else list(affine)}})
     return items
 

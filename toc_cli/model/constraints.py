@@ -43,8 +43,8 @@ class Constraint:
     g: sp.Expr
     equality: bool = False
     scale: float = 1.0
-    names: tuple[str, ...] = field(init=False, compare=False)
-    sig: str = field(init=False, compare=False)
+    names: tuple[str, ...] = field(init=False)
+    sig: str = field(init=False)
 
     def __post_init__(self):
         object.__setattr__(self, "names", tuple(sorted(str(s) for s in self.g.free_symbols)))

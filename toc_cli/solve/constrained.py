@@ -340,8 +340,7 @@ def _polytope(problem: Problem) -> bool:
     from ..model.constraint_kit import constraint_kit
     from ..model.pmp import is_affine_in_u
 
-    return bool(problem.path_constraints) and constraint_kit(problem).affine_controls is not None \
-        and is_affine_in_u(problem)
+    return constraint_kit(problem).affine_controls is not None and is_affine_in_u(problem)
 
 
 def _refined(problem: Problem, fin, laws: Laws, ct):
