@@ -165,15 +165,18 @@ def test_a_json_solve_imports_no_rich(tmp_path):
     assert _run(probe(", '--quiet'")) == {"rich": True}
 
 
+_DEFERRED_SEEN = ("numpy.f2py", "numpy.testing", "numpy.polynomial", "numpy.ctypeslib", "numpy.char")
+
+
 def test_the_numpy_namespace_copy_defers_unused_submodules():
-    """scipy's copy of the numpy namespace no longer imports numpy.f2py and numpy.testing
-    when scipy.integrate is imported, yet the copy still has them (fetched on first use,
+    """scipy's copy of the numpy namespace no longer imports numpy.f2py, numpy.testing,
+    numpy.polynomial, numpy.ctypeslib and numpy.char when scipy.integrate is imported, yet the copy still has them (fetched on first use,
     the same objects as numpy's), and its other names are those of a plain import."""
     probe = ("import json, sys, scipy.integrate; import scipy._lib.array_api_compat.numpy as x; "
-             "before = {m: m in sys.modules for m in ('numpy.f2py', 'numpy.testing')}; "
-             "import numpy; t = x.testing is numpy.testing; "
+             "before = {m: m in sys.modules for m in %r}; "
+             "import numpy; t = x.testing is numpy.testing and x.polynomial is numpy.polynomial; "
              "print(json.dumps({'before': before, 'same': t, 'names': sorted(dir(x)), "
-             "'all': sorted(x.__all__), 'sum': float(x.sum(x.asarray([1.0, 2.0])))}))")
+             "'all': sorted(x.__all__), 'sum': float(x.sum(x.asarray([1.0, 2.0])))}))") % (_DEFERRED_SEEN,)
     plain = _run(probe)
     hooked = _run("from toc_cli.scipy_import import install; install(); " + probe)
     assert hooked["same"] and plain["same"]
@@ -181,7 +184,7 @@ def test_the_numpy_namespace_copy_defers_unused_submodules():
     assert hooked["sum"] == plain["sum"] == 3.0
     if not any(plain["before"].values()):
         pytest.skip("this scipy imports neither submodule: nothing to defer")
-    assert hooked["before"] == {"numpy.f2py": False, "numpy.testing": False}
+    assert hooked["before"] == dict.fromkeys(_DEFERRED_SEEN, False)
 
 
 def _blas_threads(env: dict) -> str:

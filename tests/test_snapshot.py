@@ -163,7 +163,8 @@ def test_a_cached_solve_with_laws_or_friction_imports_no_sympy(cold, name):
     terminal constraints: their laws, sign arguments, smoothed model and constraint
     functions come from the cache on the second solve, which imports no sympy and gives the
     same answer.  Nor does it import importlib.metadata (the cache key's sympy version is
-    read from the installed package's name)."""
+    read from the installed package's name) or yaml (the snapshot is keyed on the file's
+    text, which is not parsed again)."""
     path = str(ROOT / "problems" / f"{name}.yaml")
     env = {**os.environ, "TOC_CACHE_DIR": str(cold)}
     code = ("import json, sys; from toc_cli.scipy_import import install; install(); "    # as `toc` does
@@ -171,7 +172,7 @@ def test_a_cached_solve_with_laws_or_friction_imports_no_sympy(cold, name):
             "from toc_cli.solve.pipeline import solve_problem; "
             "o = solve_problem(load_problem(sys.argv[1], snapshot=True)); "
             "print(json.dumps({'tf': o.tf, 'status': o.status.value, 'sympy': 'sympy' in sys.modules, "
-            "'unused': [m for m in ('importlib.metadata',) if m in sys.modules]}))")
+            "'unused': [m for m in ('importlib.metadata', 'yaml') if m in sys.modules]}))")
     got = []
     for _ in range(2):
         r = subprocess.run([sys.executable, "-c", code, path], capture_output=True, text=True, env=env, cwd=ROOT,

@@ -13,9 +13,12 @@ function keeps its own docstring, without the note.  Anything else asked of it b
 the real ``FunctionDoc``, so a scipy that uses the class differently loses nothing but
 the saving.
 
-The same finder defers three numpy submodules that scipy's copy of the numpy namespace
+The same finder defers the numpy submodules that scipy's copy of the numpy namespace
 (``scipy._lib.array_api_compat.numpy``, also imported by ``scipy.special``) imports only
-to copy them: ``numpy.f2py``, ``numpy.testing`` and ``numpy.ma``, about 0.1 s.  numpy
+to copy them: ``numpy.f2py``, ``numpy.testing`` and ``numpy.ma`` (about 0.1 s), and
+``numpy.polynomial``, ``numpy.ctypeslib``, ``numpy.char``, ``numpy.rec`` and
+``numpy.strings`` (about 7 ms; not ``numpy.random``, which ``scipy._lib._util`` imports
+anyway).  numpy
 imports each on first access; the copy keeps them as names that do the same (only
 scipy's own test helpers use ``xp.testing``).  Nothing is imported until scipy is.
 """
@@ -37,7 +40,7 @@ _CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
 _LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate")
 _TARGETS = (_DOC_TARGET, _CLONE_TARGET, *_LAZY_TARGETS)
 #: numpy's lazily imported submodules that the namespace copy need not import
-_DEFERRED = ("f2py", "testing", "ma")
+_DEFERRED = ("f2py", "testing", "ma", "polynomial", "ctypeslib", "char", "rec", "strings")
 
 
 class _KeptDoc:

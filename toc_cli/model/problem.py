@@ -7,7 +7,6 @@ YAML loader knows it, the line.
 
 from __future__ import annotations
 
-import copy
 import functools
 import json
 import keyword
@@ -19,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ..deadline import MAX_SECONDS
 from ..errors import InputError, UnsolvableError
@@ -30,8 +28,6 @@ from .expr import RESERVED, _scope_text, _sym, parse_constant, parse_expression
 
 #: Largest problem file accepted, in bytes.
 MAX_FILE_BYTES = 1_000_000
-#: Most YAML nodes accepted in one file.
-MAX_NODES = 100_000
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 _IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -353,78 +349,13 @@ def _srepr(dynamics: tuple) -> str:
     return sp.srepr(list(dynamics))
 
 
-# --------------------------------------------------------------------------- YAML
-
-
-class _NoAliasLoader(yaml.SafeLoader):
-    """SafeLoader that refuses aliases (no "billion laughs") and caps size."""
-
-    def compose_node(self, parent, index):
-        if self.check_event(yaml.AliasEvent):
-            ev = self.peek_event()
-            raise InputError("", f"YAML aliases are not allowed (line {ev.start_mark.line + 1})")
-        self._toc_count = getattr(self, "_toc_count", 0) + 1
-        if self._toc_count > MAX_NODES:
-            raise InputError("", f"file has more than {MAX_NODES} YAML nodes")
-        return super().compose_node(parent, index)
-
-
-#: The only YAML tags a problem file may use (the implicit ones of plain YAML).
-_TAGS = {f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "map", "seq")}
-#: Characters of a refused YAML tag quoted in the error (a tag can be arbitrarily long).
-_TAG_SHOWN = 60
-
-
-def _to_python(loader, node, path: str, lines: dict[str, int]):
-    lines.setdefault(path, node.start_mark.line + 1)
-    if node.tag not in _TAGS:
-        tag = node.tag.replace("tag:yaml.org,2002:", "!!")
-        raise InputError(path, f"YAML tag {tag[:_TAG_SHOWN]} is not allowed", node.start_mark.line + 1)
-    if isinstance(node, yaml.MappingNode):
-        out: dict[str, Any] = {}
-        for knode, vnode in node.value:
-            if not isinstance(knode, yaml.ScalarNode):
-                raise InputError(path, "mapping keys must be plain names", knode.start_mark.line + 1)
-            key = str(loader.construct_object(knode))
-            sub = f"{path}.{key}" if path else key
-            if key in out:
-                raise InputError(sub, "duplicate key", knode.start_mark.line + 1)
-            lines[sub] = knode.start_mark.line + 1
-            out[key] = _to_python(loader, vnode, sub, lines)
-        return out
-    if isinstance(node, yaml.SequenceNode):
-        return [_to_python(loader, v, f"{path}.{i}", lines) for i, v in enumerate(node.value)]
-    return loader.construct_object(node)
-
-
 def load_yaml_text(text: str) -> tuple[Any, dict[str, int]]:
-    """Parse YAML text without aliases; return (data, {dotted key: line}).
+    """Parse YAML text without aliases; return (data, {dotted key: line})
+    (:func:`toc_cli.model.yaml_text.load_yaml_text`, imported on first use: a solve read
+    from its parse snapshot parses no YAML)."""
+    from .yaml_text import load_yaml_text as load
 
-    The last texts' parses are kept (a sweep parses the same file and the same override
-    values at every point); each call gets its own copy."""
-    data, lines = _parsed(text)
-    return copy.deepcopy(data), dict(lines)
-
-
-@functools.lru_cache(maxsize=64)
-def _parsed(text: str) -> tuple[Any, dict[str, int]]:
-    lines: dict[str, int] = {}
-    loader = _NoAliasLoader(text)
-    try:
-        node = loader.get_single_node()
-        if node is None:
-            raise InputError("", "file is empty")
-        data = _to_python(loader, node, "", lines)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise InputError("", f"not valid YAML: {where}{problem}") from None
-    except RecursionError:
-        raise InputError("", "YAML is nested too deeply") from None
-    finally:
-        loader.dispose()
-    return data, lines
+    return load(text)
 
 
 #: Seconds a pipe given as the problem file may stay silent before the read gives up.
