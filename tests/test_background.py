@@ -236,3 +236,32 @@ def test_a_child_whose_parent_died_unread_ends_instead_of_blocking():
     if alive:
         os.kill(pid, 9)
     assert not alive, "the child still blocks on its send"
+
+
+def _slow(x):
+    import time
+
+    time.sleep(0.5)
+    return x
+
+
+def test_modules_asked_for_are_imported_while_the_parent_waits_for_a_child(tmp_path, monkeypatch):
+    """``when_waiting``: a module the parent needs later is imported the first time it
+    would wait for a child's value, once; one that fails to import costs the wait
+    nothing (its later import says why)."""
+    import sys
+
+    from toc_cli import background
+
+    (tmp_path / "toc_probe_waiting.py").write_text("import time\nSTARTED = time.monotonic()\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(background, "_WAITING_IMPORTS", [])
+    background.when_waiting("toc_probe_waiting", "toc_probe_missing_module")
+    background.when_waiting("toc_probe_waiting")                # asked twice: imported once
+    assert background._WAITING_IMPORTS == ["toc_probe_waiting", "toc_probe_missing_module"]
+    assert "toc_probe_waiting" not in sys.modules
+    job = Background(_slow, 7)
+    assert job.in_child and job.result() == 7
+    assert "toc_probe_waiting" in sys.modules and background._WAITING_IMPORTS == []
+    assert "toc_probe_missing_module" not in sys.modules
+    monkeypatch.delitem(sys.modules, "toc_probe_waiting")

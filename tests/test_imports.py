@@ -209,3 +209,14 @@ def test_the_cli_runs_one_blas_thread_per_process_unless_told_otherwise():
     assert var == "1" and threads in ("1", "?")
     threads, var = _blas_threads({**env, "OPENBLAS_NUM_THREADS": "2"})
     assert var == "2" and threads in ("2", "?")
+
+
+def test_the_output_check_before_a_solve_imports_no_h5py(tmp_path):
+    """``toc solve`` checks its output path before solving without h5py (the HDF5 writer is
+    imported while the loop waits for the direct candidate, or at the write); the check
+    still refuses a directory."""
+    probe = ("import json, sys; from toc_cli.io.files import check_writable; from toc_cli.errors import InputError; "
+             f"check_writable({str(tmp_path / 'r.h5')!r}); "
+             f"refused = False\ntry:\n    check_writable({str(tmp_path)!r})\nexcept InputError:\n    refused = True\n"
+             "print(json.dumps({'h5py': 'h5py' in sys.modules, 'refused': refused}))")
+    assert _run(probe) == {"h5py": False, "refused": True}

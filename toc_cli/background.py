@@ -2,9 +2,33 @@
 
 from __future__ import annotations
 
+import importlib
+import sys
 from typing import Any, Callable
 
 from .settings import DEFAULT
+
+#: Modules the process will import later (:func:`when_waiting`), imported instead while
+#: it waits for a child's value.
+_WAITING_IMPORTS: list[str] = []
+
+
+def when_waiting(*modules: str) -> None:
+    """Import ``modules`` (the process needs them later: ``toc solve`` its HDF5 writer)
+    the first time it would wait for a child's value rather than on its own time: where
+    the loop ends before the direct candidate's follow-ups arrive, the import costs
+    nothing."""
+    _WAITING_IMPORTS.extend(m for m in modules if m not in _WAITING_IMPORTS)
+
+
+def _import_while_waiting() -> None:
+    while _WAITING_IMPORTS:
+        name = _WAITING_IMPORTS.pop(0)
+        if name not in sys.modules:
+            try:
+                importlib.import_module(name)
+            except Exception:           # the import where the module is used says what failed
+                pass
 
 
 class Background:
@@ -132,6 +156,8 @@ class Background:
     def _receive(self, failed):
         """(the child's next value, True) or (``failed(reason)``, False)."""
         try:
+            if _WAITING_IMPORTS and not self._recv.poll(0):
+                _import_while_waiting()
             if not self._recv.poll(self._timeout):       # no answer in time
                 self.cancel()
                 return failed(f"no answer within {self._timeout:g} s"), False

@@ -30,7 +30,7 @@ import h5py
 from .. import __version__
 from ..errors import InputError, TocError
 from ..io.h5meta import attr_text, set_attrs
-from ..io.output import _atomic, atomic_text
+from ..io.files import _atomic, atomic_text
 from ..jsonout import dumps as strict_json
 from ..settings import SolveOptions
 
@@ -328,7 +328,7 @@ def run_batch(paths, out_dir, *, run: Execution = Execution(), options: SolveOpt
               report=None, junit=None) -> list[dict]:
     """Solve every problem file; write ``out_dir/summary.json`` (and a JUnit report to
     ``junit``); return the records."""
-    from ..io.output import check_writable
+    from ..io.files import check_writable
 
     workers, scheduler, timeout, retries = run.workers, run.scheduler, run.timeout, run.retries
 

@@ -320,7 +320,8 @@ def solve(
                                                         help="Seconds the solve may take (default: solver.time_limit, 600); then status timeout, exit 1, the best result so far written.")] = None,
 ):
     """Solve a time-optimal control problem and write the HDF5 result."""
-    from ..io.output import check_writable
+    from ..background import when_waiting
+    from ..io.files import check_writable
     from ..model.problem import load_problem
     from ..solve.pipeline import solve_problem
 
@@ -333,6 +334,7 @@ def solve(
         check_writable(out, inputs=(problem,))
     except TocError as exc:
         _fail(exc)
+    when_waiting("toc_cli.io.output")          # h5py, while the loop waits for the direct candidate
     old = signal.signal(signal.SIGTERM, _sigterm)
     try:
         outcome, failure = _solve_live(solve_problem, prob, opts, quiet or as_json)
@@ -502,7 +504,7 @@ def compare(
 ):
     """Literature values next to toc's results; writes results/compare.md and compare.json.
     Exit 1 if a problem did not converge or missed its expected value (expect: true)."""
-    from ..io.output import atomic_text, check_writable
+    from ..io.files import atomic_text, check_writable
     from .batch import batch_failed, junit_xml
     from .report import (compare_json_rows, compare_markdown, compare_records, compare_rows, compare_table,
                          solve_or_reuse)

@@ -389,7 +389,7 @@ def run_sweep(problem_path, grid: list[str], out, *, run: Execution = Execution(
               options: SolveOptions | None = None, report=None) -> SweepResult:
     """Solve the grid (``options.overrides``: the ``--set`` items every point starts from);
     write ``out`` after every chunk; return the result."""
-    from ..io.output import check_writable
+    from ..io.files import check_writable
     from ..model.problem import load_problem, read_problem_text
 
     options = options or SolveOptions()
