@@ -1078,6 +1078,7 @@ class _FakeTranscription:
 
     def __init__(self, infeasible, tfs):
         self.infeasible, self.tfs, self.solved, self.name = infeasible, tfs, [], None
+        self.seconds = []
 
     def set_guess(self, tf, xg, ug):
         self.name = tf
@@ -1085,10 +1086,11 @@ class _FakeTranscription:
     def feasible_start(self):
         return "Maximum_Iterations_Exceeded" if self.name in self.infeasible else ""
 
-    def solve(self, name, t0):
+    def solve(self, name, t0, seconds=None):
         from toc_cli.candidates.direct import DirectSolution
 
         self.solved.append(self.name)
+        self.seconds.append(seconds)
         tf = self.tfs[self.name]
         return DirectSolution.failed("no") if tf is None else DirectSolution(ok=True, reason="", tf=tf)
 
@@ -1107,10 +1109,35 @@ def test_a_guess_left_infeasible_is_solved_only_where_no_feasible_start_succeeds
     tr = _FakeTranscription({"a"}, {"a": 3.0, "b": None})
     best, why = _best_of(tr, guesses, time.perf_counter(), tune)
     assert tr.solved == ["b", "a"] and best.tf == 3.0 and why == ["no"]
+    # ... within its own budget (the feasible-started one has the stage's)
+    assert tr.seconds == [None, tune.infeasible_start_seconds]
     # without the feasibility phase every guess is solved, in order, and the lower tf kept
     tr = _FakeTranscription({"a"}, {"a": 3.0, "b": 4.0})
     best, _ = _best_of(tr, guesses, time.perf_counter(), replace(tune, energy_first=False))
     assert tr.solved == ["a", "b"] and best.tf == 3.0
+
+
+def test_a_constrained_nlp_stops_at_its_budget_and_at_the_stage_s():
+    """An NLP with constraint rows is stopped by its iteration callback once its seconds
+    (or what is left of the direct stage's ``max_seconds``) are spent, and says so; with
+    time left the same NLP solves.  Without constraint rows there is no callback."""
+    import time
+
+    from toc_cli.candidates.direct import _Transcription, straight_line_guess
+
+    p = load_problem(PROBLEMS / "double_integrator_speed_limit.yaml")
+    tune = replace(DEFAULT.direct, intervals=40)
+    tr = _Transcription(p, {}, tune)
+    guess = straight_line_guess(p, p.solver.tf0, tune.intervals)
+    for t0, seconds in ((time.perf_counter(), 0.0), (time.perf_counter() - tune.max_seconds, None)):
+        tr.set_guess(*guess)
+        got = tr.solve("straight line", t0, seconds=seconds)
+        assert not got.ok and "stopped at its time budget (0 s)" in got.reason, got.reason
+    tr.set_guess(*guess)
+    got = tr.solve("straight line", time.perf_counter())
+    assert got.ok and abs(got.tf - 2.5) < 1e-3
+    free = load_problem(PROBLEMS / "harmonic_oscillator.yaml")
+    assert _Transcription(free, {}, tune)._stop is None
 
 
 def test_a_limit_on_an_angle_control_is_read_with_the_control_of_each_interval():

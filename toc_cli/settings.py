@@ -361,7 +361,9 @@ class DirectTuning:
     tol: float = 1e-8
     max_iter: int = 1000
     #: Wall-time budget of the whole direct stage (s): IPOPT's max_cpu_time, and no
-    #: second guess once it is spent.
+    #: second guess once it is spent.  An NLP with constraint rows is also stopped at the
+    #: stage's remaining budget (an iteration callback), so that the stage as a whole
+    #: keeps it: each of its solves had max_cpu_time to itself.
     max_seconds: float = 60.0
     #: Seconds the direct job's child may take beyond max_seconds for its follow-up
     #: (the eq. 32 comparison finished from the direct structure) before it is dropped.
@@ -399,6 +401,13 @@ class DirectTuning:
     energy_first: bool = False
     energy_max_iter: int = 150
     energy_max_seconds: float = 5.0
+    #: Seconds of the time-optimal NLP started from a guess the feasibility phase could
+    #: not make feasible (tried only when no feasible-started guess solved).  Where such a
+    #: start solves it takes a fraction of a second (0.19 s on the held-out problems that
+    #: needed one); on a problem the constraints make infeasible IPOPT's restoration on a
+    #: degenerate KKT matrix refactored for 0.5–0.8 s an iteration and ran to max_seconds
+    #: from each guess (110 s for two).  Constrained NLPs only (see ``max_seconds``).
+    infeasible_start_seconds: float = 10.0
     #: With ``energy_first``: the best solution's tf lowered by δ while the fixed-tf
     #: minimum-energy NLP has a solution there (Fig. 1 on the direct NLP): δ from
     #: ``descent``, divided by ``descent_beta`` on a failure, until δ <= ``descent_min``.

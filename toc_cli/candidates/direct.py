@@ -14,6 +14,7 @@ sign convention and the interval length), which the direct warm start uses.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -344,6 +345,43 @@ def _scattered(values, rows, cols, nrow: int, ncol: int):
     return ca.SX(sp_, ca.mtimes(add, values))
 
 
+def _deadline_callback(nx: int, ng: int):
+    """An IPOPT iteration callback (CasADi's ``iteration_callback``, called with the
+    iterate) that stops the solve once ``time.monotonic()`` passes its ``at``: IPOPT then
+    returns User_Requested_Stop.  ``nx``, ``ng``: the NLP's variables and rows."""
+    import casadi as ca
+
+    class Deadline(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.at = math.inf
+            self.construct("deadline", {})
+
+        def get_n_in(self):
+            return ca.nlpsol_n_out()
+
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i):
+            return "stop"
+
+        def get_sparsity_in(self, i):
+            name = ca.nlpsol_out(i)
+            if name == "f":
+                return ca.Sparsity.scalar()
+            size = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng}.get(name, 0)
+            return ca.Sparsity.dense(size, 1)
+
+        def eval(self, arg):
+            return [1.0 if time.monotonic() > self.at else 0.0]
+
+    return Deadline()
+
+
 class _Transcription:
     """The NLP: w = (T, X (n, N+1), collocation states (n, N·d), U (m, N)); collocation and
     continuity constraints; objective T.  SX expressions and ``nlpsol`` (no Opti layer:
@@ -380,6 +418,8 @@ class _Transcription:
         self._nlp = {"x": w, "f": T, "g": ca.vertcat(*rows)}
         self._energy_f = ca.sumsqr(U) / N
         derivatives = interval_derivatives(interval, n, d, m, N) if extra is None else None
+        # constraint rows: each solve is held to its share of the stage's budget (:meth:`_run`)
+        self._stop = _deadline_callback(w.size1(), self._nlp["g"].size1()) if extra is not None else None
         self._solver = self._nlpsol("direct", self._nlp, tune.max_iter, scaling=tune.mumps_scaling,
                                     derivatives=derivatives)
         self._energy = None
@@ -416,6 +456,8 @@ class _Transcription:
         import casadi as ca
 
         given = {"expand": False, **derivatives} if derivatives else {"expand": True}
+        if self._stop is not None:
+            given["iteration_callback"] = self._stop
         return ca.nlpsol(name, "ipopt", nlp, {"print_time": False, **given, "ipopt": {
             "print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": self.tune.tol,
             "max_cpu_time": self.tune.max_seconds if max_seconds is None else max_seconds,
@@ -440,22 +482,34 @@ class _Transcription:
             self.w0 = np.asarray(sol["x"], float).ravel()
         return why
 
-    def _run(self, solver, tf_min: float | None = None, tf_max: float | None = None, ubg=None):
+    def _run(self, solver, tf_min: float | None = None, tf_max: float | None = None, ubg=None,
+             seconds: float | None = None):
         """``solver`` from the guess w0, tf in [tf_min, tf_max] where given: (its solution,
         "") or (None, why it failed); with the angles' bounds a turn wider where w0 has an
-        angle at its seam (:meth:`_through_seam`)."""
+        angle at its seam (:meth:`_through_seam`).  ``seconds``: where the NLP has
+        constraint rows, IPOPT is stopped after that long (its own max_cpu_time holds
+        in any case)."""
         lbx, ubx = self.wide_bounds if self._at_seam(self.w0) else (self.lbx, self.ubx)
         if tf_min is not None or tf_max is not None:
             lbx, ubx = lbx.copy(), ubx.copy()
             lbx[0] = lbx[0] if tf_min is None else tf_min
             ubx[0] = ubx[0] if tf_max is None else tf_max
+        timed = self._stop is not None and seconds is not None
+        if timed:
+            self._stop.at = time.monotonic() + max(seconds, 0.0)
         try:
             sol = solver(x0=self.w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg if ubg is None else ubg)
         except RuntimeError as exc:
             return None, str(exc)
+        finally:
+            if self._stop is not None:
+                self._stop.at = math.inf
         stats = solver.stats()
         if not stats.get("success", False):
-            return None, str(stats.get("return_status", "failed"))
+            status = str(stats.get("return_status", "failed"))
+            if timed and status == "User_Requested_Stop":
+                status = f"stopped at its time budget ({seconds:.3g} s)"
+            return None, status
         return sol, ""
 
     def _at_seam(self, w) -> bool:
@@ -500,9 +554,13 @@ class _Transcription:
         self.w0 = np.r_[tf, np.asarray(xg(s), float).ravel("F"), xc.ravel("F"), u.ravel("F")]
 
     def solve(self, guess: str, t0: float, ubg: np.ndarray | None = None,
-              tf_max: float | None = None) -> DirectSolution:
+              tf_max: float | None = None, seconds: float | None = None) -> DirectSolution:
+        """The time-optimal NLP from w0 (``tf_max``: no longer than that), within what is
+        left of the stage's budget from ``t0`` (``max_seconds``) and at most ``seconds``."""
         n, N = self.problem.n, self.tune.intervals
-        sol, why = self._run(self._solver, tf_max=tf_max, ubg=ubg)     # tf_max: no longer than the start's
+        budget = max(self.tune.max_seconds - (time.perf_counter() - t0), 0.0)
+        budget = budget if seconds is None else min(budget, seconds)
+        sol, why = self._run(self._solver, tf_max=tf_max, ubg=ubg, seconds=budget)
         if sol is None:
             return DirectSolution.failed(f"IPOPT from the {guess}: {why}")
         if ubg is None:
@@ -818,7 +876,7 @@ def _best_of(tr: _Transcription, guesses, t0: float, tune: DirectTuning):
         if best is not None or time.perf_counter() - t0 > tune.max_seconds:
             break
         tr.set_guess(tf, xg, ug)
-        best = _kept(tr.solve(name, t0), best, why)
+        best = _kept(tr.solve(name, t0, seconds=tune.infeasible_start_seconds), best, why)
     return best, why
 
 
