@@ -528,6 +528,8 @@ def test_the_direct_candidate_starts_from_a_feasible_fixed_tf_solution():
     which contradicts the dynamics, into a start that meets the collocation equations, both
     ends and x >= -0.5 at tf0; the time-optimal NLP from it comes within the mesh's error
     of the closed form (from the straight line itself IPOPT ended infeasible after 4-11 s)."""
+    import time
+
     import casadi as ca
     from analytic import oscillator_touch_optimum
 
@@ -544,7 +546,7 @@ def test_the_direct_candidate_starts_from_a_feasible_fixed_tf_solution():
     g = np.asarray(g_of(tr.w0)).ravel()
     assert np.max(np.maximum(tr.lbg - g, g - tr.ubg)) < 1e-7
     assert tr.w0[0] == p.solver.tf0 and np.all(tr.w0 >= tr.lbx - 1e-8) and np.all(tr.w0 <= tr.ubx + 1e-8)
-    d = tr.solve("test", 0.0)
+    d = tr.solve("test", time.perf_counter())
     assert d.ok and abs(d.tf / oscillator_touch_optimum()[0] - 1) < 1e-3
 
 
@@ -585,6 +587,8 @@ def test_a_keep_out_zone_passed_below_with_a_non_unique_control():
 def test_the_tightened_direct_nlp_holds_its_margin():
     """Tightened by a margin, every path-constraint row of the direct NLP at its collocation
     points is at least margin × scale inside its bound, and the tf does not drop."""
+    import time
+
     import casadi as ca
 
     from toc_cli.candidates.direct import _Transcription, straight_line_guess
@@ -594,7 +598,7 @@ def test_the_tightened_direct_nlp_holds_its_margin():
     tr = _Transcription(p, {}, tune)
     tr.set_guess(*straight_line_guess(p, p.solver.tf0, tune.intervals))
     assert tr.feasible_start() == ""
-    d = tr.solve("test", 0.0)
+    d = tr.solve("test", time.perf_counter())
     t = tr.tightened(d, [1e-2])
     assert d.ok and t.ok and t.tf >= d.tf
     start, count = tr.path_start, len(tr.path_index)
