@@ -309,9 +309,14 @@ class VerifyTuning:
     #: An accepted candidate whose tf differs from the answer's by more than this
     #: (relative to max(1, tf)) ended at another extremal: the message names it.
     other_extremal: float = 1e-6
-    #: The eq. 32 comparison finish: terminal and integration tolerances.
+    #: The eq. 32 comparison finish: terminal and integration tolerances, and the
+    #: integration tolerance of its restoration and first Newton steps (FinishTuning's
+    #: ``rtol_far``; it tightens to ``smoothed_rtol`` before converging).  The steep atan
+    #: makes each integration of this model costly: on the spring-mass 1e-6 there took
+    #: the comparison from 0.163 s to 0.118 s, and its tf moved by 3e-16.
     smoothed_tol: float = 1e-9
     smoothed_rtol: float = 1e-9
+    smoothed_rtol_far: float = 1e-6
     #: Seconds a background job (another core) may take before it counts as failed.
     background_timeout: float = 600.0
 

@@ -98,7 +98,8 @@ def _finish_model(ps: Problem, kappa, guess: BangBang, tuning: Tuning = DEFAULT)
 
     v = tuning.verify
     # a comparison to ~1e-9: the steep atan makes tight integration of this model costly
-    res = solve_bang_bang(ps, guess, tune=replace(tuning.finish, tol=v.smoothed_tol, rtol=v.smoothed_rtol))
+    res = solve_bang_bang(ps, guess, tune=replace(tuning.finish, tol=v.smoothed_tol, rtol=v.smoothed_rtol,
+                                                  rtol_far=max(v.smoothed_rtol_far, v.smoothed_rtol)))
     if not res.ok:
         return SmoothedComparison.failed(res.reason)
     bb = res.bb
