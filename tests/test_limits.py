@@ -47,6 +47,53 @@ def test_an_expiry_inside_a_held_block_is_recorded_not_raised():
                 sum(range(1000))
 
 
+def test_a_deferred_block_stops_on_the_limit_or_an_interrupt_and_raises_after_it():
+    """Inside ``deferred`` (C code calling back into Python: IPOPT's iteration callback)
+    neither the time limit nor Ctrl-C raises where the callback runs; ``stop`` says they
+    came, and each is raised once the block ends."""
+    import os
+    import signal
+
+    from toc_cli.deadline import deferred
+
+    reached = []
+    with pytest.raises(TimeLimit, match="time limit of 0.05 s"):
+        with time_limit(0.05):
+            with deferred() as held:
+                t0 = time.perf_counter()
+                while not held.stop and time.perf_counter() - t0 < 5:
+                    sum(range(1000))
+                reached.append(held.stop)
+    assert reached == [True]
+    with pytest.raises(KeyboardInterrupt):
+        with deferred() as held:
+            os.kill(os.getpid(), signal.SIGINT)
+            t0 = time.perf_counter()
+            while not held.stop and time.perf_counter() - t0 < 5:
+                sum(range(1000))
+            reached.append(held.stop)
+    assert reached == [True, True]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler      # restored
+    with deferred() as held:                                                  # nothing came
+        pass
+    assert not held.stop
+
+
+def test_a_constrained_direct_solve_keeps_the_time_limit(tmp_path):
+    """IPOPT on a constrained NLP runs with an iteration callback: the time limit stops it
+    within an iteration and the solve ends as a timeout (the limit was swallowed by the
+    callback, and the solve ran on for a minute)."""
+    f = tmp_path / "unreachable_climb.yaml"
+    f.write_text("name: unreachable_climb\nstates: [x, y, vx, vy]\ncontrols: [b]\n"
+                 "dynamics: {x: vx, y: vy, vx: 2*cos(b), vy: 2*sin(b) - 0.5}\n"
+                 "bounds: {b: [-pi, pi]}\nconstraints: ['vy <= 0.35*vx']\n"
+                 "initial: {x: 0, y: 0, vx: 0, vy: 0}\nfinal: {x: 4, y: 1.5, vx: 1, vy: 0}\nsolver: {tf0: 3}\n")
+    r, wall = _solve([f, "--time-limit", "4", "--json", "-o", tmp_path / "r.h5"])
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert r.returncode == 1 and s["status"] == "timeout" and "time limit of 4 s" in s["message"], s
+    assert wall < 30
+
+
 def _solve(args, timeout=120):
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "solve", *map(str, args)], capture_output=True,

@@ -44,6 +44,10 @@ class Deadline:
             self.holding -= 1
 
 
+#: The time limits in force in the main thread, innermost last (:func:`deferred`).
+_ACTIVE: list[Deadline] = []
+
+
 @contextmanager
 def time_limit(seconds: float | None):
     """Raise :class:`TimeLimit` in the block after ``seconds`` (None or <= 0: no limit)."""
@@ -53,6 +57,7 @@ def time_limit(seconds: float | None):
     if not usable:
         yield deadline
         return
+    _ACTIVE.append(deadline)
 
     def expire(signum, frame):
         deadline.expired = True
@@ -67,3 +72,51 @@ def time_limit(seconds: float | None):
         deadline.holding += 1                # an expiry from here on must not escape the block
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, old)
+        _ACTIVE.remove(deadline)
+
+
+class Held:
+    """What arrived during a :func:`deferred` block: ``stop`` once the time limit expired
+    or an interrupt (Ctrl-C, SIGTERM) came."""
+
+    def __init__(self, deadline: Deadline | None):
+        self.deadline = deadline
+        self.signals: list = []
+
+    @property
+    def stop(self) -> bool:
+        return bool(self.signals) or (self.deadline is not None and self.deadline.expired)
+
+
+@contextmanager
+def deferred():
+    """A block of C code that calls back into Python (IPOPT's iteration callback): the
+    time limit and an interrupt raise in whatever Python code runs, and an exception
+    raised in such a callback is caught by the C code, which then carries on.  Inside
+    the block neither raises: the time limit marks its deadline expired, an interrupt
+    is recorded, and the callback reads :attr:`Held.stop` to end the C code early.  After
+    the block the interrupt's handler runs (it raises KeyboardInterrupt) and an expired
+    limit raises :class:`TimeLimit`, as they would have without the block."""
+    main = threading.current_thread() is threading.main_thread()
+    held = Held(_ACTIVE[-1] if main and _ACTIVE else None)
+    old = {}
+    if main:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            handler = signal.getsignal(sig)
+            if callable(handler):
+                old[sig] = handler
+                signal.signal(sig, lambda signum, frame: held.signals.append((signum, frame)))
+    d = held.deadline
+    if d is not None:
+        d.holding += 1
+    try:
+        yield held
+    finally:
+        if d is not None:
+            d.holding -= 1
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    for signum, frame in held.signals[:1]:
+        old[signum](signum, frame)
+    if d is not None and d.expired and not d.holding:
+        raise TimeLimit(f"time limit of {d.seconds:g} s reached")

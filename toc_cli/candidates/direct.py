@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..arrays import median
+from ..deadline import deferred
 from ..lazy import sympy as sp
 from ..model.problem import Problem
 from ..model.structure import BangBang, own_control_off_bounds, piecewise_constant, snapped
@@ -348,13 +350,20 @@ def _scattered(values, rows, cols, nrow: int, ncol: int):
 def _deadline_callback(nx: int, ng: int):
     """An IPOPT iteration callback (CasADi's ``iteration_callback``, called with the
     iterate) that stops the solve once ``time.monotonic()`` passes its ``at``: IPOPT then
-    returns User_Requested_Stop.  ``nx``, ``ng``: the NLP's variables and rows."""
+    returns User_Requested_Stop.  ``nx``, ``ng``: the NLP's variables and rows.
+
+    The solve's time limit (SIGALRM) and Ctrl-C raise in whatever Python code runs, and
+    during IPOPT that is this callback, whose exception CasADi turns into IPOPT's
+    NonIpopt_Exception_Thrown, after which the solve went on.  So IPOPT runs inside
+    toc_cli.deadline.deferred, whose :class:`~toc_cli.deadline.Held` (``held``) the
+    callback reads: it stops the solve, and the limit or the interrupt is raised after it."""
     import casadi as ca
 
     class Deadline(ca.Callback):
         def __init__(self):
             ca.Callback.__init__(self)
             self.at = math.inf
+            self.held = None
             self.construct("deadline", {})
 
         def get_n_in(self):
@@ -377,7 +386,8 @@ def _deadline_callback(nx: int, ng: int):
             return ca.Sparsity.dense(size, 1)
 
         def eval(self, arg):
-            return [1.0 if time.monotonic() > self.at else 0.0]
+            stop = time.monotonic() > self.at or (self.held is not None and self.held.stop)
+            return [1.0 if stop else 0.0]
 
     return Deadline()
 
@@ -495,15 +505,20 @@ class _Transcription:
             lbx[0] = lbx[0] if tf_min is None else tf_min
             ubx[0] = ubx[0] if tf_max is None else tf_max
         timed = self._stop is not None and seconds is not None
-        if timed:
-            self._stop.at = time.monotonic() + max(seconds, 0.0)
-        try:
-            sol = solver(x0=self.w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg if ubg is None else ubg)
-        except RuntimeError as exc:
-            return None, str(exc)
-        finally:
+        sol, why = None, ""
+        with deferred() if self._stop is not None else nullcontext() as held:
             if self._stop is not None:
-                self._stop.at = math.inf
+                self._stop.at = time.monotonic() + max(seconds, 0.0) if timed else math.inf
+                self._stop.held = held
+            try:
+                sol = solver(x0=self.w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg if ubg is None else ubg)
+            except RuntimeError as exc:
+                why = str(exc)
+            finally:
+                if self._stop is not None:
+                    self._stop.at, self._stop.held = math.inf, None
+        if sol is None:
+            return None, why
         stats = solver.stats()
         if not stats.get("success", False):
             status = str(stats.get("return_status", "failed"))
