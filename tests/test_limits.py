@@ -5,12 +5,14 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import h5py
 import pytest
 
 from toc_cli.deadline import TimeLimit, time_limit
+from toc_cli.model.problem import load_problem
 
 DATA = Path(__file__).parent / "data"
 PROBLEMS = Path(__file__).parents[1] / "problems"
@@ -77,6 +79,58 @@ def test_a_deferred_block_stops_on_the_limit_or_an_interrupt_and_raises_after_it
     with deferred() as held:                                                  # nothing came
         pass
     assert not held.stop
+
+
+def test_a_limit_that_fires_while_a_deferred_block_is_set_up_leaves_no_recorder(monkeypatch):
+    """The handlers are swapped inside the block's try: a limit (or SIGTERM's handler)
+    that raises between two swaps still restores the first one.  And a time limit whose
+    timer cannot be set leaves no entry among the active limits."""
+    import signal
+
+    from toc_cli import deadline
+    from toc_cli.deadline import deferred
+
+    real = signal.signal
+    calls = []
+
+    def flaky(sig, handler):
+        calls.append(sig)
+        got = real(sig, handler)
+        if len(calls) == 1:                      # the limit fires just after the first swap
+            raise TimeLimit("fired during the set-up")
+        return got
+
+    monkeypatch.setattr(deadline.signal, "signal", flaky)
+    with pytest.raises(TimeLimit, match="set-up"):
+        with deferred():
+            pass
+    monkeypatch.setattr(deadline.signal, "signal", real)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    before = signal.getsignal(signal.SIGALRM)
+    with pytest.raises((OverflowError, ValueError)):
+        with time_limit(1e300):
+            pass
+    assert deadline._ACTIVE == [] and signal.getsignal(signal.SIGALRM) is before
+
+
+def test_the_limit_is_raised_after_an_unconstrained_ipopt_solve_not_swallowed_in_it():
+    """CasADi runs Python's signal handlers inside the IPOPT call (its interrupt check):
+    the limit's exception became IPOPT's NonIpopt_Exception_Thrown, the solve returned a
+    failure and the block went on without a limit.  Now it is raised after the call."""
+    from toc_cli.candidates.direct import _Transcription, straight_line_guess
+    from toc_cli.settings import DEFAULT
+
+    p = load_problem(PROBLEMS / "zermelo.yaml")
+    tune = replace(DEFAULT.direct, intervals=400)                 # about 0.4 s of IPOPT
+    tr = _Transcription(p, {}, tune)
+    assert tr._stop is None                                       # no iteration callback
+    tr.set_guess(*straight_line_guess(p, p.solver.tf0, tune.intervals))
+    went_on = []
+    with pytest.raises(TimeLimit):
+        with time_limit(0.05):
+            tr.solve("straight line", time.perf_counter())
+            went_on.append(True)
+    assert went_on == []
 
 
 def test_a_constrained_direct_solve_keeps_the_time_limit(tmp_path):

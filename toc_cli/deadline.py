@@ -57,7 +57,6 @@ def time_limit(seconds: float | None):
     if not usable:
         yield deadline
         return
-    _ACTIVE.append(deadline)
 
     def expire(signum, frame):
         deadline.expired = True
@@ -65,14 +64,16 @@ def time_limit(seconds: float | None):
             raise TimeLimit(f"time limit of {seconds:g} s reached")
 
     old = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, float(seconds))
     try:
+        signal.setitimer(signal.ITIMER_REAL, float(seconds))
+        _ACTIVE.append(deadline)
         yield deadline
     finally:
         deadline.holding += 1                # an expiry from here on must not escape the block
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, old)
-        _ACTIVE.remove(deadline)
+        if deadline in _ACTIVE:
+            _ACTIVE.remove(deadline)
 
 
 class Held:
@@ -99,23 +100,24 @@ def deferred():
     limit raises :class:`TimeLimit`, as they would have without the block."""
     main = threading.current_thread() is threading.main_thread()
     held = Held(_ACTIVE[-1] if main and _ACTIVE else None)
-    old = {}
-    if main:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            handler = signal.getsignal(sig)
-            if callable(handler):
-                old[sig] = handler
-                signal.signal(sig, lambda signum, frame: held.signals.append((signum, frame)))
-    d = held.deadline
-    if d is not None:
-        d.holding += 1
+    d, old, counted = held.deadline, {}, False
     try:
+        # (inside the try: a limit that fires while the recorders go in still takes them out)
+        if main:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                handler = signal.getsignal(sig)
+                if callable(handler):
+                    old[sig] = handler
+                    signal.signal(sig, lambda signum, frame: held.signals.append((signum, frame)))
+        if d is not None:
+            d.holding += 1
+            counted = True
         yield held
     finally:
-        if d is not None:
-            d.holding -= 1
-        for sig, handler in old.items():
+        for sig, handler in old.items():       # first: the limit is still held meanwhile
             signal.signal(sig, handler)
+        if counted:
+            d.holding -= 1
     for signum, frame in held.signals[:1]:
         old[signum](signum, frame)
     if d is not None and d.expired and not d.holding:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -506,7 +505,11 @@ class _Transcription:
             ubx[0] = ubx[0] if tf_max is None else tf_max
         timed = self._stop is not None and seconds is not None
         sol, why = None, ""
-        with deferred() if self._stop is not None else nullcontext() as held:
+        # the time limit and an interrupt are raised after IPOPT, not in it: CasADi runs
+        # Python's signal handlers inside the call (its interrupt check, the iteration
+        # callback) and turns their exception into NonIpopt_Exception_Thrown, and the
+        # solve went on without a limit
+        with deferred() as held:
             if self._stop is not None:
                 self._stop.at = time.monotonic() + max(seconds, 0.0) if timed else math.inf
                 self._stop.held = held
