@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import signal
 import threading
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 
 
 #: The longest time limit accepted (seconds; about 11.6 days): every stage has a bound,
@@ -31,6 +31,9 @@ class Deadline:
         self.seconds = seconds
         self.expired = False
         self.holding = 0
+
+    def reached(self) -> TimeLimit:
+        return TimeLimit(f"time limit of {self.seconds:g} s reached")
 
     @contextmanager
     def held(self):
@@ -61,7 +64,7 @@ def time_limit(seconds: float | None):
     def expire(signum, frame):
         deadline.expired = True
         if not deadline.holding:
-            raise TimeLimit(f"time limit of {seconds:g} s reached")
+            raise deadline.reached()
 
     old = signal.signal(signal.SIGALRM, expire)
     try:
@@ -100,25 +103,21 @@ def deferred():
     limit raises :class:`TimeLimit`, as they would have without the block."""
     main = threading.current_thread() is threading.main_thread()
     held = Held(_ACTIVE[-1] if main and _ACTIVE else None)
-    d, old, counted = held.deadline, {}, False
-    try:
-        # (inside the try: a limit that fires while the recorders go in still takes them out)
-        if main:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                handler = signal.getsignal(sig)
-                if callable(handler):
-                    old[sig] = handler
-                    signal.signal(sig, lambda signum, frame: held.signals.append((signum, frame)))
-        if d is not None:
-            d.holding += 1
-            counted = True
-        yield held
-    finally:
-        for sig, handler in old.items():       # first: the limit is still held meanwhile
-            signal.signal(sig, handler)
-        if counted:
-            d.holding -= 1
+    d, old = held.deadline, {}
+    with d.held() if d is not None else nullcontext():
+        try:
+            # (inside the try: a limit that fires while the recorders go in still takes them out)
+            if main:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    handler = signal.getsignal(sig)
+                    if callable(handler):
+                        old[sig] = handler
+                        signal.signal(sig, lambda signum, frame: held.signals.append((signum, frame)))
+            yield held
+        finally:
+            for sig, handler in old.items():   # while the limit is still held
+                signal.signal(sig, handler)
     for signum, frame in held.signals[:1]:
         old[signum](signum, frame)
     if d is not None and d.expired and not d.holding:
-        raise TimeLimit(f"time limit of {d.seconds:g} s reached")
+        raise d.reached()

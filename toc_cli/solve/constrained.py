@@ -809,17 +809,14 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
     ride_cons, rides, ride_z0 = [], [], []
     N = d.x.shape[1]
     shift = np.zeros(problem.n)
+    last = d.u.shape[1] - 1
     for j, c in enumerate(problem.path_constraints):
-        gfun = kit.g_x[j]
-        if gfun is None:                      # on the controls: the control of each interval
-            gj = kit.g_each[j]
-            g = np.array([float(gj(*d.x[:, k], *d.u[:, min(k, d.u.shape[1] - 1)])) for k in range(N)]) / c.scale
-        else:
-            g = np.array([float(np.asarray(gfun(*d.x[:, k]), float).ravel()[0]) for k in range(N)]) / c.scale
+        gj = kit.g_each[j]                    # at each mesh point with its interval's control
+        g = np.array([float(gj(*d.x[:, k], *d.u[:, min(k, last)])) for k in range(N)]) / c.scale
         near = g >= -tn.constraints.touch
         if not near.any():
             continue
-        if gfun is None or kit.order[j] is None:
+        if kit.g_x[j] is None or kit.order[j] is None:      # on the controls, or no law
             return None
         if kit.order[j] == 1:                 # order 1: boundary arcs
             got = _rides(problem, d, c, j, kit, near, laws)
@@ -835,7 +832,7 @@ def _touch_points(problem: Problem, d, tn, laws: dict):
         run = max((len(r) for r in "".join("1" if v else "0" for v in near).split("0")), default=0)
         if run > tn.constraints.held_run:
             return None                       # a boundary arc of order 2 or more: not modeled
-        grad, gdot = kit.grad[j], kit.gdot[j]
+        gfun, grad, gdot = kit.g_x[j], kit.grad[j], kit.gdot[j]
         peaks = [k for k in range(N) if near[k] and (k == 0 or g[k] >= g[k - 1]) and (k == N - 1 or g[k] >= g[k + 1])]
         for k in peaks:
             if k == 0 or k == N - 1:
