@@ -37,6 +37,24 @@ def test_scipy_docstrings_are_kept_without_the_capability_note():
     assert hooked["y"] == plain["y"] and abs(hooked["y"] - 0.36787944117144233) < 1e-9
 
 
+def test_linalg_batch_note_is_not_written_and_the_numerics_are_scipys():
+    """scipy.linalg's batched functions (``_apply_over_batch``) keep their own docstring
+    without the batch note under the finder, and compute what a plain import computes."""
+    probe = ("import json, numpy as np, scipy.linalg as L, scipy._lib._util as U; "
+             "d = L.solve_triangular.__doc__ or ''; "
+             "x = L.solve_triangular(np.array([[2.0, 0.0], [1.0, 3.0]]), np.array([1.0, 2.0]), lower=True); "
+             "e = L.expm(np.array([[0.0, 1.0], [-1.0, 0.0]])); "
+             "print(json.dumps({'note': 'batch' in d and 'zero-size batches' in d, 'has_doc': 'triangular' in d, "
+             "'x': x.tolist(), 'e': e.tolist(), 'stub': U.FunctionDoc.__name__}))")
+    plain = _run(probe)
+    hooked = _run("from toc_cli.scipy_import import install; install(); " + probe)
+    if not plain["note"]:
+        pytest.skip("this scipy writes no batch note: the finder has nothing to save")
+    assert plain["has_doc"] and hooked["has_doc"] and not hooked["note"]
+    assert hooked["stub"] == "_KeptDoc" and plain["stub"] == "FunctionDoc"
+    assert hooked["x"] == plain["x"] and hooked["e"] == plain["e"]
+
+
 def test_other_uses_of_the_doc_class_get_the_real_parse():
     """Anything but the decorator's two uses builds scipy's own FunctionDoc."""
     out = _run("import json; from toc_cli.scipy_import import install; install(); "

@@ -1,17 +1,19 @@
-"""A lighter ``import scipy``: its array-API capability notes are not written into docstrings.
+"""A lighter ``import scipy``: notes that its decorators add to docstrings are not written.
 
 From scipy 1.15 on, importing ``scipy.special`` (which ``scipy.integrate`` imports)
 decorates about 260 functions with ``xp_capabilities``, and the decorator parses each
 function's numpydoc docstring (``scipy._lib._docscrape.FunctionDoc``) only to append a
 table of supported array backends to its Notes.  That parsing is about a quarter of a
 second of every ``toc solve`` (``make bench-imports``), and toc never shows a scipy
-docstring.
+docstring.  ``scipy._lib._util``'s ``_apply_over_batch`` (most of ``scipy.linalg``) does
+the same on a smaller scale: it appends a note on batched arrays to the extended summary,
+70 parses, about 15 ms of a warm ``toc solve``.
 
 :func:`install` puts a finder on ``sys.meta_path`` that, when ``scipy._lib._array_api``
-is first imported, replaces that module's ``FunctionDoc`` by :class:`_KeptDoc`: the
-function keeps its own docstring, without the note.  Anything else asked of it builds
-the real ``FunctionDoc``, so a scipy that uses the class differently loses nothing but
-the saving.
+or ``scipy._lib._util`` is first imported, replaces that module's ``FunctionDoc`` by
+:class:`_KeptDoc`: the function keeps its own docstring, without the note.  Anything
+else asked of it builds the real ``FunctionDoc``, so a scipy that uses the class
+differently loses nothing but the saving.
 
 The same finder defers the numpy submodules that scipy's copy of the numpy namespace
 (``scipy._lib.array_api_compat.numpy``, also imported by ``scipy.special``) imports only
@@ -30,7 +32,8 @@ import importlib.machinery
 import re
 import sys
 
-_DOC_TARGET = "scipy._lib._array_api"
+#: modules whose ``FunctionDoc`` is only used to add a note to a docstring
+_DOC_TARGETS = ("scipy._lib._array_api", "scipy._lib._util")
 _CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
 #: packages created without running their ``__init__`` (:func:`_exec_lazy`).  Not
 #: scipy.spatial (its ``__all__`` is built from ``dir()`` after imports whose side effects,
@@ -38,15 +41,16 @@ _CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
 #: (its names are bound twice, the second time by array-API wrappers that need the
 #: modules a lazy lookup would import out of order)
 _LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate")
-_TARGETS = (_DOC_TARGET, _CLONE_TARGET, *_LAZY_TARGETS)
+_TARGETS = (*_DOC_TARGETS, _CLONE_TARGET, *_LAZY_TARGETS)
 #: numpy's lazily imported submodules that the namespace copy need not import
 _DEFERRED = ("f2py", "testing", "ma", "polynomial", "ctypeslib", "char", "rec", "strings")
 
 
 class _KeptDoc:
-    """``FunctionDoc(f)`` as the capabilities decorator uses it: ``doc['Notes']`` is a
-    list the note goes into (and is dropped), ``str(doc)`` is a signature line followed by
-    f's own docstring.  Other uses fall through to the real class."""
+    """``FunctionDoc(f)`` as the capabilities and batching decorators use it:
+    ``doc['Notes']`` and ``doc['Extended Summary']`` are lists the note goes into (and is
+    dropped), ``str(doc)`` is a signature line followed by f's own docstring.  Other uses
+    (``_transition_to_rng`` reads ``doc['Parameters']``) fall through to the real class."""
 
     def __init__(self, func, *args, **kwargs):
         self._args = (func, *args)
@@ -59,7 +63,7 @@ class _KeptDoc:
         return self._real_doc
 
     def __getitem__(self, key):
-        if key == "Notes" and self._real_doc is None:
+        if key in _NOTE_SECTIONS and self._real_doc is None:
             return []
         return self._real()[key]
 
@@ -73,6 +77,8 @@ class _KeptDoc:
 
 
 _REAL: dict = {}
+#: the sections the decorators only append a note to
+_NOTE_SECTIONS = ("Notes", "Extended Summary")
 
 
 class _Loader(importlib.abc.Loader):
@@ -95,8 +101,7 @@ class _Loader(importlib.abc.Loader):
             return
         self._inner.exec_module(module)
         real = getattr(module, "FunctionDoc", None)
-        if real is not None and "FunctionDoc" not in _REAL:
-            _REAL["FunctionDoc"] = real
+        if real is not None and _REAL.setdefault("FunctionDoc", real) is real:
             module.FunctionDoc = _KeptDoc
 
 
