@@ -218,3 +218,33 @@ def test_live_display_lists_the_candidates(tmp_path):
     assert all(lines.index(c) < answer for c in cands)          # in the display, before the answer
     q = run("solve", DATA / "double_integrator.yaml", "-o", tmp_path / "q.h5", "--quiet")
     assert q.returncode == 0 and "candidate" not in q.stderr and "converged" in q.stderr
+
+
+def test_only_the_invoked_command_is_built():
+    """`main()` builds the click command of the named command alone (typer would build
+    every one); an option, an unknown name or no argument keeps them all, and the app's
+    commands are restored afterwards."""
+    import typer.main
+
+    from toc_cli.commands import cli
+
+    every = set(typer.main.get_command(cli.app).commands)
+    assert {"solve", "verify", "cache", "sweep"} <= every
+    for argv, want in ((["solve"], {"solve"}), (["cache"], {"cache"}), (["verify"], {"verify"}),
+                       (["--help"], every), (["bogus"], every), ([], every)):
+        with cli._only_invoked(argv):
+            assert set(typer.main.get_command(cli.app).commands) == want, argv
+        assert set(typer.main.get_command(cli.app).commands) == every
+
+
+def test_main_runs_a_command_and_keeps_the_full_help(tmp_path):
+    """Through the entry point: a command runs as before; `toc --help` lists them all."""
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "--help"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0 and all(c in r.stdout for c in ("solve", "verify", "batch", "sweep", "cache"))
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "version"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip()
+    r = subprocess.run([sys.executable, "-m", "toc_cli.commands.cli", "nosuch"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2 and "No such command 'nosuch'" in r.stderr

@@ -797,6 +797,32 @@ def version():
 _DONE = {"quick_exit": False}
 
 
+@contextmanager
+def _only_invoked(first: list[str]):
+    """The app with only the command that ``first`` (the first argument) names, while it
+    runs: typer builds the click command of every registered command at each start, from
+    their signatures and type hints (about 12 ms, every run), and one command needs only
+    its own.  Anything else (an option, a name that is no command, no argument) keeps
+    them all, so ``toc --help`` and an unknown command's error are unchanged."""
+    from typer.main import get_command_name
+
+    def name(c):
+        return c.name or get_command_name(c.callback.__name__)
+
+    commands, groups = app.registered_commands, app.registered_groups
+    word = first[0] if first else ""
+    keep_c = [c for c in commands if name(c) == word]
+    keep_g = [g for g in groups if g.name == word]
+    if not (keep_c or keep_g):
+        yield
+        return
+    app.registered_commands, app.registered_groups = keep_c, keep_g
+    try:
+        yield
+    finally:
+        app.registered_commands, app.registered_groups = commands, groups
+
+
 def main():
     # floating-point warnings (an overflow in a trial step, a NaN the checks after it catch,
     # in toc's own code or in numpy's and scipy's) are events toc handles, not messages for
@@ -804,7 +830,8 @@ def main():
     # absence of such a warning
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     try:
-        app()
+        with _only_invoked(sys.argv[1:2]):
+            app()
     except KeyboardInterrupt:
         sys.exit(130)
     except SystemExit as exc:
