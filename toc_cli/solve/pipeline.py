@@ -189,10 +189,14 @@ def _final(ctx: Context, found: Search, choice: Choice) -> Final | None:
 
 
 def _starts(p: Problem, pool) -> tuple:
-    """The multistart's starts (its table rows), from their candidates."""
+    """The multistart's starts (its table rows), from their candidates (its module, and
+    the process pool it imports, only where there are some)."""
+    started = [c for c in pool if c.start]
+    if not started:
+        return ()
     from ..candidates.multistart import Start
 
-    return tuple(Start.of(p, c) for c in pool if c.start)
+    return tuple(Start.of(p, c) for c in started)
 
 
 def _conclude(ctx: Context, fin: Final | None, choice: Choice, interrupted: bool) -> tuple[Status, str]:
