@@ -1144,6 +1144,51 @@ def test_a_constrained_nlp_stops_at_its_budget_and_at_the_stage_s():
     assert _Transcription(free, {}, tune)._stop is None
 
 
+def test_the_tightened_nlp_keeps_the_budget_it_is_given():
+    """A tightened re-solve stops at the seconds it is given (the tightening rounds'
+    ``constraints.max_seconds``), and solves with time left."""
+    import time
+
+    from toc_cli.candidates.direct import _Transcription, straight_line_guess
+
+    p = load_problem(PROBLEMS / "double_integrator_speed_limit.yaml")
+    tune = replace(DEFAULT.direct, intervals=40)
+    tr = _Transcription(p, {}, tune)
+    tr.set_guess(*straight_line_guess(p, p.solver.tf0, tune.intervals))
+    d = tr.solve("straight line", time.perf_counter())
+    assert d.ok
+    spent = tr.tightened(d, [1e-2], seconds=0.0)
+    assert not spent.ok and "stopped at its time budget (0 s)" in spent.reason, spent.reason
+    assert tr.tightened(d, [1e-2]).ok
+
+
+def test_the_tightening_rounds_share_their_budget(monkeypatch):
+    """Each tightened re-solve of :func:`_against_direct` gets what is left of
+    ``constraints.max_seconds`` (not a fresh direct-stage budget of its own)."""
+    import time
+    from types import SimpleNamespace
+
+    import toc_cli.solve.constrained as C
+    from toc_cli.candidates.direct import DirectSolution
+
+    p = load_problem(PROBLEMS / "double_integrator_speed_limit.yaml")
+    violating = SimpleNamespace(verified=False, constraints=[SimpleNamespace(violation=1e-3, final=False)])
+    monkeypatch.setattr(C, "_direct_final", lambda *a, **k: violating)
+    monkeypatch.setattr(C, "_labelled", lambda fin, rows, why: fin)
+    asked = []
+
+    class Tr:
+        def tightened(self, d, margins, seconds=None):
+            asked.append(seconds)
+            time.sleep(0.05)
+            return DirectSolution.failed("no")
+
+    tn = replace(DEFAULT, constraints=replace(DEFAULT.constraints, max_seconds=2.0))
+    d = SimpleNamespace(tf=1.0)
+    got, _ = C._against_direct(p, d, Tr(), tn, [], None, "")
+    assert got is violating and len(asked) == 1 and 1.5 < asked[0] <= 2.0
+
+
 def test_a_limit_on_an_angle_control_is_read_with_the_control_of_each_interval():
     """sin(θ) ≤ 0.8 on Zermelo's heading, a constraint on the control of a problem not
     affine in it: the touch-point reading evaluates it with each interval's control (it

@@ -596,11 +596,12 @@ class _Transcription:
                               p=costate, guess=guess, iterations=int(stats.get("iter_count", 0)),
                               seconds=time.perf_counter() - t0, w=w)
 
-    def tightened(self, d: DirectSolution, margins) -> DirectSolution:
+    def tightened(self, d: DirectSolution, margins, seconds: float | None = None) -> DirectSolution:
         """The NLP again from ``d`` with each path constraint j at the collocation points
         held ``margins[j]`` × its scale inside its bound (g ≤ −margin·scale): collocation
         enforces the constraints at its points only, and its trajectory cuts them between
-        them; tightened, the control holds them on the whole of [0, tf] (the replay says)."""
+        them; tightened, the control holds them on the whole of [0, tf] (the replay says).
+        ``seconds``: the solve's budget (default: ``max_seconds``, as every solve)."""
         start, j = self.path_start, self.path_index
         ubg = self.ubg.copy()
         if len(j):
@@ -608,7 +609,7 @@ class _Transcription:
             ubg[start:start + len(j)] = -(np.asarray(margins, float) * scales)[j]
         self.w0 = d.w
         return self.solve(f"{d.guess}, the constraints tightened by up to {np.max(margins):.1e}",
-                          time.perf_counter(), ubg)
+                          time.perf_counter(), ubg, seconds=seconds)
 
 
 def _turning(problem: Problem, slots) -> list[int]:

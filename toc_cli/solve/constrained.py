@@ -419,8 +419,8 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     direct one (or nothing finished), the direct NLP is solved again with its path
     constraints tightened (:meth:`_Transcription.tightened`; each by twice its violation
     by the control in the replay, at most ``constraints.tighten_rounds`` times and within
-    ``constraints.max_seconds``) until its replay holds every constraint and meets the
-    target.  That control, faster than the finished answer, refutes it and is the
+    ``constraints.max_seconds``, which also bounds each of those solves) until its replay
+    holds every constraint and meets the target.  That control, faster than the finished answer, refutes it and is the
     answer, unverified (a mesh control, no conditions checked); with nothing finished it
     is the fallback answer in place of the direct candidate's violating one.  Returns
     (final, why)."""
@@ -442,7 +442,7 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
         margins += 2 * np.where(v > ct.violation_tol, v, 0.0)
         if not np.any(margins):
             break                            # only the target or a terminal constraint is missed
-        d2 = tr.tightened(d, margins)
+        d2 = tr.tightened(d, margins, seconds=max(ct.max_seconds - (time.perf_counter() - t0), 0.0))
         if not d2.ok:
             return unchanged()
         cand = _direct_final(problem, d2, tn, [], "", source=TIGHTENED)
