@@ -809,6 +809,9 @@ def _only_invoked(first: list[str]):
     def name(c):
         return c.name or get_command_name(c.callback.__name__)
 
+    if not isinstance(app, typer.Typer):        # (a test's stand-in for the app)
+        yield
+        return
     commands, groups = app.registered_commands, app.registered_groups
     word = first[0] if first else ""
     keep_c = [c for c in commands if name(c) == word]
