@@ -23,6 +23,22 @@ def test_finish_from_rough_guess_removes_spurious_arc():
     assert len(res.bb.switches[0]) == 1 and abs(res.bb.switches[0][0] - 1.0) < 1e-8
 
 
+def test_an_arc_collapsing_in_a_failed_fit_is_removed_and_the_rest_finished():
+    """The harmonic oscillator's structure read at the loop's tf = 11.76 has a fifth arc
+    that the optimum does not have: the fit drives it towards zero length and stops (every
+    further step reorders the switches).  The finish removes it and fits the four-arc
+    structure, which ends at the closed-form optimum (its tf and switch times)."""
+    p = load_problem(DATA.parent.parent / "problems" / "harmonic_oscillator.yaml")
+    seed = BangBang(values=[np.array([-1.0, 1.0, -1.0, 1.0, -1.0])],
+                    switches=[np.array([2.2997, 5.4412, 8.5828, 11.7244])], tf=11.7574)
+    res = solve_bang_bang(p, seed, limits=Limits(slsqp=False))
+    tf, sw, first = harmonic_oscillator_optimum()
+    assert res.ok, res.reason
+    assert res.removed_arcs >= 1 and len(res.bb.values[0]) == len(sw) + 1
+    assert abs(res.bb.tf - tf) < 1e-10 * tf
+    assert np.allclose(res.bb.switches[0], sw, atol=1e-8) and res.bb.values[0][0] == first
+
+
 def _double_integrator_end(bb):
     """x(tf) of x'' = u from (x, v) = (1, 0) under piecewise-constant u, in closed form."""
     x, v = 1.0, 0.0

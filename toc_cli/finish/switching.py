@@ -169,7 +169,8 @@ def solve_bang_bang(problem: Problem, bb: BangBang, flow: Flow | None = None, *,
 
 def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
     """KKT Newton (a fresh start from a close iterate, then SLSQP), refitted after
-    arcs that shrank to nothing are merged."""
+    arcs that shrank to nothing are merged, and after a failed fit whose last iterate
+    has an arc collapsing (:func:`_collapsed`)."""
     removed = total = 0
     note = ""
     for _ in range(fit.tune.max_refits):
@@ -186,6 +187,10 @@ def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
             res = _optimize(fit, bb)
         total += res.iterations
         if res.bb is None:
+            fewer = _collapsed(fit, res.last)
+            if fewer is not None:
+                bb, removed = fewer, removed + 1
+                continue
             return SwitchResult(ok=False, reason=res.reason, bb=res.last, iterations=total,
                                 removed_arcs=removed)
         note = res.note
@@ -194,6 +199,24 @@ def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
             break
         removed += r
     return SwitchResult(ok=True, reason="", bb=bb, iterations=total, removed_arcs=removed, note=note)
+
+
+def _collapsed(fit: _Fit, last: BangBang | None) -> BangBang | None:
+    """The failed fit's last iterate without its shortest arc, where that arc is shorter
+    than ``degenerate_arc``·tf (else None).  The seed read from a loop solution above the
+    optimum can hold an arc that the optimum does not have: the fit drives its length
+    towards zero and stops there, every further step reordering the switches (the
+    harmonic oscillator's fifth arc read at the loop's tf = 11.76, 0.0478 long, stopped
+    at 0.0072; the four-arc structure is the optimum's).  The structure with the arc
+    removed is fitted from there; the finish's replay and the necessary conditions judge
+    it as any other."""
+    if last is None:
+        return None
+    arcs = short_arcs(last, fit.tune.degenerate_arc)
+    if not arcs:
+        return None
+    _, j, k = arcs[0]
+    return without_arc(last, j, k)
 
 
 def _drop_degenerate_arcs(fit: _Fit, bb: BangBang, miss: float):
