@@ -1189,6 +1189,38 @@ def test_the_tightening_rounds_share_their_budget(monkeypatch):
     assert got is violating and len(asked) == 1 and 1.5 < asked[0] <= 2.0
 
 
+def test_a_reading_that_passes_the_kkt_test_replaces_an_earlier_one_of_the_same_tf(monkeypatch):
+    """Of two readings of the arcs that end at the same tf, the one whose multipliers have
+    the right signs is the answer, whichever came first; a slower stationary reading does
+    not replace a faster one, and a later reading that fails the test changes nothing."""
+    from types import SimpleNamespace
+
+    import toc_cli.solve.constrained as C
+
+    def fin(tf, ok_signs):
+        return SimpleNamespace(ok=True, reason="", solution=SimpleNamespace(tf=tf), kkt_residual=1e-12,
+                               multipliers_ok=ok_signs, minimizer_ok=None)
+
+    def run(finishes):
+        it = iter(finishes)
+        monkeypatch.setattr(C, "read_arcs", lambda *a, **k: ([object()], np.ones(1)))
+        monkeypatch.setattr(C, "finish_arcs", lambda *a, **k: next(it))
+        monkeypatch.setattr(C, "_refined", lambda problem, f, laws, ct: f)
+        monkeypatch.setattr(C, "_polytope", lambda problem: False)
+        monkeypatch.setattr(C, "Laws", lambda problem: None)
+        monkeypatch.setattr(C, "_finished", lambda problem, f, d, tn, rows: SimpleNamespace(
+            tf=f.solution.tf, proven=f.multipliers_ok, source=id(f)))
+        p = load_problem(PROBLEMS / "double_integrator_speed_limit.yaml")
+        final, _ = C._arcs(p, SimpleNamespace(tf=2.0), DEFAULT, [], None, "")
+        return final
+
+    first, second = fin(2.0, False), fin(2.0, True)
+    assert run([first, second, fin(2.0, False)]).source == id(second)
+    slow = fin(2.0 * (1 + 1e-10), True)
+    assert run([first, slow, fin(3.0, False)]).source == id(first)
+    assert run([second, fin(2.0 * (1 - 1e-13), True), fin(2.0, True)]).source == id(second)
+
+
 def test_a_limit_on_an_angle_control_is_read_with_the_control_of_each_interval():
     """sin(θ) ≤ 0.8 on Zermelo's heading, a constraint on the control of a problem not
     affine in it: the touch-point reading evaluates it with each interval's control (it

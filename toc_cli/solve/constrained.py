@@ -327,11 +327,27 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
         except SolveError as exc:
             fin, why = None, "; ".join(w for w in (why, f"{name}: {exc}") if w)
         face_finished = face_finished or bool(how.get("face") and fin is not None and fin.ok)
-        if fin is not None and fin.ok and (final is None or fin.solution.tf < final.tf * (1 - 1e-9)):
+        if fin is None or not fin.ok:
+            continue
+        if final is None or fin.solution.tf < final.tf * (1 - 1e-9):
             if final is not None:
                 _set_aside(rows, final.tf, "a later reading of the arcs is faster")
             final = _finished(problem, fin, d, tn, rows)
+        elif _stationary(fin, ct) and not final.proven and fin.solution.tf <= final.tf * (1 + 1e-12):
+            final = _finished(problem, fin, d, tn, rows)
     return final, why
+
+
+def _stationary(fin, ct) -> bool:
+    """The junction-time finish ``fin`` passes the KKT test that :func:`_finished` asks of
+    an answer: stationary, every active inequality's multiplier of the right sign, and no
+    bound lowering H where it was polished.  A reading that does, at the tf of an earlier
+    reading that does not, replaces it: on a control polytope the face readings end at the
+    same optimum with different arcs, and one whose zero-length arcs hold a spurious bound
+    multiplier fails the sign test there (a plane double integrator on the cut box
+    u1 + u2 ≤ 1: the four-arc face reading at tf = √7.5 to 5e-16 failed it, the five-arc
+    reading of the same tf passed)."""
+    return fin.kkt_residual <= ct.kkt_tol and fin.multipliers_ok and fin.minimizer_ok is not False
 
 
 def _polytope(problem: Problem) -> bool:
