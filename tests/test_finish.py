@@ -39,6 +39,34 @@ def test_an_arc_collapsing_in_a_failed_fit_is_removed_and_the_rest_finished():
     assert np.allclose(res.bb.switches[0], sw, atol=1e-8) and res.bb.values[0][0] == first
 
 
+def test_refits_that_run_out_on_a_collapsing_arc_fail(monkeypatch):
+    """A fit that keeps failing with an arc collapsing is refitted at most
+    ``finish.max_refits`` times, and the finish then fails (it never reports the last,
+    unfitted structure as fitted)."""
+    from dataclasses import replace
+
+    import toc_cli.finish.switching as S
+    from toc_cli.settings import DEFAULT
+
+    p = load_problem(DATA.parent.parent / "problems" / "harmonic_oscillator.yaml")
+    calls = []
+
+    def stuck(fit, bb):                     # fails, its last iterate with a new short last arc
+        calls.append(bb)
+        v = np.r_[bb.values[0], -bb.values[0][-1]]
+        sw = np.r_[bb.switches[0], bb.tf * (1 - 1e-5)]
+        return S.NewtonResult(None, "stub: no admissible Newton step", 0,
+                              last=BangBang(values=[v], switches=[sw], tf=bb.tf))
+
+    monkeypatch.setattr(S, "_kkt_newton", stuck)
+    tune = replace(DEFAULT.finish, max_refits=3)
+    fit = S._Fit.of(p, Flow(p), tune, horizon=100.0, guard=0.0)
+    seed = BangBang(values=[np.array([-1.0, 1.0])], switches=[np.array([3.0])], tf=8.0)
+    got = S._fit_and_refit(fit, seed, False)
+    assert not got.ok and "stub" in got.reason and "collapsing" in got.reason
+    assert len(calls) == 3 and got.removed_arcs == 3
+
+
 def _double_integrator_end(bb):
     """x(tf) of x'' = u from (x, v) = (1, 0) under piecewise-constant u, in closed form."""
     x, v = 1.0, 0.0

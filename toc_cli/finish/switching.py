@@ -172,7 +172,7 @@ def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
     arcs that shrank to nothing are merged, and after a failed fit whose last iterate
     has an arc collapsing (:func:`_collapsed`)."""
     removed = total = 0
-    note = ""
+    note, failed = "", ""
     for _ in range(fit.tune.max_refits):
         res = _kkt_newton(fit, bb)
         if res.bb is None and res.near is not None:
@@ -189,15 +189,18 @@ def _fit_and_refit(fit: _Fit, bb: BangBang, slsqp: bool) -> SwitchResult:
         if res.bb is None:
             fewer = _collapsed(fit, res.last)
             if fewer is not None:
-                bb, removed = fewer, removed + 1
+                bb, removed, failed = fewer, removed + 1, res.reason
                 continue
             return SwitchResult(ok=False, reason=res.reason, bb=res.last, iterations=total,
                                 removed_arcs=removed)
-        note = res.note
+        failed, note = "", res.note
         bb, r = remove_short_arcs(res.bb, fit.tune.merge_arc * res.bb.tf)
         if r == 0:
             break
         removed += r
+    if failed:                          # the refits ran out on a structure not fitted yet
+        return SwitchResult(ok=False, reason=f"{failed} (after {removed} collapsing arcs removed)", bb=bb,
+                            iterations=total, removed_arcs=removed)
     return SwitchResult(ok=True, reason="", bb=bb, iterations=total, removed_arcs=removed, note=note)
 
 
