@@ -333,21 +333,28 @@ def _arcs(problem: Problem, d, tn, rows, final, why):
             if final is not None:
                 _set_aside(rows, final.tf, "a later reading of the arcs is faster")
             final = _finished(problem, fin, d, tn, rows)
-        elif _stationary(fin, ct) and not final.proven and fin.solution.tf <= final.tf * (1 + 1e-12):
+        elif not final.proven and fin.solution.tf <= final.tf * (1 + 1e-12) and not _kkt_failures(fin, ct):
             final = _finished(problem, fin, d, tn, rows)
     return final, why
 
 
-def _stationary(fin, ct) -> bool:
-    """The junction-time finish ``fin`` passes the KKT test that :func:`_finished` asks of
-    an answer: stationary, every active inequality's multiplier of the right sign, and no
-    bound lowering H where it was polished.  A reading that does, at the tf of an earlier
-    reading that does not, replaces it: on a control polytope the face readings end at the
-    same optimum with different arcs, and one whose zero-length arcs hold a spurious bound
-    multiplier fails the sign test there (a plane double integrator on the cut box
-    u1 + u2 ≤ 1: the four-arc face reading at tf = √7.5 to 5e-16 failed it, the five-arc
-    reading of the same tf passed)."""
-    return fin.kkt_residual <= ct.kkt_tol and fin.multipliers_ok and fin.minimizer_ok is not False
+def _kkt_failures(fin, ct) -> list[str]:
+    """What the junction-time finish ``fin`` fails of the KKT test an answer must pass
+    (:func:`_finished`): stationarity, every active inequality's multiplier of the right
+    sign, no bound lowering H where it was polished.  A reading that passes it, at the tf
+    of an earlier reading that does not, replaces that one (:func:`_arcs`): on a control
+    polytope the face readings end at the same optimum with different arcs, and one whose
+    zero-length arcs hold a spurious bound multiplier fails the sign test there (a plane
+    double integrator on the cut box u1 + u2 ≤ 1: the four-arc face reading at tf = √7.5
+    to 5e-16 failed it, the five-arc reading of the same tf passed)."""
+    failures = []
+    if fin.kkt_residual > ct.kkt_tol:
+        failures.append(f"the junction-time problem is not stationary (KKT residual {fin.kkt_residual:.1e})")
+    if not fin.multipliers_ok:
+        failures.append("an active inequality's multiplier has the wrong sign")
+    if fin.minimizer_ok is False:
+        failures.append("a bound lowers H on an arc of the polished costate (eq. 10)")
+    return failures
 
 
 def _polytope(problem: Problem) -> bool:
@@ -436,10 +443,10 @@ def _against_direct(problem: Problem, d, tr, tn, rows, final, why: str):
     constraints tightened (:meth:`_Transcription.tightened`; each by twice its violation
     by the control in the replay, at most ``constraints.tighten_rounds`` times and within
     ``constraints.max_seconds``, which also bounds each of those solves) until its replay
-    holds every constraint and meets the target.  That control, faster than the finished answer, refutes it and is the
-    answer, unverified (a mesh control, no conditions checked); with nothing finished it
-    is the fallback answer in place of the direct candidate's violating one.  Returns
-    (final, why)."""
+    holds every constraint and meets the target.  That control, faster than the finished
+    answer, refutes it and is the answer, unverified (a mesh control, no conditions
+    checked); with nothing finished it is the fallback answer in place of the direct
+    candidate's violating one.  Returns (final, why)."""
     ct = tn.constraints
     if final is not None and not final.tf > d.tf * (1 + ct.refute_rtol):
         return final, why
@@ -690,13 +697,7 @@ def _finished(problem: Problem, fin, d, tn, rows) -> Final:
     worst = worst_violation(reports)
     ct = tn.constraints
     agree = abs(tf - d.tf) <= ct.agree * max(tf, d.tf)
-    failures = []
-    if fin.kkt_residual > ct.kkt_tol:
-        failures.append(f"the junction-time problem is not stationary (KKT residual {fin.kkt_residual:.1e})")
-    if not fin.multipliers_ok:
-        failures.append("an active inequality's multiplier has the wrong sign")
-    if fin.minimizer_ok is False:
-        failures.append("a bound lowers H on an arc of the polished costate (eq. 10)")
+    failures = _kkt_failures(fin, ct)
     if worst > ct.violation_tol:
         failures.append(f"a constraint is violated by {worst:.1e} (relative) in the replay")
     if not agree:
