@@ -168,3 +168,46 @@ def test_spline_matches_scipy_hermite():
     np.testing.assert_allclose(ours(x), y, rtol=0, atol=1e-13)
     assert ours(0.37).shape == (3,)
     np.testing.assert_allclose(ours(0.37), ref(0.37), rtol=1e-12)
+
+
+def test_prune_mesh_is_the_greedy_chord_test():
+    """prune_mesh against the rule written out with arrays: a node goes when every component
+    is within prune_rel (of its range) of the chord between the last node kept and the next
+    one; meshes with steps, flat components and noise, keeping the same nodes."""
+    from toc_cli.loop.fig1 import prune_mesh
+    from toc_cli.settings import DEFAULT
+
+    tune = DEFAULT.loop
+
+    def reference(eta, y):
+        if eta.size <= tune.prune_keep_min:
+            return eta, y
+        scale = np.ptp(y, axis=1)[:, None]
+        ys = y / np.where(scale > 0, scale, 1.0)
+        keep = [0]
+        for k in range(1, eta.size - 1):
+            a, b = keep[-1], k + 1
+            w = (eta[k] - eta[a]) / (eta[b] - eta[a])
+            if np.max(np.abs(ys[:, k] - (ys[:, a] * (1 - w) + ys[:, b] * w))) > tune.prune_rel:
+                keep.append(k)
+        keep.append(eta.size - 1)
+        if len(keep) < tune.prune_keep_min:
+            return eta, y
+        return eta[keep], y[:, keep]
+
+    rng = np.random.default_rng(5)
+    dropped = 0
+    for trial in range(60):
+        eta = np.unique(np.concatenate([[0.0, 1.0], rng.random(int(rng.integers(3, 400)))]))
+        n = int(rng.integers(1, 9))
+        y = np.vstack([np.sin((k + 1) * 3 * eta) * rng.random() + (rng.random() < 0.3) * np.round(3 * eta) / 3
+                       for k in range(n)])
+        if trial % 3 == 0:
+            y[int(rng.integers(n))] = 0.0
+        if trial % 4 == 0:
+            y = y + 1e-6 * rng.standard_normal(y.shape)
+        got, want = prune_mesh(eta, y, tune), reference(eta, y)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        dropped += eta.size - got[0].size
+    assert dropped > 0                                   # the meshes did have nodes to drop

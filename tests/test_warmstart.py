@@ -80,3 +80,58 @@ def test_a_chain_of_40_integrators_gets_a_warm_start():
     ws = three_step((A, B), [1.0], (x0, np.zeros(n)), 30.0, rtol=1e-8)
     assert np.isfinite(ws.x).all() and np.isfinite(ws.u).all()
     assert np.max(np.abs(ws.x[:, -1])) < 0.2 and np.max(np.abs(ws.u)) < 1.0
+
+
+def _chain(n):
+    A, B = np.diag(np.ones(n - 1), 1), np.zeros((n, 1))
+    B[-1] = 1.0
+    return A, B
+
+
+def test_the_closed_form_is_taken_where_it_is_accurate_and_the_sweep_elsewhere(monkeypatch):
+    """minimum_energy: the oscillator's closed form meets its terminal condition to round-off
+    and is taken (no Riccati sweep runs); a chain of 12 integrators over tf = 30 has an ill
+    conditioned Gramian, its closed form misses the condition by far more than rtol, and
+    the sweep's solution is returned.  Both equal the sweep's to its tolerance."""
+    import toc_cli.loop.warmstart as w
+
+    osc = (np.array([[0.0, 1.0], [-1.0, 0.0]]), np.array([[0.0], [1.0]]))
+    ends = ((-5.0, 5.0), (0.0, 0.0))
+    closed = w.linear_hamiltonian(osc, [1.0], ends, 20.0)
+    assert w.terminal_residual(closed, osc, [1.0], ends) < 1e-12
+    sweep = w.three_step(osc, [1.0], ends, 20.0, rtol=1e-11)
+    calls = []
+    monkeypatch.setattr(w, "three_step", lambda *a, **k: calls.append(a) or sweep)
+    got = w.minimum_energy(osc, [1.0], ends, 20.0, rtol=1e-8)
+    assert not calls and got is not sweep
+    for a, b in ((got.x, sweep.x), (got.p, sweep.p), (got.u, sweep.u)):
+        assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))
+    monkeypatch.undo()
+
+    n = 12
+    x0 = np.zeros(n)
+    x0[0] = 1.0
+    ends = (x0, np.zeros(n))
+    assert w.terminal_residual(w.linear_hamiltonian(_chain(n), [1.0], ends, 30.0), _chain(n), [1.0], ends) > 1e-6
+    got = w.minimum_energy(_chain(n), [1.0], ends, 30.0, rtol=1e-8)
+    ref = w.three_step(_chain(n), [1.0], ends, 30.0, rtol=1e-8)
+    np.testing.assert_array_equal(got.x, ref.x)
+
+
+def test_the_terminal_residual_sees_a_solution_that_misses_its_condition():
+    """terminal_residual is P(tf) − F(X(tf) − X_f) over the solution's scale: zero-ish for the
+    exact double integrator, the size of the error for a costate shifted at tf; free final
+    states (F = 0 there) ask P_i(tf) = 0."""
+    from dataclasses import replace
+
+    import toc_cli.loop.warmstart as w
+
+    ends = ((1.0, 0.0), (0.0, 0.0))
+    ws = w.linear_hamiltonian((A, B), [1.0], ends, 2.0)
+    assert w.terminal_residual(ws, (A, B), [1.0], ends) < 1e-13
+    p = ws.p.copy()
+    p[0, -1] += 2e-3 * np.max(np.abs(ws.x))                 # P = p/2 off by 1e-3 of the scale
+    assert w.terminal_residual(replace(ws, p=p), (A, B), [1.0], ends) == pytest.approx(1e-3, rel=0.05)
+    free = w.linear_hamiltonian((A, B), [1.0], ends, 3.0, fixed=[True, False])
+    assert w.terminal_residual(free, (A, B), [1.0], ends, fixed=[True, False]) < 1e-13
+    assert w.terminal_residual(free, (A, B), [1.0], ends) > 1e-3    # read as fixed, x2(tf) != 0 misses

@@ -105,22 +105,24 @@ class _Band:
         d = self.kl + self.ku                       # ab[d + r − c, c] = A[r, c]
         a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
         starts = (np.arange(m - 1) * n)[:, None, None]
-        self._left = (np.broadcast_to(d + na + a - b, (m - 1, n, n)), starts + b)
-        self._right = (np.broadcast_to(d + na + a - b - n, (m - 1, n, n)), starts + n + b)
         ra, rb = a[:na], a[: n - na]
-        self._bca = (d + ra - b[:na], b[:na])
-        self._bcb = (d + na + rb - b[: n - na], (m - 1) * n + b[: n - na])
-        self.shape = (2 * self.kl + self.ku + 1, m * n)
+        rows = 2 * self.kl + self.ku + 1
+        self.shape = (rows, m * n)
+        # (row, column) of every entry the blocks fill, in the order of
+        # concatenate(left, right, dbc_a, dbc_b) raveled; as one index into the
+        # Fortran-ordered storage (column·rows + row): the blocks never overlap
+        places = ((d + na + a - b, starts + b), (d + na + a - b - n, starts + n + b),
+                  (d + ra - b[:na], b[:na]), (d + na + rb - b[: n - na], (m - 1) * n + b[: n - na]))
+        self._flat = np.concatenate([(np.broadcast_to(c, np.broadcast_shapes(np.shape(r), np.shape(c))) * rows
+                                      + r).ravel() for r, c in places])
 
     def factor(self, left, right, dbc_a, dbc_b):
         """LU of the matrix with interval blocks ``left``, ``right`` (m−1, n, n) and the
         boundary rows ``dbc_a`` (na, n) on y_0, ``dbc_b`` (n − na, n) on y_{m−1};
         None where it is singular."""
-        ab = np.zeros(self.shape, order="F")
-        ab[self._left] = left
-        ab[self._right] = right
-        ab[self._bca] = dbc_a
-        ab[self._bcb] = dbc_b
+        flat = np.zeros(self.shape[0] * self.shape[1])
+        flat[self._flat] = np.concatenate([left.ravel(), right.ravel(), dbc_a.ravel(), dbc_b.ravel()])
+        ab = flat.reshape(self.shape[::-1]).T                # Fortran order, as dgbtrf wants it
         lu, piv, info = dgbtrf(ab, self.kl, self.ku, overwrite_ab=True)
         return None if info != 0 else (lu, piv)
 

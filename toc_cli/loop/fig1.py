@@ -266,13 +266,19 @@ def prune_mesh(eta: np.ndarray, y: np.ndarray, tune: LoopTuning = DEFAULT.loop):
         return eta, y
     scale = np.ptp(y, axis=1)[:, None]
     scale = np.where(scale > 0, scale, 1.0)
-    ys = y / scale
+    # the greedy pass is sequential (each chord starts at the last node kept): Python
+    # floats, the same operations as numpy's elementwise ones, a few times faster on a
+    # few components than an array expression per node
+    ys = (y / scale).T.tolist()
+    t = eta.tolist()
+    rel = tune.prune_rel
     keep = [0]
     for k in range(1, N - 1):
         a, b = keep[-1], k + 1
-        w = (eta[k] - eta[a]) / (eta[b] - eta[a])
-        chord = ys[:, a] * (1 - w) + ys[:, b] * w
-        if np.max(np.abs(ys[:, k] - chord)) > tune.prune_rel:
+        w = (t[k] - t[a]) / (t[b] - t[a])
+        v = 1 - w
+        ya, yb = ys[a], ys[b]
+        if any(abs(yk - (ya[j] * v + yb[j] * w)) > rel for j, yk in enumerate(ys[k])):
             keep.append(k)
     keep.append(N - 1)
     if len(keep) < tune.prune_keep_min:

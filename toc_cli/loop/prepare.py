@@ -11,12 +11,14 @@ from ..lazy import sympy as sp
 from ..model.pmp import linearize, sign_arguments, sign_functions
 from ..model.problem import Problem
 from ..settings import DEFAULT, LoopTuning
-from .warmstart import WarmStart, three_step
+from .warmstart import WarmStart, minimum_energy, three_step
 
 
-def warm_start(problem: Problem, linear_model=None,
-               tune: LoopTuning = DEFAULT.loop) -> tuple[WarmStart, tuple, list[str]]:
-    """Three-step warm start (eqs 13–16) at tf0 plus the bound check.
+def warm_start(problem: Problem, linear_model=None, tune: LoopTuning = DEFAULT.loop,
+               closed_form: bool = True) -> tuple[WarmStart, tuple, list[str]]:
+    """The minimum-energy warm start of the linear model (eqs 13–16) at tf0, plus the bound
+    check: in closed form where it is accurate (toc_cli.loop.warmstart.minimum_energy),
+    or (``closed_form`` False, the paper's strategy) by the three-step Riccati sweep.
 
     Returns (warm start, (A, B) of the linear model, warnings).
     """
@@ -25,7 +27,8 @@ def warm_start(problem: Problem, linear_model=None,
     xf = [v if v is not None else 0.0 for v in problem.final]
     fixed = [v is not None for v in problem.final]
     try:
-        ws = three_step((A, B), cfg.R, (problem.initial, xf), cfg.tf0, fixed=fixed, rtol=tune.warm_rtol)
+        ws = (minimum_energy if closed_form else three_step)((A, B), cfg.R, (problem.initial, xf), cfg.tf0,
+                                                              fixed=fixed, rtol=tune.warm_rtol)
     except RuntimeError as exc:
         raise SolveError(f"warm start failed: {exc}; try another solver.tf0") from None
     if not np.all(np.isfinite(ws.x)) or not np.all(np.isfinite(ws.p)):

@@ -14,6 +14,10 @@ i.e. a unit terminal weight.  The BVP uses H = uᵀRu + pᵀf (eq. 11), whose
 costate is twice eq. 13's P; :func:`three_step` returns the BVP costate
 ``p = 2P``.  States that are free at tf get Y_ii(tf) = 0 and Z_i(tf) = 0,
 so that P_i(tf) = 0 there.
+
+:func:`minimum_energy` gives the same solution in closed form (:func:`linear_hamiltonian`,
+two matrix exponentials) where that is accurate, which it checks, and by the Riccati sweep
+elsewhere: the sweep takes 10–100 ms of Python right-hand sides, the closed form about 1 ms.
 """
 
 from __future__ import annotations
@@ -133,10 +137,38 @@ def three_step(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
     return WarmStart(t=t, x=X, p=2.0 * P, u=u, tf=float(tf))
 
 
+def minimum_energy(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
+    """The minimum-energy solution of eqs 13–16: :func:`linear_hamiltonian` where its
+    terminal condition P(tf) = F (X(tf) − X_f) holds to ``rtol`` of the solution's scale
+    (:func:`terminal_residual`: the step-by-step propagation keeps the accuracy of its
+    exponentials), else the Riccati sweep of :func:`three_step`, whose tolerance is the
+    same ``rtol``.  The closed form loses that accuracy where the Gramian is ill
+    conditioned (chains of more than about six integrators over tf = 30), the sweep
+    where the Riccati solution spans many orders of magnitude."""
+    try:
+        ws = linear_hamiltonian(model, R, ends, tf, fixed=fixed)
+    except (ValueError, np.linalg.LinAlgError):
+        return three_step(model, R, ends, tf, fixed=fixed, rtol=rtol)
+    if terminal_residual(ws, model, R, ends, fixed) <= rtol:
+        return ws
+    return three_step(model, R, ends, tf, fixed=fixed, rtol=rtol)
+
+
+def terminal_residual(ws: WarmStart, model, R, ends, fixed=None) -> float:
+    """max |P(tf) − F (X(tf) − X_f)| (eq. 15 with F = diag(fixed)) relative to the largest
+    |X| or |P| of the solution ``ws`` (P = p/2): how far it is from satisfying its own
+    terminal condition."""
+    _, _, _, _, fx, _, xf = _linear_data(model, R, ends, fixed)
+    X, P = ws.x, 0.5 * ws.p
+    miss = np.max(np.abs(P[:, -1] - np.where(fx, X[:, -1] - xf, 0.0)))
+    scale = max(float(np.max(np.abs(X))), float(np.max(np.abs(P))), np.finfo(float).tiny)
+    return float(miss / scale)
+
+
 def linear_hamiltonian(model, R, ends, tf, fixed=None) -> WarmStart:
     """The same minimum-energy solution as :func:`three_step`, from the linear Hamiltonian
-    system instead of the Riccati equation (for models where integrating eq. 14 fails: a
-    chain of 40 integrators, whose Riccati solution varies over many orders of magnitude).
+    system instead of the Riccati equation (:func:`minimum_energy`; also where integrating
+    eq. 14 fails).
 
     With S = B̄R⁻¹B̄ᵀ the optimality system of eqs 13–16 is linear,
 

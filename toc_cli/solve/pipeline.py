@@ -307,7 +307,7 @@ def _prepare_and_loop(problem: Problem, opts: SolveOptions, on_attempt) -> LoopS
     try:
         failure, ws, notes = None, None, []             # failure: the linear warm start's SolveError
         try:
-            ws, lm, notes = warm_start(problem, lm, opts.tuning.loop)
+            ws, lm, notes = warm_start(problem, lm, opts.tuning.loop, closed_form=opts.strategy == "fast")
             check_warm(problem, ws, funcs)
         except SolveError as exc:
             if why or not _direct_possible(opts):
@@ -347,7 +347,7 @@ def _doubling_loops(problem, ws, lm, setup: _Setup, funcs, notes: tuple) -> Loop
     tf0_given = problem.solver.tf0
     for k in range(tune.max_tf0_doublings + 1):
         if k > 0:
-            ws, lm, more = warm_start(problem, lm, tune)
+            ws, lm, more = warm_start(problem, lm, tune, closed_form=setup.opts.strategy == "fast")
             notes = tuple(more)
             check_warm(problem, ws, funcs)
             setup = replace(setup, vplus=sign_vplus(problem, ws))
