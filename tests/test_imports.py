@@ -104,6 +104,29 @@ def test_scipy_packages_are_created_lazily_and_give_the_same_objects(package, us
     assert out["all"] == plain
 
 
+def test_the_ode_package_is_created_lazily_and_gives_the_same_objects():
+    """scipy.integrate._ivp (no __all__): the explicit steppers and the dense-output class
+    come without the implicit methods and scipy.sparse.linalg; each public name of a plain
+    import (its dir()) resolves lazily to the object the real __init__ binds (dir() runs
+    it, last)."""
+    plain = _run("import json, scipy.integrate._ivp as o; "
+                 "print(json.dumps(sorted(n for n in dir(o) if not n.startswith('_'))))")
+    unused = ("scipy.integrate._ivp.ivp", "scipy.integrate._ivp.bdf", "scipy.integrate._ivp.radau",
+              "scipy.sparse.linalg")
+    out = _run("import json, sys; from toc_cli.scipy_import import install; install(); "
+               "from scipy.integrate._ivp.rk import DOP853; from scipy.integrate._ivp.common import OdeSolution; "
+               f"light = [m for m in {unused!r} if m in sys.modules]; "
+               "import scipy.integrate._ivp as o; "
+               f"names = {plain!r}; "
+               "got = {n: getattr(o, n) for n in names}; "
+               "full = sorted(n for n in dir(o) if not n.startswith('_')); "
+               "diff = [n for n in names if vars(o)[n] is not got[n]]; "
+               "print(json.dumps({'light': light, 'diff': diff, 'full': full}))")
+    assert out["light"] == []
+    assert out["diff"] == []
+    assert out["full"] == plain
+
+
 def test_a_lazy_package_whose_real_init_fails_is_tried_again_and_dir_runs_it():
     """The real __init__ of a lazy package that raises (here: a module it imports is
     blocked) leaves it as a failed import does: the next access runs it again, and then

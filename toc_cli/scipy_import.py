@@ -40,7 +40,7 @@ _CLONE_TARGET = "scipy._lib.array_api_compat.numpy"
 #: a submodule bound on the package, a lazy creation does not replay) nor scipy.special
 #: (its names are bound twice, the second time by array-API wrappers that need the
 #: modules a lazy lookup would import out of order)
-_LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate")
+_LAZY_TARGETS = ("scipy.optimize", "scipy.integrate", "scipy.interpolate", "scipy.integrate._ivp")
 _TARGETS = (*_DOC_TARGETS, _CLONE_TARGET, *_LAZY_TARGETS)
 #: numpy's lazily imported submodules that the namespace copy need not import
 _DEFERRED = ("f2py", "testing", "ma", "polynomial", "ctypeslib", "char", "rec", "strings")
@@ -203,14 +203,17 @@ def _exec_lazy(inner, module) -> None:
     last statement that gives it wins, as in Python), importing only the submodules that
     takes: an ``import *`` whose submodule's source assigns a literal ``__all__`` without
     the name is not imported.  A private name that no statement gives is the submodule of
-    that name (scipy's own modules ask for them).  Any other name, ``dir()``, or a source
+    that name (scipy's own modules ask for them), and so is a public one where that submodule
+exists.  Any other name, ``dir()``, or a source
     it cannot read runs the real ``__init__`` once (under a lock; again at the next access
     if it raised), over the names bound so far, and everything is as scipy made it.
 
     scipy.optimize's ``__init__`` imports every solver (linear programming, global
     optimizers, ``scipy.spatial``), scipy.integrate's every quadrature
-    (``scipy.special``); toc wants solve_ivp, solve_bvp, ode, least_squares, minimize and
-    a spline.  ``tests/test_imports.py`` checks that every public name is the object the
+    (``scipy.special``), and scipy.integrate._ivp every ODE method (the implicit ones
+    import ``scipy.sparse.linalg`` and scipy.optimize's minimizers); toc wants the
+    explicit Runge–Kutta steppers (toc_cli.model.ivp), solve_bvp, ode, least_squares,
+    minimize and a spline.  ``tests/test_imports.py`` checks that every public name is the object the
     real ``__init__`` binds, and that ``__all__`` is a plain import's."""
     import importlib.util
     import threading
@@ -249,7 +252,9 @@ def _exec_lazy(inner, module) -> None:
                 hit, value = gives(sub, names, name)
                 if hit:
                     return value
-        elif importlib.util.find_spec(f"{base}.{name}") is not None:
+        # a name no statement gives: the submodule of that name, as ``from . import name``
+        # finds it (scipy.integrate._ivp.rk imports its dop853_coefficients so)
+        if importlib.util.find_spec(f"{base}.{name}") is not None:
             return importlib.import_module(f"{base}.{name}")
         raise LookupError(name)
 

@@ -709,7 +709,7 @@ def bang_rollout_guess(problem: Problem, T: float, N: int, values, switches, tun
     bounds of control i, ``switches[i]`` its switch times), as :func:`rollout_guess`
     (steps of at most T/N where a control switches); None when the motion leaves the
     state box or the dynamics' domain."""
-    from scipy.integrate import solve_ivp
+    from ..model.ivp import solve_ivp
 
     def u_of(t):
         return [float(v[int(np.searchsorted(sw, t, side="right"))]) for v, sw in zip(values, switches)]

@@ -11,9 +11,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..arrays import sorted_union
+from ..model.ivp import solve_ivp
 from ..model.pmp import original_dynamics, sign_functions
 from ..model.problem import Problem
 from ..settings import DEFAULT, VerifyTuning

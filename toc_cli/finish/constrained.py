@@ -189,7 +189,7 @@ class ArcsSolution:
 
 def integrate(laws: Laws, arcs, durations, x0, rtol: float = DEFAULT.constraints.rtol):
     """The arcs one after the other from x0; returns (pieces, x(tf), sample rows)."""
-    from scipy.integrate import solve_ivp
+    from ..model.ivp import solve_ivp
 
     x, t, pieces, rows = np.asarray(x0, float), 0.0, [], []
     f = laws.f
@@ -617,7 +617,7 @@ def _pmp_rows(jp: JunctionProblem, xf, ineq_active):
 def _pmp_residual(jp: JunctionProblem, z, rows, K: int):
     """Terminal rows, H(tf) = 0 and σ_i = 0 at every junction where control i changes, for
     z = (durations, ν); the costate integrated back from p(tf) = Σ ν_j ∇row_j."""
-    from scipy.integrate import solve_ivp
+    from ..model.ivp import solve_ivp
 
     laws, arcs = jp.laws, jp.arcs
     d, nu = z[:K], z[K:]

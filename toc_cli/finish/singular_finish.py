@@ -33,13 +33,13 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
 from ..arrays import sorted_union
 from ..check.interior import interior_conditions
 from ..check.necessary import NecessaryConditions, conditions
 from ..model.flow import Flow
+from ..model.ivp import solve_ivp
 from ..model.problem import Problem
 from ..model.structure import BangBang, merged_runs
 from ..settings import DEFAULT, SingularTuning, StructureTuning, VerifyTuning

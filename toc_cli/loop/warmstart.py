@@ -25,7 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
+
+from ..model.ivp import solve_ivp
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,12 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import ode, solve_ivp
+from scipy.integrate import ode
 
 from ..lazy import sympy as sp
 from ..settings import DEFAULT, RoundOff
 from ..cache import compiled_set
+from .ivp import solve_ivp
 from .pmp import floats, scalar_from, scalar_item, sign_arguments, sign_expressions, sign_functions
 from .problem import Problem
 
