@@ -218,3 +218,46 @@ def test_the_18_chain_converges_and_toc_verify_replays_its_exact_switch_times(tm
     line = v.stdout.strip().splitlines()[-1]
     assert "(verified)" in line and "exact switch times" in line and "ball arithmetic" in line, line
     assert float(line.split("terminal miss = ")[1].split()[0]) < 1e-25, line
+
+
+def test_the_linear_flow_of_piecewise_constant_controls_is_the_matrix_exponential():
+    """integrate_arcs of a linear time-invariant problem (toc_cli.model.flow._linear_arcs):
+    x(tf) and its sensitivities to the switch times and tf equal DOP853's at rtol 1e-13
+    (integrate_arcs with the linear route off) to that accuracy, S equals central
+    differences of x(tf), the oscillator's x(tf) equals its closed-form rotation, and the
+    blow-up bound is kept at the arcs' ends."""
+    from toc_cli.model.flow import ArcOptions, BlownUp, Flow, integrate_arcs
+
+    osc = problem_from_text("name: o\nstates: [x1, x2]\ncontrols: [u]\ndynamics: {x1: x2, x2: -x1 + u + 0.25}\n"
+                            "bounds: {u: [-1, 1]}\ninitial: {x1: -5, x2: 5}\nfinal: {x1: 0, x2: 0}\nsolver: {tf0: 10}\n")
+    two = problem_from_text("name: t\nstates: [a, b, c]\ncontrols: [u, w]\n"
+                            "dynamics: {a: b - 0.3*a, b: c + w, c: u - 0.5*b}\n"
+                            "bounds: {u: [-1, 1], w: [-2, 1]}\ninitial: {a: 1, b: 0, c: 0}\nfinal: {a: 0, b: 0, c: 0}\nsolver: {tf0: 8}\n")
+    rng = np.random.default_rng(7)
+    for p in (osc, two):
+        flow = Flow(p)
+        assert flow.linear is not None
+        sw = [np.sort(rng.uniform(0.0, 5.0, 3)) for _ in range(p.m)]
+        bb = BangBang(values=[np.array([1.0, -1.0, 1.0, -1.0])] * p.m, switches=sw, tf=5.5)
+        x0 = np.asarray(p.initial, float)
+        x, S, _ = integrate_arcs(flow, x0, bb, ArcOptions(sens=True))
+        lin, flow._linear = flow._linear, None                  # the DOP853 route
+        xd, Sd, _ = integrate_arcs(flow, x0, bb, ArcOptions(sens=True, rtol=1e-13, atol=1e-15))
+        flow._linear = lin
+        assert np.max(np.abs(x - xd)) < 1e-11 * (1 + np.max(np.abs(xd)))
+        assert np.max(np.abs(S - Sd)) < 1e-11 * (1 + np.max(np.abs(Sd)))
+        z, h = bb.z(), 1e-6
+        for k in range(z.size):
+            dz = np.zeros(z.size)
+            dz[k] = h
+            fd = (integrate_arcs(flow, x0, bb.with_z(z + dz))[0] - integrate_arcs(flow, x0, bb.with_z(z - dz))[0]) / (2 * h)
+            np.testing.assert_allclose(S[:, k], fd, atol=1e-7 * (1 + np.max(np.abs(fd))))
+        with pytest.raises(BlownUp):
+            integrate_arcs(flow, x0, bb, ArcOptions(x_max=1e-3))
+    # the oscillator under u: a rotation about (u + 0.25, 0), arc by arc
+    flow = Flow(osc)
+    bb = BangBang(values=[np.array([1.0, -1.0])], switches=[np.array([1.3])], tf=4.0)
+    z = complex(-5.0 - 1.25, 5.0) * np.exp(-1j * 1.3) + 1.25 - (-0.75)
+    z = z * np.exp(-1j * 2.7) + (-0.75)
+    x, _, _ = integrate_arcs(flow, np.array([-5.0, 5.0]), bb)
+    np.testing.assert_allclose(x, [z.real, z.imag], atol=1e-13)

@@ -96,6 +96,18 @@ class Flow:
         out.target_zero = _target_zero(problem, self.sign_args, self.eps, self._g)
         return out
 
+    @property
+    def linear(self):
+        """(A, B, c) as floats where ẋ = A x + B u + c is linear time-invariant with no
+        sign() (toc_cli.model.linear; read from the parse snapshot), else None: then
+        :func:`integrate_arcs` takes the matrix exponentials of :func:`_linear_arcs`."""
+        if not hasattr(self, "_linear"):
+            from .linear import linear_system
+
+            ls = linear_system(self.problem) if self.ns == 0 else None
+            self._linear = None if ls is None else ls.floats()
+        return self._linear
+
     def f(self, x, u, s):
         return self._fs(*floats(x), *floats(u), *floats(s))
 
@@ -209,6 +221,8 @@ def integrate_arcs(flow: Flow, x0, control, opts: ArcOptions = ArcOptions()):
     if flow.poll is not None:
         flow.poll()
     values, switches, tf = control.values, control.switches, control.tf
+    if not opts.dense and flow.linear is not None:
+        return _linear_arcs(flow.linear, x0, control, opts)
     sens, dense, end_guard = opts.sens, opts.dense, opts.end_guard
     offsets = np.cumsum([0] + [len(sw) for sw in switches])
     events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
@@ -240,6 +254,51 @@ def integrate_arcs(flow: Flow, x0, control, opts: ArcOptions = ArcOptions()):
     if sens:
         S[:, -1] += flow.f(x, u, s)
     return x, S, segs
+
+
+def _linear_arcs(lin, x0, control, opts: ArcOptions):
+    """:func:`integrate_arcs` (without dense output) of ẋ = A x + B u + c, exactly up to
+    round-off: over an arc of length τ with constant u, [x; 1] is multiplied by
+    exp([[A, B u + c], [0, 0]] τ), whose top-left block e^{Aτ} also carries the
+    sensitivities.  A switch of control i at t_s from u⁻ to u⁺ adds the column
+    B (u⁻ − u⁺), which reaches tf as e^{A(tf − t_s)} B (u⁻ − u⁺); the tf column is
+    f(x(tf), u(tf)) (Pontryagin et al. 1962, ch. III: the flow of a linear system is its
+    matrix exponential).  ``opts.x_max``, the blow-up bound, is tested at the arcs' ends."""
+    from scipy.linalg import expm
+
+    A, B, c = lin
+    n = A.shape[0]
+    values, switches, tf = control.values, control.switches, control.tf
+    m = len(values)
+    offsets = np.cumsum([0] + [len(sw) for sw in switches])
+    events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
+    times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
+    x = np.asarray(x0, float).copy()
+    S = np.zeros((n, int(offsets[-1]) + 1)) if opts.sens else None
+    arcs = [0] * m
+    u = np.array([values[i][0] for i in range(m)], float)
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A
+    for idx in range(len(times) - 1):
+        if idx > 0:                                     # a control switch at times[idx]
+            _, i, k = events[idx - 1]
+            u_old = u.copy()
+            arcs[i] = k + 1
+            u = np.array([values[j][arcs[j]] for j in range(m)], float)
+            if S is not None:
+                S[:, offsets[i] + k] += B @ (u_old - u)
+        tau = times[idx + 1] - times[idx]
+        if tau > 0:
+            M[:n, n] = B @ u + c
+            E = expm(M * tau)
+            x = E[:n, :n] @ x + E[:n, n]
+            if S is not None:
+                S = E[:n, :n] @ S
+            if opts.x_max is not None and not np.max(np.abs(x)) <= opts.x_max:
+                raise BlownUp(f"|x| exceeded {opts.x_max:g} at t = {times[idx + 1]:.4g}")
+    if S is not None:
+        S[:, -1] += A @ x + B @ u + c
+    return x, S, []
 
 
 @dataclass
