@@ -164,23 +164,28 @@ def test_a_cached_solve_with_laws_or_friction_imports_no_sympy(cold, name):
     functions come from the cache on the second solve, which imports no sympy and gives the
     same answer.  Nor does it import importlib.metadata (the cache key's sympy version is
     read from the installed package's name) or yaml (the snapshot is keyed on the file's
-    text, which is not parsed again)."""
+    text, which is not parsed again).  The third solve runs the direct candidate's job in
+    the same process (no fork): what its child does (the comparison, the evaluation)
+    imports no sympy either."""
     path = str(ROOT / "problems" / f"{name}.yaml")
     env = {**os.environ, "TOC_CACHE_DIR": str(cold)}
     code = ("import json, sys; from toc_cli.scipy_import import install; install(); "    # as `toc` does
             "from toc_cli.model.problem import load_problem; "
-            "from toc_cli.solve.pipeline import solve_problem; "
-            "o = solve_problem(load_problem(sys.argv[1], snapshot=True)); "
+            "from toc_cli.solve import pipeline; from toc_cli import background; "
+            "one = sys.argv[2] == 'one'; "
+            "background.forks = pipeline.forks = (lambda: False) if one else background.forks; "
+            "o = pipeline.solve_problem(load_problem(sys.argv[1], snapshot=True)); "
             "print(json.dumps({'tf': o.tf, 'status': o.status.value, 'sympy': 'sympy' in sys.modules, "
             "'unused': [m for m in ('importlib.metadata', 'yaml') if m in sys.modules]}))")
     got = []
-    for _ in range(2):
-        r = subprocess.run([sys.executable, "-c", code, path], capture_output=True, text=True, env=env, cwd=ROOT,
-                           timeout=300)
+    for how in ("fork", "fork", "one"):
+        r = subprocess.run([sys.executable, "-c", code, path, how], capture_output=True, text=True, env=env,
+                           cwd=ROOT, timeout=300)
         assert r.returncode == 0, r.stderr
         got.append(json.loads(r.stdout.strip().splitlines()[-1]))
     assert got[0]["sympy"] and not got[1]["sympy"] and got[1]["unused"] == []
     assert got[1]["status"] == "converged" and got[1]["tf"] == got[0]["tf"]
+    assert not got[2]["sympy"] and got[2]["status"] == "converged"
 
 
 def test_a_snapshot_problem_crosses_a_process_boundary_as_the_parsed_one(cold):

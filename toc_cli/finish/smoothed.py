@@ -61,7 +61,7 @@ def eq32_problem(problem: Problem, kappa) -> Problem:
 
     k0, states, controls = problem.cache_key
     key = (f"eq32 {kvals!r} {k0}", states, controls)
-    meta = {"sign_count": 0, "sign_args": []}
+    meta = {"sign_count": 0, "sign_args": [], "linear": False}      # atan(κ v) is not linear
     return replace(problem, dynamics=Deferred(full, "dynamics", problem.n, key, meta),
                    parametric=_eq32_parametric(problem, kvals, key[0], meta))
 

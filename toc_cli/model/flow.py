@@ -103,8 +103,12 @@ class Flow:
         :func:`integrate_arcs` takes the matrix exponentials of :func:`_linear_arcs`."""
         if not hasattr(self, "_linear"):
             from .linear import linear_system
+            from .problem import Deferred
 
-            ls = linear_system(self.problem) if self.ns == 0 else None
+            # (dynamics the parse snapshot did not read as linear or not are not derived
+            # for it: that would import sympy into a cached solve)
+            unknown = isinstance(self.problem.dynamics, Deferred) and self.problem.known("linear") is None
+            ls = linear_system(self.problem) if self.ns == 0 and not unknown else None
             self._linear = None if ls is None else ls.floats()
         return self._linear
 
