@@ -139,6 +139,47 @@ def test_arrived_looks_without_waiting():
     assert job.follow_up(0)[1] == 8 and time.perf_counter() - t1 < 0.05
 
 
+def _previewed(v, preview):
+    import time
+
+    preview(("first", v))
+    time.sleep(0.3)
+    preview(("second", v))
+    time.sleep(0.3)
+    return ("value", v)
+
+
+def test_a_preview_is_seen_without_waiting_and_the_value_comes_after_it():
+    """preview() returns the child's last preview at once (None before it), arrived() and
+    the value are not confused by previews, and a synchronous job has none."""
+    import time
+
+    from toc_cli import background
+
+    job = Background(_previewed, 5, then=(lambda v: v[1] + 1,), then_failed=lambda r: None, preview=True)
+    t0 = time.perf_counter()
+    seen = []
+    while time.perf_counter() - t0 < 20:
+        p = job.preview()
+        assert time.perf_counter() - t0 < 20
+        if p is not None and p not in seen:
+            seen.append(p)
+        if p == ("second", 5):
+            break
+        assert not job.arrived(0)              # the value (and its follow-up) come after 0.6 s
+        time.sleep(0.01)
+    assert seen[-1] == ("second", 5) and seen[0] in (("first", 5), ("second", 5))
+    assert job.result() == ("value", 5) and job.follow_up(0) == 6
+    assert job.preview() == ("second", 5)
+    real = background.forks
+    try:
+        background.forks = lambda: False
+        sync = Background(_previewed, 7, preview=True)
+    finally:
+        background.forks = real
+    assert sync.result() == ("value", 7) and sync.preview() is None
+
+
 def _sum_later(later, pause):
     import time
 

@@ -87,7 +87,9 @@ def test_uncontrollable_linear_model_gets_the_direct_warm_start():
 @pytest.mark.slow
 def test_direct_candidate_beats_the_loops_local_extremal():
     """Two-link arm: the loop's branch ends on a worse extremal (about 5.32); the direct
-    candidate's structure finishes at the independent reference.  Fails if only the loop runs."""
+    candidate's structure finishes at the independent reference.  Fails if only the loop runs.
+    The loop's row is its finished structure, or (once the direct candidate is verified
+    first) a yield to it, far above the reference either way."""
     p = load_problem(PROBLEMS / "two_link_arm.yaml")
     ref = REFERENCES["two_link_arm"]["tf"]
     loop_only = solve_problem(p, direct=False)
@@ -96,8 +98,12 @@ def test_direct_candidate_beats_the_loops_local_extremal():
     assert out.status == "converged" and out.final.source == "direct"
     assert abs(out.tf - ref) <= 1e-8 * ref, (out.tf, ref)
     rows = {c.source: c for c in out.final.candidates}
-    assert rows["loop"].accepted and rows["loop"].tf > ref * 1.2
-    assert "the seed loop's structure finishes at" in out.message
+    loop = rows["loop"]
+    assert loop.tf > ref * 1.2
+    if loop.accepted:             # the loop's structure finished before the direct candidate was verified
+        assert "the seed loop's structure finishes at" in out.message
+    else:                         # or the loop yielded to the verified direct candidate
+        assert "above the direct candidate's verified extremal" in loop.reason, loop.reason
 
 
 @pytest.mark.slow
@@ -246,12 +252,17 @@ def test_slew_in_the_regular_form_is_not_answered_by_a_winding_extremal():
     assert abs(out.final.tf - ref) / ref < 1e-9, (out.final.tf, ref)
 
 
-@pytest.mark.parametrize("child_fails", [False, True])
-def test_the_direct_candidate_evaluated_in_its_child_equals_the_parents_evaluation(monkeypatch, child_fails):
+@pytest.mark.parametrize("how", ["child", "child fails", "parent early"])
+def test_the_direct_candidate_evaluated_in_its_child_equals_the_parents_evaluation(monkeypatch, how):
     """F-8: the direct candidate is the answer.  Its readings are evaluated in the direct
     job's child after the solve, and the parent takes that candidate instead of evaluating
     them itself; it equals the parent's own evaluation of the same readings.  When the
-    child's evaluation fails, the parent evaluates them (the same answer)."""
+    child's evaluation fails, the parent evaluates them (the same answer).  (The first two
+    with the parent's early evaluation off.)  With it on, the parent evaluates the child's
+    preview, the solution before its rollouts, while the loop heads for the local
+    extremal; that candidate is taken when the rollouts end on the same structure, and it
+    is the same extremal as the parent's evaluation of the final readings (the finish
+    starts from the preview's switch times there: equal to round-off)."""
     from toc_cli.solve import pipeline, strategies
 
     parent_calls, ahead = [], []
@@ -265,22 +276,30 @@ def test_the_direct_candidate_evaluated_in_its_child_equals_the_parents_evaluati
         return cand
 
     monkeypatch.setattr(strategies.Context, "direct_ahead", recorded)
-    if child_fails:
+    if how != "parent early":
+        monkeypatch.setattr(pipeline, "_early_evaluation", lambda *a: None)
+    if how == "child fails":
         def broken(*args):
             raise RuntimeError("the child's evaluation broke")
         monkeypatch.setattr(pipeline, "_direct_evaluation", broken)
     out = solve_problem(load_problem(PROBLEMS / "f8_aircraft.yaml"))
     assert out.status == "converged" and out.final.source == "direct"
     (ctx, cand), = ahead
-    if child_fails:
+    if how == "child fails":
         assert cand is None and parent_calls == [len(ctx.direct_seeds[0])]
         return
     assert parent_calls == [] and cand.accepted and cand.source == "direct"
+    early = ctx.direct.early
+    assert (early is None) == (how == "child") and (how == "child" or cand is early[1])
     own = strategies.first_accepted(ctx.problem, ctx.direct_seeds[0], ctx.flow, ctx.tuning)
-    assert own.accepted and own.tf == cand.tf == out.tf
+    assert own.accepted and abs(own.tf - cand.tf) <= 1e-14 * own.tf and cand.tf == out.tf
     for a, b in zip(own.structure.switches, cand.structure.switches):
-        np.testing.assert_array_equal(a, b)
-    assert own.replay.terminal_miss == cand.replay.terminal_miss
+        if how == "child":
+            np.testing.assert_array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * own.tf)
+    if how == "child":
+        assert own.replay.terminal_miss == cand.replay.terminal_miss
 
 
 def test_the_direct_evaluation_ahead_is_taken_only_where_waiting_for_it_costs_nothing():

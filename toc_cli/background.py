@@ -45,11 +45,16 @@ class Background:
     same child after the first value is sent; ``follow_up(k)`` waits for the value of the
     k-th (``then_failed(reason)``, or the k-th of a sequence of them, when it raises, dies
     or takes more than ``timeout`` seconds after the value before it).
+
+    ``preview``: ``fn`` is called with the keyword ``preview``, a function it may call with
+    an intermediate value before it returns (the direct candidate's solution before its
+    rollouts); :meth:`preview` gives the last one sent, without waiting.  A synchronous
+    job's previews are not kept (its value is there as soon as the job exists).
     """
 
     def __init__(self, fn: Callable, *args, failed: Callable[[str], Any] = lambda reason: None,
                  timeout: float = DEFAULT.verify.background_timeout, then=None,
-                 then_failed=lambda reason: None):
+                 then_failed=lambda reason: None, preview: bool = False):
         import multiprocessing as mp
         import warnings
 
@@ -66,13 +71,16 @@ class Background:
             self._then_failed = (then_failed,) * len(self._then)
         self._state = "waiting"          # -> "first" (first value in), "done" (all in, child joined)
         self._seconds: list = []         # the follow-up values received (or computed) so far
+        self._preview = None             # the last preview the child sent
+        self._pending: list = []         # a value read while looking for previews
+        kw = {"preview": _no_preview} if preview else {}
         if not forks():
-            self._value, self._state = fn(*args), "sync"
+            self._value, self._state = fn(*args, **kw), "sync"
             return
         ctx = mp.get_context("fork")
         self._recv, send = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_child, args=(send, fn, args, failed, self._then, self._then_failed,
-                                                      self._recv), daemon=True)
+                                                      self._recv, preview), daemon=True)
         with warnings.catch_warnings():
             # Python >= 3.12 warns about fork() in a process with threads; see above
             warnings.simplefilter("ignore", DeprecationWarning)
@@ -113,6 +121,20 @@ class Background:
                 self._seconds.append(self._then_failed[i]("no follow-up value"))
         return self._seconds[k]
 
+    def preview(self):
+        """The child's last preview (see the class doc), taking in, without waiting, what
+        it has sent so far; None before the first one (and for a synchronous job)."""
+        try:
+            while self._state in ("waiting", "first") and not self._pending and self._recv.poll(0):
+                msg = self._recv.recv()
+                if isinstance(msg, _Preview):
+                    self._preview = msg.value
+                else:
+                    self._pending.append(msg)     # a value: read as such by the next _receive
+        except (EOFError, OSError):               # the child died: _receive will say so
+            pass
+        return self._preview
+
     @property
     def in_child(self) -> bool:
         """The job runs in a child process (not synchronously, at its first use)."""
@@ -127,7 +149,10 @@ class Background:
         the child has sent so far (a job run synchronously is not started by this)."""
         if self._state == "sync" or not 0 <= k < len(self._then):
             return self.received(k)
-        while self._state in ("waiting", "first") and not self.received(k) and self._recv.poll(0):
+        while self._state in ("waiting", "first") and not self.received(k):
+            self.preview()                      # previews taken in; a value waits in _pending
+            if not self._pending:
+                break
             if self._state == "waiting":
                 self.result()
             else:
@@ -156,12 +181,18 @@ class Background:
     def _receive(self, failed):
         """(the child's next value, True) or (``failed(reason)``, False)."""
         try:
-            if _WAITING_IMPORTS and not self._recv.poll(0):
-                _import_while_waiting()
-            if not self._recv.poll(self._timeout):       # no answer in time
-                self.cancel()
-                return failed(f"no answer within {self._timeout:g} s"), False
-            return self._recv.recv(), True
+            if self._pending:
+                return self._pending.pop(0), True
+            while True:
+                if _WAITING_IMPORTS and not self._recv.poll(0):
+                    _import_while_waiting()
+                if not self._recv.poll(self._timeout):       # no answer in time
+                    self.cancel()
+                    return failed(f"no answer within {self._timeout:g} s"), False
+                msg = self._recv.recv()
+                if not isinstance(msg, _Preview):
+                    return msg, True
+                self._preview = msg.value
         except EOFError:                # the child died
             self.cancel()
             return failed("the background process died"), False
@@ -249,7 +280,18 @@ class Later:
         return value
 
 
-def _child(send, fn, args, failed, then=(), then_failed=(), recv=None) -> None:
+class _Preview:
+    """A preview on the job's pipe (not a value)."""
+
+    def __init__(self, value):
+        self.value = value
+
+
+def _no_preview(value) -> None:
+    """A synchronous job's preview: nothing to send it to."""
+
+
+def _child(send, fn, args, failed, then=(), then_failed=(), recv=None, preview: bool = False) -> None:
     """The job in the child.  The reading end it inherited is closed first: with it open,
     a parent killed before reading (a batch timeout's SIGKILL) left the child blocked for
     ever on a value larger than the pipe's buffer; now the send fails and the child ends."""
@@ -268,8 +310,11 @@ def _child(send, fn, args, failed, then=(), then_failed=(), recv=None) -> None:
     for a in args:
         if isinstance(a, Later):
             a.listen()
+    def sent(value) -> None:
+        send.send(_Preview(value))
+
     try:
-        value = fn(*args)
+        value = fn(*args, **({"preview": sent} if preview else {}))
     except Exception as exc:             # reported by the parent, never fatal
         value = failed(f"{type(exc).__name__}: {exc}")
     try:

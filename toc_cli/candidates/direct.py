@@ -783,13 +783,15 @@ def warm_start_guess(ws, N: int):
 
 
 def solve_direct(problem: Problem, kappa: dict, warm=None,
-                 tune: DirectTuning = DEFAULT.direct, keep: list | None = None) -> DirectSolution:
+                 tune: DirectTuning = DEFAULT.direct, keep: list | None = None, preview=None) -> DirectSolution:
     """The direct candidate: from the warm start (when given), from the straight line and
     from a symmetry-breaking perturbation of it, then from the rollouts (see
     :func:`_rollouts`); the lowest tf that IPOPT solves.  Never raises: a failure is a
     DirectSolution.  ``warm`` may also be a toc_cli.background.Later, called once the NLP
     is built (the warm start, or None, then comes from the parent process).  ``keep``: a
-    list the NLP (:class:`_Transcription`) is appended to, for a re-solve in process."""
+    list the NLP (:class:`_Transcription`) is appended to, for a re-solve in process.
+    ``preview``: called with the lowest-tf solution before the rollouts, when there is one
+    (toc_cli.background.Background's preview: the parent may evaluate it meanwhile)."""
     from ..background import Later
 
     t0 = time.perf_counter()
@@ -813,6 +815,8 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
     best, why = _best_of(tr, guesses, t0, tune)
     if best is not None and tune.energy_first:
         best = _descend(tr, best, t0, tune)
+    if best is not None and preview is not None:
+        preview(best)
     if time.perf_counter() - t0 < tune.max_seconds and (best is None or tune.rollout_after > 0):
         rolled, more = _rollouts(problem, tr, t0, tune,
                                  tune.rollout_horizons if best is None else (tune.rollout_after,))

@@ -474,14 +474,42 @@ def _direct_far_below(problem: Problem, job, acc: Accepted, tuning: Tuning) -> s
     one, and finishing it is what the loop's last steps cost.  Not on sign() problems,
     whose eq. 32 comparison is the loop candidate's."""
     margin = tuning.handoff.yield_margin
-    if job is None or problem.uses_sign or margin is None or not job.arrived(EVALUATION_AHEAD):
+    if job is None or problem.uses_sign or margin is None:
         return ""
-    d = job.follow_up(EVALUATION_AHEAD)
     tf = acc.solution.tf
+    if job.arrived(EVALUATION_AHEAD):
+        d = job.follow_up(EVALUATION_AHEAD)
+    else:
+        d = _early_evaluation(problem, job, tf, margin, tuning)
     if d is None or not d.proven or not tf > d.tf * (1 + margin):
         return ""
     return (f"its tf is {100 * (tf / d.tf - 1):.0f}% above the direct candidate's verified extremal at tf = "
             f"{d.tf:.6g} (more than handoff.yield_margin = {margin:g})")
+
+
+def _early_evaluation(problem: Problem, job, tf: float, margin: float, tuning: Tuning):
+    """The direct candidate evaluated here, from the job's preview (its solution before the
+    rollouts), while the child runs the rollouts: once, and only where the preview's tf is
+    more than ``margin`` below the loop's ``tf`` (the loop is heading for another extremal,
+    and its candidate would lose to a verified direct one); the Candidate or None.  Kept
+    on the job (``early``) for :meth:`Context.direct_ahead`, which takes it when the
+    rollouts found nothing lower.  The child evaluates its final solution too; this saves
+    waiting for the rollouts and that evaluation one after the other."""
+    early = getattr(job, "early", False)
+    if early is False:                  # not a DirectJob (a test's stand-in)
+        return None
+    if early is not None:
+        return early[1]
+    d0 = job.preview()
+    if d0 is None or not d0.ok or not tf > d0.tf * (1 + margin):
+        return None
+    try:
+        seeds, _ = direct_seeds(problem, d0, tuning)
+        cand = first_accepted(problem, seeds, Flow(problem, tuning.roundoff), tuning) if seeds else None
+    except Exception:                   # as in the child (its follow-up's failure): no candidate
+        cand = None
+    job.early = (d0, cand)
+    return cand
 
 
 class HandOff:
@@ -583,10 +611,19 @@ def _start_direct(problem: Problem, vplus: dict, ws, opts: SolveOptions):
     if problem.uses_sign:
         full = [problem.sign_k * vplus[a] for a in sign_arguments(problem)]
         compare = partial(_direct_comparison, problem, full, tn)
-    return Background(solve_direct, problem, kappa, ws, tn.direct, failed=DirectSolution.failed,
-                      timeout=tn.direct.max_seconds + tn.direct.follow_up_seconds,
-                      then=(compare, partial(_direct_evaluation, problem, tn)),
-                      then_failed=(lambda reason: (SmoothedComparison.failed(reason), ()), lambda reason: None))
+    return DirectJob(solve_direct, problem, kappa, ws, tn.direct, failed=DirectSolution.failed,
+                     timeout=tn.direct.max_seconds + tn.direct.follow_up_seconds,
+                     then=(compare, partial(_direct_evaluation, problem, tn)),
+                     then_failed=(lambda reason: (SmoothedComparison.failed(reason), ()), lambda reason: None),
+                     preview=True)
+
+
+class DirectJob(Background):
+    """The direct candidate's job: its value is the lowest-tf solution (after the rollouts),
+    its preview the one before them, and ``early`` (preview, its evaluated Candidate or
+    None) once the parent has evaluated the preview itself (:func:`_direct_far_below`)."""
+
+    early: tuple | None = None
 
 
 def _no_comparison(d):

@@ -154,11 +154,26 @@ class Context:
         evaluated nothing or did not finish.  Also None, without waiting, where the
         job runs synchronously (the evaluation here is the same) and where its eq. 32
         comparison, which the child runs first, was not asked for: waiting for it would
-        cost what evaluating here saves."""
+        cost what evaluating here saves.  Where this process evaluated the child's preview
+        already (pipeline._early_evaluation) and the rollouts found nothing lower, that
+        evaluation, without waiting for the child's."""
         job = self.direct
         if not job.in_child or (self.problem.uses_sign and not job.received(COMPARISON_AHEAD)):
             return None
+        early = getattr(job, "early", None)             # the parent's own evaluation of the preview
+        if early is not None and early[1] is not None and not job.received(EVALUATION_AHEAD):
+            d0, d = early[0], self.direct_solution
+            if d.ok and (d.tf == d0.tf and d.guess == d0.guess or self._same_reading(d0)):
+                return early[1]
         return job.follow_up(EVALUATION_AHEAD)
+
+    def _same_reading(self, d0) -> bool:
+        """The final direct solution's first reading is that of ``d0`` (same arcs, switch
+        times within ``search.same_switch``): a rollout that lowered the NLP's tf on the
+        same structure, whose finish ends at the same extremal."""
+        seeds, _ = self.direct_seeds
+        seeds0, _ = direct_seeds(self.problem, d0, self.tuning)
+        return bool(seeds and seeds0 and _same_structure(seeds[0], seeds0[0], self.tuning))
 
     @cached_property
     def direct_seeds(self) -> tuple[list, str]:
