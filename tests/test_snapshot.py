@@ -210,3 +210,29 @@ def test_a_snapshot_constraint_crosses_a_process_boundary_as_the_parsed_one(cold
     q = pickle.loads(pickle.dumps(p))
     parsed = problem_from_text(read_problem_text(path), path=str(path))
     assert q.path_constraints == parsed.path_constraints and q.final_constraints == parsed.final_constraints
+
+
+def test_a_sensitivity_function_the_cache_lacks_is_made_without_sympy(cold):
+    """A cached solve that finishes a structure with a number of switches no earlier solve
+    needed: Flow.sens_rhs for that nz is generated from the cached f and f_x (no sympy
+    import) and equals [f; f_x S] computed from them, at random points."""
+    path = str(ROOT / "problems" / "f8_aircraft.yaml")
+    env = {**os.environ, "TOC_CACHE_DIR": str(cold)}
+    code = ("import json, sys; import numpy as np; "
+            "from toc_cli.model.problem import load_problem; from toc_cli.model.flow import Flow; "
+            "p = load_problem(sys.argv[1], snapshot=True); fl = Flow(p); n, m = p.n, p.m; "
+            "rng = np.random.default_rng(1); err = 0.0\n"
+            "for nz in ((7, 11) if sys.argv[2] == 'check' else ()):\n"
+            "    fn = fl.sens_rhs(nz)\n"
+            "    for _ in range(5):\n"
+            "        x, S, u = rng.uniform(-1, 1, n), rng.uniform(-1, 1, (n, nz)), rng.uniform(-1, 1, m)\n"
+            "        f, fx = fl.f_fx(x, u, [])\n"
+            "        want = np.concatenate([f, (fx @ S).ravel()])\n"
+            "        err = max(err, float(np.max(np.abs(fn(*x, *S.ravel(), *u) - want)) / np.max(np.abs(want))))\n"
+            "print(json.dumps({'sympy': 'sympy' in sys.modules, 'err': err}))")
+    for how in ("prime", "check"):      # the first run parses the file and caches its flow only
+        r = subprocess.run([sys.executable, "-c", code, path, how], capture_output=True, text=True, env=env,
+                           cwd=ROOT, timeout=300)
+        assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert not got["sympy"] and got["err"] < 1e-14

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import signal
+import sys
 import threading
 import warnings
 from contextlib import contextmanager
@@ -24,12 +25,16 @@ from ..lazy import sympy as sp
 from ..settings import DEFAULT, RoundOff
 from ..cache import compiled_set
 from .ivp import solve_ivp
-from .pmp import floats, scalar_from, scalar_item, sign_arguments, sign_expressions, sign_functions
+from .pmp import floats, scalar_from, scalar_item, scalar_wrap, sign_arguments, sign_expressions, sign_functions
 from .problem import Problem
 
 
 class Sticking(RuntimeError):
     """A velocity reached zero and friction would hold it there (not handled)."""
+
+
+class _NotDerived(Exception):
+    """A derivation not run: it would import sympy into a process that has not (Flow.sens_rhs)."""
 
 
 class Diverged(RuntimeError):
@@ -60,6 +65,7 @@ class Flow:
         self._f = funcs["f_vec"][1]                                            # on arrays (f_vec)
         self._fs = scalar_from(funcs["f"])
         self._ffx = scalar_from(funcs["ffx"])                  # f and f_x in one call (the costate sweep)
+        self._ffx_item = funcs["ffx"]                          # (meta, raw function): sens_rhs builds on it
         self._g = sign_functions(problem)["point"]
         self._dg = [scalar_from(funcs[f"dg{j}"]) for j in range(self.ns)]
         self._sens: dict = {}
@@ -83,8 +89,9 @@ class Flow:
     def _build(self) -> dict:
         f, fx, args = self._symbolic()
         x = self.problem.x_syms
-        out = {"f_vec": (args, list(f), "numpy", True, {}), "f": scalar_item(args, list(f)),
-               "ffx": scalar_item(args, [*f, *fx])}
+        ffx = scalar_item(args, [*f, *fx])
+        ffx[4]["fx_nonzero"] = [[i, j] for i in range(self.n) for j in range(self.n) if fx[i, j] != 0]
+        out = {"f_vec": (args, list(f), "numpy", True, {}), "f": scalar_item(args, list(f)), "ffx": ffx}
         for j, g in enumerate(sign_expressions(self.problem) if self.ns else ()):
             out[f"dg{j}"] = scalar_item(x, [sp.diff(g, xi) for xi in x])
         return out
@@ -128,16 +135,34 @@ class Flow:
     def sens_rhs(self, nz: int):
         """One compiled function (x, S (n×nz, row-major), u, s) -> [f; (f_x S) row-major].
 
-        The right-hand side of the state and its sensitivities in one call
-        (about twice faster than f_fx plus a matrix product); one per nz.
+        The right-hand side of the state and its sensitivities in one call (about twice
+        faster than f_fx plus a matrix product); one per nz, derived and cached.  Where
+        the cache has none for this nz and the process has not imported sympy (a cached
+        solve that finishes a structure with a number of switches no earlier solve
+        needed), the derivation, which would import it (about 0.3 s), is not run: the
+        function is generated from the cached f and f_x instead (:func:`_sens_source`;
+        the same values to round-off, slower per call, not cached).
         """
         if nz not in self._sens:
             def build():
+                if "sympy" not in sys.modules:
+                    raise _NotDerived()
                 f, fx, args = self._symbolic()
                 S = sp.Matrix(self.n, nz, sp.symbols(f"S_0:{self.n * nz}", real=True))
                 return {"sens": scalar_item([*args[: self.n], *S, *args[self.n:]], [*f, *(fx * S)])}
-            self._sens[nz] = scalar_from(compiled_set(["sens", str(nz), *self._key], build, bind=self._values)["sens"])
+            try:
+                self._sens[nz] = scalar_from(compiled_set(["sens", str(nz), *self._key], build,
+                                                          bind=self._values)["sens"])
+            except _NotDerived:
+                self._sens[nz] = self._sens_from_ffx(nz)
         return self._sens[nz]
+
+    def _sens_from_ffx(self, nz: int):
+        meta, ffx = self._ffx_item
+        nonzero = meta.get("fx_nonzero") or [[i, j] for i in range(self.n) for j in range(self.n)]
+        namespace = {"ffx": ffx}
+        exec(compile(_sens_source(self.n, nz, nonzero), f"<toc sens {self.n}x{nz}>", "exec"), namespace)
+        return scalar_wrap(namespace["sens"], meta["modules"], self.n * (nz + 1))
 
     def g(self, x):
         xs = floats(x)
@@ -258,6 +283,26 @@ def integrate_arcs(flow: Flow, x0, control, opts: ArcOptions = ArcOptions()):
     if sens:
         S[:, -1] += flow.f(x, u, s)
     return x, S, segs
+
+
+def _sens_source(n: int, nz: int, nonzero) -> str:
+    """Python source of ``sens(x_0..x_{n-1}, S_0..S_{n·nz-1}, *rest)``: ``v = ffx(x, *rest)``
+    (f, then f_x row-major) and the list [f; f_x S], each entry of f_x S the sum over the
+    nonzero f_x[i, j] of f_x[i, j]·S[j, k], in increasing j (0.0 where row i of f_x is 0).
+    The names are generated (no text of the problem enters the code)."""
+    xs = [f"x_{i}" for i in range(n)]
+    ss = [f"S_{i}" for i in range(n * nz)]
+    rows: dict = {}
+    for i, j in nonzero:
+        rows.setdefault(int(i), []).append(int(j))
+    out = [f"v[{i}]" for i in range(n)]
+    for i in range(n):
+        for k in range(nz):
+            terms = [f"v[{n + i * n + j}]*S_{j * nz + k}" for j in sorted(rows.get(i, ()))]
+            out.append(" + ".join(terms) if terms else "0.0")
+    return (f"def sens({', '.join(xs + ss)}, *rest):\n"
+            f"    v = ffx({', '.join(xs)}, *rest)\n"
+            f"    return [{', '.join(out)}]\n")
 
 
 def _linear_arcs(lin, x0, control, opts: ArcOptions):
