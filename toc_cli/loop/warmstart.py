@@ -149,8 +149,8 @@ def minimum_energy(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
     try:
         ws = linear_hamiltonian(model, R, ends, tf, fixed=fixed)
     except (ValueError, np.linalg.LinAlgError):
-        return three_step(model, R, ends, tf, fixed=fixed, rtol=rtol)
-    if terminal_residual(ws, model, R, ends, fixed) <= rtol:
+        ws = None
+    if ws is not None and terminal_residual(ws, model, R, ends, fixed) <= rtol:
         return ws
     return three_step(model, R, ends, tf, fixed=fixed, rtol=rtol)
 

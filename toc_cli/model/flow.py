@@ -159,7 +159,9 @@ class Flow:
 
     def _sens_from_ffx(self, nz: int):
         meta, ffx = self._ffx_item
-        nonzero = meta.get("fx_nonzero") or [[i, j] for i in range(self.n) for j in range(self.n)]
+        nonzero = meta.get("fx_nonzero")
+        if nonzero is None:                         # (an entry written before the pattern was kept)
+            nonzero = [[i, j] for i in range(self.n) for j in range(self.n)]
         namespace = {"ffx": ffx}
         exec(compile(_sens_source(self.n, nz, nonzero), f"<toc sens {self.n}x{nz}>", "exec"), namespace)
         return scalar_wrap(namespace["sens"], meta["modules"], self.n * (nz + 1))
@@ -249,33 +251,25 @@ def integrate_arcs(flow: Flow, x0, control, opts: ArcOptions = ArcOptions()):
     """
     if flow.poll is not None:
         flow.poll()
-    values, switches, tf = control.values, control.switches, control.tf
+    tf = control.tf
     if not opts.dense and flow.linear is not None:
         return _linear_arcs(flow.linear, x0, control, opts)
     sens, dense, end_guard = opts.sens, opts.dense, opts.end_guard
-    offsets = np.cumsum([0] + [len(sw) for sw in switches])
-    events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
-    times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
+    columns, pieces = _arcs_in_order(control)
     run = _Run(flow=flow, tf=tf, sens=sens, rtol=flow.eps.rtol if opts.rtol is None else opts.rtol,
                atol=flow.eps.atol if opts.atol is None else opts.atol, dense=dense, x_max=opts.x_max,
                max_events=opts.max_events,
                t_guard=tf * (1 - end_guard) if (end_guard and flow.ns and flow.target_zero.any()) else None)
     x = np.asarray(x0, float).copy()
-    S = np.zeros((flow.n, int(offsets[-1]) + 1)) if sens else None
-    arcs = [0] * flow.m
-    u = np.array([values[i][0] for i in range(flow.m)], float)
-    s = flow.initial_signs(x, u)
-    for idx in range(len(times) - 1):
-        if idx > 0:                                     # a control switch at times[idx]
-            _, i, k = events[idx - 1]
-            u_old = u.copy()
-            arcs[i] = k + 1
-            u = np.array([values[c][arcs[c]] for c in range(flow.m)], float)
+    S = np.zeros((flow.n, columns)) if sens else None
+    s = flow.initial_signs(x, pieces[0][4])
+    for a, b, col, u_old, u in pieces:
+        if col is not None:                             # a control switch at a
             if sens:
-                S[:, offsets[i] + k] += flow.f(x, u_old, s) - flow.f(x, u, s)
+                S[:, col] += flow.f(x, u_old, s) - flow.f(x, u, s)
             if flow.ns:
                 s = _resign(flow, x, u, s)
-        x, S, s = run.arc(x, S, u, s, (times[idx], times[idx + 1]))
+        x, S, s = run.arc(x, S, u, s, (a, b))
     segs = run.segs
     if dense and segs and np.any(segs[-1].s != s):
         # an event exactly at tf: record the final signs as a zero-length piece
@@ -283,6 +277,27 @@ def integrate_arcs(flow: Flow, x0, control, opts: ArcOptions = ArcOptions()):
     if sens:
         S[:, -1] += flow.f(x, u, s)
     return x, S, segs
+
+
+def _arcs_in_order(control):
+    """A bang-bang control's arcs in time order, for :func:`integrate_arcs` and
+    :func:`_linear_arcs`: (the number of sensitivity columns (every switch, then tf),
+    [(a, b, the column of the switch at a or None for the first arc, u before a, u on
+    [a, b])]); switch times clipped to [0, tf]."""
+    values, switches, tf = control.values, control.switches, control.tf
+    m = len(values)
+    offsets = np.cumsum([0] + [len(sw) for sw in switches])
+    events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
+    times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
+    arcs = [0] * m
+    u = np.array([values[i][0] for i in range(m)], float)
+    pieces = [(times[0], times[1], None, u, u)]
+    for idx, (_, i, k) in enumerate(events, start=1):
+        u_old = u
+        arcs[i] = k + 1
+        u = np.array([values[j][arcs[j]] for j in range(m)], float)
+        pieces.append((times[idx], times[idx + 1], int(offsets[i] + k), u_old, u))
+    return int(offsets[-1]) + 1, pieces
 
 
 def _sens_source(n: int, nz: int, nonzero) -> str:
@@ -317,34 +332,22 @@ def _linear_arcs(lin, x0, control, opts: ArcOptions):
 
     A, B, c = lin
     n = A.shape[0]
-    values, switches, tf = control.values, control.switches, control.tf
-    m = len(values)
-    offsets = np.cumsum([0] + [len(sw) for sw in switches])
-    events = sorted((float(t), i, k) for i, sw in enumerate(switches) for k, t in enumerate(sw))
-    times = [0.0] + [min(max(e[0], 0.0), tf) for e in events] + [tf]
+    columns, pieces = _arcs_in_order(control)
     x = np.asarray(x0, float).copy()
-    S = np.zeros((n, int(offsets[-1]) + 1)) if opts.sens else None
-    arcs = [0] * m
-    u = np.array([values[i][0] for i in range(m)], float)
+    S = np.zeros((n, columns)) if opts.sens else None
     M = np.zeros((n + 1, n + 1))
     M[:n, :n] = A
-    for idx in range(len(times) - 1):
-        if idx > 0:                                     # a control switch at times[idx]
-            _, i, k = events[idx - 1]
-            u_old = u.copy()
-            arcs[i] = k + 1
-            u = np.array([values[j][arcs[j]] for j in range(m)], float)
-            if S is not None:
-                S[:, offsets[i] + k] += B @ (u_old - u)
-        tau = times[idx + 1] - times[idx]
-        if tau > 0:
+    for a, b, col, u_old, u in pieces:
+        if col is not None and S is not None:           # a control switch at a
+            S[:, col] += B @ (u_old - u)
+        if b > a:
             M[:n, n] = B @ u + c
-            E = expm(M * tau)
+            E = expm(M * (b - a))
             x = E[:n, :n] @ x + E[:n, n]
             if S is not None:
                 S = E[:n, :n] @ S
             if opts.x_max is not None and not np.max(np.abs(x)) <= opts.x_max:
-                raise BlownUp(f"|x| exceeded {opts.x_max:g} at t = {times[idx + 1]:.4g}")
+                raise BlownUp(f"|x| exceeded {opts.x_max:g} at t = {b:.4g}")
     if S is not None:
         S[:, -1] += A @ x + B @ u + c
     return x, S, []

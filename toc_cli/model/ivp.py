@@ -30,9 +30,6 @@ class OdeResult:
     def __init__(self, **fields):
         self.__dict__.update(fields)
 
-    def __getitem__(self, key):
-        return self.__dict__[key]
-
     def __repr__(self) -> str:
         return f"OdeResult(status={self.status}, message={self.message!r}, t=[{len(self.t)} points])"
 

@@ -503,12 +503,13 @@ def _early_evaluation(problem: Problem, job, tf: float, margin: float, tuning: T
     d0 = job.preview()
     if d0 is None or not d0.ok or not tf > d0.tf * (1 + margin):
         return None
+    seeds = []
     try:
         seeds, _ = direct_seeds(problem, d0, tuning)
         cand = first_accepted(problem, seeds, Flow(problem, tuning.roundoff), tuning) if seeds else None
     except Exception:                   # as in the child (its follow-up's failure): no candidate
         cand = None
-    job.early = (d0, cand)
+    job.early = (d0, cand, seeds[0] if seeds else None)
     return cand
 
 
@@ -621,7 +622,8 @@ def _start_direct(problem: Problem, vplus: dict, ws, opts: SolveOptions):
 class DirectJob(Background):
     """The direct candidate's job: its value is the lowest-tf solution (after the rollouts),
     its preview the one before them, and ``early`` (preview, its evaluated Candidate or
-    None) once the parent has evaluated the preview itself (:func:`_direct_far_below`)."""
+    None, its first reading or None) once the parent has evaluated the preview itself
+    (:func:`_direct_far_below`)."""
 
     early: tuple | None = None
 

@@ -163,17 +163,16 @@ class Context:
         early = getattr(job, "early", None)             # the parent's own evaluation of the preview
         if early is not None and early[1] is not None and not job.received(EVALUATION_AHEAD):
             d0, d = early[0], self.direct_solution
-            if d.ok and (d.tf == d0.tf and d.guess == d0.guess or self._same_reading(d0)):
+            if d.ok and (d.tf == d0.tf and d.guess == d0.guess or self._same_reading(early[2])):
                 return early[1]
         return job.follow_up(EVALUATION_AHEAD)
 
-    def _same_reading(self, d0) -> bool:
-        """The final direct solution's first reading is that of ``d0`` (same arcs, switch
-        times within ``search.same_switch``): a rollout that lowered the NLP's tf on the
-        same structure, whose finish ends at the same extremal."""
+    def _same_reading(self, first) -> bool:
+        """The final direct solution's first reading is ``first`` (the preview's: same arcs,
+        switch times within ``search.same_switch``): a rollout that lowered the NLP's tf on
+        the same structure, whose finish ends at the same extremal."""
         seeds, _ = self.direct_seeds
-        seeds0, _ = direct_seeds(self.problem, d0, self.tuning)
-        return bool(seeds and seeds0 and _same_structure(seeds[0], seeds0[0], self.tuning))
+        return bool(seeds and first is not None and _same_structure(seeds[0], first, self.tuning))
 
     @cached_property
     def direct_seeds(self) -> tuple[list, str]:
