@@ -84,12 +84,17 @@ def info() -> dict:
 
 
 def clear() -> int:
-    """Remove every entry (and stray temporary files); the number of entries removed."""
+    """Remove every entry, the compiled dataclass methods (toc_cli.classcode) and stray
+    temporary files; the number of entries removed."""
+    from .classcode import files as class_code_files
+
     root = location()
     n = 0
     for f in _entries(root):
         f.unlink(missing_ok=True)
         n += 1
+    for f in class_code_files(root):
+        f.unlink(missing_ok=True)
     for f in root.glob(".tmp-*") if root.is_dir() else ():
         f.unlink(missing_ok=True)
     _memory.clear()

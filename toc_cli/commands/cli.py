@@ -30,9 +30,11 @@ import typer
 from typer.core import TyperGroup
 
 from .. import __version__
+from .. import classcode as _classcode
 from ..scipy_import import install as _lighter_scipy_import
 
 _lighter_scipy_import()                 # before anything imports scipy (toc_cli.scipy_import)
+_classcode.install()                    # before toc's dataclasses are defined (toc_cli.classcode)
 
 from ..errors import InputError, TocError
 from ..io.summary import make_summary
@@ -843,7 +845,10 @@ def main():
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
         sys.stdout.flush()
         sys.stderr.flush()
+        _classcode.save()
         os._exit(code)
+    finally:
+        _classcode.save()                   # the methods this run compiled, for the next one
 
 
 if __name__ == "__main__":
