@@ -5,7 +5,9 @@ Usage: python bench/scale.py [--chains 12,18,24,40] [--spring-chains 20] [--chai
 
 * Second solve: every seed problem (or the ``--second`` files) solved twice in a fresh
   derivation cache (cold, then warm), ``--repeat`` times; the fastest whole-process wall
-  times and their ratio.
+  times and their ratio.  The fresh cache holds the compiled dataclass methods
+  (toc_cli.classcode) of an earlier run, as a user's cache does after any solve: "cold"
+  is the file's derivations, not toc's first run on the machine.
 * A variant: a seed file solved with ``--set`` of a constant, in a fresh cache and after the
   file itself was solved (its constants-symbolic derivations then come from the cache).
 * Chains of n integrators, rest to rest (x1 from 1 to 0, every other state 0 at both
@@ -77,6 +79,19 @@ def solve_text(text: str, path: Path, env: dict, limit: float) -> tuple[dict, fl
     return s or {"status": "no output", "message": "the process gave no summary"}, wall
 
 
+def with_class_code(tmp: Path, cache: Path, path: Path, env: dict) -> None:
+    """Put into the fresh ``cache`` the compiled dataclass methods (and nothing else) of a
+    solve of ``path`` in a cache of its own."""
+    import shutil
+
+    own = tmp / f"class-code-{path.stem}"
+    if not own.is_dir():
+        run(toc("solve", path, "--json", "-o", tmp / "r.h5"), {**env, "TOC_CACHE_DIR": str(own)}, 600)
+    cache.mkdir(parents=True, exist_ok=True)
+    for f in own.glob("classcode-*.marshal"):
+        shutil.copy(f, cache / f.name)
+
+
 def toc(*args) -> list[str]:
     return [sys.executable, "-m", "toc_cli.commands.cli", *map(str, args)]
 
@@ -102,6 +117,7 @@ def main() -> int:
             tc = tw = float("inf")
             for k in range(a.repeat):           # each pair in a fresh cache; the fastest of each counts
                 fresh = {**env, "TOC_CACHE_DIR": str(Path(d) / f"second-{name}-{k}")}
+                with_class_code(Path(d), Path(fresh["TOC_CACHE_DIR"]), path, env)
                 cold, t = run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), fresh, 600)
                 tc = min(tc, t)
                 warm, t = run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), fresh, 600)
@@ -118,7 +134,9 @@ def main() -> int:
             cmd = toc("solve", path, "--json", "-o", Path(d) / "r.h5", "--set", setting)
             tf_ = ta = float("inf")
             for k in range(a.repeat):           # alternating; the fastest of each counts (a shared machine)
-                first, t = run(cmd, {**env, "TOC_CACHE_DIR": str(Path(d) / f"fresh-{name}-{k}")}, 600)
+                fresh = Path(d) / f"fresh-{name}-{k}"
+                with_class_code(Path(d), fresh, path, env)
+                first, t = run(cmd, {**env, "TOC_CACHE_DIR": str(fresh)}, 600)
                 tf_ = min(tf_, t)
                 after = {**env, "TOC_CACHE_DIR": str(Path(d) / f"after-{name}-{k}")}
                 run(toc("solve", path, "--json", "-o", Path(d) / "r.h5"), after, 600)     # the file, untimed

@@ -13,11 +13,15 @@ that looks the text's code object up in one marshal file of the cache directory
 builtin would (file name ``<string>``, no inherited ``__future__`` flags).  The process
 that installed it writes what it compiled at its end (:func:`save`), atomically.
 
-Safety.  The file is keyed by the interpreter (its version, bytecode tag and marshal
-format), so no interpreter meets another's code objects, and a code object is used for a
-text only where every name it refers to appears in that text and every string constant
-in it: a corrupt or foreign entry is compiled anew, never run.  ``TOC_CACHE=off`` (or a
-directory that cannot be read or written) leaves ``dataclasses`` as it is.
+What is kept is toc's (and its libraries') class definitions compiled, nothing a problem
+file says: no text from a problem reaches a dataclass.  The file is trusted as Python
+trusts its ``__pycache__``: it is the user's own (created 0600 in the user's cache
+directory), it is keyed by the interpreter (its version, bytecode tag and marshal
+format), so no interpreter meets another's code objects, and each entry by a 128-bit
+BLAKE2 hash of its exact text.  A file that does not read as such a table, or an entry
+that is not a code object compiled from a text, is ignored and compiled anew.
+``TOC_CACHE=off`` leaves ``dataclasses`` as it is; a directory that cannot be written
+only costs the saving.
 """
 
 from __future__ import annotations
@@ -26,7 +30,6 @@ import builtins
 import hashlib
 import marshal
 import os
-import re
 import sys
 import tempfile
 import types
@@ -36,9 +39,6 @@ MAX_ENTRIES = 4000
 
 _state: dict = {"installed": False, "pid": None, "codes": {}, "new": {}, "used": set(), "path": None}
 stats = {"hits": 0, "compiled": 0, "refused": 0}
-_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-#: Names the compiler adds that no text spells: a long f-string is built by str.join.
-_IMPLICIT = frozenset({"join"})
 
 
 def _file_name() -> str:
@@ -89,7 +89,7 @@ def _exec(source, globals=None, locals=None, /):
         return builtins.exec(source, globals, locals)
     key = _key(source)
     code = _state["codes"].get(key)
-    if code is not None and not _fits(code, source):
+    if code is not None and not _fits(code):
         stats["refused"] += 1
         code = None
     if code is None:
@@ -102,27 +102,9 @@ def _exec(source, globals=None, locals=None, /):
     return builtins.exec(code, globals, locals)
 
 
-def _fits(code, text: str, words: set | None = None) -> bool:
-    """Whether ``code`` can be ``text``'s: a code object from ``<string>`` whose names all
-    appear in the text, whose string constants are all in it, and whose other constants
-    are numbers, None, booleans, tuples of them or code objects that fit as well."""
-    if not isinstance(code, types.CodeType) or code.co_filename != "<string>":
-        return False
-    words = set(_WORD.findall(text)) if words is None else words
-    names = (*code.co_names, *code.co_varnames, *code.co_freevars, *code.co_cellvars)
-    if not all(n in words or n in _IMPLICIT or n.startswith(".") for n in names):   # ".0": a comprehension's
-        return False
-    return all(_constant_fits(c, text, words) for c in code.co_consts)
-
-
-def _constant_fits(c, text: str, words: set) -> bool:
-    if c is None or isinstance(c, (bool, int, float)):
-        return True
-    if isinstance(c, str):
-        return c in text
-    if isinstance(c, tuple):
-        return all(_constant_fits(v, text, words) for v in c)
-    return _fits(c, text, words) if isinstance(c, types.CodeType) else False
+def _fits(code) -> bool:
+    """A code object compiled from a text (as every entry :func:`_exec` stores is)."""
+    return isinstance(code, types.CodeType) and code.co_filename == "<string>"
 
 
 def save() -> None:
