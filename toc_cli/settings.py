@@ -395,6 +395,17 @@ class DirectTuning:
     #: 0: not after a solution (the direct-first solve, where nothing runs beside them).
     rollout_horizons: tuple = (0.25, 0.5, 1.0)
     rollout_after: float = 0.5
+    #: Where no guess solves: IPOPT from the ``extremal_tries`` closest of
+    #: ``extremal_rollouts`` motions of the canonical system under the control that
+    #: minimizes H, each ``extremal_horizon``·tf0 long, its tf the closest approach's time
+    #: × (1 + ``extremal_margin``) (toc_cli.candidates.direct.extremal_guesses); 0: none.
+    extremal_rollouts: int = 32
+    extremal_horizon: float = 1.5
+    extremal_tries: int = 3
+    extremal_margin: float = 0.2
+    #: ... each solved on a transcription of this many intervals per arc of the motion
+    #: (between ``intervals`` and four times as many).
+    extremal_intervals_per_arc: int = 6
     #: Smallest admissible tf (keeps h = T/N positive).
     min_tf: float = 1e-3
     #: Start the time-optimal NLP from the fixed-tf minimum-energy NLP's solution at each

@@ -405,6 +405,7 @@ class _Transcription:
         self.tau, C, D = collocation_basis(d)
         fns = _functions(problem, kappa)
         f, self.slots = fns[0], fns[3]
+        self.f = f
         self._f_mesh = f.map(N)                          # f at the mesh points (:func:`_scaled_to_h0`)
         # one interval's collocation residuals and end state, mapped over the N intervals
         xk, xc, uk, hk = ca.SX.sym("x", n), ca.SX.sym("xc", n, d), ca.SX.sym("u", m), ca.SX.sym("h")
@@ -786,7 +787,8 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
                  tune: DirectTuning = DEFAULT.direct, keep: list | None = None, preview=None) -> DirectSolution:
     """The direct candidate: from the warm start (when given), from the straight line and
     from a symmetry-breaking perturbation of it, then from the rollouts (see
-    :func:`_rollouts`); the lowest tf that IPOPT solves.  Never raises: a failure is a
+    :func:`_rollouts`) and, where none of them solves, from motions of the canonical
+    system (:func:`extremal_guesses`); the lowest tf that IPOPT solves.  Never raises: a failure is a
     DirectSolution.  ``warm`` may also be a toc_cli.background.Later, called once the NLP
     is built (the warm start, or None, then comes from the parent process).  ``keep``: a
     list the NLP (:class:`_Transcription`) is appended to, for a re-solve in process.
@@ -823,7 +825,160 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
         if rolled is not None and (best is None or rolled.tf < best.tf):
             best = rolled
         why += more if best is None else []
+    if best is None and tune.extremal_rollouts > 0 and time.perf_counter() - t0 < tune.max_seconds:
+        best, more, on = _from_extremals(problem, kappa, tr, tf0, t0, tune)
+        why += more
+        if best is not None and keep is not None and on is not tr:
+            keep[-1] = on                       # (the NLP of the solution returned)
     return best or DirectSolution.failed("; ".join(why) or "no guess")
+
+
+def extremal_guesses(problem: Problem, tr: "_Transcription", tf0: float, N: int, tune: DirectTuning) -> list:
+    """Guesses that obey the necessary conditions: motions of the canonical system (eqs 8–9,
+    ẋ = f, ṗ = −f_xᵀ p) under the control that minimizes H (eq. 10) at each instant, from
+    x0 and ``extremal_rollouts`` unit costates p(0) (evenly spread angles for n = 2, seeded
+    random directions beyond), each ``extremal_horizon``·tf0 long and cut where it comes
+    closest to the target (the fixed final states, scaled by max(|x0|, |x_f|, 1)): the
+    ``extremal_tries`` closest, closest first, as :class:`ExtremalMotion`.  The guess's tf is the closest approach's time × (1 + ``extremal_margin``):
+    the fixed-tf minimum-energy NLP that starts from it (``energy_first``) then has room
+    for the motion's miss and the transcription's own error (the double well at 40
+    intervals: its discrete optimum lies 5 % above the continuous one, and IPOPT finds
+    the NLP infeasible at the closest approach's time).
+
+    Each control's bound is the one where H is lower, by the secant
+    pᵀ (f(x, u_hi) − f(x, u_lo)) with the other controls at their midpoints (for
+    dynamics affine in u, the switching function itself).  Such a motion pumps at the
+    system's own frequency where the straight line, the constant-bound rollouts and the
+    linear warm start lie in a basin without a solution (a double-well oscillator that
+    must gain energy over many swings: IPOPT's local infeasibility from all of them).
+    None for norm bounds in polar form or without bounds."""
+    import casadi as ca
+
+    from ..model.ivp import solve_ivp
+
+    if tr.slots or not problem.bounds:
+        return []
+    n, m = problem.n, problem.m
+    lo, hi = tr.lo, tr.hi
+    mid = (lo + hi) / 2
+    X, P = ca.SX.sym("x", n), ca.SX.sym("p", n)
+    u = []
+    for i in range(m):
+        ua, ub = mid.copy(), mid.copy()
+        ua[i], ub[i] = lo[i], hi[i]
+        s = ca.dot(P, tr.f(X, ca.DM(ub)) - tr.f(X, ca.DM(ua)))
+        u.append(ca.if_else(s > 0, lo[i], hi[i]))
+    U = ca.vertcat(*u)
+    fx = ca.jacobian(tr.f(X, U), X)
+    F = ca.Function("extremal", [X, P], [ca.vertcat(tr.f(X, U), -ca.mtimes(fx.T, P)), U])
+    x0 = np.asarray(problem.initial, float)
+    fixed = [i for i, v in enumerate(problem.final) if v is not None]
+    xf = np.array([problem.final[i] for i in fixed], float)
+    scale = np.maximum(np.maximum(np.abs(x0[fixed]), np.abs(xf)), 1.0)
+    box = tune.x_box * max(problem.boundary_max, 1.0)
+    horizon = tune.extremal_horizon * tf0
+    K = tune.extremal_rollouts
+    if n == 2:
+        ang = 2 * np.pi * np.arange(K) / K
+        dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    else:
+        dirs = np.random.default_rng(tune.perturb_seed).normal(size=(K, n))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    # the K motions integrated as one system (one mapped CasADi call per right-hand side);
+    # a motion that leaves the box |x| <= x_box·max|boundary| or whose derivative is not
+    # finite is frozen from there on, and only its time before that counts
+    FK = F.map(K)
+    end = np.full(K, horizon)
+
+    def rhs(t, y):
+        Y = y.reshape(K, 2 * n).T
+        dY = np.asarray(FK(Y[:n], Y[n:])[0], float)
+        bad = ~np.all(np.isfinite(dY), axis=0) | (np.max(np.abs(Y[:n]), axis=0) > box)
+        if bad.any():
+            end[bad] = np.minimum(end[bad], t)
+            dY[:, bad] = 0.0
+        dY[:, end < horizon] = 0.0
+        return dY.T.ravel()
+
+    y0 = np.hstack([np.r_[x0, d] for d in dirs])
+    try:
+        sol = solve_ivp(rhs, (0.0, horizon), y0, method="RK45", rtol=tune.rollout_rtol, dense_output=True,
+                        max_step=horizon / (4 * N))
+    except (ArithmeticError, ValueError):
+        return []
+    if sol.sol is None:
+        return []
+    grid = np.linspace(0.0, min(horizon, float(sol.t[-1])), 40 * N + 1)[1:]
+    G = sol.sol(grid).reshape(K, 2 * n, grid.size)
+    ranked = []
+    for k in range(K):
+        ok = grid < end[k]
+        if not ok.any():
+            continue
+        miss = np.linalg.norm((G[k][fixed][:, ok] - xf[:, None]) / scale[:, None], axis=0)
+        j = int(np.argmin(miss))
+        T = float(grid[ok][j])
+        if T >= tune.min_tf and np.isfinite(miss[j]):
+            ranked.append((float(miss[j]), k, T))
+    ranked.sort()
+    out = []
+    for _, k, T in ranked[:tune.extremal_tries]:
+        def path(s, k=k, T=T):
+            return sol.sol(np.asarray(s, float) * T).reshape(K, 2 * n, -1)[k]
+
+        def control(s, path=path):
+            Y = path(s)
+            return np.asarray(F.map(Y.shape[1])(Y[:n], Y[n:])[1], float).reshape(m, -1)
+        on = control(grid[grid <= T] / T)
+        switches = int(np.count_nonzero(np.any(np.diff(on, axis=1) != 0, axis=0)))
+        out.append(ExtremalMotion(f"extremal rollout {k} (costate direction {k}/{K}) to {T:.4g}",
+                                  T * (1 + tune.extremal_margin), lambda s, path=path: path(s)[:n], control,
+                                  switches))
+    return out
+
+
+@dataclass
+class ExtremalMotion:
+    """One motion of :func:`extremal_guesses`: its name, the guess's tf, x(s) and u(s) on
+    normalized time s in [0, 1] (arrays of s), and its number of control switches."""
+
+    name: str
+    tf: float
+    x: object
+    u: object
+    switches: int
+
+    def guess(self, N: int):
+        """(tf, x(s), u at the midpoints of N equal intervals): a guess of ``_best_of``."""
+        return self.tf, self.x, self.u((np.arange(N) + 0.5) / N)
+
+
+def _from_extremals(problem: Problem, kappa: dict, tr: "_Transcription", tf0: float, t0: float,
+                    tune: DirectTuning):
+    """IPOPT from the motions of :func:`extremal_guesses`, each on a transcription with
+    ``extremal_intervals_per_arc`` intervals for each of its arcs (at least the tuning's
+    ``intervals``, at most four times as many): a motion through many swings needs more
+    than the default mesh resolves (the double well's 14 arcs on 40 intervals of degree 3
+    ended on another extremal, 37.9 against 35.06).  Returns (the lowest-tf solution or
+    None, the failures' reasons, the transcription it was solved on)."""
+    N = tune.intervals
+    best, why, on = None, [], tr
+    made = {N: tr}
+    for motion in extremal_guesses(problem, tr, tf0, N, tune):
+        if time.perf_counter() - t0 > tune.max_seconds:
+            break
+        N2 = int(min(4 * N, max(N, tune.extremal_intervals_per_arc * (motion.switches + 1))))
+        if N2 not in made:
+            try:
+                made[N2] = _Transcription(problem, kappa, replace(tune, intervals=N2))
+            except Exception as exc:           # as solve_direct's own transcription
+                why.append(f"transcription at {N2} intervals failed: {type(exc).__name__}: {exc}")
+                continue
+        got, more = _best_of(made[N2], [(motion.name, motion.guess(N2))], t0, tune)
+        why += more
+        if got is not None and (best is None or got.tf < best.tf):
+            best, on = got, made[N2]
+    return best, why, on
 
 
 def _descend(tr: "_Transcription", best: DirectSolution, t0: float, tune: DirectTuning) -> DirectSolution:
