@@ -147,10 +147,14 @@ def minimum_energy(model, R, ends, tf, fixed=None, rtol=1e-8) -> WarmStart:
     conditioned (chains of more than about six integrators over tf = 30), the sweep
     where the Riccati solution spans many orders of magnitude."""
     try:
-        ws = linear_hamiltonian(model, R, ends, tf, fixed=fixed)
+        # an unstable model over a long tf overflows the exponentials: the residual test
+        # (not finite) then sends the solution to the sweep
+        with np.errstate(over="ignore", invalid="ignore"):
+            ws = linear_hamiltonian(model, R, ends, tf, fixed=fixed)
+            res = terminal_residual(ws, model, R, ends, fixed)
     except (ValueError, np.linalg.LinAlgError):
         ws = None
-    if ws is not None and terminal_residual(ws, model, R, ends, fixed) <= rtol:
+    if ws is not None and res <= rtol:
         return ws
     return three_step(model, R, ends, tf, fixed=fixed, rtol=rtol)
 
