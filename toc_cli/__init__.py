@@ -1,3 +1,3 @@
 """toc: batch solver for time-optimal control with bounded controls."""
 
-__version__ = "0.24.0"
+__version__ = "0.25.0"
