@@ -103,6 +103,11 @@ def test_the_cli_keeps_the_file_and_cache_clear_removes_it(tmp_path):
     r = subprocess.run([*toc_cmd(), "cache", "clear"], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert _files(tmp_path / "cache") == []
+    # a first run that clears: what it compiled is not written back after the clear
+    env["TOC_CACHE_DIR"] = str(tmp_path / "other")
+    r = subprocess.run([*toc_cmd(), "cache", "clear"], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert _files(tmp_path / "other") == []
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="fork")

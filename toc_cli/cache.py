@@ -86,7 +86,7 @@ def info() -> dict:
 def clear() -> int:
     """Remove every entry, the compiled dataclass methods (toc_cli.classcode) and stray
     temporary files; the number of entries removed."""
-    from .classcode import files as class_code_files
+    from .classcode import discard, files as class_code_files
 
     root = location()
     n = 0
@@ -95,6 +95,7 @@ def clear() -> int:
         n += 1
     for f in class_code_files(root):
         f.unlink(missing_ok=True)
+    discard()
     for f in root.glob(".tmp-*") if root.is_dir() else ():
         f.unlink(missing_ok=True)
     _memory.clear()

@@ -130,6 +130,13 @@ def save() -> None:
     _state["new"] = {}
 
 
+def discard() -> None:
+    """Forget what this process compiled, and write nothing at its end (``toc cache clear``:
+    the file it removed stays removed)."""
+    _state["new"] = {}
+    _state["path"] = None
+
+
 def files(root) -> list:
     """The class-code files under the cache directory ``root``."""
     return sorted(root.glob("classcode-*.marshal")) if root.is_dir() else []

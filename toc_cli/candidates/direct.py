@@ -829,7 +829,7 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
         best, more, on = _from_extremals(problem, kappa, tr, tf0, t0, tune)
         why += more
         if best is not None and keep is not None and on is not tr:
-            keep[-1] = on                       # (the NLP of the solution returned)
+            keep[keep.index(tr)] = on           # the NLP of the solution returned
     return best or DirectSolution.failed("; ".join(why) or "no guess")
 
 
