@@ -826,7 +826,10 @@ def solve_direct(problem: Problem, kappa: dict, warm=None,
             best = rolled
         why += more if best is None else []
     if best is None and tune.extremal_rollouts > 0 and time.perf_counter() - t0 < tune.max_seconds:
-        best, more, on = _from_extremals(problem, kappa, tr, tf0, t0, tune)
+        try:
+            best, more, on = _from_extremals(problem, kappa, tr, tf0, t0, tune)
+        except Exception as exc:                 # (never raises, as the guesses before it)
+            best, more, on = None, [f"extremal guesses failed: {type(exc).__name__}: {exc}"], tr
         why += more
         if best is not None and keep is not None and on is not tr:
             keep[keep.index(tr)] = on           # the NLP of the solution returned
