@@ -333,17 +333,28 @@ def _function(source: str, names: dict, name: str, key: str):
         return None
 
 
-def _store(path: Path, entry: dict) -> None:
-    """Write atomically; a cache that cannot be written is skipped (the solve goes on)."""
+def write_atomically(path: Path, dump, binary: bool = False) -> bool:
+    """``dump(fh)`` into a temporary file beside ``path``, then renamed into place, so that
+    concurrent workers never see half a file; False (nothing written) where the directory
+    cannot be written or ``dump`` fails."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-        with os.fdopen(fd, "w") as fh:
-            json.dump(entry, fh)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
+        with os.fdopen(fd, "wb" if binary else "w") as fh:
+            dump(fh)
         os.replace(tmp, path)
-        _bound(path.parent)
-    except OSError:
-        pass
+        return True
+    except (OSError, ValueError):
+        return False
+
+
+def _store(path: Path, entry: dict) -> None:
+    """Write atomically; a cache that cannot be written is skipped (the solve goes on)."""
+    if write_atomically(path, lambda fh: json.dump(entry, fh)):
+        try:
+            _bound(path.parent)
+        except OSError:
+            pass
 
 
 def _bound(root: Path) -> None:

@@ -31,7 +31,6 @@ import hashlib
 import marshal
 import os
 import sys
-import tempfile
 import types
 
 #: Entries kept in the file at most (each run adds only the texts it compiled).
@@ -63,15 +62,6 @@ def install() -> bool:
     _state.update(installed=True, pid=os.getpid(), path=path, codes=_read(path), new={}, used=set())
     dataclasses.exec = _exec
     return True
-
-
-def uninstall() -> None:
-    """``dataclasses`` back to the builtin ``exec`` (tests)."""
-    import dataclasses
-
-    if getattr(dataclasses, "exec", None) is _exec:
-        del dataclasses.exec
-    _state.update(installed=False, pid=None, codes={}, new={}, used=set(), path=None)
 
 
 def _read(path) -> dict:
@@ -118,13 +108,9 @@ def save() -> None:
     if len(merged) > MAX_ENTRIES:           # past the bound: only what this process used
         codes = _state["codes"]
         merged = {**{k: codes[k] for k in _state["used"] if k in codes}, **new}
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".marshal")
-        with os.fdopen(fd, "wb") as fh:
-            marshal.dump(merged, fh)
-        os.replace(tmp, path)
-    except (OSError, ValueError):
+    from .cache import write_atomically
+
+    if not write_atomically(path, lambda fh: marshal.dump(merged, fh), binary=True):
         return
     _state["codes"] = merged
     _state["new"] = {}
